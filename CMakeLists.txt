@@ -1,0 +1,48 @@
+cmake_minimum_required(VERSION 3.25)
+project(icid VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(ICID_WERROR "Treat warnings as errors" ON)
+option(ICID_SANITIZE "Sanitizers to enable: '', 'address;undefined', 'thread'" "")
+option(ICID_BUILD_TESTS "Build the test suite" ON)
+option(ICID_BUILD_BENCH "Build the Google Benchmark targets" ON)
+
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+add_library(icid_warnings INTERFACE)
+# -Wno-restrict: GCC 12 reports false -Wrestrict positives inside libstdc++'s std::string operator+
+# at -O3 (GCC bug 105329); the warning finds nothing in our own code.
+target_compile_options(icid_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor
+  -Wno-missing-field-initializers $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict> $<$<BOOL:${ICID_WERROR}>:-Werror>)
+
+if(ICID_SANITIZE)
+  string(REPLACE ";" "," _san "${ICID_SANITIZE}")
+  add_compile_options(-fsanitize=${_san} -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${_san})
+endif()
+
+find_package(PkgConfig REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d video)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(spdlog REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(Threads REQUIRED)
+
+add_subdirectory(core)
+add_subdirectory(config)
+add_subdirectory(tools)
+
+if(ICID_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()

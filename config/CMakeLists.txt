@@ -1,0 +1,5 @@
+file(GLOB ICI_CONFIG_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+if(ICI_CONFIG_SOURCES)
+  add_library(ici_config STATIC ${ICI_CONFIG_SOURCES})
+  target_link_libraries(ici_config PUBLIC ici_core yaml-cpp PRIVATE icid_warnings)
+endif()

@@ -1,0 +1,69 @@
+#include "config/recon_config.h"
+
+#include <algorithm>
+
+namespace ici::config {
+
+void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
+  const std::string k = prefix.empty() ? "" : prefix + ".";
+  s.numbers(k + "match.baselines_fov", &p->match.baselinesFov, 0.005, 0.8, 1, 8,
+            "baselines as fractions of the field of view along v, ascending; each becomes a whole number of "
+            "same-light frames at scan start. The first is the cascade root and searches the full height range");
+  s.integers(k + "match.windows", &p->match.windows, 3, 41, 1, 5,
+             "square window sides (odd), one feature channel each");
+  s.number(k + "match.search_px", &p->match.searchPx, 0.5, 32,
+           "half disparity range searched at the smallest baseline when height_range_mm is null");
+  s.optionalRange(k + "match.height_range_mm", &p->match.heightRangeMm,
+                  "heights searched [min, max] in mm (+ toward the camera); null derives it from search_px");
+  s.integer(k + "match.cascade_radius_px", &p->match.cascadeRadiusPx, 1, 16,
+            "search radius around the disparity that smaller baselines predict");
+  s.integer(k + "match.refine_iterations", &p->match.refineIterations, 0, 10,
+            "Lucas-Kanade sub-pixel refinement iterations per channel");
+  s.number(k + "match.min_distinctiveness", &p->match.minDistinctiveness, 0, 1,
+           "cost-curve distinctiveness (c2 - c1) / c2 below which a match gets no confidence");
+  s.number(k + "fusion.min_confidence", &p->fusion.minConfidence, 0, 1,
+           "per-frame estimates below this confidence are not integrated");
+  s.number(k + "fusion.sigma_units", &p->fusion.sigmaUnits, 0.001, 10,
+           "height scale of the confidence model, in height units (1 px disparity at a baseline of 1/3 of the "
+           "field of view)");
+  s.number(k + "fusion.weight_saturation", &p->fusion.weightSaturation, 0.01, 1000,
+           "accumulated confidence at which a grid cell's coverage confidence reaches 1 - 1/e");
+  s.optionalNumber(k + "grid.pitch_mm", &p->grid.pitchMm, 1e-6, 10,
+                   "object grid pitch in mm; null = the optics' pixel pitch");
+  s.boolean(k + "tgv.enabled", &p->tgvEnabled, "regularise the fused height map with TGV2");
+  s.number(k + "tgv.alpha0", &p->tgv.alpha0, 0, 1e6, "weight of the second-order term |E(w)|");
+  s.number(k + "tgv.alpha1", &p->tgv.alpha1, 0, 1e6, "weight of the first-order term |grad u - w|");
+  s.number(k + "tgv.lambda", &p->tgv.lambda, 0, 1e9,
+           "data weight multiplying the per-cell confidence (heights in height units)");
+  s.integer(k + "tgv.iterations", &p->tgv.iterations, 0, 100000, "primal-dual iterations per tile");
+  s.integer(k + "tgv.tile_px", &p->tgv.tileSize, 16, 4096, "tile side in grid cells");
+  s.integer(k + "tgv.halo_px", &p->tgv.halo, 0, 512, "overlap on each side of a tile");
+  s.boolean(k + "photometric.enabled", &p->photometric.enabled, "compute albedo and normals (needs >= 3 lights)");
+  s.number(k + "photometric.shadow_fraction", &p->photometric.shadowFraction, 0, 1,
+           "a light is used at a cell when its intensity is at least this fraction of the brightest light there");
+}
+
+ReconParams loadReconConfig(const std::optional<std::string> &path, const std::vector<std::string> &overrides) {
+  ReconParams p;
+  Schema s;
+  declareRecon(s, &p);
+  YAML::Node root = path ? loadYamlFile(*path) : YAML::Node(YAML::NodeType::Map);
+  s.load(root, path.value_or("(defaults)"));
+  if (!overrides.empty()) {
+    YAML::Node o(YAML::NodeType::Map);
+    applyOverrides(o, overrides);
+    s.load(o, "--set");
+  }
+  validateRecon(p);
+  return p;
+}
+
+void validateRecon(const ReconParams &p) {
+  for (int w : p.match.windows) {
+    if (w % 2 == 0) throw ConfigError("match.windows: window side " + std::to_string(w) + " must be odd");
+  }
+  if (!std::is_sorted(p.match.baselinesFov.begin(), p.match.baselinesFov.end()))
+    throw ConfigError("match.baselines_fov: must be ascending (the first is the cascade root)");
+}
+
+} // namespace ici::config

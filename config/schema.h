@@ -1,0 +1,71 @@
+#pragma once
+// A typed schema for YAML configuration: every key the program accepts is declared once with its type,
+// range, default and documentation; loading rejects unknown keys, wrong types and out-of-range values
+// with FILE:LINE and the key, and the same declarations generate the config reference (docs/).
+// Thread-bound; a Schema binds to one target object for the duration of a load.
+
+#include <functional>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <yaml-cpp/yaml.h>
+
+namespace ici::config {
+
+class ConfigError : public std::runtime_error {
+public:
+  using std::runtime_error::runtime_error;
+};
+
+class Schema {
+public:
+  struct Field {
+    std::string key;  // dotted path, e.g. "match.search_px"
+    std::string type; // human-readable type for the reference
+    std::string defaultText;
+    std::string doc;
+    std::function<void(const YAML::Node &, const std::string &where)> apply;
+  };
+
+  void number(const std::string &key, double *target, double min, double max, const std::string &doc);
+  void number(const std::string &key, float *target, double min, double max, const std::string &doc);
+  void integer(const std::string &key, int *target, int min, int max, const std::string &doc);
+  void boolean(const std::string &key, bool *target, const std::string &doc);
+  void text(const std::string &key, std::string *target, const std::vector<std::string> &allowed,
+            const std::string &doc);
+  void numbers(const std::string &key, std::vector<double> *target, double min, double max, size_t minCount,
+               size_t maxCount, const std::string &doc);
+  void integers(const std::string &key, std::vector<int> *target, int min, int max, size_t minCount,
+                size_t maxCount, const std::string &doc);
+  // null or [min, max] with min < max.
+  void optionalRange(const std::string &key, std::optional<std::pair<double, double>> *target,
+                     const std::string &doc);
+  // null or a number in [min, max].
+  void optionalNumber(const std::string &key, std::optional<double> *target, double min, double max,
+                      const std::string &doc);
+
+  // Applies a parsed document: unknown keys, wrong types, out-of-range values throw ConfigError
+  // "FILE:LINE: KEY: problem (expected ...)".
+  void load(const YAML::Node &root, const std::string &fileName) const;
+
+  // Markdown table of every key: key | type | default | meaning.
+  [[nodiscard]] std::string reference() const;
+  [[nodiscard]] const std::vector<Field> &fields() const { return fields_; }
+
+private:
+  void walk(const YAML::Node &node, const std::string &prefix, const std::string &fileName) const;
+  std::vector<Field> fields_;
+};
+
+// Parses YAML text (errors name the file and line).
+YAML::Node parseYaml(const std::string &text, const std::string &fileName);
+YAML::Node loadYamlFile(const std::string &path);
+
+// Applies "a.b.c=value" overrides (value parsed as YAML) to a document, creating maps as needed.
+// Throws ConfigError naming the override when it is malformed.
+void applyOverrides(YAML::Node &root, const std::vector<std::string> &overrides);
+
+} // namespace ici::config

@@ -1,0 +1,12 @@
+# ici_core: the measurement. Depends on the standard library, Eigen, OpenCV core/imgproc and spdlog only
+# (STYLE.md habit 1); the format boundary (yaml-cpp, imgcodecs) is the separate ici_io library below.
+file(GLOB ICI_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(ici_core STATIC ${ICI_CORE_SOURCES})
+target_include_directories(ici_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(ici_core PUBLIC opencv_core opencv_imgproc Eigen3::Eigen spdlog::spdlog Threads::Threads
+                               PRIVATE icid_warnings)
+target_compile_options(ici_core PRIVATE -march=x86-64-v2)
+
+file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
+add_library(ici_io STATIC ${ICI_IO_SOURCES})
+target_link_libraries(ici_io PUBLIC ici_core opencv_imgcodecs yaml-cpp PRIVATE icid_warnings)

@@ -1,0 +1,206 @@
+#include "core/io/result_io.h"
+
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include "core/io/io_util.h"
+#include "core/io/scan_io.h"
+
+namespace ici {
+
+using io_detail::formatDouble;
+using io_detail::YamlFields;
+using io_detail::yamlQuote;
+
+namespace {
+
+constexpr std::string_view kResultFormat = "ici-result/1";
+
+void checkRaster(const cv::Mat &m, int type, const Grid &g, const std::string &what) {
+  if (m.type() != type || m.cols != g.width || m.rows != g.height)
+    throw std::invalid_argument("writeResult: " + what + " is " + std::to_string(m.cols) + "x" +
+                                std::to_string(m.rows) + " type " + std::to_string(m.type()) + ", expected " +
+                                std::to_string(g.width) + "x" + std::to_string(g.height) + " type " +
+                                std::to_string(type) + " (the grid)");
+}
+
+// A summary value is written as a plain YAML number when it is one, else as a quoted string.
+std::string summaryValue(const std::string &v) {
+  double d = 0.0;
+  std::string_view s = v;
+  if (!s.empty() && s.front() == '-') s.remove_prefix(1);
+  if (io_detail::parseWhole(s, d) && std::isfinite(d) && !s.empty() && s.front() >= '0' && s.front() <= '9')
+    return v;
+  return yamlQuote(v);
+}
+
+std::string formatResultYaml(const Result &r) {
+  std::ostringstream o;
+  const Grid &g = r.grid;
+  o << "format: " << kResultFormat << "\n";
+  o << "status: " << r.status << "\n";
+  o << "failure: " << yamlQuote(r.failure) << "\n";
+  o << "grid: {origin_mm: [" << formatDouble(g.x0Mm) << ", " << formatDouble(g.y0Mm)
+    << "], pitch_mm: " << formatDouble(g.pitchMm) << ", size: [" << g.width << ", " << g.height << "]}\n";
+  o << "lights: [";
+  for (size_t i = 0; i < r.lights.size(); ++i) o << (i ? ", " : "") << yamlQuote(r.lights[i].name);
+  o << "]\n";
+  o << "normals: " << (r.normals.empty() ? "false" : "true") << "\n";
+  if (r.summary.empty()) {
+    o << "summary: {}\n";
+  } else {
+    o << "summary:\n";
+    for (const auto &[k, v] : r.summary) o << "  " << yamlQuote(k) << ": " << summaryValue(v) << "\n";
+  }
+  return o.str();
+}
+
+cv::Mat readRaster(const std::filesystem::path &path, int type, const Grid &g) {
+  cv::Mat m = readImage(path);
+  if (m.type() != type || m.cols != g.width || m.rows != g.height)
+    throw FormatError(path.string() + ": image: " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
+                      " type " + std::to_string(m.type()) + " (expected " + std::to_string(g.width) + "x" +
+                      std::to_string(g.height) + " type " + std::to_string(type) + ", the grid of result.yaml)");
+  return m;
+}
+
+} // namespace
+
+void writeResult(const std::filesystem::path &out, const Result &result) {
+  const Grid &g = result.grid;
+  if (result.status != "ok" && result.status != "failed")
+    throw std::invalid_argument("writeResult: status '" + result.status + "' (expected ok or failed)");
+  if (!(g.pitchMm > 0.0) || !std::isfinite(g.pitchMm) || !std::isfinite(g.x0Mm) || !std::isfinite(g.y0Mm))
+    throw std::invalid_argument("writeResult: grid pitch must be > 0 and the origin finite");
+  if (g.width < 0 || g.height < 0 || g.width > kMaxGridSide || g.height > kMaxGridSide)
+    throw std::invalid_argument("writeResult: grid size out of range");
+  const bool ok = result.status == "ok";
+  if (ok || !result.height.empty()) checkRaster(result.height, CV_32FC1, g, "height");
+  if (ok || !result.confidence.empty()) checkRaster(result.confidence, CV_32FC1, g, "confidence");
+  if (!result.texture.empty()) checkRaster(result.texture, CV_8UC1, g, "texture");
+  if (!result.normals.empty()) checkRaster(result.normals, CV_32FC3, g, "normals");
+  std::set<std::string> names;
+  for (const auto &l : result.lights) {
+    if (!io_detail::validLightName(l.name) || !names.insert(l.name).second)
+      throw std::invalid_argument("writeResult: light name '" + l.name + "' invalid or duplicate");
+    checkRaster(l.height, CV_32FC1, g, "lights/height_" + l.name);
+    checkRaster(l.confidence, CV_32FC1, g, "lights/confidence_" + l.name);
+  }
+
+  std::filesystem::create_directories(out);
+  // result.yaml marks a complete directory: take it away first so a reader never pairs it with
+  // half-rewritten rasters, and remove what an earlier result left that this one does not have.
+  std::filesystem::remove(out / "result.yaml");
+  auto writeOrRemove = [&](const std::filesystem::path &p, const cv::Mat &m) {
+    if (m.empty())
+      std::filesystem::remove(p);
+    else
+      writeImageAtomic(p, m);
+  };
+  writeOrRemove(out / "height.tiff", result.height);
+  writeOrRemove(out / "confidence.tiff", result.confidence);
+  writeOrRemove(out / "texture.png", result.texture);
+  writeOrRemove(out / "normals.tiff", result.normals);
+  const auto lightsDir = out / "lights";
+  if (std::filesystem::is_directory(lightsDir)) {
+    for (const auto &e : std::filesystem::directory_iterator(lightsDir)) {
+      const std::string f = e.path().filename().string();
+      bool keep = false;
+      for (const auto &n : names) keep = keep || f == "height_" + n + ".tiff" || f == "confidence_" + n + ".tiff";
+      const bool ours = (f.rfind("height_", 0) == 0 || f.rfind("confidence_", 0) == 0) && e.path().extension() == ".tiff";
+      if (ours && !keep) std::filesystem::remove(e.path());
+    }
+  }
+  if (!result.lights.empty()) std::filesystem::create_directories(lightsDir);
+  for (const auto &l : result.lights) {
+    writeImageAtomic(lightsDir / ("height_" + l.name + ".tiff"), l.height);
+    writeImageAtomic(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
+  }
+  writeFileAtomic(out / "result.yaml", formatResultYaml(result));
+}
+
+Result parseResultYaml(const std::string &text, const std::string &fileName) {
+  const YAML::Node root = io_detail::loadYaml(text, fileName);
+  const YamlFields f(fileName);
+  if (!root.IsMap()) f.fail(root, "result.yaml", "document is not a mapping (expected grid/status/summary)");
+  Result r;
+  if (const YAML::Node fmt = root["format"]; fmt.IsDefined()) {
+    if (f.getString(fmt, "format") != kResultFormat)
+      f.fail(fmt, "format", "'" + fmt.Scalar() + "' (expected " + std::string(kResultFormat) + ")");
+  }
+  if (const YAML::Node st = root["status"]; st.IsDefined()) {
+    r.status = f.getString(st, "status");
+    if (r.status != "ok" && r.status != "failed") f.fail(st, "status", "'" + r.status + "' (expected ok or failed)");
+  }
+  if (const YAML::Node fl = root["failure"]; fl.IsDefined() && !fl.IsNull()) r.failure = f.getString(fl, "failure");
+
+  const YAML::Node grid = f.require(root, "grid", "grid");
+  f.requireMap(grid, "grid");
+  f.checkKeys(grid, "grid", {"origin_mm", "pitch_mm", "size"});
+  const auto origin = f.getDoubles(f.require(grid, "origin_mm", "grid.origin_mm"), "grid.origin_mm", 2);
+  r.grid.x0Mm = origin[0];
+  r.grid.y0Mm = origin[1];
+  const YAML::Node pitch = f.require(grid, "pitch_mm", "grid.pitch_mm");
+  r.grid.pitchMm = f.getDouble(pitch, "grid.pitch_mm");
+  if (!(r.grid.pitchMm > 0.0)) f.fail(pitch, "grid.pitch_mm", formatDouble(r.grid.pitchMm) + " (expected > 0)");
+  const YAML::Node size = f.require(grid, "size", "grid.size");
+  if (!size.IsSequence() || size.size() != 2) f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
+  r.grid.width = static_cast<int>(f.getIntIn(size[0], "grid.size[0]", 0, kMaxGridSide));
+  r.grid.height = static_cast<int>(f.getIntIn(size[1], "grid.size[1]", 0, kMaxGridSide));
+
+  if (const YAML::Node lights = root["lights"]; lights.IsDefined() && !lights.IsNull()) {
+    if (!lights.IsSequence() || lights.size() > static_cast<size_t>(kMaxLights))
+      f.fail(lights, "lights", "not a list of up to " + std::to_string(kMaxLights) + " names (expected [C1, ...])");
+    for (size_t i = 0; i < lights.size(); ++i) {
+      const std::string field = "lights[" + std::to_string(i) + "]";
+      LightPlanes lp;
+      lp.name = f.getString(lights[i], field);
+      if (!io_detail::validLightName(lp.name))
+        f.fail(lights[i], field, "'" + lp.name + "' (expected a light name of A-Z a-z 0-9 _ - .)");
+      r.lights.push_back(lp);
+    }
+  }
+  if (const YAML::Node s = root["summary"]; s.IsDefined() && !s.IsNull()) {
+    f.requireMap(s, "summary");
+    for (const auto &kv : s) {
+      const std::string key = kv.first.Scalar();
+      r.summary[key] = f.getString(kv.second, "summary." + key);
+    }
+  }
+  return r;
+}
+
+Result readResult(const std::filesystem::path &dir) {
+  const auto yamlPath = dir / "result.yaml";
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(yamlPath, ec))
+    throw FormatError(yamlPath.string() + ": file: missing (expected a complete result directory)");
+  std::string text;
+  {
+    if (std::filesystem::file_size(yamlPath) > kMaxScanYamlBytes)
+      throw FormatError(yamlPath.string() + ": file: too large");
+    std::ifstream in(yamlPath, std::ios::binary);
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    text = ss.str();
+  }
+  Result r = parseResultYaml(text, yamlPath.string());
+  const Grid &g = r.grid;
+  const bool ok = r.status == "ok";
+  auto optional = [&](const std::filesystem::path &p, int type, bool required) -> cv::Mat {
+    if (!required && !std::filesystem::exists(p)) return {};
+    return readRaster(p, type, g);
+  };
+  r.height = optional(dir / "height.tiff", CV_32FC1, ok);
+  r.confidence = optional(dir / "confidence.tiff", CV_32FC1, ok);
+  r.texture = optional(dir / "texture.png", CV_8UC1, false);
+  r.normals = optional(dir / "normals.tiff", CV_32FC3, false);
+  for (auto &lp : r.lights) {
+    lp.height = readRaster(dir / "lights" / ("height_" + lp.name + ".tiff"), CV_32FC1, g);
+    lp.confidence = readRaster(dir / "lights" / ("confidence_" + lp.name + ".tiff"), CV_32FC1, g);
+  }
+  return r;
+}
+
+} // namespace ici

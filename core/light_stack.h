@@ -1,0 +1,76 @@
+#pragma once
+// Multi-view matching within one light's stack (DESIGN §4.2–4.3), streaming: frames arrive one at a
+// time in ordinal order; the stack keeps only the frames that a later pair can still use (the largest
+// baseline plus one) and hands each frame on as soon as every pair it belongs to has been matched.
+// Thread-bound: one LightStack per matching worker.
+
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <memory>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/geometry.h"
+#include "core/matcher.h"
+#include "core/recon_params.h"
+#include "core/scan.h"
+
+namespace ici {
+
+// A frame whose matching is complete: per-pixel height in its own sensor coordinates.
+struct FrameEstimate {
+  FrameRecord record;
+  cv::Mat image;      // CV_32F normalised intensity (for the texture)
+  cv::Mat height;     // CV_32F mm, NaN where no pair gave an estimate
+  cv::Mat confidence; // CV_32F [0, 1]
+  cv::Mat weight;     // CV_32F ≥ 0: information (Σ confidence · precision) behind the height
+};
+
+// What every stack shares: the optics and the constants derived from them at scan start.
+struct StackGeometry {
+  Optics optics;
+  std::vector<int> baselines; // in same-light frames (ordinals), ascending, unique
+  double hMinMm = 0.0;        // height range searched by the cascade root
+  double hMaxMm = 0.0;
+  double sigmaRefMm = 0.0;    // height scale of the confidence model
+};
+
+class LightStack {
+public:
+  using Sink = std::function<void(FrameEstimate &)>;
+
+  LightStack(const StackGeometry &geometry, const ReconParams &params);
+
+  // Adds the next frame of this light. image: CV_32F. Calls sink for each frame that became complete.
+  void push(int64_t ordinal, const FrameRecord &record, cv::Mat image, const Sink &sink);
+  // End of scan: completes all frames still waiting for partners.
+  void flush(const Sink &sink);
+
+  [[nodiscard]] uint64_t pairsMatched() const { return pairs_; }
+
+private:
+  struct Slot {
+    int64_t ordinal = 0;
+    FrameRecord record;
+    cv::Mat image, gradV;
+    cv::Mat sw, swh, swh2, swc; // per-pixel accumulators in height space
+    bool any = false;
+  };
+
+  void matchPair(Slot &ref, const Slot &tgt, bool cascadeRoot);
+  void prediction(const Slot &slot, double shiftPx, cv::Mat &pred) const;
+  void complete(Slot &slot, const Sink &sink);
+  Slot *find(int64_t ordinal);
+
+  StackGeometry geometry_;
+  ReconParams params_;
+  PairMatcher matcher_;
+  PairEstimate est_;
+  std::deque<Slot> window_;
+  cv::Mat pred_;
+  uint64_t pairs_ = 0;
+};
+
+} // namespace ici

@@ -1,0 +1,330 @@
+#include "core/matcher.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <opencv2/imgproc.hpp>
+
+namespace ici {
+namespace {
+
+// Cost of a pixel whose partner falls outside the target frame: as bad as the largest possible
+// difference of normalised intensities, so windows touching the border lose against real matches.
+constexpr float kInvalidCost = 1.0f;
+// Noise floor (normalised intensity): below half an 8-bit grey level the residual is dominated by
+// interpolation error, and a smaller sigma would call every sub-pixel residual implausible.
+constexpr double kMinNoiseSigma = 0.5 / 255.0;
+
+void boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
+  cv::boxFilter(src, dst, CV_32F, cv::Size(side, side), cv::Point(-1, -1), true, cv::BORDER_REFLECT);
+}
+
+// Robust standard deviation of a residual image (MAD · 1.4826), from a strided sample.
+double robustSigma(const cv::Mat &err) {
+  std::vector<float> sample;
+  sample.reserve(static_cast<size_t>(err.total() / 7 + 1));
+  const float *p = err.ptr<float>();
+  for (size_t i = 0; i < err.total(); i += 7) {
+    if (std::isfinite(p[i])) sample.push_back(std::abs(p[i]));
+  }
+  if (sample.empty()) return kMinNoiseSigma;
+  auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
+  std::nth_element(sample.begin(), mid, sample.end());
+  return 1.4826 * static_cast<double>(*mid);
+}
+
+// Lanczos-4 kernel (8 taps) tabulated at 1/256 px: interpolation along v only, since the matcher never
+// shifts along u. Cubic interpolation biases the Lucas–Kanade estimate by ~0.04 px on fine texture;
+// Lanczos-4 keeps it near 0.01 px. Rows are normalised so a constant signal stays constant.
+constexpr int kTaps = 8;
+constexpr int kFrac = 256;
+struct LanczosTable {
+  float w[kFrac + 1][kTaps];
+  LanczosTable() {
+    for (int f = 0; f <= kFrac; ++f) {
+      const double t = static_cast<double>(f) / kFrac;
+      double sum = 0;
+      double tmp[kTaps];
+      for (int k = 0; k < kTaps; ++k) {
+        const double x = t - (k - 3); // tap k sits at floor(y) + k - 3
+        double v = 1.0;
+        if (std::abs(x) > 1e-12) {
+          const double px = M_PI * x;
+          v = std::abs(x) < 4.0 ? 4.0 * std::sin(px) * std::sin(px / 4.0) / (px * px) : 0.0;
+        }
+        tmp[k] = v;
+        sum += v;
+      }
+      for (int k = 0; k < kTaps; ++k) w[f][k] = static_cast<float>(tmp[k] / sum);
+    }
+  }
+};
+const LanczosTable &lanczos() {
+  static const LanczosTable table;
+  return table;
+}
+
+// dst(v, u) = src(v + shift + d(v, u), u); NaN where the sample falls outside the frame.
+// `disp(v)` returns a pointer to the row of per-pixel offsets d, or nullptr for a constant `offset`.
+template <bool kLanczos, class DispRow>
+void warpV(const cv::Mat &src, cv::Mat &dst, float shift, float offset, DispRow disp) {
+  const int rows = src.rows;
+  const int cols = src.cols;
+  dst.create(src.size(), CV_32F);
+  const LanczosTable &lt = lanczos();
+  const float maxY = static_cast<float>(rows - 1);
+  const size_t stride = src.step1();
+  for (int v = 0; v < rows; ++v) {
+    const float *dr = disp(v);
+    float *out = dst.ptr<float>(v);
+    for (int u = 0; u < cols; ++u) {
+      const float y = static_cast<float>(v) + shift + (dr ? dr[u] : offset);
+      if (!(y >= 0.0f && y <= maxY)) {
+        out[u] = NAN;
+        continue;
+      }
+      const int y0 = static_cast<int>(y);
+      const float t = y - static_cast<float>(y0);
+      if constexpr (kLanczos) {
+        const float *w = lt.w[static_cast<int>(t * kFrac + 0.5f)];
+        float acc = 0.0f;
+        if (y0 >= 3 && y0 + 4 < rows) {
+          const float *col = src.ptr<float>(y0 - 3) + u;
+          for (int k = 0; k < kTaps; ++k) acc += w[k] * col[k * stride];
+        } else {
+          for (int k = 0; k < kTaps; ++k) {
+            const int yy = std::clamp(y0 + k - 3, 0, rows - 1);
+            acc += w[k] * src.ptr<float>(yy)[u];
+          }
+        }
+        out[u] = acc;
+      } else {
+        const int y1 = std::min(y0 + 1, rows - 1);
+        out[u] = (1.0f - t) * src.ptr<float>(y0)[u] + t * src.ptr<float>(y1)[u];
+      }
+    }
+  }
+}
+
+} // namespace
+
+void gradientV(const cv::Mat &image, cv::Mat &grad) {
+  CV_Assert(image.type() == CV_32F);
+  grad.create(image.size(), CV_32F);
+  const int rows = image.rows;
+  const int cols = image.cols;
+  for (int v = 0; v < rows; ++v) {
+    const float *up = image.ptr<float>(std::max(v - 1, 0));
+    const float *dn = image.ptr<float>(std::min(v + 1, rows - 1));
+    const float scale = (v == 0 || v == rows - 1) ? 1.0f : 0.5f;
+    float *g = grad.ptr<float>(v);
+    for (int u = 0; u < cols; ++u) g[u] = (dn[u] - up[u]) * scale;
+  }
+}
+
+PairMatcher::PairMatcher(const MatchParams &params) : params_(params) {}
+
+void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &tgtGradV, double shiftPx,
+                        const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
+  CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
+  CV_Assert(hi >= lo);
+  const int rows = ref.rows;
+  const int cols = ref.cols;
+  const int nOff = hi - lo + 1;
+  const int nCh = static_cast<int>(params_.windows.size());
+  const bool havePred = !prediction.empty();
+  const float shift = static_cast<float>(shiftPx);
+
+  // 1. Integer search: one absolute-difference image per offset, box-filtered per channel.
+  costs_.resize(nCh);
+  for (auto &c : costs_) c.resize(nOff);
+  for (int o = 0; o < nOff; ++o) {
+    const float r = static_cast<float>(lo + o);
+    if (havePred) {
+      // Offsets are relative to the per-pixel prediction.
+      cv::add(prediction, cv::Scalar(r), predShift_);
+      warpV<false>(tgt, warped_, shift, 0.0f, [&](int v) { return predShift_.ptr<float>(v); });
+    } else {
+      warpV<false>(tgt, warped_, shift, r, [](int) { return static_cast<const float *>(nullptr); });
+    }
+    absDiff_.create(ref.size(), CV_32F);
+    for (int v = 0; v < rows; ++v) {
+      const float *a = ref.ptr<float>(v);
+      const float *b = warped_.ptr<float>(v);
+      float *d = absDiff_.ptr<float>(v);
+      for (int u = 0; u < cols; ++u) d[u] = std::isfinite(b[u]) ? std::abs(a[u] - b[u]) : kInvalidCost;
+    }
+    for (int c = 0; c < nCh; ++c) boxMean(absDiff_, costs_[c][o], params_.windows[c]);
+  }
+
+  disp_.resize(nCh);
+  conf_.resize(nCh);
+  for (int c = 0; c < nCh; ++c) {
+    cv::Mat &d = disp_[c];
+    cv::Mat &q = conf_[c];
+    d.create(ref.size(), CV_32F);
+    q.create(ref.size(), CV_32F);
+    std::vector<const float *> cp(nOff);
+    for (int v = 0; v < rows; ++v) {
+      for (int o = 0; o < nOff; ++o) cp[o] = costs_[c][o].ptr<float>(v);
+      float *dp = d.ptr<float>(v);
+      float *qp = q.ptr<float>(v);
+      const float *pp = havePred ? prediction.ptr<float>(v) : nullptr;
+      for (int u = 0; u < cols; ++u) {
+        int best = 0;
+        float c1 = cp[0][u];
+        for (int o = 1; o < nOff; ++o) {
+          if (cp[o][u] < c1) {
+            c1 = cp[o][u];
+            best = o;
+          }
+        }
+        float c2 = std::numeric_limits<float>::infinity();
+        for (int o = 0; o < nOff; ++o) {
+          if (std::abs(o - best) > 1) c2 = std::min(c2, cp[o][u]);
+        }
+        float sub = 0.0f;
+        float edge = 1.0f;
+        if (best > 0 && best < nOff - 1) {
+          const float cm = cp[best - 1][u];
+          const float cq = cp[best + 1][u];
+          const float den = cm - 2.0f * c1 + cq;
+          if (den > 1e-12f) sub = std::clamp(0.5f * (cm - cq) / den, -0.5f, 0.5f);
+        } else {
+          edge = 0.0f; // the minimum sits on the border of the search range: the truth may lie outside
+        }
+        const float distinct = std::isfinite(c2) ? (c2 - c1) / std::max(c2, 1e-9f) : 0.5f;
+        dp[u] = (pp ? pp[u] : 0.0f) + static_cast<float>(lo + best) + sub;
+        qp[u] = edge * std::clamp((distinct - static_cast<float>(params_.minDistinctiveness)) / 0.15f, 0.0f, 1.0f);
+      }
+    }
+
+  }
+
+  // 2. Lucas–Kanade refinement along v on the Lanczos-interpolated target: removes the pixel-locking
+  // bias of the parabola fit and brings the estimate to about a hundredth of a pixel. The channels share
+  // one warp per iteration (at their fused disparity) and differ only in the window of their normal
+  // equations, so m channels cost one warp, not m.
+  fused_.create(ref.size(), CV_32F);
+  auto fuseChannels = [&] {
+    for (int v = 0; v < rows; ++v) {
+      float *f = fused_.ptr<float>(v);
+      for (int u = 0; u < cols; ++u) {
+        float sw = 0, swd = 0;
+        for (int c = 0; c < nCh; ++c) {
+          const float q = conf_[c].ptr<float>(v)[u];
+          const float dv = disp_[c].ptr<float>(v)[u];
+          if (q > 0 && std::isfinite(dv)) {
+            sw += q;
+            swd += q * dv;
+          }
+        }
+        if (sw > 0) {
+          f[u] = swd / sw;
+        } else { // no channel is confident: keep the unweighted mean so refinement still runs
+          float s = 0;
+          for (int c = 0; c < nCh; ++c) s += disp_[c].ptr<float>(v)[u];
+          f[u] = s / static_cast<float>(nCh);
+        }
+      }
+    }
+  };
+  hess_.resize(nCh);
+  resid_.resize(nCh);
+  fuseChannels();
+  err_.create(ref.size(), CV_32F);
+  prod_.create(ref.size(), CV_32F);
+  g2_.create(ref.size(), CV_32F);
+  e2_.create(ref.size(), CV_32F);
+  for (int it = 0; it < std::max(1, params_.refineIterations); ++it) {
+    warpV<true>(tgt, warped_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
+    warpV<false>(tgtGradV, grad_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
+    for (int v = 0; v < rows; ++v) {
+      const float *a = ref.ptr<float>(v);
+      const float *b = warped_.ptr<float>(v);
+      const float *g = grad_.ptr<float>(v);
+      float *e = err_.ptr<float>(v);
+      float *pr = prod_.ptr<float>(v);
+      float *gg = g2_.ptr<float>(v);
+      float *ee = e2_.ptr<float>(v);
+      for (int u = 0; u < cols; ++u) {
+        const bool ok = std::isfinite(b[u]);
+        const float ev = ok ? a[u] - b[u] : 0.0f;
+        e[u] = ok ? ev : NAN;
+        pr[u] = ok ? g[u] * ev : 0.0f;
+        gg[u] = ok ? g[u] * g[u] : 0.0f;
+        ee[u] = ok ? ev * ev : kInvalidCost;
+      }
+    }
+    const bool last = it + 1 >= params_.refineIterations;
+    for (int c = 0; c < nCh; ++c) {
+      const int side = params_.windows[c];
+      boxMean(prod_, box_, side);
+      boxMean(g2_, hess_[c], side);
+      if (last) boxMean(e2_, resid_[c], side);
+      for (int v = 0; v < rows; ++v) {
+        const float *num = box_.ptr<float>(v);
+        const float *den = hess_[c].ptr<float>(v);
+        const float *f = fused_.ptr<float>(v);
+        const float *e = err_.ptr<float>(v);
+        float *dp = disp_[c].ptr<float>(v);
+        for (int u = 0; u < cols; ++u) {
+          if (!std::isfinite(e[u])) { // the pixel's own partner lies outside the target frame
+            dp[u] = NAN;
+            continue;
+          }
+          const float step = den[u] > 1e-12f ? num[u] / den[u] : 0.0f;
+          dp[u] = f[u] + std::clamp(step, -0.5f, 0.5f);
+        }
+      }
+    }
+    if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_) / std::sqrt(2.0));
+    fuseChannels();
+  }
+
+  // 3. Per-channel confidence from the noise model, then fusion over channels (DESIGN §4.3).
+  const float var2 = static_cast<float>(2.0 * noiseSigma_ * noiseSigma_);
+  out.disparity.create(ref.size(), CV_32F);
+  out.confidence.create(ref.size(), CV_32F);
+  out.sigmaPx.create(ref.size(), CV_32F);
+  constexpr float kAgreePx = 0.3f;    // channels disagreeing by this much lose ~40% of their confidence
+  constexpr float kModelFloorPx = 0.02f; // interpolation and model error no window averages away
+  for (int v = 0; v < rows; ++v) {
+    float *od = out.disparity.ptr<float>(v);
+    float *oc = out.confidence.ptr<float>(v);
+    float *os = out.sigmaPx.ptr<float>(v);
+    for (int u = 0; u < cols; ++u) {
+      float sw = 0, swd = 0, swd2 = 0, sc = 0, sws = 0;
+      for (int c = 0; c < nCh; ++c) {
+        const float dv = disp_[c].ptr<float>(v)[u];
+        if (!std::isfinite(dv)) continue;
+        float q = conf_[c].ptr<float>(v)[u];
+        const float n = static_cast<float>(params_.windows[c] * params_.windows[c]);
+        const float h = hess_[c].ptr<float>(v)[u];
+        const float sigma = std::sqrt(var2 / std::max(n * h, 1e-12f) + kModelFloorPx * kModelFloorPx);
+        const float rho = resid_[c].ptr<float>(v)[u] / var2; // ≈ 1 for a correct match
+        q *= std::exp(-std::max(0.0f, rho - 2.0f) / 4.0f);
+        sc += q;
+        if (q <= 0) continue;
+        sw += q;
+        swd += q * dv;
+        swd2 += q * dv * dv;
+        sws += q * sigma;
+      }
+      if (sw <= 0) {
+        od[u] = NAN;
+        oc[u] = 0.0f;
+        os[u] = INFINITY;
+        continue;
+      }
+      const float mean = swd / sw;
+      const float var = std::max(0.0f, swd2 / sw - mean * mean);
+      od[u] = mean;
+      oc[u] = std::clamp(sc / static_cast<float>(nCh) * std::exp(-0.5f * var / (kAgreePx * kAgreePx)), 0.0f, 1.0f);
+      os[u] = sws / sw;
+    }
+  }
+}
+
+} // namespace ici

@@ -1,0 +1,47 @@
+#pragma once
+// Two-view matching along v between frames of one light (DESIGN §4.2). Thread-bound: one PairMatcher per
+// worker; it keeps scratch buffers sized at the first call so later calls of the same size do not allocate.
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/recon_params.h"
+
+namespace ici {
+
+// Result of matching a reference frame against a target frame: per pixel of the reference.
+struct PairEstimate {
+  cv::Mat disparity;  // CV_32F, px: total residual disparity d (target row = v + shift + d); NaN invalid
+  cv::Mat confidence; // CV_32F in [0, 1]: distinctiveness · residual plausibility · channel agreement
+  cv::Mat sigmaPx;    // CV_32F, px: predicted standard deviation of d (Lucas–Kanade Hessian and noise)
+};
+
+class PairMatcher {
+public:
+  explicit PairMatcher(const MatchParams &params);
+
+  // ref, tgt: CV_32F images of the same size; tgtGradV: ∂tgt/∂v (CV_32F).
+  // shiftPx: known transport shift ΔT/p between the frames (target = reference + shift along v).
+  // prediction: CV_32F predicted d per reference pixel, or empty for 0.
+  // Integer search offsets [lo, hi] relative to the prediction.
+  void match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &tgtGradV, double shiftPx,
+             const cv::Mat &prediction, int lo, int hi, PairEstimate &out);
+
+  // Noise standard deviation (image units) estimated from the residuals of the last match.
+  [[nodiscard]] double lastNoiseSigma() const { return noiseSigma_; }
+
+private:
+  MatchParams params_;
+  double noiseSigma_ = 0.0;
+  // Scratch, reused between calls.
+  cv::Mat predShift_, warped_, absDiff_, grad_, err_, prod_, box_, g2_, e2_, fused_;
+  std::vector<cv::Mat> hess_, resid_;
+  std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
+  std::vector<cv::Mat> disp_, conf_;
+};
+
+// ∂I/∂v by central differences (one-sided at the borders), CV_32F.
+void gradientV(const cv::Mat &image, cv::Mat &grad);
+
+} // namespace ici

@@ -1,0 +1,58 @@
+#include "core/photometric.h"
+
+#include <cmath>
+
+#include <Eigen/Dense>
+
+namespace ici {
+
+PhotometricResult photometricStereo(const std::vector<cv::Mat> &textures, const std::vector<Light> &lights,
+                                    double shadowFraction) {
+  PhotometricResult out;
+  if (textures.empty()) return out;
+  const int rows = textures[0].rows;
+  const int cols = textures[0].cols;
+  const int nl = static_cast<int>(std::min(textures.size(), lights.size()));
+  out.albedo = cv::Mat(rows, cols, CV_32F, cv::Scalar(NAN));
+  out.normals = cv::Mat(rows, cols, CV_32FC3, cv::Scalar(NAN, NAN, NAN));
+  if (nl < 3) return out;
+  std::vector<Eigen::Vector3d> dir(static_cast<size_t>(nl));
+  for (int s = 0; s < nl; ++s) {
+    const auto &d = lights[static_cast<size_t>(s)].direction;
+    dir[static_cast<size_t>(s)] = Eigen::Vector3d(d[0], d[1], d[2]).normalized();
+  }
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < cols; ++c) {
+      double brightest = 0;
+      for (int s = 0; s < nl; ++s) {
+        const float t = textures[static_cast<size_t>(s)].ptr<float>(r)[c];
+        if (std::isfinite(t)) brightest = std::max(brightest, static_cast<double>(t));
+      }
+      if (!(brightest > 0)) continue;
+      Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+      Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+      int used = 0;
+      for (int s = 0; s < nl; ++s) {
+        const float t = textures[static_cast<size_t>(s)].ptr<float>(r)[c];
+        if (!std::isfinite(t) || t < shadowFraction * brightest) continue;
+        const Eigen::Vector3d &l = dir[static_cast<size_t>(s)];
+        ata += l * l.transpose();
+        atb += l * t;
+        ++used;
+      }
+      if (used < 3) continue;
+      Eigen::LDLT<Eigen::Matrix3d> ldlt(ata);
+      if (ldlt.info() != Eigen::Success || std::abs(ata.determinant()) < 1e-9) continue;
+      const Eigen::Vector3d g = ldlt.solve(atb);
+      const double rho = g.norm();
+      if (!(rho > 0) || g.z() <= 0) continue;
+      const Eigen::Vector3d n = g / rho;
+      out.albedo.ptr<float>(r)[c] = static_cast<float>(rho);
+      out.normals.ptr<cv::Vec3f>(r)[c] =
+          cv::Vec3f(static_cast<float>(n.x()), static_cast<float>(n.y()), static_cast<float>(n.z()));
+    }
+  }
+  return out;
+}
+
+} // namespace ici

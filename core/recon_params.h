@@ -1,0 +1,50 @@
+#pragma once
+// Parameters of the reconstruction (DESIGN §4). Every default is chosen so that it works for both papers'
+// set-ups without tuning: lengths are expressed relative to the field of view or to the height unit that
+// the optics imply (see heightUnitMm), never as absolute millimetres. config/recon_config.cpp loads them.
+
+#include <optional>
+#include <utility>
+#include <vector>
+
+#include "core/tgv.h"
+
+namespace ici {
+
+struct MatchParams {
+  // Baselines as fractions of the field of view along v; converted to same-light frame counts at scan
+  // start from the nominal transport step. Ascending: the first searches the full range (cascade root).
+  std::vector<double> baselinesFov{0.04, 0.08, 0.16, 0.32};
+  std::vector<int> windows{5, 9, 15}; // square window sides, one feature channel each (odd)
+  double searchPx = 3.0;              // half disparity range at the smallest baseline when heightRangeMm unset
+  std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx
+  int cascadeRadiusPx = 2;            // search radius around the cascade prediction for larger baselines
+  int refineIterations = 3;           // Lucas–Kanade sub-pixel iterations per channel
+  double minDistinctiveness = 0.02;   // (c2 − c1)/c2 below this → confidence 0
+};
+
+struct FusionParams {
+  double minConfidence = 0.02;  // per-pixel estimates below this are not integrated
+  double sigmaUnits = 0.12;     // σ_ref = sigmaUnits · heightUnit: the spread that halves confidence-ish
+  double weightSaturation = 2.0; // accumulated confidence at which coverage confidence reaches 1 − 1/e
+};
+
+struct GridParams {
+  std::optional<double> pitchMm; // object grid pitch q; default = the optics' pixel pitch p
+};
+
+struct PhotometricParams {
+  bool enabled = true;
+  double shadowFraction = 0.15; // a light is used at a cell when its texture ≥ this fraction of the brightest
+};
+
+struct ReconParams {
+  MatchParams match;
+  FusionParams fusion;
+  GridParams grid;
+  bool tgvEnabled = true;
+  TgvParams tgv{.alpha0 = 2.0f, .alpha1 = 1.0f, .lambda = 8.0f, .iterations = 300, .tileSize = 256, .halo = 32};
+  PhotometricParams photometric;
+};
+
+} // namespace ici

@@ -1,0 +1,38 @@
+#pragma once
+// The ici-scan/1 data model (DESIGN §2) as plain values. Parsing and writing live in core/io.
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/geometry.h"
+
+namespace ici {
+
+struct Light {
+  std::string name;
+  std::array<double, 3> direction{0.0, 0.0, 1.0}; // unit vector surface → light, object axes (X, Y, up)
+};
+
+struct Sensor {
+  int width = 0;
+  int height = 0;
+  int bitDepth = 8; // 8 or 16
+};
+
+struct ScanInfo {
+  Sensor sensor;
+  Optics optics;
+  std::vector<Light> lights;
+};
+
+// One row of frames.csv.
+struct FrameRecord {
+  int64_t index = 0;       // camera frame counter; gaps are dropped frames
+  int64_t timestampNs = 0; // exposure time stamp
+  int light = 0;           // 0-based into ScanInfo::lights
+  double transportMm = 0.0;
+};
+
+} // namespace ici

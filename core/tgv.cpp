@@ -1,0 +1,485 @@
+// TGV² by preconditioned Chambolle–Pock. Discretisation (unit grid, Neumann boundaries):
+//   ∇u   forward differences, zero across the last column / row;
+//   E(w) = (Dx w1, Dy w2, (Dy w1 + Dx w2)/√2): the off-diagonal row is scaled by 1/√2 so that the
+//        Frobenius norm |E(w)|_F = sqrt(e11² + e22² + 2·e12²) becomes the plain 2-norm of the triple
+//        and its dual ball a plain ball of radius α0;
+//   K    = [[∇, −I], [0, E]] acting on (u, w), dual (p, q) with |p| ≤ α1, |q| ≤ α0.
+// The adjoints are written out with the boundary terms of the forward differences, so ⟨Kx, y⟩ = ⟨x, Kᵀy⟩
+// exactly and the iteration is the textbook one.
+//
+// Diagonal preconditioning (Pock & Chambolle 2011, α = 1): τ_j = 1/Σ_i|K_ij|, σ_i = 1/Σ_j|K_ij|, which
+// gives ‖Σ^½ K T^½‖ ≤ 1 for any image, so no step size needs tuning. Within the q block we take the
+// smallest σ of its rows, because the projection onto a ball needs one step for all its components.
+//
+// Each iteration is one sweep over rows: the dual update of row r reads the extrapolated primal of rows
+// r and r+1, the primal update of row r reads the dual of rows r and r−1. Doing dual(r) then primal(r)
+// row by row therefore gives exactly the two-pass (Jacobi) result while every row is still in cache.
+
+#include "core/tgv.h"
+
+#include <opencv2/core/hal/intrin.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+namespace ici {
+namespace {
+
+constexpr float kInvSqrt2 = 0.70710678118654752f;
+// Pock–Chambolle steps scaled by τ·kBalance, σ/kBalance: the product τσ, and with it the convergence
+// guarantee, is unchanged. 1/4 converged fastest on piecewise-affine maps with holes in height units of
+// order 1 (max error to a 20000-iteration reference after 300 iterations: 0.17 at 1, 0.06 at 1/4).
+constexpr float kBalance = 0.25f;
+constexpr float kTauU = kBalance / 4.0f;                   // u: 2 rows of Dx and 2 of Dy
+constexpr float kTauW = kBalance / (3.0f + 1.41421356f);   // w: −I (1), Dx or Dy (2), off-diagonal (2/√2)
+constexpr float kSigmaP = 1.0f / (3.0f * kBalance);        // ∇u − w: two entries of u, one of w
+constexpr float kSigmaQ = 1.0f / (2.0f * 1.41421356f * kBalance); // off-diagonal: four entries of 1/√2
+// Gaussian scale (px) of the affine normalised convolution that starts u: small enough that the start
+// of a tile core does not depend on data beyond the halo (support ±3σ), large enough for small holes.
+constexpr double kFillSigmaPx = 4.0;
+// Confidence above this is a hard constraint already; clamping keeps k, m finite for c = +inf.
+constexpr float kMaxWeight = 1e20f;
+
+void validate(const TgvParams &params) {
+  const auto bad = [](const std::string &what) { throw std::invalid_argument("tgv: " + what); };
+  if (!(params.alpha0 > 0.0f) || !std::isfinite(params.alpha0)) bad("alpha0 must be finite and > 0");
+  if (!(params.alpha1 > 0.0f) || !std::isfinite(params.alpha1)) bad("alpha1 must be finite and > 0");
+  if (!(params.lambda >= 0.0f) || !std::isfinite(params.lambda)) bad("lambda must be finite and >= 0");
+  if (params.iterations < 0) bad("iterations must be >= 0");
+  if (params.tileSize < 1) bad("tileSize must be >= 1");
+  if (params.halo < 0) bad("halo must be >= 0");
+  if (!(params.tolerance >= 0.0f)) bad("tolerance must be >= 0");
+}
+
+void validateInput(const cv::Mat &f, const cv::Mat &c) {
+  if (!f.empty() && f.type() != CV_32FC1) throw std::invalid_argument("tgv: f must be CV_32FC1");
+  if (c.empty()) return;
+  if (c.type() != CV_32FC1) throw std::invalid_argument("tgv: c must be CV_32FC1");
+  if (c.size() != f.size()) throw std::invalid_argument("tgv: c and f differ in size");
+}
+
+// The kernels take raw row pointers as __restrict parameters (not struct members: GCC does not carry
+// restrict through members, and a float member could alias the float stores); both row loops then
+// vectorise. Row pointers for "next" (r+1) point at row r itself on the last row, those for "previous"
+// (r−1) at row r on the first row, where a zero flag cancels them.
+
+// Dual ascent y + σ·K·x̄ of one pixel, before the projection; returns nothing, stores the unprojected
+// dual and its squared norms. jn = j + 1, or j on the last column (forward differences vanish there).
+// hasX / hasY = 0 on the last column / row: no ∇u component across the border exists, so neither is
+// w compared with one (that row of K is absent and its dual stays 0). Comparing w with the zero
+// difference instead would pull w to 0 at the border and bend planes near it.
+inline __attribute__((always_inline)) void ascendPixel(
+    int j, int jn, float hasX, float hasY, const float *__restrict ub, const float *__restrict ubN,
+    const float *__restrict wb1, const float *__restrict wb1N, const float *__restrict wb2,
+    const float *__restrict wb2N, float *__restrict p1, float *__restrict p2, float *__restrict q11,
+    float *__restrict q22, float *__restrict q12, float *__restrict normP, float *__restrict normQ) {
+  const float a = hasX * (p1[j] + kSigmaP * (ub[jn] - ub[j] - wb1[j]));
+  const float b = hasY * (p2[j] + kSigmaP * (ubN[j] - ub[j] - wb2[j]));
+  p1[j] = a;
+  p2[j] = b;
+  normP[j] = a * a + b * b;
+  const float x = q11[j] + kSigmaQ * (wb1[jn] - wb1[j]);
+  const float y = q22[j] + kSigmaQ * (wb2N[j] - wb2[j]);
+  const float z = q12[j] + kSigmaQ * kInvSqrt2 * (wb1N[j] - wb1[j] + wb2[jn] - wb2[j]);
+  q11[j] = x;
+  q22[j] = y;
+  q12[j] = z;
+  normQ[j] = x * x + y * y + z * z;
+}
+
+// n² → 1 / max(1, |n| / α): the factor that projects onto the ball of radius α. Written with OpenCV's
+// universal intrinsics because std::sqrt's errno path keeps the compiler from vectorising it.
+void projectionScale(float *__restrict n2, int width, float invAlpha) {
+  int j = 0;
+#if CV_SIMD
+  const cv::v_float32 one = cv::vx_setall_f32(1.0f);
+  const cv::v_float32 inv = cv::vx_setall_f32(invAlpha);
+  for (; j + cv::v_float32::nlanes <= width; j += cv::v_float32::nlanes)
+    cv::v_store(n2 + j, one / cv::v_max(one, cv::v_sqrt(cv::vx_load(n2 + j)) * inv));
+#endif
+  for (; j < width; ++j) n2[j] = 1.0f / std::max(1.0f, std::sqrt(n2[j]) * invAlpha);
+}
+
+__attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN, const float *__restrict wb1,
+             const float *__restrict wb1N, const float *__restrict wb2, const float *__restrict wb2N,
+             float *__restrict p1, float *__restrict p2, float *__restrict q11, float *__restrict q22,
+             float *__restrict q12, float *__restrict normP, float *__restrict normQ, int width, float hasY,
+             float invAlpha1, float invAlpha0) {
+  for (int j = 0; j < width - 1; ++j)
+    ascendPixel(j, j + 1, 1.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP, normQ);
+  ascendPixel(width - 1, width - 1, 0.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP,
+              normQ);
+  projectionScale(normP, width, invAlpha1);
+  projectionScale(normQ, width, invAlpha0);
+  for (int j = 0; j < width; ++j) {
+    p1[j] *= normP[j];
+    p2[j] *= normP[j];
+    q11[j] *= normQ[j];
+    q22[j] *= normQ[j];
+    q12[j] *= normQ[j];
+  }
+}
+
+// Primal descent x − τ·Kᵀy of one pixel, the data prox, and the extrapolation x̄ = 2x⁺ − x.
+// Dᵀa at j along u is colPrev·a[jp] − colCur·a[j] (jp = j − 1, or j on the first column), along v
+// rowPrev·a[r−1] − rowCur·a[r]. Returns max(change, |Δu|) when tracking.
+template <bool kTrack>
+inline __attribute__((always_inline)) float descendPixel(
+    int j, int jp, float colPrev, float colCur, float rowPrev, float rowCur, const float *__restrict p1,
+    const float *__restrict p2, const float *__restrict p2P, const float *__restrict q11,
+    const float *__restrict q22, const float *__restrict q22P, const float *__restrict q12,
+    const float *__restrict q12P, const float *__restrict k, const float *__restrict m, float *__restrict u,
+    float *__restrict ub, float *__restrict w1, float *__restrict w2, float *__restrict wb1,
+    float *__restrict wb2, float change) {
+  // u ← prox_G(u − τ ∇ᵀp), ∇ᵀp = Dxᵀp1 + Dyᵀp2.
+  const float gradT = colPrev * p1[jp] - colCur * p1[j] + rowPrev * p2P[j] - rowCur * p2[j];
+  const float u0 = u[j];
+  const float u1 = (u0 - kTauU * gradT) * k[j] + m[j];
+  ub[j] = 2.0f * u1 - u0;
+  u[j] = u1;
+  // w ← w − τ (−p + Eᵀq).
+  const float et1 = colPrev * q11[jp] - colCur * q11[j] + (rowPrev * q12P[j] - rowCur * q12[j]) * kInvSqrt2;
+  const float et2 = rowPrev * q22P[j] - rowCur * q22[j] + (colPrev * q12[jp] - colCur * q12[j]) * kInvSqrt2;
+  const float w10 = w1[j];
+  const float w20 = w2[j];
+  const float w11 = w10 + kTauW * (p1[j] - et1);
+  const float w21 = w20 + kTauW * (p2[j] - et2);
+  wb1[j] = 2.0f * w11 - w10;
+  wb2[j] = 2.0f * w21 - w20;
+  w1[j] = w11;
+  w2[j] = w21;
+  if constexpr (kTrack) return std::max(change, std::fabs(u1 - u0));
+  return change;
+}
+
+template <bool kTrack>
+__attribute__((noinline)) float primalRow(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
+                const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
+                const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
+                const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
+                float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, float rowPrev,
+                float rowCur) {
+#define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                               \
+  descendPixel<kTrack>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, \
+                       u, ub, w1, w2, wb1, wb2, change)
+  float change = 0.0f;
+  if (width == 1) return ICI_TGV_DESCEND(0, 0, 0.0f, 0.0f);
+  change = ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f);
+  for (int j = 1; j < width - 1; ++j) change = ICI_TGV_DESCEND(j, j - 1, 1.0f, 1.0f);
+  return ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, 0.0f);
+#undef ICI_TGV_DESCEND
+}
+
+} // namespace
+
+void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &params) {
+  width_ = f.cols;
+  height_ = f.rows;
+  const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
+  // 13 solver planes, a scratch plane (+2 rows), plus the push–pull pyramid (two planes per level, each level ≤ ¼ of the one
+  // above plus a row and a column of rounding).
+  std::size_t pyramid = 0;
+  for (cv::Size s(width_, height_); std::max(s.width, s.height) > 2;) {
+    s = cv::Size((s.width + 1) / 2, (s.height + 1) / 2);
+    pyramid += 2 * static_cast<std::size_t>(s.area());
+  }
+  const std::size_t need = 14 * plane + 2 * static_cast<std::size_t>(width_) + pyramid;
+  if (buffer_.size() < need) buffer_.resize(need);
+  float *next = buffer_.data();
+  for (float **ptr : {&u_, &ub_, &w1_, &w2_, &wb1_, &wb2_, &p1_, &p2_, &q11_, &q22_, &q12_, &k_, &m_, &scratch_}) {
+    *ptr = next;
+    next += plane;
+  }
+  next += 2 * static_cast<std::size_t>(width_); // scratch_ is a plane plus two rows (iterate's norms)
+  float *pyrNext = next;
+
+  // Level 0 of the fill: weighted data in u_, known mask in ub_.
+  float lo = std::numeric_limits<float>::infinity();
+  float hi = -lo;
+  const float tauLambda = kTauU * params.lambda;
+  for (int i = 0; i < height_; ++i) {
+    const float *fr = f.ptr<float>(i);
+    const float *cr = c.empty() ? nullptr : c.ptr<float>(i);
+    float *data = u_ + static_cast<std::size_t>(i) * width_;
+    float *mask = ub_ + static_cast<std::size_t>(i) * width_;
+    float *kr = k_ + static_cast<std::size_t>(i) * width_;
+    float *mr = m_ + static_cast<std::size_t>(i) * width_;
+    for (int j = 0; j < width_; ++j) {
+      const float fv = fr[j];
+      float weight = cr ? cr[j] : 1.0f;
+      if (!std::isfinite(fv) || !(weight > 0.0f)) weight = 0.0f; // also catches NaN weights
+      weight = std::min(weight, kMaxWeight);
+      const bool known = weight > 0.0f;
+      data[j] = known ? fv : 0.0f;
+      mask[j] = known ? 1.0f : 0.0f;
+      if (known) {
+        lo = std::min(lo, fv);
+        hi = std::max(hi, fv);
+      }
+      const float t = tauLambda * weight;
+      const float kv = 1.0f / (1.0f + t);
+      kr[j] = kv;
+      mr[j] = known ? fv * (t * kv) : 0.0f;
+    }
+  }
+  dataRange_ = hi >= lo ? hi - lo : 0.0f;
+
+  // Headers onto the buffer: cv::pyrDown / pyrUp keep a destination whose size and type already match,
+  // so the pyramid lives in buffer_ and repeated solves do not allocate.
+  pyrData_.clear();
+  pyrWeight_.clear();
+  pyrData_.emplace_back(height_, width_, CV_32FC1, u_);
+  pyrWeight_.emplace_back(height_, width_, CV_32FC1, ub_);
+  while (std::max(pyrData_.back().cols, pyrData_.back().rows) > 2) {
+    const cv::Size s((pyrData_.back().cols + 1) / 2, (pyrData_.back().rows + 1) / 2);
+    cv::Mat data(s, CV_32FC1, pyrNext);
+    pyrNext += s.area();
+    cv::Mat weight(s, CV_32FC1, pyrNext);
+    pyrNext += s.area();
+    cv::pyrDown(pyrData_.back(), data, s);
+    cv::pyrDown(pyrWeight_.back(), weight, s);
+    pyrData_.push_back(data);
+    pyrWeight_.push_back(weight);
+  }
+  affineFill();
+  initialFill();
+  finishInit();
+}
+
+// Push–pull fill (Gortler et al. 1996 style), the fallback of affineFill() in large holes: the top level
+// is the normalised average; each finer level keeps its own normalised average where it has data and
+// blends toward the upsampled coarser level where it has little, v = F + (1 − W)·up (F = smoothed c·f, W = smoothed mask ∈ [0, 1]). Known pixels
+// of level 0 keep their value exactly. Only the initial guess: TGV refines it.
+void TgvSolver::initialFill() {
+  const std::size_t top = pyrData_.size() - 1;
+  {
+    cv::Mat &data = pyrData_[top];
+    const cv::Mat &weight = pyrWeight_[top];
+    for (int i = 0; i < data.rows; ++i) {
+      float *d = data.ptr<float>(i);
+      const float *w = weight.ptr<float>(i);
+      for (int j = 0; j < data.cols; ++j) d[j] = w[j] > 1e-12f ? d[j] / w[j] : 0.0f;
+    }
+    // A coarse cell without data takes the mean of those with data, so nothing stays at 0 needlessly.
+    double sum = 0.0, count = 0.0;
+    for (int i = 0; i < data.rows; ++i)
+      for (int j = 0; j < data.cols; ++j)
+        if (weight.at<float>(i, j) > 1e-12f) {
+          sum += data.at<float>(i, j);
+          count += 1.0;
+        }
+    const float mean = count > 0.0 ? static_cast<float>(sum / count) : 0.0f;
+    for (int i = 0; i < data.rows; ++i)
+      for (int j = 0; j < data.cols; ++j)
+        if (!(weight.at<float>(i, j) > 1e-12f)) data.at<float>(i, j) = mean;
+  }
+  for (std::size_t l = top; l-- > 0;) {
+    cv::Mat &data = pyrData_[l];
+    const cv::Mat &weight = pyrWeight_[l];
+    cv::Mat up(data.size(), CV_32FC1, scratch_);
+    cv::pyrUp(pyrData_[l + 1], up, data.size());
+    for (int i = 0; i < data.rows; ++i) {
+      float *d = data.ptr<float>(i);
+      const float *w = weight.ptr<float>(i);
+      const float *uprow = up.ptr<float>(i);
+      for (int j = 0; j < data.cols; ++j) {
+        const float wv = std::min(1.0f, std::max(0.0f, w[j]));
+        d[j] = d[j] + (1.0f - wv) * uprow[j];
+      }
+    }
+  }
+}
+
+// Affine normalised convolution (Knutsson & Westin 1993): per pixel, the plane a + b·dx + c·dy fitted to
+// the known pixels under a Gaussian window. It reproduces planes exactly, also across holes, and gives
+// w its slope directly, so affine regions start at the TGV optimum and only curved or stepped parts
+// need iterations. Unknown pixels take a (known ones keep f); w takes (b, c). Where the window holds
+// too little data for a plane (holes wider than about 2σ, a line of data) the push–pull value and
+// ∇u stay. Reads the level-0 data (u_ = c>0 ? f : 0, ub_ = mask) before the push–pull overwrites u_.
+void TgvSolver::affineFill() {
+  const int radius = static_cast<int>(std::ceil(3.0 * kFillSigmaPx));
+  cv::Mat g(2 * radius + 1, 1, CV_32FC1), tg(g.size(), CV_32FC1), ttg(g.size(), CV_32FC1);
+  double gSum = 0.0;
+  for (int t = -radius; t <= radius; ++t) {
+    const double v = std::exp(-0.5 * t * t / (kFillSigmaPx * kFillSigmaPx));
+    g.at<float>(t + radius) = static_cast<float>(v);
+    tg.at<float>(t + radius) = static_cast<float>(t * v);
+    ttg.at<float>(t + radius) = static_cast<float>(t * t * v);
+    gSum += v;
+  }
+  const cv::Mat data(height_, width_, CV_32FC1, u_);
+  const cv::Mat mask(height_, width_, CV_32FC1, ub_);
+  // Moments Σ g·m·dxⁱ·dyʲ and Σ g·m·f·dxⁱ·dyʲ. sepFilter2D correlates, so the kernel tap t is dx = +t.
+  // Outside the map nothing is known (BORDER_CONSTANT 0), which keeps the fit local.
+  float *planes[9] = {p1_, p2_, q11_, q22_, q12_, wb1_, wb2_, w1_, w2_};
+  const struct {
+    const cv::Mat *src, *kx, *ky;
+  } moments[9] = {{&mask, &g, &g},   {&mask, &tg, &g},  {&mask, &g, &tg},  {&mask, &ttg, &g}, {&mask, &tg, &tg},
+                  {&mask, &g, &ttg}, {&data, &g, &g},   {&data, &tg, &g},  {&data, &g, &tg}};
+  for (int n = 0; n < 9; ++n) {
+    cv::Mat dst(height_, width_, CV_32FC1, planes[n]);
+    cv::sepFilter2D(*moments[n].src, dst, CV_32F, *moments[n].kx, *moments[n].ky, cv::Point(-1, -1), 0.0,
+                    cv::BORDER_CONSTANT);
+  }
+  const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
+  // Trust a fit whose window holds ≥ 1 % of the full Gaussian mass (a hole in a map corner, 2σ from the
+  // nearest data, still qualifies) and whose data spread is not degenerate (a line, a single pixel).
+  const float minSupport = static_cast<float>(0.01 * gSum * gSum);
+  const float minDet = static_cast<float>(0.01 * std::pow(kFillSigmaPx, 4.0));
+  float *slopeX = scratch_; // b, NaN where the fit is not trusted; then copied into w1_ below
+  for (std::size_t n = 0; n < plane; ++n) {
+    const float s00 = p1_[n];
+    slopeX[n] = std::numeric_limits<float>::quiet_NaN();
+    if (!(s00 > minSupport)) continue;
+    const float inv = 1.0f / s00;
+    const float mx = p2_[n] * inv, my = q11_[n] * inv;
+    const float cxx = q22_[n] * inv - mx * mx, cxy = q12_[n] * inv - mx * my, cyy = wb1_[n] * inv - my * my;
+    const float det = cxx * cyy - cxy * cxy;
+    if (!(det > minDet)) continue;
+    const float fm = wb2_[n] * inv;
+    const float fx = w1_[n] * inv - fm * mx, fy = w2_[n] * inv - fm * my;
+    const float b = (cyy * fx - cxy * fy) / det;
+    const float c = (cxx * fy - cxy * fx) / det;
+    slopeX[n] = b;
+    w2_[n] = c;
+    q12_[n] = fm - b * mx - c * my; // a, the fitted value at the pixel itself
+  }
+  // Keep a where the pixel is unknown; the mask (ub_) tells. a and the slopes move to where
+  // initialFill() expects them: a into p2_ (NaN = untrusted), b into w1_, c stays in w2_.
+  for (std::size_t n = 0; n < plane; ++n) {
+    const bool trusted = !std::isnan(slopeX[n]);
+    p2_[n] = trusted && ub_[n] == 0.0f ? q12_[n] : std::numeric_limits<float>::quiet_NaN();
+    w1_[n] = trusted ? slopeX[n] : std::numeric_limits<float>::quiet_NaN();
+    if (!trusted) w2_[n] = std::numeric_limits<float>::quiet_NaN();
+  }
+}
+
+void TgvSolver::finishInit() {
+  const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
+  // u_ holds the push–pull fill; the affine fit replaces it in unknown pixels where trusted.
+  for (std::size_t n = 0; n < plane; ++n)
+    if (!std::isnan(p2_[n])) u_[n] = p2_[n];
+  // w: the fitted slope where trusted, else ∇u (last column / row: the neighbour's, as no difference
+  // across the border exists). The extrapolations start at the iterates, the duals at 0.
+  for (int i = 0; i < height_; ++i) {
+    const float *ur = u_ + static_cast<std::size_t>(i) * width_;
+    const float *un = i + 1 < height_ ? ur + width_ : (i > 0 ? ur - width_ : ur);
+    const float sign = i + 1 < height_ ? 1.0f : -1.0f;
+    float *w1 = w1_ + static_cast<std::size_t>(i) * width_;
+    float *w2 = w2_ + static_cast<std::size_t>(i) * width_;
+    for (int j = 0; j < width_; ++j) {
+      if (std::isnan(w1[j])) {
+        const int jn = j + 1 < width_ ? j + 1 : j - 1;
+        w1[j] = jn >= 0 ? (ur[std::max(jn, j)] - ur[std::min(jn, j)]) : 0.0f;
+      }
+      if (std::isnan(w2[j])) w2[j] = sign * (un[j] - ur[j]);
+    }
+  }
+  std::copy(u_, u_ + plane, ub_);
+  std::copy(w1_, w1_ + plane, wb1_);
+  std::copy(w2_, w2_ + plane, wb2_);
+  for (float *dual : {p1_, p2_, q11_, q22_, q12_}) std::fill(dual, dual + plane, 0.0f);
+}
+
+float TgvSolver::iterate(const TgvParams &params, bool trackChange) {
+  const float invAlpha1 = 1.0f / params.alpha1;
+  const float invAlpha0 = 1.0f / params.alpha0;
+  const std::size_t w = static_cast<std::size_t>(width_);
+  float change = 0.0f;
+  float *normP = scratch_;        // two rows of scratch for the squared dual norms
+  float *normQ = scratch_ + w;
+  for (int i = 0; i < height_; ++i) {
+    const std::size_t at = static_cast<std::size_t>(i) * w;
+    const std::size_t atN = i + 1 < height_ ? at + w : at;
+    const std::size_t atP = i > 0 ? at - w : at;
+    const float rowPrev = i > 0 ? 1.0f : 0.0f;
+    const float rowCur = i + 1 < height_ ? 1.0f : 0.0f; // also: row i has a ∂v row in K
+    dualRow(ub_ + at, ub_ + atN, wb1_ + at, wb1_ + atN, wb2_ + at, wb2_ + atN, p1_ + at, p2_ + at, q11_ + at,
+            q22_ + at, q12_ + at, normP, normQ, width_, rowCur, invAlpha1, invAlpha0);
+    if (trackChange)
+      change = std::max(change, primalRow<true>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP,
+                                                q12_ + at, q12_ + atP, k_ + at, m_ + at, u_ + at, ub_ + at,
+                                                w1_ + at, w2_ + at, wb1_ + at, wb2_ + at, width_, rowPrev, rowCur));
+    else
+      primalRow<false>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP, q12_ + at, q12_ + atP,
+                       k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at, w2_ + at, wb1_ + at, wb2_ + at, width_,
+                       rowPrev, rowCur);
+  }
+  return change;
+}
+
+TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) {
+  validate(params);
+  validateInput(f, c);
+  out.create(f.size(), CV_32FC1);
+  TgvStats stats;
+  if (f.empty()) return stats;
+  prepare(f, c, params);
+  const bool track = params.tolerance > 0.0f;
+  const float stopAt = params.tolerance * (dataRange_ > 0.0f ? dataRange_ : 1.0f);
+  for (int it = 0; it < params.iterations; ++it) {
+    const float change = iterate(params, track);
+    ++stats.iterations;
+    if (track) {
+      stats.lastChange = change;
+      if (change <= stopAt) break;
+    }
+  }
+  for (int i = 0; i < height_; ++i)
+    std::copy(u_ + static_cast<std::size_t>(i) * width_, u_ + static_cast<std::size_t>(i + 1) * width_,
+              out.ptr<float>(i));
+  return stats;
+}
+
+TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi,
+                              const TgvParams &params, cv::Mat &out) {
+  validate(params);
+  validateInput(f, c);
+  const cv::Rect full(0, 0, f.cols, f.rows);
+  if (roi.width < 0 || roi.height < 0 || (!roi.empty() && (roi & full) != roi))
+    throw std::invalid_argument("tgv: tile roi outside the map");
+  out.create(roi.size(), CV_32FC1);
+  if (roi.empty()) return {};
+  const cv::Rect region =
+      cv::Rect(roi.x - params.halo, roi.y - params.halo, roi.width + 2 * params.halo,
+               roi.height + 2 * params.halo) &
+      full;
+  const TgvStats stats = solve(f(region), c.empty() ? c : c(region), params, tileOut_);
+  tileOut_(roi - region.tl()).copyTo(out);
+  return stats;
+}
+
+cv::Mat tgvSolve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params) {
+  TgvSolver solver;
+  cv::Mat out;
+  solver.solve(f, c, params, out);
+  return out;
+}
+
+cv::Mat tgvSolveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params) {
+  TgvSolver solver;
+  cv::Mat out;
+  solver.solveTile(f, c, roi, params, out);
+  return out;
+}
+
+cv::Mat tgvSolveTiled(const cv::Mat &f, const cv::Mat &c, const TgvParams &params) {
+  validate(params);
+  validateInput(f, c);
+  cv::Mat result(f.size(), CV_32FC1);
+  TgvSolver solver;
+  const int t = params.tileSize;
+  for (int y = 0; y < f.rows; y += t)
+    for (int x = 0; x < f.cols; x += t) {
+      const cv::Rect core(x, y, std::min(t, f.cols - x), std::min(t, f.rows - y));
+      cv::Mat dst = result(core); // same size and type: solveTile writes into it in place
+      solver.solveTile(f, c, core, params, dst);
+    }
+  return result;
+}
+
+} // namespace ici

@@ -1,0 +1,86 @@
+#pragma once
+// TGV² regularisation (Bredies, Kunisch, Pock 2010) with a confidence-weighted L2 data term, solved by
+// the Chambolle–Pock primal–dual method (DESIGN §4.6). Stateless functions; reentrant.
+//
+//   min_{u,w}  α1 Σ |∇u − w|₂ + α0 Σ |E(w)|_F + λ/2 Σ c · (u − f)²
+//
+// on a grid of unit pitch. The caller chooses the units of f (the reconstruction passes heights
+// divided by a geometry-derived height unit so the same weights work for every optical set-up).
+
+#include <opencv2/core.hpp>
+
+#include <cstddef>
+#include <vector>
+
+namespace ici {
+
+struct TgvParams {
+  float alpha0 = 2.0f;   // weight of the second-order term |E(w)|
+  float alpha1 = 1.0f;   // weight of the first-order term |∇u − w|
+  float lambda = 4.0f;   // data weight multiplying the per-pixel confidence c
+  int iterations = 300;  // primal–dual iterations
+  int tileSize = 256;    // core tile side in pixels (tiled solver)
+  int halo = 32;         // overlap on each side of a tile (tiled solver)
+  // Optional early stop: end once an iteration changes no pixel of u by more than tolerance × the
+  // range of the known data. 0 (default) always runs `iterations`, so results are deterministic
+  // functions of the input alone.
+  float tolerance = 0.0f;
+};
+
+// f: CV_32FC1 data (NaN where unknown: treated as c = 0); c: CV_32FC1 weights ≥ 0, same size.
+// Returns CV_32FC1 of the same size, finite everywhere (unknown pixels are filled by the regulariser).
+// An empty c means c = 1 wherever f is finite. Non-finite or negative c counts as 0. An all-unknown
+// input yields zeros. Invalid parameters or mismatched sizes throw std::invalid_argument.
+cv::Mat tgvSolve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params);
+
+// The same problem solved tile by tile: each tile of tileSize² is solved on tileSize + 2·halo and only
+// its core is kept. Matches tgvSolve within a small tolerance for a sufficient halo.
+cv::Mat tgvSolveTiled(const cv::Mat &f, const cv::Mat &c, const TgvParams &params);
+
+// Solves one tile region [roi] of the problem with its halo (used by the streaming tiler): returns the
+// solution on roi only. roi must lie inside f.
+cv::Mat tgvSolveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params);
+
+// What one solve did.
+struct TgvStats {
+  int iterations = 0;         // iterations run (< params.iterations only with a tolerance)
+  float lastChange = 0.0f;    // max |Δu| of the last iteration, in units of f (0 unless tolerance > 0)
+};
+
+// The solver behind the functions above, with its working memory kept between solves: once it has
+// solved a map of a given size, further solves up to that size allocate nothing (the per-tile path of
+// the streaming tiler). Thread-bound: one instance per thread; distinct instances are independent.
+class TgvSolver {
+public:
+  TgvSolver() = default;
+
+  // Solves the problem of tgvSolve on f, c (ROIs of larger maps are fine) into out, which is
+  // (re)allocated to CV_32FC1 of f's size only if it is not already.
+  TgvStats solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out);
+
+  // solve() on roi expanded by params.halo (clipped to f); writes only roi's part into out (roi.size()).
+  TgvStats solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params,
+                     cv::Mat &out);
+
+private:
+  void prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &params);
+  void affineFill();
+  void initialFill();
+  void finishInit();
+  float iterate(const TgvParams &params, bool trackChange);
+
+  int width_ = 0;
+  int height_ = 0;
+  float dataRange_ = 0.0f;     // max − min of the known data (units of f)
+  std::vector<float> buffer_;  // all planes below, width_ × height_ each, row stride width_
+  // Primal u, w = (w1, w2) with their extrapolations ub, wb; dual p (for ∇u − w), q (for E(w));
+  // k, m encode the data prox u = k·ũ + m, i.e. k = 1/(1 + τλc), m = τλc·f·k.
+  float *u_ = nullptr, *ub_ = nullptr, *w1_ = nullptr, *w2_ = nullptr, *wb1_ = nullptr, *wb2_ = nullptr;
+  float *p1_ = nullptr, *p2_ = nullptr, *q11_ = nullptr, *q22_ = nullptr, *q12_ = nullptr;
+  float *k_ = nullptr, *m_ = nullptr, *scratch_ = nullptr;
+  // Push–pull pyramid of the initial fill: weighted data and weight per level, reused between solves.
+  std::vector<cv::Mat> pyrData_, pyrWeight_;
+  cv::Mat tileOut_; // solveTile's solution on the whole region
+};
+
+} // namespace ici

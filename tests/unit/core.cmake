@@ -1,0 +1,5 @@
+ici_add_unit_test(test_geometry SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_geometry.cpp LIBS ici_core)
+ici_add_unit_test(test_light_sequence SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_light_sequence.cpp LIBS ici_core)
+ici_add_unit_test(test_matcher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_matcher.cpp LIBS ici_core)
+ici_add_unit_test(test_photometric SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_photometric.cpp LIBS ici_core)
+ici_add_unit_test(test_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_config.cpp LIBS ici_config)

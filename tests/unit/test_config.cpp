@@ -1,0 +1,68 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "config/recon_config.h"
+
+using ici::config::ConfigError;
+
+namespace {
+
+std::string writeTemp(const std::string &name, const std::string &text) {
+  const auto p = std::filesystem::temp_directory_path() / name;
+  std::ofstream(p) << text;
+  return p.string();
+}
+
+std::string errorOf(const std::string &text, const std::vector<std::string> &sets = {}) {
+  try {
+    ici::config::loadReconConfig(writeTemp("recon_test.yaml", text), sets);
+  } catch (const ConfigError &e) {
+    return e.what();
+  }
+  return "";
+}
+
+} // namespace
+
+TEST(ReconConfig, DefaultsLoad) {
+  const ici::ReconParams p = ici::config::loadReconConfig(std::nullopt, {});
+  EXPECT_EQ(p.match.windows.size(), 3u);
+  EXPECT_TRUE(p.tgvEnabled);
+}
+
+TEST(ReconConfig, UnknownKeyNamesFileLineAndKey) {
+  const std::string e = errorOf("match:\n  windows: [5, 9]\n  widnows: 3\n");
+  EXPECT_NE(e.find("recon_test.yaml:3: match.widnows: unknown key"), std::string::npos) << e;
+}
+
+TEST(ReconConfig, WrongTypeAndRange) {
+  EXPECT_NE(errorOf("tgv:\n  iterations: many\n").find(":2: tgv.iterations: expected an integer"), std::string::npos);
+  EXPECT_NE(errorOf("match:\n  search_px: 100\n").find("out of range"), std::string::npos);
+  EXPECT_NE(errorOf("match:\n  windows: [4]\n").find("must be odd"), std::string::npos);
+  EXPECT_NE(errorOf("match:\n  height_range_mm: [1, 0]\n").find("min < max"), std::string::npos);
+}
+
+TEST(ReconConfig, SetOverridesFileValues) {
+  const auto path = writeTemp("recon_set.yaml", "tgv:\n  iterations: 50\n");
+  const ici::ReconParams p = ici::config::loadReconConfig(path, {"tgv.iterations=7", "match.windows=[3, 7]"});
+  EXPECT_EQ(p.tgv.iterations, 7);
+  EXPECT_EQ(p.match.windows, (std::vector<int>{3, 7}));
+  EXPECT_NE(errorOf("", {"tgv.nope=1"}).find("tgv.nope: unknown key"), std::string::npos);
+  EXPECT_NE(errorOf("", {"garbage"}).find("expected key=value"), std::string::npos);
+}
+
+TEST(ReconConfig, ReferenceDocumentMatchesSchema) {
+  // docs/recon-config.md embeds the generated reference; regenerate with
+  // `build/bin/ici-recon --print-config-reference`.
+  ici::ReconParams p;
+  ici::config::Schema s;
+  ici::config::declareRecon(s, &p);
+  std::ifstream in(std::string(ICI_SOURCE_DIR) + "/docs/recon-config.md");
+  ASSERT_TRUE(in) << "docs/recon-config.md missing";
+  std::stringstream doc;
+  doc << in.rdbuf();
+  EXPECT_NE(doc.str().find(s.reference()), std::string::npos)
+      << "docs/recon-config.md is out of date; paste the output of ici-recon --print-config-reference";
+}

@@ -1,0 +1,307 @@
+// ici-eval (tools/eval): metrics on fabricated results, the evaluation region, and the SGBM baseline on
+// a synthetic textured plate rendered with the DESIGN §1 projection (which checks the sign conventions).
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "core/io/result_io.h"
+#include "core/io/scan_io.h"
+#include "core/io/truth_io.h"
+#include "tools/eval/eval.h"
+
+namespace {
+
+using namespace ici;
+namespace fs = std::filesystem;
+
+class TempDir {
+public:
+  TempDir() {
+    path_ = fs::temp_directory_path() / ("ici_eval_" + std::to_string(::getpid()) + "_" +
+                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(path_);
+    fs::create_directories(path_);
+  }
+  ~TempDir() {
+    if (!std::getenv("ICI_TEST_KEEP_TMP")) fs::remove_all(path_); // keep for debugging when set
+  }
+  [[nodiscard]] const fs::path &path() const { return path_; }
+
+private:
+  fs::path path_;
+};
+
+constexpr int kW = 64, kH = 96, kFrames = 30;
+constexpr double kPitchMm = 0.05, kStepMm = 0.25; // transport per frame: 5 px
+constexpr double kDepthMm = 0.025;
+const RectMm kFloor{-0.3, -4.0, 0.3, -3.0};
+const std::vector<RectMm> kRefs{{-0.3, -5.0, 0.3, -4.2}, {-0.3, -2.8, 0.3, -2.0}};
+
+// Smooth value noise on the object (mm), 8 bit: random but identical wherever the point is seen.
+double texture(double x, double y) {
+  constexpr double kCellMm = 0.07;
+  auto hash = [](int64_t i, int64_t j) {
+    uint64_t h = static_cast<uint64_t>(i) * 0x9E3779B97F4A7C15ull ^ static_cast<uint64_t>(j) * 0xC2B2AE3D27D4EB4Full;
+    h ^= h >> 29;
+    h *= 0xBF58476D1CE4E5B9ull;
+    h ^= h >> 32;
+    return static_cast<double>(h & 0xFFFF) / 65535.0;
+  };
+  const double fx = x / kCellMm, fy = y / kCellMm;
+  const auto i = static_cast<int64_t>(std::floor(fx)), j = static_cast<int64_t>(std::floor(fy));
+  auto smooth = [](double t) { return t * t * (3 - 2 * t); };
+  const double tx = smooth(fx - i), ty = smooth(fy - j);
+  const double a = hash(i, j) * (1 - tx) + hash(i + 1, j) * tx;
+  const double b = hash(i, j + 1) * (1 - tx) + hash(i + 1, j + 1) * tx;
+  return 40.0 + 175.0 * (a * (1 - ty) + b * ty);
+}
+
+// Truth: a plate at plateMm with a trench of kDepthMm over kFloor.
+double truthHeight(double plateMm, double x, double y) {
+  const bool inFloor = x >= kFloor[0] && x <= kFloor[2] && y >= kFloor[1] && y <= kFloor[3];
+  return inFloor ? plateMm - kDepthMm : plateMm;
+}
+
+ScanInfo plateInfo(std::optional<double> zcMm) {
+  ScanInfo info;
+  info.sensor = {kW, kH, 8};
+  info.optics.pixelPitchMm = kPitchMm;
+  info.optics.projectionCenterMm = zcMm;
+  info.optics.u0 = (kW - 1) / 2.0;
+  info.optics.v0 = (kH - 1) / 2.0;
+  info.lights = {{"C1", {0.0, 0.0, 1.0}}};
+  return info;
+}
+
+// Renders a flat plate at plateMm (the trench is too shallow to matter for the images) with the DESIGN §1
+// projection: pixel (u, v) at transport T sees object point objectFromPixel(u, v, h, T).
+void makePlateScan(const fs::path &dir, std::optional<double> zcMm, double plateMm) {
+  const ScanInfo info = plateInfo(zcMm);
+  ScanWriter w(dir, info);
+  for (int k = 0; k < kFrames; ++k) {
+    const double t = kStepMm * k;
+    cv::Mat img(kH, kW, CV_8UC1);
+    for (int v = 0; v < kH; ++v)
+      for (int u = 0; u < kW; ++u) {
+        const Point2 o = info.optics.objectFromPixel(u, v, plateMm, t);
+        img.at<uchar>(v, u) = cv::saturate_cast<uchar>(texture(o.x, o.y));
+      }
+    // Index gap after frame 10: a dropped frame must shift nothing.
+    w.writeFrame({k + (k > 10 ? 1 : 0), 1000 * k, 0, t}, img);
+  }
+  w.close();
+  Truth truth;
+  truth.grid = {-2.0, -10.0, 0.025, 161, 521};
+  truth.height = cv::Mat(truth.grid.height, truth.grid.width, CV_32FC1);
+  for (int i = 0; i < truth.grid.height; ++i)
+    for (int j = 0; j < truth.grid.width; ++j)
+      truth.height.at<float>(i, j) = static_cast<float>(truthHeight(plateMm, truth.grid.xOf(j), truth.grid.yOf(i)));
+  truth.scene = "plate";
+  truth.heightMinMm = plateMm - kDepthMm;
+  truth.heightMaxMm = plateMm;
+  truth.steps = {{"trench_25um", kDepthMm, kFloor, kRefs}};
+  writeTruth(dir / "truth", truth);
+}
+
+const Grid kResultGrid{-1.5, -8.0, 0.05, 61, 201};
+
+Result plateResult(double plateMm, double offsetMm) {
+  Result r;
+  r.grid = kResultGrid;
+  r.height = cv::Mat(r.grid.height, r.grid.width, CV_32FC1);
+  for (int i = 0; i < r.grid.height; ++i)
+    for (int j = 0; j < r.grid.width; ++j)
+      r.height.at<float>(i, j) = static_cast<float>(truthHeight(plateMm, r.grid.xOf(j), r.grid.yOf(i)) + offsetMm);
+  r.confidence = cv::Mat(r.grid.height, r.grid.width, CV_32FC1, cv::Scalar(1.0));
+  r.texture = cv::Mat(r.grid.height, r.grid.width, CV_8UC1, cv::Scalar(128));
+  return r;
+}
+
+TEST(Eval, RegionFollowsTheMiddleThirds) {
+  TempDir tmp;
+  makePlateScan(tmp.path() / "scan", 100.0, 5.0);
+  const ScanReader scan(tmp.path() / "scan");
+  const eval::Region r = eval::evalRegion(scan.info(), scan.frames(), kResultGrid, {});
+  const double u0 = (kW - 1) / 2.0, v0 = (kH - 1) / 2.0;
+  const double tMax = kStepMm * (kFrames - 1);
+  EXPECT_NEAR(r.xMinMm, (kW / 3.0 - u0) * kPitchMm, 1e-12);
+  EXPECT_NEAR(r.xMaxMm, (2 * kW / 3.0 - u0) * kPitchMm, 1e-12);
+  // Crosses the whole middle third: at row 2H/3 at the last frame, at row H/3 at the first.
+  EXPECT_NEAR(r.yMinMm, (2 * kH / 3.0 - v0) * kPitchMm - tMax, 1e-12);
+  EXPECT_NEAR(r.yMaxMm, (kH / 3.0 - v0) * kPitchMm - 0.0, 1e-12);
+  const int cols = static_cast<int>(std::floor((r.xMaxMm + 1.5) / 0.05) - std::ceil((r.xMinMm + 1.5) / 0.05) + 1);
+  const int rows = static_cast<int>(std::floor((r.yMaxMm + 8.0) / 0.05 + 1e-9) -
+                                    std::ceil((r.yMinMm + 8.0) / 0.05 - 1e-9) + 1);
+  EXPECT_EQ(r.pixels, cols * rows);
+  EXPECT_GT(r.pixels, 1000);
+
+  // A scan shorter than a third of the field of view has no region.
+  std::vector<FrameRecord> few(scan.frames().begin(), scan.frames().begin() + 3);
+  EXPECT_THROW((void)eval::evalRegion(scan.info(), few, kResultGrid, {}), std::runtime_error);
+}
+
+TEST(Eval, MetricsOfFabricatedResults) {
+  TempDir tmp;
+  const double plate = 5.0;
+  makePlateScan(tmp.path() / "scan", 100.0, plate);
+  eval::EvalOptions noSgbm;
+  noSgbm.sgbm = false;
+
+  // A known offset: RMSE = MAE = bias = offset, step depth unchanged, nothing bad at the default tolerance.
+  writeResult(tmp.path() / "offset", plateResult(plate, 0.01));
+  const eval::EvalReport a = eval::evaluate(tmp.path() / "scan", tmp.path() / "offset", noSgbm);
+  EXPECT_NEAR(a.tolMm, 100.0 * 0.25 / (kH / 3.0 + 0.25), 1e-12);
+  EXPECT_NEAR(a.ours.rmseMm, 0.01, 1e-5);
+  EXPECT_NEAR(a.ours.maeMm, 0.01, 1e-5);
+  EXPECT_NEAR(a.ours.biasMm, 0.01, 1e-5);
+  EXPECT_NEAR(a.ours.completenessPct, 100.0, 1e-9);
+  EXPECT_EQ(a.ours.badPct, 0.0);
+  EXPECT_EQ(a.ours.regionPixels, a.region.pixels);
+  ASSERT_EQ(a.ours.steps.size(), 1u);
+  EXPECT_NEAR(a.ours.steps[0].measuredMm, kDepthMm, 1e-5);
+  EXPECT_NEAR(a.ours.steps[0].errorMm, 0.0, 1e-5);
+  EXPECT_FALSE(a.sgbm.has_value());
+
+  eval::EvalOptions tight = noSgbm;
+  tight.tolMm = 0.005;
+  EXPECT_NEAR(eval::evaluate(tmp.path() / "scan", tmp.path() / "offset", tight).ours.badPct, 100.0, 1e-9);
+
+  // Left half NaN: completeness = the share of region columns that remain.
+  Result half = plateResult(plate, 0.0);
+  const int cut = 31;
+  half.height.colRange(0, cut).setTo(NAN);
+  // Confidence tells the truth: large errors on some rows carry low confidence.
+  for (int i = 0; i < half.grid.height; i += 4) {
+    half.height.row(i).colRange(cut, half.grid.width) += 2.0;
+    half.confidence.row(i).setTo(0.3);
+  }
+  // Normals tilted by 10 degrees about X.
+  const double tilt = 10.0 * M_PI / 180.0;
+  half.normals = cv::Mat(half.grid.height, half.grid.width, CV_32FC3,
+                         cv::Scalar(0.0, std::sin(tilt), std::cos(tilt)));
+  writeResult(tmp.path() / "half", half);
+  const eval::EvalReport b = eval::evaluate(tmp.path() / "scan", tmp.path() / "half", noSgbm);
+  int regionCols = 0, keptCols = 0;
+  for (int j = 0; j < kResultGrid.width; ++j) {
+    const double x = kResultGrid.xOf(j);
+    if (x < b.region.xMinMm || x > b.region.xMaxMm) continue;
+    ++regionCols;
+    keptCols += j >= cut;
+  }
+  ASSERT_GT(keptCols, 0);
+  ASSERT_LT(keptCols, regionCols);
+  EXPECT_NEAR(b.ours.completenessPct, 100.0 * keptCols / regionCols, 1e-9);
+  EXPECT_EQ(b.ours.highConfBadPct, 0.0);
+  EXPECT_EQ(b.ours.midConfBadPct, 100.0);
+  EXPECT_GT(b.ours.midConfPixels, 0);
+  EXPECT_EQ(b.ours.highConfPixels + b.ours.midConfPixels, b.ours.finitePixels);
+  EXPECT_NEAR(b.ours.badPct, 100.0 * b.ours.midConfPixels / b.ours.finitePixels, 1e-9);
+  EXPECT_NEAR(b.ours.normalMedianDeg, 10.0, 1e-3);
+  EXPECT_GT(b.ours.normalPixels, 0);
+}
+
+// The SGBM baseline must find a flat plate at its height with the right sign, for entocentric and
+// hypercentric optics and for heights above and below the reference plane.
+struct PlateCase {
+  double zcMm;
+  double plateMm;
+};
+
+class SgbmPlate : public ::testing::TestWithParam<PlateCase> {};
+
+TEST_P(SgbmPlate, RecoversTheHeight) {
+  TempDir tmp;
+  const auto [zc, plate] = GetParam();
+  makePlateScan(tmp.path() / "scan", zc, plate);
+  writeResult(tmp.path() / "res", plateResult(plate, 0.0));
+  eval::EvalOptions opts;
+  opts.threads = 2;
+  const eval::EvalReport rep = eval::evaluate(tmp.path() / "scan", tmp.path() / "res", opts);
+  ASSERT_TRUE(rep.sgbm.has_value());
+  const eval::MethodMetrics &s = *rep.sgbm;
+  EXPECT_GT(rep.sgbmInfo.pairs, 10);
+  // Mostly 6 frames of 5 px (closest to H/3 = 32 px); near the end of the scan shorter partners.
+  EXPECT_GT(rep.sgbmInfo.shiftPx, 25.0);
+  EXPECT_LE(rep.sgbmInfo.shiftPx, 30.0);
+  EXPECT_GT(s.completenessPct, 80.0);
+  // A wrong sign or a wrong model would miss by the whole plate height (or ~2x of it). What remains is
+  // SGBM's sub-pixel bias toward integer disparities (~0.1 px of d ~ 1.5 px here).
+  EXPECT_LT(std::abs(s.biasMm), 0.1 * std::abs(plate)) << "bias " << s.biasMm;
+  EXPECT_LT(s.medianAbsMm, 0.1 * std::abs(plate));
+  EXPECT_LT(s.rmseMm, 0.15 * std::abs(plate));
+}
+
+INSTANTIATE_TEST_SUITE_P(Optics, SgbmPlate,
+                         ::testing::Values(PlateCase{100.0, 5.0}, PlateCase{-100.0, 5.0}, PlateCase{100.0, -4.0}));
+
+TEST(Eval, RepeatNoiseAndCommandLine) {
+  TempDir tmp;
+  makePlateScan(tmp.path() / "scan", 100.0, 2.0);
+  Result a = plateResult(2.0, 0.0), b = plateResult(2.0, 0.0);
+  cv::Mat noise(b.height.size(), CV_32FC1);
+  cv::theRNG().state = 7;
+  cv::randn(noise, 0.0, 0.01);
+  b.height += noise;
+  writeResult(tmp.path() / "a", a);
+  writeResult(tmp.path() / "b", b);
+  eval::EvalOptions opts;
+  opts.threads = 2;
+  const eval::RepeatReport rep =
+      eval::evaluateRepeat(tmp.path() / "scan", tmp.path() / "a", tmp.path() / "scan", tmp.path() / "b", opts);
+  EXPECT_NEAR(rep.oursNoiseMm, 0.01 / std::sqrt(2.0), 0.001);
+  EXPECT_GT(rep.pixels, 1000);
+  EXPECT_EQ(rep.sgbmNoiseMm, 0.0); // the same images give the same SGBM heights
+  EXPECT_GT(rep.sgbmPixels, 1000);
+
+  // The executable: table on stdout, JSON file, non-zero exit on bad input.
+  const std::string exe = std::string(ICI_BIN_DIR) + "/ici-eval";
+  if (!fs::exists(exe)) GTEST_SKIP() << exe << " not built";
+  const fs::path json = tmp.path() / "out.json";
+  const std::string cmd = exe + " " + (tmp.path() / "scan").string() + " " + (tmp.path() / "b").string() +
+                          " --threads 2 --json " + json.string() + " > " + (tmp.path() / "table.txt").string();
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  std::stringstream js, table;
+  js << std::ifstream(json).rdbuf();
+  table << std::ifstream(tmp.path() / "table.txt").rdbuf();
+  EXPECT_NE(js.str().find("\"rmse_mm\": 0.00"), std::string::npos) << js.str();
+  EXPECT_NE(js.str().find("\"sgbm\": {"), std::string::npos);
+  EXPECT_NE(table.str().find("RMSE um"), std::string::npos) << table.str();
+  EXPECT_NE(table.str().find("SGBM"), std::string::npos);
+  const std::string bad = exe + " " + (tmp.path() / "nope").string() + " " + (tmp.path() / "b").string() + " 2>/dev/null";
+  EXPECT_NE(std::system(bad.c_str()), 0);
+}
+
+TEST(Eval, RefusesTelecentricScans) {
+  TempDir tmp;
+  makePlateScan(tmp.path() / "scan", std::nullopt, 0.0);
+  writeResult(tmp.path() / "res", plateResult(0.0, 0.0));
+  try {
+    (void)eval::evaluate(tmp.path() / "scan", tmp.path() / "res");
+    ADD_FAILURE() << "telecentric scan accepted";
+  } catch (const std::runtime_error &e) {
+    EXPECT_NE(std::string(e.what()).find("telecentric"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Eval, TruthRoundTrip) {
+  TempDir tmp;
+  makePlateScan(tmp.path() / "scan", 100.0, 1.0);
+  const Truth t = readTruth(tmp.path() / "scan" / "truth");
+  EXPECT_EQ(t.scene, "plate");
+  EXPECT_EQ(t.grid.width, 161);
+  EXPECT_EQ(t.heightMinMm, 1.0 - kDepthMm);
+  ASSERT_EQ(t.steps.size(), 1u);
+  EXPECT_EQ(t.steps[0].referenceMm.size(), 2u);
+  EXPECT_EQ(t.steps[0].floorMm[3], kFloor[3]);
+  EXPECT_FLOAT_EQ(t.height.at<float>(0, 0), 1.0f);
+  EXPECT_THROW((void)parseTruthYaml("grid: {origin_mm: [0, 0], pitch_mm: 1, size: [2, 2]}\n", "truth.yaml"),
+               FormatError);
+}
+
+} // namespace

@@ -1,0 +1,113 @@
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <cstdlib>
+
+#include "core/matcher.h"
+
+namespace {
+
+// A band-limited texture that can be evaluated at any real position, so a shifted copy is exact.
+struct Texture {
+  struct Wave {
+    double fu, fv, phase, amp;
+  };
+  std::vector<Wave> waves;
+  explicit Texture(unsigned seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> f(-0.9, 0.9), ph(0, 2 * M_PI), a(0.02, 0.06);
+    for (int i = 0; i < 40; ++i) waves.push_back({f(rng), f(rng), ph(rng), a(rng)});
+  }
+  [[nodiscard]] double at(double u, double v) const {
+    double s = 0.5;
+    for (const auto &w : waves) s += w.amp * std::sin(w.fu * u + w.fv * v + w.phase);
+    return s;
+  }
+};
+
+cv::Mat render(const Texture &t, int rows, int cols, double dv, double noise, unsigned seed) {
+  cv::Mat m(rows, cols, CV_32F);
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> n(0.0f, static_cast<float>(noise));
+  for (int v = 0; v < rows; ++v) {
+    for (int u = 0; u < cols; ++u) m.at<float>(v, u) = static_cast<float>(t.at(u, v - dv)) + n(rng);
+  }
+  return m;
+}
+
+struct Stats {
+  double medianAbsErr, meanConf;
+};
+
+Stats run(double shift, double d, double noise, int lo, int hi) {
+  Texture tex(7);
+  const int rows = 120, cols = 96;
+  cv::Mat ref = render(tex, rows, cols, 0.0, noise, 1);
+  cv::Mat tgt = render(tex, rows, cols, shift + d, noise, 2);
+  cv::Mat grad;
+  ici::gradientV(tgt, grad);
+  ici::MatchParams params;
+  ici::PairMatcher matcher(params);
+  ici::PairEstimate est;
+  matcher.match(ref, tgt, grad, shift, cv::Mat(), lo, hi, est);
+  std::vector<double> err;
+  double conf = 0;
+  int n = 0;
+  for (int v = 10; v < rows - static_cast<int>(shift) - 12; ++v) {
+    for (int u = 10; u < cols - 10; ++u) {
+      err.push_back(std::abs(est.disparity.at<float>(v, u) - d));
+      conf += est.confidence.at<float>(v, u);
+      ++n;
+    }
+  }
+  std::nth_element(err.begin(), err.begin() + static_cast<std::ptrdiff_t>(err.size() / 2), err.end());
+  return {err[err.size() / 2], conf / n};
+}
+
+} // namespace
+
+// Sub-pixel accuracy of a few hundredths of a pixel at every fractional position, where a parabola fit
+// on integer costs alone shows pixel locking of about a tenth.
+TEST(Matcher, SubPixelAccuracyAcrossFractions) {
+  for (double d : {-1.5, -0.37, 0.0, 0.25, 0.5, 0.73, 1.9}) {
+    const Stats s = run(9.3, d, std::getenv("NZ") ? std::atof(std::getenv("NZ")) : 0.004, -3, 3);
+    EXPECT_LT(s.medianAbsErr, 0.03) << "d=" << d;
+    if (std::getenv("NZ")) std::printf("d=%.2f err=%.4f conf=%.3f\n", d, s.medianAbsErr, s.meanConf);
+    EXPECT_GT(s.meanConf, 0.5) << "d=" << d;
+  }
+}
+
+TEST(Matcher, ConfidenceDropsWithoutTexture) {
+  const int rows = 80, cols = 64;
+  cv::Mat flat(rows, cols, CV_32F, cv::Scalar(0.5));
+  cv::Mat noise(rows, cols, CV_32F);
+  cv::randn(noise, 0, 0.004);
+  cv::Mat ref = flat + noise;
+  cv::randn(noise, 0, 0.004);
+  cv::Mat tgt = flat + noise;
+  cv::Mat grad;
+  ici::gradientV(tgt, grad);
+  ici::PairMatcher matcher(ici::MatchParams{});
+  ici::PairEstimate est;
+  matcher.match(ref, tgt, grad, 5.0, cv::Mat(), -3, 3, est);
+  const double textured = run(5.0, 0.3, 0.004, -3, 3).meanConf;
+  EXPECT_LT(cv::mean(est.confidence)[0], 0.5 * textured);
+}
+
+TEST(Matcher, PredictionCentresTheSearch) {
+  // With a prediction 6 px off the truth a ±2 search finds it only relative to the prediction.
+  Texture tex(3);
+  const int rows = 100, cols = 64;
+  const double shift = 20.0, d = 6.2;
+  cv::Mat ref = render(tex, rows, cols, 0.0, 0.002, 1);
+  cv::Mat tgt = render(tex, rows, cols, shift + d, 0.002, 2);
+  cv::Mat grad;
+  ici::gradientV(tgt, grad);
+  ici::PairMatcher matcher(ici::MatchParams{});
+  ici::PairEstimate est;
+  cv::Mat pred(rows, cols, CV_32F, cv::Scalar(6.0));
+  matcher.match(ref, tgt, grad, shift, pred, -2, 2, est);
+  EXPECT_NEAR(est.disparity.at<float>(40, 32), d, 0.03);
+}

@@ -1,0 +1,27 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "core/photometric.h"
+
+TEST(Photometric, RecoversNormalAndAlbedoWithAShadowedLight) {
+  std::vector<ici::Light> lights;
+  for (int s = 0; s < 4; ++s) {
+    const double a = s * M_PI / 2;
+    lights.push_back({"L" + std::to_string(s), {0.6 * std::cos(a), 0.6 * std::sin(a), 0.8}});
+  }
+  const cv::Vec3d n = cv::normalize(cv::Vec3d(0.2, -0.1, 1.0));
+  std::vector<cv::Mat> tex;
+  for (int s = 0; s < 4; ++s) {
+    const auto &d = lights[static_cast<size_t>(s)].direction;
+    double i = 0.7 * std::max(0.0, n[0] * d[0] + n[1] * d[1] + n[2] * d[2]);
+    if (s == 2) i = 0.0; // cast shadow
+    tex.emplace_back(4, 4, CV_32F, cv::Scalar(i));
+  }
+  auto ps = ici::photometricStereo(tex, lights, 0.15);
+  const cv::Vec3f got = ps.normals.at<cv::Vec3f>(1, 1);
+  EXPECT_NEAR(got[0], n[0], 1e-4);
+  EXPECT_NEAR(got[1], n[1], 1e-4);
+  EXPECT_NEAR(got[2], n[2], 1e-4);
+  EXPECT_NEAR(ps.albedo.at<float>(1, 1), 0.7, 1e-4);
+}

@@ -1,0 +1,157 @@
+// Result directories (core/io/result_io, DESIGN §3): round trips, stale files, malformed result.yaml.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+
+#include "core/io/result_io.h"
+#include "core/io/scan_io.h"
+
+namespace {
+
+using namespace ici;
+namespace fs = std::filesystem;
+
+class TempDir {
+public:
+  TempDir() {
+    path_ = fs::temp_directory_path() / ("ici_result_io_" + std::to_string(::getpid()) + "_" +
+                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(path_);
+    fs::create_directories(path_);
+  }
+  ~TempDir() { fs::remove_all(path_); }
+  [[nodiscard]] const fs::path &path() const { return path_; }
+
+private:
+  fs::path path_;
+};
+
+Result sampleResult() {
+  Result r;
+  r.grid = {-1.25, 3.0 + 1e-12, 0.011, 7, 5};
+  r.height = cv::Mat(5, 7, CV_32FC1);
+  cv::randu(r.height, -0.5, 0.5);
+  r.height.at<float>(2, 3) = NAN;
+  r.confidence = cv::Mat(5, 7, CV_32FC1);
+  cv::randu(r.confidence, 0.0, 1.0);
+  r.texture = cv::Mat(5, 7, CV_8UC1);
+  cv::randu(r.texture, 0, 256);
+  r.normals = cv::Mat(5, 7, CV_32FC3, cv::Scalar(0.1f, 0.2f, 0.97f));
+  for (const char *name : {"C1", "C2"}) {
+    LightPlanes lp{name, r.height.clone(), r.confidence.clone()};
+    lp.height += cv::Scalar(name[1] == '1' ? 0.01 : 0.02);
+    r.lights.push_back(lp);
+  }
+  r.summary = {{"coverage", "0.93"}, {"note", "two words: \"quoted\""}, {"frames", "120"}};
+  return r;
+}
+
+bool sameFloats(const cv::Mat &a, const cv::Mat &b) {
+  if (a.size() != b.size() || a.type() != b.type()) return false;
+  const size_t n = a.total() * a.channels();
+  const auto *pa = a.ptr<float>();
+  const auto *pb = b.ptr<float>();
+  for (size_t i = 0; i < n; ++i) {
+    if (std::isnan(pa[i]) != std::isnan(pb[i])) return false;
+    if (!std::isnan(pa[i]) && pa[i] != pb[i]) return false;
+  }
+  return true;
+}
+
+TEST(ResultIo, RoundTripKeepsEverythingBitExact) {
+  TempDir tmp;
+  const Result r = sampleResult();
+  writeResult(tmp.path(), r);
+  const Result b = readResult(tmp.path());
+  EXPECT_EQ(b.grid.x0Mm, r.grid.x0Mm);
+  EXPECT_EQ(b.grid.y0Mm, r.grid.y0Mm);
+  EXPECT_EQ(b.grid.pitchMm, r.grid.pitchMm);
+  EXPECT_EQ(b.grid.width, 7);
+  EXPECT_EQ(b.grid.height, 5);
+  EXPECT_EQ(b.status, "ok");
+  EXPECT_TRUE(sameFloats(b.height, r.height));
+  EXPECT_TRUE(std::isnan(b.height.at<float>(2, 3)));
+  EXPECT_TRUE(sameFloats(b.confidence, r.confidence));
+  EXPECT_EQ(cv::norm(b.texture, r.texture, cv::NORM_INF), 0.0);
+  ASSERT_EQ(b.normals.type(), CV_32FC3);
+  EXPECT_TRUE(sameFloats(b.normals, r.normals)); // channel order survives (nx, ny, nz)
+  EXPECT_FLOAT_EQ(b.normals.at<cv::Vec3f>(0, 0)[0], 0.1f);
+  ASSERT_EQ(b.lights.size(), 2u);
+  EXPECT_EQ(b.lights[1].name, "C2");
+  EXPECT_TRUE(sameFloats(b.lights[1].height, r.lights[1].height));
+  EXPECT_TRUE(sameFloats(b.lights[0].confidence, r.lights[0].confidence));
+  EXPECT_EQ(b.summary, r.summary);
+  EXPECT_TRUE(fs::exists(tmp.path() / "lights/height_C1.tiff"));
+  EXPECT_TRUE(fs::exists(tmp.path() / "lights/confidence_C2.tiff"));
+}
+
+TEST(ResultIo, RewriteRemovesStaleFilesAndFailedNeedsNoRasters) {
+  TempDir tmp;
+  writeResult(tmp.path(), sampleResult());
+  Result r = sampleResult();
+  r.normals.release();
+  r.lights.pop_back();
+  writeResult(tmp.path(), r);
+  EXPECT_FALSE(fs::exists(tmp.path() / "normals.tiff"));
+  EXPECT_FALSE(fs::exists(tmp.path() / "lights/height_C2.tiff"));
+  const Result b = readResult(tmp.path());
+  EXPECT_TRUE(b.normals.empty());
+  EXPECT_EQ(b.lights.size(), 1u);
+
+  Result failed;
+  failed.grid = {0, 0, 0.01, 10, 10};
+  failed.status = "failed";
+  failed.failure = "camera vanished: frame 12";
+  writeResult(tmp.path() / "f", failed);
+  const Result fb = readResult(tmp.path() / "f");
+  EXPECT_EQ(fb.status, "failed");
+  EXPECT_EQ(fb.failure, failed.failure);
+  EXPECT_TRUE(fb.height.empty());
+}
+
+TEST(ResultIo, RejectsInconsistentInput) {
+  TempDir tmp;
+  Result r = sampleResult();
+  r.confidence = cv::Mat(4, 7, CV_32FC1, cv::Scalar(0));
+  EXPECT_THROW(writeResult(tmp.path(), r), std::invalid_argument);
+  r = sampleResult();
+  r.grid.pitchMm = 0;
+  EXPECT_THROW(writeResult(tmp.path(), r), std::invalid_argument);
+
+  writeResult(tmp.path(), sampleResult());
+  // A raster that disagrees with the grid of result.yaml.
+  writeImageAtomic(tmp.path() / "height.tiff", cv::Mat(5, 6, CV_32FC1, cv::Scalar(0)));
+  try {
+    (void)readResult(tmp.path());
+    ADD_FAILURE() << "no FormatError";
+  } catch (const FormatError &e) {
+    EXPECT_NE(std::string(e.what()).find("height.tiff"), std::string::npos) << e.what();
+  }
+}
+
+TEST(ResultIo, MalformedYamlNamesLineAndField) {
+  const std::string good = "status: ok\ngrid: {origin_mm: [0, 0], pitch_mm: 0.01, size: [4, 3]}\n";
+  EXPECT_EQ(parseResultYaml(good, "result.yaml").grid.width, 4);
+  auto msg = [](const std::string &text) {
+    try {
+      (void)parseResultYaml(text, "result.yaml");
+    } catch (const FormatError &e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(msg("status: ok\ngrid: {origin_mm: [0, 0], pitch_mm: -1, size: [4, 3]}\n").find("result.yaml:2: grid.pitch_mm:"),
+            std::string::npos);
+  EXPECT_NE(msg("status: meh\n").find("result.yaml:1: status:"), std::string::npos);
+  EXPECT_NE(msg("status: ok\n").find("grid: missing"), std::string::npos);
+  EXPECT_NE(msg("grid: {origin_mm: [0], pitch_mm: 1, size: [4, 3]}\n").find("grid.origin_mm"), std::string::npos);
+}
+
+TEST(ResultIo, MissingDirectoryIsAFormatError) {
+  TempDir tmp;
+  EXPECT_THROW((void)readResult(tmp.path() / "nope"), FormatError);
+}
+
+} // namespace

@@ -1,0 +1,278 @@
+// TGV² regulariser: the semantics promised in core/tgv.h, on small synthetic maps with known truth.
+
+#include "core/tgv.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <stdexcept>
+
+namespace ici {
+namespace {
+
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+// Two tilted planes meeting at a vertical step at column stepCol, and a raised tilted plateau.
+cv::Mat piecewiseAffine(int width, int height, int stepCol, float stepHeight) {
+  cv::Mat m(height, width, CV_32FC1);
+  for (int i = 0; i < height; ++i)
+    for (int j = 0; j < width; ++j) {
+      float v = 1.0f + 0.02f * static_cast<float>(j) + 0.01f * static_cast<float>(i);
+      if (j >= stepCol) v += stepHeight - 0.015f * static_cast<float>(j - stepCol);
+      if (i > height / 2 && j < stepCol / 2) v += 2.0f + 0.03f * static_cast<float>(i - height / 2);
+      m.at<float>(i, j) = v;
+    }
+  return m;
+}
+
+double rmse(const cv::Mat &a, const cv::Mat &b, const cv::Mat &mask = cv::Mat()) {
+  cv::Mat d = a - b;
+  return std::sqrt(cv::mean(d.mul(d), mask)[0]);
+}
+
+double maxAbsDiff(const cv::Mat &a, const cv::Mat &b) { return cv::norm(a, b, cv::NORM_INF); }
+
+bool allFinite(const cv::Mat &m) { return cv::checkRange(m, true, nullptr, -1e30, 1e30); }
+
+TEST(Tgv, LargeConfidenceReproducesData) {
+  cv::Mat f(48, 64, CV_32FC1);
+  cv::RNG rng(1);
+  rng.fill(f, cv::RNG::UNIFORM, -5.0, 5.0); // rough data: the regulariser would change it a lot
+  const cv::Mat c(f.size(), CV_32FC1, cv::Scalar(1e7));
+  const cv::Mat u = tgvSolve(f, c, TgvParams{});
+  ASSERT_EQ(u.size(), f.size());
+  ASSERT_EQ(u.type(), CV_32FC1);
+  EXPECT_LT(maxAbsDiff(u, f), 1e-3);
+}
+
+TEST(Tgv, PlaneWithHolesIsFilledByThePlane) {
+  const int w = 128, h = 112;
+  cv::Mat truth(h, w, CV_32FC1);
+  for (int i = 0; i < h; ++i)
+    for (int j = 0; j < w; ++j) truth.at<float>(i, j) = 2.0f + 0.05f * static_cast<float>(j) - 0.03f * static_cast<float>(i);
+  cv::Mat f = truth.clone();
+  cv::Mat hole(f.size(), CV_8UC1, cv::Scalar(0));
+  for (int i = 0; i < h; ++i)
+    for (int j = 0; j < w; ++j) {
+      const bool disc = std::hypot(i - 50.0, j - 60.0) < 12.0;
+      const bool slot = i >= 80 && i < 92 && j >= 10 && j < 40;
+      const bool corner = i < 8 && j >= w - 10; // at the map border: Neumann must not bend it
+      if (disc || slot || corner) {
+        f.at<float>(i, j) = kNaN;
+        hole.at<uchar>(i, j) = 1;
+      }
+    }
+  const cv::Mat c(f.size(), CV_32FC1, cv::Scalar(1.0));
+  const cv::Mat u = tgvSolve(f, c, TgvParams{});
+  ASSERT_TRUE(allFinite(u));
+  double worst = 0.0;
+  cv::minMaxLoc(cv::abs(u - truth), nullptr, &worst, nullptr, nullptr, hole);
+  // Range of the plane ≈ 9.7: the holes are filled to 0.01 % of it, the map corner included.
+  EXPECT_LT(worst, 1e-3) << "max error inside the holes";
+  EXPECT_LT(maxAbsDiff(u, truth), 1e-3);
+}
+
+TEST(Tgv, StepIsPreserved) {
+  const int w = 128, h = 96, stepCol = 64;
+  const float stepHeight = 5.0f;
+  const cv::Mat truth = piecewiseAffine(w, h, stepCol, stepHeight);
+  const cv::Mat c(truth.size(), CV_32FC1, cv::Scalar(1.0));
+  const cv::Mat u = tgvSolve(truth, c, TgvParams{});
+  // Step height as a profilometer evaluates it (ISO 5436-1 style): per row, a line fitted to each side
+  // away from the edge zone, both extrapolated to the edge, compared with the same for the truth.
+  const auto stepAt = [&](const cv::Mat &m, int i) {
+    const auto lineAt = [&](int from, int to, double x) {
+      double sx = 0, sy = 0, sxx = 0, sxy = 0;
+      const int n = to - from;
+      for (int j = from; j < to; ++j) {
+        sx += j, sy += m.at<float>(i, j), sxx += double(j) * j, sxy += j * double(m.at<float>(i, j));
+      }
+      const double slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);
+      return (sy - slope * sx) / n + slope * x;
+    };
+    const double edge = stepCol - 0.5;
+    return lineAt(stepCol + 8, stepCol + 40, edge) - lineAt(stepCol - 40, stepCol - 8, edge);
+  };
+  for (int i = 4; i < h / 2; i += 8) EXPECT_NEAR(stepAt(u, i), stepAt(truth, i), 0.02 * stepHeight) << "row " << i;
+  // No staircasing: inside the tilted planes the second differences stay tiny.
+  double worstCurvature = 0.0;
+  for (int i = 8; i < h / 2 - 8; ++i)
+    for (int j = 8; j < stepCol - 16; ++j) { // TGV bends u legitimately within ~10 px of the step
+      const double d2 = u.at<float>(i, j + 1) - 2.0 * u.at<float>(i, j) + u.at<float>(i, j - 1);
+      worstCurvature = std::max(worstCurvature, std::fabs(d2));
+    }
+  EXPECT_LT(worstCurvature, 1e-3);
+}
+
+TEST(Tgv, NoiseIsReduced) {
+  const cv::Mat truth = piecewiseAffine(160, 128, 80, 4.0f);
+  cv::Mat noise(truth.size(), CV_32FC1);
+  cv::RNG rng(7);
+  rng.fill(noise, cv::RNG::NORMAL, 0.0, 0.3);
+  const cv::Mat f = truth + noise;
+  const cv::Mat c(f.size(), CV_32FC1, cv::Scalar(1.0));
+  TgvParams params;
+  params.lambda = 1.0f;
+  const cv::Mat u = tgvSolve(f, c, params);
+  const double before = rmse(f, truth);
+  const double after = rmse(u, truth);
+  EXPECT_GT(before / after, 3.0) << "rmse before " << before << " after " << after;
+  std::printf("noise: rmse %.3f -> %.3f (%.1fx)\n", before, after, before / after);
+}
+
+// Planes, steps, noise, varying confidence and holes: the kind of map the reconstruction produces.
+cv::Mat realisticMap(int w, int h, cv::Mat &c) {
+  cv::Mat f = piecewiseAffine(w, h, w / 2 + 7, 3.0f);
+  cv::RNG rng(11);
+  cv::Mat noise(f.size(), CV_32FC1);
+  rng.fill(noise, cv::RNG::NORMAL, 0.0, 0.1);
+  f += noise;
+  c.create(f.size(), CV_32FC1);
+  rng.fill(c, cv::RNG::UNIFORM, 0.2, 1.0);
+  for (int k = 0; k < 12; ++k) { // small holes, as shadows and specular spots leave them
+    const int ci = rng.uniform(0, h), cj = rng.uniform(0, w), r = rng.uniform(2, 9);
+    for (int i = std::max(0, ci - r); i < std::min(h, ci + r); ++i)
+      for (int j = std::max(0, cj - r); j < std::min(w, cj + r); ++j) f.at<float>(i, j) = kNaN;
+  }
+  for (int i = 0; i < h; ++i)
+    for (int j = 0; j < w; ++j)
+      if (rng.uniform(0.0, 1.0) < 0.05) c.at<float>(i, j) = 0.0f; // scattered rejected matches
+  return f;
+}
+
+TEST(Tgv, TiledMatchesWhole) {
+  cv::Mat c;
+  const cv::Mat f = realisticMap(300, 236, c); // not a multiple of the tile size
+  TgvParams params;
+  params.tileSize = 96;
+  params.halo = 32;
+  params.iterations = 300;
+  const cv::Mat whole = tgvSolve(f, c, params);
+  const cv::Mat tiled = tgvSolveTiled(f, c, params);
+  double lo = 0.0, hi = 0.0;
+  cv::minMaxLoc(f, &lo, &hi, nullptr, nullptr, f == f); // f == f masks out NaN
+  const double diff = maxAbsDiff(whole, tiled);
+  EXPECT_LT(diff, 1e-3 * (hi - lo)) << "max |tiled − whole| " << diff << " of range " << hi - lo;
+  EXPECT_GT(diff, 0.0) << "tiles must really be solved separately";
+  std::printf("tiled vs whole: max |diff| %.3g of range %.3g\n", diff, hi - lo);
+
+  // tgvSolveTile of one tile is exactly that tile of the tiled solution.
+  const cv::Rect tile(96, 96, 96, 96);
+  const cv::Mat one = tgvSolveTile(f, c, tile, params);
+  EXPECT_EQ(maxAbsDiff(one, tiled(tile)), 0.0);
+}
+
+TEST(Tgv, AllUnknownGivesFiniteOutput) {
+  const cv::Mat f(40, 30, CV_32FC1, cv::Scalar(kNaN));
+  const cv::Mat c(f.size(), CV_32FC1, cv::Scalar(1.0));
+  const cv::Mat u = tgvSolve(f, c, TgvParams{});
+  ASSERT_EQ(u.size(), f.size());
+  EXPECT_TRUE(allFinite(u));
+  EXPECT_EQ(cv::norm(u, cv::NORM_INF), 0.0);
+  EXPECT_TRUE(allFinite(tgvSolveTiled(f, c, TgvParams{})));
+  // Zero confidence everywhere with finite data is unknown as well.
+  EXPECT_EQ(cv::norm(tgvSolve(cv::Mat(8, 8, CV_32FC1, cv::Scalar(3.0)), cv::Mat::zeros(8, 8, CV_32FC1), {}),
+                     cv::NORM_INF),
+            0.0);
+}
+
+TEST(Tgv, BadWeightsCountAsUnknown) {
+  cv::Mat f(32, 32, CV_32FC1, cv::Scalar(1.5));
+  cv::Mat c(f.size(), CV_32FC1, cv::Scalar(1.0));
+  c.at<float>(3, 4) = kNaN;
+  c.at<float>(10, 10) = -1.0f;
+  c.at<float>(20, 5) = std::numeric_limits<float>::infinity();
+  f.at<float>(3, 4) = 100.0f;   // would pull u if its NaN weight counted
+  f.at<float>(10, 10) = -50.0f; // likewise for the negative weight
+  f.at<float>(7, 7) = std::numeric_limits<float>::infinity();
+  const cv::Mat u = tgvSolve(f, c, TgvParams{});
+  EXPECT_TRUE(allFinite(u));
+  EXPECT_NEAR(u.at<float>(3, 4), 1.5, 1e-3);
+  EXPECT_NEAR(u.at<float>(10, 10), 1.5, 1e-3);
+  EXPECT_NEAR(u.at<float>(7, 7), 1.5, 1e-3);
+}
+
+TEST(Tgv, DegenerateSizes) {
+  const cv::Mat empty;
+  EXPECT_TRUE(tgvSolve(empty, empty, TgvParams{}).empty());
+  EXPECT_TRUE(tgvSolveTiled(empty, empty, TgvParams{}).empty());
+  EXPECT_TRUE(tgvSolve(cv::Mat(0, 5, CV_32FC1), cv::Mat(0, 5, CV_32FC1), TgvParams{}).empty());
+  for (const cv::Size s : {cv::Size(1, 1), cv::Size(1, 17), cv::Size(23, 1), cv::Size(2, 2)}) {
+    cv::Mat f(s, CV_32FC1);
+    cv::RNG rng(3);
+    rng.fill(f, cv::RNG::UNIFORM, 0.0, 1.0);
+    const cv::Mat c(s, CV_32FC1, cv::Scalar(1e7));
+    const cv::Mat u = tgvSolve(f, c, TgvParams{});
+    ASSERT_EQ(u.size(), s);
+    EXPECT_LT(maxAbsDiff(u, f), 1e-3) << s;
+  }
+  // An empty tile is allowed and yields an empty result.
+  const cv::Mat f(10, 10, CV_32FC1, cv::Scalar(1.0));
+  EXPECT_TRUE(tgvSolveTile(f, cv::Mat(), cv::Rect(3, 3, 0, 0), TgvParams{}).empty());
+}
+
+TEST(Tgv, EmptyConfidenceMeansOneWhereFinite) {
+  cv::Mat c;
+  const cv::Mat f = realisticMap(64, 48, c);
+  const cv::Mat ones(f.size(), CV_32FC1, cv::Scalar(1.0));
+  EXPECT_EQ(maxAbsDiff(tgvSolve(f, cv::Mat(), TgvParams{}), tgvSolve(f, ones, TgvParams{})), 0.0);
+}
+
+TEST(Tgv, RejectsBadInput) {
+  const cv::Mat f(8, 8, CV_32FC1, cv::Scalar(1.0));
+  const cv::Mat c(8, 8, CV_32FC1, cv::Scalar(1.0));
+  EXPECT_THROW(tgvSolve(f, cv::Mat(7, 8, CV_32FC1), TgvParams{}), std::invalid_argument);
+  EXPECT_THROW(tgvSolve(cv::Mat(8, 8, CV_64FC1), cv::Mat(), TgvParams{}), std::invalid_argument);
+  EXPECT_THROW(tgvSolveTile(f, c, cv::Rect(4, 4, 8, 8), TgvParams{}), std::invalid_argument);
+  TgvParams p;
+  p.alpha0 = 0.0f;
+  EXPECT_THROW(tgvSolve(f, c, p), std::invalid_argument);
+  p = {};
+  p.alpha1 = kNaN;
+  EXPECT_THROW(tgvSolve(f, c, p), std::invalid_argument);
+  p = {};
+  p.iterations = -1;
+  EXPECT_THROW(tgvSolve(f, c, p), std::invalid_argument);
+  p = {};
+  p.tileSize = 0;
+  EXPECT_THROW(tgvSolveTiled(f, c, p), std::invalid_argument);
+}
+
+TEST(Tgv, DeterministicAndReusable) {
+  cv::Mat c;
+  const cv::Mat f = realisticMap(80, 70, c);
+  TgvSolver solver;
+  cv::Mat a, b, small;
+  solver.solve(f, c, TgvParams{}, a);
+  solver.solve(f(cv::Rect(5, 5, 30, 20)), c(cv::Rect(5, 5, 30, 20)), TgvParams{}, small); // other size between
+  solver.solve(f, c, TgvParams{}, b);
+  EXPECT_EQ(maxAbsDiff(a, b), 0.0);
+  EXPECT_EQ(maxAbsDiff(a, tgvSolve(f, c, TgvParams{})), 0.0);
+  EXPECT_EQ(maxAbsDiff(small, tgvSolve(f(cv::Rect(5, 5, 30, 20)), c(cv::Rect(5, 5, 30, 20)), TgvParams{})), 0.0);
+}
+
+TEST(Tgv, ToleranceStopsEarlyNearTheFixedResult) {
+  cv::Mat c;
+  const cv::Mat f = realisticMap(96, 80, c);
+  TgvParams fixed;
+  fixed.iterations = 2000;
+  TgvParams early = fixed;
+  early.tolerance = 1e-5f;
+  TgvSolver solver;
+  cv::Mat a, b;
+  const TgvStats sa = solver.solve(f, c, fixed, a);
+  const TgvStats sb = solver.solve(f, c, early, b);
+  EXPECT_EQ(sa.iterations, 2000);
+  EXPECT_LT(sb.iterations, 2000);
+  EXPECT_GT(sb.iterations, 0);
+  double lo = 0.0, hi = 0.0;
+  cv::minMaxLoc(f, &lo, &hi, nullptr, nullptr, f == f);
+  EXPECT_LE(sb.lastChange, 1e-5 * (hi - lo));
+  EXPECT_LT(maxAbsDiff(a, b), 1e-2 * (hi - lo));
+}
+
+} // namespace
+} // namespace ici

@@ -1,0 +1,7 @@
+# Each tool lives in its own folder with its own CMakeLists.txt.
+file(GLOB _tool_dirs LIST_DIRECTORIES true CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(_d IN LISTS _tool_dirs)
+  if(IS_DIRECTORY ${_d} AND EXISTS ${_d}/CMakeLists.txt)
+    add_subdirectory(${_d})
+  endif()
+endforeach()
