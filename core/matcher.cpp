@@ -248,11 +248,15 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
       float *pr = prod_.ptr<float>(v);
       float *gg = g2_.ptr<float>(v);
       float *ee = e2_.ptr<float>(v);
+      const float *fr = fused_.ptr<float>(v);
       for (int u = 0; u < cols; ++u) {
         const bool ok = std::isfinite(b[u]);
         const float ev = ok ? a[u] - b[u] : 0.0f;
         e[u] = ok ? ev : NAN;
-        pr[u] = ok ? g[u] * ev : 0.0f;
+        // Gauss–Newton for one disparity per window, each pixel linearised at its own current estimate
+        // f: δ = Σ g²·f + Σ g·e over Σ g². (The plain update f + Σ g·e / Σ g² would keep each pixel's
+        // deviation from its window mean forever, and with it the noise of the cascade prediction.)
+        pr[u] = ok ? g[u] * ev + g[u] * g[u] * fr[u] : 0.0f;
         gg[u] = ok ? g[u] * g[u] : 0.0f;
         ee[u] = ok ? ev * ev : kInvalidCost;
       }
@@ -274,8 +278,8 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
             dp[u] = NAN;
             continue;
           }
-          const float step = den[u] > 1e-12f ? num[u] / den[u] : 0.0f;
-          dp[u] = f[u] + std::clamp(step, -0.5f, 0.5f);
+          const float solved = den[u] > 1e-12f ? num[u] / den[u] : f[u];
+          dp[u] = std::clamp(solved, f[u] - 0.5f, f[u] + 0.5f);
         }
       }
     }

@@ -1,5 +1,7 @@
 // TGV² by preconditioned Chambolle–Pock. Discretisation (unit grid, Neumann boundaries):
-//   ∇u   forward differences, zero across the last column / row;
+//   ∇u   forward differences; the last column has no ∂u component and the last row no ∂v component
+//        (those rows of K are absent, their duals stay 0), so affine u with constant w costs nothing
+//        right up to the border;
 //   E(w) = (Dx w1, Dy w2, (Dy w1 + Dx w2)/√2): the off-diagonal row is scaled by 1/√2 so that the
 //        Frobenius norm |E(w)|_F = sqrt(e11² + e22² + 2·e12²) becomes the plain 2-norm of the triple
 //        and its dual ball a plain ball of radius α0;
@@ -31,12 +33,13 @@ namespace {
 
 constexpr float kInvSqrt2 = 0.70710678118654752f;
 // Pock–Chambolle steps scaled by τ·kBalance, σ/kBalance: the product τσ, and with it the convergence
-// guarantee, is unchanged. 1/4 converged fastest on piecewise-affine maps with holes in height units of
-// order 1 (max error to a 20000-iteration reference after 300 iterations: 0.17 at 1, 0.06 at 1/4).
+// guarantee, is unchanged. 1/4 converged fastest on a 200×160 piecewise-affine map with noise and holes
+// in height units of order 1 (max error to a 20000-iteration reference after 300 iterations: 0.17 at 1,
+// 0.06 at 1/4, 0.06 at 1/8, 0.46 at 1/16).
 constexpr float kBalance = 0.25f;
-constexpr float kTauU = kBalance / 4.0f;                   // u: 2 rows of Dx and 2 of Dy
-constexpr float kTauW = kBalance / (3.0f + 1.41421356f);   // w: −I (1), Dx or Dy (2), off-diagonal (2/√2)
-constexpr float kSigmaP = 1.0f / (3.0f * kBalance);        // ∇u − w: two entries of u, one of w
+constexpr float kTauU = kBalance / 4.0f;                 // u: 2 rows of Dx and 2 of Dy
+constexpr float kTauW = kBalance / (3.0f + 1.41421356f); // w: −I (1), Dx or Dy (2), off-diagonal (2/√2)
+constexpr float kSigmaP = 1.0f / (3.0f * kBalance);      // ∇u − w: two entries of u, one of w
 constexpr float kSigmaQ = 1.0f / (2.0f * 1.41421356f * kBalance); // off-diagonal: four entries of 1/√2
 // Gaussian scale (px) of the affine normalised convolution that starts u: small enough that the start
 // of a tile core does not depend on data beyond the halo (support ±3σ), large enough for small holes.
@@ -46,20 +49,31 @@ constexpr float kMaxWeight = 1e20f;
 
 void validate(const TgvParams &params) {
   const auto bad = [](const std::string &what) { throw std::invalid_argument("tgv: " + what); };
-  if (!(params.alpha0 > 0.0f) || !std::isfinite(params.alpha0)) bad("alpha0 must be finite and > 0");
-  if (!(params.alpha1 > 0.0f) || !std::isfinite(params.alpha1)) bad("alpha1 must be finite and > 0");
-  if (!(params.lambda >= 0.0f) || !std::isfinite(params.lambda)) bad("lambda must be finite and >= 0");
-  if (params.iterations < 0) bad("iterations must be >= 0");
-  if (params.tileSize < 1) bad("tileSize must be >= 1");
-  if (params.halo < 0) bad("halo must be >= 0");
-  if (!(params.tolerance >= 0.0f)) bad("tolerance must be >= 0");
+  if (!(params.alpha0 > 0.0f) || !std::isfinite(params.alpha0))
+    bad("alpha0 must be finite and > 0");
+  if (!(params.alpha1 > 0.0f) || !std::isfinite(params.alpha1))
+    bad("alpha1 must be finite and > 0");
+  if (!(params.lambda >= 0.0f) || !std::isfinite(params.lambda))
+    bad("lambda must be finite and >= 0");
+  if (params.iterations < 0)
+    bad("iterations must be >= 0");
+  if (params.tileSize < 1)
+    bad("tileSize must be >= 1");
+  if (params.halo < 0)
+    bad("halo must be >= 0");
+  if (!(params.tolerance >= 0.0f))
+    bad("tolerance must be >= 0");
 }
 
 void validateInput(const cv::Mat &f, const cv::Mat &c) {
-  if (!f.empty() && f.type() != CV_32FC1) throw std::invalid_argument("tgv: f must be CV_32FC1");
-  if (c.empty()) return;
-  if (c.type() != CV_32FC1) throw std::invalid_argument("tgv: c must be CV_32FC1");
-  if (c.size() != f.size()) throw std::invalid_argument("tgv: c and f differ in size");
+  if (!f.empty() && f.type() != CV_32FC1)
+    throw std::invalid_argument("tgv: f must be CV_32FC1");
+  if (c.empty())
+    return;
+  if (c.type() != CV_32FC1)
+    throw std::invalid_argument("tgv: c must be CV_32FC1");
+  if (c.size() != f.size())
+    throw std::invalid_argument("tgv: c and f differ in size");
 }
 
 // The kernels take raw row pointers as __restrict parameters (not struct members: GCC does not carry
@@ -72,11 +86,11 @@ void validateInput(const cv::Mat &f, const cv::Mat &c) {
 // hasX / hasY = 0 on the last column / row: no ∇u component across the border exists, so neither is
 // w compared with one (that row of K is absent and its dual stays 0). Comparing w with the zero
 // difference instead would pull w to 0 at the border and bend planes near it.
-inline __attribute__((always_inline)) void ascendPixel(
-    int j, int jn, float hasX, float hasY, const float *__restrict ub, const float *__restrict ubN,
-    const float *__restrict wb1, const float *__restrict wb1N, const float *__restrict wb2,
-    const float *__restrict wb2N, float *__restrict p1, float *__restrict p2, float *__restrict q11,
-    float *__restrict q22, float *__restrict q12, float *__restrict normP, float *__restrict normQ) {
+inline __attribute__((always_inline)) void
+ascendPixel(int j, int jn, float hasX, float hasY, const float *__restrict ub, const float *__restrict ubN,
+            const float *__restrict wb1, const float *__restrict wb1N, const float *__restrict wb2,
+            const float *__restrict wb2N, float *__restrict p1, float *__restrict p2, float *__restrict q11,
+            float *__restrict q22, float *__restrict q12, float *__restrict normP, float *__restrict normQ) {
   const float a = hasX * (p1[j] + kSigmaP * (ub[jn] - ub[j] - wb1[j]));
   const float b = hasY * (p2[j] + kSigmaP * (ubN[j] - ub[j] - wb2[j]));
   p1[j] = a;
@@ -101,14 +115,17 @@ void projectionScale(float *__restrict n2, int width, float invAlpha) {
   for (; j + cv::v_float32::nlanes <= width; j += cv::v_float32::nlanes)
     cv::v_store(n2 + j, one / cv::v_max(one, cv::v_sqrt(cv::vx_load(n2 + j)) * inv));
 #endif
-  for (; j < width; ++j) n2[j] = 1.0f / std::max(1.0f, std::sqrt(n2[j]) * invAlpha);
+  for (; j < width; ++j)
+    n2[j] = 1.0f / std::max(1.0f, std::sqrt(n2[j]) * invAlpha);
 }
 
-__attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN, const float *__restrict wb1,
-             const float *__restrict wb1N, const float *__restrict wb2, const float *__restrict wb2N,
-             float *__restrict p1, float *__restrict p2, float *__restrict q11, float *__restrict q22,
-             float *__restrict q12, float *__restrict normP, float *__restrict normQ, int width, float hasY,
-             float invAlpha1, float invAlpha0) {
+__attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN,
+                                       const float *__restrict wb1, const float *__restrict wb1N,
+                                       const float *__restrict wb2, const float *__restrict wb2N,
+                                       float *__restrict p1, float *__restrict p2, float *__restrict q11,
+                                       float *__restrict q22, float *__restrict q12, float *__restrict normP,
+                                       float *__restrict normQ, int width, float hasY, float invAlpha1,
+                                       float invAlpha0) {
   for (int j = 0; j < width - 1; ++j)
     ascendPixel(j, j + 1, 1.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP, normQ);
   ascendPixel(width - 1, width - 1, 0.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP,
@@ -128,13 +145,13 @@ __attribute__((noinline)) void dualRow(const float *__restrict ub, const float *
 // Dᵀa at j along u is colPrev·a[jp] − colCur·a[j] (jp = j − 1, or j on the first column), along v
 // rowPrev·a[r−1] − rowCur·a[r]. Returns max(change, |Δu|) when tracking.
 template <bool kTrack>
-inline __attribute__((always_inline)) float descendPixel(
-    int j, int jp, float colPrev, float colCur, float rowPrev, float rowCur, const float *__restrict p1,
-    const float *__restrict p2, const float *__restrict p2P, const float *__restrict q11,
-    const float *__restrict q22, const float *__restrict q22P, const float *__restrict q12,
-    const float *__restrict q12P, const float *__restrict k, const float *__restrict m, float *__restrict u,
-    float *__restrict ub, float *__restrict w1, float *__restrict w2, float *__restrict wb1,
-    float *__restrict wb2, float change) {
+inline __attribute__((always_inline)) float
+descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float rowCur,
+             const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
+             const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
+             const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
+             const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
+             float *__restrict w2, float *__restrict wb1, float *__restrict wb2, float change) {
   // u ← prox_G(u − τ ∇ᵀp), ∇ᵀp = Dxᵀp1 + Dyᵀp2.
   const float gradT = colPrev * p1[jp] - colCur * p1[j] + rowPrev * p2P[j] - rowCur * p2[j];
   const float u0 = u[j];
@@ -152,24 +169,28 @@ inline __attribute__((always_inline)) float descendPixel(
   wb2[j] = 2.0f * w21 - w20;
   w1[j] = w11;
   w2[j] = w21;
-  if constexpr (kTrack) return std::max(change, std::fabs(u1 - u0));
+  if constexpr (kTrack)
+    return std::max(change, std::fabs(u1 - u0));
   return change;
 }
 
 template <bool kTrack>
-__attribute__((noinline)) float primalRow(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
-                const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
-                const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
-                const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
-                float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, float rowPrev,
-                float rowCur) {
-#define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                               \
-  descendPixel<kTrack>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, \
-                       u, ub, w1, w2, wb1, wb2, change)
+__attribute__((noinline)) float
+primalRow(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
+          const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
+          const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
+          const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
+          float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, float rowPrev,
+          float rowCur) {
+#define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                              \
+  descendPixel<kTrack>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k,   \
+                       m, u, ub, w1, w2, wb1, wb2, change)
   float change = 0.0f;
-  if (width == 1) return ICI_TGV_DESCEND(0, 0, 0.0f, 0.0f);
+  if (width == 1)
+    return ICI_TGV_DESCEND(0, 0, 0.0f, 0.0f);
   change = ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f);
-  for (int j = 1; j < width - 1; ++j) change = ICI_TGV_DESCEND(j, j - 1, 1.0f, 1.0f);
+  for (int j = 1; j < width - 1; ++j)
+    change = ICI_TGV_DESCEND(j, j - 1, 1.0f, 1.0f);
   return ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, 0.0f);
 #undef ICI_TGV_DESCEND
 }
@@ -180,17 +201,19 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
   width_ = f.cols;
   height_ = f.rows;
   const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
-  // 13 solver planes, a scratch plane (+2 rows), plus the push–pull pyramid (two planes per level, each level ≤ ¼ of the one
-  // above plus a row and a column of rounding).
+  // 13 solver planes, a scratch plane (+2 rows), then the push–pull pyramid: two planes per level, each
+  // level ≤ ¼ of the one above plus a row and a column of rounding.
   std::size_t pyramid = 0;
   for (cv::Size s(width_, height_); std::max(s.width, s.height) > 2;) {
     s = cv::Size((s.width + 1) / 2, (s.height + 1) / 2);
     pyramid += 2 * static_cast<std::size_t>(s.area());
   }
   const std::size_t need = 14 * plane + 2 * static_cast<std::size_t>(width_) + pyramid;
-  if (buffer_.size() < need) buffer_.resize(need);
+  if (buffer_.size() < need)
+    buffer_.resize(need);
   float *next = buffer_.data();
-  for (float **ptr : {&u_, &ub_, &w1_, &w2_, &wb1_, &wb2_, &p1_, &p2_, &q11_, &q22_, &q12_, &k_, &m_, &scratch_}) {
+  for (float **ptr :
+       {&u_, &ub_, &w1_, &w2_, &wb1_, &wb2_, &p1_, &p2_, &q11_, &q22_, &q12_, &k_, &m_, &scratch_}) {
     *ptr = next;
     next += plane;
   }
@@ -211,7 +234,8 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
     for (int j = 0; j < width_; ++j) {
       const float fv = fr[j];
       float weight = cr ? cr[j] : 1.0f;
-      if (!std::isfinite(fv) || !(weight > 0.0f)) weight = 0.0f; // also catches NaN weights
+      if (!std::isfinite(fv) || !(weight > 0.0f))
+        weight = 0.0f; // also catches NaN weights
       weight = std::min(weight, kMaxWeight);
       const bool known = weight > 0.0f;
       data[j] = known ? fv : 0.0f;
@@ -229,7 +253,7 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
   dataRange_ = hi >= lo ? hi - lo : 0.0f;
 
   // Headers onto the buffer: cv::pyrDown / pyrUp keep a destination whose size and type already match,
-  // so the pyramid lives in buffer_ and repeated solves do not allocate.
+  // so the pyramid itself lives in buffer_.
   pyrData_.clear();
   pyrWeight_.clear();
   pyrData_.emplace_back(height_, width_, CV_32FC1, u_);
@@ -252,8 +276,9 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
 
 // Push–pull fill (Gortler et al. 1996 style), the fallback of affineFill() in large holes: the top level
 // is the normalised average; each finer level keeps its own normalised average where it has data and
-// blends toward the upsampled coarser level where it has little, v = F + (1 − W)·up (F = smoothed c·f, W = smoothed mask ∈ [0, 1]). Known pixels
-// of level 0 keep their value exactly. Only the initial guess: TGV refines it.
+// blends toward the upsampled coarser level where it has little, v = F + (1 − W)·up (F = smoothed c·f, W =
+// smoothed mask ∈ [0, 1]). Known pixels of level 0 keep their value exactly. Only the initial guess: TGV
+// refines it.
 void TgvSolver::initialFill() {
   const std::size_t top = pyrData_.size() - 1;
   {
@@ -262,7 +287,8 @@ void TgvSolver::initialFill() {
     for (int i = 0; i < data.rows; ++i) {
       float *d = data.ptr<float>(i);
       const float *w = weight.ptr<float>(i);
-      for (int j = 0; j < data.cols; ++j) d[j] = w[j] > 1e-12f ? d[j] / w[j] : 0.0f;
+      for (int j = 0; j < data.cols; ++j)
+        d[j] = w[j] > 1e-12f ? d[j] / w[j] : 0.0f;
     }
     // A coarse cell without data takes the mean of those with data, so nothing stays at 0 needlessly.
     double sum = 0.0, count = 0.0;
@@ -275,7 +301,8 @@ void TgvSolver::initialFill() {
     const float mean = count > 0.0 ? static_cast<float>(sum / count) : 0.0f;
     for (int i = 0; i < data.rows; ++i)
       for (int j = 0; j < data.cols; ++j)
-        if (!(weight.at<float>(i, j) > 1e-12f)) data.at<float>(i, j) = mean;
+        if (!(weight.at<float>(i, j) > 1e-12f))
+          data.at<float>(i, j) = mean;
   }
   for (std::size_t l = top; l-- > 0;) {
     cv::Mat &data = pyrData_[l];
@@ -318,8 +345,8 @@ void TgvSolver::affineFill() {
   float *planes[9] = {p1_, p2_, q11_, q22_, q12_, wb1_, wb2_, w1_, w2_};
   const struct {
     const cv::Mat *src, *kx, *ky;
-  } moments[9] = {{&mask, &g, &g},   {&mask, &tg, &g},  {&mask, &g, &tg},  {&mask, &ttg, &g}, {&mask, &tg, &tg},
-                  {&mask, &g, &ttg}, {&data, &g, &g},   {&data, &tg, &g},  {&data, &g, &tg}};
+  } moments[9] = {{&mask, &g, &g},   {&mask, &tg, &g}, {&mask, &g, &tg}, {&mask, &ttg, &g}, {&mask, &tg, &tg},
+                  {&mask, &g, &ttg}, {&data, &g, &g},  {&data, &tg, &g}, {&data, &g, &tg}};
   for (int n = 0; n < 9; ++n) {
     cv::Mat dst(height_, width_, CV_32FC1, planes[n]);
     cv::sepFilter2D(*moments[n].src, dst, CV_32F, *moments[n].kx, *moments[n].ky, cv::Point(-1, -1), 0.0,
@@ -334,12 +361,14 @@ void TgvSolver::affineFill() {
   for (std::size_t n = 0; n < plane; ++n) {
     const float s00 = p1_[n];
     slopeX[n] = std::numeric_limits<float>::quiet_NaN();
-    if (!(s00 > minSupport)) continue;
+    if (!(s00 > minSupport))
+      continue;
     const float inv = 1.0f / s00;
     const float mx = p2_[n] * inv, my = q11_[n] * inv;
     const float cxx = q22_[n] * inv - mx * mx, cxy = q12_[n] * inv - mx * my, cyy = wb1_[n] * inv - my * my;
     const float det = cxx * cyy - cxy * cxy;
-    if (!(det > minDet)) continue;
+    if (!(det > minDet))
+      continue;
     const float fm = wb2_[n] * inv;
     const float fx = w1_[n] * inv - fm * mx, fy = w2_[n] * inv - fm * my;
     const float b = (cyy * fx - cxy * fy) / det;
@@ -354,7 +383,8 @@ void TgvSolver::affineFill() {
     const bool trusted = !std::isnan(slopeX[n]);
     p2_[n] = trusted && ub_[n] == 0.0f ? q12_[n] : std::numeric_limits<float>::quiet_NaN();
     w1_[n] = trusted ? slopeX[n] : std::numeric_limits<float>::quiet_NaN();
-    if (!trusted) w2_[n] = std::numeric_limits<float>::quiet_NaN();
+    if (!trusted)
+      w2_[n] = std::numeric_limits<float>::quiet_NaN();
   }
 }
 
@@ -362,7 +392,8 @@ void TgvSolver::finishInit() {
   const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
   // u_ holds the push–pull fill; the affine fit replaces it in unknown pixels where trusted.
   for (std::size_t n = 0; n < plane; ++n)
-    if (!std::isnan(p2_[n])) u_[n] = p2_[n];
+    if (!std::isnan(p2_[n]))
+      u_[n] = p2_[n];
   // w: the fitted slope where trusted, else ∇u (last column / row: the neighbour's, as no difference
   // across the border exists). The extrapolations start at the iterates, the duals at 0.
   for (int i = 0; i < height_; ++i) {
@@ -376,13 +407,15 @@ void TgvSolver::finishInit() {
         const int jn = j + 1 < width_ ? j + 1 : j - 1;
         w1[j] = jn >= 0 ? (ur[std::max(jn, j)] - ur[std::min(jn, j)]) : 0.0f;
       }
-      if (std::isnan(w2[j])) w2[j] = sign * (un[j] - ur[j]);
+      if (std::isnan(w2[j]))
+        w2[j] = sign * (un[j] - ur[j]);
     }
   }
   std::copy(u_, u_ + plane, ub_);
   std::copy(w1_, w1_ + plane, wb1_);
   std::copy(w2_, w2_ + plane, wb2_);
-  for (float *dual : {p1_, p2_, q11_, q22_, q12_}) std::fill(dual, dual + plane, 0.0f);
+  for (float *dual : {p1_, p2_, q11_, q22_, q12_})
+    std::fill(dual, dual + plane, 0.0f);
 }
 
 float TgvSolver::iterate(const TgvParams &params, bool trackChange) {
@@ -390,7 +423,7 @@ float TgvSolver::iterate(const TgvParams &params, bool trackChange) {
   const float invAlpha0 = 1.0f / params.alpha0;
   const std::size_t w = static_cast<std::size_t>(width_);
   float change = 0.0f;
-  float *normP = scratch_;        // two rows of scratch for the squared dual norms
+  float *normP = scratch_; // two rows of scratch for the squared dual norms
   float *normQ = scratch_ + w;
   for (int i = 0; i < height_; ++i) {
     const std::size_t at = static_cast<std::size_t>(i) * w;
@@ -401,9 +434,10 @@ float TgvSolver::iterate(const TgvParams &params, bool trackChange) {
     dualRow(ub_ + at, ub_ + atN, wb1_ + at, wb1_ + atN, wb2_ + at, wb2_ + atN, p1_ + at, p2_ + at, q11_ + at,
             q22_ + at, q12_ + at, normP, normQ, width_, rowCur, invAlpha1, invAlpha0);
     if (trackChange)
-      change = std::max(change, primalRow<true>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP,
-                                                q12_ + at, q12_ + atP, k_ + at, m_ + at, u_ + at, ub_ + at,
-                                                w1_ + at, w2_ + at, wb1_ + at, wb2_ + at, width_, rowPrev, rowCur));
+      change = std::max(change,
+                        primalRow<true>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP,
+                                        q12_ + at, q12_ + atP, k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at,
+                                        w2_ + at, wb1_ + at, wb2_ + at, width_, rowPrev, rowCur));
     else
       primalRow<false>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP, q12_ + at, q12_ + atP,
                        k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at, w2_ + at, wb1_ + at, wb2_ + at, width_,
@@ -417,7 +451,8 @@ TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &p
   validateInput(f, c);
   out.create(f.size(), CV_32FC1);
   TgvStats stats;
-  if (f.empty()) return stats;
+  if (f.empty())
+    return stats;
   prepare(f, c, params);
   const bool track = params.tolerance > 0.0f;
   const float stopAt = params.tolerance * (dataRange_ > 0.0f ? dataRange_ : 1.0f);
@@ -426,7 +461,8 @@ TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &p
     ++stats.iterations;
     if (track) {
       stats.lastChange = change;
-      if (change <= stopAt) break;
+      if (change <= stopAt)
+        break;
     }
   }
   for (int i = 0; i < height_; ++i)
@@ -443,11 +479,11 @@ TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect
   if (roi.width < 0 || roi.height < 0 || (!roi.empty() && (roi & full) != roi))
     throw std::invalid_argument("tgv: tile roi outside the map");
   out.create(roi.size(), CV_32FC1);
-  if (roi.empty()) return {};
-  const cv::Rect region =
-      cv::Rect(roi.x - params.halo, roi.y - params.halo, roi.width + 2 * params.halo,
-               roi.height + 2 * params.halo) &
-      full;
+  if (roi.empty())
+    return {};
+  const cv::Rect region = cv::Rect(roi.x - params.halo, roi.y - params.halo, roi.width + 2 * params.halo,
+                                   roi.height + 2 * params.halo) &
+                          full;
   const TgvStats stats = solve(f(region), c.empty() ? c : c(region), params, tileOut_);
   tileOut_(roi - region.tl()).copyTo(out);
   return stats;

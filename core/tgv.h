@@ -15,12 +15,12 @@
 namespace ici {
 
 struct TgvParams {
-  float alpha0 = 2.0f;   // weight of the second-order term |E(w)|
-  float alpha1 = 1.0f;   // weight of the first-order term |∇u − w|
-  float lambda = 4.0f;   // data weight multiplying the per-pixel confidence c
-  int iterations = 300;  // primal–dual iterations
-  int tileSize = 256;    // core tile side in pixels (tiled solver)
-  int halo = 32;         // overlap on each side of a tile (tiled solver)
+  float alpha0 = 2.0f;  // weight of the second-order term |E(w)|
+  float alpha1 = 1.0f;  // weight of the first-order term |∇u − w|
+  float lambda = 4.0f;  // data weight multiplying the per-pixel confidence c
+  int iterations = 300; // primal–dual iterations
+  int tileSize = 256;   // core tile side in pixels (tiled solver)
+  int halo = 32;        // overlap on each side of a tile (tiled solver)
   // Optional early stop: end once an iteration changes no pixel of u by more than tolerance × the
   // range of the known data. 0 (default) always runs `iterations`, so results are deterministic
   // functions of the input alone.
@@ -43,13 +43,14 @@ cv::Mat tgvSolveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, co
 
 // What one solve did.
 struct TgvStats {
-  int iterations = 0;         // iterations run (< params.iterations only with a tolerance)
-  float lastChange = 0.0f;    // max |Δu| of the last iteration, in units of f (0 unless tolerance > 0)
+  int iterations = 0;      // iterations run (< params.iterations only with a tolerance)
+  float lastChange = 0.0f; // max |Δu| of the last iteration, in units of f (0 unless tolerance > 0)
 };
 
 // The solver behind the functions above, with its working memory kept between solves: once it has
-// solved a map of a given size, further solves up to that size allocate nothing (the per-tile path of
-// the streaming tiler). Thread-bound: one instance per thread; distinct instances are independent.
+// solved a map of a given size, further solves up to that size reuse its buffers (only the internal
+// scratch of the OpenCV filters in the initial fill is still allocated per solve). Thread-bound: one
+// instance per thread; distinct instances are independent.
 class TgvSolver {
 public:
   TgvSolver() = default;
@@ -71,8 +72,8 @@ private:
 
   int width_ = 0;
   int height_ = 0;
-  float dataRange_ = 0.0f;     // max − min of the known data (units of f)
-  std::vector<float> buffer_;  // all planes below, width_ × height_ each, row stride width_
+  float dataRange_ = 0.0f;    // max − min of the known data (units of f)
+  std::vector<float> buffer_; // all planes below, width_ × height_ each, row stride width_
   // Primal u, w = (w1, w2) with their extrapolations ub, wb; dual p (for ∇u − w), q (for E(w));
   // k, m encode the data prox u = k·ũ + m, i.e. k = 1/(1 + τλc), m = τλc·f·k.
   float *u_ = nullptr, *ub_ = nullptr, *w1_ = nullptr, *w2_ = nullptr, *wb1_ = nullptr, *wb2_ = nullptr;

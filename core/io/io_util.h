@@ -24,7 +24,8 @@ inline std::string formatDouble(double value) {
 
 // Parses the whole of `text` as a number; false when anything is left over or it does not fit.
 template <typename T> bool parseWhole(std::string_view text, T &out) {
-  if (text.empty()) return false;
+  if (text.empty())
+    return false;
   const auto r = std::from_chars(text.data(), text.data() + text.size(), out);
   return r.ec == std::errc() && r.ptr == text.data() + text.size();
 }
@@ -33,7 +34,8 @@ template <typename T> bool parseWhole(std::string_view text, T &out) {
 inline FormatError yamlError(const std::string &file, const YAML::Mark &mark, const std::string &field,
                              const std::string &problem) {
   std::string where = file;
-  if (mark.line >= 0) where += ":" + std::to_string(mark.line + 1);
+  if (mark.line >= 0)
+    where += ":" + std::to_string(mark.line + 1);
   return FormatError(where + ": " + field + ": " + problem);
 }
 
@@ -51,7 +53,8 @@ public:
   // A mapping entry that must exist.
   YAML::Node require(const YAML::Node &map, const std::string &key, const std::string &field) const {
     YAML::Node n = map[key];
-    if (!n.IsDefined()) fail(map, field, "missing (required)");
+    if (!n.IsDefined())
+      fail(map, field, "missing (required)");
     return n;
   }
 
@@ -62,62 +65,86 @@ public:
     for (const auto &kv : map) {
       const std::string key = kv.first.Scalar();
       bool known = false;
-      for (auto a : allowed) known = known || key == a;
+      for (auto a : allowed)
+        known = known || key == a;
       const std::string field = section.empty() ? key : section + "." + key;
       if (!known) {
         std::string list;
-        for (auto a : allowed) list += (list.empty() ? "" : ", ") + std::string(a);
+        for (auto a : allowed)
+          list += (list.empty() ? "" : ", ") + std::string(a);
         fail(kv.first, field, "unknown key (expected one of: " + list + ")");
       }
       for (const auto &s : seen)
-        if (s == key) fail(kv.first, field, "duplicate key");
+        if (s == key)
+          fail(kv.first, field, "duplicate key");
+      seen.push_back(key);
+    }
+  }
+
+  // Rejects duplicate keys only (for mappings whose unknown keys are allowed).
+  void checkNoDuplicates(const YAML::Node &map) const {
+    std::vector<std::string> seen;
+    for (const auto &kv : map) {
+      const std::string key = kv.first.Scalar();
+      for (const auto &s : seen)
+        if (s == key)
+          fail(kv.first, key, "duplicate key");
       seen.push_back(key);
     }
   }
 
   void requireMap(const YAML::Node &n, const std::string &field) const {
-    if (!n.IsMap()) fail(n, field, "not a mapping (expected {key: value, ...})");
+    if (!n.IsMap())
+      fail(n, field, "not a mapping (expected {key: value, ...})");
   }
 
   double getDouble(const YAML::Node &n, const std::string &field) const {
-    if (!n.IsScalar()) fail(n, field, "not a number (expected a finite number)");
+    if (!n.IsScalar())
+      fail(n, field, "not a number (expected a finite number)");
     double v = 0.0;
     std::string s = n.Scalar();
-    if (!s.empty() && s.front() == '+') s.erase(0, 1);
+    if (!s.empty() && s.front() == '+')
+      s.erase(0, 1);
     if (!parseWhole(s, v) || !std::isfinite(v))
       fail(n, field, "'" + n.Scalar() + "' is not a finite number (expected a finite number)");
     return v;
   }
 
   long long getInt(const YAML::Node &n, const std::string &field) const {
-    if (!n.IsScalar()) fail(n, field, "not an integer (expected an integer)");
+    if (!n.IsScalar())
+      fail(n, field, "not an integer (expected an integer)");
     long long v = 0;
     std::string s = n.Scalar();
-    if (!s.empty() && s.front() == '+') s.erase(0, 1);
-    if (!parseWhole(s, v)) fail(n, field, "'" + n.Scalar() + "' is not an integer (expected an integer)");
+    if (!s.empty() && s.front() == '+')
+      s.erase(0, 1);
+    if (!parseWhole(s, v))
+      fail(n, field, "'" + n.Scalar() + "' is not an integer (expected an integer)");
     return v;
   }
 
   long long getIntIn(const YAML::Node &n, const std::string &field, long long lo, long long hi) const {
     const long long v = getInt(n, field);
     if (v < lo || v > hi)
-      fail(n, field, std::to_string(v) + " out of range (expected " + std::to_string(lo) + ".." +
-                         std::to_string(hi) + ")");
+      fail(n, field,
+           std::to_string(v) + " out of range (expected " + std::to_string(lo) + ".." + std::to_string(hi) + ")");
     return v;
   }
 
   std::string getString(const YAML::Node &n, const std::string &field) const {
-    if (!n.IsScalar()) fail(n, field, "not a string (expected a scalar)");
+    if (!n.IsScalar())
+      fail(n, field, "not a string (expected a scalar)");
     return n.Scalar();
   }
 
   // A sequence of exactly `count` finite numbers.
   std::vector<double> getDoubles(const YAML::Node &n, const std::string &field, size_t count) const {
     if (!n.IsSequence() || n.size() != count)
-      fail(n, field, "not a list of " + std::to_string(count) + " numbers (expected [" +
-                         std::string(count == 2 ? "a, b" : "a, b, c") + "])");
+      fail(n, field,
+           "not a list of " + std::to_string(count) + " numbers (expected [" +
+               std::string(count == 2 ? "a, b" : "a, b, c") + "])");
     std::vector<double> out;
-    for (size_t i = 0; i < count; ++i) out.push_back(getDouble(n[i], field + "[" + std::to_string(i) + "]"));
+    for (size_t i = 0; i < count; ++i)
+      out.push_back(getDouble(n[i], field + "[" + std::to_string(i) + "]"));
     return out;
   }
 
@@ -136,11 +163,13 @@ inline YAML::Node loadYaml(const std::string &text, const std::string &file) {
 
 // Light names become file names (lights/height_<name>.tiff), so they are kept to a safe alphabet.
 inline bool validLightName(const std::string &name) {
-  if (name.empty() || name.size() > 64 || name.front() == '.') return false;
+  if (name.empty() || name.size() > 64 || name.front() == '.')
+    return false;
   for (char c : name) {
-    const bool ok = (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' ||
-                    c == '-' || c == '.';
-    if (!ok) return false;
+    const bool ok =
+        (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-' || c == '.';
+    if (!ok)
+      return false;
   }
   return true;
 }

@@ -29,7 +29,8 @@ void checkRaster(const cv::Mat &m, int type, const Grid &g, const std::string &w
 std::string summaryValue(const std::string &v) {
   double d = 0.0;
   std::string_view s = v;
-  if (!s.empty() && s.front() == '-') s.remove_prefix(1);
+  if (!s.empty() && s.front() == '-')
+    s.remove_prefix(1);
   if (io_detail::parseWhole(s, d) && std::isfinite(d) && !s.empty() && s.front() >= '0' && s.front() <= '9')
     return v;
   return yamlQuote(v);
@@ -44,14 +45,16 @@ std::string formatResultYaml(const Result &r) {
   o << "grid: {origin_mm: [" << formatDouble(g.x0Mm) << ", " << formatDouble(g.y0Mm)
     << "], pitch_mm: " << formatDouble(g.pitchMm) << ", size: [" << g.width << ", " << g.height << "]}\n";
   o << "lights: [";
-  for (size_t i = 0; i < r.lights.size(); ++i) o << (i ? ", " : "") << yamlQuote(r.lights[i].name);
+  for (size_t i = 0; i < r.lights.size(); ++i)
+    o << (i ? ", " : "") << yamlQuote(r.lights[i].name);
   o << "]\n";
   o << "normals: " << (r.normals.empty() ? "false" : "true") << "\n";
   if (r.summary.empty()) {
     o << "summary: {}\n";
   } else {
     o << "summary:\n";
-    for (const auto &[k, v] : r.summary) o << "  " << yamlQuote(k) << ": " << summaryValue(v) << "\n";
+    for (const auto &[k, v] : r.summary)
+      o << "  " << yamlQuote(k) << ": " << summaryValue(v) << "\n";
   }
   return o.str();
 }
@@ -59,8 +62,8 @@ std::string formatResultYaml(const Result &r) {
 cv::Mat readRaster(const std::filesystem::path &path, int type, const Grid &g) {
   cv::Mat m = readImage(path);
   if (m.type() != type || m.cols != g.width || m.rows != g.height)
-    throw FormatError(path.string() + ": image: " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
-                      " type " + std::to_string(m.type()) + " (expected " + std::to_string(g.width) + "x" +
+    throw FormatError(path.string() + ": image: " + std::to_string(m.cols) + "x" + std::to_string(m.rows) + " type " +
+                      std::to_string(m.type()) + " (expected " + std::to_string(g.width) + "x" +
                       std::to_string(g.height) + " type " + std::to_string(type) + ", the grid of result.yaml)");
   return m;
 }
@@ -76,10 +79,14 @@ void writeResult(const std::filesystem::path &out, const Result &result) {
   if (g.width < 0 || g.height < 0 || g.width > kMaxGridSide || g.height > kMaxGridSide)
     throw std::invalid_argument("writeResult: grid size out of range");
   const bool ok = result.status == "ok";
-  if (ok || !result.height.empty()) checkRaster(result.height, CV_32FC1, g, "height");
-  if (ok || !result.confidence.empty()) checkRaster(result.confidence, CV_32FC1, g, "confidence");
-  if (!result.texture.empty()) checkRaster(result.texture, CV_8UC1, g, "texture");
-  if (!result.normals.empty()) checkRaster(result.normals, CV_32FC3, g, "normals");
+  if (ok || !result.height.empty())
+    checkRaster(result.height, CV_32FC1, g, "height");
+  if (ok || !result.confidence.empty())
+    checkRaster(result.confidence, CV_32FC1, g, "confidence");
+  if (!result.texture.empty())
+    checkRaster(result.texture, CV_8UC1, g, "texture");
+  if (!result.normals.empty())
+    checkRaster(result.normals, CV_32FC3, g, "normals");
   std::set<std::string> names;
   for (const auto &l : result.lights) {
     if (!io_detail::validLightName(l.name) || !names.insert(l.name).second)
@@ -107,12 +114,16 @@ void writeResult(const std::filesystem::path &out, const Result &result) {
     for (const auto &e : std::filesystem::directory_iterator(lightsDir)) {
       const std::string f = e.path().filename().string();
       bool keep = false;
-      for (const auto &n : names) keep = keep || f == "height_" + n + ".tiff" || f == "confidence_" + n + ".tiff";
-      const bool ours = (f.rfind("height_", 0) == 0 || f.rfind("confidence_", 0) == 0) && e.path().extension() == ".tiff";
-      if (ours && !keep) std::filesystem::remove(e.path());
+      for (const auto &n : names)
+        keep = keep || f == "height_" + n + ".tiff" || f == "confidence_" + n + ".tiff";
+      const bool ours =
+          (f.rfind("height_", 0) == 0 || f.rfind("confidence_", 0) == 0) && e.path().extension() == ".tiff";
+      if (ours && !keep)
+        std::filesystem::remove(e.path());
     }
   }
-  if (!result.lights.empty()) std::filesystem::create_directories(lightsDir);
+  if (!result.lights.empty())
+    std::filesystem::create_directories(lightsDir);
   for (const auto &l : result.lights) {
     writeImageAtomic(lightsDir / ("height_" + l.name + ".tiff"), l.height);
     writeImageAtomic(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
@@ -123,7 +134,9 @@ void writeResult(const std::filesystem::path &out, const Result &result) {
 Result parseResultYaml(const std::string &text, const std::string &fileName) {
   const YAML::Node root = io_detail::loadYaml(text, fileName);
   const YamlFields f(fileName);
-  if (!root.IsMap()) f.fail(root, "result.yaml", "document is not a mapping (expected grid/status/summary)");
+  if (!root.IsMap())
+    f.fail(root, "result.yaml", "document is not a mapping (expected grid/status/summary)");
+  f.checkNoDuplicates(root);
   Result r;
   if (const YAML::Node fmt = root["format"]; fmt.IsDefined()) {
     if (f.getString(fmt, "format") != kResultFormat)
@@ -131,9 +144,11 @@ Result parseResultYaml(const std::string &text, const std::string &fileName) {
   }
   if (const YAML::Node st = root["status"]; st.IsDefined()) {
     r.status = f.getString(st, "status");
-    if (r.status != "ok" && r.status != "failed") f.fail(st, "status", "'" + r.status + "' (expected ok or failed)");
+    if (r.status != "ok" && r.status != "failed")
+      f.fail(st, "status", "'" + r.status + "' (expected ok or failed)");
   }
-  if (const YAML::Node fl = root["failure"]; fl.IsDefined() && !fl.IsNull()) r.failure = f.getString(fl, "failure");
+  if (const YAML::Node fl = root["failure"]; fl.IsDefined() && !fl.IsNull())
+    r.failure = f.getString(fl, "failure");
 
   const YAML::Node grid = f.require(root, "grid", "grid");
   f.requireMap(grid, "grid");
@@ -143,9 +158,11 @@ Result parseResultYaml(const std::string &text, const std::string &fileName) {
   r.grid.y0Mm = origin[1];
   const YAML::Node pitch = f.require(grid, "pitch_mm", "grid.pitch_mm");
   r.grid.pitchMm = f.getDouble(pitch, "grid.pitch_mm");
-  if (!(r.grid.pitchMm > 0.0)) f.fail(pitch, "grid.pitch_mm", formatDouble(r.grid.pitchMm) + " (expected > 0)");
+  if (!(r.grid.pitchMm > 0.0))
+    f.fail(pitch, "grid.pitch_mm", formatDouble(r.grid.pitchMm) + " (expected > 0)");
   const YAML::Node size = f.require(grid, "size", "grid.size");
-  if (!size.IsSequence() || size.size() != 2) f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
+  if (!size.IsSequence() || size.size() != 2)
+    f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
   r.grid.width = static_cast<int>(f.getIntIn(size[0], "grid.size[0]", 0, kMaxGridSide));
   r.grid.height = static_cast<int>(f.getIntIn(size[1], "grid.size[1]", 0, kMaxGridSide));
 
@@ -189,7 +206,8 @@ Result readResult(const std::filesystem::path &dir) {
   const Grid &g = r.grid;
   const bool ok = r.status == "ok";
   auto optional = [&](const std::filesystem::path &p, int type, bool required) -> cv::Mat {
-    if (!required && !std::filesystem::exists(p)) return {};
+    if (!required && !std::filesystem::exists(p))
+      return {};
     return readRaster(p, type, g);
   };
   r.height = optional(dir / "height.tiff", CV_32FC1, ok);

@@ -29,14 +29,16 @@ constexpr std::string_view kFramesHeader = "index,timestamp_ns,light,transport_m
 
 std::string rtrim(std::string_view s) {
   size_t n = s.size();
-  while (n > 0 && (s[n - 1] == ' ' || s[n - 1] == '\t' || s[n - 1] == '\r')) --n;
+  while (n > 0 && (s[n - 1] == ' ' || s[n - 1] == '\t' || s[n - 1] == '\r'))
+    --n;
   return std::string(s.substr(0, n));
 }
 
 std::string trim(std::string_view s) {
   std::string r = rtrim(s);
   size_t i = 0;
-  while (i < r.size() && (r[i] == ' ' || r[i] == '\t')) ++i;
+  while (i < r.size() && (r[i] == ' ' || r[i] == '\t'))
+    ++i;
   return r.substr(i);
 }
 
@@ -45,12 +47,14 @@ std::string readWholeFile(const std::filesystem::path &path, uintmax_t maxBytes)
   if (!std::filesystem::is_regular_file(path, ec))
     throw FormatError(path.string() + ": file: missing or not a regular file (expected a readable file)");
   const uintmax_t size = std::filesystem::file_size(path, ec);
-  if (ec) throw FormatError(path.string() + ": file: cannot stat: " + ec.message());
+  if (ec)
+    throw FormatError(path.string() + ": file: cannot stat: " + ec.message());
   if (size > maxBytes)
     throw FormatError(path.string() + ": file: " + std::to_string(size) + " bytes is too large (expected at most " +
                       std::to_string(maxBytes) + ")");
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw FormatError(path.string() + ": file: cannot open: " + std::strerror(errno));
+  if (!in)
+    throw FormatError(path.string() + ": file: cannot open: " + std::strerror(errno));
   std::string text(static_cast<size_t>(size), '\0');
   in.read(text.data(), static_cast<std::streamsize>(size));
   text.resize(static_cast<size_t>(in.gcount()));
@@ -60,11 +64,14 @@ std::string readWholeFile(const std::filesystem::path &path, uintmax_t maxBytes)
 // Light names plain as in DESIGN §2 where YAML reads them back as the same string, else quoted.
 std::string yamlName(const std::string &name) {
   std::string lower;
-  for (char c : name) lower += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  for (char c : name)
+    lower += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   static const char *kReserved[] = {"null", "true", "false", "yes", "no", "on", "off", "y", "n"};
   bool plain = !name.empty() && std::isalpha(static_cast<unsigned char>(name[0]));
-  for (char c : name) plain = plain && (std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '.');
-  for (const char *r : kReserved) plain = plain && lower != r;
+  for (char c : name)
+    plain = plain && (std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '.');
+  for (const char *r : kReserved)
+    plain = plain && lower != r;
   return plain ? name : io_detail::yamlQuote(name);
 }
 
@@ -80,11 +87,13 @@ uint32_t readBe32(const unsigned char *p) {
 ScanInfo parseScanYaml(const std::string &text, const std::string &fileName) {
   const YAML::Node root = io_detail::loadYaml(text, fileName);
   const YamlFields f(fileName);
-  if (!root.IsMap()) f.fail(root, "scan.yaml", "document is not a mapping (expected format/sensor/optics/...)");
+  if (!root.IsMap())
+    f.fail(root, "scan.yaml", "document is not a mapping (expected format/sensor/optics/...)");
   // Unknown top-level keys are ignored on purpose: they are extension blocks (the simulator's
   // `simulation:`, a recorder's `camera:`) that a reader of ici-scan/1 need not understand. Inside the
   // sections defined by ici-scan/1 every key must be known, so a typo never passes silently.
 
+  f.checkNoDuplicates(root);
   const YAML::Node format = f.require(root, "format", "format");
   if (f.getString(format, "format") != kFormat)
     f.fail(format, "format", "'" + format.Scalar() + "' (expected " + std::string(kFormat) + ")");
@@ -94,14 +103,15 @@ ScanInfo parseScanYaml(const std::string &text, const std::string &fileName) {
   const YAML::Node sensor = f.require(root, "sensor", "sensor");
   f.requireMap(sensor, "sensor");
   f.checkKeys(sensor, "sensor", {"width", "height", "bit_depth"});
-  info.sensor.width = static_cast<int>(
-      f.getIntIn(f.require(sensor, "width", "sensor.width"), "sensor.width", 1, kMaxSensorSide));
-  info.sensor.height = static_cast<int>(
-      f.getIntIn(f.require(sensor, "height", "sensor.height"), "sensor.height", 1, kMaxSensorSide));
+  info.sensor.width =
+      static_cast<int>(f.getIntIn(f.require(sensor, "width", "sensor.width"), "sensor.width", 1, kMaxSensorSide));
+  info.sensor.height =
+      static_cast<int>(f.getIntIn(f.require(sensor, "height", "sensor.height"), "sensor.height", 1, kMaxSensorSide));
   {
     const YAML::Node bd = f.require(sensor, "bit_depth", "sensor.bit_depth");
     const long long v = f.getInt(bd, "sensor.bit_depth");
-    if (v != 8 && v != 16) f.fail(bd, "sensor.bit_depth", std::to_string(v) + " (expected 8 or 16)");
+    if (v != 8 && v != 16)
+      f.fail(bd, "sensor.bit_depth", std::to_string(v) + " (expected 8 or 16)");
     info.sensor.bitDepth = static_cast<int>(v);
   }
 
@@ -143,8 +153,9 @@ ScanInfo parseScanYaml(const std::string &text, const std::string &fileName) {
 
   const YAML::Node lights = f.require(root, "lights", "lights");
   if (!lights.IsSequence() || lights.size() < 1 || lights.size() > static_cast<size_t>(kMaxLights))
-    f.fail(lights, "lights", "not a list of 1.." + std::to_string(kMaxLights) + " lights (expected 1.." +
-                                 std::to_string(kMaxLights) + " entries {name, direction})");
+    f.fail(lights, "lights",
+           "not a list of 1.." + std::to_string(kMaxLights) + " lights (expected 1.." + std::to_string(kMaxLights) +
+               " entries {name, direction})");
   for (size_t i = 0; i < lights.size(); ++i) {
     const YAML::Node l = lights[i];
     const std::string field = "lights[" + std::to_string(i) + "]";
@@ -157,13 +168,15 @@ ScanInfo parseScanYaml(const std::string &text, const std::string &fileName) {
       f.fail(name, field + ".name",
              "'" + light.name + "' (expected 1..64 characters of A-Z a-z 0-9 _ - ., not starting with '.')");
     for (const auto &other : info.lights)
-      if (other.name == light.name) f.fail(name, field + ".name", "'" + light.name + "' duplicate light name");
+      if (other.name == light.name)
+        f.fail(name, field + ".name", "'" + light.name + "' duplicate light name");
     const YAML::Node dir = f.require(l, "direction", field + ".direction");
     const auto d = f.getDoubles(dir, field + ".direction", 3);
     const double norm = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
     if (!(norm > 1e-12) || !std::isfinite(norm))
       f.fail(dir, field + ".direction", "zero or non-finite vector (expected a direction toward the light)");
-    for (int k = 0; k < 3; ++k) light.direction[k] = d[k] / norm;
+    for (int k = 0; k < 3; ++k)
+      light.direction[k] = d[k] / norm;
     if (!(light.direction[2] > 0.0))
       f.fail(dir, field + ".direction", "z <= 0 points below the surface (expected a light above it, z > 0)");
     info.lights.push_back(light);
@@ -178,8 +191,8 @@ std::string formatScanYaml(const ScanInfo &info) {
   o << "sensor: {width: " << info.sensor.width << ", height: " << info.sensor.height
     << ", bit_depth: " << info.sensor.bitDepth << "}\n";
   o << "optics: {pixel_pitch_mm: " << formatDouble(op.pixelPitchMm) << ", projection_center_mm: "
-    << (op.projectionCenterMm ? formatDouble(*op.projectionCenterMm) : std::string("null"))
-    << ", principal_point_px: [" << formatDouble(op.u0) << ", " << formatDouble(op.v0) << "]}\n";
+    << (op.projectionCenterMm ? formatDouble(*op.projectionCenterMm) : std::string("null")) << ", principal_point_px: ["
+    << formatDouble(op.u0) << ", " << formatDouble(op.v0) << "]}\n";
   o << "transport: {axis: v}\n";
   o << "lights:\n";
   for (const auto &l : info.lights) {
@@ -202,23 +215,28 @@ std::vector<FrameRecord> parseFramesCsv(const std::string &text, const std::stri
   };
   while (pos < text.size()) {
     size_t end = text.find('\n', pos);
-    if (end == std::string::npos) end = text.size();
+    if (end == std::string::npos)
+      end = text.size();
     const std::string raw = rtrim(std::string_view(text).substr(pos, end - pos));
     pos = end + 1;
     ++line;
     if (!sawHeader) {
-      if (raw != kFramesHeader) fail("header", "'" + raw + "' (expected " + std::string(kFramesHeader) + ")");
+      if (raw != kFramesHeader)
+        fail("header", "'" + raw + "' (expected " + std::string(kFramesHeader) + ")");
       sawHeader = true;
       continue;
     }
-    if (trim(raw).empty()) continue; // blank lines (e.g. a trailing newline) carry nothing
-    if (rows.size() >= kMaxFrames) fail("index", "more than " + std::to_string(kMaxFrames) + " frames");
+    if (trim(raw).empty())
+      continue; // blank lines (e.g. a trailing newline) carry nothing
+    if (rows.size() >= kMaxFrames)
+      fail("index", "more than " + std::to_string(kMaxFrames) + " frames");
 
     std::array<std::string, 4> cols;
     size_t c = 0, start = 0;
     for (size_t i = 0; i <= raw.size(); ++i) {
       if (i == raw.size() || raw[i] == ',') {
-        if (c >= cols.size()) fail("row", "more than 4 fields (expected index,timestamp_ns,light,transport_mm)");
+        if (c >= cols.size())
+          fail("row", "more than 4 fields (expected index,timestamp_ns,light,transport_mm)");
         cols[c++] = trim(std::string_view(raw).substr(start, i - start));
         start = i + 1;
       }
@@ -229,15 +247,18 @@ std::vector<FrameRecord> parseFramesCsv(const std::string &text, const std::stri
     FrameRecord r;
     if (!parseWhole(cols[0], r.index) || r.index < 0)
       fail("index", "'" + cols[0] + "' (expected a non-negative integer)");
-    if (!parseWhole(cols[1], r.timestampNs)) fail("timestamp_ns", "'" + cols[1] + "' (expected an integer)");
+    if (!parseWhole(cols[1], r.timestampNs))
+      fail("timestamp_ns", "'" + cols[1] + "' (expected an integer)");
     long long light = 0;
-    if (!parseWhole(cols[2], light)) fail("light", "'" + cols[2] + "' (expected an integer)");
+    if (!parseWhole(cols[2], light))
+      fail("light", "'" + cols[2] + "' (expected an integer)");
     if (light < 0 || light >= static_cast<long long>(info.lights.size()))
       fail("light", std::to_string(light) + " out of range (expected 0.." + std::to_string(info.lights.size() - 1) +
                         ", the index into scan.yaml lights)");
     r.light = static_cast<int>(light);
     std::string t = cols[3];
-    if (!t.empty() && t.front() == '+') t.erase(0, 1);
+    if (!t.empty() && t.front() == '+')
+      t.erase(0, 1);
     if (!parseWhole(t, r.transportMm) || !std::isfinite(r.transportMm))
       fail("transport_mm", "'" + cols[3] + "' (expected a finite number)");
     if (!rows.empty()) {
@@ -254,7 +275,8 @@ std::vector<FrameRecord> parseFramesCsv(const std::string &text, const std::stri
     line = 1;
     fail("header", "empty file (expected " + std::string(kFramesHeader) + ")");
   }
-  if (rows.empty()) fail("row", "no frames (expected at least one row after the header)");
+  if (rows.empty())
+    fail("row", "no frames (expected at least one row after the header)");
   return rows;
 }
 
@@ -270,7 +292,8 @@ ScanReader::ScanReader(const std::filesystem::path &dir) : dir_(dir) {
 
 std::filesystem::path framePathIn(const std::filesystem::path &dir, int64_t index) {
   std::string digits = std::to_string(index);
-  if (digits.size() < 6) digits.insert(0, 6 - digits.size(), '0');
+  if (digits.size() < 6)
+    digits.insert(0, 6 - digits.size(), '0');
   return dir / "frames" / (digits + ".png");
 }
 
@@ -279,7 +302,8 @@ std::filesystem::path ScanReader::framePath(int64_t index) const { return frameP
 PngHeader readPngHeader(const std::filesystem::path &path) {
   const std::string file = path.string();
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw FormatError(file + ": file: missing or unreadable (expected the frame's PNG)");
+  if (!in)
+    throw FormatError(file + ": file: missing or unreadable (expected the frame's PNG)");
   std::array<unsigned char, 33> b{}; // signature (8) + IHDR length/type (8) + IHDR data (13) + CRC (4)
   in.read(reinterpret_cast<char *>(b.data()), b.size());
   if (in.gcount() != static_cast<std::streamsize>(b.size()))
@@ -309,11 +333,11 @@ cv::Mat ScanReader::readFrame(const FrameRecord &rec) const {
     throw FormatError(file + ": png.bit_depth: " + std::to_string(h.bitDepth) + " (expected " +
                       std::to_string(s.bitDepth) + " = sensor.bit_depth)");
   if (h.width != static_cast<uint32_t>(s.width) || h.height != static_cast<uint32_t>(s.height))
-    throw FormatError(file + ": png.size: " + std::to_string(h.width) + "x" + std::to_string(h.height) +
-                      " (expected " + std::to_string(s.width) + "x" + std::to_string(s.height) +
-                      " = sensor.width x sensor.height)");
+    throw FormatError(file + ": png.size: " + std::to_string(h.width) + "x" + std::to_string(h.height) + " (expected " +
+                      std::to_string(s.width) + "x" + std::to_string(s.height) + " = sensor.width x sensor.height)");
   cv::Mat img = cv::imread(file, cv::IMREAD_UNCHANGED);
-  if (img.empty()) throw FormatError(file + ": png: cannot decode (expected a valid PNG)");
+  if (img.empty())
+    throw FormatError(file + ": png: cannot decode (expected a valid PNG)");
   const int want = s.bitDepth == 8 ? CV_8UC1 : CV_16UC1;
   if (img.type() != want || img.cols != s.width || img.rows != s.height)
     throw FormatError(file + ": png: decoded as " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
@@ -329,7 +353,8 @@ ScanWriter::ScanWriter(const std::filesystem::path &dir, const ScanInfo &info, c
   std::string text = formatScanYaml(info);
   if (!extraYaml.empty()) {
     text += extraYaml;
-    if (text.back() != '\n') text += '\n';
+    if (text.back() != '\n')
+      text += '\n';
   }
   // Refuse to write what no reader would accept: parse our own output.
   try {
@@ -344,7 +369,8 @@ ScanWriter::ScanWriter(const std::filesystem::path &dir, const ScanInfo &info, c
 }
 
 ScanWriter::~ScanWriter() {
-  if (closed_) return;
+  if (closed_)
+    return;
   try {
     close();
   } catch (const std::exception &e) {
@@ -353,7 +379,8 @@ ScanWriter::~ScanWriter() {
 }
 
 void ScanWriter::writeFrame(const FrameRecord &rec, const cv::Mat &image) {
-  if (closed_) throw std::logic_error("ScanWriter::writeFrame after close()");
+  if (closed_)
+    throw std::logic_error("ScanWriter::writeFrame after close()");
   const int want = info_.sensor.bitDepth == 8 ? CV_8UC1 : CV_16UC1;
   if (image.type() != want || image.cols != info_.sensor.width || image.rows != info_.sensor.height)
     throw std::invalid_argument("ScanWriter::writeFrame: image " + std::to_string(image.cols) + "x" +
@@ -366,13 +393,15 @@ void ScanWriter::writeFrame(const FrameRecord &rec, const cv::Mat &image) {
                                 " not strictly increasing");
   if (!rows_.empty() && rec.timestampNs < rows_.back().timestampNs)
     throw std::invalid_argument("ScanWriter::writeFrame: time stamp goes backwards");
-  if (!std::isfinite(rec.transportMm)) throw std::invalid_argument("ScanWriter::writeFrame: transport not finite");
+  if (!std::isfinite(rec.transportMm))
+    throw std::invalid_argument("ScanWriter::writeFrame: transport not finite");
   writeImageAtomic(framePathIn(dir_, rec.index), image, Durability::kNoSync);
   rows_.push_back(rec);
 }
 
 void ScanWriter::close() {
-  if (closed_) return;
+  if (closed_)
+    return;
   closed_ = true;
   std::string csv;
   csv.reserve(32 * (rows_.size() + 1));
@@ -391,15 +420,17 @@ void ScanWriter::close() {
 void writeFileAtomic(const std::filesystem::path &path, const std::string &bytes, Durability durability) {
   static std::atomic<unsigned> counter{0};
   // Unique per process and call, in the same directory so rename() stays atomic (same filesystem).
-  const auto tmp = path.parent_path() / ("." + path.filename().string() + ".tmp." + std::to_string(::getpid()) +
-                                         "." + std::to_string(counter.fetch_add(1)));
+  const auto tmp = path.parent_path() / ("." + path.filename().string() + ".tmp." + std::to_string(::getpid()) + "." +
+                                         std::to_string(counter.fetch_add(1)));
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error("cannot create " + tmp.string() + ": " + std::strerror(errno));
+  if (fd < 0)
+    throw std::runtime_error("cannot create " + tmp.string() + ": " + std::strerror(errno));
   const char *p = bytes.data();
   size_t left = bytes.size();
   while (left > 0) {
     const ssize_t n = ::write(fd, p, left);
-    if (n < 0 && errno == EINTR) continue;
+    if (n < 0 && errno == EINTR)
+      continue;
     if (n <= 0) {
       const int err = errno;
       ::close(fd);
@@ -434,8 +465,10 @@ void writeFileAtomic(const std::filesystem::path &path, const std::string &bytes
 void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability) {
   const std::string ext = path.extension().string();
   const bool tiff = ext == ".tiff" || ext == ".tif";
-  if (!tiff && ext != ".png") throw std::invalid_argument("writeImageAtomic: unsupported extension " + ext);
-  if (image.empty()) throw std::invalid_argument("writeImageAtomic: empty image for " + path.string());
+  if (!tiff && ext != ".png")
+    throw std::invalid_argument("writeImageAtomic: unsupported extension " + ext);
+  if (image.empty())
+    throw std::invalid_argument("writeImageAtomic: empty image for " + path.string());
   if (tiff && image.depth() != CV_32F)
     throw std::invalid_argument("writeImageAtomic: TIFF rasters are float32, got depth " +
                                 std::to_string(image.depth()) + " for " + path.string());
@@ -451,7 +484,8 @@ void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, D
   // OpenCV 4.6's default TIFF compression corrupts 3-channel float32 rasters (found by
   // test_result_io); uncompressed is what it writes for 1-channel float32 anyway.
   std::vector<int> params;
-  if (tiff) params = {cv::IMWRITE_TIFF_COMPRESSION, 1 /* COMPRESSION_NONE */};
+  if (tiff)
+    params = {cv::IMWRITE_TIFF_COMPRESSION, 1 /* COMPRESSION_NONE */};
   std::vector<uchar> buf;
   bool ok = false;
   try {
@@ -459,7 +493,8 @@ void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, D
   } catch (const cv::Exception &e) {
     throw std::runtime_error("cannot encode " + path.string() + ": " + e.what());
   }
-  if (!ok) throw std::runtime_error("cannot encode " + path.string());
+  if (!ok)
+    throw std::runtime_error("cannot encode " + path.string());
   writeFileAtomic(path, std::string(buf.begin(), buf.end()), durability);
 }
 
@@ -477,7 +512,8 @@ cv::Mat readImage(const std::filesystem::path &path, int flags) {
   } catch (const cv::Exception &e) {
     throw FormatError(path.string() + ": image: cannot decode: " + e.what());
   }
-  if (img.empty()) throw FormatError(path.string() + ": image: cannot decode (expected a TIFF or PNG)");
+  if (img.empty())
+    throw FormatError(path.string() + ": image: cannot decode (expected a TIFF or PNG)");
   const std::string ext = path.extension().string();
   if ((ext == ".tiff" || ext == ".tif") && img.channels() == 3) {
     // Undo the BGR/RGB swap of imread, mirror of writeImageAtomic.

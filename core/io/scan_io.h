@@ -26,9 +26,9 @@ public:
 // Hard bounds applied before any allocation so a hostile file cannot make us allocate absurd amounts.
 inline constexpr int kMaxSensorSide = 16384;
 inline constexpr int kMaxLights = 8;
-inline constexpr size_t kMaxFrames = 10'000'000;                // rows of frames.csv
-inline constexpr uintmax_t kMaxScanYamlBytes = 1u << 20;         // scan.yaml, extension blocks included
-inline constexpr uintmax_t kMaxFramesCsvBytes = 1024ull << 20;   // frames.csv
+inline constexpr size_t kMaxFrames = 10'000'000;               // rows of frames.csv
+inline constexpr uintmax_t kMaxScanYamlBytes = 1u << 20;       // scan.yaml, extension blocks included
+inline constexpr uintmax_t kMaxFramesCsvBytes = 1024ull << 20; // frames.csv
 
 // A recorded scan opened for streaming: the metadata and frame table are read at open(); pixels are
 // read one frame at a time by readFrame().
@@ -44,8 +44,8 @@ public:
   // Path of the PNG of a frame: frames/NNNNNN.png.
   [[nodiscard]] std::filesystem::path framePath(int64_t index) const;
 
-  // Reads one frame as stored (CV_8UC1 or CV_16UC1). Throws FormatError when the file is missing,
-  // not grayscale, or its size or depth disagree with scan.yaml.
+  // Reads one frame as stored (CV_8UC1 or CV_16UC1). Safe to call from several threads at once. Throws FormatError when
+  // the file is missing, not grayscale, or its size or depth disagree with scan.yaml.
   [[nodiscard]] cv::Mat readFrame(const FrameRecord &rec) const;
 
 private:
@@ -57,8 +57,7 @@ private:
 // Parses scan.yaml text. `fileName` is used in error messages only.
 ScanInfo parseScanYaml(const std::string &text, const std::string &fileName);
 // Parses frames.csv text against an already-parsed ScanInfo (light indices are range-checked).
-std::vector<FrameRecord> parseFramesCsv(const std::string &text, const std::string &fileName,
-                                        const ScanInfo &info);
+std::vector<FrameRecord> parseFramesCsv(const std::string &text, const std::string &fileName, const ScanInfo &info);
 
 // Writes an ici-scan/1 directory frame by frame. Files are written under a temporary name and
 // renamed when complete, so a crash never leaves a truncated file that looks complete.

@@ -19,7 +19,8 @@ std::string formatRect(const RectMm &r) {
   // Appends rather than `"[" + std::string`: GCC 12 -O3 raises a false -Wrestrict on the latter.
   std::string s = "[";
   for (size_t i = 0; i < r.size(); ++i) {
-    if (i) s += ", ";
+    if (i)
+      s += ", ";
     s += formatDouble(r[i]);
   }
   s += "]";
@@ -45,7 +46,8 @@ std::string formatTruthYaml(const Truth &t) {
     for (const auto &s : t.steps) {
       o << "  - {name: " << yamlQuote(s.name) << ", depth_mm: " << formatDouble(s.depthMm)
         << ", floor_mm: " << formatRect(s.floorMm) << ", reference_mm: [";
-      for (size_t i = 0; i < s.referenceMm.size(); ++i) o << (i ? ", " : "") << formatRect(s.referenceMm[i]);
+      for (size_t i = 0; i < s.referenceMm.size(); ++i)
+        o << (i ? ", " : "") << formatRect(s.referenceMm[i]);
       o << "]}\n";
     }
   }
@@ -55,7 +57,9 @@ std::string formatTruthYaml(const Truth &t) {
 Truth parseTruthYaml(const std::string &text, const std::string &fileName) {
   const YAML::Node root = io_detail::loadYaml(text, fileName);
   const YamlFields f(fileName);
-  if (!root.IsMap()) f.fail(root, "truth.yaml", "document is not a mapping (expected grid/scene/height_range_mm)");
+  if (!root.IsMap())
+    f.fail(root, "truth.yaml", "document is not a mapping (expected grid/scene/height_range_mm)");
+  f.checkNoDuplicates(root);
   Truth t;
   const YAML::Node grid = f.require(root, "grid", "grid");
   f.requireMap(grid, "grid");
@@ -65,19 +69,24 @@ Truth parseTruthYaml(const std::string &text, const std::string &fileName) {
   t.grid.y0Mm = origin[1];
   const YAML::Node pitch = f.require(grid, "pitch_mm", "grid.pitch_mm");
   t.grid.pitchMm = f.getDouble(pitch, "grid.pitch_mm");
-  if (!(t.grid.pitchMm > 0.0)) f.fail(pitch, "grid.pitch_mm", formatDouble(t.grid.pitchMm) + " (expected > 0)");
+  if (!(t.grid.pitchMm > 0.0))
+    f.fail(pitch, "grid.pitch_mm", formatDouble(t.grid.pitchMm) + " (expected > 0)");
   const YAML::Node size = f.require(grid, "size", "grid.size");
-  if (!size.IsSequence() || size.size() != 2) f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
+  if (!size.IsSequence() || size.size() != 2)
+    f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
   t.grid.width = static_cast<int>(f.getIntIn(size[0], "grid.size[0]", 1, kMaxGridSide));
   t.grid.height = static_cast<int>(f.getIntIn(size[1], "grid.size[1]", 1, kMaxGridSide));
-  if (const YAML::Node s = root["scene"]; s.IsDefined() && !s.IsNull()) t.scene = f.getString(s, "scene");
+  if (const YAML::Node s = root["scene"]; s.IsDefined() && !s.IsNull())
+    t.scene = f.getString(s, "scene");
   const YAML::Node range = f.require(root, "height_range_mm", "height_range_mm");
   const auto r = f.getDoubles(range, "height_range_mm", 2);
-  if (r[0] > r[1]) f.fail(range, "height_range_mm", "min > max (expected [min, max])");
+  if (r[0] > r[1])
+    f.fail(range, "height_range_mm", "min > max (expected [min, max])");
   t.heightMinMm = r[0];
   t.heightMaxMm = r[1];
   if (const YAML::Node steps = root["steps"]; steps.IsDefined() && !steps.IsNull()) {
-    if (!steps.IsSequence()) f.fail(steps, "steps", "not a list (expected a list of {name, depth_mm, ...})");
+    if (!steps.IsSequence())
+      f.fail(steps, "steps", "not a list (expected a list of {name, depth_mm, ...})");
     for (size_t i = 0; i < steps.size(); ++i) {
       const std::string field = "steps[" + std::to_string(i) + "]";
       const YAML::Node s = steps[i];
@@ -114,7 +123,8 @@ Truth readTruth(const std::filesystem::path &truthDir) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(yamlPath, ec))
     throw FormatError(yamlPath.string() + ": file: missing (expected the scan's ground truth, written by ici-sim)");
-  if (std::filesystem::file_size(yamlPath) > kMaxScanYamlBytes) throw FormatError(yamlPath.string() + ": file: too large");
+  if (std::filesystem::file_size(yamlPath) > kMaxScanYamlBytes)
+    throw FormatError(yamlPath.string() + ": file: too large");
   std::ifstream in(yamlPath, std::ios::binary);
   std::ostringstream ss;
   ss << in.rdbuf();

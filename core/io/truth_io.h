@@ -25,9 +25,9 @@ struct TruthStep {
 };
 
 struct Truth {
-  Grid grid;          // raster geometry of height (DESIGN §3 convention)
-  cv::Mat height;     // CV_32FC1 mm, NaN where undefined
-  std::string scene;  // scene name, informative
+  Grid grid;                // raster geometry of height (DESIGN §3 convention)
+  cv::Mat height;           // CV_32FC1 mm, NaN where undefined
+  std::string scene;        // scene name, informative
   double heightMinMm = 0.0; // height_range_mm: the range the scene spans, used to size matchers
   double heightMaxMm = 0.0;
   std::vector<TruthStep> steps;

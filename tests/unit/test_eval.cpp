@@ -29,7 +29,8 @@ public:
     fs::create_directories(path_);
   }
   ~TempDir() {
-    if (!std::getenv("ICI_TEST_KEEP_TMP")) fs::remove_all(path_); // keep for debugging when set
+    if (!std::getenv("ICI_TEST_KEEP_TMP"))
+      fs::remove_all(path_); // keep for debugging when set
   }
   [[nodiscard]] const fs::path &path() const { return path_; }
 
@@ -136,8 +137,8 @@ TEST(Eval, RegionFollowsTheMiddleThirds) {
   EXPECT_NEAR(r.yMinMm, (2 * kH / 3.0 - v0) * kPitchMm - tMax, 1e-12);
   EXPECT_NEAR(r.yMaxMm, (kH / 3.0 - v0) * kPitchMm - 0.0, 1e-12);
   const int cols = static_cast<int>(std::floor((r.xMaxMm + 1.5) / 0.05) - std::ceil((r.xMinMm + 1.5) / 0.05) + 1);
-  const int rows = static_cast<int>(std::floor((r.yMaxMm + 8.0) / 0.05 + 1e-9) -
-                                    std::ceil((r.yMinMm + 8.0) / 0.05 - 1e-9) + 1);
+  const int rows =
+      static_cast<int>(std::floor((r.yMaxMm + 8.0) / 0.05 + 1e-9) - std::ceil((r.yMinMm + 8.0) / 0.05 - 1e-9) + 1);
   EXPECT_EQ(r.pixels, cols * rows);
   EXPECT_GT(r.pixels, 1000);
 
@@ -183,14 +184,14 @@ TEST(Eval, MetricsOfFabricatedResults) {
   }
   // Normals tilted by 10 degrees about X.
   const double tilt = 10.0 * M_PI / 180.0;
-  half.normals = cv::Mat(half.grid.height, half.grid.width, CV_32FC3,
-                         cv::Scalar(0.0, std::sin(tilt), std::cos(tilt)));
+  half.normals = cv::Mat(half.grid.height, half.grid.width, CV_32FC3, cv::Scalar(0.0, std::sin(tilt), std::cos(tilt)));
   writeResult(tmp.path() / "half", half);
   const eval::EvalReport b = eval::evaluate(tmp.path() / "scan", tmp.path() / "half", noSgbm);
   int regionCols = 0, keptCols = 0;
   for (int j = 0; j < kResultGrid.width; ++j) {
     const double x = kResultGrid.xOf(j);
-    if (x < b.region.xMinMm || x > b.region.xMaxMm) continue;
+    if (x < b.region.xMinMm || x > b.region.xMaxMm)
+      continue;
     ++regionCols;
     keptCols += j >= cut;
   }
@@ -261,7 +262,8 @@ TEST(Eval, RepeatNoiseAndCommandLine) {
 
   // The executable: table on stdout, JSON file, non-zero exit on bad input.
   const std::string exe = std::string(ICI_BIN_DIR) + "/ici-eval";
-  if (!fs::exists(exe)) GTEST_SKIP() << exe << " not built";
+  if (!fs::exists(exe))
+    GTEST_SKIP() << exe << " not built";
   const fs::path json = tmp.path() / "out.json";
   const std::string cmd = exe + " " + (tmp.path() / "scan").string() + " " + (tmp.path() / "b").string() +
                           " --threads 2 --json " + json.string() + " > " + (tmp.path() / "table.txt").string();
@@ -273,7 +275,8 @@ TEST(Eval, RepeatNoiseAndCommandLine) {
   EXPECT_NE(js.str().find("\"sgbm\": {"), std::string::npos);
   EXPECT_NE(table.str().find("RMSE um"), std::string::npos) << table.str();
   EXPECT_NE(table.str().find("SGBM"), std::string::npos);
-  const std::string bad = exe + " " + (tmp.path() / "nope").string() + " " + (tmp.path() / "b").string() + " 2>/dev/null";
+  const std::string bad =
+      exe + " " + (tmp.path() / "nope").string() + " " + (tmp.path() / "b").string() + " 2>/dev/null";
   EXPECT_NE(std::system(bad.c_str()), 0);
 }
 

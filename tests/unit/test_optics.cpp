@@ -91,7 +91,8 @@ std::string run(const std::string &args, int &status) {
   std::unique_ptr<FILE, int (*)(FILE *)> pipe(popen(cmd.c_str(), "r"), pclose);
   std::string out;
   std::array<char, 256> buf{};
-  while (pipe && fgets(buf.data(), buf.size(), pipe.get())) out += buf.data();
+  while (pipe && fgets(buf.data(), buf.size(), pipe.get()))
+    out += buf.data();
   status = pclose(pipe.release());
   return out;
 }

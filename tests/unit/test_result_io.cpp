@@ -49,13 +49,16 @@ Result sampleResult() {
 }
 
 bool sameFloats(const cv::Mat &a, const cv::Mat &b) {
-  if (a.size() != b.size() || a.type() != b.type()) return false;
+  if (a.size() != b.size() || a.type() != b.type())
+    return false;
   const size_t n = a.total() * a.channels();
   const auto *pa = a.ptr<float>();
   const auto *pb = b.ptr<float>();
   for (size_t i = 0; i < n; ++i) {
-    if (std::isnan(pa[i]) != std::isnan(pb[i])) return false;
-    if (!std::isnan(pa[i]) && pa[i] != pb[i]) return false;
+    if (std::isnan(pa[i]) != std::isnan(pb[i]))
+      return false;
+    if (!std::isnan(pa[i]) && pa[i] != pb[i])
+      return false;
   }
   return true;
 }
@@ -142,8 +145,9 @@ TEST(ResultIo, MalformedYamlNamesLineAndField) {
     }
     return std::string();
   };
-  EXPECT_NE(msg("status: ok\ngrid: {origin_mm: [0, 0], pitch_mm: -1, size: [4, 3]}\n").find("result.yaml:2: grid.pitch_mm:"),
-            std::string::npos);
+  EXPECT_NE(
+      msg("status: ok\ngrid: {origin_mm: [0, 0], pitch_mm: -1, size: [4, 3]}\n").find("result.yaml:2: grid.pitch_mm:"),
+      std::string::npos);
   EXPECT_NE(msg("status: meh\n").find("result.yaml:1: status:"), std::string::npos);
   EXPECT_NE(msg("status: ok\n").find("grid: missing"), std::string::npos);
   EXPECT_NE(msg("grid: {origin_mm: [0], pitch_mm: 1, size: [4, 3]}\n").find("grid.origin_mm"), std::string::npos);

@@ -18,9 +18,8 @@ class TempDir {
 public:
   TempDir() {
     static int n = 0;
-    path_ = fs::temp_directory_path() /
-            ("ici_scan_io_" + std::to_string(::getpid()) + "_" + std::to_string(n++) + "_" +
-             ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    path_ = fs::temp_directory_path() / ("ici_scan_io_" + std::to_string(::getpid()) + "_" + std::to_string(n++) + "_" +
+                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(path_);
     fs::create_directories(path_);
   }
@@ -31,9 +30,7 @@ private:
   fs::path path_;
 };
 
-void writeText(const fs::path &p, const std::string &text) {
-  std::ofstream(p, std::ios::binary) << text;
-}
+void writeText(const fs::path &p, const std::string &text) { std::ofstream(p, std::ios::binary) << text; }
 
 ScanInfo sampleInfo(int bitDepth = 8) {
   ScanInfo info;
@@ -73,8 +70,9 @@ template <typename F> void expectFormatError(F &&f, std::initializer_list<std::s
     f();
     ADD_FAILURE() << "no FormatError";
   } catch (const FormatError &e) {
-    for (const auto &frag : fragments) EXPECT_NE(std::string(e.what()).find(frag), std::string::npos)
-        << "message '" << e.what() << "' lacks '" << frag << "'";
+    for (const auto &frag : fragments)
+      EXPECT_NE(std::string(e.what()).find(frag), std::string::npos)
+          << "message '" << e.what() << "' lacks '" << frag << "'";
   }
 }
 
@@ -133,8 +131,11 @@ TEST(ScanYaml, MalformedNamesFileLineAndField) {
                     {"scan.yaml:7: lights[1].name:"});
   expectFormatError([] { parseScanYaml(replaced(kGoodYaml, "sensor: {", "sensor: {{"), "scan.yaml"); },
                     {"scan.yaml:2:", "yaml"});
+  expectFormatError([] { parseScanYaml(std::string(kGoodYaml) + "sensor: {width: 1}\n", "scan.yaml"); },
+                    {"scan.yaml:8: sensor: duplicate key"});
   std::string nine = kGoodYaml;
-  for (int i = 0; i < 7; ++i) nine += "  - {name: X" + std::to_string(i) + ", direction: [0, 0, 1]}\n";
+  for (int i = 0; i < 7; ++i)
+    nine += "  - {name: X" + std::to_string(i) + ", direction: [0, 0, 1]}\n";
   expectFormatError([&] { parseScanYaml(nine, "scan.yaml"); }, {"scan.yaml:6: lights:", "1..8"});
 }
 
@@ -145,7 +146,8 @@ TEST(ScanYaml, FormatRoundTripsAwkwardNames) {
   EXPECT_NE(text.find("{name: C1,"), std::string::npos) << text; // DESIGN §2 layout where possible
   const ScanInfo back = parseScanYaml(text, "scan.yaml");
   ASSERT_EQ(back.lights.size(), info.lights.size());
-  for (size_t i = 0; i < info.lights.size(); ++i) EXPECT_EQ(back.lights[i].name, info.lights[i].name);
+  for (size_t i = 0; i < info.lights.size(); ++i)
+    EXPECT_EQ(back.lights[i].name, info.lights[i].name);
   EXPECT_TRUE(parseScanYaml(formatScanYaml(plateTelecentric()), "s").optics.telecentric());
 }
 
@@ -235,7 +237,8 @@ TEST(ScanFiles, ReadFrameChecksPngBeforeDecoding) {
   TempDir tmp;
   {
     ScanWriter w(tmp.path(), sampleInfo());
-    for (int i = 0; i < 4; ++i) w.writeFrame({i, i, 0, 0.0}, cv::Mat(30, 40, CV_8UC1, cv::Scalar(i)));
+    for (int i = 0; i < 4; ++i)
+      w.writeFrame({i, i, 0, 0.0}, cv::Mat(30, 40, CV_8UC1, cv::Scalar(i)));
   }
   // Frame 1: wrong size. Frame 2: colour. Frame 3: a header claiming 100000 x 100000 (and no data).
   cv::imwrite((tmp.path() / "frames/000001.png").string(), cv::Mat(31, 40, CV_8UC1, cv::Scalar(0)));

@@ -9,6 +9,9 @@
 #include <fstream>
 #include <set>
 #include <sstream>
+#include <thread>
+
+#include <unistd.h>
 
 #include <opencv2/imgproc.hpp>
 
@@ -45,14 +48,9 @@ std::vector<std::string> operator+(std::vector<std::string> a, const std::vector
   return a;
 }
 
-// Shift of b relative to a along (x, y), sub-pixel, by phase correlation with a Hann window.
-cv::Point2d shiftBetween(const cv::Mat &a, const cv::Mat &b) {
-  cv::Mat window;
-  cv::createHanningWindow(window, a.size(), CV_64F);
-  cv::Mat a64, b64;
-  a.convertTo(a64, CV_64F);
-  b.convertTo(b64, CV_64F);
-  return cv::phaseCorrelate(a64, b64, window);
+// Largest difference between b and a shifted down by n whole rows (rows where both exist).
+double maxDiffShifted(const cv::Mat &a, const cv::Mat &b, int n) {
+  return cv::norm(a.rowRange(0, a.rows - n), b.rowRange(n, b.rows), cv::NORM_INF);
 }
 
 TEST(SimRenderer, FlatPlateAtZeroShowsTheTextureAtObjectFromPixel) {
@@ -95,33 +93,51 @@ struct DisparityCase {
 class SimDisparity : public ::testing::TestWithParam<DisparityCase> {};
 
 // A plate raised to h moves by ΔT/p · Zc/(Zc − h) px between two frames: the disparity of DESIGN §1.
+// With ΔT chosen so that this is exactly N rows, frame b must equal frame a moved by N rows (both
+// sample the same object points), while the telecentric expectation ΔT/p is off by the disparity.
 TEST_P(SimDisparity, RaisedPlateShiftsByTheModelDisparity) {
   const DisparityCase c = GetParam();
   std::vector<std::string> o{"scene.plate_height_mm=" + std::to_string(c.heightMm)};
   if (c.hyper) o = o + hypercentric();
   const SimSpec s = spec(o);
   const double p = s.optics.pixelPitchMm;
-  const double shiftPx = 24.0;
-  const double t0 = -12.0 * p, t1 = t0 + shiftPx * p;
-  const Renderer r(s, t0, t1);
-  cv::Mat a, b;
+  const int rows = 24;
+  const double deltaT = rows * p / s.optics.scale(c.heightMm);
+  const double shiftPx = deltaT / p;
+  const double disparity = s.optics.disparityFromHeight(c.heightMm, shiftPx);
+  ASSERT_NEAR(shiftPx + disparity, rows, 1e-9);                  // the model, as the renderer must follow it
+  EXPECT_GT(std::fabs(disparity), 0.5) << "the case must be able to fail";
+  const double t0 = -12.0 * p, t1 = t0 + deltaT;
+  const Renderer r(s, t0, t1 + 24 * p);
+  cv::Mat a, b, wrong;
   r.renderRadiance(t0, 2, a);
   r.renderRadiance(t1, 2, b);
-  const cv::Point2d shift = shiftBetween(a, b);
-  const double expected = shiftPx * s.optics.scale(c.heightMm);
-  EXPECT_NEAR(shift.x, 0.0, 0.05);
-  EXPECT_NEAR(shift.y, expected, 0.06) << "Zc " << s.optics.zc() << " h " << c.heightMm;
-  const double disparity = shift.y - shiftPx;
-  EXPECT_NEAR(disparity, s.optics.disparityFromHeight(c.heightMm, shiftPx), 0.06);
-  EXPECT_GT(std::fabs(s.optics.disparityFromHeight(c.heightMm, shiftPx)), 0.5); // the test can fail
-  EXPECT_NEAR(s.optics.heightFromDisparity(disparity, shiftPx), c.heightMm, 0.05 * std::fabs(c.heightMm));
+  double lo, hi;
+  cv::minMaxLoc(a, &lo, &hi);
+  EXPECT_LT(maxDiffShifted(a, b, rows), 1e-5 * hi);
+  // Rendering at the telecentric transport for N rows (ΔT = N·p) gives a visibly different image.
+  r.renderRadiance(t0 + rows * p, 2, wrong);
+  EXPECT_GT(maxDiffShifted(a, wrong, rows), 0.05 * hi);
+  EXPECT_NEAR(s.optics.heightFromDisparity(disparity, shiftPx), c.heightMm, 1e-9);
+
+  // Pixel-exact at sub-pixel positions: without supersampling, pixel (u, v) shows the object point
+  // objectFromPixel(u, v, h, T) for any T.
+  const SimSpec s1 = spec(o + std::vector<std::string>{"render.supersample=1"});
+  const Renderer r1(s1, t0, t1 + 24 * p);
+  const double t = t0 + 0.37 * p;
+  r1.renderRadiance(t, 2, b);
+  for (int v = 0; v < b.rows; v += 5)
+    for (int u = 0; u < b.cols; u += 7) {
+      const Point2 obj = s1.optics.objectFromPixel(u, v, c.heightMm, t);
+      ASSERT_NEAR(b.at<float>(v, u), r1.radianceAt(2, obj.x, obj.y), 1e-5) << u << "," << v;
+    }
 }
 
 INSTANTIATE_TEST_SUITE_P(Optics, SimDisparity,
                          ::testing::Values(DisparityCase{"EntoUp", false, 0.5}, DisparityCase{"EntoDown", false, -0.4},
                                            DisparityCase{"HyperUp", true, 0.03},
                                            DisparityCase{"HyperDown", true, -0.05}),
-                         [](const auto &info) { return std::string(info.param.name); });
+                         [](const auto &tp) { return std::string(tp.param.name); });
 
 TEST(SimRenderer, TelecentricHasNoParallax) {
   const SimSpec s = spec({"optics.projection_center_mm=null", "scene.plate_height_mm=0.5"});
@@ -131,7 +147,10 @@ TEST(SimRenderer, TelecentricHasNoParallax) {
   cv::Mat a, b;
   r.renderRadiance(0.0, 0, a);
   r.renderRadiance(20 * p, 0, b);
-  EXPECT_NEAR(shiftBetween(a, b).y, 20.0, 0.05);
+  double lo, hi;
+  cv::minMaxLoc(a, &lo, &hi);
+  EXPECT_LT(maxDiffShifted(a, b, 20), 1e-5 * hi); // exactly ΔT/p whatever the height
+  EXPECT_GT(maxDiffShifted(a, b, 19), 0.05 * hi);
 }
 
 // The ray of every pixel must meet the surface at its FIRST intersection from above, and the hit must
@@ -235,6 +254,22 @@ TEST(SimSensor, DeterministicForASeedAndIndependentOfThreads) {
   EXPECT_GT(cv::norm(a, other.renderFrame(0.01, 1, 7), cv::NORM_L1), 0.0);
   const Renderer again(s, -0.2, 0.2);
   EXPECT_EQ(cv::norm(a, again.renderFrame(0.01, 1, 7), cv::NORM_INF), 0.0);
+}
+
+TEST(SimSensor, ConcurrentConstUseGivesTheSameFrames) {
+  // The daemon may render from one thread while another reads the renderer: const use is thread-safe.
+  const SimSpec s = spec({"sensor.noise=true", "scene.type=sphere", "scene.height_mm=0.3", "scene.size_mm=1.2"});
+  const Renderer r(s, -0.2, 0.2);
+  std::vector<cv::Mat> expected;
+  for (int k = 0; k < 6; ++k) expected.push_back(r.renderFrame(-0.1 + 0.03 * k, k % 4, k, 1));
+  std::vector<cv::Mat> got(12);
+  std::vector<std::thread> pool;
+  for (int t = 0; t < 2; ++t)
+    pool.emplace_back([&, t] {
+      for (int k = 0; k < 6; ++k) got[t * 6 + k] = r.renderFrame(-0.1 + 0.03 * k, k % 4, k, 2);
+    });
+  for (auto &th : pool) th.join();
+  for (int i = 0; i < 12; ++i) EXPECT_EQ(cv::norm(got[i], expected[i % 6], cv::NORM_INF), 0.0) << i;
 }
 
 TEST(SimSensor, NoiseHasTheModelledVariance) {

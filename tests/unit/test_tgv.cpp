@@ -21,8 +21,10 @@ cv::Mat piecewiseAffine(int width, int height, int stepCol, float stepHeight) {
   for (int i = 0; i < height; ++i)
     for (int j = 0; j < width; ++j) {
       float v = 1.0f + 0.02f * static_cast<float>(j) + 0.01f * static_cast<float>(i);
-      if (j >= stepCol) v += stepHeight - 0.015f * static_cast<float>(j - stepCol);
-      if (i > height / 2 && j < stepCol / 2) v += 2.0f + 0.03f * static_cast<float>(i - height / 2);
+      if (j >= stepCol)
+        v += stepHeight - 0.015f * static_cast<float>(j - stepCol);
+      if (i > height / 2 && j < stepCol / 2)
+        v += 2.0f + 0.03f * static_cast<float>(i - height / 2);
       m.at<float>(i, j) = v;
     }
   return m;
@@ -52,7 +54,8 @@ TEST(Tgv, PlaneWithHolesIsFilledByThePlane) {
   const int w = 128, h = 112;
   cv::Mat truth(h, w, CV_32FC1);
   for (int i = 0; i < h; ++i)
-    for (int j = 0; j < w; ++j) truth.at<float>(i, j) = 2.0f + 0.05f * static_cast<float>(j) - 0.03f * static_cast<float>(i);
+    for (int j = 0; j < w; ++j)
+      truth.at<float>(i, j) = 2.0f + 0.05f * static_cast<float>(j) - 0.03f * static_cast<float>(i);
   cv::Mat f = truth.clone();
   cv::Mat hole(f.size(), CV_8UC1, cv::Scalar(0));
   for (int i = 0; i < h; ++i)
@@ -96,7 +99,8 @@ TEST(Tgv, StepIsPreserved) {
     const double edge = stepCol - 0.5;
     return lineAt(stepCol + 8, stepCol + 40, edge) - lineAt(stepCol - 40, stepCol - 8, edge);
   };
-  for (int i = 4; i < h / 2; i += 8) EXPECT_NEAR(stepAt(u, i), stepAt(truth, i), 0.02 * stepHeight) << "row " << i;
+  for (int i = 4; i < h / 2; i += 8)
+    EXPECT_NEAR(stepAt(u, i), stepAt(truth, i), 0.02 * stepHeight) << "row " << i;
   // No staircasing: inside the tilted planes the second differences stay tiny.
   double worstCurvature = 0.0;
   for (int i = 8; i < h / 2 - 8; ++i)
@@ -135,11 +139,13 @@ cv::Mat realisticMap(int w, int h, cv::Mat &c) {
   for (int k = 0; k < 12; ++k) { // small holes, as shadows and specular spots leave them
     const int ci = rng.uniform(0, h), cj = rng.uniform(0, w), r = rng.uniform(2, 9);
     for (int i = std::max(0, ci - r); i < std::min(h, ci + r); ++i)
-      for (int j = std::max(0, cj - r); j < std::min(w, cj + r); ++j) f.at<float>(i, j) = kNaN;
+      for (int j = std::max(0, cj - r); j < std::min(w, cj + r); ++j)
+        f.at<float>(i, j) = kNaN;
   }
   for (int i = 0; i < h; ++i)
     for (int j = 0; j < w; ++j)
-      if (rng.uniform(0.0, 1.0) < 0.05) c.at<float>(i, j) = 0.0f; // scattered rejected matches
+      if (rng.uniform(0.0, 1.0) < 0.05)
+        c.at<float>(i, j) = 0.0f; // scattered rejected matches
   return f;
 }
 
@@ -247,11 +253,13 @@ TEST(Tgv, DeterministicAndReusable) {
   TgvSolver solver;
   cv::Mat a, b, small;
   solver.solve(f, c, TgvParams{}, a);
-  solver.solve(f(cv::Rect(5, 5, 30, 20)), c(cv::Rect(5, 5, 30, 20)), TgvParams{}, small); // other size between
+  solver.solve(f(cv::Rect(5, 5, 30, 20)), c(cv::Rect(5, 5, 30, 20)), TgvParams{},
+               small); // other size between
   solver.solve(f, c, TgvParams{}, b);
   EXPECT_EQ(maxAbsDiff(a, b), 0.0);
   EXPECT_EQ(maxAbsDiff(a, tgvSolve(f, c, TgvParams{})), 0.0);
-  EXPECT_EQ(maxAbsDiff(small, tgvSolve(f(cv::Rect(5, 5, 30, 20)), c(cv::Rect(5, 5, 30, 20)), TgvParams{})), 0.0);
+  EXPECT_EQ(maxAbsDiff(small, tgvSolve(f(cv::Rect(5, 5, 30, 20)), c(cv::Rect(5, 5, 30, 20)), TgvParams{})),
+            0.0);
 }
 
 TEST(Tgv, ToleranceStopsEarlyNearTheFixedResult) {

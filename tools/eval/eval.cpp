@@ -13,7 +13,8 @@ namespace {
 constexpr double kEps = 1e-9;
 
 double median(std::vector<double> v) {
-  if (v.empty()) return NAN;
+  if (v.empty())
+    return NAN;
   const size_t mid = v.size() / 2;
   std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(mid), v.end());
   double m = v[mid];
@@ -31,14 +32,16 @@ bool inRect(const RectMm &r, double x, double y) {
 
 // Copies src (on srcGrid) onto `lattice`, which shares srcGrid's pitch and phase; `fill` elsewhere.
 cv::Mat onLattice(const cv::Mat &src, const Grid &srcGrid, const Grid &lattice, const cv::Scalar &fill) {
-  if (src.empty()) return {};
+  if (src.empty())
+    return {};
   cv::Mat dst(lattice.height, lattice.width, src.type(), fill);
   const int dj = static_cast<int>(std::lround(srcGrid.colOf(lattice.x0Mm))); // lattice col 0 in src cols
   const int di = static_cast<int>(std::lround(srcGrid.rowOf(lattice.y0Mm)));
   const cv::Rect srcRect(0, 0, src.cols, src.rows);
   const cv::Rect want(dj, di, lattice.width, lattice.height);
   const cv::Rect both = srcRect & want;
-  if (both.area() > 0) src(both).copyTo(dst(both - cv::Point(dj, di)));
+  if (both.area() > 0)
+    src(both).copyTo(dst(both - cv::Point(dj, di)));
   return dst;
 }
 
@@ -60,8 +63,10 @@ double defaultToleranceMm(const ScanInfo &info) {
 
 Region evalRegion(const ScanInfo &info, const std::vector<FrameRecord> &frames, const Grid &resultGrid,
                   const std::vector<TruthStep> &steps) {
-  if (frames.empty()) throw std::runtime_error("scan has no frames");
-  if (!(resultGrid.pitchMm > 0.0)) throw std::runtime_error("result grid pitch must be > 0");
+  if (frames.empty())
+    throw std::runtime_error("scan has no frames");
+  if (!(resultGrid.pitchMm > 0.0))
+    throw std::runtime_error("result grid pitch must be > 0");
   const Optics &o = info.optics;
   const double w = info.sensor.width, h = info.sensor.height;
   Region r;
@@ -76,14 +81,14 @@ Region evalRegion(const ScanInfo &info, const std::vector<FrameRecord> &frames, 
   }
   // Object Y sits at row v0 + (Y + T)/p (h = 0). A point crosses the whole middle third of the rows
   // iff it is at or above row H/3 at some time and at or below row 2H/3 at another.
-  const double yTop = o.objectFromPixel(o.u0, h / 3.0, 0.0, 0.0).y;           // Y at row H/3, T = 0
-  const double yBottom = o.objectFromPixel(o.u0, 2.0 * h / 3.0, 0.0, 0.0).y;  // Y at row 2H/3, T = 0
+  const double yTop = o.objectFromPixel(o.u0, h / 3.0, 0.0, 0.0).y;          // Y at row H/3, T = 0
+  const double yBottom = o.objectFromPixel(o.u0, 2.0 * h / 3.0, 0.0, 0.0).y; // Y at row 2H/3, T = 0
   r.yMinMm = yBottom - tMax;
   r.yMaxMm = yTop - tMin;
   if (!(r.yMaxMm >= r.yMinMm))
     throw std::runtime_error("scan too short: transport spans " + std::to_string(tMax - tMin) +
-                             " mm, less than the middle third of the field of view (" +
-                             std::to_string(yBottom - yTop) + " mm); no object point crosses it");
+                             " mm, less than the middle third of the field of view (" + std::to_string(yBottom - yTop) +
+                             " mm); no object point crosses it");
 
   double x0 = r.xMinMm, x1 = r.xMaxMm, y0 = r.yMinMm, y1 = r.yMaxMm;
   for (const auto &s : steps) {
@@ -101,11 +106,12 @@ Region evalRegion(const ScanInfo &info, const std::vector<FrameRecord> &frames, 
   const long long j1 = static_cast<long long>(std::floor(g.colOf(x1) + kEps));
   const long long i0 = static_cast<long long>(std::ceil(g.rowOf(y0) - kEps));
   const long long i1 = static_cast<long long>(std::floor(g.rowOf(y1) + kEps));
-  if (j1 < j0 || i1 < i0) throw std::runtime_error("evaluation region holds no pixel of the result grid");
+  if (j1 < j0 || i1 < i0)
+    throw std::runtime_error("evaluation region holds no pixel of the result grid");
   if (j1 - j0 + 1 > kMaxGridSide || i1 - i0 + 1 > kMaxGridSide)
     throw std::runtime_error("evaluation region too large for the result grid's pitch");
-  r.lattice = {g.xOf(static_cast<double>(j0)), g.yOf(static_cast<double>(i0)), g.pitchMm,
-               static_cast<int>(j1 - j0 + 1), static_cast<int>(i1 - i0 + 1)};
+  r.lattice = {g.xOf(static_cast<double>(j0)), g.yOf(static_cast<double>(i0)), g.pitchMm, static_cast<int>(j1 - j0 + 1),
+               static_cast<int>(i1 - i0 + 1)};
   r.mask = cv::Mat(r.lattice.height, r.lattice.width, CV_8UC1, cv::Scalar(0));
   for (int i = 0; i < r.lattice.height; ++i) {
     const double y = r.lattice.yOf(i);
@@ -124,10 +130,12 @@ cv::Mat resampleBilinear(const cv::Mat &src, const Grid &srcGrid, const Grid &ds
   cv::Mat dst(dstGrid.height, dstGrid.width, CV_32FC1, cv::Scalar(NAN));
   auto axis = [](double c, int n, int &c0, double &f) {
     // Snap to the sample so an exact lattice match never picks up a zero-weight NaN neighbour.
-    if (c < -1e-6 || c > n - 1 + 1e-6) return false;
+    if (c < -1e-6 || c > n - 1 + 1e-6)
+      return false;
     c0 = static_cast<int>(std::floor(c + 1e-6));
     f = c - c0;
-    if (std::abs(f) < 1e-6) f = 0.0;
+    if (std::abs(f) < 1e-6)
+      f = 0.0;
     if (c0 >= n - 1) {
       c0 = n - 1;
       f = 0.0;
@@ -137,26 +145,32 @@ cv::Mat resampleBilinear(const cv::Mat &src, const Grid &srcGrid, const Grid &ds
   for (int i = 0; i < dstGrid.height; ++i) {
     int r0 = 0;
     double fr = 0.0;
-    if (!axis(srcGrid.rowOf(dstGrid.yOf(i)), src.rows, r0, fr)) continue;
+    if (!axis(srcGrid.rowOf(dstGrid.yOf(i)), src.rows, r0, fr))
+      continue;
     float *out = dst.ptr<float>(i);
     for (int j = 0; j < dstGrid.width; ++j) {
       int c0 = 0;
       double fc = 0.0;
-      if (!axis(srcGrid.colOf(dstGrid.xOf(j)), src.cols, c0, fc)) continue;
+      if (!axis(srcGrid.colOf(dstGrid.xOf(j)), src.cols, c0, fc))
+        continue;
       double acc = 0.0;
       bool ok = true;
       for (int a = 0; a < 2 && ok; ++a) {
         const double wr = a ? fr : 1.0 - fr;
-        if (wr == 0.0) continue;
+        if (wr == 0.0)
+          continue;
         for (int b = 0; b < 2 && ok; ++b) {
           const double wc = b ? fc : 1.0 - fc;
-          if (wc == 0.0) continue;
+          if (wc == 0.0)
+            continue;
           const float v = src.at<float>(r0 + a, c0 + b);
-          if (!std::isfinite(v)) ok = false;
+          if (!std::isfinite(v))
+            ok = false;
           acc += wr * wc * v;
         }
       }
-      if (ok) out[j] = static_cast<float>(acc);
+      if (ok)
+        out[j] = static_cast<float>(acc);
     }
   }
   return dst;
@@ -169,15 +183,17 @@ cv::Mat normalsFromHeight(const cv::Mat &heightMm, double pitchMm) {
   auto at = [&](int i, int j) { return static_cast<double>(heightMm.at<float>(i, j)); };
   for (int i = 0; i < H; ++i) {
     for (int j = 0; j < W; ++j) {
-      if (W < 2 || H < 2) continue;
+      if (W < 2 || H < 2)
+        continue;
       const int jl = std::max(j - 1, 0), jr = std::min(j + 1, W - 1);
       const int iu = std::max(i - 1, 0), id = std::min(i + 1, H - 1);
       const double gx = (at(i, jr) - at(i, jl)) / ((jr - jl) * pitchMm);
       const double gy = (at(id, j) - at(iu, j)) / ((id - iu) * pitchMm);
-      if (!std::isfinite(gx) || !std::isfinite(gy)) continue;
+      if (!std::isfinite(gx) || !std::isfinite(gy))
+        continue;
       const double len = std::sqrt(gx * gx + gy * gy + 1.0);
-      n.at<cv::Vec3f>(i, j) = cv::Vec3f(static_cast<float>(-gx / len), static_cast<float>(-gy / len),
-                                        static_cast<float>(1.0 / len));
+      n.at<cv::Vec3f>(i, j) =
+          cv::Vec3f(static_cast<float>(-gx / len), static_cast<float>(-gy / len), static_cast<float>(1.0 / len));
     }
   }
   return n;
@@ -198,15 +214,19 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
   const bool withNormals = !normals.empty() && !truthNormals.empty();
   for (int i = 0; i < L.height; ++i) {
     for (int j = 0; j < L.width; ++j) {
-      if (!region.mask.at<uchar>(i, j)) continue;
+      if (!region.mask.at<uchar>(i, j))
+        continue;
       const float t = truthMm.at<float>(i, j);
-      if (!std::isfinite(t)) continue;
+      if (!std::isfinite(t))
+        continue;
       ++m.regionPixels;
       const float h = heightMm.at<float>(i, j);
-      if (!std::isfinite(h)) continue;
+      if (!std::isfinite(h))
+        continue;
       ++m.finitePixels;
       float c = confidence.empty() ? 1.0f : confidence.at<float>(i, j);
-      if (!std::isfinite(c)) c = 0.0f;
+      if (!std::isfinite(c))
+        c = 0.0f;
       const double e = static_cast<double>(h) - t;
       const bool isBad = std::abs(e) > tolMm;
       sumSq += e * e;
@@ -214,7 +234,8 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
       sum += e;
       absErr.push_back(std::abs(e));
       bad += isBad;
-      if (c >= kCompleteConfidence) ++complete;
+      if (c >= kCompleteConfidence)
+        ++complete;
       if (c >= kHighConfidence) {
         ++m.highConfPixels;
         highBad += isBad;
@@ -232,7 +253,8 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
       }
     }
   }
-  if (m.regionPixels > 0) m.completenessPct = 100.0 * complete / m.regionPixels;
+  if (m.regionPixels > 0)
+    m.completenessPct = 100.0 * complete / m.regionPixels;
   if (m.finitePixels > 0) {
     m.rmseMm = std::sqrt(sumSq / m.finitePixels);
     m.maeMm = sumAbs / m.finitePixels;
@@ -240,12 +262,15 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
     m.medianAbsMm = median(absErr);
     m.badPct = 100.0 * bad / m.finitePixels;
   }
-  if (m.highConfPixels > 0) m.highConfBadPct = 100.0 * highBad / m.highConfPixels;
-  if (m.midConfPixels > 0) m.midConfBadPct = 100.0 * midBad / m.midConfPixels;
+  if (m.highConfPixels > 0)
+    m.highConfBadPct = 100.0 * highBad / m.highConfPixels;
+  if (m.midConfPixels > 0)
+    m.midConfBadPct = 100.0 * midBad / m.midConfPixels;
   m.normalPixels = static_cast<int>(angles.size());
   if (!angles.empty()) {
     double s = 0.0;
-    for (double a : angles) s += a;
+    for (double a : angles)
+      s += a;
     m.normalMeanDeg = s / static_cast<double>(angles.size());
     m.normalMedianDeg = median(angles);
   }
@@ -255,9 +280,11 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
     for (int i = 0; i < L.height; ++i) {
       for (int j = 0; j < L.width; ++j) {
         const float h = heightMm.at<float>(i, j);
-        if (!std::isfinite(h)) continue;
+        if (!std::isfinite(h))
+          continue;
         const double x = L.xOf(j), y = L.yOf(i);
-        if (inRect(st.floorMm, x, y)) floorV.push_back(h);
+        if (inRect(st.floorMm, x, y))
+          floorV.push_back(h);
         for (const auto &rr : st.referenceMm) {
           if (inRect(rr, x, y)) {
             refV.push_back(h);
@@ -281,7 +308,8 @@ namespace {
 cv::Mat resampleNormals(const cv::Mat &n, const Grid &src, const Grid &dst) {
   std::vector<cv::Mat> ch;
   cv::split(n, ch);
-  for (auto &c : ch) c = resampleBilinear(c, src, dst);
+  for (auto &c : ch)
+    c = resampleBilinear(c, src, dst);
   cv::Mat out;
   cv::merge(ch, out);
   return out;
@@ -321,7 +349,8 @@ EvalReport evaluate(const std::filesystem::path &scanPath, const std::filesystem
   rep.heightMinMm = truth.heightMinMm;
   rep.heightMaxMm = truth.heightMaxMm;
   if (opts.tolMm) {
-    if (!(*opts.tolMm > 0.0)) throw std::runtime_error("--tol-mm must be > 0");
+    if (!(*opts.tolMm > 0.0))
+      throw std::runtime_error("--tol-mm must be > 0");
     rep.tolMm = *opts.tolMm;
     rep.tolSource = "--tol-mm";
   } else {
@@ -338,8 +367,10 @@ EvalReport evaluate(const std::filesystem::path &scanPath, const std::filesystem
 
   int withTruth = 0;
   for (int i = 0; i < L.height; ++i)
-    for (int j = 0; j < L.width; ++j) withTruth += reg.mask.at<uchar>(i, j) && std::isfinite(truthL.at<float>(i, j));
-  if (withTruth == 0) throw std::runtime_error("ground truth does not cover the evaluation region");
+    for (int j = 0; j < L.width; ++j)
+      withTruth += reg.mask.at<uchar>(i, j) && std::isfinite(truthL.at<float>(i, j));
+  if (withTruth == 0)
+    throw std::runtime_error("ground truth does not cover the evaluation region");
   rep.region.pixels = withTruth;
 
   const cv::Mat oursH = onLattice(result.height, result.grid, L, cv::Scalar(NAN));
@@ -364,16 +395,19 @@ double repeatNoise(const Region &reg, const cv::Mat &a, const cv::Mat &b, int &c
   count = 0;
   for (int i = 0; i < a.rows; ++i) {
     for (int j = 0; j < a.cols; ++j) {
-      if (!reg.mask.at<uchar>(i, j)) continue;
+      if (!reg.mask.at<uchar>(i, j))
+        continue;
       const float x = a.at<float>(i, j), y = b.at<float>(i, j);
-      if (!std::isfinite(x) || !std::isfinite(y)) continue;
+      if (!std::isfinite(x) || !std::isfinite(y))
+        continue;
       const double d = (static_cast<double>(x) - y) / std::sqrt(2.0);
       s += d;
       ss += d * d;
       ++count;
     }
   }
-  if (count < 2) return NAN;
+  if (count < 2)
+    return NAN;
   const double mean = s / count;
   return std::sqrt(std::max(0.0, ss / count - mean * mean));
 }
@@ -390,7 +424,8 @@ RepeatReport evaluateRepeat(const std::filesystem::path &scanA, const std::files
   if (sa.info().sensor.width != sb.info().sensor.width || sa.info().sensor.height != sb.info().sensor.height)
     throw std::runtime_error("--repeat: the two scans have different sensors");
   const Result ra = readResult(resultA), rb = readResult(resultB);
-  if (ra.height.empty() || rb.height.empty()) throw std::runtime_error("--repeat: a result has no height map");
+  if (ra.height.empty() || rb.height.empty())
+    throw std::runtime_error("--repeat: a result has no height map");
   RepeatReport rep;
   rep.scanA = scanA.string();
   rep.resultA = resultA.string();

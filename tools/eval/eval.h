@@ -20,10 +20,10 @@ inline constexpr double kCompleteConfidence = 0.1; // completeness: finite and c
 inline constexpr double kHighConfidence = 0.5;     // "honest confidence" split
 
 struct EvalOptions {
-  std::optional<double> tolMm;        // bad-pixel tolerance; default from the optics (docs/eval.md)
-  bool sgbm = true;                   // compute the SGBM baseline
-  int sgbmStride = 1;                 // use every n-th frame of each light as the SGBM reference
-  int threads = 0;                    // SGBM worker threads, 0 = hardware concurrency
+  std::optional<double> tolMm;                            // bad-pixel tolerance; default from the optics (docs/eval.md)
+  bool sgbm = true;                                       // compute the SGBM baseline
+  int sgbmStride = 1;                                     // use every n-th frame of each light as the SGBM reference
+  int threads = 0;                                        // SGBM worker threads, 0 = hardware concurrency
   std::optional<std::pair<double, double>> heightRangeMm; // overrides truth height_range_mm for SGBM
 };
 
@@ -44,11 +44,11 @@ struct StepMetrics {
 };
 
 struct MethodMetrics {
-  int regionPixels = 0;        // region pixels with finite truth
-  int finitePixels = 0;        // ... of which the method's height is finite
-  double completenessPct = NAN; // finite and confidence >= 0.1, % of regionPixels
+  int regionPixels = 0;                                              // region pixels with finite truth
+  int finitePixels = 0;                                              // ... of which the method's height is finite
+  double completenessPct = NAN;                                      // finite and confidence >= 0.1, % of regionPixels
   double rmseMm = NAN, maeMm = NAN, biasMm = NAN, medianAbsMm = NAN; // over finite pixels
-  double badPct = NAN;          // |error| > tolerance, % of finite pixels
+  double badPct = NAN;                                               // |error| > tolerance, % of finite pixels
   std::vector<StepMetrics> steps;
   int normalPixels = 0;
   double normalMeanDeg = NAN, normalMedianDeg = NAN;
@@ -57,9 +57,9 @@ struct MethodMetrics {
 };
 
 struct SgbmInfo {
-  int pairs = 0;            // stereo pairs computed
-  double shiftPx = 0.0;     // mean |ΔT/p| of the pairs
-  int minDisparity = 0;     // in SGBM's convention (see docs/eval.md)
+  int pairs = 0;        // stereo pairs computed
+  double shiftPx = 0.0; // mean |ΔT/p| of the pairs
+  int minDisparity = 0; // in SGBM's convention (see docs/eval.md)
   int numDisparities = 0;
   double seconds = 0.0;
 };

@@ -32,7 +32,8 @@ double toDouble(const std::string &opt, const std::string &s) {
   try {
     size_t n = 0;
     const double v = std::stod(s, &n);
-    if (n == s.size()) return v;
+    if (n == s.size())
+      return v;
   } catch (const std::exception &) {
   }
   usage(opt + ": '" + s + "' is not a number");
@@ -48,7 +49,8 @@ int main(int argc, char **argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
-      if (i + 1 >= argc) usage(a + " needs a value");
+      if (i + 1 >= argc)
+        usage(a + " needs a value");
       return argv[++i];
     };
     if (a == "--help" || a == "-h") {
@@ -64,13 +66,15 @@ int main(int argc, char **argv) {
       opts.sgbm = false;
     } else if (a == "--sgbm-stride") {
       opts.sgbmStride = static_cast<int>(toDouble(a, value()));
-      if (opts.sgbmStride < 1) usage("--sgbm-stride must be >= 1");
+      if (opts.sgbmStride < 1)
+        usage("--sgbm-stride must be >= 1");
     } else if (a == "--threads") {
       opts.threads = static_cast<int>(toDouble(a, value()));
     } else if (a == "--height-range-mm") {
       const double lo = toDouble(a, value());
       const double hi = toDouble(a, value());
-      if (!(lo <= hi)) usage("--height-range-mm: min > max");
+      if (!(lo <= hi))
+        usage("--height-range-mm: min > max");
       opts.heightRangeMm = std::make_pair(lo, hi);
     } else if (a.size() > 1 && a[0] == '-') {
       usage("unknown option " + a);
@@ -78,7 +82,8 @@ int main(int argc, char **argv) {
       pos.push_back(a);
     }
   }
-  if (pos.size() != (repeat ? 4u : 2u)) usage(repeat ? "--repeat needs 4 paths" : "needs SCAN and RESULT");
+  if (pos.size() != (repeat ? 4u : 2u))
+    usage(repeat ? "--repeat needs 4 paths" : "needs SCAN and RESULT");
   try {
     std::string json;
     if (repeat) {
@@ -90,7 +95,8 @@ int main(int argc, char **argv) {
       std::cout << ici::eval::formatTable(rep);
       json = ici::eval::toJson(rep);
     }
-    if (!jsonPath.empty()) ici::writeFileAtomic(jsonPath, json);
+    if (!jsonPath.empty())
+      ici::writeFileAtomic(jsonPath, json);
   } catch (const std::exception &e) {
     std::cerr << "ici-eval: error: " << e.what() << "\n";
     return 1;

@@ -12,14 +12,16 @@ namespace ici::eval {
 namespace {
 
 std::string num(double v, int decimals) {
-  if (!std::isfinite(v)) return "-";
+  if (!std::isfinite(v))
+    return "-";
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
   return buf;
 }
 
 std::string ratio(double a, double b) {
-  if (!std::isfinite(a) || !std::isfinite(b) || b == 0.0) return "-";
+  if (!std::isfinite(a) || !std::isfinite(b) || b == 0.0)
+    return "-";
   return num(a / b, 3);
 }
 
@@ -29,7 +31,8 @@ class Table {
 public:
   void row(const std::string &metric, double ours, const std::optional<double> &sgbm, int decimals) {
     out_ << pad(metric, 40) << pad(num(ours, decimals), 12);
-    if (sgbm) out_ << pad(num(*sgbm, decimals), 12) << ratio(ours, *sgbm);
+    if (sgbm)
+      out_ << pad(num(*sgbm, decimals), 12) << ratio(ours, *sgbm);
     out_ << "\n";
   }
   std::ostringstream &out() { return out_; }
@@ -48,7 +51,8 @@ public:
   Json &closeArray() { return end("]"); }
   Json &number(const char *key, double v) {
     sep(key);
-    if (!std::isfinite(v)) return raw("null");
+    if (!std::isfinite(v))
+      return raw("null");
     char buf[64];
     const auto r = std::to_chars(buf, buf + sizeof buf, v);
     return raw(std::string(buf, r.ptr));
@@ -75,7 +79,8 @@ public:
 
 private:
   Json &sep(const char *key) {
-    if (!first_) s_ += ", ";
+    if (!first_)
+      s_ += ", ";
     first_ = false;
     if (key) {
       s_ += "\"";
@@ -125,9 +130,9 @@ void metricsJson(Json &j, const char *key, const MethodMetrics &m) {
 
 std::string opticsText(const Optics &o) {
   std::string kind = o.telecentric() ? "telecentric" : (o.zc() > 0 ? "entocentric" : "hypercentric");
-  return "p = " + num(o.pixelPitchMm * 1000.0, 3) + " um/px, Zc = " +
-         (o.telecentric() ? std::string("null") : num(o.zc(), 3) + " mm") + " (" + kind + "), principal point (" +
-         num(o.u0, 2) + ", " + num(o.v0, 2) + ") px";
+  return "p = " + num(o.pixelPitchMm * 1000.0, 3) +
+         " um/px, Zc = " + (o.telecentric() ? std::string("null") : num(o.zc(), 3) + " mm") + " (" + kind +
+         "), principal point (" + num(o.u0, 2) + ", " + num(o.v0, 2) + ") px";
 }
 
 } // namespace
@@ -143,23 +148,25 @@ std::string formatTable(const EvalReport &r) {
   o << "  result:    " << r.resultPath << " (grid " << r.resultGrid.width << "x" << r.resultGrid.height << ", pitch "
     << num(r.resultGrid.pitchMm * 1000.0, 3) << " um, origin (" << num(r.resultGrid.x0Mm, 4) << ", "
     << num(r.resultGrid.y0Mm, 4) << ") mm, status " << r.resultStatus << ")\n";
-  o << "  truth:     scene " << (r.scene.empty() ? "?" : r.scene) << ", height range [" << num(r.heightMinMm, 4)
-    << ", " << num(r.heightMaxMm, 4) << "] mm\n";
+  o << "  truth:     scene " << (r.scene.empty() ? "?" : r.scene) << ", height range [" << num(r.heightMinMm, 4) << ", "
+    << num(r.heightMaxMm, 4) << "] mm\n";
   o << "  region:    X [" << num(r.region.xMinMm, 4) << ", " << num(r.region.xMaxMm, 4) << "] mm, Y ["
     << num(r.region.yMinMm, 4) << ", " << num(r.region.yMaxMm, 4) << "] mm, " << r.region.pixels << " px\n";
   o << "  tolerance: " << num(r.tolMm * 1000.0, 3) << " um"
     << (r.tolSource == "optics" ? " (0.25 px disparity at a baseline of H/3 px)" : " (--tol-mm)") << "\n";
   if (r.sgbm)
     o << "  sgbm:      " << r.sgbmInfo.pairs << " pairs, mean |shift| " << num(r.sgbmInfo.shiftPx, 2)
-      << " px, minDisparity " << r.sgbmInfo.minDisparity << ", numDisparities " << r.sgbmInfo.numDisparities
-      << ", " << num(r.sgbmInfo.seconds, 2) << " s\n";
+      << " px, minDisparity " << r.sgbmInfo.minDisparity << ", numDisparities " << r.sgbmInfo.numDisparities << ", "
+      << num(r.sgbmInfo.seconds, 2) << " s\n";
   o << "\n" << pad("metric", 40) << pad("ours", 12);
-  if (r.sgbm) o << pad("SGBM", 12) << "ratio";
+  if (r.sgbm)
+    o << pad("SGBM", 12) << "ratio";
   o << "\n";
   const MethodMetrics &a = r.ours;
   const std::optional<MethodMetrics> &b = r.sgbm;
   auto opt = [&](auto f) -> std::optional<double> {
-    if (b) return f(*b);
+    if (b)
+      return f(*b);
     return std::nullopt;
   };
   t.row("completeness % (conf >= 0.1)", a.completenessPct, opt([](auto &m) { return m.completenessPct; }), 2);
@@ -180,7 +187,8 @@ std::string formatTable(const EvalReport &r) {
   }
   t.row("bad % at conf >= 0.5 (" + std::to_string(a.highConfPixels) + " px)", a.highConfBadPct, std::nullopt, 2);
   t.row("bad % at 0.1 <= conf < 0.5 (" + std::to_string(a.midConfPixels) + " px)", a.midConfBadPct, std::nullopt, 2);
-  if (r.sgbm) o << "(ratio = ours / SGBM; SGBM confidence is 1 wherever it has a height)\n";
+  if (r.sgbm)
+    o << "(ratio = ours / SGBM; SGBM confidence is 1 wherever it has a height)\n";
   return o.str();
 }
 

@@ -50,11 +50,13 @@ cv::Mat sgbmBaseline(const ScanReader &scan, const Grid &lattice, double heightM
   const auto started = std::chrono::steady_clock::now();
   const ScanInfo &info = scan.info();
   const Optics &o = info.optics;
-  if (o.telecentric()) throw std::runtime_error("SGBM baseline: telecentric optics have no parallax");
+  if (o.telecentric())
+    throw std::runtime_error("SGBM baseline: telecentric optics have no parallax");
   const int W = info.sensor.width, H = info.sensor.height;
   const double p = o.pixelPitchMm;
   const double zc = o.zc();
-  if (!(heightMinMm <= heightMaxMm)) throw std::runtime_error("SGBM baseline: height range min > max");
+  if (!(heightMinMm <= heightMaxMm))
+    throw std::runtime_error("SGBM baseline: height range min > max");
   if ((zc - heightMinMm) * (zc - heightMaxMm) <= 0.0)
     throw std::runtime_error("SGBM baseline: height range reaches the projection centre");
   const auto &frames = scan.frames();
@@ -62,7 +64,8 @@ cv::Mat sgbmBaseline(const ScanReader &scan, const Grid &lattice, double heightM
   // Partner of each reference frame: same light, later, transport difference closest to H/3 · p.
   const double targetPx = H / 3.0;
   std::vector<std::vector<size_t>> byLight(info.lights.size());
-  for (size_t i = 0; i < frames.size(); ++i) byLight[static_cast<size_t>(frames[i].light)].push_back(i);
+  for (size_t i = 0; i < frames.size(); ++i)
+    byLight[static_cast<size_t>(frames[i].light)].push_back(i);
   std::vector<Pair> pairs;
   const size_t stride = static_cast<size_t>(std::max(1, opts.sgbmStride));
   for (const auto &list : byLight) {
@@ -78,7 +81,8 @@ cv::Mat sgbmBaseline(const ScanReader &scan, const Grid &lattice, double heightM
         }
       }
       // Near the end of the scan no frame is far enough: a much shorter baseline is not this baseline.
-      if (bestErr <= 0.5 * targetPx) pairs.push_back(best);
+      if (bestErr <= 0.5 * targetPx)
+        pairs.push_back(best);
     }
   }
   if (pairs.empty())
@@ -129,8 +133,8 @@ cv::Mat sgbmBaseline(const ScanReader &scan, const Grid &lattice, double heightM
         // Remove the known transport shift: shifted(v) = partner(v + ΔT/p).
         const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0, 0, 0, 1, pr.shiftPx);
         cv::Mat shifted;
-        cv::warpAffine(ij8, shifted, shift, ij8.size(), cv::INTER_CUBIC | cv::WARP_INVERSE_MAP,
-                       cv::BORDER_CONSTANT, cv::Scalar(0));
+        cv::warpAffine(ij8, shifted, shift, ij8.size(), cv::INTER_CUBIC | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT,
+                       cv::Scalar(0));
         const cv::Mat left = ik8.t(), right = shifted.t();
         cv::Mat disp; // CV_16S, 4 fractional bits; rows = u, cols = v
         sgbm->compute(left, right, disp);
@@ -139,18 +143,22 @@ cv::Mat sgbmBaseline(const ScanReader &scan, const Grid &lattice, double heightM
           const short *row = disp.ptr<short>(u);
           for (int v = kBorderPx; v < H - kBorderPx; ++v) {
             const int d16 = row[v];
-            if (d16 < minDisparity * 16) continue; // SGBM's invalid value is (minDisparity − 1) · 16
+            if (d16 < minDisparity * 16)
+              continue; // SGBM's invalid value is (minDisparity − 1) · 16
             const double d = -d16 / 16.0;
             // The match must lie inside the partner's real pixels, not the zero border of the shift.
             const double vPartner = v + d + pr.shiftPx;
-            if (vPartner < kBorderPx || vPartner > H - 1 - kBorderPx) continue;
+            if (vPartner < kBorderPx || vPartner > H - 1 - kBorderPx)
+              continue;
             const double h = o.heightFromDisparity(d, pr.shiftPx);
-            if (!std::isfinite(h)) continue;
+            if (!std::isfinite(h))
+              continue;
             // Parallax-compensated placement with the estimate's own height, in the reference frame.
             const Point2 obj = o.objectFromPixel(u, v, h, fk.transportMm);
             const long col = std::lround(lattice.colOf(obj.x));
             const long rowIdx = std::lround(lattice.rowOf(obj.y));
-            if (col < 0 || col >= lattice.width || rowIdx < 0 || rowIdx >= lattice.height) continue;
+            if (col < 0 || col >= lattice.width || rowIdx < 0 || rowIdx >= lattice.height)
+              continue;
             estimates.emplace_back(static_cast<int>(rowIdx * lattice.width + col), static_cast<float>(h));
           }
         }
@@ -164,22 +172,27 @@ cv::Mat sgbmBaseline(const ScanReader &scan, const Grid &lattice, double heightM
       }
     } catch (...) {
       const std::lock_guard lock(accMutex);
-      if (!error) error = std::current_exception();
+      if (!error)
+        error = std::current_exception();
       stop = true;
     }
   };
   unsigned nThreads = opts.threads > 0 ? static_cast<unsigned>(opts.threads) : std::thread::hardware_concurrency();
   nThreads = std::clamp(nThreads, 1u, static_cast<unsigned>(pairs.size()));
   std::vector<std::thread> pool;
-  for (unsigned t = 1; t < nThreads; ++t) pool.emplace_back(worker);
+  for (unsigned t = 1; t < nThreads; ++t)
+    pool.emplace_back(worker);
   worker();
-  for (auto &t : pool) t.join();
-  if (error) std::rethrow_exception(error);
+  for (auto &t : pool)
+    t.join();
+  if (error)
+    std::rethrow_exception(error);
 
   cv::Mat out(lattice.height, lattice.width, CV_32FC1, cv::Scalar(NAN));
   for (int i = 0; i < out.rows; ++i)
     for (int j = 0; j < out.cols; ++j)
-      if (const int n = count.at<int>(i, j); n > 0) out.at<float>(i, j) = static_cast<float>(sum.at<double>(i, j) / n);
+      if (const int n = count.at<int>(i, j); n > 0)
+        out.at<float>(i, j) = static_cast<float>(sum.at<double>(i, j) / n);
 
   if (infoOut) {
     infoOut->pairs = static_cast<int>(pairs.size());

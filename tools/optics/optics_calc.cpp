@@ -27,7 +27,8 @@ OpticalSetup ei2021Setup() {
 
 OpticalPerformance computeOptics(const OpticalSetup &s) {
   const auto require = [](bool ok, const char *what) {
-    if (!ok) throw std::invalid_argument(std::string("ici-optics: ") + what);
+    if (!ok)
+      throw std::invalid_argument(std::string("ici-optics: ") + what);
   };
   require(s.wavelengthUm > 0.0 && std::isfinite(s.wavelengthUm), "wavelength must be > 0");
   require(s.objectiveNa > 0.0 && s.objectiveNa <= 1.0, "objective NA must be in (0, 1]");
@@ -41,7 +42,8 @@ OpticalPerformance computeOptics(const OpticalSetup &s) {
   // Eq. 1: the cone from an object point at h = 0 to the entrance pupil (diameter D at distance |Zc|),
   // capped by the objective. A telecentric pupil lies at infinity: the objective NA alone applies.
   p.naEff = s.objectiveNa;
-  if (s.zcMm) p.naEff = std::min(s.objectiveNa, std::sin(std::atan(s.apertureMm / (2.0 * std::fabs(*s.zcMm)))));
+  if (s.zcMm)
+    p.naEff = std::min(s.objectiveNa, std::sin(std::atan(s.apertureMm / (2.0 * std::fabs(*s.zcMm)))));
   // Eq. 2: object-space pixel pitch.
   p.objectPixelUm = s.pixelUm / s.magnification;
   // Eq. 3: Rayleigh resolution of incoherent imaging.
@@ -85,7 +87,8 @@ std::string opticsUsage() {
          "                  [--pixel-um X] [--magnification X] [--field-mm X] [--zc-mm X | --telecentric]\n"
          "                  [--json]\n"
          "Prints effective NA, lateral resolution, depth of field, viewing angle and depth resolution\n"
-         "(docs/optics.md). Without options: the Sensors 2022 microscope. Options after --preset override it.\n";
+         "(docs/optics.md). Without options: the Sensors 2022 microscope. Options after --preset override "
+         "it.\n";
 }
 
 OpticsCommand parseOpticsArgs(const std::vector<std::string> &args) {
@@ -93,7 +96,8 @@ OpticsCommand parseOpticsArgs(const std::vector<std::string> &args) {
   // The preset first, wherever it stands, so that the other options always override it.
   for (std::size_t i = 0; i < args.size(); ++i)
     if (args[i] == "--preset") {
-      if (i + 1 >= args.size()) throw std::invalid_argument("ici-optics: --preset needs a name");
+      if (i + 1 >= args.size())
+        throw std::invalid_argument("ici-optics: --preset needs a name");
       const std::string &name = args[i + 1];
       if (name == "sensors2022")
         cmd.setup = sensors2022Setup();
@@ -119,17 +123,27 @@ OpticsCommand parseOpticsArgs(const std::vector<std::string> &args) {
     }
     double *target = nullptr;
     bool zc = false;
-    if (a == "--wavelength-um") target = &cmd.setup.wavelengthUm;
-    else if (a == "--na") target = &cmd.setup.objectiveNa;
-    else if (a == "--aperture-mm") target = &cmd.setup.apertureMm;
-    else if (a == "--pixel-um") target = &cmd.setup.pixelUm;
-    else if (a == "--magnification") target = &cmd.setup.magnification;
-    else if (a == "--field-mm") target = &cmd.setup.fieldMm;
-    else if (a == "--zc-mm") zc = true;
-    else if (a != "--preset") throw std::invalid_argument("ici-optics: unknown option '" + a + "'");
-    if (i + 1 >= args.size()) throw std::invalid_argument("ici-optics: " + a + " needs a value");
+    if (a == "--wavelength-um")
+      target = &cmd.setup.wavelengthUm;
+    else if (a == "--na")
+      target = &cmd.setup.objectiveNa;
+    else if (a == "--aperture-mm")
+      target = &cmd.setup.apertureMm;
+    else if (a == "--pixel-um")
+      target = &cmd.setup.pixelUm;
+    else if (a == "--magnification")
+      target = &cmd.setup.magnification;
+    else if (a == "--field-mm")
+      target = &cmd.setup.fieldMm;
+    else if (a == "--zc-mm")
+      zc = true;
+    else if (a != "--preset")
+      throw std::invalid_argument("ici-optics: unknown option '" + a + "'");
+    if (i + 1 >= args.size())
+      throw std::invalid_argument("ici-optics: " + a + " needs a value");
     const std::string &value = args[++i];
-    if (a == "--preset") continue; // handled above
+    if (a == "--preset")
+      continue; // handled above
     const double v = parseNumber(a, value);
     if (zc) {
       cmd.setup.zcMm = v;
@@ -145,12 +159,15 @@ OpticsCommand parseOpticsArgs(const std::vector<std::string> &args) {
 std::string formatOptics(const OpticalSetup &s, const OpticalPerformance &p, bool json) {
   char buf[2048];
   char zcText[32] = "";
-  if (s.zcMm) std::snprintf(zcText, sizeof zcText, "%g", *s.zcMm);
+  if (s.zcMm)
+    std::snprintf(zcText, sizeof zcText, "%g", *s.zcMm);
   const std::string zc = s.zcMm ? std::string(zcText) : std::string(json ? "null" : "telecentric");
   if (json) {
     char resZ[32] = "null", levels[32] = "null";
-    if (p.resZUm) std::snprintf(resZ, sizeof resZ, "%.6g", *p.resZUm);
-    if (p.depthLevels) std::snprintf(levels, sizeof levels, "%.6g", *p.depthLevels);
+    if (p.resZUm)
+      std::snprintf(resZ, sizeof resZ, "%.6g", *p.resZUm);
+    if (p.depthLevels)
+      std::snprintf(levels, sizeof levels, "%.6g", *p.depthLevels);
     std::snprintf(buf, sizeof buf,
                   "{\"setup\": \"%s\", \"wavelength_um\": %g, \"objective_na\": %g, \"aperture_mm\": %g, "
                   "\"pixel_um\": %g, \"magnification\": %g, \"field_mm\": %g, \"zc_mm\": %s, "
@@ -158,8 +175,8 @@ std::string formatOptics(const OpticalSetup &s, const OpticalPerformance &p, boo
                   "\"tan_alpha_t\": %.6g, \"alpha_t_deg\": %.6g, \"res_z_um\": %s, \"depth_levels\": %s, "
                   "\"sampling_factor\": %.6g}\n",
                   s.name.c_str(), s.wavelengthUm, s.objectiveNa, s.apertureMm, s.pixelUm, s.magnification,
-                  s.fieldMm, zc.c_str(), p.naEff, p.objectPixelUm, p.resXyUm, p.dofUm, p.tanAlphaT, p.alphaTDeg,
-                  resZ, levels, p.samplingFactor);
+                  s.fieldMm, zc.c_str(), p.naEff, p.objectPixelUm, p.resXyUm, p.dofUm, p.tanAlphaT,
+                  p.alphaTDeg, resZ, levels, p.samplingFactor);
     return buf;
   }
   std::string out;
@@ -184,7 +201,8 @@ std::string formatOptics(const OpticalSetup &s, const OpticalPerformance &p, boo
                   "Eq.7 depth levels   %.0f   (DOF / res_z)\n",
                   p.tanAlphaT, p.alphaTDeg, *p.resZUm, *p.depthLevels);
   } else {
-    std::snprintf(buf, sizeof buf, "Eq.5 tan alpha_t    0 (telecentric: no parallax, no depth from matching)\n");
+    std::snprintf(buf, sizeof buf,
+                  "Eq.5 tan alpha_t    0 (telecentric: no parallax, no depth from matching)\n");
   }
   out += buf;
   return out;

@@ -11,25 +11,25 @@ namespace ici {
 
 struct OpticalSetup {
   std::string name = "sensors2022";
-  double wavelengthUm = 0.54;      // centre wavelength of the lights
-  double objectiveNa = 0.1;        // the objective's own NA: caps the effective NA
-  double apertureMm = 0.82;        // effective aperture: entrance-pupil diameter at the projection centre
-  double pixelUm = 3.45;           // sensor pixel pitch
-  double magnification = 4.93;     // sensor / object
-  double fieldMm = 1.2;            // object field along the transport axis v
+  double wavelengthUm = 0.54;        // centre wavelength of the lights
+  double objectiveNa = 0.1;          // the objective's own NA: caps the effective NA
+  double apertureMm = 0.82;          // effective aperture: entrance-pupil diameter at the projection centre
+  double pixelUm = 3.45;             // sensor pixel pitch
+  double magnification = 4.93;       // sensor / object
+  double fieldMm = 1.2;              // object field along the transport axis v
   std::optional<double> zcMm = -4.8; // signed projection-centre distance (DESIGN §1); nullopt = telecentric
 };
 
 struct OpticalPerformance {
-  double naEff = 0.0;           // Eq. 1
-  double objectPixelUm = 0.0;   // Eq. 2, object-space pixel pitch p
-  double resXyUm = 0.0;         // Eq. 3, lateral (Rayleigh) resolution
-  double dofUm = 0.0;           // Eq. 4, full depth of field
-  double tanAlphaT = 0.0;       // Eq. 5, tangent of the largest viewing angle along v (0: telecentric)
-  double alphaTDeg = 0.0;       // the same angle in degrees
-  std::optional<double> resZUm; // Eq. 6, depth resolution (one pixel of disparity); none if telecentric
+  double naEff = 0.0;                // Eq. 1
+  double objectPixelUm = 0.0;        // Eq. 2, object-space pixel pitch p
+  double resXyUm = 0.0;              // Eq. 3, lateral (Rayleigh) resolution
+  double dofUm = 0.0;                // Eq. 4, full depth of field
+  double tanAlphaT = 0.0;            // Eq. 5, tangent of the largest viewing angle along v (0: telecentric)
+  double alphaTDeg = 0.0;            // the same angle in degrees
+  std::optional<double> resZUm;      // Eq. 6, depth resolution (one pixel of disparity); none if telecentric
   std::optional<double> depthLevels; // Eq. 7, DOF / res_z
-  double samplingFactor = 0.0;  // res_xy / p: > 2 means the pixel samples the optical resolution (Nyquist)
+  double samplingFactor = 0.0; // res_xy / p: > 2 means the pixel samples the optical resolution (Nyquist)
 };
 
 // The Sensors 2022 hypercentric microscope (the defaults above) and the EI 2021 entocentric line.

@@ -86,7 +86,8 @@ int main(int argc, char **argv) {
   ici::sim::SimSpec spec;
   try {
     spec = ici::sim::buildSpec(preset, files, overrides);
-    if (preset != "custom" && spec.name == "custom") spec.name = preset;
+    if (spec.name == "custom")
+      spec.name = preset != "custom" ? preset : std::filesystem::path(files.front()).stem().string();
   } catch (const std::exception &e) {
     std::fprintf(stderr, "ici-sim: %s\n", e.what());
     return 2;

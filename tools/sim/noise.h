@@ -75,6 +75,6 @@ private:
   uint64_t seed_;
 };
 
-inline constexpr double kGradientNoiseStd = 0.27; // empirical, of GradientNoise::at over the plane
+inline constexpr double kGradientNoiseStd = 0.305; // measured over 2.7 M samples of the plane
 
 } // namespace ici::sim

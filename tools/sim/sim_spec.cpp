@@ -74,7 +74,10 @@ std::string sceneEiSteps(double k) {
          ", length_px: " + fmt(200.0 * k) + ", gap_px: " + fmt(12.0 * k) + "}}\n";
 }
 std::string sceneTrenches(double k) {
-  return "scene: {type: steps, steps: {heights_mm: [-0.025, -0.1, -0.05], width_px: " + fmt(26.0 * k) +
+  // Deep, narrow trenches shadow their floors from every light at 60° elevation; a microscope's
+  // scattered light keeps them textured, hence more ambient.
+  return "render: {ambient: 0.25}\n"
+         "scene: {type: steps, steps: {heights_mm: [-0.025, -0.1, -0.05], width_px: " + fmt(26.0 * k) +
          ", length_px: " + fmt(180.0 * k) + ", gap_px: " + fmt(8.0 * k) + "}}\n";
 }
 

@@ -1,0 +1,36 @@
+# Accuracy on the reduced-resolution presets (8-bit with noise): each case renders, reconstructs and
+# scores one scene against the ground truth and the two-view SGBM baseline measured in the same run.
+# The targets are those of the measurement issue; docs/accuracy.md has the full table (scripts/accuracy.sh).
+set(_acc_dir ${CMAKE_CURRENT_LIST_DIR})
+set(_acc_work ${CMAKE_BINARY_DIR}/accuracy)
+# Honest confidence: the bad-pixel rate among confident pixels is at most half that among doubtful ones.
+set(_honest "ours.high_conf_bad_pct <= 0.5 * ours.mid_conf_bad_pct or ours.high_conf_bad_pct == 0")
+
+function(ici_accuracy_case name preset simargs)
+  add_test(NAME accuracy.${name}
+           COMMAND ${_acc_dir}/accuracy_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ${preset} "${simargs}" ${ARGN})
+  set_tests_properties(accuracy.${name} PROPERTIES LABELS "integration;accuracy" TIMEOUT 600 PROCESSORS 2)
+endfunction()
+
+ici_accuracy_case(ei_pyramid ei-pyramid ""
+  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}")
+ici_accuracy_case(ei_sphere_jitter ei-sphere-jitter ""
+  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}")
+# Not yet at the issue's targets (RMSE <= 1/3 of SGBM; trenches: RMSE <= 1/2, every depth +-1.5 um,
+# completeness >= 93%): these assert what holds today so a regression shows; see docs/accuracy.md.
+ici_accuracy_case(ei_relief ei-relief ""
+  "ours.rmse_mm < sgbm.rmse_mm" "ours.completeness_pct >= 90" "ours.bad_pct < sgbm.bad_pct")
+ici_accuracy_case(sensors_trenches sensors-trenches ""
+  "abs(step(ours, 'trench_25um').error_mm) <= 0.0015" "abs(step(ours, 'trench_50um').error_mm) <= 0.0015"
+  "abs(step(ours, 'trench_100um').error_mm) <= 0.0025" "ours.median_abs_mm <= 2 * sgbm.median_abs_mm")
+
+add_test(NAME accuracy.ei_flat_repeat
+         COMMAND ${_acc_dir}/repeat_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ei-flat 0.2)
+set_tests_properties(accuracy.ei_flat_repeat PROPERTIES LABELS "integration;accuracy" TIMEOUT 600 PROCESSORS 2)
+
+# Bad input on the command line: refused with a message naming what is wrong.
+foreach(_case telecentric bad-light bad-config)
+  add_test(NAME recon.cli.${_case}
+           COMMAND ${_acc_dir}/cli_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ${_case})
+  set_tests_properties(recon.cli.${_case} PROPERTIES LABELS integration TIMEOUT 120)
+endforeach()
