@@ -15,12 +15,19 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
            "half disparity range searched at the smallest baseline when height_range_mm is null");
   s.optionalRange(k + "match.height_range_mm", &p->match.heightRangeMm,
                   "heights searched [min, max] in mm (+ toward the camera); null derives it from search_px");
+  s.boolean(k + "match.shiftable_windows", &p->match.shiftableWindows,
+            "integer search takes, per pixel, the best window that contains it (less fattening at edges)");
   s.integer(k + "match.cascade_radius_px", &p->match.cascadeRadiusPx, 1, 16,
             "search radius around the disparity that smaller baselines predict");
   s.integer(k + "match.refine_iterations", &p->match.refineIterations, 0, 10,
             "Lucas-Kanade sub-pixel refinement iterations per channel");
   s.number(k + "match.min_distinctiveness", &p->match.minDistinctiveness, 0, 1,
            "cost-curve distinctiveness (c2 - c1) / c2 below which a match gets no confidence");
+  s.number(k + "match.agree_px", &p->match.agreePx, 0.01, 10,
+           "disagreement between channels (px) at which their fused confidence drops by 1/sqrt(e): windows "
+           "of different size disagree where the surface changes within the larger one");
+  s.number(k + "match.distinctiveness_range", &p->match.distinctivenessRange, 1e-3, 1,
+           "distinctiveness above min_distinctiveness at which a match gets full confidence");
   s.number(k + "fusion.min_confidence", &p->fusion.minConfidence, 0, 1,
            "per-frame estimates below this confidence are not integrated");
   s.number(k + "fusion.sigma_units", &p->fusion.sigmaUnits, 0.001, 10,

@@ -122,7 +122,7 @@ FusedMaps Integrator::fuse(const std::vector<LightMaps> &lights) const {
       const double spread2 = std::max(0.0, swh2 / sw - mean * mean);
       f.height.ptr<float>(r)[c] = static_cast<float>(mean);
       f.confidence.ptr<float>(r)[c] =
-          static_cast<float>(std::clamp(swc / sw * std::exp(-0.5 * spread2 / (4.0 * sref2)), 0.0, 1.0));
+          static_cast<float>(std::clamp(swc / sw * std::exp(-0.5 * spread2 / sref2), 0.0, 1.0));
     }
   }
   return f;

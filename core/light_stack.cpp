@@ -98,7 +98,7 @@ void LightStack::matchPair(Slot &ref, const Slot &tgt, bool cascadeRoot) {
     lo = -params_.match.cascadeRadiusPx;
     hi = params_.match.cascadeRadiusPx;
   }
-  matcher_.match(ref.image, tgt.image, tgt.gradV, shiftPx, pred ? *pred : cv::Mat(), lo, hi, est_);
+  matcher_.match(ref.image, ref.gradV, tgt.image, shiftPx, pred ? *pred : cv::Mat(), lo, hi, est_);
   ++pairs_;
 
   // Aggregate in height space (DESIGN §4.3) with weight confidence · precision, where precision is

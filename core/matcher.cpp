@@ -125,7 +125,7 @@ void gradientV(const cv::Mat &image, cv::Mat &grad) {
 
 PairMatcher::PairMatcher(const MatchParams &params) : params_(params) {}
 
-void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &tgtGradV, double shiftPx,
+void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
                         const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
   CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
   CV_Assert(hi >= lo);
@@ -149,17 +149,51 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
       warpV<false>(tgt, warped_, shift, r, [](int) { return static_cast<const float *>(nullptr); });
     }
     absDiff_.create(ref.size(), CV_32F);
+    valid_.create(ref.size(), CV_32F);
+    bool anyInvalid = false;
     for (int v = 0; v < rows; ++v) {
       const float *a = ref.ptr<float>(v);
       const float *b = warped_.ptr<float>(v);
       float *d = absDiff_.ptr<float>(v);
-      for (int u = 0; u < cols; ++u) d[u] = std::isfinite(b[u]) ? std::abs(a[u] - b[u]) : kInvalidCost;
+      float *ok = valid_.ptr<float>(v);
+      for (int u = 0; u < cols; ++u) {
+        const bool in = std::isfinite(b[u]);
+        d[u] = in ? std::abs(a[u] - b[u]) : 0.0f;
+        ok[u] = in ? 1.0f : 0.0f;
+        anyInvalid |= !in;
+      }
     }
-    for (int c = 0; c < nCh; ++c) boxMean(absDiff_, costs_[c][o], params_.windows[c]);
+    // Mean absolute difference over the valid part of each window: a window that reaches past the
+    // target's border must not prefer the offsets that push fewer of its pixels outside.
+    for (int c = 0; c < nCh; ++c) {
+      boxMean(absDiff_, costs_[c][o], params_.windows[c]);
+      if (!anyInvalid) continue;
+      boxMean(valid_, box_, params_.windows[c]);
+      for (int v = 0; v < rows; ++v) {
+        float *cp = costs_[c][o].ptr<float>(v);
+        const float *n = box_.ptr<float>(v);
+        const float *ok = valid_.ptr<float>(v);
+        for (int u = 0; u < cols; ++u) cp[u] = (ok[u] > 0 && n[u] > 0.25f) ? cp[u] / n[u] : kInvalidCost;
+      }
+    }
+    // Shiftable windows: each pixel takes the best of the windows that contain it, not only the one
+    // centred on it, so a window straddling a height discontinuity does not drag the pixels on the
+    // far side to the near side's disparity ("foreground fattening"). A min filter over the window
+    // of the centred costs is exactly that.
+    if (params_.shiftableWindows) {
+      for (int c = 0; c < nCh; ++c) {
+        const int side = params_.windows[c];
+        if (side < 5) continue;
+        const int reach = side / 2 + 1; // odd kernel of window centres around the pixel (half the window)
+        cv::erode(costs_[c][o], costs_[c][o], cv::getStructuringElement(cv::MORPH_RECT, cv::Size(reach, reach)));
+      }
+    }
   }
 
   disp_.resize(nCh);
   conf_.resize(nCh);
+  const auto minDistinct = static_cast<float>(params_.minDistinctiveness);
+  const auto distinctRange = static_cast<float>(params_.distinctivenessRange);
   for (int c = 0; c < nCh; ++c) {
     cv::Mat &d = disp_[c];
     cv::Mat &q = conf_[c];
@@ -196,14 +230,17 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
         }
         const float distinct = std::isfinite(c2) ? (c2 - c1) / std::max(c2, 1e-9f) : 0.5f;
         dp[u] = (pp ? pp[u] : 0.0f) + static_cast<float>(lo + best) + sub;
-        qp[u] = edge * std::clamp((distinct - static_cast<float>(params_.minDistinctiveness)) / 0.15f, 0.0f, 1.0f);
+        qp[u] = edge * std::clamp((distinct - minDistinct) / distinctRange, 0.0f, 1.0f);
       }
     }
 
   }
 
   // 2. Lucas–Kanade refinement along v on the Lanczos-interpolated target: removes the pixel-locking
-  // bias of the parabola fit and brings the estimate to about a hundredth of a pixel. The channels share
+  // bias of the parabola fit and brings the estimate to about a hundredth of a pixel. The gradient is
+  // the reference's, at whole pixels (inverse-compositional form): a gradient taken from the warped
+  // target would correlate with the target's interpolated noise and bias d by a few hundredths of a
+  // pixel on weak texture, depending on the fractional shift. The channels share
   // one warp per iteration (at their fused disparity) and differ only in the window of their normal
   // equations, so m channels cost one warp, not m.
   fused_.create(ref.size(), CV_32F);
@@ -239,11 +276,10 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
   e2_.create(ref.size(), CV_32F);
   for (int it = 0; it < std::max(1, params_.refineIterations); ++it) {
     warpV<true>(tgt, warped_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
-    warpV<false>(tgtGradV, grad_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
     for (int v = 0; v < rows; ++v) {
       const float *a = ref.ptr<float>(v);
       const float *b = warped_.ptr<float>(v);
-      const float *g = grad_.ptr<float>(v);
+      const float *g = refGradV.ptr<float>(v);
       float *e = err_.ptr<float>(v);
       float *pr = prod_.ptr<float>(v);
       float *gg = g2_.ptr<float>(v);
@@ -264,12 +300,13 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
     const bool last = it + 1 >= params_.refineIterations;
     for (int c = 0; c < nCh; ++c) {
       const int side = params_.windows[c];
+      // Shiftable windows in the refinement too: each pixel takes the solution of the window, among
+      // those containing it, whose residual is lowest (the one that does not straddle an edge).
+      const int reach = (params_.shiftableWindows && side >= 5) ? (side / 2 + 1) / 2 : 0;
       boxMean(prod_, box_, side);
       boxMean(g2_, hess_[c], side);
-      if (last) boxMean(e2_, resid_[c], side);
+      if (last || reach > 0) boxMean(e2_, resid_[c], side);
       for (int v = 0; v < rows; ++v) {
-        const float *num = box_.ptr<float>(v);
-        const float *den = hess_[c].ptr<float>(v);
         const float *f = fused_.ptr<float>(v);
         const float *e = err_.ptr<float>(v);
         float *dp = disp_[c].ptr<float>(v);
@@ -278,7 +315,25 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
             dp[u] = NAN;
             continue;
           }
-          const float solved = den[u] > 1e-12f ? num[u] / den[u] : f[u];
+          int bv = v, bu = u;
+          if (reach > 0) {
+            float best = resid_[c].ptr<float>(v)[u];
+            for (int dv = -reach; dv <= reach; ++dv) {
+              const int vv = v + dv;
+              if (vv < 0 || vv >= rows) continue;
+              const float *rr = resid_[c].ptr<float>(vv);
+              for (int du = -reach; du <= reach; ++du) {
+                const int uu = u + du;
+                if (uu < 0 || uu >= cols || !(rr[uu] < best)) continue;
+                best = rr[uu];
+                bv = vv;
+                bu = uu;
+              }
+            }
+          }
+          const float num = box_.ptr<float>(bv)[bu];
+          const float den = hess_[c].ptr<float>(bv)[bu];
+          const float solved = den > 1e-12f ? num / den : f[u];
           dp[u] = std::clamp(solved, f[u] - 0.5f, f[u] + 0.5f);
         }
       }
@@ -292,7 +347,7 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
   out.disparity.create(ref.size(), CV_32F);
   out.confidence.create(ref.size(), CV_32F);
   out.sigmaPx.create(ref.size(), CV_32F);
-  constexpr float kAgreePx = 0.3f;    // channels disagreeing by this much lose ~40% of their confidence
+  const auto agreePx = static_cast<float>(params_.agreePx);
   constexpr float kModelFloorPx = 0.02f; // interpolation and model error no window averages away
   for (int v = 0; v < rows; ++v) {
     float *od = out.disparity.ptr<float>(v);
@@ -308,7 +363,7 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
         const float h = hess_[c].ptr<float>(v)[u];
         const float sigma = std::sqrt(var2 / std::max(n * h, 1e-12f) + kModelFloorPx * kModelFloorPx);
         const float rho = resid_[c].ptr<float>(v)[u] / var2; // ≈ 1 for a correct match
-        q *= std::exp(-std::max(0.0f, rho - 2.0f) / 4.0f);
+        q *= std::exp(-std::max(0.0f, rho - 1.5f));
         sc += q;
         if (q <= 0) continue;
         sw += q;
@@ -325,7 +380,7 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &t
       const float mean = swd / sw;
       const float var = std::max(0.0f, swd2 / sw - mean * mean);
       od[u] = mean;
-      oc[u] = std::clamp(sc / static_cast<float>(nCh) * std::exp(-0.5f * var / (kAgreePx * kAgreePx)), 0.0f, 1.0f);
+      oc[u] = std::clamp(sc / static_cast<float>(nCh) * std::exp(-0.5f * var / (agreePx * agreePx)), 0.0f, 1.0f);
       os[u] = sws / sw;
     }
   }

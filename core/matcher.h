@@ -21,11 +21,11 @@ class PairMatcher {
 public:
   explicit PairMatcher(const MatchParams &params);
 
-  // ref, tgt: CV_32F images of the same size; tgtGradV: ∂tgt/∂v (CV_32F).
+  // ref, tgt: CV_32F images of the same size; refGradV: ∂ref/∂v (CV_32F, see gradientV).
   // shiftPx: known transport shift ΔT/p between the frames (target = reference + shift along v).
   // prediction: CV_32F predicted d per reference pixel, or empty for 0.
   // Integer search offsets [lo, hi] relative to the prediction.
-  void match(const cv::Mat &ref, const cv::Mat &tgt, const cv::Mat &tgtGradV, double shiftPx,
+  void match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
              const cv::Mat &prediction, int lo, int hi, PairEstimate &out);
 
   // Noise standard deviation (image units) estimated from the residuals of the last match.
@@ -35,7 +35,7 @@ private:
   MatchParams params_;
   double noiseSigma_ = 0.0;
   // Scratch, reused between calls.
-  cv::Mat predShift_, warped_, absDiff_, grad_, err_, prod_, box_, g2_, e2_, fused_;
+  cv::Mat predShift_, warped_, absDiff_, valid_, err_, prod_, box_, g2_, e2_, fused_;
   std::vector<cv::Mat> hess_, resid_;
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;

@@ -38,6 +38,54 @@ double heightUnitMm(const ScanInfo &info) {
   return std::abs(info.optics.heightFromDisparity(1.0, third));
 }
 
+namespace {
+
+// Cells no view measured beside a height discontinuity are, almost always, the farther surface hidden
+// by the nearer one (the floor beside a trench wall, the plate behind a step). TGV alone would bridge
+// such a hole with a ramp; this gives it a weak datum at the lower of the two sides (lower = farther
+// from the camera, for every projection) wherever the known cells on opposite sides of the hole differ
+// by more than `jump`. Holes with consistent borders are left to the regulariser.
+void occlusionFill(cv::Mat &f, cv::Mat &w, double jump) {
+  constexpr int kRadius = 12;            // cells searched on each side
+  constexpr float kKnown = 0.05f;        // confidence that counts as measured
+  constexpr float kFillWeight = 0.02f;   // weak: the regulariser may still move it
+  const int rows = f.rows;
+  const int cols = f.cols;
+  const cv::Mat f0 = f.clone();
+  const cv::Mat w0 = w.clone();
+  auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
+  auto nearest = [&](int r, int c, int dr, int dc, float &value) {
+    for (int k = 1; k <= kRadius; ++k) {
+      const int rr = r + k * dr;
+      const int cc = c + k * dc;
+      if (rr < 0 || cc < 0 || rr >= rows || cc >= cols) return false;
+      if (known(rr, cc)) {
+        value = f0.ptr<float>(rr)[cc];
+        return true;
+      }
+    }
+    return false;
+  };
+  constexpr int kAxes[4][2] = {{0, 1}, {1, 0}, {1, 1}, {1, -1}};
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < cols; ++c) {
+      if (known(r, c)) continue;
+      float fill = INFINITY;
+      for (const auto &a : kAxes) {
+        float lo, hi;
+        if (nearest(r, c, a[0], a[1], lo) && nearest(r, c, -a[0], -a[1], hi) && std::abs(lo - hi) > jump)
+          fill = std::min({fill, lo, hi});
+      }
+      if (std::isfinite(fill)) {
+        f.ptr<float>(r)[c] = fill;
+        w.ptr<float>(r)[c] = kFillWeight;
+      }
+    }
+  }
+}
+
+} // namespace
+
 Reconstructor::Reconstructor(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params)
     : info_(info), plan_(plan), params_(params) {
   const Optics &optics = info.optics;
@@ -164,7 +212,9 @@ Result Reconstructor::finish() {
   cv::Mat conf = fused.confidence;
   if (params_.tgvEnabled) {
     cv::Mat f = fused.height / heightUnitMm_;
-    cv::Mat u = tgvSolveTiled(f, conf, params_.tgv);
+    cv::Mat w = conf.clone();
+    occlusionFill(f, w, 4.0 * geometry_.sigmaRefMm / heightUnitMm_);
+    cv::Mat u = tgvSolveTiled(f, w, params_.tgv);
     cv::Mat out = u * heightUnitMm_;
     const double sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm;
     for (int r = 0; r < grid.height; ++r) {
@@ -180,6 +230,7 @@ Result Reconstructor::finish() {
     }
     height = out;
   }
+
   result.height = height;
   result.confidence = conf;
 

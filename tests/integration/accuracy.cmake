@@ -16,13 +16,16 @@ ici_accuracy_case(ei_pyramid ei-pyramid ""
   "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}")
 ici_accuracy_case(ei_sphere_jitter ei-sphere-jitter ""
   "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}")
-# Not yet at the issue's targets (RMSE <= 1/3 of SGBM; trenches: RMSE <= 1/2, every depth +-1.5 um,
-# completeness >= 93%): these assert what holds today so a regression shows; see docs/accuracy.md.
 ici_accuracy_case(ei_relief ei-relief ""
-  "ours.rmse_mm < sgbm.rmse_mm" "ours.completeness_pct >= 90" "ours.bad_pct < sgbm.bad_pct")
+  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 90" "${_honest}")
+# Trenches (Sensors 2022 geometry): every depth within +-1.5 um and honest confidence meet the issue;
+# RMSE (issue: <= 1/2 of SGBM) and completeness (issue: >= 93%) are not there yet, so these assert
+# today's level to catch regressions. docs/accuracy.md explains where the gap is (trench walls).
 ici_accuracy_case(sensors_trenches sensors-trenches ""
   "abs(step(ours, 'trench_25um').error_mm) <= 0.0015" "abs(step(ours, 'trench_50um').error_mm) <= 0.0015"
-  "abs(step(ours, 'trench_100um').error_mm) <= 0.0025" "ours.median_abs_mm <= 2 * sgbm.median_abs_mm")
+  "abs(step(ours, 'trench_100um').error_mm) <= 0.0015" "${_honest}"
+  "ours.rmse_mm <= 0.85 * sgbm.rmse_mm" "ours.completeness_pct >= 85")
+ici_accuracy_case(ei_steps ei-steps "" "${_honest}" "ours.rmse_mm < sgbm.rmse_mm")
 
 add_test(NAME accuracy.ei_flat_repeat
          COMMAND ${_acc_dir}/repeat_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ei-flat 0.2)

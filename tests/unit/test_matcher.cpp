@@ -47,11 +47,11 @@ Stats run(double shift, double d, double noise, int lo, int hi) {
   cv::Mat ref = render(tex, rows, cols, 0.0, noise, 1);
   cv::Mat tgt = render(tex, rows, cols, shift + d, noise, 2);
   cv::Mat grad;
-  ici::gradientV(tgt, grad);
+  ici::gradientV(ref, grad);
   ici::MatchParams params;
   ici::PairMatcher matcher(params);
   ici::PairEstimate est;
-  matcher.match(ref, tgt, grad, shift, cv::Mat(), lo, hi, est);
+  matcher.match(ref, grad, tgt, shift, cv::Mat(), lo, hi, est);
   std::vector<double> err;
   double conf = 0;
   int n = 0;
@@ -88,10 +88,10 @@ TEST(Matcher, ConfidenceDropsWithoutTexture) {
   cv::randn(noise, 0, 0.004);
   cv::Mat tgt = flat + noise;
   cv::Mat grad;
-  ici::gradientV(tgt, grad);
+  ici::gradientV(ref, grad);
   ici::PairMatcher matcher(ici::MatchParams{});
   ici::PairEstimate est;
-  matcher.match(ref, tgt, grad, 5.0, cv::Mat(), -3, 3, est);
+  matcher.match(ref, grad, tgt, 5.0, cv::Mat(), -3, 3, est);
   const double textured = run(5.0, 0.3, 0.004, -3, 3).meanConf;
   EXPECT_LT(cv::mean(est.confidence)[0], 0.5 * textured);
 }
@@ -104,10 +104,10 @@ TEST(Matcher, PredictionCentresTheSearch) {
   cv::Mat ref = render(tex, rows, cols, 0.0, 0.002, 1);
   cv::Mat tgt = render(tex, rows, cols, shift + d, 0.002, 2);
   cv::Mat grad;
-  ici::gradientV(tgt, grad);
+  ici::gradientV(ref, grad);
   ici::PairMatcher matcher(ici::MatchParams{});
   ici::PairEstimate est;
   cv::Mat pred(rows, cols, CV_32F, cv::Scalar(6.0));
-  matcher.match(ref, tgt, grad, shift, pred, -2, 2, est);
+  matcher.match(ref, grad, tgt, shift, pred, -2, 2, est);
   EXPECT_NEAR(est.disparity.at<float>(40, 32), d, 0.03);
 }

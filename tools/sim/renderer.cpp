@@ -307,7 +307,8 @@ void Renderer::renderFrame(double transportMm, int light, int64_t frameIndex, cv
   const double maxDn = wide ? 65535.0 : 255.0;
   const double gain = maxDn / sm.fullWellE; // DN per electron: the full well fills the range
   const double electronsPerUnit = sm.fullWellE * sm.exposure;
-  const uint64_t key = hashOf(hashOf(spec_.seed, 0x5E9505), static_cast<uint64_t>(frameIndex));
+  const uint64_t noiseSeed = spec_.noiseSeed ? hashOf(spec_.noiseSeed, 0x9015E) : spec_.seed;
+  const uint64_t key = hashOf(hashOf(noiseSeed, 0x5E9505), static_cast<uint64_t>(frameIndex));
   parallelRows(out.rows, threads > 0 ? threads : spec_.render.threads, [&](int v) {
     for (int u = 0; u < out.cols; ++u) {
       double e = pixelRadiance(u, v, transportMm, light) * electronsPerUnit;

@@ -259,6 +259,7 @@ SimSpec parseSpec(const YAML::Node &root) {
   {
     const int seedValue = top.integer("seed", 1, 0, 2147483647);
     s.seed = static_cast<uint64_t>(seedValue);
+    s.noiseSeed = static_cast<uint64_t>(top.integer("noise_seed", 0, 0, 2147483647));
   }
 
   Section sensor(top.raw("sensor"), "sensor");

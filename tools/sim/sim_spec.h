@@ -103,6 +103,9 @@ struct SceneSpec {
 struct SimSpec {
   std::string name = "custom";
   uint64_t seed = 1;
+  // Seed of the sensor noise alone (0 = derive from `seed`): the same scene scanned twice with
+  // different noise, for temporal-noise measurements.
+  uint64_t noiseSeed = 0;
   SensorModel sensor;
   Optics optics; // u0, v0 are set to the image centre
   std::vector<Light> lights;
