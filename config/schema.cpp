@@ -55,26 +55,28 @@ template <class T> std::string listText(const std::vector<T> &v) {
 
 } // namespace
 
+namespace {
+
+// A bounded number bound to a double or a float target.
+template <class T>
+Schema::Field numberField(const std::string &key, T *target, double min, double max, const std::string &doc) {
+  return {key, "number in [" + fmtNum(min) + ", " + fmtNum(max) + "]", fmtNum(*target), doc,
+          [=](const YAML::Node &n, const std::string &at) {
+            const double v = asNumber(n, at);
+            if (v < min || v > max)
+              fail(at, "value " + n.Scalar() + " out of range (expected " + fmtNum(min) + " .. " + fmtNum(max) + ")");
+            *target = static_cast<T>(v);
+          }};
+}
+
+} // namespace
+
 void Schema::number(const std::string &key, double *target, double min, double max, const std::string &doc) {
-  fields_.push_back({key, "number in [" + fmtNum(min) + ", " + fmtNum(max) + "]", fmtNum(*target), doc,
-                     [=](const YAML::Node &n, const std::string &at) {
-                       const double v = asNumber(n, at);
-                       if (v < min || v > max)
-                         fail(at, "value " + n.Scalar() + " out of range (expected " + fmtNum(min) + " .. " +
-                                      fmtNum(max) + ")");
-                       *target = v;
-                     }});
+  fields_.push_back(numberField(key, target, min, max, doc));
 }
 
 void Schema::number(const std::string &key, float *target, double min, double max, const std::string &doc) {
-  fields_.push_back({key, "number in [" + fmtNum(min) + ", " + fmtNum(max) + "]", fmtNum(*target), doc,
-                     [=](const YAML::Node &n, const std::string &at) {
-                       const double v = asNumber(n, at);
-                       if (v < min || v > max)
-                         fail(at, "value " + n.Scalar() + " out of range (expected " + fmtNum(min) + " .. " +
-                                      fmtNum(max) + ")");
-                       *target = static_cast<float>(v);
-                     }});
+  fields_.push_back(numberField(key, target, min, max, doc));
 }
 
 void Schema::integer(const std::string &key, int *target, int min, int max, const std::string &doc) {

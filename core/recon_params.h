@@ -15,7 +15,7 @@ struct MatchParams {
   // Baselines as fractions of the field of view along v; converted to same-light frame counts at scan
   // start from the nominal transport step. Ascending: the first searches the full range (cascade root).
   std::vector<double> baselinesFov{0.04, 0.08, 0.16, 0.32};
-  std::vector<int> windows{3, 5};     // square window sides, one feature channel each (odd)
+  std::vector<int> windows{3, 5, 9};  // square window sides, one feature channel each (odd)
   double searchPx = 3.0;              // half disparity range at the smallest baseline when heightRangeMm unset
   std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx
   bool shiftableWindows = true;       // integer search takes the best window containing each pixel
@@ -46,7 +46,7 @@ struct ReconParams {
   FusionParams fusion;
   GridParams grid;
   bool tgvEnabled = true;
-  TgvParams tgv{.alpha0 = 2.0f, .alpha1 = 1.0f, .lambda = 1000.0f, .iterations = 300, .tileSize = 256, .halo = 32};
+  TgvParams tgv{.alpha0 = 2.0f, .alpha1 = 1.0f, .lambda = 100.0f, .iterations = 300, .tileSize = 256, .halo = 32};
   PhotometricParams photometric;
 };
 

@@ -28,7 +28,8 @@ std::string errorOf(const std::string &text, const std::vector<std::string> &set
 
 TEST(ReconConfig, DefaultsLoad) {
   const ici::ReconParams p = ici::config::loadReconConfig(std::nullopt, {});
-  EXPECT_EQ(p.match.windows.size(), 3u);
+  EXPECT_EQ(p.match.windows, ici::ReconParams{}.match.windows);
+  EXPECT_EQ(p.tgv.lambda, ici::ReconParams{}.tgv.lambda);
   EXPECT_TRUE(p.tgvEnabled);
 }
 

@@ -15,27 +15,16 @@
 #include "core/io/truth_io.h"
 #include "tools/eval/eval.h"
 
+#include "tests/unit/temp_dir.h"
+
 namespace {
 
 using namespace ici;
 namespace fs = std::filesystem;
 
-class TempDir {
+class TempDir : public ici::test::TempDir {
 public:
-  TempDir() {
-    path_ = fs::temp_directory_path() / ("ici_eval_" + std::to_string(::getpid()) + "_" +
-                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    if (!std::getenv("ICI_TEST_KEEP_TMP"))
-      fs::remove_all(path_); // keep for debugging when set
-  }
-  [[nodiscard]] const fs::path &path() const { return path_; }
-
-private:
-  fs::path path_;
+  TempDir() : ici::test::TempDir("ici_eval") {}
 };
 
 constexpr int kW = 64, kH = 96, kFrames = 30;

@@ -8,24 +8,16 @@
 #include "core/io/result_io.h"
 #include "core/io/scan_io.h"
 
+#include "tests/unit/temp_dir.h"
+
 namespace {
 
 using namespace ici;
 namespace fs = std::filesystem;
 
-class TempDir {
+class TempDir : public ici::test::TempDir {
 public:
-  TempDir() {
-    path_ = fs::temp_directory_path() / ("ici_result_io_" + std::to_string(::getpid()) + "_" +
-                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() { fs::remove_all(path_); }
-  [[nodiscard]] const fs::path &path() const { return path_; }
-
-private:
-  fs::path path_;
+  TempDir() : ici::test::TempDir("ici_result_io") {}
 };
 
 Result sampleResult() {

@@ -9,25 +9,16 @@
 
 #include "core/io/scan_io.h"
 
+#include "tests/unit/temp_dir.h"
+
 namespace {
 
 using namespace ici;
 namespace fs = std::filesystem;
 
-class TempDir {
+class TempDir : public ici::test::TempDir {
 public:
-  TempDir() {
-    static int n = 0;
-    path_ = fs::temp_directory_path() / ("ici_scan_io_" + std::to_string(::getpid()) + "_" + std::to_string(n++) + "_" +
-                                         ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() { fs::remove_all(path_); }
-  [[nodiscard]] const fs::path &path() const { return path_; }
-
-private:
-  fs::path path_;
+  TempDir() : ici::test::TempDir("ici_scan_io") {}
 };
 
 void writeText(const fs::path &p, const std::string &text) { std::ofstream(p, std::ios::binary) << text; }
