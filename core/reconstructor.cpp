@@ -41,19 +41,70 @@ double heightUnitMm(const ScanInfo &info) {
 namespace {
 
 // Cells no view measured beside a height discontinuity are, almost always, the farther surface hidden
-// by the nearer one (the floor beside a trench wall, the plate behind a step). TGV alone would bridge
-// such a hole with a ramp; this gives it a weak datum at the lower of the two sides (lower = farther
-// from the camera, for every projection) wherever the known cells on opposite sides of the hole differ
-// by more than `jump`. Holes with consistent borders are left to the regulariser.
-void occlusionFill(cv::Mat &f, cv::Mat &w, double jump) {
-  constexpr int kRadius = 12;            // cells searched on each side
-  constexpr float kKnown = 0.05f;        // confidence that counts as measured
-  constexpr float kFillWeight = 0.02f;   // weak: the regulariser may still move it
+// by the nearer one, or cells whose windows straddled the edge. TGV alone would bridge such a hole with a
+// ramp; instead each such cell gets a weak datum from one side, wherever the measured cells on opposite
+// sides of the hole differ by more than `jump`. Holes with consistent borders are left to the
+// regulariser. Heights here are in height units (`unitMm` converts back to mm).
+//
+// Along u the transport never changes the view, so a strip of floor beside a wall is hidden in every
+// frame. Its width follows from the optics: a floor point at X, height hf, seen past an edge at height
+// hu moves by ΔX = X·(hf − hu)/(Zc − hf) while its ray rises to hu; when that motion points at the
+// wall, |ΔX| of floor is hidden. A run of unmeasured cells along u is therefore split as
+// [lower-side straddle][hidden strip][upper-side straddle], the two straddle zones equal, and filled
+// with the lower value up to the wall and the upper value after it. Along v and the diagonals (where
+// other frames see the strip) the lower value is used: the occluded surface is the farther one.
+void occlusionFill(cv::Mat &f, cv::Mat &w, double jump, const Optics &optics, const Grid &grid, double unitMm) {
+  constexpr int kRadius = 12;          // cells searched on each side
+  constexpr float kKnown = 0.2f;      // confidence that counts as measured
+  constexpr float kFillWeight = 0.02f; // weak: the regulariser may still move it
   const int rows = f.rows;
   const int cols = f.cols;
   const cv::Mat f0 = f.clone();
   const cv::Mat w0 = w.clone();
+  cv::Mat filled(rows, cols, CV_8U, cv::Scalar(0));
   auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
+  auto put = [&](int r, int c, float v) {
+    f.ptr<float>(r)[c] = v;
+    w.ptr<float>(r)[c] = kFillWeight;
+    filled.ptr<uchar>(r)[c] = 1;
+  };
+
+  // 1. Runs along u, split by the visibility model.
+  const double zc = optics.zc();
+  for (int r = 0; r < rows; ++r) {
+    int c = 0;
+    while (c < cols) {
+      if (known(r, c)) {
+        ++c;
+        continue;
+      }
+      const int c0 = c;
+      while (c < cols && !known(r, c)) ++c;
+      const int c1 = c - 1; // unmeasured run [c0, c1]
+      const int n = c1 - c0 + 1;
+      if (c0 == 0 || c1 == cols - 1 || n > kRadius) continue;
+      const float left = f0.ptr<float>(r)[c0 - 1];
+      const float right = f0.ptr<float>(r)[c1 + 1];
+      if (!(std::abs(left - right) > jump)) continue;
+      const bool lowerLeft = left < right;
+      const double hf = std::min(left, right) * unitMm;
+      const double hu = std::max(left, right) * unitMm;
+      const double xWall = grid.xOf(0.5 * (c0 + c1));
+      const double dx = xWall * (hf - hu) / (zc - hf); // motion of the floor point's ray, mm along X
+      // Hidden only when the ray moves from the lower side toward the upper side.
+      const bool towardUpper = lowerLeft ? dx > 0 : dx < 0;
+      const int hidden = towardUpper ? std::min(n, static_cast<int>(std::lround(std::abs(dx) / grid.pitchMm))) : 0;
+      const int straddle = (n - hidden) / 2;
+      const int lowerCells = hidden + straddle + ((n - hidden) % 2); // an odd cell goes to the lower side
+      for (int k = 0; k < n; ++k) {
+        const bool lower = k < lowerCells;
+        const int cc = lowerLeft ? c0 + k : c1 - k;
+        put(r, cc, lower ? std::min(left, right) : std::max(left, right));
+      }
+    }
+  }
+
+  // 2. Remaining holes: the lower side along v or a diagonal.
   auto nearest = [&](int r, int c, int dr, int dc, float &value) {
     for (int k = 1; k <= kRadius; ++k) {
       const int rr = r + k * dr;
@@ -66,20 +117,17 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, double jump) {
     }
     return false;
   };
-  constexpr int kAxes[4][2] = {{0, 1}, {1, 0}, {1, 1}, {1, -1}};
+  constexpr int kAxes[3][2] = {{1, 0}, {1, 1}, {1, -1}};
   for (int r = 0; r < rows; ++r) {
     for (int c = 0; c < cols; ++c) {
-      if (known(r, c)) continue;
+      if (known(r, c) || filled.ptr<uchar>(r)[c]) continue;
       float fill = INFINITY;
       for (const auto &a : kAxes) {
         float lo, hi;
         if (nearest(r, c, a[0], a[1], lo) && nearest(r, c, -a[0], -a[1], hi) && std::abs(lo - hi) > jump)
           fill = std::min({fill, lo, hi});
       }
-      if (std::isfinite(fill)) {
-        f.ptr<float>(r)[c] = fill;
-        w.ptr<float>(r)[c] = kFillWeight;
-      }
+      if (std::isfinite(fill)) put(r, c, fill);
     }
   }
 }
@@ -213,7 +261,7 @@ Result Reconstructor::finish() {
   if (params_.tgvEnabled) {
     cv::Mat f = fused.height / heightUnitMm_;
     cv::Mat w = conf.clone();
-    occlusionFill(f, w, 4.0 * geometry_.sigmaRefMm / heightUnitMm_);
+    occlusionFill(f, w, 4.0 * geometry_.sigmaRefMm / heightUnitMm_, info_.optics, grid, heightUnitMm_);
     cv::Mat u = tgvSolveTiled(f, w, params_.tgv);
     cv::Mat out = u * heightUnitMm_;
     const double sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm;

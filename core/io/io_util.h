@@ -11,6 +11,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "core/geometry.h"
 #include "core/io/scan_io.h"
 
 namespace ici::io_detail {
@@ -151,6 +152,26 @@ public:
 private:
   std::string file_;
 };
+
+// Parses the `grid: {origin_mm: [X0, Y0], pitch_mm: q, size: [w, h]}` block shared by result.yaml and
+// truth.yaml (DESIGN §3). Sides must lie in [minSide, maxSide].
+inline Grid parseGridBlock(const YamlFields &f, const YAML::Node &root, int minSide, int maxSide) {
+  const YAML::Node grid = f.require(root, "grid", "grid");
+  f.requireMap(grid, "grid");
+  f.checkKeys(grid, "grid", {"origin_mm", "pitch_mm", "size"});
+  Grid g;
+  const auto origin = f.getDoubles(f.require(grid, "origin_mm", "grid.origin_mm"), "grid.origin_mm", 2);
+  g.x0Mm = origin[0];
+  g.y0Mm = origin[1];
+  const YAML::Node pitch = f.require(grid, "pitch_mm", "grid.pitch_mm");
+  g.pitchMm = f.getDouble(pitch, "grid.pitch_mm");
+  if (!(g.pitchMm > 0.0)) f.fail(pitch, "grid.pitch_mm", formatDouble(g.pitchMm) + " (expected > 0)");
+  const YAML::Node size = f.require(grid, "size", "grid.size");
+  if (!size.IsSequence() || size.size() != 2) f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
+  g.width = static_cast<int>(f.getIntIn(size[0], "grid.size[0]", minSide, maxSide));
+  g.height = static_cast<int>(f.getIntIn(size[1], "grid.size[1]", minSide, maxSide));
+  return g;
+}
 
 // Parses YAML text, turning a syntax error into a FormatError with file and line.
 inline YAML::Node loadYaml(const std::string &text, const std::string &file) {

@@ -150,21 +150,7 @@ Result parseResultYaml(const std::string &text, const std::string &fileName) {
   if (const YAML::Node fl = root["failure"]; fl.IsDefined() && !fl.IsNull())
     r.failure = f.getString(fl, "failure");
 
-  const YAML::Node grid = f.require(root, "grid", "grid");
-  f.requireMap(grid, "grid");
-  f.checkKeys(grid, "grid", {"origin_mm", "pitch_mm", "size"});
-  const auto origin = f.getDoubles(f.require(grid, "origin_mm", "grid.origin_mm"), "grid.origin_mm", 2);
-  r.grid.x0Mm = origin[0];
-  r.grid.y0Mm = origin[1];
-  const YAML::Node pitch = f.require(grid, "pitch_mm", "grid.pitch_mm");
-  r.grid.pitchMm = f.getDouble(pitch, "grid.pitch_mm");
-  if (!(r.grid.pitchMm > 0.0))
-    f.fail(pitch, "grid.pitch_mm", formatDouble(r.grid.pitchMm) + " (expected > 0)");
-  const YAML::Node size = f.require(grid, "size", "grid.size");
-  if (!size.IsSequence() || size.size() != 2)
-    f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
-  r.grid.width = static_cast<int>(f.getIntIn(size[0], "grid.size[0]", 0, kMaxGridSide));
-  r.grid.height = static_cast<int>(f.getIntIn(size[1], "grid.size[1]", 0, kMaxGridSide));
+  r.grid = io_detail::parseGridBlock(f, root, 0, kMaxGridSide);
 
   if (const YAML::Node lights = root["lights"]; lights.IsDefined() && !lights.IsNull()) {
     if (!lights.IsSequence() || lights.size() > static_cast<size_t>(kMaxLights))

@@ -61,21 +61,7 @@ Truth parseTruthYaml(const std::string &text, const std::string &fileName) {
     f.fail(root, "truth.yaml", "document is not a mapping (expected grid/scene/height_range_mm)");
   f.checkNoDuplicates(root);
   Truth t;
-  const YAML::Node grid = f.require(root, "grid", "grid");
-  f.requireMap(grid, "grid");
-  f.checkKeys(grid, "grid", {"origin_mm", "pitch_mm", "size"});
-  const auto origin = f.getDoubles(f.require(grid, "origin_mm", "grid.origin_mm"), "grid.origin_mm", 2);
-  t.grid.x0Mm = origin[0];
-  t.grid.y0Mm = origin[1];
-  const YAML::Node pitch = f.require(grid, "pitch_mm", "grid.pitch_mm");
-  t.grid.pitchMm = f.getDouble(pitch, "grid.pitch_mm");
-  if (!(t.grid.pitchMm > 0.0))
-    f.fail(pitch, "grid.pitch_mm", formatDouble(t.grid.pitchMm) + " (expected > 0)");
-  const YAML::Node size = f.require(grid, "size", "grid.size");
-  if (!size.IsSequence() || size.size() != 2)
-    f.fail(size, "grid.size", "not [w, h] (expected [width, height])");
-  t.grid.width = static_cast<int>(f.getIntIn(size[0], "grid.size[0]", 1, kMaxGridSide));
-  t.grid.height = static_cast<int>(f.getIntIn(size[1], "grid.size[1]", 1, kMaxGridSide));
+  t.grid = io_detail::parseGridBlock(f, root, 1, kMaxGridSide);
   if (const YAML::Node s = root["scene"]; s.IsDefined() && !s.IsNull())
     t.scene = f.getString(s, "scene");
   const YAML::Node range = f.require(root, "height_range_mm", "height_range_mm");
