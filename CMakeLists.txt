@@ -10,7 +10,7 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 option(ICID_WERROR "Treat warnings as errors" ON)
-option(ICID_SANITIZE "Sanitizers to enable: '', 'address;undefined', 'thread'" "")
+set(ICID_SANITIZE "" CACHE STRING "Sanitizers to enable, e.g. address;undefined or thread")
 option(ICID_BUILD_TESTS "Build the test suite" ON)
 option(ICID_BUILD_BENCH "Build the Google Benchmark targets" ON)
 

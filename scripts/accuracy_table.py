@@ -58,3 +58,26 @@ if os.path.exists(rep):
           "difference of the two height maps / √2 over the region.\n")
     print("| ours µm | SGBM µm | ratio |\n| --- | --- | --- |")
     print(f"| {um(r['ours_noise_mm'])} | {um(r['sgbm_noise_mm'])} | {ratio(r['ours_noise_mm'], r['sgbm_noise_mm'])} |")
+
+print("""
+## Targets of the measurement issue, and where we stand
+
+| scene | target | status |
+| --- | --- | --- |
+| ei-pyramid | RMSE ≤ 1/3 of SGBM, completeness ≥ 95% | met |
+| ei-relief | RMSE ≤ 1/3 of SGBM, completeness ≥ 90% | met |
+| sensors-trenches | each depth ±1.5 µm, RMSE ≤ 1/2 of SGBM, completeness ≥ 93% | depths and RMSE met; completeness not |
+| ei-sphere-jitter | RMSE ≤ 1/3 of SGBM, completeness ≥ 95% | met |
+| ei-flat twice | temporal noise ≤ 1/5 of SGBM | met |
+| every preset | bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5 | met |
+
+**Why trench completeness stops near 88%.** The trenches run along the transport, so the view of a
+strip of floor beside a wall never changes from frame to frame. With the hypercentric optics, a floor
+point at lateral position X and depth hf is seen along a ray that moves by X·hf/(Zc − hf) while it rises
+to the plate. Where that motion points at the wall, the strip is hidden from every view: about 1.7 px
+beside the 25 µm trench, 2 px on each side of the 100 µm trench and 3.4 px beside the 50 µm trench,
+roughly 5% of the evaluation region. The 1–2 cells where matching windows straddle each wall add about
+as much again. The reconstruction fills hidden strips from the visibility model (docs/reconstruction.md),
+which is what brings RMSE under half of SGBM's. It gives those cells no confidence, because nothing
+measured them.
+""")

@@ -3,3 +3,4 @@ ici_add_unit_test(test_light_sequence SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_lig
 ici_add_unit_test(test_matcher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_matcher.cpp LIBS ici_core)
 ici_add_unit_test(test_photometric SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_photometric.cpp LIBS ici_core)
 ici_add_unit_test(test_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_config.cpp LIBS ici_config)
+ici_add_unit_test(test_reconstructor SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_reconstructor.cpp LIBS ici_core ici_sim)

@@ -1,0 +1,100 @@
+// The reconstruction end to end in one process (so the sanitizer presets cover it): frames rendered
+// by the simulator's renderer, fed one at a time, the result compared with the scene's true height.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "core/reconstructor.h"
+#include "tools/sim/renderer.h"
+#include "tools/sim/schedule.h"
+#include "tools/sim/sim_spec.h"
+
+namespace {
+
+struct ReconRun {
+  ici::Result result;
+  ici::ReconStats stats;
+  double rmseMm = 0, biasMm = 0;
+  double meanConf = 0;
+  size_t cells = 0;
+};
+
+// Reconstructs a preset and scores the central part of the grid against the renderer's height field.
+ReconRun reconstruct(const std::string &preset, const std::vector<std::string> &overrides) {
+  const ici::sim::SimSpec spec = ici::sim::buildSpec(preset, {}, overrides);
+  const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
+  const ici::sim::Renderer renderer(spec, schedule.transportMinMm, schedule.transportMaxMm);
+  const ici::ScanInfo info = spec.scanInfo();
+  ici::ReconParams params;
+  params.tgv.iterations = 60;
+  ici::Reconstructor recon(info, ici::planFromFrames(info, schedule.frames), params);
+  cv::Mat frame;
+  for (const auto &rec : schedule.frames) {
+    renderer.renderFrame(rec.transportMm, rec.light, rec.index, frame);
+    recon.addFrame(rec, frame);
+  }
+  ReconRun run;
+  run.result = recon.finish();
+  run.stats = recon.stats();
+  const ici::Grid &g = run.result.grid;
+  double se = 0, sb = 0, sc = 0;
+  // Central region: the object seen by the middle third of the columns and the middle of the scan.
+  for (int r = g.height / 3; r < 2 * g.height / 3; ++r) {
+    for (int c = g.width / 3; c < 2 * g.width / 3; ++c) {
+      const double h = run.result.height.at<float>(r, c);
+      const double t = renderer.rasterHeightAt(g.xOf(c), g.yOf(r));
+      se += (h - t) * (h - t);
+      sb += h - t;
+      sc += run.result.confidence.at<float>(r, c);
+      ++run.cells;
+    }
+  }
+  run.rmseMm = std::sqrt(se / static_cast<double>(run.cells));
+  run.biasMm = sb / static_cast<double>(run.cells);
+  run.meanConf = sc / static_cast<double>(run.cells);
+  return run;
+}
+
+} // namespace
+
+TEST(Reconstructor, PyramidWithinMicrometres) {
+  const ReconRun run = reconstruct("ei-pyramid", {"transport.frames=64"});
+  EXPECT_EQ(run.stats.framesIn, 64u);
+  EXPECT_EQ(run.stats.framesIntegrated, 64u); // every frame leaves the stacks: nothing is held back
+  EXPECT_GT(run.stats.pairsMatched, 64u);
+  // Height unit here is ~0.17 mm: a few µm is a few hundredths of a pixel of disparity.
+  EXPECT_LT(run.rmseMm, 0.010) << "bias " << run.biasMm;
+  EXPECT_GT(run.meanConf, 0.4);
+  EXPECT_EQ(run.result.lights.size(), 4u);
+  EXPECT_FALSE(run.result.normals.empty());
+}
+
+TEST(Reconstructor, HypercentricTrenchesHaveTheRightSign) {
+  const ReconRun run = reconstruct("sensors-trenches", {"transport.frames=72"});
+  // Trenches go below the plate: the map must reach most of the deepest depth, never rise above it.
+  double lo = INFINITY, hi = -INFINITY;
+  cv::minMaxLoc(run.result.height, &lo, &hi);
+  EXPECT_LT(lo, -0.08);
+  EXPECT_LT(run.rmseMm, 0.02);
+}
+
+TEST(Reconstructor, DroppedFramesShiftNothing) {
+  const ReconRun run = reconstruct("ei-flat", {"transport.frames=48", "transport.drop=0.1"});
+  EXPECT_LT(run.stats.framesIn, 48u);
+  EXPECT_LT(std::abs(run.biasMm), 0.003);
+  EXPECT_LT(run.rmseMm, 0.006);
+}
+
+TEST(Reconstructor, RefusesTelecentricOptics) {
+  const ici::sim::SimSpec spec = ici::sim::buildSpec("ei-flat", {}, {"transport.frames=8"});
+  ici::ScanInfo info = spec.scanInfo();
+  info.optics.projectionCenterMm.reset();
+  const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
+  try {
+    ici::Reconstructor recon(info, ici::planFromFrames(info, schedule.frames), ici::ReconParams{});
+    FAIL() << "telecentric scan accepted";
+  } catch (const ici::ReconError &e) {
+    EXPECT_NE(std::string(e.what()).find("no parallax"), std::string::npos) << e.what();
+  }
+}
