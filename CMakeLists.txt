@@ -31,7 +31,7 @@ if(ICID_SANITIZE)
 endif()
 
 find_package(PkgConfig REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d video)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d photo)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
 find_package(yaml-cpp REQUIRED)

@@ -15,21 +15,32 @@ LightStack::Slot *LightStack::find(int64_t ordinal) {
   return nullptr;
 }
 
-void LightStack::push(int64_t ordinal, const FrameRecord &record, cv::Mat image, const Sink &sink) {
+void LightStack::retireFront(const Sink &sink) {
+  complete(window_.front(), sink);
+  spare_.push_back(std::move(window_.front()));
+  window_.pop_front();
+}
+
+void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat &raw, const Sink &sink) {
   const int maxBaseline = geometry_.baselines.back();
   // Frames too old to pair with this one (or any later one) are complete.
-  while (!window_.empty() && window_.front().ordinal < ordinal - maxBaseline) {
-    complete(window_.front(), sink);
-    window_.pop_front();
+  while (!window_.empty() && window_.front().ordinal < ordinal - maxBaseline) retireFront(sink);
+  if (spare_.empty()) {
+    window_.emplace_back();
+  } else {
+    window_.push_back(std::move(spare_.back()));
+    spare_.pop_back();
   }
-  Slot slot;
-  slot.ordinal = ordinal;
-  slot.record = record;
-  slot.image = std::move(image);
-  gradientV(slot.image, slot.gradV);
-  for (cv::Mat *m : {&slot.sw, &slot.swh, &slot.swh2, &slot.swc}) *m = cv::Mat::zeros(slot.image.size(), CV_32F);
-  window_.push_back(std::move(slot));
   Slot &cur = window_.back();
+  cur.ordinal = ordinal;
+  cur.record = record;
+  cur.any = false;
+  raw.convertTo(cur.image, CV_32F, raw.depth() == CV_16U ? 1.0 / 65535.0 : 1.0 / 255.0);
+  gradientV(cur.image, cur.gradV);
+  for (cv::Mat *m : {&cur.sw, &cur.swh, &cur.swh2, &cur.swc}) {
+    m->create(cur.image.size(), CV_32F);
+    m->setTo(0);
+  }
 
   // Pairs ending at this frame, smallest baseline first: each larger baseline is predicted from the
   // estimates that the smaller ones already left in the accumulators (the cascade).
@@ -46,17 +57,15 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, cv::Mat image,
 }
 
 void LightStack::flush(const Sink &sink) {
-  while (!window_.empty()) {
-    complete(window_.front(), sink);
-    window_.pop_front();
-  }
+  while (!window_.empty()) retireFront(sink);
 }
 
-void LightStack::prediction(const Slot &slot, double shiftPx, cv::Mat &pred) const {
+void LightStack::prediction(const Slot &slot, double shiftPx, cv::Mat &pred) {
   const cv::Size size = slot.image.size();
   pred.create(size, CV_32F);
   // Holes in the running estimate are predicted from the frame's median height.
-  std::vector<float> sample;
+  std::vector<float> &sample = sample_;
+  sample.clear();
   for (int v = 0; v < size.height; v += 3) {
     const float *w = slot.sw.ptr<float>(v);
     const float *wh = slot.swh.ptr<float>(v);
@@ -137,7 +146,7 @@ void LightStack::matchPair(Slot &ref, const Slot &tgt, bool cascadeRoot) {
 }
 
 void LightStack::complete(Slot &slot, const Sink &sink) {
-  FrameEstimate e;
+  FrameEstimate &e = estimate_;
   e.record = slot.record;
   e.image = slot.image;
   const cv::Size size = slot.image.size();

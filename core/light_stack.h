@@ -2,6 +2,7 @@
 // Multi-view matching within one light's stack (DESIGN §4.2–4.3), streaming: frames arrive one at a
 // time in ordinal order; the stack keeps only the frames that a later pair can still use (the largest
 // baseline plus one) and hands each frame on as soon as every pair it belongs to has been matched.
+// Slot buffers are recycled, so once the window is full a frame allocates nothing new.
 // Thread-bound: one LightStack per matching worker.
 
 #include <cstdint>
@@ -20,6 +21,7 @@
 namespace ici {
 
 // A frame whose matching is complete: per-pixel height in its own sensor coordinates.
+// The planes are borrowed from the stack: valid for the duration of the sink call only.
 struct FrameEstimate {
   FrameRecord record;
   cv::Mat image;      // CV_32F normalised intensity (for the texture)
@@ -43,8 +45,9 @@ public:
 
   LightStack(const StackGeometry &geometry, const ReconParams &params);
 
-  // Adds the next frame of this light. image: CV_32F. Calls sink for each frame that became complete.
-  void push(int64_t ordinal, const FrameRecord &record, cv::Mat image, const Sink &sink);
+  // Adds the next frame of this light. raw: CV_8UC1 or CV_16UC1, normalised to [0, 1] into the slot's
+  // own buffer. Calls sink for each frame that became complete.
+  void push(int64_t ordinal, const FrameRecord &record, const cv::Mat &raw, const Sink &sink);
   // End of scan: completes all frames still waiting for partners.
   void flush(const Sink &sink);
 
@@ -60,8 +63,9 @@ private:
   };
 
   void matchPair(Slot &ref, const Slot &tgt, bool cascadeRoot);
-  void prediction(const Slot &slot, double shiftPx, cv::Mat &pred) const;
+  void prediction(const Slot &slot, double shiftPx, cv::Mat &pred);
   void complete(Slot &slot, const Sink &sink);
+  void retireFront(const Sink &sink); // completes the oldest slot and keeps its buffers for reuse
   Slot *find(int64_t ordinal);
 
   StackGeometry geometry_;
@@ -69,6 +73,9 @@ private:
   PairMatcher matcher_;
   PairEstimate est_;
   std::deque<Slot> window_;
+  std::vector<Slot> spare_; // retired slots whose buffers the next frames reuse
+  FrameEstimate estimate_;  // planes reused for every completed frame
+  std::vector<float> sample_;
   cv::Mat pred_;
   uint64_t pairs_ = 0;
 };

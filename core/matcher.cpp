@@ -20,10 +20,9 @@ void boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
   cv::boxFilter(src, dst, CV_32F, cv::Size(side, side), cv::Point(-1, -1), true, cv::BORDER_REFLECT);
 }
 
-// Robust standard deviation of a residual image (MAD · 1.4826), from a strided sample.
-double robustSigma(const cv::Mat &err) {
-  std::vector<float> sample;
-  sample.reserve(static_cast<size_t>(err.total() / 7 + 1));
+// Robust standard deviation of a residual image (MAD · 1.4826), from a strided sample (scratch reused).
+double robustSigma(const cv::Mat &err, std::vector<float> &sample) {
+  sample.clear();
   const float *p = err.ptr<float>();
   for (size_t i = 0; i < err.total(); i += 7) {
     if (std::isfinite(p[i])) sample.push_back(std::abs(p[i]));
@@ -338,7 +337,7 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
         }
       }
     }
-    if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_) / std::sqrt(2.0));
+    if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_, sample_) / std::sqrt(2.0));
     fuseChannels();
   }
 

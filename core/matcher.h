@@ -37,6 +37,7 @@ private:
   // Scratch, reused between calls.
   cv::Mat predShift_, warped_, absDiff_, valid_, err_, prod_, box_, g2_, e2_, fused_;
   std::vector<cv::Mat> hess_, resid_;
+  std::vector<float> sample_;
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
 };

@@ -202,10 +202,8 @@ void Reconstructor::addFrame(const FrameRecord &record, const cv::Mat &raw) {
   if (light != record.light)
     throw ReconError("frame " + std::to_string(record.index) + ": light " + std::to_string(record.light) +
                      " differs from the strobe sequence (" + std::to_string(light) + ")");
-  cv::Mat image;
-  raw.convertTo(image, CV_32F, raw.depth() == CV_16U ? 1.0 / 65535.0 : 1.0 / 255.0);
   ++stats_.framesIn;
-  stacks_[static_cast<size_t>(light)]->push(plan_.sequence.ordinalOf(record.index), record, std::move(image),
+  stacks_[static_cast<size_t>(light)]->push(plan_.sequence.ordinalOf(record.index), record, raw,
                                             [&](FrameEstimate &e) {
                                               integrator_->add(light, e);
                                               ++stats_.framesIntegrated;

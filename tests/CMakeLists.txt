@@ -23,6 +23,13 @@ foreach(_f IN LISTS ICI_INTEGRATION_FRAGMENTS)
   include(${_f})
 endforeach()
 
+# ici_add_bench(NAME SOURCE LIBS ...): a Google Benchmark executable, outside ctest (scripts/bench.sh).
+function(ici_add_bench name source)
+  cmake_parse_arguments(B "" "" "LIBS" ${ARGN})
+  add_executable(${name} ${source})
+  target_link_libraries(${name} PRIVATE ${B_LIBS} benchmark::benchmark icid_warnings)
+endfunction()
+
 if(ICID_BUILD_BENCH)
   find_package(benchmark QUIET)
   if(benchmark_FOUND)
