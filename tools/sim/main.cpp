@@ -1,5 +1,6 @@
 // ici-sim SCENE OUT [options]: renders an ici-scan/1 scan with ground truth (docs/simulator.md).
 
+#include <unistd.h>
 #include <cstdio>
 #include <cstring>
 #include <exception>
@@ -93,10 +94,13 @@ int main(int argc, char **argv) {
     return 2;
   }
   try {
+    // On a terminal the progress line rewrites itself; into a log it is one line per step.
+    const bool tty = isatty(STDERR_FILENO) != 0;
     const auto progress = [&](int64_t done, int64_t total) {
       if (!quiet && (done % 20 == 0 || done == total))
-        std::fprintf(stderr, "\rici-sim: %lld/%lld frames", static_cast<long long>(done), static_cast<long long>(total));
-      if (!quiet && done == total) std::fprintf(stderr, "\n");
+        std::fprintf(stderr, tty ? "\rici-sim: %lld/%lld frames" : "ici-sim: %lld/%lld frames\n",
+                     static_cast<long long>(done), static_cast<long long>(total));
+      if (!quiet && tty && done == total) std::fprintf(stderr, "\n");
     };
     const auto s = ici::sim::simulateScan(spec, out, progress);
     std::printf("ici-sim: %s -> %s: %lld frames (%lld dropped), %dx%d %d-bit, %zu lights, precompute %.2f s, "
