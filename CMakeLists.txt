@@ -39,7 +39,13 @@ find_package(Threads REQUIRED)
 
 add_subdirectory(core)
 add_subdirectory(config)
+add_subdirectory(drivers)
 add_subdirectory(tools)
+foreach(_dir daemon systemd)
+  if(EXISTS ${PROJECT_SOURCE_DIR}/${_dir}/CMakeLists.txt)
+    add_subdirectory(${_dir})
+  endif()
+endforeach()
 
 if(ICID_BUILD_TESTS)
   enable_testing()

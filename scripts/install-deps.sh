@@ -11,7 +11,7 @@ PACKAGES=(
   libspdlog-dev libfmt-dev libyaml-cpp-dev
   cyclonedds-dev cyclonedds-tools
   libsystemd-dev systemd
-  libgtest-dev libgmock-dev googletest libbenchmark-dev
+  libgtest-dev libgmock-dev googletest libbenchmark-dev libreaderwriterqueue-dev libboost-dev
   clang clang-format libclang-rt-14-dev
   iproute2 util-linux
 )
