@@ -1,26 +1,48 @@
 #include "core/integrator.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace ici {
 
-Integrator::Integrator(const Optics &optics, const Grid &grid, int lightCount, const FusionParams &params,
-                       double sigmaRefMm)
-    : optics_(optics), grid_(grid), params_(params), sigmaRefMm_(sigmaRefMm) {
+void GridRow::allocate(int lights, int width) {
+  for (auto *planes : {&lightHeight, &lightConf, &lightTex}) {
+    planes->resize(static_cast<size_t>(lights));
+    for (auto &m : *planes) m.create(1, width, CV_32F);
+  }
+  height.create(1, width, CV_32F);
+  conf.create(1, width, CV_32F);
+}
+
+void GridRow::copyTo(GridRow &dst) const {
+  dst.j = j;
+  for (size_t s = 0; s < lightHeight.size(); ++s) {
+    lightHeight[s].copyTo(dst.lightHeight[s]);
+    lightConf[s].copyTo(dst.lightConf[s]);
+    lightTex[s].copyTo(dst.lightTex[s]);
+  }
+  height.copyTo(dst.height);
+  conf.copyTo(dst.conf);
+}
+
+Integrator::Integrator(const Optics &optics, const StreamGrid &grid, int bandRows, int lightCount,
+                       const FusionParams &params, double sigmaRefMm)
+    : optics_(optics), grid_(grid), bandRows_(bandRows), params_(params), sigmaRefMm_(sigmaRefMm) {
   acc_.resize(static_cast<size_t>(lightCount));
   for (auto &a : acc_) {
     for (cv::Mat *m : {&a.w, &a.wh, &a.wh2, &a.w2, &a.wc, &a.mass, &a.tex, &a.texW})
-      *m = cv::Mat::zeros(grid.height, grid.width, CV_32F);
+      *m = cv::Mat::zeros(bandRows, grid.width, CV_32F);
   }
+  rowMass_.resize(static_cast<size_t>(lightCount) * static_cast<size_t>(grid.width));
 }
 
 void Integrator::add(int light, const FrameEstimate &e) {
   Acc &a = acc_.at(static_cast<size_t>(light));
   const double transport = e.record.transportMm;
-  const double q = grid_.pitchMm;
   const int rows = e.height.rows;
   const int cols = e.height.cols;
   const double precisionCap = 1e3; // one frame must not outvote all others
+  const int64_t bandEnd = firstOpen_ + bandRows_;
   for (int v = 0; v < rows; ++v) {
     const float *hp = e.height.ptr<float>(v);
     const float *cp = e.confidence.ptr<float>(v);
@@ -30,19 +52,31 @@ void Integrator::add(int light, const FrameEstimate &e) {
       const float h = hp[u];
       if (!std::isfinite(h)) continue;
       const Point2 obj = optics_.objectFromPixel(u, v, h, transport);
-      const double fc = (obj.x - grid_.x0Mm) / q;
-      const double fr = (obj.y - grid_.y0Mm) / q;
+      const double fc = grid_.colOf(obj.x);
+      const double fr = grid_.rowOf(obj.y);
       const int c0 = static_cast<int>(std::floor(fc));
-      const int r0 = static_cast<int>(std::floor(fr));
-      if (c0 < 0 || r0 < 0 || c0 + 1 >= grid_.width || r0 + 1 >= grid_.height) continue;
+      const auto r0 = static_cast<int64_t>(std::floor(fr));
+      if (c0 < 0 || r0 < 0 || c0 + 1 >= grid_.width) {
+        ++counters_.clippedSamples;
+        continue;
+      }
+      if (r0 < firstOpen_) {
+        ++counters_.lateSamples;
+        continue;
+      }
+      if (r0 + 1 >= bandEnd) {
+        ++counters_.clippedSamples;
+        continue;
+      }
+      rowsReached_ = std::max(rowsReached_, r0 + 2);
       const float ax = static_cast<float>(fc - c0);
-      const float ay = static_cast<float>(fr - r0);
+      const float ay = static_cast<float>(fr - static_cast<double>(r0));
       const float g[4] = {(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay};
       const float conf = cp[u];
       const bool use = conf >= params_.minConfidence;
       const float omega = use ? conf * static_cast<float>(std::min<double>(wp[u], precisionCap)) : 0.0f;
       for (int k = 0; k < 4; ++k) {
-        const int rr = r0 + (k >> 1);
+        const int rr = static_cast<int>((r0 + (k >> 1)) % bandRows_);
         const int cc = c0 + (k & 1);
         a.tex.ptr<float>(rr)[cc] += g[k] * ip[u];
         a.texW.ptr<float>(rr)[cc] += g[k];
@@ -59,73 +93,76 @@ void Integrator::add(int light, const FrameEstimate &e) {
   }
 }
 
-std::vector<LightMaps> Integrator::lightMaps() const {
-  std::vector<LightMaps> out(acc_.size());
+void Integrator::closeRow(GridRow &out) {
+  const int slot = static_cast<int>(firstOpen_ % bandRows_);
+  const int width = grid_.width;
   const double sref2 = sigmaRefMm_ * sigmaRefMm_;
-  for (size_t s = 0; s < acc_.size(); ++s) {
-    const Acc &a = acc_[s];
-    LightMaps &m = out[s];
-    m.height.create(grid_.height, grid_.width, CV_32F);
-    m.confidence.create(grid_.height, grid_.width, CV_32F);
-    m.texture.create(grid_.height, grid_.width, CV_32F);
-    m.mass = a.mass.clone();
-    for (int r = 0; r < grid_.height; ++r) {
-      for (int c = 0; c < grid_.width; ++c) {
-        const float w = a.w.ptr<float>(r)[c];
-        const float tw = a.texW.ptr<float>(r)[c];
-        m.texture.ptr<float>(r)[c] = tw > 0.05f ? a.tex.ptr<float>(r)[c] / tw : NAN;
-        if (!(w > 0)) {
-          m.height.ptr<float>(r)[c] = NAN;
-          m.confidence.ptr<float>(r)[c] = 0.0f;
-          continue;
-        }
-        const double mean = a.wh.ptr<float>(r)[c] / w;
-        const double spread2 = std::max(0.0, a.wh2.ptr<float>(r)[c] / w - mean * mean);
-        const double nEff = std::max(1.0, static_cast<double>(w) * w / std::max(a.w2.ptr<float>(r)[c], 1e-20f));
-        const double se2 = spread2 / nEff;
-        const double quality = a.wc.ptr<float>(r)[c] / w;
-        const double coverage = 1.0 - std::exp(-a.mass.ptr<float>(r)[c] / params_.weightSaturation);
-        // Observations that scatter widely (occlusion edges, mismatches) are doubtful even when many.
-        const double conf = quality * coverage * std::exp(-0.5 * se2 / sref2) * std::exp(-0.5 * spread2 / (9.0 * sref2));
-        m.height.ptr<float>(r)[c] = static_cast<float>(mean);
-        m.confidence.ptr<float>(r)[c] = static_cast<float>(std::clamp(conf, 0.0, 1.0));
-      }
-    }
-  }
-  return out;
-}
+  out.j = firstOpen_;
 
-FusedMaps Integrator::fuse(const std::vector<LightMaps> &lights) const {
-  FusedMaps f;
-  f.height.create(grid_.height, grid_.width, CV_32F);
-  f.confidence.create(grid_.height, grid_.width, CV_32F);
-  const double sref2 = sigmaRefMm_ * sigmaRefMm_;
-  for (int r = 0; r < grid_.height; ++r) {
-    for (int c = 0; c < grid_.width; ++c) {
-      double sw = 0, swh = 0, swh2 = 0, swc = 0;
-      for (const auto &m : lights) {
-        const float h = m.height.ptr<float>(r)[c];
-        const float conf = m.confidence.ptr<float>(r)[c];
-        if (!std::isfinite(h) || !(conf > 0)) continue;
-        const double w = conf * m.mass.ptr<float>(r)[c];
-        sw += w;
-        swh += w * h;
-        swh2 += w * h * h;
-        swc += w * conf;
-      }
-      if (!(sw > 0)) {
-        f.height.ptr<float>(r)[c] = NAN;
-        f.confidence.ptr<float>(r)[c] = 0.0f;
+  // Per light: the S-deep tensor.
+  for (size_t s = 0; s < acc_.size(); ++s) {
+    Acc &a = acc_[s];
+    float *ho = out.lightHeight[s].ptr<float>(0);
+    float *co = out.lightConf[s].ptr<float>(0);
+    float *to = out.lightTex[s].ptr<float>(0);
+    float *mo = rowMass_.data() + s * static_cast<size_t>(width);
+    const float *w = a.w.ptr<float>(slot);
+    const float *wh = a.wh.ptr<float>(slot);
+    const float *wh2 = a.wh2.ptr<float>(slot);
+    const float *w2 = a.w2.ptr<float>(slot);
+    const float *wc = a.wc.ptr<float>(slot);
+    const float *mass = a.mass.ptr<float>(slot);
+    const float *tex = a.tex.ptr<float>(slot);
+    const float *texW = a.texW.ptr<float>(slot);
+    for (int c = 0; c < width; ++c) {
+      to[c] = texW[c] > 0.05f ? tex[c] / texW[c] : NAN;
+      mo[c] = mass[c];
+      if (!(w[c] > 0)) {
+        ho[c] = NAN;
+        co[c] = 0.0f;
         continue;
       }
-      const double mean = swh / sw;
-      const double spread2 = std::max(0.0, swh2 / sw - mean * mean);
-      f.height.ptr<float>(r)[c] = static_cast<float>(mean);
-      f.confidence.ptr<float>(r)[c] =
-          static_cast<float>(std::clamp(swc / sw * std::exp(-0.5 * spread2 / sref2), 0.0, 1.0));
+      const double mean = wh[c] / w[c];
+      const double spread2 = std::max(0.0, wh2[c] / w[c] - mean * mean);
+      const double nEff = std::max(1.0, static_cast<double>(w[c]) * w[c] / std::max(w2[c], 1e-20f));
+      const double se2 = spread2 / nEff;
+      const double quality = wc[c] / w[c];
+      const double coverage = 1.0 - std::exp(-mass[c] / params_.weightSaturation);
+      // Observations that scatter widely (occlusion edges, mismatches) are doubtful even when many.
+      const double conf =
+          quality * coverage * std::exp(-0.5 * se2 / sref2) * std::exp(-0.5 * spread2 / (9.0 * sref2));
+      ho[c] = static_cast<float>(mean);
+      co[c] = static_cast<float>(std::clamp(conf, 0.0, 1.0));
     }
+    for (cv::Mat *m : {&a.w, &a.wh, &a.wh2, &a.w2, &a.wc, &a.mass, &a.tex, &a.texW}) m->row(slot).setTo(0.0f);
   }
-  return f;
+
+  // Light fusion: disagreement between lights (shadow, occlusion) lowers confidence.
+  float *hf = out.height.ptr<float>(0);
+  float *cf = out.conf.ptr<float>(0);
+  for (int c = 0; c < width; ++c) {
+    double sw = 0, swh = 0, swh2 = 0, swc = 0;
+    for (size_t s = 0; s < acc_.size(); ++s) {
+      const float h = out.lightHeight[s].ptr<float>(0)[c];
+      const float conf = out.lightConf[s].ptr<float>(0)[c];
+      if (!std::isfinite(h) || !(conf > 0)) continue;
+      const double w = conf * rowMass_[s * static_cast<size_t>(width) + static_cast<size_t>(c)];
+      sw += w;
+      swh += w * h;
+      swh2 += w * h * h;
+      swc += w * conf;
+    }
+    if (!(sw > 0)) {
+      hf[c] = NAN;
+      cf[c] = 0.0f;
+      continue;
+    }
+    const double mean = swh / sw;
+    const double spread2 = std::max(0.0, swh2 / sw - mean * mean);
+    hf[c] = static_cast<float>(mean);
+    cf[c] = static_cast<float>(std::clamp(swc / sw * std::exp(-0.5 * spread2 / sref2), 0.0, 1.0));
+  }
+  ++firstOpen_;
 }
 
 } // namespace ici

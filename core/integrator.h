@@ -1,52 +1,81 @@
 #pragma once
 // Integration of per-frame height estimates into the object grid (DESIGN §4.4): each estimate is placed
 // at the object point it saw, using its own height (parallax-compensated), into per-light accumulators.
-// Accumulators keep sums, never frames. Thread-bound: owned by the fuse+integrate stage.
+// Accumulators keep sums, never frames, and only for the rows that a frame can still reach: they form a
+// rolling band of rows of the StreamGrid. A row leaves the band when it is final (closeRow): its per-light
+// maps and the light fusion are computed and handed on, and its accumulators are cleared for reuse.
+// Memory is fixed at construction; nothing grows with scan length. Thread-bound: owned by the
+// fuse+integrate stage.
 
+#include <cstdint>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
-#include "core/geometry.h"
 #include "core/light_stack.h"
 #include "core/recon_params.h"
+#include "core/stream_grid.h"
 
 namespace ici {
 
-struct LightMaps {
-  cv::Mat height;     // CV_32F mm, NaN unknown
-  cv::Mat confidence; // CV_32F [0, 1]
-  cv::Mat texture;    // CV_32F mean normalised intensity, NaN unseen
-  cv::Mat mass;       // CV_32F accumulated confidence (how much evidence)
+// One final row of the object grid (row j of the StreamGrid): the S-deep tensor of DESIGN §3 and the
+// fusion of the lights. Every plane is 1 × width CV_32F.
+struct GridRow {
+  int64_t j = 0;
+  std::vector<cv::Mat> lightHeight; // mm, NaN unknown
+  std::vector<cv::Mat> lightConf;   // [0, 1]
+  std::vector<cv::Mat> lightTex;    // mean normalised intensity, NaN unseen
+  cv::Mat height;                   // fused, mm, NaN unknown
+  cv::Mat conf;                     // fused, [0, 1]
+
+  // Allocates the planes (start-up only).
+  void allocate(int lights, int width);
+  void copyTo(GridRow &dst) const; // dst must be allocated to the same shape
 };
 
-struct FusedMaps {
-  cv::Mat height;     // CV_32F mm, NaN unknown
-  cv::Mat confidence; // CV_32F [0, 1]
+struct IntegratorCounters {
+  uint64_t lateSamples = 0;  // samples for rows already closed (transport ran backwards): dropped
+  uint64_t clippedSamples = 0; // samples outside the grid's columns or before row 0
 };
 
 class Integrator {
 public:
-  Integrator(const Optics &optics, const Grid &grid, int lightCount, const FusionParams &params, double sigmaRefMm);
+  // bandRows: rows kept open at once; must cover every row one frame can reach plus the stacks' lag.
+  Integrator(const Optics &optics, const StreamGrid &grid, int bandRows, int lightCount, const FusionParams &params,
+             double sigmaRefMm);
 
+  // Adds an estimate. Rows it reaches beyond the band are not accumulated: the caller closes rows first
+  // (see lastRowReached()). Samples for closed rows are counted as late.
   void add(int light, const FrameEstimate &estimate);
 
-  // Per-light maps: the S-deep tensor of DESIGN §3.
-  [[nodiscard]] std::vector<LightMaps> lightMaps() const;
-  // Fuses the lights; disagreement between lights (shadow, occlusion) lowers the confidence.
-  [[nodiscard]] FusedMaps fuse(const std::vector<LightMaps> &lights) const;
+  // The first row still open; rows below it have been closed.
+  [[nodiscard]] int64_t firstOpenRow() const { return firstOpen_; }
+  // One past the last row any sample has reached (0 before the first sample).
+  [[nodiscard]] int64_t rowsReached() const { return rowsReached_; }
+  [[nodiscard]] int bandRows() const { return bandRows_; }
 
-  [[nodiscard]] const Grid &grid() const { return grid_; }
+  // Closes the first open row: computes its maps into `out` (allocated by GridRow::allocate) and clears
+  // its accumulators.
+  void closeRow(GridRow &out);
+
+  [[nodiscard]] const StreamGrid &grid() const { return grid_; }
+  [[nodiscard]] const IntegratorCounters &counters() const { return counters_; }
 
 private:
   struct Acc {
-    cv::Mat w, wh, wh2, w2, wc, mass, tex, texW;
+    cv::Mat w, wh, wh2, w2, wc, mass, tex, texW; // bandRows × width, row j at j mod bandRows
   };
   Optics optics_;
-  Grid grid_;
+  StreamGrid grid_;
+  int bandRows_;
   FusionParams params_;
   double sigmaRefMm_;
   std::vector<Acc> acc_;
+  int64_t firstOpen_ = 0;
+  int64_t rowsReached_ = 0;
+  IntegratorCounters counters_;
+  // Per-row scratch of closeRow (per light): height, confidence, mass.
+  std::vector<float> rowMass_;
 };
 
 } // namespace ici

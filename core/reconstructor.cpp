@@ -4,12 +4,8 @@
 #include <cmath>
 #include <set>
 
-#include <opencv2/imgproc.hpp>
+#include <fmt/format.h>
 #include <fmt/ranges.h>
-#include <spdlog/spdlog.h>
-
-#include "core/photometric.h"
-#include "core/tgv.h"
 
 namespace ici {
 
@@ -18,16 +14,13 @@ ScanPlan planFromFrames(const ScanInfo &info, const std::vector<FrameRecord> &fr
   std::string why;
   auto seq = LightSequence::infer(frames, static_cast<int>(info.lights.size()), &why);
   if (!seq) throw ReconError(why);
-  ScanPlan plan{*seq, 0.0, frames.front().transportMm, frames.front().transportMm};
+  ScanPlan plan{*seq, 0.0, frames.front().transportMm};
   std::vector<double> steps;
   for (size_t i = 1; i < frames.size(); ++i) {
     const auto gap = static_cast<double>(frames[i].index - frames[i - 1].index);
     if (gap > 0) steps.push_back((frames[i].transportMm - frames[i - 1].transportMm) / gap);
   }
-  for (const auto &f : frames) {
-    plan.transportMinMm = std::min(plan.transportMinMm, f.transportMm);
-    plan.transportMaxMm = std::max(plan.transportMaxMm, f.transportMm);
-  }
+  if (steps.empty()) throw ReconError("frame indices never increase: no transport step");
   std::nth_element(steps.begin(), steps.begin() + static_cast<std::ptrdiff_t>(steps.size() / 2), steps.end());
   plan.frameStepMm = steps[steps.size() / 2];
   return plan;
@@ -40,115 +33,30 @@ double heightUnitMm(const ScanInfo &info) {
 
 namespace {
 
-// Cells no view measured beside a height discontinuity are, almost always, the farther surface hidden
-// by the nearer one, or cells whose windows straddled the edge. TGV alone would bridge such a hole with a
-// ramp; instead each such cell gets a weak datum from one side, wherever the measured cells on opposite
-// sides of the hole differ by more than `jump`. Holes with consistent borders are left to the
-// regulariser. Heights here are in height units (`unitMm` converts back to mm).
-//
-// Along u the transport never changes the view, so a strip of floor beside a wall is hidden in every
-// frame. Its width follows from the optics: a floor point at X, height hf, seen past an edge at height
-// hu moves by ΔX = X·(hf − hu)/(Zc − hf) while its ray rises to hu; when that motion points at the
-// wall, |ΔX| of floor is hidden. A run of unmeasured cells along u is therefore split as
-// [lower-side straddle][hidden strip][upper-side straddle], the two straddle zones equal, and filled
-// with the lower value up to the wall and the upper value after it. Along v and the diagonals (where
-// other frames see the strip) the lower value is used: the occluded surface is the farther one.
-void occlusionFill(cv::Mat &f, cv::Mat &w, double jump, const Optics &optics, const Grid &grid, double unitMm) {
-  constexpr int kRadius = 12;          // cells searched on each side
-  constexpr float kKnown = 0.2f;      // confidence that counts as measured
-  constexpr float kFillWeight = 0.02f; // weak: the regulariser may still move it
-  const int rows = f.rows;
-  const int cols = f.cols;
-  const cv::Mat f0 = f.clone();
-  const cv::Mat w0 = w.clone();
-  cv::Mat filled(rows, cols, CV_8U, cv::Scalar(0));
-  auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
-  auto put = [&](int r, int c, float v) {
-    f.ptr<float>(r)[c] = v;
-    w.ptr<float>(r)[c] = kFillWeight;
-    filled.ptr<uchar>(r)[c] = 1;
-  };
-
-  // 1. Runs along u, split by the visibility model.
-  const double zc = optics.zc();
-  for (int r = 0; r < rows; ++r) {
-    int c = 0;
-    while (c < cols) {
-      if (known(r, c)) {
-        ++c;
-        continue;
-      }
-      const int c0 = c;
-      while (c < cols && !known(r, c)) ++c;
-      const int c1 = c - 1; // unmeasured run [c0, c1]
-      const int n = c1 - c0 + 1;
-      if (c0 == 0 || c1 == cols - 1 || n > kRadius) continue;
-      const float left = f0.ptr<float>(r)[c0 - 1];
-      const float right = f0.ptr<float>(r)[c1 + 1];
-      if (!(std::abs(left - right) > jump)) continue;
-      const bool lowerLeft = left < right;
-      const double hf = std::min(left, right) * unitMm;
-      const double hu = std::max(left, right) * unitMm;
-      const double xWall = grid.xOf(0.5 * (c0 + c1));
-      const double dx = xWall * (hf - hu) / (zc - hf); // motion of the floor point's ray, mm along X
-      // Hidden only when the ray moves from the lower side toward the upper side.
-      const bool towardUpper = lowerLeft ? dx > 0 : dx < 0;
-      const int hidden = towardUpper ? std::min(n, static_cast<int>(std::lround(std::abs(dx) / grid.pitchMm))) : 0;
-      const int straddle = (n - hidden) / 2;
-      const int lowerCells = hidden + straddle + ((n - hidden) % 2); // an odd cell goes to the lower side
-      for (int k = 0; k < n; ++k) {
-        const bool lower = k < lowerCells;
-        const int cc = lowerLeft ? c0 + k : c1 - k;
-        put(r, cc, lower ? std::min(left, right) : std::max(left, right));
-      }
-    }
-  }
-
-  // 2. Remaining holes: the lower side along v or a diagonal.
-  auto nearest = [&](int r, int c, int dr, int dc, float &value) {
-    for (int k = 1; k <= kRadius; ++k) {
-      const int rr = r + k * dr;
-      const int cc = c + k * dc;
-      if (rr < 0 || cc < 0 || rr >= rows || cc >= cols) return false;
-      if (known(rr, cc)) {
-        value = f0.ptr<float>(rr)[cc];
-        return true;
-      }
-    }
-    return false;
-  };
-  constexpr int kAxes[3][2] = {{1, 0}, {1, 1}, {1, -1}};
-  for (int r = 0; r < rows; ++r) {
-    for (int c = 0; c < cols; ++c) {
-      if (known(r, c) || filled.ptr<uchar>(r)[c]) continue;
-      float fill = INFINITY;
-      for (const auto &a : kAxes) {
-        float lo, hi;
-        if (nearest(r, c, a[0], a[1], lo) && nearest(r, c, -a[0], -a[1], hi) && std::abs(lo - hi) > jump)
-          fill = std::min({fill, lo, hi});
-      }
-      if (std::isfinite(fill)) put(r, c, fill);
-    }
-  }
+// Heights a sample may carry: the search range, widened because the cascade may leave it a little.
+std::pair<double, double> sampleHeights(const StackGeometry &g) {
+  const double span = g.hMaxMm - g.hMinMm;
+  return {std::min(0.0, g.hMinMm - 0.5 * span), std::max(0.0, g.hMaxMm + 0.5 * span)};
 }
 
 } // namespace
 
-Reconstructor::Reconstructor(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params)
-    : info_(info), plan_(plan), params_(params) {
+ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params) {
+  ReconSetup s{info, plan, params, {}, 0.0, {}, 0};
   const Optics &optics = info.optics;
   if (optics.telecentric())
     throw ReconError("telecentric optics (projection_center_mm: null): there is no parallax, so matching "
                      "cannot measure height");
   if (!(optics.pixelPitchMm > 0)) throw ReconError("pixel pitch must be positive");
+  if (info.sensor.width < 8 || info.sensor.height < 8) throw ReconError("sensor smaller than 8x8 px");
   const double stepPx = plan.frameStepMm / optics.pixelPitchMm;
-  if (std::abs(stepPx) < 0.05) throw ReconError("transport does not move between frames: no baseline");
+  if (!(std::abs(stepPx) >= 0.05)) throw ReconError("transport does not move between frames: no baseline");
 
   const int lightCount = static_cast<int>(info.lights.size());
   // Baselines: fractions of the field of view → same-light frame counts (ordinals).
   int minPerPeriod = plan.sequence.period();
-  for (int s = 0; s < lightCount; ++s) {
-    if (plan.sequence.perPeriod(s) > 0) minPerPeriod = std::min(minPerPeriod, plan.sequence.perPeriod(s));
+  for (int l = 0; l < lightCount; ++l) {
+    if (plan.sequence.perPeriod(l) > 0) minPerPeriod = std::min(minPerPeriod, plan.sequence.perPeriod(l));
   }
   const double ordinalPx = std::abs(stepPx) * plan.sequence.period() / std::max(minPerPeriod, 1);
   std::set<int> ords;
@@ -158,156 +66,191 @@ Reconstructor::Reconstructor(const ScanInfo &info, const ScanPlan &plan, const R
     if (b * ordinalPx < 0.8 * info.sensor.height) ords.insert(b);
   }
   if (ords.empty()) ords.insert(1);
-  geometry_.optics = optics;
-  geometry_.baselines.assign(ords.begin(), ords.end());
+  StackGeometry &g = s.geometry;
+  g.optics = optics;
+  g.baselines.assign(ords.begin(), ords.end());
 
-  heightUnitMm_ = heightUnitMm(info);
-  geometry_.sigmaRefMm = params.fusion.sigmaUnits * heightUnitMm_;
+  s.heightUnitMm = heightUnitMm(info);
+  g.sigmaRefMm = params.fusion.sigmaUnits * s.heightUnitMm;
   if (params.match.heightRangeMm) {
-    geometry_.hMinMm = params.match.heightRangeMm->first;
-    geometry_.hMaxMm = params.match.heightRangeMm->second;
+    g.hMinMm = params.match.heightRangeMm->first;
+    g.hMaxMm = params.match.heightRangeMm->second;
   } else {
-    const double s0 = geometry_.baselines.front() * ordinalPx;
+    const double s0 = g.baselines.front() * ordinalPx;
     const double a = optics.heightFromDisparity(params.match.searchPx, s0);
     const double b = optics.heightFromDisparity(-params.match.searchPx, s0);
-    geometry_.hMinMm = std::min(a, b);
-    geometry_.hMaxMm = std::max(a, b);
+    g.hMinMm = std::min(a, b);
+    g.hMaxMm = std::max(a, b);
   }
-  if (!(geometry_.hMaxMm > geometry_.hMinMm)) throw ReconError("empty height range");
-  stats_.baselines = geometry_.baselines;
-  stats_.hMinMm = geometry_.hMinMm;
-  stats_.hMaxMm = geometry_.hMaxMm;
+  if (!(g.hMaxMm > g.hMinMm)) throw ReconError("empty height range");
 
-  for (int s = 0; s < lightCount; ++s) stacks_.push_back(std::make_unique<LightStack>(geometry_, params_));
-
-  // Object grid: every point any frame can see at h = 0, plus a margin.
+  // Object grid: every point a frame can see at any sample height, plus a margin; row 0 is the first
+  // row to leave the view (the one the first frame sees farthest downstream).
   const double q = params.grid.pitchMm.value_or(optics.pixelPitchMm);
-  const double p = optics.pixelPitchMm;
   const double margin = 2 * q;
-  Grid g;
-  g.pitchMm = q;
-  g.x0Mm = (0 - optics.u0) * p - margin;
-  const double x1 = (info.sensor.width - 1 - optics.u0) * p + margin;
-  g.y0Mm = (0 - optics.v0) * p - plan.transportMaxMm - margin;
-  const double y1 = (info.sensor.height - 1 - optics.v0) * p - plan.transportMinMm + margin;
-  g.width = static_cast<int>(std::ceil((x1 - g.x0Mm) / q)) + 1;
-  g.height = static_cast<int>(std::ceil((y1 - g.y0Mm) / q)) + 1;
-  integrator_ = std::make_unique<Integrator>(optics, g, lightCount, params.fusion, geometry_.sigmaRefMm);
+  const auto [hLo, hHi] = sampleHeights(g);
+  double xMin = INFINITY, xMax = -INFINITY, yMin = INFINITY, yMax = -INFINITY;
+  for (double h : {hLo, hHi}) {
+    for (double u : {0.0, info.sensor.width - 1.0}) {
+      for (double v : {0.0, info.sensor.height - 1.0}) {
+        const Point2 p = optics.objectFromPixel(u, v, h, plan.transportStartMm);
+        xMin = std::min(xMin, p.x);
+        xMax = std::max(xMax, p.x);
+        yMin = std::min(yMin, p.y);
+        yMax = std::max(yMax, p.y);
+      }
+    }
+  }
+  StreamGrid &grid = s.grid;
+  grid.pitchMm = q;
+  grid.direction = plan.frameStepMm > 0 ? 1 : -1;
+  grid.x0Mm = xMin - margin;
+  grid.width = static_cast<int>(std::ceil((xMax + margin - grid.x0Mm) / q)) + 1;
+  grid.yStartMm = grid.direction > 0 ? yMax + margin : yMin - margin;
+  if (grid.width > kMaxGridSide) throw ReconError(fmt::format("object grid {} cells wide: pitch too fine", grid.width));
+
+  // The band holds what one frame reaches plus the rows that the stacks' lag keeps open: a frame is
+  // integrated only after its largest-baseline partner arrived, and the lights take turns.
+  const double viewRows = (yMax - yMin) / q;
+  const double lagFrames = (g.baselines.back() + 2.0) * plan.sequence.period() + plan.sequence.period();
+  const double lagRows = lagFrames * std::abs(plan.frameStepMm) / q;
+  s.integratorBandRows = static_cast<int>(std::ceil(viewRows + lagRows)) + 16;
+  return s;
+}
+
+FrameIntegrator::FrameIntegrator(const ReconSetup &setup)
+    : setup_(setup),
+      integrator_(setup.info.optics, setup.grid, setup.integratorBandRows, static_cast<int>(setup.info.lights.size()),
+                  setup.params.fusion, setup.geometry.sigmaRefMm) {
+  const int lights = static_cast<int>(setup.info.lights.size());
+  active_.resize(static_cast<size_t>(lights));
+  for (int l = 0; l < lights; ++l) active_[static_cast<size_t>(l)] = setup.plan.sequence.perPeriod(l) > 0;
+  last_.resize(static_cast<size_t>(lights));
+  row_.allocate(lights, setup.grid.width);
+}
+
+std::pair<int64_t, int64_t> FrameIntegrator::rowsSeen(double transportMm) const {
+  const Optics &optics = setup_.info.optics;
+  const auto [hLo, hHi] = sampleHeights(setup_.geometry);
+  double lo = INFINITY, hi = -INFINITY;
+  for (double h : {hLo, hHi}) {
+    for (double v : {0.0, setup_.info.sensor.height - 1.0}) {
+      const double j = setup_.grid.rowOf(optics.objectFromPixel(0.0, v, h, transportMm).y);
+      lo = std::min(lo, j);
+      hi = std::max(hi, j);
+    }
+  }
+  return {static_cast<int64_t>(std::floor(lo)), static_cast<int64_t>(std::ceil(hi)) + 1};
+}
+
+void FrameIntegrator::closeTo(int64_t rowEnd, const RowSink &sink) {
+  while (integrator_.firstOpenRow() < rowEnd) {
+    integrator_.closeRow(row_);
+    ++counters_.rowsClosed;
+    sink(row_);
+  }
+}
+
+void FrameIntegrator::add(int light, const FrameEstimate &estimate, const RowSink &sink) {
+  const double t = estimate.record.transportMm;
+  // A frame that reaches past the band (transport far ahead of the other lights): make room first.
+  const int64_t reach = rowsSeen(t).second;
+  const int64_t need = reach - integrator_.bandRows();
+  if (need > integrator_.firstOpenRow()) {
+    counters_.forcedRows += static_cast<uint64_t>(need - integrator_.firstOpenRow());
+    closeTo(need, sink);
+  }
+  integrator_.add(light, estimate);
+  ++counters_.estimates;
+  counters_.samples = integrator_.counters();
+  auto &last = last_[static_cast<size_t>(light)];
+  last = last ? (setup_.grid.direction > 0 ? std::max(*last, t) : std::min(*last, t)) : t;
+
+  // Rows before the first row the slowest light's next frame can reach are final (two rows of slack
+  // for the bilinear splat and encoder jitter).
+  int64_t final = INT64_MAX;
+  for (size_t l = 0; l < last_.size(); ++l) {
+    if (!active_[l]) continue;
+    if (!last_[l]) return; // a light that has not delivered yet may still reach any row
+    final = std::min(final, rowsSeen(*last_[l]).first - 2);
+  }
+  closeTo(std::min(final, integrator_.rowsReached()), sink);
+}
+
+void FrameIntegrator::finish(const RowSink &sink) {
+  closeTo(integrator_.rowsReached(), sink);
+  counters_.samples = integrator_.counters();
+}
+
+void addReconSummary(Result &result, const ReconSetup &setup, const ReconStats &stats) {
+  auto num = [](double v) { return fmt::format("{:.6g}", v); };
+  result.summary["frames"] = std::to_string(stats.framesIn);
+  result.summary["pairs_matched"] = std::to_string(stats.pairsMatched);
+  result.summary["tiles"] = std::to_string(stats.tiles);
+  result.summary["baselines_frames"] = fmt::format("[{}]", fmt::join(setup.geometry.baselines, ", "));
+  result.summary["search_height_range_mm"] =
+      "[" + num(setup.geometry.hMinMm) + ", " + num(setup.geometry.hMaxMm) + "]";
+}
+
+namespace {
+
+FinisherSetup finisherSetup(const ReconSetup &s) {
+  return {s.info, s.grid, s.params, s.heightUnitMm, s.geometry.sigmaRefMm};
+}
+
+} // namespace
+
+Reconstructor::Reconstructor(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params)
+    : setup_(makeReconSetup(info, plan, params)), assembler_(info.lights) {
+  for (size_t l = 0; l < info.lights.size(); ++l)
+    stacks_.push_back(std::make_unique<LightStack>(setup_.geometry, setup_.params));
+  integrator_ = std::make_unique<FrameIntegrator>(setup_);
+  finisher_ = std::make_unique<TileFinisher>(finisherSetup(setup_));
+  stats_.baselines = setup_.geometry.baselines;
+  stats_.hMinMm = setup_.geometry.hMinMm;
+  stats_.hMaxMm = setup_.geometry.hMaxMm;
 }
 
 void Reconstructor::addFrame(const FrameRecord &record, const cv::Mat &raw) {
-  if (raw.rows != info_.sensor.height || raw.cols != info_.sensor.width)
+  if (raw.rows != setup_.info.sensor.height || raw.cols != setup_.info.sensor.width)
     throw ReconError("frame " + std::to_string(record.index) + ": size differs from the sensor");
-  const int light = plan_.sequence.lightOf(record.index);
+  const LightSequence &seq = setup_.plan.sequence;
+  const int light = seq.lightOf(record.index);
   if (light != record.light)
     throw ReconError("frame " + std::to_string(record.index) + ": light " + std::to_string(record.light) +
                      " differs from the strobe sequence (" + std::to_string(light) + ")");
   ++stats_.framesIn;
-  stacks_[static_cast<size_t>(light)]->push(plan_.sequence.ordinalOf(record.index), record, raw,
-                                            [&](FrameEstimate &e) {
-                                              integrator_->add(light, e);
-                                              ++stats_.framesIntegrated;
-                                            });
+  const auto tileSink = [&](const Tile &t) {
+    ++stats_.tiles;
+    if (tileCallback_) tileCallback_(t);
+    assembler_.add(t);
+  };
+  const auto rowSink = [&](const GridRow &row) { finisher_->addRow(row, tileSink); };
+  stacks_[static_cast<size_t>(light)]->push(seq.ordinalOf(record.index), record, raw, [&](FrameEstimate &e) {
+    integrator_->add(light, e, rowSink);
+    ++stats_.framesIntegrated;
+  });
 }
 
 Result Reconstructor::finish() {
-  for (size_t s = 0; s < stacks_.size(); ++s) {
-    stacks_[s]->flush([&](FrameEstimate &e) {
-      integrator_->add(static_cast<int>(s), e);
+  const auto tileSink = [&](const Tile &t) {
+    ++stats_.tiles;
+    if (tileCallback_) tileCallback_(t);
+    assembler_.add(t);
+  };
+  const auto rowSink = [&](const GridRow &row) { finisher_->addRow(row, tileSink); };
+  for (size_t l = 0; l < stacks_.size(); ++l) {
+    stacks_[l]->flush([&](FrameEstimate &e) {
+      integrator_->add(static_cast<int>(l), e, rowSink);
       ++stats_.framesIntegrated;
     });
-    stats_.pairsMatched += stacks_[s]->pairsMatched();
+    stats_.pairsMatched += stacks_[l]->pairsMatched();
   }
-  const Grid &grid = integrator_->grid();
-  Result result;
-  result.grid = grid;
-  std::vector<LightMaps> lights = integrator_->lightMaps();
-  FusedMaps fused = integrator_->fuse(lights);
-
-  for (size_t s = 0; s < lights.size(); ++s) {
-    result.lights.push_back({info_.lights[s].name, lights[s].height, lights[s].confidence});
-  }
-
-  // Texture: mean of the lights' registered textures (the all-in-focus image of the object).
-  cv::Mat tex(grid.height, grid.width, CV_32F, cv::Scalar(0));
-  std::vector<cv::Mat> textures;
-  for (const auto &l : lights) textures.push_back(l.texture);
-  for (int r = 0; r < grid.height; ++r) {
-    for (int c = 0; c < grid.width; ++c) {
-      double sum = 0;
-      int n = 0;
-      for (const auto &t : textures) {
-        const float v = t.ptr<float>(r)[c];
-        if (std::isfinite(v)) {
-          sum += v;
-          ++n;
-        }
-      }
-      tex.ptr<float>(r)[c] = n ? static_cast<float>(sum / n) : 0.0f;
-    }
-  }
-  tex.convertTo(result.texture, CV_8U, 255.0);
-
-  if (params_.photometric.enabled && info_.lights.size() >= 3) {
-    PhotometricResult ps = photometricStereo(textures, info_.lights, params_.photometric.shadowFraction);
-    result.normals = ps.normals;
-  }
-
-  // Regularise in height units so the same weights fit every optical set-up.
-  cv::Mat height = fused.height;
-  cv::Mat conf = fused.confidence;
-  if (params_.tgvEnabled) {
-    cv::Mat f = fused.height / heightUnitMm_;
-    cv::Mat w = conf.clone();
-    occlusionFill(f, w, 4.0 * geometry_.sigmaRefMm / heightUnitMm_, info_.optics, grid, heightUnitMm_);
-    cv::Mat u = tgvSolveTiled(f, w, params_.tgv);
-    cv::Mat out = u * heightUnitMm_;
-    const double sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm;
-    for (int r = 0; r < grid.height; ++r) {
-      float *cp = conf.ptr<float>(r);
-      const float *hp = fused.height.ptr<float>(r);
-      const float *op = out.ptr<float>(r);
-      for (int c = 0; c < grid.width; ++c) {
-        if (std::isfinite(hp[c])) {
-          const double d = op[c] - hp[c];
-          cp[c] = static_cast<float>(cp[c] * std::exp(-0.5 * d * d / (4.0 * sref2)));
-        }
-      }
-    }
-    height = out;
-  }
-
-  result.height = height;
-  result.confidence = conf;
-
-  // Summary statistics.
-  double sumConf = 0, hMin = INFINITY, hMax = -INFINITY;
-  size_t covered = 0, finite = 0;
-  for (int r = 0; r < grid.height; ++r) {
-    for (int c = 0; c < grid.width; ++c) {
-      const float h = height.ptr<float>(r)[c];
-      const float k = conf.ptr<float>(r)[c];
-      sumConf += k;
-      if (k >= 0.1f) ++covered;
-      if (std::isfinite(h)) {
-        ++finite;
-        hMin = std::min(hMin, static_cast<double>(h));
-        hMax = std::max(hMax, static_cast<double>(h));
-      }
-    }
-  }
-  const double cells = static_cast<double>(grid.width) * grid.height;
-  auto num = [](double v) { return fmt::format("{:.6g}", v); };
-  result.summary["frames"] = std::to_string(stats_.framesIn);
-  result.summary["pairs_matched"] = std::to_string(stats_.pairsMatched);
-  result.summary["mean_confidence"] = num(sumConf / cells);
-  result.summary["coverage"] = num(covered / cells);
-  result.summary["finite_fraction"] = num(finite / cells);
-  result.summary["height_min_mm"] = num(hMin);
-  result.summary["height_max_mm"] = num(hMax);
-  result.summary["height_unit_mm"] = num(heightUnitMm_);
-  result.summary["baselines_frames"] = fmt::format("[{}]", fmt::join(stats_.baselines, ", "));
-  result.summary["search_height_range_mm"] = "[" + num(stats_.hMinMm) + ", " + num(stats_.hMaxMm) + "]";
+  integrator_->finish(rowSink);
+  finisher_->finish(tileSink);
+  Result result = assembler_.assemble(setup_.grid.resultGrid(finisher_->rowsReceived()));
+  summarize(result, setup_.heightUnitMm);
+  addReconSummary(result, setup_, stats_);
   return result;
 }
 

@@ -1,11 +1,18 @@
 #pragma once
-// The offline/streaming reconstruction of DESIGN §4 wired together: demultiplex → per-light multi-view
-// matching → integration into the object grid → light fusion → photometric stereo → TGV on tiles.
-// Frames are fed one at a time; state is bounded by the largest baseline per light plus the grid
-// accumulators (which hold sums, never frames). Thread-bound.
+// The reconstruction of DESIGN §4 wired together, streaming: demultiplex → per-light multi-view matching
+// → integration into a rolling band of the object grid → light fusion per final row → occlusion fill,
+// TGV, texture and normals per final tile. State is bounded by the largest baseline per light, the
+// integrator's band and the finisher's band; nothing grows with scan length.
+//
+// The pieces are separate classes so the daemon can run each on its own pinned thread (matching per
+// light, fuse+integrate, TGV+tile); Reconstructor runs them one after another on the caller's thread
+// (ici-recon). Both produce the same tiles from the same frames: every piece is deterministic in the
+// order it receives its input, and each light's estimates reach the integrator in frame order.
 
 #include <cstdint>
+#include <functional>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <vector>
 
@@ -18,6 +25,8 @@
 #include "core/light_stack.h"
 #include "core/recon_params.h"
 #include "core/scan.h"
+#include "core/stream_grid.h"
+#include "core/tiler.h"
 
 namespace ici {
 
@@ -30,9 +39,8 @@ public:
 // What the reconstruction must know before the first frame arrives.
 struct ScanPlan {
   LightSequence sequence{std::vector<int>{0}};
-  double frameStepMm = 0.0; // nominal transport between consecutive camera frames (signed)
-  double transportMinMm = 0.0;
-  double transportMaxMm = 0.0;
+  double frameStepMm = 0.0;      // nominal transport between consecutive camera frames (signed)
+  double transportStartMm = 0.0; // transport of the scan's first frame (anchors row 0 of the grid)
 };
 
 // Derives the plan of a recorded scan from its frame table. Throws ReconError with the reason.
@@ -42,13 +50,66 @@ ScanPlan planFromFrames(const ScanInfo &info, const std::vector<FrameRecord> &fr
 // which confidence scales, TGV weights and ici-eval's default tolerance are expressed.
 double heightUnitMm(const ScanInfo &info);
 
+// Everything derived from (scan, plan, parameters) at scan start; shared by all stages.
+struct ReconSetup {
+  ScanInfo info;
+  ScanPlan plan;
+  ReconParams params;
+  StackGeometry geometry;
+  double heightUnitMm = 0.0;
+  StreamGrid grid;
+  int integratorBandRows = 0;
+};
+
+// Throws ReconError when the scan cannot measure height (telecentric optics, no transport).
+ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params);
+
+struct IntegrateCounters {
+  uint64_t estimates = 0;  // frame estimates integrated
+  uint64_t rowsClosed = 0;
+  uint64_t forcedRows = 0; // rows closed early because a frame reached past the band (should stay 0)
+  IntegratorCounters samples;
+};
+
+// The fuse+integrate stage: integrates estimates, and closes every row that no later frame can reach
+// (judged from the latest transport each light has delivered). Thread-bound.
+class FrameIntegrator {
+public:
+  using RowSink = std::function<void(const GridRow &)>;
+
+  explicit FrameIntegrator(const ReconSetup &setup);
+
+  // Estimates of one light arrive in its frame order.
+  void add(int light, const FrameEstimate &estimate, const RowSink &sink);
+  // End of scan: closes every row any sample reached.
+  void finish(const RowSink &sink);
+
+  [[nodiscard]] const IntegrateCounters &counters() const { return counters_; }
+
+private:
+  // Smallest and largest row a frame at this transport can reach (any height of the search range).
+  [[nodiscard]] std::pair<int64_t, int64_t> rowsSeen(double transportMm) const;
+  void closeTo(int64_t rowEnd, const RowSink &sink);
+
+  ReconSetup setup_;
+  Integrator integrator_;
+  std::vector<bool> active_;                // light is in the sequence
+  std::vector<std::optional<double>> last_; // latest transport per light
+  GridRow row_;
+  IntegrateCounters counters_;
+};
+
 struct ReconStats {
   uint64_t framesIn = 0;
   uint64_t framesIntegrated = 0;
   uint64_t pairsMatched = 0;
+  uint64_t tiles = 0;
   std::vector<int> baselines; // same-light frames
   double hMinMm = 0.0, hMaxMm = 0.0;
 };
+
+// Summary entries shared by ici-recon and the daemon (frames, pairs, baselines, search range).
+void addReconSummary(Result &result, const ReconSetup &setup, const ReconStats &stats);
 
 class Reconstructor {
 public:
@@ -61,16 +122,17 @@ public:
   Result finish();
 
   [[nodiscard]] const ReconStats &stats() const { return stats_; }
-  [[nodiscard]] const Grid &grid() const { return integrator_->grid(); }
+  [[nodiscard]] const ReconSetup &setup() const { return setup_; }
+  // Called with every tile as it becomes final (before finish() assembles them), when set.
+  void onTile(std::function<void(const Tile &)> callback) { tileCallback_ = std::move(callback); }
 
 private:
-  ScanInfo info_;
-  ScanPlan plan_;
-  ReconParams params_;
-  StackGeometry geometry_;
-  double heightUnitMm_ = 0.0;
+  ReconSetup setup_;
   std::vector<std::unique_ptr<LightStack>> stacks_;
-  std::unique_ptr<Integrator> integrator_;
+  std::unique_ptr<FrameIntegrator> integrator_;
+  std::unique_ptr<TileFinisher> finisher_;
+  ResultAssembler assembler_;
+  std::function<void(const Tile &)> tileCallback_;
   ReconStats stats_;
 };
 

@@ -1,0 +1,338 @@
+#include "core/tiler.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <fmt/format.h>
+
+#include "core/photometric.h"
+
+namespace ici {
+
+namespace {
+
+constexpr int kFillRadius = 12; // cells the occlusion fill searches on each side
+
+// Cells no view measured beside a height discontinuity are, almost always, the farther surface hidden
+// by the nearer one, or cells whose windows straddled the edge. TGV alone would bridge such a hole with a
+// ramp; instead each such cell gets a weak datum from one side, wherever the measured cells on opposite
+// sides of the hole differ by more than `jump`. Holes with consistent borders are left to the
+// regulariser. Heights here are in height units (`unitMm` converts back to mm).
+//
+// Along u the transport never changes the view, so a strip of floor beside a wall is hidden in every
+// frame. Its width follows from the optics: a floor point at X, height hf, seen past an edge at height
+// hu moves by ΔX = X·(hf − hu)/(Zc − hf) while its ray rises to hu; when that motion points at the
+// wall, |ΔX| of floor is hidden. A run of unmeasured cells along u is therefore split as
+// [lower-side straddle][hidden strip][upper-side straddle], the two straddle zones equal, and filled
+// with the lower value up to the wall and the upper value after it. Along v and the diagonals (where
+// other frames see the strip) the lower value is used: the occluded surface is the farther one.
+//
+// Reads at most kFillRadius rows away, so a region with that many rows of context beyond the rows
+// whose result is kept gives the same answer as the whole map. f0, w0, filled: scratch.
+void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, double jump,
+                   const Optics &optics, const StreamGrid &grid, double unitMm) {
+  constexpr float kKnown = 0.2f;       // confidence that counts as measured
+  constexpr float kFillWeight = 0.02f; // weak: the regulariser may still move it
+  const int rows = f.rows;
+  const int cols = f.cols;
+  f.copyTo(f0);
+  w.copyTo(w0);
+  filled.create(rows, cols, CV_8U);
+  filled.setTo(0);
+  auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
+  auto put = [&](int r, int c, float v) {
+    f.ptr<float>(r)[c] = v;
+    w.ptr<float>(r)[c] = kFillWeight;
+    filled.ptr<uchar>(r)[c] = 1;
+  };
+
+  // 1. Runs along u, split by the visibility model.
+  const double zc = optics.zc();
+  for (int r = 0; r < rows; ++r) {
+    int c = 0;
+    while (c < cols) {
+      if (known(r, c)) {
+        ++c;
+        continue;
+      }
+      const int c0 = c;
+      while (c < cols && !known(r, c)) ++c;
+      const int c1 = c - 1; // unmeasured run [c0, c1]
+      const int n = c1 - c0 + 1;
+      if (c0 == 0 || c1 == cols - 1 || n > kFillRadius) continue;
+      const float left = f0.ptr<float>(r)[c0 - 1];
+      const float right = f0.ptr<float>(r)[c1 + 1];
+      if (!(std::abs(left - right) > jump)) continue;
+      const bool lowerLeft = left < right;
+      const double hf = std::min(left, right) * unitMm;
+      const double hu = std::max(left, right) * unitMm;
+      const double xWall = grid.xOf(0.5 * (c0 + c1));
+      const double dx = xWall * (hf - hu) / (zc - hf); // motion of the floor point's ray, mm along X
+      // Hidden only when the ray moves from the lower side toward the upper side.
+      const bool towardUpper = lowerLeft ? dx > 0 : dx < 0;
+      const int hidden = towardUpper ? std::min(n, static_cast<int>(std::lround(std::abs(dx) / grid.pitchMm))) : 0;
+      const int straddle = (n - hidden) / 2;
+      const int lowerCells = hidden + straddle + ((n - hidden) % 2); // an odd cell goes to the lower side
+      for (int k = 0; k < n; ++k) {
+        const bool lower = k < lowerCells;
+        const int cc = lowerLeft ? c0 + k : c1 - k;
+        put(r, cc, lower ? std::min(left, right) : std::max(left, right));
+      }
+    }
+  }
+
+  // 2. Remaining holes: the lower side along v or a diagonal.
+  auto nearest = [&](int r, int c, int dr, int dc, float &value) {
+    for (int k = 1; k <= kFillRadius; ++k) {
+      const int rr = r + k * dr;
+      const int cc = c + k * dc;
+      if (rr < 0 || cc < 0 || rr >= rows || cc >= cols) return false;
+      if (known(rr, cc)) {
+        value = f0.ptr<float>(rr)[cc];
+        return true;
+      }
+    }
+    return false;
+  };
+  constexpr int kAxes[3][2] = {{1, 0}, {1, 1}, {1, -1}};
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < cols; ++c) {
+      if (known(r, c) || filled.ptr<uchar>(r)[c]) continue;
+      float fill = INFINITY;
+      for (const auto &a : kAxes) {
+        float lo, hi;
+        if (nearest(r, c, a[0], a[1], lo) && nearest(r, c, -a[0], -a[1], hi) && std::abs(lo - hi) > jump)
+          fill = std::min({fill, lo, hi});
+      }
+      if (std::isfinite(fill)) put(r, c, fill);
+    }
+  }
+}
+
+// Copies band rows [j0, j1) (row j at j mod band.rows) into dst rows 0.. in order, optionally reversed.
+void gather(const cv::Mat &band, int64_t j0, int64_t j1, cv::Mat &dst, bool reverse, double scale = 1.0) {
+  const int n = static_cast<int>(j1 - j0);
+  dst.create(n, band.cols, band.type());
+  for (int i = 0; i < n; ++i) {
+    const int src = static_cast<int>((j0 + i) % band.rows);
+    cv::Mat out = dst.row(reverse ? n - 1 - i : i);
+    if (scale == 1.0)
+      band.row(src).copyTo(out);
+    else
+      band.row(src).convertTo(out, CV_32F, scale);
+  }
+}
+
+} // namespace
+
+TileFinisher::TileFinisher(const FinisherSetup &setup) : setup_(setup) {
+  lights_ = static_cast<int>(setup.info.lights.size());
+  width_ = setup.grid.width;
+  tileSide_ = setup.params.tgv.tileSize;
+  reach_ = (setup.params.tgvEnabled ? setup.params.tgv.halo : 0) + kFillRadius;
+  bandRows_ = tileSide_ + 2 * reach_ + 1;
+  for (auto *planes : {&lightH_, &lightC_, &lightT_}) {
+    planes->resize(static_cast<size_t>(lights_));
+    for (auto &m : *planes) m.create(bandRows_, width_, CV_32F);
+  }
+  fusedH_.create(bandRows_, width_, CV_32F);
+  fusedC_.create(bandRows_, width_, CV_32F);
+}
+
+void TileFinisher::addRow(const GridRow &row, const Sink &sink) {
+  if (row.j != rows_) throw std::logic_error(fmt::format("tile finisher: row {} arrived, expected {}", row.j, rows_));
+  const int slot = static_cast<int>(rows_ % bandRows_);
+  for (int s = 0; s < lights_; ++s) {
+    row.lightHeight[static_cast<size_t>(s)].copyTo(lightH_[static_cast<size_t>(s)].row(slot));
+    row.lightConf[static_cast<size_t>(s)].copyTo(lightC_[static_cast<size_t>(s)].row(slot));
+    row.lightTex[static_cast<size_t>(s)].copyTo(lightT_[static_cast<size_t>(s)].row(slot));
+  }
+  row.height.copyTo(fusedH_.row(slot));
+  row.conf.copyTo(fusedC_.row(slot));
+  ++rows_;
+  // A tile row is final once the rows within its reach after it have arrived.
+  while ((nextTileRow_ + 1) * tileSide_ + reach_ <= rows_) solveTileRow(nextTileRow_++, rows_, sink);
+}
+
+void TileFinisher::finish(const Sink &sink) {
+  while (nextTileRow_ * tileSide_ < rows_) solveTileRow(nextTileRow_++, rows_, sink);
+}
+
+void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Sink &sink) {
+  const ReconParams &params = setup_.params;
+  const StreamGrid &grid = setup_.grid;
+  const double unit = setup_.heightUnitMm;
+  const bool flip = grid.direction > 0; // rows leave in decreasing Y: tiles store increasing Y
+  const int64_t a = tileRow * tileSide_;
+  const int64_t b = std::min<int64_t>(a + tileSide_, rowsAvailable);
+  const int64_t lo = std::max<int64_t>(0, a - reach_);
+  const int64_t hi = std::min<int64_t>(rowsAvailable, b + reach_);
+  const int coreRows = static_cast<int>(b - a);
+  const int coreOff = static_cast<int>(a - lo);
+
+  // Region planes in j order (finalisation order); flipped into Y order only for the output.
+  gather(fusedH_, lo, hi, f_, false, 1.0 / unit);
+  gather(fusedC_, lo, hi, w_, false);
+  if (params.tgvEnabled) {
+    occlusionFill(f_, w_, f0_, w0_, filled_, 4.0 * setup_.sigmaRefMm / unit, setup_.info.optics, grid, unit);
+    solved_.create(coreRows, width_, CV_32F);
+    for (int x = 0; x < width_; x += tileSide_) {
+      const cv::Rect core(x, coreOff, std::min(tileSide_, width_ - x), coreRows);
+      cv::Mat dst = solved_(cv::Rect(x, 0, core.width, coreRows));
+      solver_.solveTile(f_, w_, core, params.tgv, dst);
+    }
+  }
+
+  for (int x = 0, col = 0; x < width_; x += tileSide_, ++col) {
+    const int cols = std::min(tileSide_, width_ - x);
+    Tile &t = tile_;
+    t.tileRow = tileRow;
+    t.tileCol = col;
+    t.grid = grid.gridOf(a, coreRows, x, cols);
+    t.height.create(coreRows, cols, CV_32F);
+    t.confidence.create(coreRows, cols, CV_32F);
+    cv::Mat texF(coreRows, cols, CV_32F);
+    t.lightHeight.resize(static_cast<size_t>(lights_));
+    t.lightConf.resize(static_cast<size_t>(lights_));
+    std::vector<cv::Mat> textures(static_cast<size_t>(lights_));
+    for (int s = 0; s < lights_; ++s) {
+      const auto si = static_cast<size_t>(s);
+      gather(lightH_[si].colRange(x, x + cols), a, b, t.lightHeight[si], flip);
+      gather(lightC_[si].colRange(x, x + cols), a, b, t.lightConf[si], flip);
+      gather(lightT_[si].colRange(x, x + cols), a, b, textures[si], flip);
+    }
+    const double sref2 = setup_.sigmaRefMm * setup_.sigmaRefMm;
+    for (int i = 0; i < coreRows; ++i) {
+      const int out = flip ? coreRows - 1 - i : i; // output row (increasing Y)
+      const int64_t j = a + i;
+      const float *fh = fusedH_.ptr<float>(static_cast<int>(j % bandRows_)) + x;
+      const float *fc = fusedC_.ptr<float>(static_cast<int>(j % bandRows_)) + x;
+      float *ho = t.height.ptr<float>(out);
+      float *co = t.confidence.ptr<float>(out);
+      if (params.tgvEnabled) {
+        const float *u = solved_.ptr<float>(i) + x;
+        for (int c = 0; c < cols; ++c) {
+          ho[c] = static_cast<float>(u[c] * unit);
+          float k = fc[c];
+          if (std::isfinite(fh[c])) {
+            const double d = ho[c] - fh[c];
+            k = static_cast<float>(k * std::exp(-0.5 * d * d / (4.0 * sref2)));
+          }
+          co[c] = k;
+        }
+      } else {
+        std::copy(fh, fh + cols, ho);
+        std::copy(fc, fc + cols, co);
+      }
+      // Texture: mean of the lights' registered textures (the all-in-focus image of the object).
+      float *tf = texF.ptr<float>(out);
+      for (int c = 0; c < cols; ++c) {
+        double sum = 0;
+        int n = 0;
+        for (const auto &tex : textures) {
+          const float v = tex.ptr<float>(out)[c];
+          if (std::isfinite(v)) {
+            sum += v;
+            ++n;
+          }
+        }
+        tf[c] = n ? static_cast<float>(sum / n) : 0.0f;
+      }
+    }
+    texF.convertTo(t.texture, CV_8U, 255.0);
+    if (params.photometric.enabled && lights_ >= 3)
+      t.normals = photometricStereo(textures, setup_.info.lights, params.photometric.shadowFraction).normals;
+    else
+      t.normals.release();
+    sink(t);
+    ++tiles_;
+  }
+}
+
+void placeTile(Result &result, const Tile &tile) {
+  const Grid &g = result.grid;
+  const int col = static_cast<int>(std::lround((tile.grid.x0Mm - g.x0Mm) / g.pitchMm));
+  const int row = static_cast<int>(std::lround((tile.grid.y0Mm - g.y0Mm) / g.pitchMm));
+  const cv::Rect r(col, row, tile.grid.width, tile.grid.height);
+  if ((r & cv::Rect(0, 0, g.width, g.height)) != r)
+    throw std::logic_error(fmt::format("tile {},{} lies outside the result grid", tile.tileRow, tile.tileCol));
+  tile.height.copyTo(result.height(r));
+  tile.confidence.copyTo(result.confidence(r));
+  tile.texture.copyTo(result.texture(r));
+  if (!tile.normals.empty() && !result.normals.empty()) tile.normals.copyTo(result.normals(r));
+  for (size_t s = 0; s < result.lights.size() && s < tile.lightHeight.size(); ++s) {
+    tile.lightHeight[s].copyTo(result.lights[s].height(r));
+    tile.lightConf[s].copyTo(result.lights[s].confidence(r));
+  }
+}
+
+Result emptyResult(const Grid &grid, const std::vector<Light> &lights, bool normals) {
+  Result r;
+  r.grid = grid;
+  r.height = cv::Mat(grid.height, grid.width, CV_32F, cv::Scalar(NAN));
+  r.confidence = cv::Mat::zeros(grid.height, grid.width, CV_32F);
+  r.texture = cv::Mat::zeros(grid.height, grid.width, CV_8U);
+  if (normals) r.normals = cv::Mat(grid.height, grid.width, CV_32FC3, cv::Scalar::all(NAN));
+  for (const auto &l : lights)
+    r.lights.push_back({l.name, cv::Mat(grid.height, grid.width, CV_32F, cv::Scalar(NAN)),
+                        cv::Mat::zeros(grid.height, grid.width, CV_32F)});
+  return r;
+}
+
+void ResultAssembler::add(const Tile &tile) {
+  Stored s;
+  s.grid = tile.grid;
+  s.height = tile.height.clone();
+  s.confidence = tile.confidence.clone();
+  s.texture = tile.texture.clone();
+  s.normals = tile.normals.clone();
+  for (const auto &m : tile.lightHeight) s.lightHeight.push_back(m.clone());
+  for (const auto &m : tile.lightConf) s.lightConf.push_back(m.clone());
+  tiles_.push_back(std::move(s));
+}
+
+Result ResultAssembler::assemble(const Grid &grid) const {
+  const bool normals = !tiles_.empty() && !tiles_.front().normals.empty();
+  Result r = emptyResult(grid, lights_, normals);
+  for (const auto &s : tiles_) {
+    Tile t;
+    t.grid = s.grid;
+    t.height = s.height;
+    t.confidence = s.confidence;
+    t.texture = s.texture;
+    t.normals = s.normals;
+    t.lightHeight = s.lightHeight;
+    t.lightConf = s.lightConf;
+    placeTile(r, t);
+  }
+  return r;
+}
+
+void summarize(Result &result, double heightUnitMm) {
+  const Grid &grid = result.grid;
+  double sumConf = 0, hMin = INFINITY, hMax = -INFINITY;
+  size_t covered = 0, finite = 0;
+  for (int r = 0; r < grid.height; ++r) {
+    for (int c = 0; c < grid.width; ++c) {
+      const float h = result.height.ptr<float>(r)[c];
+      const float k = result.confidence.ptr<float>(r)[c];
+      sumConf += k;
+      if (k >= 0.1f) ++covered;
+      if (std::isfinite(h)) {
+        ++finite;
+        hMin = std::min(hMin, static_cast<double>(h));
+        hMax = std::max(hMax, static_cast<double>(h));
+      }
+    }
+  }
+  const double cells = std::max(1.0, static_cast<double>(grid.width) * grid.height);
+  auto num = [](double v) { return fmt::format("{:.6g}", v); };
+  result.summary["mean_confidence"] = num(sumConf / cells);
+  result.summary["coverage"] = num(static_cast<double>(covered) / cells);
+  result.summary["finite_fraction"] = num(static_cast<double>(finite) / cells);
+  result.summary["height_min_mm"] = num(hMin);
+  result.summary["height_max_mm"] = num(hMax);
+  result.summary["height_unit_mm"] = num(heightUnitMm);
+}
+
+} // namespace ici

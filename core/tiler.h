@@ -1,0 +1,111 @@
+#pragma once
+// The last stages of DESIGN §4: final rows of the object grid become tiles. The TileFinisher keeps a
+// band of final rows (tile side + twice the halo + the occlusion-fill reach); as soon as every row a tile
+// row depends on is final it fills occlusions, regularises each tile with TGV on its halo, lowers the
+// confidence where TGV moved the height, computes texture and normals, and hands the tiles on. A tile's
+// content depends only on rows within its reach, so the daemon's streaming tiles equal ici-recon's.
+// Thread-bound: owned by the TGV+tile stage.
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/integrator.h"
+#include "core/io/result_io.h"
+#include "core/recon_params.h"
+#include "core/scan.h"
+#include "core/stream_grid.h"
+#include "core/tgv.h"
+
+namespace ici {
+
+// One finished tile: a sub-raster of the result (DESIGN §3 orientation, rows in increasing Y).
+// Planes are borrowed from the finisher: valid for the duration of the sink call only.
+struct Tile {
+  int64_t tileRow = 0; // in the order tiles become final (row j / tile side)
+  int tileCol = 0;
+  Grid grid;           // origin, pitch and size of this tile
+  cv::Mat height;      // CV_32F mm, NaN where unknown
+  cv::Mat confidence;  // CV_32F [0, 1]
+  cv::Mat texture;     // CV_8U
+  cv::Mat normals;     // CV_32FC3 or empty
+  std::vector<cv::Mat> lightHeight; // CV_32F per light
+  std::vector<cv::Mat> lightConf;
+};
+
+struct FinisherSetup {
+  ScanInfo info;
+  StreamGrid grid;
+  ReconParams params;
+  double heightUnitMm = 0.0;
+  double sigmaRefMm = 0.0;
+};
+
+class TileFinisher {
+public:
+  using Sink = std::function<void(const Tile &)>;
+
+  explicit TileFinisher(const FinisherSetup &setup);
+
+  // Appends the next final row (rows arrive in order j = 0, 1, ...). Calls sink for every tile that
+  // became final.
+  void addRow(const GridRow &row, const Sink &sink);
+  // End of scan: every row received is final and the grid ends after the last one.
+  void finish(const Sink &sink);
+
+  [[nodiscard]] int64_t rowsReceived() const { return rows_; }
+  [[nodiscard]] int64_t tilesEmitted() const { return tiles_; }
+  [[nodiscard]] int tileSide() const { return tileSide_; }
+  // Rows after a tile row's last row that must be final before it can be solved.
+  [[nodiscard]] int lookaheadRows() const { return reach_; }
+
+private:
+  void solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Sink &sink);
+
+  FinisherSetup setup_;
+  int lights_ = 0;
+  int width_ = 0;
+  int tileSide_ = 0;
+  int reach_ = 0; // halo + fill radius
+  int bandRows_ = 0;
+  // Band of final rows, row j at j mod bandRows_.
+  std::vector<cv::Mat> lightH_, lightC_, lightT_;
+  cv::Mat fusedH_, fusedC_;
+  int64_t rows_ = 0;
+  int64_t nextTileRow_ = 0;
+  int64_t tiles_ = 0;
+  TgvSolver solver_;
+  // Work planes of one tile row (region = core rows ± reach), reused.
+  cv::Mat f_, w_, f0_, w0_, filled_, solved_;
+  Tile tile_;
+};
+
+// Collects tiles in memory and assembles the result raster once the scan ends (ici-recon).
+class ResultAssembler {
+public:
+  explicit ResultAssembler(const std::vector<Light> &lights) : lights_(lights) {}
+  void add(const Tile &tile);
+  // The whole result over `grid` (StreamGrid::resultGrid of the rows received); summary left empty.
+  [[nodiscard]] Result assemble(const Grid &grid) const;
+
+private:
+  struct Stored {
+    Grid grid;
+    cv::Mat height, confidence, texture, normals;
+    std::vector<cv::Mat> lightHeight, lightConf;
+  };
+  std::vector<Light> lights_;
+  std::vector<Stored> tiles_;
+};
+
+// Places one tile into a result whose rasters are allocated over result.grid.
+void placeTile(Result &result, const Tile &tile);
+// Allocates the rasters of a result over grid (height NaN, confidence 0, texture 0) for `lights`.
+Result emptyResult(const Grid &grid, const std::vector<Light> &lights, bool normals);
+// The summary statistics of DESIGN §3 computed from the rasters (plus `extra` entries).
+void summarize(Result &result, double heightUnitMm);
+
+} // namespace ici
