@@ -1,0 +1,5 @@
+# icid_control: the daemon's local control socket (server, its protocol) and the client ici-ctl uses.
+# Standard library, spdlog and POSIX sockets only.
+add_library(icid_control STATIC control_server.cpp control_client.cpp)
+target_include_directories(icid_control PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(icid_control PUBLIC Threads::Threads spdlog::spdlog PRIVATE icid_warnings)
