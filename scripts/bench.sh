@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Performance report: the Google Benchmark targets (bench_tgv, bench_matcher) and whole-scan ici-recon
+# Performance report: the Google Benchmark targets (bench_tgv, bench_matcher, bench_ring) and whole-scan ici-recon
 # throughput on the full-resolution EI preset. Prints a summary table and regenerates docs/performance.md.
 # Work files go to out/bench/ (git-ignored). About 5–8 minutes on 2 cores (24 frames), most of it in
 # rendering and the two ici-recon runs (default config, then without TGV).
@@ -19,13 +19,13 @@ doc="docs/performance.md"
 bin="build/bin"
 
 if [[ -z "${BENCH_NO_BUILD:-}" ]]; then
-  # Only the four binaries this report runs: the rest of the tree may be mid-edit.
+  # Only the binaries this report runs: the rest of the tree may be mid-edit.
   [[ -f build/build.ninja ]] || cmake --preset release >/dev/null
-  cmake --build --preset release -j"$(nproc)" --target bench_tgv bench_matcher ici-sim ici-recon
+  cmake --build --preset release -j"$(nproc)" --target bench_tgv bench_matcher bench_ring ici-sim ici-recon
 fi
 mkdir -p "$work/bin"
 # Run private copies, so a rebuild of build/ during the run cannot hand the later steps another binary.
-for b in bench_tgv bench_matcher ici-sim ici-recon; do
+for b in bench_tgv bench_matcher bench_ring ici-sim ici-recon; do
   [[ -x "$bin/$b" ]] || { echo "bench.sh: $bin/$b missing (Google Benchmark or OpenCV photo/calib3d not found?)" >&2; exit 1; }
   cp "$bin/$b" "$work/bin/$b"
 done
@@ -44,6 +44,9 @@ echo "== bench_tgv"
 echo "== bench_matcher"
 "$bin/bench_matcher" --benchmark_min_time="$minTime" --benchmark_out="$work/bench_matcher.json" \
   --benchmark_out_format=json
+echo "== bench_ring"
+# The ring comparison only: its fixed iteration count times all three queues in one loop.
+"$bin/bench_ring" --benchmark_filter=ringCompare --benchmark_out="$work/bench_ring.json" --benchmark_out_format=json
 
 echo "== ici-sim $preset, $frames frames"
 rm -rf "$work/scan" "$work/result"
@@ -137,6 +140,26 @@ for b in load("bench_tgv"):
         out(f"| {b['name']} | TGV² {b['tgv_ms_per_iter_mpx']:.2f}, TV-L1 {b['tvl1_ms_per_iter_mpx']:.2f} | {b['ratio']:.3f} |")
     else:
         out(f"| {b['name']} | {b['ms_per_iter_mpx']:.2f} | |")
+out("")
+
+out("## SPSC ring against moodycamel and Boost (`bench_ring`)")
+out("")
+out("One producer and one consumer thread (pinned to CPUs 0 and 1 where allowed, both busy-spinning when")
+out("full or empty) move 2^20 uint32 handles through `ici::SpscRing`, `moodycamel::ReaderWriterQueue`")
+out("(try_enqueue, never allocates) and `boost::lockfree::spsc_queue` of the same capacity. `ringCompare`")
+out("runs the three back to back in each iteration, in rotating order; `ratio` = ours / theirs throughput")
+out("(> 1: ours faster). Capacity 16 is a pipeline ring of frame handles (often full or empty), 1024 a")
+out("deep one. On a shared 2-core machine the spread between runs is large: read the ratios, not the")
+out("absolute numbers.")
+out("")
+out("| capacity | ours Mitems/s | moodycamel Mitems/s | Boost Mitems/s | ratio vs moodycamel | ratio vs Boost | threads |")
+out("|---:|---:|---:|---:|---:|---:|---|")
+for b in load("bench_ring"):
+    if not b["name"].startswith("ringCompare/"):
+        continue
+    capacity = b["name"].split("/")[1]
+    out(f"| {capacity} | {b['ours_Mitems_s']:.1f} | {b['moodycamel_Mitems_s']:.1f} | {b['boost_Mitems_s']:.1f} | "
+        f"{b['ratio_moodycamel']:.2f} | {b['ratio_boost']:.2f} | {b.get('label', '')} |")
 out("")
 
 out("## Whole reconstruction (`ici-recon`)")

@@ -1,5 +1,7 @@
 include(GoogleTest)
 
+add_subdirectory(support)
+
 # ici_add_unit_test(NAME SOURCES... LIBS ...): one gtest executable, discovered into ctest with label "unit".
 function(ici_add_unit_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})

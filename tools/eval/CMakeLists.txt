@@ -5,3 +5,4 @@ target_link_libraries(ici_eval PUBLIC ici_io opencv_calib3d opencv_imgproc PRIVA
 
 add_executable(ici-eval main.cpp)
 target_link_libraries(ici-eval PRIVATE ici_eval icid_warnings)
+install(TARGETS ici-eval RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

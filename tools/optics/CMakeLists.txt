@@ -6,3 +6,4 @@ target_link_libraries(ici_optics PRIVATE icid_warnings)
 
 add_executable(ici-optics main.cpp)
 target_link_libraries(ici-optics PRIVATE ici_optics icid_warnings)
+install(TARGETS ici-optics RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

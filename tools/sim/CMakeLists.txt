@@ -8,3 +8,4 @@ target_link_libraries(ici_sim PUBLIC ici_core ici_io opencv_imgproc opencv_imgco
 
 add_executable(ici-sim main.cpp)
 target_link_libraries(ici-sim PRIVATE ici_sim icid_warnings)
+install(TARGETS ici-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
