@@ -134,7 +134,11 @@ void Integrator::closeRow(GridRow &out) {
       ho[c] = static_cast<float>(mean);
       co[c] = static_cast<float>(std::clamp(conf, 0.0, 1.0));
     }
-    for (cv::Mat *m : {&a.w, &a.wh, &a.wh2, &a.w2, &a.wc, &a.mass, &a.tex, &a.texW}) m->row(slot).setTo(0.0f);
+    // Assignment, not setTo(): OpenCV 4.6's setTo allocates on every call.
+    for (cv::Mat *m : {&a.w, &a.wh, &a.wh2, &a.w2, &a.wc, &a.mass, &a.tex, &a.texW}) {
+      cv::Mat r = m->row(slot);
+      r = cv::Scalar(0);
+    }
   }
 
   // Light fusion: disagreement between lights (shadow, occlusion) lowers confidence.

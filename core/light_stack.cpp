@@ -6,32 +6,32 @@
 namespace ici {
 
 LightStack::LightStack(const StackGeometry &geometry, const ReconParams &params)
-    : geometry_(geometry), params_(params), matcher_(params.match) {}
+    : geometry_(geometry), params_(params), matcher_(params.match),
+      // The window spans ordinals [newest − largest baseline, newest]: one slot more than the baseline.
+      ring_(static_cast<size_t>(geometry.baselines.back()) + 1) {}
+
+LightStack::Slot &LightStack::slotAt(size_t i) { return ring_[(head_ + i) % ring_.size()]; }
 
 LightStack::Slot *LightStack::find(int64_t ordinal) {
-  for (auto &s : window_) {
-    if (s.ordinal == ordinal) return &s;
+  for (size_t i = 0; i < count_; ++i) {
+    if (slotAt(i).ordinal == ordinal) return &slotAt(i);
   }
   return nullptr;
 }
 
 void LightStack::retireFront(const Sink &sink) {
-  complete(window_.front(), sink);
-  spare_.push_back(std::move(window_.front()));
-  window_.pop_front();
+  complete(slotAt(0), sink);
+  head_ = (head_ + 1) % ring_.size();
+  --count_;
 }
 
 void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat &raw, const Sink &sink) {
   const int maxBaseline = geometry_.baselines.back();
   // Frames too old to pair with this one (or any later one) are complete.
-  while (!window_.empty() && window_.front().ordinal < ordinal - maxBaseline) retireFront(sink);
-  if (spare_.empty()) {
-    window_.emplace_back();
-  } else {
-    window_.push_back(std::move(spare_.back()));
-    spare_.pop_back();
-  }
-  Slot &cur = window_.back();
+  while (count_ > 0 && slotAt(0).ordinal < ordinal - maxBaseline) retireFront(sink);
+  if (count_ == ring_.size()) retireFront(sink); // ordinals out of order: never hold more than the ring
+  ++count_;
+  Slot &cur = slotAt(count_ - 1); // its buffers are those of a retired frame: reused, not reallocated
   cur.ordinal = ordinal;
   cur.record = record;
   cur.any = false;
@@ -39,7 +39,7 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
   gradientV(cur.image, cur.gradV);
   for (cv::Mat *m : {&cur.sw, &cur.swh, &cur.swh2, &cur.swc}) {
     m->create(cur.image.size(), CV_32F);
-    m->setTo(0);
+    *m = cv::Scalar(0); // not setTo(): OpenCV 4.6's setTo allocates on every call
   }
 
   // Pairs ending at this frame, smallest baseline first: each larger baseline is predicted from the
@@ -57,7 +57,7 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
 }
 
 void LightStack::flush(const Sink &sink) {
-  while (!window_.empty()) retireFront(sink);
+  while (count_ > 0) retireFront(sink);
 }
 
 void LightStack::prediction(const Slot &slot, double shiftPx, cv::Mat &pred) {

@@ -6,13 +6,13 @@
 // Thread-bound: one LightStack per matching worker.
 
 #include <cstdint>
-#include <deque>
 #include <functional>
 #include <memory>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
+#include "core/function_ref.h"
 #include "core/geometry.h"
 #include "core/matcher.h"
 #include "core/recon_params.h"
@@ -41,7 +41,7 @@ struct StackGeometry {
 
 class LightStack {
 public:
-  using Sink = std::function<void(FrameEstimate &)>;
+  using Sink = FunctionRef<void(FrameEstimate &)>;
 
   LightStack(const StackGeometry &geometry, const ReconParams &params);
 
@@ -72,8 +72,12 @@ private:
   ReconParams params_;
   PairMatcher matcher_;
   PairEstimate est_;
-  std::deque<Slot> window_;
-  std::vector<Slot> spare_; // retired slots whose buffers the next frames reuse
+  Slot &slotAt(size_t i); // i-th oldest frame of the window
+
+  // The window, oldest first, in a ring of slots whose buffers the next frames reuse.
+  std::vector<Slot> ring_;
+  size_t head_ = 0;
+  size_t count_ = 0;
   FrameEstimate estimate_;  // planes reused for every completed frame
   std::vector<float> sample_;
   cv::Mat pred_;

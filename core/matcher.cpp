@@ -16,10 +16,6 @@ constexpr float kInvalidCost = 1.0f;
 // interpolation error, and a smaller sigma would call every sub-pixel residual implausible.
 constexpr double kMinNoiseSigma = 0.5 / 255.0;
 
-void boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
-  cv::boxFilter(src, dst, CV_32F, cv::Size(side, side), cv::Point(-1, -1), true, cv::BORDER_REFLECT);
-}
-
 // Robust standard deviation of a residual image (MAD · 1.4826), from a strided sample (scratch reused).
 double robustSigma(const cv::Mat &err, std::vector<float> &sample) {
   sample.clear();
@@ -137,12 +133,19 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
 
   // 1. Integer search: one absolute-difference image per offset, box-filtered per channel.
   costs_.resize(nCh);
-  for (auto &c : costs_) c.resize(nOff);
+  for (auto &c : costs_) { // grow only: the cascade root searches more offsets than the rest
+    if (c.size() < static_cast<size_t>(nOff)) c.resize(static_cast<size_t>(nOff));
+  }
   for (int o = 0; o < nOff; ++o) {
     const float r = static_cast<float>(lo + o);
     if (havePred) {
       // Offsets are relative to the per-pixel prediction.
-      cv::add(prediction, cv::Scalar(r), predShift_);
+      predShift_.create(prediction.size(), CV_32F); // not cv::add: it allocates per call
+      for (int v = 0; v < prediction.rows; ++v) {
+        const float *p = prediction.ptr<float>(v);
+        float *q = predShift_.ptr<float>(v);
+        for (int u = 0; u < prediction.cols; ++u) q[u] = p[u] + r;
+      }
       warpV<false>(tgt, warped_, shift, 0.0f, [&](int v) { return predShift_.ptr<float>(v); });
     } else {
       warpV<false>(tgt, warped_, shift, r, [](int) { return static_cast<const float *>(nullptr); });
@@ -165,9 +168,9 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
     // Mean absolute difference over the valid part of each window: a window that reaches past the
     // target's border must not prefer the offsets that push fewer of its pixels outside.
     for (int c = 0; c < nCh; ++c) {
-      boxMean(absDiff_, costs_[c][o], params_.windows[c]);
+      filter_.boxMean(absDiff_, costs_[c][o], params_.windows[c]);
       if (!anyInvalid) continue;
-      boxMean(valid_, box_, params_.windows[c]);
+      filter_.boxMean(valid_, box_, params_.windows[c]);
       for (int v = 0; v < rows; ++v) {
         float *cp = costs_[c][o].ptr<float>(v);
         const float *n = box_.ptr<float>(v);
@@ -184,7 +187,7 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
         const int side = params_.windows[c];
         if (side < 5) continue;
         const int reach = side / 2 + 1; // odd kernel of window centres around the pixel (half the window)
-        cv::erode(costs_[c][o], costs_[c][o], cv::getStructuringElement(cv::MORPH_RECT, cv::Size(reach, reach)));
+        filter_.minFilter(costs_[c][o], reach);
       }
     }
   }
@@ -198,7 +201,8 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
     cv::Mat &q = conf_[c];
     d.create(ref.size(), CV_32F);
     q.create(ref.size(), CV_32F);
-    std::vector<const float *> cp(nOff);
+    std::vector<const float *> &cp = costRows_;
+    cp.resize(static_cast<size_t>(nOff)); // capacity kept between calls
     for (int v = 0; v < rows; ++v) {
       for (int o = 0; o < nOff; ++o) cp[o] = costs_[c][o].ptr<float>(v);
       float *dp = d.ptr<float>(v);
@@ -302,9 +306,9 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
       // Shiftable windows in the refinement too: each pixel takes the solution of the window, among
       // those containing it, whose residual is lowest (the one that does not straddle an edge).
       const int reach = (params_.shiftableWindows && side >= 5) ? (side / 2 + 1) / 2 : 0;
-      boxMean(prod_, box_, side);
-      boxMean(g2_, hess_[c], side);
-      if (last || reach > 0) boxMean(e2_, resid_[c], side);
+      filter_.boxMean(prod_, box_, side);
+      filter_.boxMean(g2_, hess_[c], side);
+      if (last || reach > 0) filter_.boxMean(e2_, resid_[c], side);
       for (int v = 0; v < rows; ++v) {
         const float *f = fused_.ptr<float>(v);
         const float *e = err_.ptr<float>(v);

@@ -6,6 +6,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/box_filter.h"
 #include "core/recon_params.h"
 
 namespace ici {
@@ -40,6 +41,8 @@ private:
   std::vector<float> sample_;
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
+  std::vector<const float *> costRows_;
+  WindowFilter filter_;
 };
 
 // ∂I/∂v by central differences (one-sided at the borders), CV_32F.

@@ -18,6 +18,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/function_ref.h"
 #include "core/geometry.h"
 #include "core/integrator.h"
 #include "core/io/result_io.h"
@@ -75,7 +76,7 @@ struct IntegrateCounters {
 // (judged from the latest transport each light has delivered). Thread-bound.
 class FrameIntegrator {
 public:
-  using RowSink = std::function<void(const GridRow &)>;
+  using RowSink = FunctionRef<void(const GridRow &)>;
 
   explicit FrameIntegrator(const ReconSetup &setup);
 

@@ -38,7 +38,7 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
   f.copyTo(f0);
   w.copyTo(w0);
   filled.create(rows, cols, CV_8U);
-  filled.setTo(0);
+  filled = cv::Scalar(0);
   auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
   auto put = [&](int r, int c, float v) {
     f.ptr<float>(r)[c] = v;

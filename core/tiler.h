@@ -13,6 +13,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/function_ref.h"
 #include "core/integrator.h"
 #include "core/io/result_io.h"
 #include "core/recon_params.h"
@@ -46,7 +47,7 @@ struct FinisherSetup {
 
 class TileFinisher {
 public:
-  using Sink = std::function<void(const Tile &)>;
+  using Sink = FunctionRef<void(const Tile &)>;
 
   explicit TileFinisher(const FinisherSetup &setup);
 

@@ -4,3 +4,6 @@ ici_add_unit_test(test_matcher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_matcher.cp
 ici_add_unit_test(test_photometric SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_photometric.cpp LIBS ici_core)
 ici_add_unit_test(test_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_config.cpp LIBS ici_config)
 ici_add_unit_test(test_reconstructor SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_reconstructor.cpp LIBS ici_core ici_sim)
+ici_add_unit_test(test_steady_state SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_steady_state.cpp
+                  LIBS ici_core ici_sim ici_test_alloc)
+ici_add_unit_test(test_box_filter SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_box_filter.cpp LIBS ici_core)
