@@ -1,0 +1,316 @@
+#include "daemon/daemon.h"
+
+#include <time.h>
+
+#include <ctime>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "daemon/control/json.h"
+
+namespace ici {
+
+namespace {
+
+int64_t clockNs(clockid_t id) {
+  timespec ts{};
+  clock_gettime(id, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+double parseOr(const std::map<std::string, std::string> &m, const std::string &key) {
+  const auto it = m.find(key);
+  if (it == m.end()) return 0.0;
+  try {
+    return std::stod(it->second);
+  } catch (const std::exception &) {
+    return 0.0;
+  }
+}
+
+} // namespace
+
+const char *stateName(DaemonState s) {
+  switch (s) {
+  case DaemonState::Idle: return "idle";
+  case DaemonState::Scanning: return "scanning";
+  case DaemonState::Processing: return "processing";
+  case DaemonState::Fault: return "fault";
+  }
+  return "unknown";
+}
+
+Daemon::Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera)
+    : config_(config),
+      pipeline_(config, std::move(camera),
+                PipelineCallbacks{[this](ScanContext &s) { onAcquisitionEnded(s); },
+                                  [this](ScanContext &s) { onScanFinished(s); }, nullptr}),
+      startMonoNs_(clockNs(CLOCK_MONOTONIC)) {}
+
+Daemon::~Daemon() { shutdown(std::chrono::seconds(5)); }
+
+void Daemon::startPipeline() { pipeline_.start(); }
+
+void Daemon::shutdown(std::chrono::milliseconds timeout) {
+  abort("daemon shutting down");
+  if (!waitIdle(timeout)) spdlog::warn("shutdown: the running scan did not finish within {} ms", timeout.count());
+  pipeline_.shutdown();
+}
+
+CommandOutcome Daemon::reject(const char *command, const std::string &why) {
+  ++rejected_;
+  spdlog::warn("{} rejected: {}", command, why);
+  return {false, why};
+}
+
+std::string Daemon::newScanId() {
+  const int64_t ns = clockNs(CLOCK_REALTIME);
+  const std::time_t secs = static_cast<std::time_t>(ns / 1'000'000'000);
+  std::tm tm{};
+  gmtime_r(&secs, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y%m%dT%H%M%SZ", &tm);
+  return fmt::format("{}-{:04d}", buf, scans_ % 10000);
+}
+
+ReconSetup Daemon::setupFor(std::string &error) const {
+  const auto sensor = pipeline_.sensor();
+  if (!sensor) {
+    error = "camera not connected: " + pipeline_.cameraError();
+    return {};
+  }
+  try {
+    if (const auto src = pipeline_.sourceScan()) return makeReconSetup(src->info, src->plan, config_.recon);
+    const ScanInfo info = liveScanInfo(config_, *sensor);
+    std::vector<int> pattern = config_.geometry.sequence;
+    if (pattern.empty())
+      for (int l = 0; l < static_cast<int>(info.lights.size()); ++l) pattern.push_back(l);
+    ScanPlan plan{LightSequence(pattern), config_.transport.frameStepMm, 0.0};
+    if (plan.frameStepMm == 0.0) {
+      const double fps = nominalFrameRateHz(config_.camera);
+      if (!(fps > 0)) {
+        error = "transport.frame_step_mm is 0 and the camera has no configured frame rate: set one of them";
+        return {};
+      }
+      plan.frameStepMm = config_.transport.speedMmS / fps;
+    }
+    return makeReconSetup(info, plan, config_.recon);
+  } catch (const std::exception &e) {
+    error = std::string("cannot reconstruct with this set-up: ") + e.what();
+    return {};
+  }
+}
+
+CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
+  std::lock_guard lock(mutex_);
+  if (state_ != DaemonState::Idle)
+    return reject("start", fmt::format("not idle (state {}{})", stateName(state_),
+                              state_ == DaemonState::Fault ? ": reset first" : ""));
+  if (!pipeline_.cameraConnected()) return reject("start", "camera not connected: " + pipeline_.cameraError());
+  std::string error;
+  ReconSetup setup = setupFor(error);
+  if (!error.empty()) return reject("start", error);
+  auto scan = std::make_unique<ScanContext>();
+  scan->id = newScanId();
+  scan->partId = partId.value_or(defaultPart_);
+  scan->setup = std::move(setup);
+  scan->recording = !config_.record.dir.empty();
+  scan->startRealNs = clockNs(CLOCK_REALTIME);
+  scan->startMonoNs = clockNs(CLOCK_MONOTONIC);
+  scan->terminalStagesLeft.store(scan->recording ? 2 : 1);
+  ++scans_;
+  ++accepted_;
+  state_ = DaemonState::Scanning;
+  current_ = std::move(scan);
+  spdlog::info("scan {} started (part {})", current_->id, current_->partId);
+  pipeline_.beginScan(current_.get());
+  changed_.notify_all();
+  return {};
+}
+
+CommandOutcome Daemon::stop() {
+  std::lock_guard lock(mutex_);
+  if (state_ != DaemonState::Scanning) return reject("stop", fmt::format("not scanning (state {})", stateName(state_)));
+  ++accepted_;
+  pipeline_.stopScan();
+  return {};
+}
+
+CommandOutcome Daemon::abort(const std::string &why) {
+  std::lock_guard lock(mutex_);
+  if (state_ != DaemonState::Scanning && state_ != DaemonState::Processing)
+    return reject("abort", fmt::format("no scan running (state {})", stateName(state_)));
+  ++accepted_;
+  if (current_) current_->fail(FaultCode::Aborted, why);
+  pipeline_.abortScan(why);
+  return {};
+}
+
+CommandOutcome Daemon::reset() {
+  std::lock_guard lock(mutex_);
+  if (state_ != DaemonState::Fault) return reject("reset", fmt::format("no fault to reset (state {})", stateName(state_)));
+  ++accepted_;
+  state_ = DaemonState::Idle;
+  faultCode_ = FaultCode::None;
+  faultMessage_.clear();
+  changed_.notify_all();
+  spdlog::info("fault reset");
+  return {};
+}
+
+void Daemon::onAcquisitionEnded(ScanContext &scan) {
+  std::lock_guard lock(mutex_);
+  if (current_.get() == &scan && state_ == DaemonState::Scanning) {
+    state_ = DaemonState::Processing;
+    changed_.notify_all();
+  }
+}
+
+void Daemon::onScanFinished(ScanContext &scan) {
+  // Results (and the recording) are complete: read the summary the output stage wrote.
+  std::lock_guard lock(mutex_);
+  ScanReport r;
+  r.id = scan.id;
+  r.partId = scan.partId;
+  r.frames = scan.framesAcquired.load();
+  r.dropped = scan.framesDropped.load();
+  r.tiles = scan.tilesWritten.load();
+  r.status = scan.failed() ? (scan.code() == FaultCode::Aborted ? "aborted" : "failed") : "ok";
+  try {
+    const Result res = readResult(std::filesystem::path(config_.output.dir) / scan.id);
+    r.meanConfidence = parseOr(res.summary, "mean_confidence");
+    r.coverage = parseOr(res.summary, "coverage");
+  } catch (const std::exception &) {
+  }
+  last_ = r;
+  if (scan.failed()) {
+    ++failedScans_;
+    // An abort is a person's decision, not a fault of the line: back to idle.
+    if (scan.code() == FaultCode::Aborted) {
+      state_ = DaemonState::Idle;
+    } else {
+      state_ = DaemonState::Fault;
+      faultCode_ = scan.code();
+      faultMessage_ = scan.failure();
+      spdlog::error("scan {} failed: {} ({})", scan.id, faultMessage_, faultName(faultCode_));
+    }
+  } else {
+    state_ = DaemonState::Idle;
+  }
+  if (current_.get() == &scan) retired_.push_back(std::move(current_));
+  // Stages drop their pointer to a scan when they pass its End; two scans back nobody holds it.
+  while (retired_.size() > 2) retired_.pop_front();
+  changed_.notify_all();
+}
+
+DaemonState Daemon::state() const {
+  std::lock_guard lock(mutex_);
+  return state_;
+}
+
+bool Daemon::waitIdle(std::chrono::milliseconds timeout) const {
+  std::unique_lock lock(mutex_);
+  return changed_.wait_for(lock, timeout, [&] {
+    return state_ == DaemonState::Idle || state_ == DaemonState::Fault;
+  });
+}
+
+uint64_t Daemon::acceptedCommands() const {
+  std::lock_guard lock(mutex_);
+  return accepted_;
+}
+
+uint64_t Daemon::rejectedCommands() const {
+  std::lock_guard lock(mutex_);
+  return rejected_;
+}
+
+std::optional<ScanReport> Daemon::lastScan() const {
+  std::lock_guard lock(mutex_);
+  return last_;
+}
+
+std::string Daemon::statusJson() const {
+  std::lock_guard lock(mutex_);
+  json::ObjectBuilder w;
+  w.add("state", stateName(state_));
+  const ScanContext *s = current_.get();
+  if (s) {
+    w.add("scan_id", s->id).add("part_id", s->partId);
+    w.add("frames", static_cast<int64_t>(s->framesAcquired.load()))
+        .add("dropped", static_cast<int64_t>(s->framesDropped.load()))
+        .add("tiles", static_cast<int64_t>(s->tilesWritten.load()));
+  } else if (last_) {
+    w.add("scan_id", last_->id).add("part_id", last_->partId);
+    w.add("frames", static_cast<int64_t>(last_->frames))
+        .add("dropped", static_cast<int64_t>(last_->dropped))
+        .add("tiles", static_cast<int64_t>(last_->tiles));
+  } else {
+    w.addNull("scan_id").addNull("part_id").add("frames", 0).add("dropped", 0).add("tiles", 0);
+  }
+  if (faultCode_ != FaultCode::None) {
+    json::ObjectBuilder f;
+    f.add("code", static_cast<int>(faultCode_)).add("name", faultName(faultCode_)).add("message", faultMessage_);
+    w.addRaw("fault", f.str());
+  } else {
+    w.addNull("fault");
+  }
+  if (last_) {
+    json::ObjectBuilder l;
+    l.add("scan_id", last_->id)
+        .add("part_id", last_->partId)
+        .add("status", last_->status)
+        .add("frames", static_cast<int64_t>(last_->frames))
+        .add("dropped", static_cast<int64_t>(last_->dropped))
+        .add("tiles", static_cast<int64_t>(last_->tiles))
+        .add("mean_confidence", last_->meanConfidence)
+        .add("coverage", last_->coverage);
+    w.addRaw("last_scan", l.str());
+  } else {
+    w.addNull("last_scan");
+  }
+  w.add("camera_connected", pipeline_.cameraConnected());
+  w.add("scans", static_cast<int64_t>(scans_)).add("failed_scans", static_cast<int64_t>(failedScans_));
+  w.add("commands_accepted", static_cast<int64_t>(accepted_))
+      .add("commands_rejected", static_cast<int64_t>(rejected_));
+  w.add("uptime_s", static_cast<double>(clockNs(CLOCK_MONOTONIC) - startMonoNs_) / 1e9);
+  return w.str();
+}
+
+std::string Daemon::healthJson() const {
+  const CameraHealth c = pipeline_.cameraHealth();
+  json::ObjectBuilder cam;
+  cam.add("connected", pipeline_.cameraConnected())
+      .add("frames_completed", static_cast<int64_t>(c.framesCompleted))
+      .add("frames_incomplete", static_cast<int64_t>(c.framesIncomplete))
+      .add("underruns", static_cast<int64_t>(c.underruns))
+      .add("missing_packets", static_cast<int64_t>(c.missingPackets))
+      .add("resent_packets", static_cast<int64_t>(c.resentPackets))
+      .add("reconnects", static_cast<int64_t>(c.reconnects))
+      .add("last_error", pipeline_.cameraError().empty() ? c.lastError : pipeline_.cameraError());
+  std::string stages = "[";
+  const auto snaps = pipeline_.stages();
+  for (size_t i = 0; i < snaps.size(); ++i) {
+    const auto &s = snaps[i];
+    json::ObjectBuilder w;
+    w.add("name", s.name)
+        .add("in", static_cast<int64_t>(s.in))
+        .add("out", static_cast<int64_t>(s.out))
+        .add("drops", static_cast<int64_t>(s.drops))
+        .add("ring_high_water", static_cast<int64_t>(s.ringHighWater))
+        .add("latency_p50_ms", s.latencyP50Ms)
+        .add("latency_p99_ms", s.latencyP99Ms);
+    stages += (i ? "," : "") + w.str();
+  }
+  stages += "]";
+  json::ObjectBuilder tl;
+  tl.add("count", static_cast<int64_t>(pipeline_.tileLatency().count()))
+      .add("p50_ms", pipeline_.tileLatency().quantileMs(0.5))
+      .add("p99_ms", pipeline_.tileLatency().quantileMs(0.99));
+  json::ObjectBuilder w;
+  w.add("state", stateName(state())).addRaw("camera", cam.str()).addRaw("stages", stages).addRaw("tile_latency", tl.str());
+  return w.str();
+}
+
+} // namespace ici

@@ -1,0 +1,93 @@
+#pragma once
+// The scan lifecycle (DESIGN §6–7) around the pipeline:
+//
+//   idle ──start──► scanning ──stop / last frame──► processing ──results written──► idle
+//     ▲                 │ camera lost, overflow, abort, ...                            │
+//     └────reset──── fault ◄──────────────────────── (a scan that failed) ◄───────────┘
+//
+// A command that does not fit the state is rejected with the reason and changes nothing. A scan that
+// fails is written as failed (result.yaml status: failed, scan.json) and latches the fault until reset;
+// the daemon keeps running and keeps trying to reconnect a lost camera.
+// Thread-safe: commands and status may come from any thread (control socket, Modbus, signals).
+
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+
+#include "daemon/daemon_config.h"
+#include "daemon/pipeline.h"
+#include "daemon/scan_context.h"
+
+namespace ici {
+
+enum class DaemonState { Idle = 0, Scanning = 1, Processing = 2, Fault = 3 };
+const char *stateName(DaemonState s);
+
+struct CommandOutcome {
+  bool ok = true;
+  std::string error; // why it was rejected, without the command's name ("not idle (state scanning)")
+};
+
+// What the last finished scan left (status, Modbus input registers 4–13).
+struct ScanReport {
+  std::string id;
+  uint32_t partId = 0;
+  std::string status; // ok | failed | aborted
+  uint64_t frames = 0, dropped = 0, tiles = 0;
+  double meanConfidence = 0.0, coverage = 0.0;
+};
+
+class Daemon {
+public:
+  Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera);
+  ~Daemon();
+
+  void startPipeline();
+  // Aborts a running scan, waits up to `timeout` for its files, stops the pipeline.
+  void shutdown(std::chrono::milliseconds timeout = std::chrono::seconds(20));
+
+  CommandOutcome start(std::optional<uint32_t> partId);
+  CommandOutcome stop();
+  CommandOutcome abort(const std::string &why = "abort command");
+  CommandOutcome reset();
+
+  [[nodiscard]] DaemonState state() const;
+  [[nodiscard]] std::string statusJson() const;
+  [[nodiscard]] std::string healthJson() const;
+  [[nodiscard]] uint64_t acceptedCommands() const;
+  [[nodiscard]] uint64_t rejectedCommands() const;
+  [[nodiscard]] std::optional<ScanReport> lastScan() const;
+  [[nodiscard]] bool cameraConnected() const { return pipeline_.cameraConnected(); }
+  // Blocks until the state is one of idle/fault (no scan in flight) or the timeout passes.
+  bool waitIdle(std::chrono::milliseconds timeout) const;
+
+  [[nodiscard]] Pipeline &pipeline() { return pipeline_; }
+
+private:
+  void onAcquisitionEnded(ScanContext &scan);
+  void onScanFinished(ScanContext &scan);
+  CommandOutcome reject(const char *command, const std::string &why);
+  std::string newScanId();
+  ReconSetup setupFor(std::string &error) const;
+
+  DaemonConfig config_;
+  Pipeline pipeline_;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable changed_;
+  DaemonState state_ = DaemonState::Idle;
+  FaultCode faultCode_ = FaultCode::None;
+  std::string faultMessage_;
+  std::unique_ptr<ScanContext> current_;             // the scan in flight
+  std::deque<std::unique_ptr<ScanContext>> retired_; // finished scans kept until no stage can touch them
+  std::optional<ScanReport> last_;
+  uint64_t accepted_ = 0, rejected_ = 0, scans_ = 0, failedScans_ = 0;
+  uint32_t defaultPart_ = 0;
+  int64_t startMonoNs_ = 0;
+};
+
+} // namespace ici

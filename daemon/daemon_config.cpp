@@ -1,0 +1,200 @@
+#include "daemon/daemon_config.h"
+
+#include <algorithm>
+#include <sstream>
+
+#include "config/recon_config.h"
+#include "daemon/embedded_config.h"
+
+namespace ici {
+
+using config::ConfigError;
+using config::Schema;
+
+namespace {
+
+void declareRing(Schema &s, const std::string &key, RingConfig *r, const std::string &what) {
+  s.integer(key + ".capacity", &r->capacity, 2, 1 << 16, "slots of the " + what + " ring");
+  s.text(key + ".policy", &r->policy, {"drop", "fault", "block"},
+         "when the " + what + " ring is full: drop the item and count it, fault the scan, or block the producer");
+}
+
+void declareThread(Schema &s, const std::string &key, StageThreadConfig *t, const std::string &what) {
+  s.integer(key + ".cpu", &t->cpu, -1, 1023, "CPU the " + what + " thread is pinned to; -1 = not pinned");
+  s.integer(key + ".rt_priority", &t->rtPriority, 0, 99,
+            "SCHED_FIFO priority of the " + what + " thread; 0 = normal scheduling (needs CAP_SYS_NICE; a "
+            "warning and normal scheduling when not permitted)");
+}
+
+std::vector<std::string> splitNames(const std::string &text) {
+  std::vector<std::string> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    item.erase(0, item.find_first_not_of(' '));
+    item.erase(item.find_last_not_of(' ') + 1);
+    out.push_back(item);
+  }
+  return out;
+}
+
+void validate(const DaemonConfig &c) {
+  config::validateRecon(c.recon);
+  validateCameraConfig(c.camera, "camera");
+  const auto &g = c.geometry;
+  if (g.lightDirections.size() % 3 != 0)
+    throw ConfigError("geometry.light_directions: " + std::to_string(g.lightDirections.size()) +
+                      " numbers; expected 3 per light (x, y, up)");
+  const size_t lights = g.lightDirections.size() / 3;
+  const auto names = splitNames(g.lightNames);
+  if (names.size() != lights)
+    throw ConfigError("geometry.light_names: " + std::to_string(names.size()) + " names for " +
+                      std::to_string(lights) + " light directions");
+  for (int l : g.sequence) {
+    if (l < 0 || static_cast<size_t>(l) >= lights)
+      throw ConfigError("geometry.sequence: light " + std::to_string(l) + " does not exist (" +
+                        std::to_string(lights) + " lights)");
+  }
+  if (!g.principalPointPx.empty() && g.principalPointPx.size() != 2)
+    throw ConfigError("geometry.principal_point_px: expected [u0, v0] or []");
+  if (c.transport.source == "encoder")
+    throw ConfigError("transport.source: encoder: the Modbus encoder client is not part of this build yet; use "
+                      "nominal or camera");
+  if (c.camera.driver == "aravis" && c.transport.source == "camera")
+    throw ConfigError("transport.source: camera: a live camera does not report the stage position; use nominal");
+  if (c.pipeline.matchers < 1) throw ConfigError("pipeline.matchers: at least 1");
+  for (const RingConfig *r : {&c.pipeline.estimates, &c.pipeline.rows, &c.pipeline.tiles}) {
+    if (r->capacity < 2) throw ConfigError("pipeline rings need at least 2 slots");
+  }
+  if (c.pipeline.frames.policy == "block")
+    throw ConfigError("pipeline.frames.policy: block would stall the camera; use drop or fault");
+  if (c.output.dir.empty()) throw ConfigError("output.dir: must not be empty");
+  if (c.control.socket.empty()) throw ConfigError("control.socket: must not be empty");
+}
+
+} // namespace
+
+void declareDaemon(Schema &s, DaemonConfig *c) {
+  declareCameraConfig(s, &c->camera, "camera");
+
+  s.number("geometry.pixel_pitch_mm", &c->geometry.pixelPitchMm, 1e-6, 10,
+           "object-space pixel pitch p at h = 0 (live cameras; sim and replay describe their own scan)");
+  s.optionalNumber("geometry.projection_center_mm", &c->geometry.projectionCenterMm, -1e6, 1e6,
+                   "signed projection-centre distance Zc (DESIGN §1): > 0 entocentric, < 0 hypercentric, null "
+                   "telecentric (cannot measure height)");
+  s.numbers("geometry.principal_point_px", &c->geometry.principalPointPx, -1e5, 1e5, 0, 2,
+            "[u0, v0] in px; [] = the sensor centre");
+  s.numbers("geometry.light_directions", &c->geometry.lightDirections, -1, 1, 3, 3 * 8,
+            "unit vectors surface → light, object axes (x, y, up), three numbers per light");
+  s.text("geometry.light_names", &c->geometry.lightNames, {}, "comma-separated light names, one per direction");
+  s.integers("geometry.sequence", &c->geometry.sequence, 0, 7, 0, 64,
+             "light that fires for camera frame counter n: sequence[n mod length]; [] = 0, 1, .., S-1");
+
+  s.text("transport.source", &c->transport.source, {"nominal", "camera", "encoder"},
+         "where each frame's transport position comes from: nominal speed, the camera source itself (sim, "
+         "replay), or the stage encoder");
+  s.number("transport.speed_mm_s", &c->transport.speedMmS, -1e5, 1e5,
+           "nominal transport speed in mm/s (+: content moves toward +v)");
+  s.number("transport.frame_step_mm", &c->transport.frameStepMm, -1e3, 1e3,
+           "nominal transport between consecutive frames; 0 = speed / camera frame rate");
+
+  s.integer("scan.max_frames", &c->scan.maxFrames, 0, 100'000'000,
+            "a scan ends after this many frames; 0 = at stop, or when a finite source (sim, replay) ends");
+  s.number("scan.frame_timeout_s", &c->scan.frameTimeoutS, 0.05, 3600,
+           "no frame for this long while scanning is a camera fault");
+  s.number("scan.reconnect_interval_s", &c->scan.reconnectIntervalS, 0.05, 600,
+           "how often a camera that failed is reopened");
+
+  config::declareRecon(s, &c->recon, "recon");
+
+  auto &p = c->pipeline;
+  s.integer("pipeline.matchers", &p.matchers, 1, 8, "matching worker threads; light s runs on worker s mod matchers");
+  s.integer("pipeline.frame_pool", &p.framePool, 4, 4096, "camera frame buffers allocated at start");
+  s.integer("pipeline.estimate_pool", &p.estimatePool, 2, 1024,
+            "per-frame estimate buffers between matching and integration");
+  s.integer("pipeline.row_pool", &p.rowPool, 4, 1 << 16, "final grid rows buffered between integration and TGV");
+  s.integer("pipeline.tile_pool", &p.tilePool, 2, 1024, "finished tiles buffered between TGV and output");
+  declareRing(s, "pipeline.frames", &p.frames, "acquisition → demux");
+  declareRing(s, "pipeline.lights", &p.lights, "demux → matcher (one per light)");
+  declareRing(s, "pipeline.estimates", &p.estimates, "matcher → integrate");
+  declareRing(s, "pipeline.rows", &p.rows, "integrate → TGV");
+  declareRing(s, "pipeline.tiles", &p.tiles, "TGV → output");
+  declareRing(s, "pipeline.record", &p.record, "acquisition → recorder");
+  declareThread(s, "pipeline.acquisition", &p.acquisition, "acquisition");
+  declareThread(s, "pipeline.demux", &p.demux, "demux");
+  declareThread(s, "pipeline.integrate", &p.integrate, "fuse+integrate");
+  declareThread(s, "pipeline.tgv", &p.tgv, "TGV+tile");
+  declareThread(s, "pipeline.output", &p.output, "output");
+  declareThread(s, "pipeline.recorder", &p.record, "recorder");
+  s.integers("pipeline.matcher_cpus", &p.matcherCpus, 0, 1023, 0, 8, "CPU per matching worker; [] = not pinned");
+  s.integer("pipeline.matcher_rt_priority", &p.matcherRtPriority, 0, 99, "SCHED_FIFO priority of the matchers");
+
+  s.text("output.dir", &c->output.dir, {}, "results go to output.dir/<scan id>/ (DESIGN §3 plus scan.json)");
+  s.boolean("output.keep_tiles", &c->output.keepTiles, "keep output.dir/<scan id>/tiles/ after assembly");
+  s.text("record.dir", &c->record.dir, {}, "raw scans as ici-scan/1 under record.dir/<scan id>/; empty = off");
+  s.text("control.socket", &c->control.socket, {}, "path of the local control socket (ici-ctl)");
+  s.number("control.client_timeout_s", &c->control.clientTimeoutS, 0.1, 3600,
+           "a control client silent this long is disconnected");
+  s.text("log.level", &c->log.level, {"trace", "debug", "info", "warn", "error"}, "journal verbosity");
+}
+
+const std::string &embeddedConfig() {
+  static const std::string text(kEmbeddedConfig);
+  return text;
+}
+
+DaemonConfig loadDaemonConfig(const std::optional<std::string> &path, const std::vector<std::string> &overrides) {
+  DaemonConfig c;
+  Schema s;
+  declareDaemon(s, &c);
+  if (path)
+    s.load(config::loadYamlFile(*path), *path);
+  else
+    s.load(config::parseYaml(embeddedConfig(), "icid.yaml (embedded)"), "icid.yaml (embedded)");
+  if (!overrides.empty()) {
+    YAML::Node o(YAML::NodeType::Map);
+    config::applyOverrides(o, overrides);
+    s.load(o, "--set");
+  }
+  validate(c);
+  return c;
+}
+
+std::string daemonConfigReference() {
+  DaemonConfig c;
+  Schema s;
+  declareDaemon(s, &c);
+  return s.reference();
+}
+
+RingPolicy ringPolicy(const RingConfig &ring) {
+  if (ring.policy == "fault") return RingPolicy::Fault;
+  if (ring.policy == "block") return RingPolicy::Block;
+  return RingPolicy::Drop;
+}
+
+bool cameraPacedByConsumer(const CameraConfig &camera) {
+  return (camera.driver == "replay" && !camera.replay.realtime) || (camera.driver == "sim" && camera.sim.frameRateHz == 0.0);
+}
+
+double nominalFrameRateHz(const CameraConfig &camera) {
+  if (camera.driver == "aravis") return camera.aravis.trigger == "free" ? camera.aravis.frameRateHz : 0.0;
+  if (camera.driver == "sim") return camera.sim.frameRateHz;
+  return 0.0;
+}
+
+ScanInfo liveScanInfo(const DaemonConfig &cfg, const Sensor &sensor) {
+  ScanInfo info;
+  info.sensor = sensor;
+  const auto &g = cfg.geometry;
+  info.optics.pixelPitchMm = g.pixelPitchMm;
+  info.optics.projectionCenterMm = g.projectionCenterMm;
+  info.optics.u0 = g.principalPointPx.empty() ? (sensor.width - 1) / 2.0 : g.principalPointPx[0];
+  info.optics.v0 = g.principalPointPx.empty() ? (sensor.height - 1) / 2.0 : g.principalPointPx[1];
+  const auto names = splitNames(g.lightNames);
+  for (size_t l = 0; l < names.size(); ++l)
+    info.lights.push_back({names[l], {g.lightDirections[3 * l], g.lightDirections[3 * l + 1], g.lightDirections[3 * l + 2]}});
+  return info;
+}
+
+} // namespace ici

@@ -1,0 +1,225 @@
+// icid --config F [--set key=value]... [--check] [--once [--part N]]
+// The inline computational imaging daemon (DESIGN §5–7): builds the camera and the pipeline from the
+// config, serves the control socket, tells systemd how it is doing, and runs until SIGTERM.
+
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "daemon/control/control_server.h"
+#include "daemon/daemon.h"
+#include "daemon/daemon_config.h"
+#include "daemon/notify.h"
+#include "drivers/camera/camera_config.h"
+
+namespace {
+
+constexpr const char *kUsage = R"(usage: icid [--config FILE] [--set key=value]... [--check] [--once [--part N]]
+
+  --config FILE              the daemon config (YAML); default: the embedded config/icid.yaml
+  --set key=value            override any config key (value parsed as YAML), repeatable
+  --check                    validate the config, print what it sets up, and exit (0 valid, 2 not)
+  --once                     run one scan as soon as the camera is ready, print its summary, exit
+                             (0 when the scan succeeded, 1 when it failed)
+  --part N                   part id of the --once scan
+  --print-config-reference   print the config key reference (Markdown) and exit
+  --print-default-config     print the embedded config/icid.yaml and exit
+  --help
+)";
+
+// The control socket's commands, forwarded to the daemon.
+class ControlAdapter : public ici::ControlHandler {
+public:
+  explicit ControlAdapter(ici::Daemon &d) : daemon_(d) {}
+  ici::CommandResult start(std::optional<uint32_t> part) override { return of(daemon_.start(part)); }
+  ici::CommandResult stop() override { return of(daemon_.stop()); }
+  ici::CommandResult abort() override { return of(daemon_.abort("abort command (control socket)")); }
+  ici::CommandResult reset() override { return of(daemon_.reset()); }
+  std::string statusJson() override { return daemon_.statusJson(); }
+  std::string healthJson() override { return daemon_.healthJson(); }
+
+private:
+  static ici::CommandResult of(const ici::CommandOutcome &o) {
+    return o.ok ? ici::CommandResult::accepted() : ici::CommandResult::rejected(o.error);
+  }
+  ici::Daemon &daemon_;
+};
+
+std::string readFile(const std::filesystem::path &p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uint32_t> part) {
+  using namespace std::chrono_literals;
+  const auto deadline = std::chrono::steady_clock::now() + 30s;
+  while (!daemon.cameraConnected() && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(20ms);
+  const ici::CommandOutcome o = daemon.start(part);
+  if (!o.ok) {
+    std::cerr << "icid: cannot start the scan: " << o.error << "\n";
+    return 1;
+  }
+  while (daemon.state() == ici::DaemonState::Scanning || daemon.state() == ici::DaemonState::Processing) {
+    daemon.waitIdle(1s);
+    if (daemon.state() == ici::DaemonState::Scanning || daemon.state() == ici::DaemonState::Processing) {
+      const std::string s = daemon.statusJson();
+      spdlog::info("status {}", s);
+    }
+  }
+  const auto last = daemon.lastScan();
+  if (!last) return 1;
+  const auto dir = std::filesystem::path(cfg.output.dir) / last->id;
+  std::cout << fmt::format("icid: scan {} {}: {} frames ({} dropped), {} tiles, coverage {:.1f}%, mean confidence "
+                           "{:.3f}\n  result: {}\n  scan.json: {}\n",
+                           last->id, last->status, last->frames, last->dropped, last->tiles, 100.0 * last->coverage,
+                           last->meanConfidence, dir.string(), (dir / "scan.json").string());
+  return last->status == "ok" ? 0 : 1;
+}
+
+} // namespace
+
+int main(int argc, char **argv) {
+  std::optional<std::string> configPath;
+  std::vector<std::string> sets;
+  bool check = false, once = false;
+  std::optional<uint32_t> part;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h") {
+      std::cout << kUsage;
+      return 0;
+    } else if (a == "--config" && i + 1 < argc) {
+      configPath = argv[++i];
+    } else if (a == "--set" && i + 1 < argc) {
+      sets.emplace_back(argv[++i]);
+    } else if (a == "--check") {
+      check = true;
+    } else if (a == "--once") {
+      once = true;
+    } else if (a == "--part" && i + 1 < argc) {
+      try {
+        const unsigned long v = std::stoul(argv[++i]);
+        if (v > 0xffffffffUL) throw std::out_of_range("part");
+        part = static_cast<uint32_t>(v);
+      } catch (const std::exception &) {
+        std::cerr << "icid: --part: expected an unsigned 32-bit number\n";
+        return 2;
+      }
+    } else if (a == "--print-config-reference") {
+      std::cout << ici::daemonConfigReference();
+      return 0;
+    } else if (a == "--print-default-config") {
+      std::cout << ici::embeddedConfig();
+      return 0;
+    } else {
+      std::cerr << "icid: unknown argument '" << a << "'\n" << kUsage;
+      return 2;
+    }
+  }
+
+  ici::DaemonConfig cfg;
+  try {
+    cfg = ici::loadDaemonConfig(configPath, sets);
+  } catch (const std::exception &e) {
+    std::cerr << "icid: config: " << e.what() << "\n";
+    return 2;
+  }
+  if (check) {
+    std::cout << fmt::format("icid: config {} is valid: camera {}, transport {}, output {}, record {}, control {}\n",
+                             configPath.value_or("(embedded icid.yaml)"), cfg.camera.driver, cfg.transport.source,
+                             cfg.output.dir, cfg.record.dir.empty() ? "off" : cfg.record.dir, cfg.control.socket);
+    return 0;
+  }
+  spdlog::set_level(spdlog::level::from_str(cfg.log.level));
+  if (std::getenv("JOURNAL_STREAM")) spdlog::set_pattern("[%l] %v"); // the journal stamps time itself
+
+  // Signals are taken synchronously by the main thread: block them before any thread starts.
+  sigset_t sigs;
+  sigemptyset(&sigs);
+  sigaddset(&sigs, SIGTERM);
+  sigaddset(&sigs, SIGINT);
+  sigaddset(&sigs, SIGHUP);
+  pthread_sigmask(SIG_BLOCK, &sigs, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+
+  ici::Notifier notifier;
+  std::unique_ptr<ici::Daemon> daemon;
+  std::unique_ptr<ici::ControlServer> server;
+  std::unique_ptr<ControlAdapter> adapter;
+  try {
+    daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera));
+    daemon->startPipeline();
+    adapter = std::make_unique<ControlAdapter>(*daemon);
+    ici::ControlServerOptions opts;
+    opts.socketPath = cfg.control.socket;
+    opts.idleTimeout = std::chrono::milliseconds(static_cast<int64_t>(cfg.control.clientTimeoutS * 1000));
+    server = std::make_unique<ici::ControlServer>(*adapter, opts);
+    server->start();
+  } catch (const std::exception &e) {
+    std::cerr << "icid: " << e.what() << "\n";
+    spdlog::error("start-up failed: {}", e.what());
+    return 1;
+  }
+  spdlog::info("icid ready: camera {}, control socket {}, results in {}", cfg.camera.driver, cfg.control.socket,
+               cfg.output.dir);
+  notifier.readyWithStatus("idle");
+
+  int rc = 0;
+  if (once) {
+    std::atomic<bool> finished{false};
+    std::thread watchdog([&] {
+      while (!finished.load()) {
+        notifier.watchdog();
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      }
+    });
+    rc = runOnce(*daemon, cfg, part);
+    finished.store(true);
+    watchdog.join();
+  } else {
+    // Ping the watchdog at half its period; each ping also refreshes STATUS when the state changed.
+    const auto ping = ici::Notifier::watchdogPingPeriod().value_or(std::chrono::seconds(1));
+    timespec wait{static_cast<time_t>(ping.count() / 1'000'000), static_cast<long>((ping.count() % 1'000'000) * 1000)};
+    std::string lastStatus;
+    for (;;) {
+      siginfo_t info{};
+      const int sig = sigtimedwait(&sigs, &info, &wait);
+      if (sig == SIGTERM || sig == SIGINT) {
+        spdlog::info("signal {}: shutting down", sig == SIGTERM ? "SIGTERM" : "SIGINT");
+        break;
+      }
+      if (sig == SIGHUP) spdlog::info("SIGHUP: the config is read at start only; restart to apply changes");
+      notifier.watchdog();
+      const auto st = daemon->state();
+      std::string text = ici::stateName(st);
+      if (const auto last = daemon->lastScan())
+        text += fmt::format(", last scan {} {}", last->id, last->status);
+      if (!daemon->cameraConnected()) text += ", camera not connected";
+      if (text != lastStatus) {
+        notifier.status(text);
+        lastStatus = text;
+      }
+    }
+  }
+  notifier.stopping();
+  daemon->shutdown();
+  server->stop();
+  spdlog::info("icid stopped");
+  return rc;
+}

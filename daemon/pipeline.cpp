@@ -1,0 +1,910 @@
+#include "daemon/pipeline.h"
+
+#include <time.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "core/io/scan_io.h"
+#include "daemon/scan_output.h"
+#include "daemon/thread_plan.h"
+
+namespace ici {
+
+namespace {
+
+int64_t monoNs() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+FinisherSetup finisherSetupOf(const ReconSetup &s) {
+  return {s.info, s.grid, s.params, s.heightUnitMm, s.geometry.sigmaRefMm};
+}
+
+// Copies a plane into a reused buffer (reallocated only when the shape changes).
+void copyPlane(const cv::Mat &src, cv::Mat &dst) { src.copyTo(dst); }
+
+} // namespace
+
+const char *faultName(FaultCode code) {
+  switch (code) {
+  case FaultCode::None: return "none";
+  case FaultCode::CameraLost: return "camera_lost";
+  case FaultCode::CameraTimeout: return "camera_timeout";
+  case FaultCode::CameraUnavailable: return "camera_unavailable";
+  case FaultCode::Overflow: return "overflow";
+  case FaultCode::Reconstruction: return "reconstruction";
+  case FaultCode::Output: return "output";
+  case FaultCode::Record: return "record";
+  case FaultCode::Aborted: return "aborted";
+  case FaultCode::Internal: return "internal";
+  }
+  return "unknown";
+}
+
+Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks)
+    : config_(config), camera_(std::move(camera)), callbacks_(std::move(callbacks)),
+      lossless_(cameraPacedByConsumer(config.camera)),
+      framePool_(static_cast<uint32_t>(config.pipeline.framePool), [](PoolHandle) { return FrameSlot{}; }),
+      rowPool_(static_cast<uint32_t>(config.pipeline.rowPool), [](PoolHandle) { return RowSlot{}; }),
+      tilePool_(static_cast<uint32_t>(config.pipeline.tilePool), [](PoolHandle) { return TileSlot{}; }),
+      framesRing_(static_cast<size_t>(config.pipeline.frames.capacity)),
+      rowsRing_(static_cast<size_t>(config.pipeline.rows.capacity)),
+      tilesRing_(static_cast<size_t>(config.pipeline.tiles.capacity)),
+      recordRing_(static_cast<size_t>(config.pipeline.record.capacity)) {
+  const int workers = config.pipeline.matchers;
+  for (int l = 0; l < kMaxLightRings; ++l)
+    lightRings_.push_back(std::make_unique<SpscRing<Msg>>(static_cast<size_t>(config.pipeline.lights.capacity)));
+  for (int k = 0; k < workers; ++k) {
+    estimateRings_.push_back(std::make_unique<SpscRing<Msg>>(static_cast<size_t>(config.pipeline.estimates.capacity)));
+    estimatePools_.push_back(std::make_unique<SlotPool<EstimateSlot>>(
+        static_cast<uint32_t>(config.pipeline.estimatePool), [](PoolHandle) { return EstimateSlot{}; }));
+    matcherStats_.push_back(std::make_unique<StageStats>(fmt::format("matcher{}", k)));
+  }
+}
+
+Pipeline::~Pipeline() { shutdown(); }
+
+void Pipeline::start() {
+  if (running_.exchange(true)) return;
+  threads_.emplace_back([this] { acquisitionLoop(); });
+  threads_.emplace_back([this] { demuxLoop(); });
+  for (int k = 0; k < config_.pipeline.matchers; ++k) threads_.emplace_back([this, k] { matcherLoop(k); });
+  threads_.emplace_back([this] { integrateLoop(); });
+  threads_.emplace_back([this] { tgvLoop(); });
+  threads_.emplace_back([this] { outputLoop(); });
+  threads_.emplace_back([this] { recorderLoop(); });
+}
+
+void Pipeline::shutdown() {
+  // The controller drains a running scan first (abort, then wait for its files); this only stops.
+  if (!running_.load()) return;
+  running_.store(false);
+  for (auto &t : threads_) t.join();
+  threads_.clear();
+}
+
+void Pipeline::beginScan(ScanContext *scan) {
+  std::lock_guard lock(commandMutex_);
+  command_ = Command::Begin;
+  commandScan_ = scan;
+  commandPending_.store(true, std::memory_order_release);
+}
+
+void Pipeline::stopScan() {
+  std::lock_guard lock(commandMutex_);
+  if (command_ == Command::None) command_ = Command::Stop;
+  commandPending_.store(true, std::memory_order_release);
+}
+
+void Pipeline::abortScan(const std::string &why) {
+  std::lock_guard lock(commandMutex_);
+  command_ = Command::Abort;
+  commandWhy_ = why;
+  commandPending_.store(true, std::memory_order_release);
+}
+
+CameraHealth Pipeline::cameraHealth() const { return camera_->health(); }
+
+std::string Pipeline::cameraError() const {
+  std::lock_guard lock(cameraMutex_);
+  return cameraError_;
+}
+
+std::optional<Sensor> Pipeline::sensor() const {
+  std::lock_guard lock(cameraMutex_);
+  return sensor_;
+}
+
+std::optional<SourceScan> Pipeline::sourceScan() const {
+  std::lock_guard lock(cameraMutex_);
+  return sourceScan_;
+}
+
+std::vector<StageSnapshot> Pipeline::stages() const {
+  std::vector<StageSnapshot> out;
+  auto snap = [&](const StageStats &s) {
+    out.push_back({s.name, s.in.load(), s.out.load(), s.drops.load(), s.ringHighWater.load(),
+                   s.latency.quantileMs(0.5), s.latency.quantileMs(0.99)});
+  };
+  snap(acqStats_);
+  snap(demuxStats_);
+  for (const auto &m : matcherStats_) snap(*m);
+  snap(integrateStats_);
+  snap(tgvStats_);
+  snap(outputStats_);
+  snap(recordStats_);
+  return out;
+}
+
+void Pipeline::idleWait(int &spins) {
+  // Spin briefly (a frame is usually close behind), then sleep: an idle stage costs no CPU.
+  if (++spins < 64) return;
+  if (spins < 128) {
+    std::this_thread::yield();
+    return;
+  }
+  std::this_thread::sleep_for(std::chrono::microseconds(200));
+}
+
+bool Pipeline::pushBlocking(SpscRing<Msg> &ring, const Msg &msg) {
+  int spins = 0;
+  while (!ring.tryPush(msg)) {
+    if (!running_.load(std::memory_order_relaxed)) return false;
+    idleWait(spins);
+  }
+  return true;
+}
+
+bool Pipeline::pushPolicy(SpscRing<Msg> &ring, const Msg &msg, RingPolicy policy, ScanContext *scan,
+                          StageStats &stats, const char *what) {
+  if (ring.tryPush(msg)) return true;
+  if (policy == RingPolicy::Block || lossless_) return pushBlocking(ring, msg);
+  if (policy == RingPolicy::Fault) {
+    scan->fail(FaultCode::Overflow, fmt::format("{} ring full (capacity {}): the pipeline fell behind", what,
+                                                ring.capacity()));
+    reportFailure(scan);
+  }
+  stats.bump(stats.drops);
+  return false;
+}
+
+bool Pipeline::popMerged(std::vector<SpscRing<Msg> *> &rings, size_t &cursor, Msg &out, size_t *from) {
+  const size_t n = rings.size();
+  size_t controls = 0;
+  for (size_t i = 0; i < n; ++i) {
+    SpscRing<Msg> &r = *rings[(cursor + i) % n];
+    Msg *front = r.front();
+    if (!front) continue;
+    if (front->kind == MsgKind::Frame) {
+      out = *front;
+      r.popFront();
+      if (from) *from = (cursor + i) % n;
+      cursor = (cursor + i + 1) % n;
+      return true;
+    }
+    ++controls;
+  }
+  if (controls < n) return false;
+  // A control message heads every ring: the same one (they were broadcast together).
+  out = *rings[0]->front();
+  for (auto *r : rings) r->popFront();
+  return true;
+}
+
+void Pipeline::reportFailure(ScanContext *scan) {
+  if (callbacks_.scanFailed) callbacks_.scanFailed(*scan);
+}
+
+void Pipeline::terminalDone(ScanContext *scan) {
+  if (scan->terminalStagesLeft.fetch_sub(1) == 1 && callbacks_.scanFinished) callbacks_.scanFinished(*scan);
+}
+
+void Pipeline::publishCameraState(bool connected, const std::string &error) {
+  {
+    std::lock_guard lock(cameraMutex_);
+    cameraError_ = error;
+  }
+  cameraConnected_.store(connected, std::memory_order_release);
+}
+
+bool Pipeline::openCamera() {
+  try {
+    camera_->open();
+    const Sensor s = camera_->sensor();
+    {
+      std::lock_guard lock(cameraMutex_);
+      sensor_ = s;
+      sourceScan_ = camera_->sourceScan();
+    }
+    publishCameraState(true, "");
+    spdlog::info("camera open: {}x{} px, {} bit", s.width, s.height, s.bitDepth);
+    return true;
+  } catch (const std::exception &e) {
+    const bool first = cameraConnected_.load() || cameraError().empty();
+    publishCameraState(false, e.what());
+    if (first) spdlog::error("camera: {}", e.what());
+    return false;
+  }
+}
+
+// ---- acquisition ------------------------------------------------------------------------------
+
+void Pipeline::acquisitionLoop() {
+  spdlog::info("stage acquisition: {}", applyThreadPlan("ici-acq", config_.pipeline.acquisition));
+  using Clock = std::chrono::steady_clock;
+  const auto reconnect = std::chrono::duration<double>(config_.scan.reconnectIntervalS);
+  const auto frameTimeout = std::chrono::duration<double>(config_.scan.frameTimeoutS);
+  auto lastOpenTry = Clock::now() - std::chrono::hours(1);
+  ScanContext *scan = nullptr;
+  bool streaming = false;
+  int64_t firstIndex = 0, lastIndex = 0, firstTsNs = 0;
+  bool haveFirst = false;
+  auto lastFrame = Clock::now();
+  cv::Mat scratch; // receives frames that are dropped for lack of a buffer
+  const RingPolicy framesPolicy = ringPolicy(config_.pipeline.frames);
+  const RingPolicy recordPolicy = ringPolicy(config_.pipeline.record);
+  const bool nominal = config_.transport.source == "nominal";
+
+  auto endScan = [&](MsgKind kind) {
+    if (!scan) return;
+    if (streaming) {
+      try {
+        camera_->stop();
+      } catch (const std::exception &e) {
+        spdlog::warn("camera stop: {}", e.what());
+      }
+      streaming = false;
+    }
+    scan->acquisitionEndMonoNs.store(monoNs());
+    const Msg m{kind, 0, scan};
+    pushBlocking(framesRing_, m);
+    if (scan->recording) pushBlocking(recordRing_, m);
+    if (callbacks_.acquisitionEnded) callbacks_.acquisitionEnded(*scan);
+    scan = nullptr;
+  };
+
+  auto failCamera = [&](FaultCode code, const std::string &why) {
+    if (scan) {
+      scan->fail(code, why);
+      reportFailure(scan);
+      endScan(MsgKind::Abort);
+    }
+  };
+
+  while (running_.load(std::memory_order_relaxed)) {
+    if (commandPending_.load(std::memory_order_acquire)) {
+      Command cmd;
+      ScanContext *next;
+      std::string why;
+      {
+        std::lock_guard lock(commandMutex_);
+        cmd = command_;
+        next = commandScan_;
+        why = commandWhy_;
+        command_ = Command::None;
+        commandScan_ = nullptr;
+        commandPending_.store(false, std::memory_order_release);
+      }
+      if (cmd == Command::Begin && next) {
+        if (scan) endScan(MsgKind::Abort);
+        scan = next;
+        const Msg m{MsgKind::Begin, 0, scan};
+        pushBlocking(framesRing_, m);
+        if (scan->recording) pushBlocking(recordRing_, m);
+        haveFirst = false;
+        lastFrame = Clock::now();
+        if (!cameraConnected()) {
+          failCamera(FaultCode::CameraUnavailable, "camera not connected: " + cameraError());
+        } else {
+          try {
+            camera_->start();
+            streaming = true;
+          } catch (const std::exception &e) {
+            publishCameraState(false, e.what());
+            failCamera(FaultCode::CameraLost, std::string("camera start failed: ") + e.what());
+          }
+        }
+      } else if (cmd == Command::Stop) {
+        endScan(MsgKind::End);
+      } else if (cmd == Command::Abort) {
+        if (scan) {
+          scan->fail(FaultCode::Aborted, why.empty() ? "aborted" : why);
+          endScan(MsgKind::Abort);
+        }
+      }
+    }
+
+    if (!cameraConnected()) {
+      if (Clock::now() - lastOpenTry >= reconnect) {
+        lastOpenTry = Clock::now();
+        try {
+          camera_->close();
+        } catch (const std::exception &) {
+        }
+        openCamera();
+      } else {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+      continue;
+    }
+    if (!scan || !streaming) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      continue;
+    }
+    if (scan->failed()) { // a later stage failed: stop acquiring
+      endScan(MsgKind::Abort);
+      continue;
+    }
+
+    // One frame.
+    std::optional<PoolHandle> h = framePool_.tryAcquire();
+    if (!h && lossless_) {
+      int spins = 0;
+      while (!h && running_.load(std::memory_order_relaxed) && !commandPending_.load()) {
+        idleWait(spins);
+        h = framePool_.tryAcquire();
+      }
+      if (!h) continue;
+    }
+    const Sensor sensor = *this->sensor();
+    const int type = sensor.bitDepth > 8 ? CV_16UC1 : CV_8UC1;
+    cv::Mat *dst = &scratch;
+    if (h) dst = &framePool_.at(*h).image;
+    dst->create(sensor.height, sensor.width, type);
+    FrameMeta meta;
+    const auto t0 = monoNs();
+    GrabStatus st;
+    try {
+      st = camera_->grab(*dst, meta, std::chrono::milliseconds(100));
+    } catch (const std::exception &e) {
+      st = GrabStatus::Error;
+      publishCameraState(false, e.what());
+    }
+    if (st != GrabStatus::Frame && h) framePool_.release(*h);
+    if (st == GrabStatus::Timeout) {
+      if (Clock::now() - lastFrame > frameTimeout)
+        failCamera(FaultCode::CameraTimeout,
+                   fmt::format("no frame from the camera for {:.1f} s", config_.scan.frameTimeoutS));
+      continue;
+    }
+    if (st == GrabStatus::EndOfStream) {
+      endScan(MsgKind::End);
+      continue;
+    }
+    if (st == GrabStatus::Error) {
+      const std::string why = camera_->lastError().empty() ? cameraError() : camera_->lastError();
+      publishCameraState(false, why);
+      spdlog::error("camera failed: {}", why);
+      streaming = false;
+      failCamera(FaultCode::CameraLost, "camera lost: " + why);
+      continue;
+    }
+    lastFrame = Clock::now();
+    acqStats_.bump(acqStats_.in);
+    scan->framesAcquired.fetch_add(1, std::memory_order_relaxed);
+    // Gaps in the camera's counter are frames the camera or the link dropped.
+    if (haveFirst && meta.frameId > lastIndex + 1)
+      scan->framesDropped.fetch_add(static_cast<uint64_t>(meta.frameId - lastIndex - 1), std::memory_order_relaxed);
+    if (!haveFirst) {
+      firstIndex = meta.frameId;
+      firstTsNs = meta.timestampNs;
+      haveFirst = true;
+    }
+    lastIndex = std::max(lastIndex, meta.frameId);
+    (void)firstIndex;
+    if (!h) { // no buffer: the frame is lost, its light assignment is not (it comes from the counter)
+      scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
+      acqStats_.bump(acqStats_.drops);
+      if (framesPolicy == RingPolicy::Fault) {
+        scan->fail(FaultCode::Overflow, fmt::format("frame pool exhausted ({} buffers): the pipeline fell behind",
+                                                    framePool_.capacity()));
+        reportFailure(scan);
+      }
+      continue;
+    }
+    FrameSlot &slot = framePool_.at(*h);
+    slot.hostNs = t0;
+    slot.record.index = meta.frameId;
+    slot.record.timestampNs = meta.timestampNs;
+    const LightSequence &seq = scan->setup.plan.sequence;
+    slot.record.light = seq.lightOf(meta.frameId);
+    if (meta.light && *meta.light != slot.record.light) scan->lightMismatches.fetch_add(1, std::memory_order_relaxed);
+    if (nominal || !meta.transportMm) {
+      const double step = scan->setup.plan.frameStepMm;
+      const double speed = config_.transport.speedMmS;
+      slot.record.transportMm = scan->setup.plan.transportStartMm +
+                                (nominal && meta.timestampNs != 0 ? speed * 1e-9 * static_cast<double>(meta.timestampNs - firstTsNs)
+                                                                  : step * static_cast<double>(meta.frameId - firstIndex));
+    } else {
+      slot.record.transportMm = *meta.transportMm;
+    }
+    if (scan->recording) {
+      framePool_.retain(*h);
+      if (!pushPolicy(recordRing_, {MsgKind::Frame, *h, scan}, recordPolicy, scan, recordStats_, "record")) {
+        framePool_.release(*h);
+        scan->recordDropped.fetch_add(1, std::memory_order_relaxed);
+      }
+    }
+    if (pushPolicy(framesRing_, {MsgKind::Frame, *h, scan}, framesPolicy, scan, acqStats_, "frames")) {
+      acqStats_.bump(acqStats_.out);
+    } else {
+      framePool_.release(*h);
+      scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
+    }
+    acqStats_.latency.record(monoNs() - t0);
+    if (config_.scan.maxFrames > 0 &&
+        scan->framesAcquired.load(std::memory_order_relaxed) >= static_cast<uint64_t>(config_.scan.maxFrames))
+      endScan(MsgKind::End);
+  }
+  if (scan) {
+    scan->fail(FaultCode::Aborted, "daemon shutting down");
+    endScan(MsgKind::Abort);
+  }
+  try {
+    camera_->close();
+  } catch (const std::exception &) {
+  }
+}
+
+// ---- demux --------------------------------------------------------------------------------------
+
+void Pipeline::demuxLoop() {
+  spdlog::debug("stage demux: {}", applyThreadPlan("ici-demux", config_.pipeline.demux));
+  const RingPolicy policy = ringPolicy(config_.pipeline.lights);
+  int spins = 0;
+  Msg m;
+  while (running_.load(std::memory_order_relaxed)) {
+    if (!framesRing_.tryPop(m)) {
+      idleWait(spins);
+      continue;
+    }
+    spins = 0;
+    demuxStats_.ringHighWater.store(framesRing_.highWaterMark(), std::memory_order_relaxed);
+    if (m.kind != MsgKind::Frame) {
+      for (auto &r : lightRings_) pushBlocking(*r, m);
+      continue;
+    }
+    const auto t0 = monoNs();
+    demuxStats_.bump(demuxStats_.in);
+    const int light = framePool_.at(m.handle).record.light;
+    if (pushPolicy(*lightRings_[static_cast<size_t>(light)], m, policy, m.scan, demuxStats_, "light")) {
+      demuxStats_.bump(demuxStats_.out);
+    } else {
+      framePool_.release(m.handle);
+      m.scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
+    }
+    demuxStats_.latency.record(monoNs() - t0);
+  }
+}
+
+// ---- matching -----------------------------------------------------------------------------------
+
+void Pipeline::matcherLoop(int worker) {
+  const int workers = config_.pipeline.matchers;
+  StageThreadConfig plan;
+  if (static_cast<size_t>(worker) < config_.pipeline.matcherCpus.size())
+    plan.cpu = config_.pipeline.matcherCpus[static_cast<size_t>(worker)];
+  plan.rtPriority = config_.pipeline.matcherRtPriority;
+  spdlog::debug("stage matcher{}: {}", worker, applyThreadPlan(fmt::format("ici-match{}", worker), plan));
+  StageStats &stats = *matcherStats_[static_cast<size_t>(worker)];
+  std::vector<SpscRing<Msg> *> inputs;
+  std::vector<int> lightsOf;
+  for (int l = worker; l < kMaxLightRings; l += workers) {
+    inputs.push_back(lightRings_[static_cast<size_t>(l)].get());
+    lightsOf.push_back(l);
+  }
+  SpscRing<Msg> &outRing = *estimateRings_[static_cast<size_t>(worker)];
+  SlotPool<EstimateSlot> &pool = *estimatePools_[static_cast<size_t>(worker)];
+  const RingPolicy policy = ringPolicy(config_.pipeline.estimates);
+  std::vector<std::unique_ptr<LightStack>> stacks(kMaxLightRings);
+  ScanContext *scan = nullptr;
+  bool discard = false;
+  size_t cursor = 0;
+  int spins = 0;
+  Msg m;
+
+  auto sinkFor = [&](int light, int64_t hostNs) {
+    return [&, light, hostNs](FrameEstimate &e) {
+      std::optional<PoolHandle> h = pool.tryAcquire();
+      if (!h && (policy == RingPolicy::Block || lossless_)) {
+        int s = 0;
+        while (!h && running_.load(std::memory_order_relaxed)) {
+          idleWait(s);
+          h = pool.tryAcquire();
+        }
+      }
+      if (!h) {
+        stats.bump(stats.drops);
+        if (policy == RingPolicy::Fault) {
+          scan->fail(FaultCode::Overflow, "estimate pool exhausted: integration fell behind");
+          reportFailure(scan);
+        }
+        return;
+      }
+      EstimateSlot &slot = pool.at(*h);
+      slot.light = light;
+      slot.record = e.record;
+      slot.hostNs = hostNs;
+      copyPlane(e.image, slot.image);
+      copyPlane(e.height, slot.height);
+      copyPlane(e.confidence, slot.confidence);
+      copyPlane(e.weight, slot.weight);
+      if (pushPolicy(outRing, {MsgKind::Frame, *h, scan}, policy, scan, stats, "estimates"))
+        stats.bump(stats.out);
+      else
+        pool.release(*h);
+    };
+  };
+
+  while (running_.load(std::memory_order_relaxed)) {
+    if (!popMerged(inputs, cursor, m)) {
+      idleWait(spins);
+      continue;
+    }
+    spins = 0;
+    uint64_t hw = 0;
+    for (auto *r : inputs) hw = std::max<uint64_t>(hw, r->highWaterMark());
+    stats.ringHighWater.store(hw, std::memory_order_relaxed);
+    if (m.kind == MsgKind::Begin) {
+      scan = m.scan;
+      discard = false;
+      const int lights = static_cast<int>(scan->setup.info.lights.size());
+      for (size_t i = 0; i < lightsOf.size(); ++i) {
+        const int l = lightsOf[i];
+        stacks[static_cast<size_t>(l)] =
+            l < lights ? std::make_unique<LightStack>(scan->setup.geometry, scan->setup.params) : nullptr;
+      }
+      pushBlocking(outRing, m);
+      continue;
+    }
+    if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      if (m.kind == MsgKind::End && !discard && !scan->failed()) {
+        try {
+          for (int l : lightsOf) {
+            if (auto &st = stacks[static_cast<size_t>(l)]) st->flush(sinkFor(l, monoNs()));
+          }
+        } catch (const std::exception &e) {
+          scan->fail(FaultCode::Reconstruction, e.what());
+          reportFailure(scan);
+        }
+      }
+      for (int l : lightsOf) stacks[static_cast<size_t>(l)].reset();
+      pushBlocking(outRing, m);
+      scan = nullptr;
+      continue;
+    }
+    // A frame.
+    stats.bump(stats.in);
+    FrameSlot &frame = framePool_.at(m.handle);
+    const auto t0 = monoNs();
+    if (!discard && scan && !scan->failed()) {
+      auto &stack = stacks[static_cast<size_t>(frame.record.light)];
+      try {
+        if (!stack) throw ReconError(fmt::format("frame {}: light {} is not in the scan", frame.record.index,
+                                                 frame.record.light));
+        stack->push(scan->setup.plan.sequence.ordinalOf(frame.record.index), frame.record, frame.image,
+                    sinkFor(frame.record.light, frame.hostNs));
+        scan->framesMatched.fetch_add(1, std::memory_order_relaxed);
+      } catch (const std::exception &e) {
+        discard = true;
+        scan->fail(FaultCode::Reconstruction, e.what());
+        reportFailure(scan);
+      }
+    }
+    framePool_.release(m.handle);
+    stats.latency.record(monoNs() - t0);
+  }
+}
+
+// ---- fuse + integrate ---------------------------------------------------------------------------
+
+void Pipeline::integrateLoop() {
+  spdlog::debug("stage integrate: {}", applyThreadPlan("ici-integrate", config_.pipeline.integrate));
+  std::vector<SpscRing<Msg> *> inputs;
+  for (auto &r : estimateRings_) inputs.push_back(r.get());
+  std::unique_ptr<FrameIntegrator> integrator;
+  ScanContext *scan = nullptr;
+  bool discard = false;
+  int64_t newestHostNs = 0;
+  size_t cursor = 0;
+  int spins = 0;
+  Msg m;
+  const auto rowSink = [&](const GridRow &row) {
+    std::optional<PoolHandle> h = rowPool_.tryAcquire();
+    int s = 0;
+    while (!h && running_.load(std::memory_order_relaxed)) { // rows are never dropped: holes would be silent
+      idleWait(s);
+      h = rowPool_.tryAcquire();
+    }
+    if (!h) return;
+    RowSlot &slot = rowPool_.at(*h);
+    if (slot.row.lightHeight.size() != row.lightHeight.size() || slot.row.height.cols != row.height.cols)
+      slot.row.allocate(static_cast<int>(row.lightHeight.size()), row.height.cols);
+    row.copyTo(slot.row);
+    slot.lastFrameHostNs = newestHostNs;
+    scan->rowsClosed.fetch_add(1, std::memory_order_relaxed);
+    if (pushBlocking(rowsRing_, {MsgKind::Frame, *h, scan}))
+      integrateStats_.bump(integrateStats_.out);
+    else
+      rowPool_.release(*h);
+  };
+
+  while (running_.load(std::memory_order_relaxed)) {
+    size_t from = 0;
+    if (!popMerged(inputs, cursor, m, &from)) {
+      idleWait(spins);
+      continue;
+    }
+    spins = 0;
+    uint64_t hw = 0;
+    for (auto *r : inputs) hw = std::max<uint64_t>(hw, r->highWaterMark());
+    integrateStats_.ringHighWater.store(hw, std::memory_order_relaxed);
+    if (m.kind == MsgKind::Begin) {
+      scan = m.scan;
+      discard = false;
+      newestHostNs = 0;
+      try {
+        integrator = std::make_unique<FrameIntegrator>(scan->setup);
+      } catch (const std::exception &e) {
+        discard = true;
+        scan->fail(FaultCode::Reconstruction, e.what());
+        reportFailure(scan);
+      }
+      pushBlocking(rowsRing_, m);
+      continue;
+    }
+    if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      if (m.kind == MsgKind::End && integrator && !discard && !scan->failed()) integrator->finish(rowSink);
+      integrator.reset();
+      pushBlocking(rowsRing_, m);
+      scan = nullptr;
+      continue;
+    }
+    integrateStats_.bump(integrateStats_.in);
+    // The handle belongs to the pool of the worker whose ring it came from.
+    SlotPool<EstimateSlot> *pool = estimatePools_[from].get();
+    EstimateSlot &slot = pool->at(m.handle);
+    const auto t0 = monoNs();
+    if (integrator && !discard && !scan->failed()) {
+      newestHostNs = std::max(newestHostNs, slot.hostNs);
+      const FrameEstimate e{slot.record, slot.image, slot.height, slot.confidence, slot.weight};
+      integrator->add(slot.light, e, rowSink);
+      scan->estimatesIntegrated.fetch_add(1, std::memory_order_relaxed);
+    }
+    pool->release(m.handle);
+    integrateStats_.latency.record(monoNs() - t0);
+  }
+}
+
+// ---- TGV + tiles --------------------------------------------------------------------------------
+
+void Pipeline::tgvLoop() {
+  spdlog::debug("stage tgv: {}", applyThreadPlan("ici-tgv", config_.pipeline.tgv));
+  std::unique_ptr<TileFinisher> finisher;
+  ScanContext *scan = nullptr;
+  bool discard = false;
+  int64_t lastFrameHostNs = 0;
+  int spins = 0;
+  Msg m;
+  const auto tileSink = [&](const Tile &t) {
+    std::optional<PoolHandle> h = tilePool_.tryAcquire();
+    int s = 0;
+    while (!h && running_.load(std::memory_order_relaxed)) {
+      idleWait(s);
+      h = tilePool_.tryAcquire();
+    }
+    if (!h) return;
+    TileSlot &slot = tilePool_.at(*h);
+    const int side = finisher->tileSide();
+    const size_t lights = t.lightHeight.size();
+    // Buffers at the full tile size, allocated on first use; edge tiles are views into them.
+    const size_t planes = 3 + 2 * lights + 1;
+    if (slot.full.size() != planes) slot.full.assign(planes, cv::Mat());
+    auto into = [&](size_t i, const cv::Mat &src, cv::Mat &view) {
+      if (src.empty()) {
+        view.release();
+        return;
+      }
+      slot.full[i].create(side, side, src.type());
+      view = slot.full[i](cv::Rect(0, 0, src.cols, src.rows));
+      src.copyTo(view);
+    };
+    Tile &d = slot.tile;
+    d.tileRow = t.tileRow;
+    d.tileCol = t.tileCol;
+    d.grid = t.grid;
+    into(0, t.height, d.height);
+    into(1, t.confidence, d.confidence);
+    into(2, t.texture, d.texture);
+    into(3, t.normals, d.normals);
+    d.lightHeight.resize(lights);
+    d.lightConf.resize(lights);
+    for (size_t l = 0; l < lights; ++l) {
+      into(4 + 2 * l, t.lightHeight[l], d.lightHeight[l]);
+      into(5 + 2 * l, t.lightConf[l], d.lightConf[l]);
+    }
+    slot.lastFrameHostNs = lastFrameHostNs;
+    if (pushBlocking(tilesRing_, {MsgKind::Frame, *h, scan}))
+      tgvStats_.bump(tgvStats_.out);
+    else
+      tilePool_.release(*h);
+  };
+
+  while (running_.load(std::memory_order_relaxed)) {
+    if (!rowsRing_.tryPop(m)) {
+      idleWait(spins);
+      continue;
+    }
+    spins = 0;
+    tgvStats_.ringHighWater.store(rowsRing_.highWaterMark(), std::memory_order_relaxed);
+    if (m.kind == MsgKind::Begin) {
+      scan = m.scan;
+      discard = false;
+      try {
+        finisher = std::make_unique<TileFinisher>(finisherSetupOf(scan->setup));
+      } catch (const std::exception &e) {
+        discard = true;
+        scan->fail(FaultCode::Reconstruction, e.what());
+        reportFailure(scan);
+      }
+      pushBlocking(tilesRing_, m);
+      continue;
+    }
+    if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      if (m.kind == MsgKind::End && finisher && !discard && !scan->failed()) {
+        try {
+          finisher->finish(tileSink);
+        } catch (const std::exception &e) {
+          scan->fail(FaultCode::Reconstruction, e.what());
+          reportFailure(scan);
+        }
+      }
+      if (finisher) scan->rows.store(finisher->rowsReceived());
+      finisher.reset();
+      pushBlocking(tilesRing_, m);
+      scan = nullptr;
+      continue;
+    }
+    tgvStats_.bump(tgvStats_.in);
+    RowSlot &slot = rowPool_.at(m.handle);
+    const auto t0 = monoNs();
+    if (finisher && !discard && !scan->failed()) {
+      lastFrameHostNs = slot.lastFrameHostNs;
+      try {
+        finisher->addRow(slot.row, tileSink);
+      } catch (const std::exception &e) {
+        discard = true;
+        scan->fail(FaultCode::Reconstruction, e.what());
+        reportFailure(scan);
+      }
+    }
+    rowPool_.release(m.handle);
+    tgvStats_.latency.record(monoNs() - t0);
+  }
+}
+
+// ---- output -------------------------------------------------------------------------------------
+
+void Pipeline::outputLoop() {
+  spdlog::debug("stage output: {}", applyThreadPlan("ici-output", config_.pipeline.output));
+  ScanOutput output(config_.output.dir, config_.output.keepTiles);
+  ScanContext *scan = nullptr;
+  int spins = 0;
+  Msg m;
+  while (running_.load(std::memory_order_relaxed)) {
+    if (!tilesRing_.tryPop(m)) {
+      idleWait(spins);
+      continue;
+    }
+    spins = 0;
+    outputStats_.ringHighWater.store(tilesRing_.highWaterMark(), std::memory_order_relaxed);
+    if (m.kind == MsgKind::Begin) {
+      scan = m.scan;
+      try {
+        output.begin(*scan);
+      } catch (const std::exception &e) {
+        scan->fail(FaultCode::Output, e.what());
+        reportFailure(scan);
+      }
+      continue;
+    }
+    if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      try {
+        output.finish(*scan, m.kind == MsgKind::Abort, stages());
+      } catch (const std::exception &e) {
+        scan->fail(FaultCode::Output, e.what());
+        reportFailure(scan);
+        spdlog::error("scan {}: results not written: {}", scan->id, e.what());
+      }
+      terminalDone(scan);
+      scan = nullptr;
+      continue;
+    }
+    outputStats_.bump(outputStats_.in);
+    TileSlot &slot = tilePool_.at(m.handle);
+    const auto t0 = monoNs();
+    if (!scan->failed()) {
+      try {
+        output.addTile(slot.tile);
+        scan->tilesWritten.fetch_add(1, std::memory_order_relaxed);
+        outputStats_.bump(outputStats_.out);
+        if (slot.lastFrameHostNs > 0) tileLatency_.record(monoNs() - slot.lastFrameHostNs);
+      } catch (const std::exception &e) {
+        scan->fail(FaultCode::Output, e.what());
+        reportFailure(scan);
+      }
+    }
+    tilePool_.release(m.handle);
+    outputStats_.latency.record(monoNs() - t0);
+  }
+}
+
+// ---- recorder -----------------------------------------------------------------------------------
+
+void Pipeline::recorderLoop() {
+  spdlog::debug("stage recorder: {}", applyThreadPlan("ici-record", config_.pipeline.record));
+  std::unique_ptr<ScanWriter> writer;
+  ScanContext *scan = nullptr;
+  int spins = 0;
+  Msg m;
+  auto close = [&] {
+    if (!writer) return;
+    try {
+      writer->close();
+    } catch (const std::exception &e) {
+      scan->fail(FaultCode::Record, e.what());
+      reportFailure(scan);
+    }
+    writer.reset();
+  };
+  while (running_.load(std::memory_order_relaxed)) {
+    if (!recordRing_.tryPop(m)) {
+      idleWait(spins);
+      continue;
+    }
+    spins = 0;
+    recordStats_.ringHighWater.store(recordRing_.highWaterMark(), std::memory_order_relaxed);
+    if (m.kind == MsgKind::Begin) {
+      scan = m.scan;
+      try {
+        writer = std::make_unique<ScanWriter>(std::filesystem::path(config_.record.dir) / scan->id, scan->setup.info);
+      } catch (const std::exception &e) {
+        scan->fail(FaultCode::Record, std::string("recording: ") + e.what());
+        reportFailure(scan);
+      }
+      continue;
+    }
+    if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      close();
+      terminalDone(scan);
+      scan = nullptr;
+      continue;
+    }
+    recordStats_.bump(recordStats_.in);
+    const auto t0 = monoNs();
+    if (writer) {
+      FrameSlot &slot = framePool_.at(m.handle);
+      try {
+        writer->writeFrame(slot.record, slot.image);
+        scan->framesRecorded.fetch_add(1, std::memory_order_relaxed);
+        recordStats_.bump(recordStats_.out);
+      } catch (const std::exception &e) {
+        writer.reset();
+        scan->fail(FaultCode::Record, std::string("recording: ") + e.what());
+        reportFailure(scan);
+      }
+    }
+    framePool_.release(m.handle);
+    recordStats_.latency.record(monoNs() - t0);
+  }
+}
+
+} // namespace ici

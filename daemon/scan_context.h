@@ -1,0 +1,78 @@
+#pragma once
+// One scan as it travels through the pipeline: identity, the reconstruction set-up fixed at start,
+// counters every stage adds to, and the first fault any stage reports. Created by the controller; the
+// rings carry a pointer to it next to each scan's Begin/End/Abort messages; it lives until every
+// terminal stage (output, recorder) has finished with it. Thread-safe: counters are relaxed atomics;
+// the fault text is written once under a mutex (a rare path, never per frame).
+
+#include <atomic>
+#include <cstdint>
+#include <mutex>
+#include <string>
+
+#include "core/reconstructor.h"
+
+namespace ici {
+
+// Fault codes (Modbus input register 3, status JSON, scan.json). 0 = none.
+enum class FaultCode : uint16_t {
+  None = 0,
+  CameraLost = 1,        // the camera failed or vanished during a scan
+  CameraTimeout = 2,     // no frame within scan.frame_timeout_s
+  CameraUnavailable = 3, // start while the camera is not connected
+  Overflow = 4,          // a ring or pool with policy `fault` was full
+  Reconstruction = 5,    // the scan cannot be reconstructed (geometry, sequence)
+  Output = 6,            // results could not be written (disk full, permissions)
+  Record = 7,            // the raw scan could not be recorded
+  Aborted = 8,           // abort command or daemon shutdown
+  Internal = 9,
+};
+
+const char *faultName(FaultCode code);
+
+struct ScanContext {
+  std::string id;
+  uint32_t partId = 0;
+  ReconSetup setup;
+  bool recording = false;
+  int64_t startRealNs = 0; // CLOCK_REALTIME at start
+  int64_t startMonoNs = 0; // CLOCK_MONOTONIC at start
+
+  std::atomic<uint64_t> framesAcquired{0};   // complete frames from the camera during the scan
+  std::atomic<uint64_t> framesDropped{0};    // by the pipeline (full ring or pool) plus gaps in the counter
+  std::atomic<uint64_t> framesMatched{0};
+  std::atomic<uint64_t> estimatesIntegrated{0};
+  std::atomic<uint64_t> rowsClosed{0};
+  std::atomic<uint64_t> tilesWritten{0};
+  std::atomic<uint64_t> framesRecorded{0};
+  std::atomic<uint64_t> recordDropped{0};
+  std::atomic<uint64_t> lightMismatches{0}; // frames whose reported light differs from the sequence
+  std::atomic<int64_t> acquisitionEndMonoNs{0};
+  std::atomic<int64_t> rows{0};             // grid rows closed (set by the TGV stage at the end)
+  std::atomic<int> terminalStagesLeft{0};   // output (+ recorder): the last one to finish reports the scan
+
+  void fail(FaultCode code, const std::string &why) {
+    std::lock_guard lock(mutex_);
+    if (code_ != FaultCode::None) return; // the first cause is the one that counts
+    code_ = code;
+    failure_ = why;
+    failed_.store(true, std::memory_order_release);
+  }
+  [[nodiscard]] bool failed() const { return failed_.load(std::memory_order_acquire); }
+  [[nodiscard]] FaultCode code() const {
+    std::lock_guard lock(mutex_);
+    return code_;
+  }
+  [[nodiscard]] std::string failure() const {
+    std::lock_guard lock(mutex_);
+    return failure_;
+  }
+
+private:
+  mutable std::mutex mutex_;
+  FaultCode code_ = FaultCode::None;
+  std::string failure_;
+  std::atomic<bool> failed_{false};
+};
+
+} // namespace ici

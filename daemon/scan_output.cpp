@@ -1,0 +1,170 @@
+#include "daemon/scan_output.h"
+
+#include <algorithm>
+#include <chrono>
+#include <ctime>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include "core/io/result_io.h"
+#include "core/io/scan_io.h"
+#include "daemon/control/json.h"
+#include "daemon/pipeline.h"
+
+namespace ici {
+
+namespace {
+
+std::string isoUtc(int64_t realNs) {
+  const std::time_t secs = static_cast<std::time_t>(realNs / 1'000'000'000);
+  std::tm tm{};
+  gmtime_r(&secs, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
+  return fmt::format("{}.{:03d}Z", buf, static_cast<int>((realNs / 1'000'000) % 1000));
+}
+
+int64_t monoNs() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+Tile tileOf(const Result &r, int64_t row, int col) {
+  Tile t;
+  t.tileRow = row;
+  t.tileCol = col;
+  t.grid = r.grid;
+  t.height = r.height;
+  t.confidence = r.confidence;
+  t.texture = r.texture;
+  t.normals = r.normals;
+  for (const auto &l : r.lights) {
+    t.lightHeight.push_back(l.height);
+    t.lightConf.push_back(l.confidence);
+  }
+  return t;
+}
+
+} // namespace
+
+ScanOutput::ScanOutput(std::filesystem::path root, bool keepTiles) : root_(std::move(root)), keepTiles_(keepTiles) {}
+
+void ScanOutput::begin(const ScanContext &scan) {
+  tiles_.clear();
+  lights_ = scan.setup.info.lights;
+  const auto dir = scanDir(scan) / "tiles";
+  tileDir_ = dir;
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", dir.string(), ec.message()));
+}
+
+void ScanOutput::addTile(const Tile &tile) {
+  Result r;
+  r.grid = tile.grid;
+  r.height = tile.height;
+  r.confidence = tile.confidence;
+  r.texture = tile.texture;
+  r.normals = tile.normals;
+  for (size_t l = 0; l < lights_.size() && l < tile.lightHeight.size(); ++l)
+    r.lights.push_back({lights_[l].name, tile.lightHeight[l], tile.lightConf[l]});
+  r.summary["tile_row"] = std::to_string(tile.tileRow);
+  r.summary["tile_col"] = std::to_string(tile.tileCol);
+  const auto out = tileDir_ / fmt::format("r{:05d}_c{:03d}", tile.tileRow, tile.tileCol);
+  writeResult(out, r);
+  tiles_.push_back(out);
+}
+
+void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages) {
+  const auto dir = scanDir(scan);
+  std::filesystem::create_directories(dir);
+  const int64_t rows = scan.rows.load();
+  const Grid grid = scan.setup.grid.resultGrid(std::max<int64_t>(rows, 0));
+  const bool ok = !aborted && !scan.failed() && rows > 0;
+  Result result;
+  if (ok) {
+    const bool normals = scan.setup.params.photometric.enabled && lights_.size() >= 3;
+    result = emptyResult(grid, lights_, normals);
+    for (const auto &t : tiles_) {
+      const Result tr = readResult(t);
+      placeTile(result, tileOf(tr, 0, 0));
+    }
+    summarize(result, scan.setup.heightUnitMm);
+    ReconStats stats;
+    stats.framesIn = scan.framesMatched.load();
+    stats.tiles = scan.tilesWritten.load();
+    addReconSummary(result, scan.setup, stats);
+    result.summary.erase("pairs_matched");
+  } else {
+    result.grid = grid;
+    if (!(result.grid.pitchMm > 0)) result.grid.pitchMm = 1.0;
+    result.status = "failed";
+    result.failure = scan.failed() ? scan.failure() : (aborted ? "aborted" : "no grid rows were completed");
+  }
+  writeResult(dir, result);
+  if (ok && !keepTiles_) std::filesystem::remove_all(dir / "tiles");
+
+  // scan.json: everything a person or a line system wants to know about the scan, in one file.
+  const std::string status = ok ? "ok" : (scan.code() == FaultCode::Aborted || (aborted && !scan.failed())) ? "aborted" : "failed";
+  const int64_t now = monoNs();
+  json::ObjectBuilder counters;
+  counters.add("frames_acquired", static_cast<int64_t>(scan.framesAcquired.load()))
+      .add("frames_dropped", static_cast<int64_t>(scan.framesDropped.load()))
+      .add("frames_matched", static_cast<int64_t>(scan.framesMatched.load()))
+      .add("estimates_integrated", static_cast<int64_t>(scan.estimatesIntegrated.load()))
+      .add("rows", rows)
+      .add("tiles", static_cast<int64_t>(scan.tilesWritten.load()))
+      .add("frames_recorded", static_cast<int64_t>(scan.framesRecorded.load()))
+      .add("record_dropped", static_cast<int64_t>(scan.recordDropped.load()))
+      .add("light_mismatches", static_cast<int64_t>(scan.lightMismatches.load()));
+  json::ObjectBuilder summary;
+  for (const auto &[k, v] : result.summary) {
+    char *end = nullptr;
+    const double d = std::strtod(v.c_str(), &end);
+    if (end && *end == '\0' && !v.empty())
+      summary.add(k, d);
+    else
+      summary.str(k, v);
+  }
+  std::string stageJson = "[";
+  for (size_t i = 0; i < stages.size(); ++i) {
+    const auto &s = stages[i];
+    json::ObjectBuilder w;
+    w.add("name", s.name)
+        .add("in", static_cast<int64_t>(s.in))
+        .add("out", static_cast<int64_t>(s.out))
+        .add("drops", static_cast<int64_t>(s.drops))
+        .add("ring_high_water", static_cast<int64_t>(s.ringHighWater))
+        .add("latency_p50_ms", s.latencyP50Ms)
+        .add("latency_p99_ms", s.latencyP99Ms);
+    stageJson += (i ? "," : "") + w.str();
+  }
+  stageJson += "]";
+  json::ObjectBuilder g;
+  g.add("origin_x_mm", grid.x0Mm).add("origin_y_mm", grid.y0Mm).add("pitch_mm", grid.pitchMm);
+  g.add("width", grid.width).add("height", grid.height);
+  json::ObjectBuilder fault;
+  fault.add("code", static_cast<int>(scan.code())).add("name", faultName(scan.code())).add("message", scan.failure());
+  const int64_t acqEnd = scan.acquisitionEndMonoNs.load();
+  json::ObjectBuilder doc;
+  doc.add("format", "icid-scan/1")
+      .add("scan_id", scan.id)
+      .add("part_id", scan.partId)
+      .add("status", status)
+      .addRaw("fault", fault.str())
+      .add("started_at", isoUtc(scan.startRealNs))
+      .add("acquisition_s", acqEnd > 0 ? static_cast<double>(acqEnd - scan.startMonoNs) / 1e9 : 0.0)
+      .add("duration_s", static_cast<double>(now - scan.startMonoNs) / 1e9)
+      .addRaw("counters", counters.str())
+      .addRaw("grid", g.str())
+      .addRaw("summary", summary.str())
+      .addRaw("stages", stageJson)
+      .add("recording", scan.recording ? scan.id : "");
+  writeFileAtomic(dir / "scan.json", doc.str() + "\n");
+  spdlog::info("scan {} {}: {} frames ({} dropped), {} tiles{}{}", scan.id, status, scan.framesAcquired.load(),
+               scan.framesDropped.load(), scan.tilesWritten.load(), ok ? "" : ": ", ok ? "" : result.failure);
+}
+
+} // namespace ici

@@ -1,0 +1,140 @@
+#!/usr/bin/env bash
+# The icid binary with real peers: ici-ctl as the operator, a listening NOTIFY_SOCKET as systemd,
+# arv-fake-gv-camera-0.8 as the camera. Runs inside the test command's private network namespace.
+# usage: daemon_case.sh BIN_DIR SOURCE_DIR WORK_DIR CASE
+set -euo pipefail
+bin="$1" src="$2" work="$3" case="$4"
+dir="$work/daemon-$case"
+rm -rf "$dir"
+mkdir -p "$dir"
+cd "$dir"
+pids=()
+cleanup() { for p in "${pids[@]}"; do kill -9 "$p" 2>/dev/null || true; done; }
+trap cleanup EXIT
+ctl() { "$bin/ici-ctl" --socket "$dir/icid.sock" "$@"; }
+json() { /usr/bin/python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1]))" "$1"; }
+# A small sim scene so a scan takes seconds.
+small=(--set 'camera.sim.overrides=["transport.frames=48"]' --set recon.tgv.iterations=60 --set output.dir="$dir/results"
+       --set control.socket="$dir/icid.sock")
+
+case "$case" in
+  check)
+    "$bin/icid" --check
+    for f in "$src"/config/icid.yaml "$src"/config/examples/*.yaml; do "$bin/icid" --config "$f" --check; done
+    printf 'camera:\n  driver: sim\n  drivr: aravis\n' >bad.yaml
+    if "$bin/icid" --config bad.yaml --check 2>err; then echo "bad config accepted"; exit 1; fi
+    cat err
+    grep -q "bad.yaml:3: camera.drivr: unknown key" err
+    if "$bin/icid" --check --set pipeline.matchers=0 2>err; then echo "out of range accepted"; exit 1; fi
+    cat err
+    grep -q "pipeline.matchers" err
+    if "$bin/icid" --check --set transport.source=encoder --set camera.driver=aravis \
+        --set camera.aravis.address=127.0.0.1 2>err; then echo "encoder accepted"; exit 1; fi
+    cat err
+    ;;
+  once)
+    # The README's main job: one scan on the simulated camera, results written and summarised.
+    "$bin/icid" --once --part 77 "${small[@]}" | tee out
+    grep -q "scan .* ok: 48 frames (0 dropped)" out
+    id=$(ls results)
+    grep -q "status: ok" "results/$id/result.yaml"
+    json "d['status'], d['part_id'], d['counters']['frames_acquired']" <"results/$id/scan.json" | tee s
+    grep -q "('ok', 77, 48)" s
+    ;;
+  ctl)
+    # Paced camera (20 frames/s) so commands arrive during the scan.
+    "$bin/icid" "${small[@]}" --set camera.sim.frame_rate_hz=20 >log 2>&1 &
+    pids+=($!)
+    ctl wait-state idle --timeout 30
+    ctl status | tee s && json "d['state']" <s | grep -qx idle
+    if ctl stop 2>err; then echo "stop while idle accepted"; exit 1; fi
+    grep -q "not scanning" err
+    ctl start --part 12
+    if ctl start --part 13 2>err; then echo "second start accepted"; exit 1; fi
+    grep -q "not idle" err
+    ctl status | tee s && json "d['state'], d['part_id']" <s | grep -q "('scanning', 12)"
+    sleep 1
+    ctl stop
+    ctl wait-state idle --timeout 60
+    ctl status | tee s
+    json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -q "('ok', 12)"
+    ctl health | tee h
+    json "[s['name'] for s in d['stages']][:2]" <h | grep -q "acquisition"
+    # SIGTERM during a scan: the scan is closed as aborted, its files complete, exit code 0.
+    ctl start --part 14
+    sleep 1
+    kill -TERM "${pids[0]}"
+    rc=0; wait "${pids[0]}" || rc=$?
+    pids=()
+    echo "icid exit code $rc"; test "$rc" -eq 0
+    last=$(ls -t results | head -1)
+    json "d['status'], d['part_id']" <"results/$last/scan.json" | grep -q "('aborted', 14)"
+    grep -q "status: failed" "results/$last/result.yaml"
+    test ! -e icid.sock
+    ;;
+  notify)
+    # systemd's side of Type=notify: READY, WATCHDOG at half WatchdogSec, STOPPING on SIGTERM.
+    /usr/bin/python3 - "$bin/icid" "${small[@]}" <<'PY'
+import os, signal, socket, subprocess, sys, time
+path = os.path.abspath("notify.sock")
+s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+s.bind(path)
+s.settimeout(0.2)
+env = dict(os.environ, NOTIFY_SOCKET=path, WATCHDOG_USEC="400000")
+p = subprocess.Popen(sys.argv[1:], env=env)
+msgs, t0, stop_sent = [], time.time(), None
+while time.time() - t0 < 30:
+    try:
+        m = s.recv(4096).decode()
+        msgs.append((time.time(), m))
+    except socket.timeout:
+        pass
+    ready = any("READY=1" in m for _, m in msgs)
+    dogs = [t for t, m in msgs if "WATCHDOG=1" in m]
+    if ready and len(dogs) >= 5 and stop_sent is None:
+        p.send_signal(signal.SIGTERM)
+        stop_sent = time.time()
+    if stop_sent and p.poll() is not None:
+        break
+rc = p.wait(timeout=20)
+for t, m in msgs: print(f"{t - t0:7.3f} {m!r}")
+assert any("READY=1" in m for _, m in msgs), "no READY=1"
+dogs = [t for t, m in msgs if "WATCHDOG=1" in m]
+gaps = [b - a for a, b in zip(dogs, dogs[1:])]
+print("watchdog gaps", [round(g, 3) for g in gaps])
+assert len(dogs) >= 5 and max(gaps) < 0.4, "watchdog not pinged within WATCHDOG_USEC"
+assert any("STOPPING=1" in m for _, m in msgs), "no STOPPING=1"
+assert rc == 0, f"exit code {rc}"
+PY
+    ;;
+  fake-gv)
+    # The shipped example against arv-fake-gv-camera-0.8; the camera dies mid-scan and comes back.
+    fake=$(command -v arv-fake-gv-camera-0.8)
+    "$fake" -i 127.0.0.1 >fake.log 2>&1 &
+    pids+=($!)
+    "$bin/icid" --config "$src/config/examples/fake-gv.yaml" --set output.dir="$dir/results" --set scan.max_frames=40 \
+      --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=2 --set scan.reconnect_interval_s=0.5 >log 2>&1 &
+    pids+=($!)
+    for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
+    ctl status | tee s; json "d['camera_connected']" <s | grep -qx True
+    ctl start --part 1
+    ctl wait-state idle --timeout 60
+    ctl status | tee s; json "d['last_scan']['status'], d['last_scan']['frames'] >= 30" <s | grep -q "('ok', True)"
+    ctl start --part 2
+    sleep 1
+    kill -9 "${pids[0]}"; wait "${pids[0]}" 2>/dev/null || true
+    ctl wait-state fault --timeout 30
+    ctl status | tee s; json "d['fault']['name'], d['last_scan']['status']" <s | grep -Eq "\('camera_(lost|timeout)', 'failed'\)"
+    "$fake" -i 127.0.0.1 >fake2.log 2>&1 &
+    pids[0]=$!
+    for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
+    ctl reset
+    ctl start --part 3
+    ctl wait-state idle --timeout 60
+    ctl status | tee s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -q "('ok', 3)"
+    ctl health | tee h; json "d['camera']['reconnects'] >= 1" <h | grep -qx True
+    kill -TERM "${pids[1]}"; wait "${pids[1]}"
+    ;;
+  *) echo "unknown case $case"; exit 2 ;;
+esac
+echo "1 passed, 0 failed"
