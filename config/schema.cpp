@@ -165,6 +165,26 @@ void Schema::integers(const std::string &key, std::vector<int> *target, int min,
                      }});
 }
 
+void Schema::texts(const std::string &key, std::vector<std::string> *target, size_t maxCount,
+                   const std::string &doc) {
+  std::string def = "[";
+  for (size_t i = 0; i < target->size(); ++i) def += (i ? ", " : "") + (*target)[i];
+  def += "]";
+  fields_.push_back({key, "list of up to " + std::to_string(maxCount) + " strings", def, doc,
+                     [=](const YAML::Node &n, const std::string &at) {
+                       if (!n.IsSequence()) fail(at, "expected a list of strings");
+                       if (n.size() > maxCount)
+                         fail(at, "expected at most " + std::to_string(maxCount) + " entries, got " +
+                                      std::to_string(n.size()));
+                       std::vector<std::string> out;
+                       for (const auto &e : n) {
+                         if (!e.IsScalar()) fail(at, "expected a list of strings");
+                         out.push_back(e.Scalar());
+                       }
+                       *target = out;
+                     }});
+}
+
 void Schema::optionalRange(const std::string &key, std::optional<std::pair<double, double>> *target,
                            const std::string &doc) {
   std::string def = target->has_value() ? "[" + fmtNum((*target)->first) + ", " + fmtNum((*target)->second) + "]"

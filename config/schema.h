@@ -40,6 +40,8 @@ public:
                size_t maxCount, const std::string &doc);
   void integers(const std::string &key, std::vector<int> *target, int min, int max, size_t minCount,
                 size_t maxCount, const std::string &doc);
+  // A list of strings (each a scalar), at most maxCount of them.
+  void texts(const std::string &key, std::vector<std::string> *target, size_t maxCount, const std::string &doc);
   // null or [min, max] with min < max.
   void optionalRange(const std::string &key, std::optional<std::pair<double, double>> *target,
                      const std::string &doc);

@@ -1,14 +1,33 @@
 include(GoogleTest)
 
-# ici_add_unit_test(NAME SOURCES... LIBS ...): one gtest executable, discovered into ctest with label "unit".
+add_subdirectory(support) # helpers shared by unit and integration tests (tests/support)
+
+# ici_add_unit_test(NAME SOURCES... LIBS ... [LABELS ...] [PROPERTIES prop value ...]): one gtest executable,
+# discovered into ctest with label "unit"; PROPERTIES go to every discovered test (e.g. RESOURCE_LOCK).
 function(ici_add_unit_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS;PROPERTIES" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main GTest::gmock icid_warnings)
   target_compile_definitions(${name} PRIVATE ICI_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                              ICI_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120)
+  # Labels and properties are set at ctest time on the discovered test list (${name}_TESTS):
+  # gtest_discover_tests' own PROPERTIES flattens list values, so a second label would become a
+  # property name.
   set(_labels unit ${T_LABELS})
-  gtest_discover_tests(${name} PROPERTIES LABELS "${_labels}" DISCOVERY_TIMEOUT 120)
+  set(_set "set_tests_properties(\${${name}_TESTS} PROPERTIES LABELS [==[${_labels}]==]")
+  list(LENGTH T_PROPERTIES _n)
+  if(_n GREATER 0)
+    math(EXPR _last "${_n} - 1")
+    foreach(_i RANGE 0 ${_last} 2)
+      math(EXPR _j "${_i} + 1")
+      list(GET T_PROPERTIES ${_i} _prop)
+      list(GET T_PROPERTIES ${_j} _value)
+      string(APPEND _set " ${_prop} [==[${_value}]==]")
+    endforeach()
+  endif()
+  file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/${name}_properties.cmake "if(DEFINED ${name}_TESTS)\n  ${_set})\nendif()\n")
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/${name}_properties.cmake)
 endfunction()
 
 # Each module registers its tests in its own fragment (tests/unit/<module>.cmake,

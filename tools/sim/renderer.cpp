@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 #include <thread>
 
 #include "tools/sim/noise.h"
@@ -301,15 +302,24 @@ void Renderer::renderRadiance(double transportMm, int light, cv::Mat &out, int t
 
 void Renderer::renderFrame(double transportMm, int light, int64_t frameIndex, cv::Mat &out, int threads) const {
   if (light < 0 || light >= static_cast<int>(radiance_.size())) throw std::out_of_range("Renderer: light index");
+  out.create(spec_.sensor.height, spec_.sensor.width, frameType());
+  threads = std::clamp(threads > 0 ? threads : spec_.render.threads, 1, std::max(1, out.rows));
+  parallelRows(threads, threads, [&](int t) { renderFrameRows(transportMm, light, frameIndex, out, t, threads); });
+}
+
+void Renderer::renderFrameRows(double transportMm, int light, int64_t frameIndex, cv::Mat &out, int firstRow,
+                               int rowStep) const {
+  if (light < 0 || light >= static_cast<int>(radiance_.size())) throw std::out_of_range("Renderer: light index");
   const SensorModel &sm = spec_.sensor;
   const bool wide = sm.bitDepth == 16;
-  out.create(sm.height, sm.width, wide ? CV_16UC1 : CV_8UC1);
+  if (out.rows != sm.height || out.cols != sm.width || out.type() != frameType() || rowStep < 1)
+    throw std::invalid_argument("Renderer::renderFrameRows: out must be a frame of the sensor size and type");
   const double maxDn = wide ? 65535.0 : 255.0;
   const double gain = maxDn / sm.fullWellE; // DN per electron: the full well fills the range
   const double electronsPerUnit = sm.fullWellE * sm.exposure;
   const uint64_t noiseSeed = spec_.noiseSeed ? hashOf(spec_.noiseSeed, 0x9015E) : spec_.seed;
   const uint64_t key = hashOf(hashOf(noiseSeed, 0x5E9505), static_cast<uint64_t>(frameIndex));
-  parallelRows(out.rows, threads > 0 ? threads : spec_.render.threads, [&](int v) {
+  for (int v = firstRow; v < out.rows; v += rowStep) {
     for (int u = 0; u < out.cols; ++u) {
       double e = pixelRadiance(u, v, transportMm, light) * electronsPerUnit;
       if (sm.noise) {
@@ -320,7 +330,7 @@ void Renderer::renderFrame(double transportMm, int light, int64_t frameIndex, cv
       if (wide) out.ptr<uint16_t>(v)[u] = static_cast<uint16_t>(dn);
       else out.ptr<uint8_t>(v)[u] = static_cast<uint8_t>(dn);
     }
-  });
+  }
 }
 
 cv::Mat Renderer::renderFrame(double transportMm, int light, int64_t frameIndex, int threads) const {

@@ -41,6 +41,12 @@ public:
   // (seed, frameIndex, pixel), so a frame is reproducible on its own.
   void renderFrame(double transportMm, int light, int64_t frameIndex, cv::Mat &out, int threads = 0) const;
   [[nodiscard]] cv::Mat renderFrame(double transportMm, int light, int64_t frameIndex, int threads = 0) const;
+  // Rows firstRow, firstRow + rowStep, ... of that sensor image, into an `out` the caller has created as
+  // renderFrame() would (frameType(), sensor size): a caller with its own long-lived threads splits a
+  // frame this way and allocates nothing per frame. Equal to the same rows of renderFrame().
+  void renderFrameRows(double transportMm, int light, int64_t frameIndex, cv::Mat &out, int firstRow,
+                       int rowStep) const;
+  [[nodiscard]] int frameType() const { return spec_.sensor.bitDepth == 16 ? CV_16UC1 : CV_8UC1; }
 
   // Where the ray of pixel (u, v) first meets the surface, coming down from above, at transport T.
   struct Hit {
