@@ -8,7 +8,6 @@ target_link_libraries(icid_notify PRIVATE PkgConfig::SYSTEMD icid_warnings)
 
 add_subdirectory(control)
 
-if(TARGET ici_camera) # TEMP
 # config/icid.yaml is compiled in as the default config.
 file(READ ${PROJECT_SOURCE_DIR}/config/icid.yaml ICID_EMBEDDED_CONFIG)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/config/icid.yaml)
@@ -23,4 +22,3 @@ target_link_libraries(icid_daemon PUBLIC ici_core ici_io ici_config ici_camera i
 add_executable(icid main.cpp)
 target_link_libraries(icid PRIVATE icid_daemon icid_notify icid_warnings)
 install(TARGETS icid RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-endif() # TEMP

@@ -53,7 +53,13 @@ Daemon::~Daemon() { shutdown(std::chrono::seconds(5)); }
 void Daemon::startPipeline() { pipeline_.start(); }
 
 void Daemon::shutdown(std::chrono::milliseconds timeout) {
-  abort("daemon shutting down");
+  {
+    std::lock_guard lock(mutex_);
+    if (state_ == DaemonState::Scanning || state_ == DaemonState::Processing) {
+      if (current_) current_->fail(FaultCode::Aborted, "daemon shutting down");
+      pipeline_.abortScan("daemon shutting down");
+    }
+  }
   if (!waitIdle(timeout)) spdlog::warn("shutdown: the running scan did not finish within {} ms", timeout.count());
   pipeline_.shutdown();
 }

@@ -69,7 +69,7 @@ struct DaemonConfig {
     RingConfig rows{512, "block"};     // integrate → TGV
     RingConfig tiles{8, "block"};      // TGV → output
     RingConfig record{64, "drop"};     // acquisition → recorder
-    StageThreadConfig acquisition, demux, integrate, tgv, output, record;
+    StageThreadConfig acquisition, demux, integrate, tgv, output, recorder;
     std::vector<int> matcherCpus; // per worker; empty = not pinned
     int matcherRtPriority = 0;
   } pipeline;

@@ -9,10 +9,8 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <optional>
-#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -59,13 +57,6 @@ private:
   ici::Daemon &daemon_;
 };
 
-std::string readFile(const std::filesystem::path &p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uint32_t> part) {
   using namespace std::chrono_literals;
   const auto deadline = std::chrono::steady_clock::now() + 30s;
@@ -77,9 +68,11 @@ int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uin
   }
   while (daemon.state() == ici::DaemonState::Scanning || daemon.state() == ici::DaemonState::Processing) {
     daemon.waitIdle(1s);
-    if (daemon.state() == ici::DaemonState::Scanning || daemon.state() == ici::DaemonState::Processing) {
-      const std::string s = daemon.statusJson();
-      spdlog::info("status {}", s);
+    const ici::DaemonState st = daemon.state();
+    if (st == ici::DaemonState::Scanning || st == ici::DaemonState::Processing) {
+      const auto h = daemon.pipeline().stages();
+      spdlog::info("{}: {} frames in, {} estimates integrated, {} tiles written", ici::stateName(st),
+                   h.front().in, h[h.size() - 4].in, h[h.size() - 2].out);
     }
   }
   const auto last = daemon.lastScan();

@@ -850,7 +850,7 @@ void Pipeline::outputLoop() {
 // ---- recorder -----------------------------------------------------------------------------------
 
 void Pipeline::recorderLoop() {
-  spdlog::debug("stage recorder: {}", applyThreadPlan("ici-record", config_.pipeline.record));
+  spdlog::debug("stage recorder: {}", applyThreadPlan("ici-record", config_.pipeline.recorder));
   std::unique_ptr<ScanWriter> writer;
   ScanContext *scan = nullptr;
   int spins = 0;

@@ -126,7 +126,7 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
     if (end && *end == '\0' && !v.empty())
       summary.add(k, d);
     else
-      summary.str(k, v);
+      summary.add(k, v);
   }
   std::string stageJson = "[";
   for (size_t i = 0; i < stages.size(); ++i) {
