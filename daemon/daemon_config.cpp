@@ -60,8 +60,9 @@ void validate(const DaemonConfig &c) {
   if (c.transport.source == "encoder")
     throw ConfigError("transport.source: encoder: the Modbus encoder client is not part of this build yet; use "
                       "nominal or camera");
-  if (c.camera.driver == "aravis" && c.transport.source == "camera")
-    throw ConfigError("transport.source: camera: a live camera does not report the stage position; use nominal");
+  if (c.camera.driver == "aravis" && c.transport.frameStepMm == 0.0 && nominalFrameRateHz(c.camera) == 0.0)
+    throw ConfigError("transport.frame_step_mm: 0 needs camera.aravis.frame_rate_hz to derive the step from "
+                      "transport.speed_mm_s; set one of them");
   if (c.pipeline.matchers < 1) throw ConfigError("pipeline.matchers: at least 1");
   for (const RingConfig *r : {&c.pipeline.estimates, &c.pipeline.rows, &c.pipeline.tiles}) {
     if (r->capacity < 2) throw ConfigError("pipeline rings need at least 2 slots");
@@ -90,9 +91,14 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
   s.integers("geometry.sequence", &c->geometry.sequence, 0, 7, 0, 64,
              "light that fires for camera frame counter n: sequence[n mod length]; [] = 0, 1, .., S-1");
 
+  s.text("geometry.sequence_origin", &c->geometry.sequenceOrigin, {"counter", "acquisition"},
+         "where the light sequence starts: `counter` = at camera frame counter 0 (a strobe controller that follows "
+         "the camera's counter); `acquisition` = at each scan's first frame (a controller restarted with the "
+         "acquisition; frame indices are then counted from that frame, and a lost first frame shifts the lights)");
   s.text("transport.source", &c->transport.source, {"nominal", "camera", "encoder"},
-         "where each frame's transport position comes from: nominal speed, the camera source itself (sim, "
-         "replay), or the stage encoder");
+         "where each frame's transport position comes from: `nominal` = speed_mm_s x the camera's time stamps; "
+         "`camera` = the source's own positions (sim, replay) or, for a live camera, its frame counter x "
+         "frame_step_mm (a camera triggered by the stage encoder); `encoder` = the stage encoder over Modbus");
   s.number("transport.speed_mm_s", &c->transport.speedMmS, -1e5, 1e5,
            "nominal transport speed in mm/s (+: content moves toward +v)");
   s.number("transport.frame_step_mm", &c->transport.frameStepMm, -1e3, 1e3,

@@ -41,6 +41,10 @@ struct DaemonConfig {
     std::vector<double> lightDirections{0.0, -0.6, 0.8, 0.6, 0.0, 0.8, 0.0, 0.6, 0.8, -0.6, 0.0, 0.8};
     std::string lightNames = "C1,C2,C3,C4";
     std::vector<int> sequence;            // light per frame counter modulo its length; empty = 0, 1, .., S−1
+    // Where the sequence starts: `counter` = camera frame counter 0 (the strobe controller follows the
+    // camera's counter); `acquisition` = the first frame of each scan (a controller restarted with the
+    // acquisition; frame indices are then counted from that frame).
+    std::string sequenceOrigin = "counter";
   } geometry;
 
   struct Transport {

@@ -58,7 +58,7 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
       framesRing_(static_cast<size_t>(config.pipeline.frames.capacity)),
       rowsRing_(static_cast<size_t>(config.pipeline.rows.capacity)),
       tilesRing_(static_cast<size_t>(config.pipeline.tiles.capacity)),
-      recordRing_(static_cast<size_t>(config.pipeline.record.capacity)) {
+      recordRing_(static_cast<size_t>(config.pipeline.record.capacity)), cameraError_("opening the camera") {
   const int workers = config.pipeline.matchers;
   for (int l = 0; l < kMaxLightRings; ++l)
     lightRings_.push_back(std::make_unique<SpscRing<Msg>>(static_cast<size_t>(config.pipeline.lights.capacity)));
@@ -228,7 +228,8 @@ bool Pipeline::openCamera() {
     spdlog::info("camera open: {}x{} px, {} bit", s.width, s.height, s.bitDepth);
     return true;
   } catch (const std::exception &e) {
-    const bool first = cameraConnected_.load() || cameraError().empty();
+    const std::string before = cameraError();
+    const bool first = cameraConnected_.load() || before != e.what(); // log each new cause once
     publishCameraState(false, e.what());
     if (first) spdlog::error("camera: {}", e.what());
     return false;
@@ -252,26 +253,37 @@ void Pipeline::acquisitionLoop() {
   const RingPolicy framesPolicy = ringPolicy(config_.pipeline.frames);
   const RingPolicy recordPolicy = ringPolicy(config_.pipeline.record);
   const bool nominal = config_.transport.source == "nominal";
+  // Sim and replay sources carry their own sequence; the origin setting is for live cameras.
+  const bool fromAcquisition = config_.geometry.sequenceOrigin == "acquisition" && config_.camera.driver == "aravis";
+  int64_t indexOrigin = 0;
 
   auto endScan = [&](MsgKind kind) {
     if (!scan) return;
-    if (streaming) {
-      try {
-        camera_->stop();
-      } catch (const std::exception &e) {
-        spdlog::warn("camera stop: {}", e.what());
-      }
-      streaming = false;
-    }
+    // Hand the end on first: stopping a camera that has died can block for seconds inside Aravis,
+    // and the line must learn of the fault without waiting for that.
     scan->acquisitionEndMonoNs.store(monoNs());
     const Msg m{kind, 0, scan};
     pushBlocking(framesRing_, m);
     if (scan->recording) pushBlocking(recordRing_, m);
     if (callbacks_.acquisitionEnded) callbacks_.acquisitionEnded(*scan);
     scan = nullptr;
+    if (streaming) {
+      streaming = false;
+      try {
+        camera_->stop();
+      } catch (const std::exception &e) {
+        spdlog::warn("camera stop: {}", e.what());
+      }
+    }
   };
 
+  // A camera that failed or fell silent during a scan is closed and reopened before the next one: its
+  // connection is not to be trusted (a restarted GigE camera does not know its old control channel).
   auto failCamera = [&](FaultCode code, const std::string &why) {
+    if (code == FaultCode::CameraLost || code == FaultCode::CameraTimeout) {
+      publishCameraState(false, why);
+      lastOpenTry = Clock::now();
+    }
     if (scan) {
       scan->fail(code, why);
       reportFailure(scan);
@@ -360,7 +372,6 @@ void Pipeline::acquisitionLoop() {
     if (h) dst = &framePool_.at(*h).image;
     dst->create(sensor.height, sensor.width, type);
     FrameMeta meta;
-    const auto t0 = monoNs();
     GrabStatus st;
     try {
       st = camera_->grab(*dst, meta, std::chrono::milliseconds(100));
@@ -370,9 +381,11 @@ void Pipeline::acquisitionLoop() {
     }
     if (st != GrabStatus::Frame && h) framePool_.release(*h);
     if (st == GrabStatus::Timeout) {
-      if (Clock::now() - lastFrame > frameTimeout)
+      if (Clock::now() - lastFrame > frameTimeout) {
+        streaming = false; // do not wait on a silent camera's stop
         failCamera(FaultCode::CameraTimeout,
                    fmt::format("no frame from the camera for {:.1f} s", config_.scan.frameTimeoutS));
+      }
       continue;
     }
     if (st == GrabStatus::EndOfStream) {
@@ -387,6 +400,7 @@ void Pipeline::acquisitionLoop() {
       failCamera(FaultCode::CameraLost, "camera lost: " + why);
       continue;
     }
+    const auto t0 = monoNs(); // the frame has arrived: from here on it is the pipeline's time
     lastFrame = Clock::now();
     acqStats_.bump(acqStats_.in);
     scan->framesAcquired.fetch_add(1, std::memory_order_relaxed);
@@ -397,9 +411,9 @@ void Pipeline::acquisitionLoop() {
       firstIndex = meta.frameId;
       firstTsNs = meta.timestampNs;
       haveFirst = true;
+      indexOrigin = fromAcquisition ? meta.frameId : 0;
     }
     lastIndex = std::max(lastIndex, meta.frameId);
-    (void)firstIndex;
     if (!h) { // no buffer: the frame is lost, its light assignment is not (it comes from the counter)
       scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
       acqStats_.bump(acqStats_.drops);
@@ -412,10 +426,11 @@ void Pipeline::acquisitionLoop() {
     }
     FrameSlot &slot = framePool_.at(*h);
     slot.hostNs = t0;
-    slot.record.index = meta.frameId;
+    // Indices count from the sequence origin, so light and stack ordinal follow from them alone.
+    slot.record.index = meta.frameId - indexOrigin;
     slot.record.timestampNs = meta.timestampNs;
     const LightSequence &seq = scan->setup.plan.sequence;
-    slot.record.light = seq.lightOf(meta.frameId);
+    slot.record.light = seq.lightOf(slot.record.index);
     if (meta.light && *meta.light != slot.record.light) scan->lightMismatches.fetch_add(1, std::memory_order_relaxed);
     if (nominal || !meta.transportMm) {
       const double step = scan->setup.plan.frameStepMm;
@@ -817,6 +832,13 @@ void Pipeline::outputLoop() {
       continue;
     }
     if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      if (m.kind == MsgKind::End && !scan->failed() && scan->rows.load() == 0) {
+        scan->fail(FaultCode::Reconstruction,
+                   fmt::format("no height was measured: {} frames are too few for the smallest baseline ({} "
+                               "frames of one light apart)",
+                               scan->framesAcquired.load(), scan->setup.geometry.baselines.front()));
+        reportFailure(scan);
+      }
       try {
         output.finish(*scan, m.kind == MsgKind::Abort, stages());
       } catch (const std::exception &e) {

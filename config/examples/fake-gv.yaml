@@ -2,7 +2,7 @@
 #   arv-fake-gv-camera-0.8 -i 127.0.0.1 &
 #   build/bin/icid --config config/examples/fake-gv.yaml
 #   build/bin/ici-ctl --socket icid.sock start --part 1
-# The fake camera serves a synthetic test pattern (512x512 Mono8), so heights are meaningless; what
+# The fake camera serves a synthetic test pattern (here a 512x512 Mono8 region of interest), so heights are meaningless; what
 # this exercises is the GigE Vision path: connection, streaming, counters, loss and reconnection.
 # For a real camera change camera.aravis.address, the geometry and the transport (docs/cameras.md).
 
@@ -11,6 +11,7 @@ camera:
   aravis:
     address: 127.0.0.1        # open by address: no discovery broadcast
     pixel_format: Mono8
+    roi: {x: 0, y: 0, width: 512, height: 512}
     frame_rate_hz: 25
     buffer_count: 16
     packet_socket: false      # plain UDP sockets (the packet socket needs CAP_NET_RAW)

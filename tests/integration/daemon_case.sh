@@ -46,7 +46,8 @@ case "$case" in
     "$bin/icid" "${small[@]}" --set camera.sim.frame_rate_hz=20 >log 2>&1 &
     pids+=($!)
     ctl wait-state idle --timeout 30
-    ctl status | tee s && json "d['state']" <s | grep -qx idle
+    for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
+    ctl status | tee s && json "d['state'], d['camera_connected']" <s | grep -q "('idle', True)"
     if ctl stop 2>err; then echo "stop while idle accepted"; exit 1; fi
     grep -q "not scanning" err
     ctl start --part 12

@@ -99,8 +99,7 @@ TEST(SimCamera, DroppedFramesLeaveGapsInTheIds) {
   EXPECT_NEAR(*source->info.optics.projectionCenterMm, *ref.info().optics.projectionCenterMm, 1e-9);
   const ici::ScanPlan plan = ici::planFromFrames(ref.info(), ref.frames());
   EXPECT_NEAR(source->plan.frameStepMm, plan.frameStepMm, 1e-12);
-  EXPECT_NEAR(source->plan.transportMinMm, plan.transportMinMm, 1e-12);
-  EXPECT_NEAR(source->plan.transportMaxMm, plan.transportMaxMm, 1e-12);
+  EXPECT_NEAR(source->plan.transportStartMm, plan.transportStartMm, 1e-12);
   EXPECT_EQ(source->plan.sequence.pattern(), plan.sequence.pattern());
 }
 
