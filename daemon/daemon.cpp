@@ -3,6 +3,8 @@
 #include <time.h>
 
 #include <ctime>
+#include <fstream>
+#include <sstream>
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -183,11 +185,16 @@ void Daemon::onScanFinished(ScanContext &scan) {
   r.dropped = scan.framesDropped.load();
   r.tiles = scan.tilesWritten.load();
   r.status = scan.failed() ? (scan.code() == FaultCode::Aborted ? "aborted" : "failed") : "ok";
-  try {
-    const Result res = readResult(std::filesystem::path(config_.output.dir) / scan.id);
+  try { // result.yaml only: the summary, not the rasters
+    const auto path = std::filesystem::path(config_.output.dir) / scan.id / "result.yaml";
+    std::ifstream in(path);
+    std::stringstream text;
+    text << in.rdbuf();
+    const Result res = parseResultYaml(text.str(), path.string());
     r.meanConfidence = parseOr(res.summary, "mean_confidence");
     r.coverage = parseOr(res.summary, "coverage");
   } catch (const std::exception &) {
+    // A failed scan may have no summary: its report keeps zeros.
   }
   last_ = r;
   if (scan.failed()) {
@@ -295,21 +302,7 @@ std::string Daemon::healthJson() const {
       .add("resent_packets", static_cast<int64_t>(c.resentPackets))
       .add("reconnects", static_cast<int64_t>(c.reconnects))
       .add("last_error", pipeline_.cameraError().empty() ? c.lastError : pipeline_.cameraError());
-  std::string stages = "[";
-  const auto snaps = pipeline_.stages();
-  for (size_t i = 0; i < snaps.size(); ++i) {
-    const auto &s = snaps[i];
-    json::ObjectBuilder w;
-    w.add("name", s.name)
-        .add("in", static_cast<int64_t>(s.in))
-        .add("out", static_cast<int64_t>(s.out))
-        .add("drops", static_cast<int64_t>(s.drops))
-        .add("ring_high_water", static_cast<int64_t>(s.ringHighWater))
-        .add("latency_p50_ms", s.latencyP50Ms)
-        .add("latency_p99_ms", s.latencyP99Ms);
-    stages += (i ? "," : "") + w.str();
-  }
-  stages += "]";
+  const std::string stages = stagesJson(pipeline_.stages());
   json::ObjectBuilder tl;
   tl.add("count", static_cast<int64_t>(pipeline_.tileLatency().count()))
       .add("p50_ms", pipeline_.tileLatency().quantileMs(0.5))

@@ -64,12 +64,12 @@ struct DaemonConfig {
   struct Pipeline {
     int matchers = 2;         // matching workers; light s runs on worker s mod matchers
     int framePool = 48;       // camera frame buffers
-    int estimatePool = 16;    // per-frame estimate buffers (between matching and integration)
+    int estimatePool = 8;     // per-frame estimate buffers per matcher (between matching and integration)
     int rowPool = 512;        // final grid rows (between integration and TGV)
     int tilePool = 8;         // finished tiles (between TGV and output)
     RingConfig frames{64, "drop"};     // acquisition → demux
     RingConfig lights{32, "drop"};     // demux → matcher, per light
-    RingConfig estimates{16, "block"}; // matcher → integrate
+    RingConfig estimates{8, "block"};  // matcher → integrate
     RingConfig rows{512, "block"};     // integrate → TGV
     RingConfig tiles{8, "block"};      // TGV → output
     RingConfig record{64, "drop"};     // acquisition → recorder

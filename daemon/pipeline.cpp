@@ -11,6 +11,7 @@
 #include <spdlog/spdlog.h>
 
 #include "core/io/scan_io.h"
+#include "daemon/control/json.h"
 #include "daemon/scan_output.h"
 #include "daemon/thread_plan.h"
 
@@ -47,6 +48,23 @@ const char *faultName(FaultCode code) {
   case FaultCode::Internal: return "internal";
   }
   return "unknown";
+}
+
+std::string stagesJson(const std::vector<StageSnapshot> &stages) {
+  std::string out = "[";
+  for (size_t i = 0; i < stages.size(); ++i) {
+    const auto &s = stages[i];
+    json::ObjectBuilder w;
+    w.add("name", s.name)
+        .add("in", static_cast<int64_t>(s.in))
+        .add("out", static_cast<int64_t>(s.out))
+        .add("drops", static_cast<int64_t>(s.drops))
+        .add("ring_high_water", static_cast<int64_t>(s.ringHighWater))
+        .add("latency_p50_ms", s.latencyP50Ms)
+        .add("latency_p99_ms", s.latencyP99Ms);
+    out += (i ? "," : "") + w.str();
+  }
+  return out + "]";
 }
 
 Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks)
@@ -823,6 +841,7 @@ void Pipeline::outputLoop() {
     outputStats_.ringHighWater.store(tilesRing_.highWaterMark(), std::memory_order_relaxed);
     if (m.kind == MsgKind::Begin) {
       scan = m.scan;
+      tileLatency_.reset(); // per scan (this thread is its only writer)
       try {
         output.begin(*scan);
       } catch (const std::exception &e) {
@@ -840,7 +859,7 @@ void Pipeline::outputLoop() {
         reportFailure(scan);
       }
       try {
-        output.finish(*scan, m.kind == MsgKind::Abort, stages());
+        output.finish(*scan, m.kind == MsgKind::Abort, stages(), tileLatency_);
       } catch (const std::exception &e) {
         scan->fail(FaultCode::Output, e.what());
         reportFailure(scan);

@@ -50,6 +50,9 @@ struct StageSnapshot {
   double latencyP50Ms = 0.0, latencyP99Ms = 0.0;
 };
 
+// [{"name":..,"in":..,"out":..,"drops":..,"ring_high_water":..,"latency_p50_ms":..,"latency_p99_ms":..},...]
+std::string stagesJson(const std::vector<StageSnapshot> &stages);
+
 struct PipelineCallbacks {
   std::function<void(ScanContext &)> acquisitionEnded; // the scan's last frame was taken (→ processing)
   std::function<void(ScanContext &)> scanFinished;     // results and recording are complete (→ idle/fault)

@@ -77,7 +77,8 @@ void ScanOutput::addTile(const Tile &tile) {
   tiles_.push_back(out);
 }
 
-void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages) {
+void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
+                        const LatencyHistogram &tileLatency) {
   const auto dir = scanDir(scan);
   std::filesystem::create_directories(dir);
   const int64_t rows = scan.rows.load();
@@ -128,25 +129,16 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
     else
       summary.add(k, v);
   }
-  std::string stageJson = "[";
-  for (size_t i = 0; i < stages.size(); ++i) {
-    const auto &s = stages[i];
-    json::ObjectBuilder w;
-    w.add("name", s.name)
-        .add("in", static_cast<int64_t>(s.in))
-        .add("out", static_cast<int64_t>(s.out))
-        .add("drops", static_cast<int64_t>(s.drops))
-        .add("ring_high_water", static_cast<int64_t>(s.ringHighWater))
-        .add("latency_p50_ms", s.latencyP50Ms)
-        .add("latency_p99_ms", s.latencyP99Ms);
-    stageJson += (i ? "," : "") + w.str();
-  }
-  stageJson += "]";
+  const std::string stageJson = stagesJson(stages);
   json::ObjectBuilder g;
   g.add("origin_x_mm", grid.x0Mm).add("origin_y_mm", grid.y0Mm).add("pitch_mm", grid.pitchMm);
   g.add("width", grid.width).add("height", grid.height);
   json::ObjectBuilder fault;
   fault.add("code", static_cast<int>(scan.code())).add("name", faultName(scan.code())).add("message", scan.failure());
+  json::ObjectBuilder latency; // last frame that sees a tile → the tile written
+  latency.add("count", static_cast<int64_t>(tileLatency.count()))
+      .add("p50_ms", tileLatency.quantileMs(0.5))
+      .add("p99_ms", tileLatency.quantileMs(0.99));
   const int64_t acqEnd = scan.acquisitionEndMonoNs.load();
   json::ObjectBuilder doc;
   doc.add("format", "icid-scan/1")
@@ -161,6 +153,7 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
       .addRaw("grid", g.str())
       .addRaw("summary", summary.str())
       .addRaw("stages", stageJson)
+      .addRaw("tile_latency", latency.str())
       .add("recording", scan.recording ? scan.id : "");
   writeFileAtomic(dir / "scan.json", doc.str() + "\n");
   spdlog::info("scan {} {}: {} frames ({} dropped), {} tiles{}{}", scan.id, status, scan.framesAcquired.load(),

@@ -12,6 +12,7 @@
 
 #include "core/tiler.h"
 #include "daemon/scan_context.h"
+#include "daemon/stage_stats.h"
 
 namespace ici {
 
@@ -25,7 +26,8 @@ public:
   void begin(const ScanContext &scan);
   void addTile(const Tile &tile);
   // Assembles and writes the result (or a failed result naming the fault) and scan.json.
-  void finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages);
+  void finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
+              const LatencyHistogram &tileLatency);
 
   [[nodiscard]] std::filesystem::path scanDir(const ScanContext &scan) const { return root_ / scan.id; }
 

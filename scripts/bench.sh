@@ -21,11 +21,11 @@ bin="build/bin"
 if [[ -z "${BENCH_NO_BUILD:-}" ]]; then
   # Only the binaries this report runs: the rest of the tree may be mid-edit.
   [[ -f build/build.ninja ]] || cmake --preset release >/dev/null
-  cmake --build --preset release -j"$(nproc)" --target bench_tgv bench_matcher bench_ring ici-sim ici-recon
+  cmake --build --preset release -j"$(nproc)" --target bench_tgv bench_matcher bench_ring ici-sim ici-recon icid
 fi
 mkdir -p "$work/bin"
 # Run private copies, so a rebuild of build/ during the run cannot hand the later steps another binary.
-for b in bench_tgv bench_matcher bench_ring ici-sim ici-recon; do
+for b in bench_tgv bench_matcher bench_ring ici-sim ici-recon icid; do
   [[ -x "$bin/$b" ]] || { echo "bench.sh: $bin/$b missing (Google Benchmark or OpenCV photo/calib3d not found?)" >&2; exit 1; }
   cp "$bin/$b" "$work/bin/$b"
 done
@@ -77,6 +77,23 @@ runRecon() { # name, extra ici-recon arguments...
 }
 runRecon default
 runRecon no_tgv --set tgv.enabled=false
+
+# The daemon on the same scan, replayed as fast as the pipeline takes it (camera.replay.realtime false:
+# the acquisition waits for buffers, so nothing may be dropped), with the default pipeline.
+echo "== icid --once (replay of the same scan)"
+rm -rf "$work/icid"
+cut -d' ' -f1 /proc/loadavg >"$work/icid.load"
+daemon=("$bin/icid" --once --set camera.driver=replay --set camera.replay.path="$work/scan"
+        --set camera.replay.realtime=false --set output.dir="$work/icid" --set control.socket="$work/icid.sock"
+        --set log.level=warn)
+if [[ -x /usr/bin/time ]]; then
+  /usr/bin/time -v -o "$work/icid.time" "${daemon[@]}" | tee "$work/icid.stdout"
+else
+  "${daemon[@]}" | tee "$work/icid.stdout"
+  rm -f "$work/icid.time"
+fi
+cut -d' ' -f1 /proc/loadavg >>"$work/icid.load"
+cp "$(ls -d "$work"/icid/*/ | head -1)scan.json" "$work/icid_scan.json"
 
 # The table, from the benchmark JSON and ici-recon's own report; also written to docs/performance.md.
 python3 - "$work" "$doc" "$cmd" "$started" "$cores" "$cpu" "$commit" "$preset" "$frames" "$renderSeconds" \
@@ -204,6 +221,40 @@ out("")
 out("ici-recon said:")
 out("")
 lines.extend(said)
+out("")
+
+out("## Whole pipeline: the daemon beside ici-recon (`icid --once`, replay)")
+out("")
+out(f"The same scan replayed by `icid --once --set camera.driver=replay --set camera.replay.path={work}/scan "
+    "--set camera.replay.realtime=false`: the replay waits for free buffers, so the pipeline sets the pace and "
+    "must drop nothing. frames/s = frames ÷ scan duration (start → result written, from scan.json); tile "
+    "latency = newest frame integrated when a tile's last row closed → that tile written. ici-recon's row is "
+    "the default run above (same scan, same config, same result bit for bit: tests/unit/test_daemon.cpp).")
+out("")
+sj = json.load(open(f"{work}/icid_scan.json"))
+c = sj["counters"]
+t = open(f"{work}/icid.time").read() if os.path.exists(f"{work}/icid.time") else ""
+m = re.search(r"Maximum resident set size \(kbytes\): *(\d+)", t)
+rssD = f"{int(m.group(1)) / 1024:.0f}" if m else "n/a"
+loadD = " → ".join(open(f"{work}/icid.load").read().split())
+rec = re.search(r"ici-recon: (\d+) frames in ([\d.]+) s", open(f"{work}/recon_default.stdout").read())
+recFps = int(rec.group(1)) / float(rec.group(2)) if rec else float("nan")
+dFps = c["frames_acquired"] / sj["duration_s"]
+out("| run | frames | dropped | s | frames/s | ratio to ici-recon | tile latency p50 / p99 ms | peak RSS MiB | load avg |")
+out("|---|---:|---:|---:|---:|---:|---|---:|---|")
+if rec:
+    out(f"| ici-recon (default) | {rec.group(1)} | 0 | {float(rec.group(2)):.2f} | {recFps:.3f} | 1.00 | — | see above | see above |")
+out(f"| icid (default pipeline, {sj['status']}) | {c['frames_acquired']} | {c['frames_dropped']} | {sj['duration_s']:.2f} | "
+    f"{dFps:.3f} | {dFps / recFps:.2f} | {sj['tile_latency']['p50_ms']:.0f} / {sj['tile_latency']['p99_ms']:.0f} | "
+    f"{rssD} | {loadD} |")
+out("")
+out("Per stage (scan.json `stages`): items in/out, ring high-water mark, time per item p50/p99 (ms).")
+out("")
+out("| stage | in | out | drops | ring high water | p50 ms | p99 ms |")
+out("|---|---:|---:|---:|---:|---:|---:|")
+for st in sj["stages"]:
+    out(f"| {st['name']} | {st['in']} | {st['out']} | {st['drops']} | {st['ring_high_water']} | "
+        f"{st['latency_p50_ms']:.2f} | {st['latency_p99_ms']:.2f} |")
 
 text = "\n".join(lines) + "\n"
 with open(doc, "w") as f:

@@ -41,6 +41,18 @@ struct FrameMeta {
   std::optional<int> light;
 };
 
+// The meta of a frame whose record a finite source plays (replay, sim): counter, time stamp, position
+// and light as recorded; hostNs = CLOCK_MONOTONIC at delivery.
+inline FrameMeta recordedMeta(const FrameRecord &rec, int64_t hostNs) {
+  FrameMeta m;
+  m.frameId = rec.index;
+  m.timestampNs = rec.timestampNs;
+  m.hostTimestampNs = hostNs;
+  m.transportMm = rec.transportMm;
+  m.light = rec.light;
+  return m;
+}
+
 enum class GrabStatus {
   Frame,       // dst and meta hold a complete frame
   Timeout,     // nothing arrived within the timeout; not an error by itself

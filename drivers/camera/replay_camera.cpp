@@ -141,11 +141,7 @@ GrabStatus ReplayCamera::grab(cv::Mat &dst, FrameMeta &meta, std::chrono::millis
   const Sensor s = reader_->info().sensor;
   dst.create(s.height, s.width, decoded_.type());
   decoded_.copyTo(dst);
-  meta.frameId = rec.index;
-  meta.timestampNs = rec.timestampNs;
-  meta.hostTimestampNs = monotonicNs();
-  meta.transportMm = rec.transportMm;
-  meta.light = rec.light;
+  meta = recordedMeta(rec, monotonicNs());
   ++next_;
   health_.add(health_.framesCompleted);
   return GrabStatus::Frame;

@@ -135,11 +135,7 @@ GrabStatus SimCamera::grab(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseco
   }
   dst.create(spec_.sensor.height, spec_.sensor.width, renderer_->frameType());
   pool_->render(rec, dst);
-  meta.frameId = rec.index;
-  meta.timestampNs = rec.timestampNs;
-  meta.hostTimestampNs = monotonicNs();
-  meta.transportMm = rec.transportMm;
-  meta.light = rec.light;
+  meta = recordedMeta(rec, monotonicNs());
   ++next_;
   health_.add(health_.framesCompleted);
   return GrabStatus::Frame;

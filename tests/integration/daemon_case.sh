@@ -136,6 +136,38 @@ PY
     ctl health | tee h; json "d['camera']['reconnects'] >= 1" <h | grep -qx True
     kill -TERM "${pids[1]}"; wait "${pids[1]}"
     ;;
+  fake-gv-loss)
+    # Packet loss on the link (-r: lost packets per thousand): lost packets are counted, frames that
+    # cannot be completed are dropped and counted, and the light of every later frame still follows its
+    # frame counter (checked on the recording: light == sequence[index mod 4], gaps where frames died).
+    fake=$(command -v arv-fake-gv-camera-0.8)
+    "$fake" -i 127.0.0.1 -r 5 >fake.log 2>&1 &
+    pids+=($!)
+    "$bin/icid" --config "$src/config/examples/fake-gv.yaml" --set output.dir="$dir/results" --set scan.max_frames=60 \
+      --set record.dir="$dir/rec" --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=5 >log 2>&1 &
+    pids+=($!)
+    for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
+    ctl start --part 5
+    ctl wait-state idle --timeout 90
+    ctl status | tee s
+    ctl health | tee h
+    json "d['camera']['missing_packets'] > 0" <h | grep -qx True
+    id=$(json "d['last_scan']['scan_id']" <s)
+    /usr/bin/python3 - "rec/$id/frames.csv" "results/$id/scan.json" "$(json "d['camera']['frames_incomplete']" <h)" <<'PY'
+import csv, json, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+scan = json.load(open(sys.argv[2]))
+incomplete = int(sys.argv[3])
+idx = [int(r["index"]) for r in rows]
+gaps = sum(b - a - 1 for a, b in zip(idx, idx[1:]))
+wrong = [r for r in rows if int(r["light"]) != int(r["index"]) % 4]
+print(f"{len(rows)} frames recorded, {gaps} gaps, {incomplete} incomplete buffers, dropped {scan['counters']['frames_dropped']}, status {scan['status']}")
+assert not wrong, f"{len(wrong)} frames with the wrong light, first {wrong[0]}"
+assert scan["counters"]["frames_dropped"] >= gaps, "gaps in the counter not counted as dropped"
+assert scan["status"] == "ok", scan["status"]
+PY
+    kill -TERM "${pids[1]}"; wait "${pids[1]}"
+    ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac
 echo "1 passed, 0 failed"
