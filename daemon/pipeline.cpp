@@ -297,6 +297,13 @@ void Pipeline::acquisitionLoop() {
 
   // A camera that failed or fell silent during a scan is closed and reopened before the next one: its
   // connection is not to be trusted (a restarted GigE camera does not know its old control channel).
+  // scan.max_frames counts frames the camera delivered, kept or dropped.
+  auto endIfComplete = [&] {
+    if (scan && config_.scan.maxFrames > 0 &&
+        scan->framesAcquired.load(std::memory_order_relaxed) >= static_cast<uint64_t>(config_.scan.maxFrames))
+      endScan(MsgKind::End);
+  };
+
   auto failCamera = [&](FaultCode code, const std::string &why) {
     if (code == FaultCode::CameraLost || code == FaultCode::CameraTimeout) {
       publishCameraState(false, why);
@@ -440,6 +447,7 @@ void Pipeline::acquisitionLoop() {
                                                     framePool_.capacity()));
         reportFailure(scan);
       }
+      endIfComplete();
       continue;
     }
     FrameSlot &slot = framePool_.at(*h);
@@ -473,9 +481,7 @@ void Pipeline::acquisitionLoop() {
       scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
     }
     acqStats_.latency.record(monoNs() - t0);
-    if (config_.scan.maxFrames > 0 &&
-        scan->framesAcquired.load(std::memory_order_relaxed) >= static_cast<uint64_t>(config_.scan.maxFrames))
-      endScan(MsgKind::End);
+    endIfComplete();
   }
   if (scan) {
     scan->fail(FaultCode::Aborted, "daemon shutting down");

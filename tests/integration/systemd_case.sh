@@ -36,7 +36,7 @@ sysusers="$stage$prefix/lib/sysusers.d/icid.conf"
 [[ -f "$unit" ]] || fail "unit not installed at ${unit#"$stage"}"
 [[ -f "$sysusers" ]] || fail "sysusers file not installed at ${sysusers#"$stage"}"
 grep -q '@[A-Z_]*@' "$unit" && fail "unconfigured @VARIABLE@ left in the installed unit"
-expected="ExecStart=$bindir/icid --config $sysconfdir/icid/icid.yaml"
+expected="ExecStart=$bindir/icid --config $sysconfdir/icid/icid.yaml --set control.socket=%t/icid/icid.sock"
 grep -qxF "$expected" "$unit" || fail "installed unit lacks '$expected'"
 
 # The binary verify looks for.

@@ -3,14 +3,19 @@
 #include <filesystem>
 #include <fstream>
 
+#include <unistd.h>
+
 #include "config/recon_config.h"
 
 using ici::config::ConfigError;
 
 namespace {
 
+// Per process: ctest runs the cases of this binary as parallel processes.
 std::string writeTemp(const std::string &name, const std::string &text) {
-  const auto p = std::filesystem::temp_directory_path() / name;
+  const auto dir = std::filesystem::temp_directory_path() / ("ici_config_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const auto p = dir / name;
   std::ofstream(p) << text;
   return p.string();
 }

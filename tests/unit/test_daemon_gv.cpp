@@ -38,7 +38,7 @@ TEST(DaemonGigE, ReconstructsSimulatedFramesServedOverGigEVision) {
   const double stepMm = schedule.frames[1].transportMm - schedule.frames[0].transportMm;
 
   ici::test::GvFakeOptions opt;
-  opt.frameRateHz = 40;
+  opt.frameRateHz = 25;
   ici::test::GvFakeCamera fake(frames, opt);
 
   // The fake's strobe sequence starts with the acquisition (the served frame k had light pattern[k mod 4]),
@@ -60,6 +60,7 @@ TEST(DaemonGigE, ReconstructsSimulatedFramesServedOverGigEVision) {
        "geometry.light_directions=[" + dirs + "]", "geometry.light_names=\"" + names + "\"",
        "geometry.sequence=[" + sequence + "]", "geometry.sequence_origin=acquisition", "transport.source=camera",
        fmt::format("transport.frame_step_mm={}", stepMm), "scan.max_frames=64", "recon.tgv.iterations=60",
+       "pipeline.frame_pool=96", "pipeline.frames.capacity=96", // the whole scan fits: a busy machine drops nothing
        "output.dir=" + (tmp.path() / "out").string()});
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
   daemon.startPipeline();
