@@ -77,6 +77,8 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
       rowsRing_(static_cast<size_t>(config.pipeline.rows.capacity)),
       tilesRing_(static_cast<size_t>(config.pipeline.tiles.capacity)),
       recordRing_(static_cast<size_t>(config.pipeline.record.capacity)), cameraError_("opening the camera") {
+  // spdlog's registry is created on first use: make that happen here, before the stage threads log.
+  spdlog::default_logger();
   const int workers = config.pipeline.matchers;
   for (int l = 0; l < kMaxLightRings; ++l)
     lightRings_.push_back(std::make_unique<SpscRing<Msg>>(static_cast<size_t>(config.pipeline.lights.capacity)));
@@ -295,8 +297,6 @@ void Pipeline::acquisitionLoop() {
     }
   };
 
-  // A camera that failed or fell silent during a scan is closed and reopened before the next one: its
-  // connection is not to be trusted (a restarted GigE camera does not know its old control channel).
   // scan.max_frames counts frames the camera delivered, kept or dropped.
   auto endIfComplete = [&] {
     if (scan && config_.scan.maxFrames > 0 &&
@@ -304,6 +304,8 @@ void Pipeline::acquisitionLoop() {
       endScan(MsgKind::End);
   };
 
+  // A camera that failed or fell silent during a scan is closed and reopened before the next one: its
+  // connection is not to be trusted (a restarted GigE camera does not know its old control channel).
   auto failCamera = [&](FaultCode code, const std::string &why) {
     if (code == FaultCode::CameraLost || code == FaultCode::CameraTimeout) {
       publishCameraState(false, why);
@@ -435,6 +437,7 @@ void Pipeline::acquisitionLoop() {
     if (!haveFirst) {
       firstIndex = meta.frameId;
       firstTsNs = meta.timestampNs;
+      lastIndex = meta.frameId; // counters restart with each replay: gaps count within this scan
       haveFirst = true;
       indexOrigin = fromAcquisition ? meta.frameId : 0;
     }
