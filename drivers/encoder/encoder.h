@@ -26,6 +26,7 @@ struct EncoderHealth {
   bool stale = true;       // no fresh sample within stale_ms (or none yet)
   uint64_t samples = 0;    // samples taken since start()
   uint64_t errors = 0;     // failed requests and connection attempts
+  uint64_t discarded = 0;  // answers slower than max_round_trip_us, not used
   uint64_t reconnects = 0; // connections re-established after a failure
   int64_t ageMs = -1;      // since the newest sample; -1 = no sample yet
   double positionMm = 0.0; // newest sample (valid when samples > 0)

@@ -18,6 +18,9 @@ void declareEncoderConfig(config::Schema &s, EncoderConfig *c, const std::string
             "+1 or -1: the direction of increasing counts relative to transport +v (DESIGN §1)");
   s.integer(k + "stale_ms", &c->staleMs, 1, 10000,
             "no fresh sample for this long = encoder stale (a fault, or the fallback)");
+  s.integer(k + "max_round_trip_us", &c->maxRoundTripUs, 100, 1000000,
+            "discard a sample whose request/response took longer: its time stamp (the midpoint) is uncertain by "
+            "half the round trip; discarded samples are counted");
   s.text(k + "fallback", &c->fallback, {"fault", "nominal"},
          "a stale encoder during a scan: `fault` fails the scan; `nominal` goes on at transport.speed_mm_s "
          "(logged and counted)");

@@ -18,6 +18,7 @@ struct EncoderConfig {
   double pollHz = 1000.0;         // requests per second (≥ 500)
   int sign = 1;                   // +1 / -1: counts increasing = content moving toward +v (DESIGN §1)
   int staleMs = 50;               // no fresh sample for this long = fault
+  int maxRoundTripUs = 2000;      // a sample whose request took longer is discarded (its time is uncertain)
   std::string fallback = "fault"; // fault | nominal: what the daemon does with a stale encoder
 };
 

@@ -51,6 +51,7 @@ void ModbusEncoder::pollLoop() {
   const bool input = config_.table == "input";
   const double mmPerCount = static_cast<double>(config_.sign) / config_.countsPerMm;
   const auto periodNs = static_cast<int64_t>(1e9 / config_.pollHz);
+  const int64_t maxRoundTripNs = int64_t{config_.maxRoundTripUs} * 1000;
   CounterUnwrapper unwrap;
   bool everConnected = false;
   int64_t next = monotonicNs();
@@ -82,8 +83,9 @@ void ModbusEncoder::pollLoop() {
       continue;
     }
     const uint32_t raw = (static_cast<uint32_t>(regs[0]) << 16) | regs[1];
-    const int64_t counts = unwrap.update(raw);
-    ring_.push(t0 + (t1 - t0) / 2, static_cast<double>(counts) * mmPerCount);
+    const int64_t counts = unwrap.update(raw); // unwrapped even when discarded: the next step stays short
+    if (t1 - t0 <= maxRoundTripNs) ring_.push(t0 + (t1 - t0) / 2, static_cast<double>(counts) * mmPerCount);
+    else discarded_.fetch_add(1, std::memory_order_relaxed);
     const double rttUs = static_cast<double>(t1 - t0) * 1e-3;
     if (rttUs > roundTripUsMax_.load(std::memory_order_relaxed))
       roundTripUsMax_.store(rttUs, std::memory_order_relaxed);
@@ -112,6 +114,7 @@ EncoderHealth ModbusEncoder::health() const {
   h.samples = ring_.count();
   h.errors = errors_.load(std::memory_order_relaxed);
   h.reconnects = reconnects_.load(std::memory_order_relaxed);
+  h.discarded = discarded_.load(std::memory_order_relaxed);
   h.roundTripUsMax = roundTripUsMax_.load(std::memory_order_relaxed);
   if (const auto s = ring_.newest()) {
     h.ageMs = (monotonicNs() - s->monoNs) / 1'000'000;

@@ -69,7 +69,7 @@ private:
   std::atomic<bool> running_{false};
   std::thread thread_;
   std::atomic<bool> connected_{false};
-  std::atomic<uint64_t> errors_{0}, reconnects_{0};
+  std::atomic<uint64_t> errors_{0}, reconnects_{0}, discarded_{0};
   std::atomic<double> roundTripUsMax_{0.0};
   std::atomic<int64_t> lastErrorNs_{0}; // CLOCK_MONOTONIC of the last failure
   mutable std::mutex errorMutex_; // the error path and health() only

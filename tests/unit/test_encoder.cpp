@@ -92,7 +92,9 @@ TEST(EncoderSampleRing, ConcurrentReadersSeeExactOrNothing) {
         }
       }
     });
-  for (int i = 0; i < 300000; ++i) r.push(int64_t{i} * 1000, i); // 1 mm per µs-step
+  // At least 300000 samples, and on until the readers have answered often (they may start late).
+  for (int64_t i = 0; i < 300000 || (answered.load(std::memory_order_relaxed) < 1000 && i < 200'000'000); ++i)
+    r.push(i * 1000, static_cast<double>(i)); // 1 mm per µs-step
   done = true;
   for (auto &t : readers) t.join();
   EXPECT_EQ(wrong.load(), 0u);
@@ -104,7 +106,7 @@ TEST(EncoderConfig, KeysDefaultsAndValidation) {
   config::Schema s;
   declareEncoderConfig(s, &c);
   for (const char *key : {"host", "port", "unit", "table", "address", "counts_per_mm", "poll_hz", "sign", "stale_ms",
-                          "fallback"}) {
+                          "fallback", "max_round_trip_us"}) {
     const std::string full = std::string("transport.encoder.") + key;
     EXPECT_TRUE(std::any_of(s.fields().begin(), s.fields().end(), [&](const auto &f) { return f.key == full; }))
         << full;
@@ -259,10 +261,10 @@ ErrorStats runProfile(int port, const std::string &table, const std::string &pro
   const ErrorStats s = compare(e, points, from, to);
   const double seconds = static_cast<double>(to - from) * 1e-9;
   std::printf("[ encoder  ] %-10s %-7s: %zu trace points, error mean %.2f um, max %.2f um; %llu samples "
-              "in the run (%.0f/s), errors %llu, round trip max %.0f us\n",
+              "in the run (%.0f/s), errors %llu, discarded %llu, round trip max %.0f us\n",
               profile.c_str(), table.c_str(), s.n, s.meanUm, s.maxUm, static_cast<unsigned long long>(samplesRun),
               static_cast<double>(samplesRun) / seconds, static_cast<unsigned long long>(h.errors),
-              h.roundTripUsMax);
+              static_cast<unsigned long long>(h.discarded), h.roundTripUsMax);
   EXPECT_GT(s.n, points.size() / 4) << "the encoder covered too little of the trace";
   if (positions) {
     for (const TracePoint &p : points)
@@ -318,16 +320,18 @@ TEST(ModbusEncoder, StaleWhenTheServerStopsAndReconnectsWhenItReturns) {
   server.signal(SIGSTOP);
   const int64_t stoppedNs = monotonicNs();
   ASSERT_TRUE(waitFor([&] { return !e.fresh(); }, 5s));
-  const int64_t lastSampleNs = monotonicNs() - e.health().ageMs * kMs;
   std::printf("[ encoder  ] server stopped: stale after %.1f ms (stale_ms 50, poll 1 ms)\n",
               static_cast<double>(monotonicNs() - stoppedNs) * 1e-6);
-  (void)lastSampleNs;
   EXPECT_TRUE(e.health().stale);
   EXPECT_NE(e.status().find("no answer for"), std::string::npos) << e.status();
   EXPECT_NE(e.status().find("127.0.0.1:15025"), std::string::npos) << e.status();
   EXPECT_FALSE(e.positionAt(monotonicNs()));
   std::printf("[ encoder  ] %s\n", e.status().c_str());
 
+  // The request in flight times out (stale_ms) and the connection is dropped before the server resumes.
+  const uint64_t errorsBefore = e.health().errors;
+  ASSERT_TRUE(waitFor([&] { return e.health().errors > errorsBefore; }, 5s));
+  std::printf("[ encoder  ] %s\n", e.status().c_str());
   server.signal(SIGCONT);
   ASSERT_TRUE(waitFor([&] { return e.fresh(); }, 10s)) << e.status();
   const uint64_t reconnectsAfterStop = e.health().reconnects;
