@@ -66,10 +66,10 @@ void Daemon::shutdown(std::chrono::milliseconds timeout) {
   pipeline_.shutdown();
 }
 
-CommandOutcome Daemon::reject(const char *command, const std::string &why) {
+CommandOutcome Daemon::reject(const char *command, Refusal refusal, const std::string &why) {
   ++rejected_;
   spdlog::warn("{} rejected: {}", command, why);
-  return {false, why};
+  return {false, refusal, why};
 }
 
 std::string Daemon::newScanId() {
@@ -113,12 +113,12 @@ ReconSetup Daemon::setupFor(std::string &error) const {
 CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
   std::lock_guard lock(mutex_);
   if (state_ != DaemonState::Idle)
-    return reject("start", fmt::format("not idle (state {}{})", stateName(state_),
+    return reject("start", Refusal::WrongState, fmt::format("not idle (state {}{})", stateName(state_),
                               state_ == DaemonState::Fault ? ": reset first" : ""));
-  if (!pipeline_.cameraConnected()) return reject("start", "camera not connected: " + pipeline_.cameraError());
+  if (!pipeline_.cameraConnected()) return reject("start", Refusal::Unavailable, "camera not connected: " + pipeline_.cameraError());
   std::string error;
   ReconSetup setup = setupFor(error);
-  if (!error.empty()) return reject("start", error);
+  if (!error.empty()) return reject("start", Refusal::Unavailable, error);
   auto scan = std::make_unique<ScanContext>();
   scan->id = newScanId();
   scan->partId = partId.value_or(defaultPart_);
@@ -139,7 +139,7 @@ CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
 
 CommandOutcome Daemon::stop() {
   std::lock_guard lock(mutex_);
-  if (state_ != DaemonState::Scanning) return reject("stop", fmt::format("not scanning (state {})", stateName(state_)));
+  if (state_ != DaemonState::Scanning) return reject("stop", Refusal::WrongState, fmt::format("not scanning (state {})", stateName(state_)));
   ++accepted_;
   pipeline_.stopScan();
   return {};
@@ -148,7 +148,7 @@ CommandOutcome Daemon::stop() {
 CommandOutcome Daemon::abort(const std::string &why) {
   std::lock_guard lock(mutex_);
   if (state_ != DaemonState::Scanning && state_ != DaemonState::Processing)
-    return reject("abort", fmt::format("no scan running (state {})", stateName(state_)));
+    return reject("abort", Refusal::WrongState, fmt::format("no scan running (state {})", stateName(state_)));
   ++accepted_;
   if (current_) current_->fail(FaultCode::Aborted, why);
   pipeline_.abortScan(why);
@@ -157,7 +157,7 @@ CommandOutcome Daemon::abort(const std::string &why) {
 
 CommandOutcome Daemon::reset() {
   std::lock_guard lock(mutex_);
-  if (state_ != DaemonState::Fault) return reject("reset", fmt::format("no fault to reset (state {})", stateName(state_)));
+  if (state_ != DaemonState::Fault) return reject("reset", Refusal::WrongState, fmt::format("no fault to reset (state {})", stateName(state_)));
   ++accepted_;
   state_ = DaemonState::Idle;
   faultCode_ = FaultCode::None;
@@ -197,6 +197,7 @@ void Daemon::onScanFinished(ScanContext &scan) {
     // A failed scan may have no summary: its report keeps zeros.
   }
   last_ = r;
+  ++finishedScans_;
   if (scan.failed()) {
     ++failedScans_;
     // An abort is a person's decision, not a fault of the line: back to idle.
@@ -242,6 +243,34 @@ uint64_t Daemon::rejectedCommands() const {
 std::optional<ScanReport> Daemon::lastScan() const {
   std::lock_guard lock(mutex_);
   return last_;
+}
+
+DaemonCounters Daemon::counters() const {
+  std::lock_guard lock(mutex_);
+  DaemonCounters c;
+  c.state = state_;
+  c.acceptedCommands = accepted_;
+  c.rejectedCommands = rejected_;
+  c.faultCode = faultCode_;
+  if (const ScanContext *s = current_.get()) {
+    c.partId = s->partId;
+    c.framesAcquired = s->framesAcquired.load();
+    c.framesDropped = s->framesDropped.load();
+    c.tiles = s->tilesWritten.load();
+  } else if (last_) {
+    c.partId = last_->partId;
+    c.framesAcquired = last_->frames;
+    c.framesDropped = last_->dropped;
+    c.tiles = last_->tiles;
+  }
+  if (last_) {
+    c.meanConfidence = last_->meanConfidence;
+    c.coverage = last_->coverage;
+  }
+  c.cameraConnected = pipeline_.cameraConnected();
+  c.uptimeS = static_cast<double>(clockNs(CLOCK_MONOTONIC) - startMonoNs_) / 1e9;
+  c.scansCompleted = finishedScans_;
+  return c;
 }
 
 std::string Daemon::statusJson() const {

@@ -28,9 +28,26 @@ namespace ici {
 enum class DaemonState { Idle = 0, Scanning = 1, Processing = 2, Fault = 3 };
 const char *stateName(DaemonState s);
 
+// Why a command was refused (Modbus maps it to its exception codes and input register 20).
+enum class Refusal { None, WrongState, Unavailable };
+
 struct CommandOutcome {
   bool ok = true;
+  Refusal refusal = Refusal::None;
   std::string error; // why it was rejected, without the command's name ("not idle (state scanning)")
+};
+
+// The counters a line system polls (Modbus input registers): the current scan while one runs, else the last.
+struct DaemonCounters {
+  DaemonState state = DaemonState::Idle;
+  uint64_t acceptedCommands = 0, rejectedCommands = 0;
+  FaultCode faultCode = FaultCode::None;
+  uint32_t partId = 0;
+  uint64_t framesAcquired = 0, framesDropped = 0, tiles = 0;
+  double meanConfidence = 0.0, coverage = 0.0; // last finished scan
+  bool cameraConnected = false;
+  double uptimeS = 0.0;
+  uint64_t scansCompleted = 0;
 };
 
 // What the last finished scan left (status, Modbus input registers 4–13).
@@ -62,6 +79,7 @@ public:
   [[nodiscard]] uint64_t acceptedCommands() const;
   [[nodiscard]] uint64_t rejectedCommands() const;
   [[nodiscard]] std::optional<ScanReport> lastScan() const;
+  [[nodiscard]] DaemonCounters counters() const;
   [[nodiscard]] bool cameraConnected() const { return pipeline_.cameraConnected(); }
   // Blocks until the state is one of idle/fault (no scan in flight) or the timeout passes.
   bool waitIdle(std::chrono::milliseconds timeout) const;
@@ -71,7 +89,7 @@ public:
 private:
   void onAcquisitionEnded(ScanContext &scan);
   void onScanFinished(ScanContext &scan);
-  CommandOutcome reject(const char *command, const std::string &why);
+  CommandOutcome reject(const char *command, Refusal refusal, const std::string &why);
   std::string newScanId();
   ReconSetup setupFor(std::string &error) const;
 
@@ -85,7 +103,7 @@ private:
   std::unique_ptr<ScanContext> current_;             // the scan in flight
   std::deque<std::unique_ptr<ScanContext>> retired_; // finished scans kept until no stage can touch them
   std::optional<ScanReport> last_;
-  uint64_t accepted_ = 0, rejected_ = 0, scans_ = 0, failedScans_ = 0;
+  uint64_t accepted_ = 0, rejected_ = 0, scans_ = 0, failedScans_ = 0, finishedScans_ = 0;
   uint32_t defaultPart_ = 0;
   int64_t startMonoNs_ = 0;
 };
