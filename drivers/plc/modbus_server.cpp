@@ -501,9 +501,10 @@ void ModbusServer::start() {
   listenFd_ = modbus_tcp_listen(ctx, kListenBacklog);
   if (listenFd_ < 0) {
     const int err = errno;
+    ModbusError e = fail("listen", err); // frees the context either way
     if (err == EADDRINUSE)
       throw ModbusError(fmt::format("modbus {}: the port is in use (another icid? set modbus.port)", where));
-    throw fail("listen", err);
+    throw e;
   }
   // Non-blocking: poll() may report a connection that is gone before accept() takes it.
   if (::fcntl(listenFd_, F_SETFL, ::fcntl(listenFd_, F_GETFL) | O_NONBLOCK) != 0) throw fail("fcntl", errno);

@@ -152,7 +152,7 @@ public:
 
 // Config keys modbus.* (docs/modbus.md, docs/config.md). Plain values.
 struct ModbusConfig {
-  bool enabled = true;
+  bool enabled = true;            // read by the daemon (no server when false); ModbusServer ignores it
   std::string bind = "127.0.0.1"; // IPv4 address to listen on; 0.0.0.0 = every interface
   int port = 1502;                // 0 = any free port (tests; ModbusServer::port() tells which)
   std::vector<std::string> allow; // IPv4 addresses or CIDRs (10.0.0.0/8); empty = anyone

@@ -599,12 +599,28 @@ TEST_F(ModbusServerTest, StopReturnsWithClientsConnected) {
   server_->stop(); // idempotent
 }
 
+TEST_F(ModbusServerTest, BindsEveryInterface) {
+  ModbusConfig cfg = testConfig();
+  cfg.bind = "0.0.0.0";
+  startServer(cfg);
+  Client c(port_);
+  ASSERT_TRUE(c.connected);
+  uint16_t r = 0;
+  EXPECT_EQ(c.readInputs(map::kInputCameraConnected, 1, &r), 0);
+  EXPECT_EQ(r, 1);
+}
+
 TEST_F(ModbusServerTest, PortInUseIsAnError) {
   startServer();
   ModbusConfig cfg = testConfig();
   cfg.port = port_;
   ModbusServer second(plc_, cfg);
-  EXPECT_THROW(second.start(), ModbusError);
+  try {
+    second.start();
+    FAIL() << "a second server on port " << port_ << " started";
+  } catch (const ModbusError &e) {
+    EXPECT_NE(std::string(e.what()).find("in use"), std::string::npos) << e.what();
+  }
 }
 
 TEST(ModbusConfigTest, SchemaDeclaresTheKeys) {
