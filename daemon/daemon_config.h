@@ -13,6 +13,7 @@
 #include "core/recon_params.h"
 #include "core/scan.h"
 #include "drivers/camera/camera_config.h"
+#include "drivers/plc/modbus_server.h"
 
 namespace ici {
 
@@ -86,6 +87,8 @@ struct DaemonConfig {
   struct Record {
     std::string dir; // raw scans as ici-scan/1 under record.dir/<scan id>/ when set
   } record;
+
+  ModbusConfig modbus; // the PLC's Modbus TCP server (docs/modbus.md)
 
   struct Control {
     std::string socket = "icid.sock";

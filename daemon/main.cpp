@@ -5,7 +5,9 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -22,6 +24,7 @@
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
 #include "daemon/notify.h"
+#include "drivers/plc/modbus_server.h"
 #include "drivers/camera/camera_config.h"
 
 namespace {
@@ -53,6 +56,46 @@ public:
 private:
   static ici::CommandResult of(const ici::CommandOutcome &o) {
     return o.ok ? ici::CommandResult::accepted() : ici::CommandResult::rejected(o.error);
+  }
+  ici::Daemon &daemon_;
+};
+
+// The PLC's Modbus commands and registers, from the daemon. Only recipe 0 (the config itself) exists
+// until recipes land; there is no verdict yet (input 14 reads 0, none).
+class PlcAdapter : public ici::PlcHandler {
+public:
+  explicit PlcAdapter(ici::Daemon &d) : daemon_(d) {}
+  ici::PlcCommandResult start(uint32_t partId, uint16_t recipe) override {
+    if (recipe != 0) return ici::PlcCommandResult::rejected(ici::PlcResult::UnknownRecipe, "no such recipe");
+    return of(daemon_.start(partId));
+  }
+  ici::PlcCommandResult stop() override { return of(daemon_.stop()); }
+  ici::PlcCommandResult abort() override { return of(daemon_.abort("abort command (Modbus)")); }
+  ici::PlcCommandResult reset() override { return of(daemon_.reset()); }
+  ici::PlcSnapshot snapshot() override {
+    const ici::DaemonCounters c = daemon_.counters();
+    ici::PlcSnapshot s;
+    s.state = static_cast<int>(c.state);
+    s.acceptedCommands = c.acceptedCommands;
+    s.faultCode = static_cast<uint16_t>(c.faultCode);
+    s.partId = c.partId;
+    s.framesAcquired = c.framesAcquired;
+    s.framesDropped = c.framesDropped;
+    s.tilesPublished = c.tiles;
+    s.meanConfidenceMilli = static_cast<uint16_t>(std::lround(std::clamp(c.meanConfidence, 0.0, 1.0) * 1000));
+    s.coveragePermille = static_cast<uint16_t>(std::lround(std::clamp(c.coverage, 0.0, 1.0) * 1000));
+    s.cameraConnected = c.cameraConnected;
+    s.uptimeS = static_cast<uint32_t>(c.uptimeS);
+    s.scansCompleted = static_cast<uint32_t>(c.scansCompleted);
+    return s;
+  }
+  bool recipeExists(uint16_t recipe) override { return recipe == 0; }
+
+private:
+  static ici::PlcCommandResult of(const ici::CommandOutcome &o) {
+    if (o.ok) return ici::PlcCommandResult::accepted();
+    return ici::PlcCommandResult::rejected(
+        o.refusal == ici::Refusal::Unavailable ? ici::PlcResult::Unavailable : ici::PlcResult::WrongState, o.error);
   }
   ici::Daemon &daemon_;
 };
@@ -155,6 +198,8 @@ int main(int argc, char **argv) {
   std::unique_ptr<ici::Daemon> daemon;
   std::unique_ptr<ici::ControlServer> server;
   std::unique_ptr<ControlAdapter> adapter;
+  std::unique_ptr<PlcAdapter> plcAdapter;
+  std::unique_ptr<ici::ModbusServer> modbus;
   try {
     daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera));
     daemon->startPipeline();
@@ -164,13 +209,18 @@ int main(int argc, char **argv) {
     opts.idleTimeout = std::chrono::milliseconds(static_cast<int64_t>(cfg.control.clientTimeoutS * 1000));
     server = std::make_unique<ici::ControlServer>(*adapter, opts);
     server->start();
+    if (cfg.modbus.enabled) {
+      plcAdapter = std::make_unique<PlcAdapter>(*daemon);
+      modbus = std::make_unique<ici::ModbusServer>(*plcAdapter, cfg.modbus);
+      modbus->start();
+    }
   } catch (const std::exception &e) {
     std::cerr << "icid: " << e.what() << "\n";
     spdlog::error("start-up failed: {}", e.what());
     return 1;
   }
-  spdlog::info("icid ready: camera {}, control socket {}, results in {}", cfg.camera.driver, cfg.control.socket,
-               cfg.output.dir);
+  spdlog::info("icid ready: camera {}, control socket {}, Modbus {}, results in {}", cfg.camera.driver,
+               cfg.control.socket, modbus ? fmt::format("{}:{}", cfg.modbus.bind, modbus->port()) : "off", cfg.output.dir);
   notifier.readyWithStatus("idle");
 
   int rc = 0;
@@ -211,6 +261,7 @@ int main(int argc, char **argv) {
     }
   }
   notifier.stopping();
+  if (modbus) modbus->stop();
   daemon->shutdown();
   server->stop();
   spdlog::info("icid stopped");

@@ -15,7 +15,7 @@ ctl() { "$bin/ici-ctl" --socket "$dir/icid.sock" "$@"; }
 json() { /usr/bin/python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1]))" "$1"; }
 # A small sim scene so a scan takes seconds.
 small=(--set 'camera.sim.overrides=["transport.frames=48"]' --set recon.tgv.iterations=60 --set output.dir="$dir/results"
-       --set control.socket="$dir/icid.sock")
+       --set control.socket="$dir/icid.sock" --set modbus.port=0)
 
 case "$case" in
   check)
@@ -114,7 +114,8 @@ PY
     "$fake" -i 127.0.0.1 >fake.log 2>&1 &
     pids+=($!)
     "$bin/icid" --config "$src/config/examples/fake-gv.yaml" --set output.dir="$dir/results" --set scan.max_frames=40 \
-      --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=2 --set scan.reconnect_interval_s=0.5 >log 2>&1 &
+      --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=2 --set scan.reconnect_interval_s=0.5 \
+      --set modbus.port=0 >log 2>&1 &
     pids+=($!)
     for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
     ctl status | tee s; json "d['camera_connected']" <s | grep -qx True
@@ -144,7 +145,8 @@ PY
     "$fake" -i 127.0.0.1 -r 5 >fake.log 2>&1 &
     pids+=($!)
     "$bin/icid" --config "$src/config/examples/fake-gv.yaml" --set output.dir="$dir/results" --set scan.max_frames=60 \
-      --set record.dir="$dir/rec" --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=5 >log 2>&1 &
+      --set record.dir="$dir/rec" --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=5 \
+      --set modbus.port=0 >log 2>&1 &
     pids+=($!)
     for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
     ctl start --part 5
@@ -167,6 +169,38 @@ assert scan["counters"]["frames_dropped"] >= gaps, "gaps in the counter not coun
 assert scan["status"] == "ok", scan["status"]
 PY
     kill -TERM "${pids[1]}"; wait "${pids[1]}"
+    ;;
+  modbus)
+    # mbpoll as the PLC against a running icid: part id and start, state, stop, counters; commands in the
+    # wrong state and illegal values answered with the right exception, and nothing half-executed.
+    port=15502
+    mb() { mbpoll -m tcp -p "$port" -0 -1 "$@"; }
+    reg() { mb -t 3 -r "$1" -c 1 127.0.0.1 | sed -n 's/^\[[0-9]*\]:[[:space:]]*\([0-9-]*\).*/\1/p' | head -1; }
+    "$bin/icid" "${small[@]}" --set camera.sim.frame_rate_hz=20 --set modbus.port=$port >log 2>&1 &
+    pids+=($!)
+    for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
+    test "$(reg 15)" = 1                                  # camera connected
+    mb -t 4 -r 1 127.0.0.1 0 4321                         # part id
+    mb -t 4 -r 0 127.0.0.1 1                              # start
+    test "$(reg 0)" = 1                                   # scanning
+    if mb -t 4 -r 0 127.0.0.1 1 >err 2>&1; then echo "start while scanning accepted"; exit 1; fi
+    cat err; grep -qi "failure" err                       # exception 04
+    test "$(reg 20)" = 3                                  # why: wrong state
+    if mb -t 4 -r 0 127.0.0.1 9 >err 2>&1; then echo "command 9 accepted"; exit 1; fi
+    cat err; grep -qi "illegal data value" err            # exception 03
+    if mb -t 3 -r 30 -c 2 127.0.0.1 >err 2>&1; then echo "register 30 read"; exit 1; fi
+    cat err; grep -qi "illegal data address" err          # exception 02
+    sleep 1
+    mb -t 4 -r 0 127.0.0.1 2                              # stop
+    for _ in $(seq 300); do [ "$(reg 0)" = 0 ] && break; sleep 0.2; done
+    mb -t 3 -r 0 -c 14 127.0.0.1 | tee regs
+    test "$(reg 0)" = 0
+    test "$(reg 5)" = 4321                                # part id of the last scan
+    frames=$(reg 7); echo "frames $frames"; test "$frames" -gt 0
+    test "$(reg 3)" = 0                                   # no fault
+    test "$(reg 2)" = 2                                   # two accepted commands (start, stop)
+    ctl status | tee s; json "d['last_scan']['part_id'], d['last_scan']['status']" <s | grep -q "(4321, 'ok')"
+    kill -TERM "${pids[0]}"; wait "${pids[0]}"
     ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac
