@@ -9,17 +9,12 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "core/clock.h"
 #include "daemon/control/json.h"
 
 namespace ici {
 
 namespace {
-
-int64_t clockNs(clockid_t id) {
-  timespec ts{};
-  clock_gettime(id, &ts);
-  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 double parseOr(const std::map<std::string, std::string> &m, const std::string &key) {
   const auto it = m.find(key);
@@ -48,7 +43,7 @@ Daemon::Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera)
       pipeline_(config, std::move(camera),
                 PipelineCallbacks{[this](ScanContext &s) { onAcquisitionEnded(s); },
                                   [this](ScanContext &s) { onScanFinished(s); }, nullptr}),
-      startMonoNs_(clockNs(CLOCK_MONOTONIC)) {}
+      startMonoNs_(monotonicNs()) {}
 
 Daemon::~Daemon() { shutdown(std::chrono::seconds(5)); }
 
@@ -73,7 +68,7 @@ CommandOutcome Daemon::reject(const char *command, Refusal refusal, const std::s
 }
 
 std::string Daemon::newScanId() {
-  const int64_t ns = clockNs(CLOCK_REALTIME);
+  const int64_t ns = realtimeNs();
   const std::time_t secs = static_cast<std::time_t>(ns / 1'000'000'000);
   std::tm tm{};
   gmtime_r(&secs, &tm);
@@ -124,8 +119,8 @@ CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
   scan->partId = partId.value_or(defaultPart_);
   scan->setup = std::move(setup);
   scan->recording = !config_.record.dir.empty();
-  scan->startRealNs = clockNs(CLOCK_REALTIME);
-  scan->startMonoNs = clockNs(CLOCK_MONOTONIC);
+  scan->startRealNs = realtimeNs();
+  scan->startMonoNs = monotonicNs();
   scan->terminalStagesLeft.store(scan->recording ? 2 : 1);
   ++scans_;
   ++accepted_;
@@ -268,7 +263,7 @@ DaemonCounters Daemon::counters() const {
     c.coverage = last_->coverage;
   }
   c.cameraConnected = pipeline_.cameraConnected();
-  c.uptimeS = static_cast<double>(clockNs(CLOCK_MONOTONIC) - startMonoNs_) / 1e9;
+  c.uptimeS = static_cast<double>(monotonicNs() - startMonoNs_) / 1e9;
   c.scansCompleted = finishedScans_;
   return c;
 }
@@ -316,7 +311,7 @@ std::string Daemon::statusJson() const {
   w.add("scans", static_cast<int64_t>(scans_)).add("failed_scans", static_cast<int64_t>(failedScans_));
   w.add("commands_accepted", static_cast<int64_t>(accepted_))
       .add("commands_rejected", static_cast<int64_t>(rejected_));
-  w.add("uptime_s", static_cast<double>(clockNs(CLOCK_MONOTONIC) - startMonoNs_) / 1e9);
+  w.add("uptime_s", static_cast<double>(monotonicNs() - startMonoNs_) / 1e9);
   return w.str();
 }
 

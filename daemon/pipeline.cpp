@@ -10,6 +10,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "core/clock.h"
 #include "core/io/scan_io.h"
 #include "daemon/control/json.h"
 #include "daemon/scan_output.h"
@@ -19,11 +20,6 @@ namespace ici {
 
 namespace {
 
-int64_t monoNs() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 FinisherSetup finisherSetupOf(const ReconSetup &s) {
   return {s.info, s.grid, s.params, s.heightUnitMm, s.geometry.sigmaRefMm};
@@ -281,7 +277,7 @@ void Pipeline::acquisitionLoop() {
     if (!scan) return;
     // Hand the end on first: stopping a camera that has died can block for seconds inside Aravis,
     // and the line must learn of the fault without waiting for that.
-    scan->acquisitionEndMonoNs.store(monoNs());
+    scan->acquisitionEndMonoNs.store(monotonicNs());
     const Msg m{kind, 0, scan};
     pushBlocking(framesRing_, m);
     if (scan->recording) pushBlocking(recordRing_, m);
@@ -427,7 +423,7 @@ void Pipeline::acquisitionLoop() {
       failCamera(FaultCode::CameraLost, "camera lost: " + why);
       continue;
     }
-    const auto t0 = monoNs(); // the frame has arrived: from here on it is the pipeline's time
+    const auto t0 = monotonicNs(); // the frame has arrived: from here on it is the pipeline's time
     lastFrame = Clock::now();
     acqStats_.bump(acqStats_.in);
     scan->framesAcquired.fetch_add(1, std::memory_order_relaxed);
@@ -483,7 +479,7 @@ void Pipeline::acquisitionLoop() {
       framePool_.release(*h);
       scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
     }
-    acqStats_.latency.record(monoNs() - t0);
+    acqStats_.latency.record(monotonicNs() - t0);
     endIfComplete();
   }
   if (scan) {
@@ -514,7 +510,7 @@ void Pipeline::demuxLoop() {
       for (auto &r : lightRings_) pushBlocking(*r, m);
       continue;
     }
-    const auto t0 = monoNs();
+    const auto t0 = monotonicNs();
     demuxStats_.bump(demuxStats_.in);
     const int light = framePool_.at(m.handle).record.light;
     if (pushPolicy(*lightRings_[static_cast<size_t>(light)], m, policy, m.scan, demuxStats_, "light")) {
@@ -523,7 +519,7 @@ void Pipeline::demuxLoop() {
       framePool_.release(m.handle);
       m.scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
     }
-    demuxStats_.latency.record(monoNs() - t0);
+    demuxStats_.latency.record(monotonicNs() - t0);
   }
 }
 
@@ -611,7 +607,7 @@ void Pipeline::matcherLoop(int worker) {
       if (m.kind == MsgKind::End && !discard && !scan->failed()) {
         try {
           for (int l : lightsOf) {
-            if (auto &st = stacks[static_cast<size_t>(l)]) st->flush(sinkFor(l, monoNs()));
+            if (auto &st = stacks[static_cast<size_t>(l)]) st->flush(sinkFor(l, monotonicNs()));
           }
         } catch (const std::exception &e) {
           scan->fail(FaultCode::Reconstruction, e.what());
@@ -626,7 +622,7 @@ void Pipeline::matcherLoop(int worker) {
     // A frame.
     stats.bump(stats.in);
     FrameSlot &frame = framePool_.at(m.handle);
-    const auto t0 = monoNs();
+    const auto t0 = monotonicNs();
     if (!discard && scan && !scan->failed()) {
       auto &stack = stacks[static_cast<size_t>(frame.record.light)];
       try {
@@ -642,7 +638,7 @@ void Pipeline::matcherLoop(int worker) {
       }
     }
     framePool_.release(m.handle);
-    stats.latency.record(monoNs() - t0);
+    stats.latency.record(monotonicNs() - t0);
   }
 }
 
@@ -714,7 +710,7 @@ void Pipeline::integrateLoop() {
     // The handle belongs to the pool of the worker whose ring it came from.
     SlotPool<EstimateSlot> *pool = estimatePools_[from].get();
     EstimateSlot &slot = pool->at(m.handle);
-    const auto t0 = monoNs();
+    const auto t0 = monotonicNs();
     if (integrator && !discard && !scan->failed()) {
       newestHostNs = std::max(newestHostNs, slot.hostNs);
       const FrameEstimate e{slot.record, slot.image, slot.height, slot.confidence, slot.weight};
@@ -722,7 +718,7 @@ void Pipeline::integrateLoop() {
       scan->estimatesIntegrated.fetch_add(1, std::memory_order_relaxed);
     }
     pool->release(m.handle);
-    integrateStats_.latency.record(monoNs() - t0);
+    integrateStats_.latency.record(monotonicNs() - t0);
   }
 }
 
@@ -817,7 +813,7 @@ void Pipeline::tgvLoop() {
     }
     tgvStats_.bump(tgvStats_.in);
     RowSlot &slot = rowPool_.at(m.handle);
-    const auto t0 = monoNs();
+    const auto t0 = monotonicNs();
     if (finisher && !discard && !scan->failed()) {
       lastFrameHostNs = slot.lastFrameHostNs;
       try {
@@ -829,7 +825,7 @@ void Pipeline::tgvLoop() {
       }
     }
     rowPool_.release(m.handle);
-    tgvStats_.latency.record(monoNs() - t0);
+    tgvStats_.latency.record(monotonicNs() - t0);
   }
 }
 
@@ -880,20 +876,20 @@ void Pipeline::outputLoop() {
     }
     outputStats_.bump(outputStats_.in);
     TileSlot &slot = tilePool_.at(m.handle);
-    const auto t0 = monoNs();
+    const auto t0 = monotonicNs();
     if (!scan->failed()) {
       try {
         output.addTile(slot.tile);
         scan->tilesWritten.fetch_add(1, std::memory_order_relaxed);
         outputStats_.bump(outputStats_.out);
-        if (slot.lastFrameHostNs > 0) tileLatency_.record(monoNs() - slot.lastFrameHostNs);
+        if (slot.lastFrameHostNs > 0) tileLatency_.record(monotonicNs() - slot.lastFrameHostNs);
       } catch (const std::exception &e) {
         scan->fail(FaultCode::Output, e.what());
         reportFailure(scan);
       }
     }
     tilePool_.release(m.handle);
-    outputStats_.latency.record(monoNs() - t0);
+    outputStats_.latency.record(monotonicNs() - t0);
   }
 }
 
@@ -939,7 +935,7 @@ void Pipeline::recorderLoop() {
       continue;
     }
     recordStats_.bump(recordStats_.in);
-    const auto t0 = monoNs();
+    const auto t0 = monotonicNs();
     if (writer) {
       FrameSlot &slot = framePool_.at(m.handle);
       try {
@@ -953,7 +949,7 @@ void Pipeline::recorderLoop() {
       }
     }
     framePool_.release(m.handle);
-    recordStats_.latency.record(monoNs() - t0);
+    recordStats_.latency.record(monotonicNs() - t0);
   }
 }
 

@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "core/clock.h"
 #include "core/io/result_io.h"
 #include "core/io/scan_io.h"
 #include "daemon/control/json.h"
@@ -25,11 +26,6 @@ std::string isoUtc(int64_t realNs) {
   return fmt::format("{}.{:03d}Z", buf, static_cast<int>((realNs / 1'000'000) % 1000));
 }
 
-int64_t monoNs() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
 
 Tile tileOf(const Result &r, int64_t row, int col) {
   Tile t;
@@ -109,7 +105,7 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
 
   // scan.json: everything a person or a line system wants to know about the scan, in one file.
   const std::string status = ok ? "ok" : (scan.code() == FaultCode::Aborted || (aborted && !scan.failed())) ? "aborted" : "failed";
-  const int64_t now = monoNs();
+  const int64_t now = monotonicNs();
   json::ObjectBuilder counters;
   counters.add("frames_acquired", static_cast<int64_t>(scan.framesAcquired.load()))
       .add("frames_dropped", static_cast<int64_t>(scan.framesDropped.load()))

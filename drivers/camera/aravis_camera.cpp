@@ -10,12 +10,11 @@
 #include <spdlog/spdlog.h>
 
 #include "drivers/camera/health_counters.h"
-#include "drivers/camera/monotonic_clock.h"
+#include "core/clock.h"
 
 namespace ici {
 namespace {
 
-using camera_detail::monotonicNs;
 
 // GigE Vision 1.x block ids are 16 bits and skip 0 when they wrap (65535 → 1); GEV 2 extended ids
 // are 64 bits.

@@ -10,12 +10,10 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/io/scan_io.h"
-#include "drivers/camera/monotonic_clock.h"
+#include "core/clock.h"
 
 namespace ici {
 
-using camera_detail::monotonicNs;
-using camera_detail::sleepUntilNs;
 
 ReplayCamera::ReplayCamera(ReplayConfig config) : config_(std::move(config)) {}
 

@@ -5,13 +5,11 @@
 #include <cmath>
 #include <thread>
 
-#include "drivers/camera/monotonic_clock.h"
+#include "core/clock.h"
 #include "tools/sim/renderer.h"
 
 namespace ici {
 
-using camera_detail::monotonicNs;
-using camera_detail::sleepUntilNs;
 
 // Splits each frame's rows over the calling thread and `threads − 1` workers that live as long as the
 // pool. Two barriers bracket a frame: the job fields are written before the first and read after it;

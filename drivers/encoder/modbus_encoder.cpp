@@ -6,12 +6,10 @@
 #include <cerrno>
 #include <cstdio>
 
-#include "drivers/encoder/monotonic.h"
+#include "core/clock.h"
 
 namespace ici {
 
-using encoder_detail::monotonicNs;
-using encoder_detail::sleepUntilNs;
 
 ModbusEncoder::ModbusEncoder(EncoderConfig config, size_t ringCapacity)
     : config_(std::move(config)), endpoint_(config_.host + ":" + std::to_string(config_.port)), ring_(ringCapacity),

@@ -4,12 +4,10 @@
 #include <cstdio>
 
 #include "drivers/encoder/modbus_encoder.h"
-#include "drivers/encoder/monotonic.h"
+#include "core/clock.h"
 
 namespace ici {
 
-using encoder_detail::monotonicNs;
-using encoder_detail::sleepUntilNs;
 
 SimEncoder::SimEncoder(Profile profile, double pollHz, int staleMs, size_t ringCapacity)
     : profile_(std::move(profile)), pollHz_(pollHz), staleNs_(int64_t{staleMs} * 1'000'000), ring_(ringCapacity) {}

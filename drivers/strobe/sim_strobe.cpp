@@ -1,6 +1,6 @@
 #include "drivers/strobe/sim_strobe.h"
 
-#include "drivers/strobe/strobe_clock.h"
+#include "core/clock.h"
 
 namespace ici {
 
@@ -13,7 +13,7 @@ bool SimStrobe::setLine(int light, bool on, int64_t frameCounter, const char **w
     *why = "sim strobe: simulated line write failure";
     return false;
   }
-  const int64_t now = strobe_detail::monotonicNs();
+  const int64_t now = monotonicNs();
   const uint64_t bit = uint64_t{1} << light;
   StrobePulse &p = open_[static_cast<size_t>(light)];
   if (on) {

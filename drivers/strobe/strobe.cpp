@@ -2,7 +2,7 @@
 
 #include <time.h>
 
-#include "drivers/strobe/strobe_clock.h"
+#include "core/clock.h"
 
 namespace ici {
 
@@ -60,7 +60,7 @@ bool Strobe::select(int64_t frameCounter) {
   litLight_ = light;
   pulses_.fetch_add(1, std::memory_order_relaxed);
   lastCounter_.store(frameCounter, std::memory_order_relaxed);
-  if (settleUs_ > 0) strobe_detail::sleepForNs(int64_t{settleUs_} * 1000);
+  if (settleUs_ > 0) sleepForNs(int64_t{settleUs_} * 1000);
   return ok;
 }
 
@@ -73,7 +73,7 @@ bool Strobe::fire(int64_t frameCounter, int pulseUs) {
   litLight_ = -1;
   const int light = sequence_->lightFor(frameCounter);
   if (!drive(light, true, frameCounter)) return false;
-  strobe_detail::sleepForNs(int64_t{pulseUs} * 1000);
+  sleepForNs(int64_t{pulseUs} * 1000);
   const bool ok = drive(light, false, frameCounter);
   pulses_.fetch_add(1, std::memory_order_relaxed);
   lastCounter_.store(frameCounter, std::memory_order_relaxed);

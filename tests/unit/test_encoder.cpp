@@ -18,7 +18,7 @@
 
 #include "drivers/encoder/encoder_config.h"
 #include "drivers/encoder/modbus_encoder.h"
-#include "drivers/encoder/monotonic.h"
+#include "core/clock.h"
 #include "drivers/encoder/sample_ring.h"
 #include "drivers/encoder/sim_encoder.h"
 #include "tests/support/child_process.h"
@@ -27,7 +27,6 @@
 namespace ici {
 namespace {
 
-using encoder_detail::monotonicNs;
 using namespace std::chrono_literals;
 
 constexpr int64_t kMs = 1'000'000;

@@ -1,17 +1,24 @@
 #pragma once
-// CLOCK_MONOTONIC in nanoseconds and absolute sleeps on it: the host time stamps of every backend and
-// the pacing of the finite sources (sim, replay). Free functions, thread-safe.
+// The host clocks, in nanoseconds: CLOCK_MONOTONIC for every host time stamp (camera arrival, encoder
+// samples, strobe edges, stage latencies) and for pacing; CLOCK_REALTIME only for the wall-clock
+// times a person reads (scan ids, started_at). Free functions; thread-safe.
 
 #include <time.h>
 
 #include <cerrno>
 #include <cstdint>
 
-namespace ici::camera_detail {
+namespace ici {
 
 [[nodiscard]] inline int64_t monotonicNs() {
   timespec ts{};
   clock_gettime(CLOCK_MONOTONIC, &ts);
+  return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+[[nodiscard]] inline int64_t realtimeNs() {
+  timespec ts{};
+  clock_gettime(CLOCK_REALTIME, &ts);
   return static_cast<int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
@@ -25,4 +32,6 @@ inline void sleepUntilNs(int64_t tNs) {
   }
 }
 
-} // namespace ici::camera_detail
+inline void sleepForNs(int64_t ns) { sleepUntilNs(monotonicNs() + ns); }
+
+} // namespace ici
