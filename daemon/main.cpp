@@ -195,10 +195,11 @@ int main(int argc, char **argv) {
   signal(SIGPIPE, SIG_IGN);
 
   ici::Notifier notifier;
+  // Declared so that destruction stops the servers before their handlers and the daemon go.
   std::unique_ptr<ici::Daemon> daemon;
-  std::unique_ptr<ici::ControlServer> server;
   std::unique_ptr<ControlAdapter> adapter;
   std::unique_ptr<PlcAdapter> plcAdapter;
+  std::unique_ptr<ici::ControlServer> server;
   std::unique_ptr<ici::ModbusServer> modbus;
   try {
     daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera));
