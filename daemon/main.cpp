@@ -262,9 +262,10 @@ int main(int argc, char **argv) {
     }
   }
   notifier.stopping();
+  // No new commands once shutdown has begun: stop the servers, then close the running scan.
   if (modbus) modbus->stop();
-  daemon->shutdown();
   server->stop();
+  daemon->shutdown();
   spdlog::info("icid stopped");
   return rc;
 }
