@@ -51,13 +51,23 @@ public:
   ici::CommandResult abort() override { return of(daemon_.abort("abort command (control socket)")); }
   ici::CommandResult reset() override { return of(daemon_.reset()); }
   std::string statusJson() override { return daemon_.statusJson(); }
-  std::string healthJson() override { return daemon_.healthJson(); }
+  std::string healthJson() override {
+    std::string h = daemon_.healthJson();
+    if (const ici::ModbusServer *m = modbus_.load()) {
+      h.pop_back(); // the closing brace: append the PLC server's counters
+      h += ",\"modbus\":" + m->statsJson() + "}";
+    }
+    return h;
+  }
+  // Set once the Modbus server runs (after this adapter already serves the control socket).
+  void attach(const ici::ModbusServer *m) { modbus_.store(m); }
 
 private:
   static ici::CommandResult of(const ici::CommandOutcome &o) {
     return o.ok ? ici::CommandResult::accepted() : ici::CommandResult::rejected(o.error);
   }
   ici::Daemon &daemon_;
+  std::atomic<const ici::ModbusServer *> modbus_{nullptr};
 };
 
 // The PLC's Modbus commands and registers, from the daemon. Only recipe 0 (the config itself) exists
@@ -214,6 +224,7 @@ int main(int argc, char **argv) {
       plcAdapter = std::make_unique<PlcAdapter>(*daemon);
       modbus = std::make_unique<ici::ModbusServer>(*plcAdapter, cfg.modbus);
       modbus->start();
+      adapter->attach(modbus.get());
     }
   } catch (const std::exception &e) {
     std::cerr << "icid: " << e.what() << "\n";
@@ -263,8 +274,8 @@ int main(int argc, char **argv) {
   }
   notifier.stopping();
   // No new commands once shutdown has begun: stop the servers, then close the running scan.
-  if (modbus) modbus->stop();
   server->stop();
+  if (modbus) modbus->stop();
   daemon->shutdown();
   spdlog::info("icid stopped");
   return rc;
