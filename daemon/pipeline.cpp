@@ -235,6 +235,7 @@ bool Pipeline::openCamera() {
   try {
     camera_->open();
     const Sensor s = camera_->sensor();
+    openSensor_ = s; // openCamera runs on the acquisition thread only
     {
       std::lock_guard lock(cameraMutex_);
       sensor_ = s;
@@ -389,7 +390,7 @@ void Pipeline::acquisitionLoop() {
       }
       if (!h) continue;
     }
-    const Sensor sensor = *this->sensor();
+    const Sensor &sensor = openSensor_; // this thread's copy: no lock per frame
     const int type = sensor.bitDepth > 8 ? CV_16UC1 : CV_8UC1;
     cv::Mat *dst = &scratch;
     if (h) dst = &framePool_.at(*h).image;

@@ -166,6 +166,7 @@ private:
   std::string cameraError_;
   std::optional<Sensor> sensor_;
   std::optional<SourceScan> sourceScan_;
+  Sensor openSensor_; // the acquisition thread's own copy of sensor_ (read per frame without the lock)
 
   std::vector<std::thread> threads_;
 };
