@@ -38,11 +38,12 @@ const char *stateName(DaemonState s) {
   return "unknown";
 }
 
-Daemon::Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera)
+Daemon::Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineDevices devices)
     : config_(config),
       pipeline_(config, std::move(camera),
                 PipelineCallbacks{[this](ScanContext &s) { onAcquisitionEnded(s); },
-                                  [this](ScanContext &s) { onScanFinished(s); }, nullptr}),
+                                  [this](ScanContext &s) { onScanFinished(s); }, nullptr},
+                std::move(devices)),
       startMonoNs_(monotonicNs()) {}
 
 Daemon::~Daemon() { shutdown(std::chrono::seconds(5)); }
@@ -111,6 +112,8 @@ CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
     return reject("start", Refusal::WrongState, fmt::format("not idle (state {}{})", stateName(state_),
                               state_ == DaemonState::Fault ? ": reset first" : ""));
   if (!pipeline_.cameraConnected()) return reject("start", Refusal::Unavailable, "camera not connected: " + pipeline_.cameraError());
+  if (const Encoder *enc = pipeline_.encoder(); enc && !enc->fresh() && config_.transport.encoder.fallback == "fault")
+    return reject("start", Refusal::Unavailable, enc->status());
   std::string error;
   ReconSetup setup = setupFor(error);
   if (!error.empty()) return reject("start", Refusal::Unavailable, error);
@@ -333,6 +336,34 @@ std::string Daemon::healthJson() const {
       .add("p99_ms", pipeline_.tileLatency().quantileMs(0.99));
   json::ObjectBuilder w;
   w.add("state", stateName(state())).addRaw("camera", cam.str()).addRaw("stages", stages).addRaw("tile_latency", tl.str());
+  if (const Encoder *enc = pipeline_.encoder()) {
+    const EncoderHealth e = enc->health();
+    json::ObjectBuilder j;
+    j.add("connected", e.connected)
+        .add("stale", e.stale)
+        .add("samples", static_cast<int64_t>(e.samples))
+        .add("errors", static_cast<int64_t>(e.errors))
+        .add("discarded", static_cast<int64_t>(e.discarded))
+        .add("reconnects", static_cast<int64_t>(e.reconnects))
+        .add("age_ms", e.ageMs)
+        .add("position_mm", e.positionMm)
+        .add("round_trip_us_max", e.roundTripUsMax)
+        .add("status", enc->status())
+        .add("last_error", e.lastError);
+    w.addRaw("encoder", j.str());
+  }
+  if (const Strobe *st = pipeline_.strobe()) {
+    const StrobeHealth h = st->health();
+    json::ObjectBuilder j;
+    j.add("backend", st->name())
+        .add("armed", h.armed)
+        .add("pulses", static_cast<int64_t>(h.pulses))
+        .add("errors", static_cast<int64_t>(h.errors))
+        .add("late", static_cast<int64_t>(pipeline_.strobeLate()))
+        .add("last_counter", h.lastCounter)
+        .add("last_error", h.lastError);
+    w.addRaw("strobe", j.str());
+  }
   return w.str();
 }
 

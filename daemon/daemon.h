@@ -61,7 +61,7 @@ struct ScanReport {
 
 class Daemon {
 public:
-  Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera);
+  Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineDevices devices = {});
   ~Daemon();
 
   void startPipeline();

@@ -58,9 +58,11 @@ void validate(const DaemonConfig &c) {
   }
   if (!g.principalPointPx.empty() && g.principalPointPx.size() != 2)
     throw ConfigError("geometry.principal_point_px: expected [u0, v0] or []");
-  if (c.transport.source == "encoder")
-    throw ConfigError("transport.source: encoder: the Modbus encoder client is not part of this build yet; use "
-                      "nominal or camera");
+  if (c.transport.source == "encoder") validateEncoderConfig(c.transport.encoder, "transport.encoder");
+  validateStrobeConfig(c.strobe, static_cast<int>(lights), "strobe");
+  if (c.strobe.mode == "camera" && c.camera.driver != "aravis")
+    throw ConfigError("strobe.mode: camera routes the lights to a GenICam camera's output lines; camera.driver " +
+                      c.camera.driver + " has none (use select with backend sim, or none)");
   if (c.camera.driver == "aravis" && c.transport.frameStepMm == 0.0 && nominalFrameRateHz(c.camera) == 0.0)
     throw ConfigError("transport.frame_step_mm: 0 needs camera.aravis.frame_rate_hz to derive the step from "
                       "transport.speed_mm_s; set one of them");
@@ -104,6 +106,13 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
            "nominal transport speed in mm/s (+: content moves toward +v)");
   s.number("transport.frame_step_mm", &c->transport.frameStepMm, -1e3, 1e3,
            "nominal transport between consecutive frames; 0 = speed / camera frame rate");
+
+  declareEncoderConfig(s, &c->transport.encoder, "transport.encoder");
+  s.number("transport.exposure_delay_us", &c->transport.exposureDelayUs, 0, 1e7,
+           "source encoder with a camera on its own clock (aravis): time from the middle of an exposure to the "
+           "frame's arrival on the host, subtracted from the arrival time stamp before the encoder is "
+           "interpolated (sim cameras report their exposure time themselves)");
+  declareStrobeConfig(s, &c->strobe, "strobe");
 
   s.integer("scan.max_frames", &c->scan.maxFrames, 0, 100'000'000,
             "a scan ends after this many frames; 0 = at stop, or when a finite source (sim, replay) ends");

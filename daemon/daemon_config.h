@@ -13,7 +13,9 @@
 #include "core/recon_params.h"
 #include "core/scan.h"
 #include "drivers/camera/camera_config.h"
+#include "drivers/encoder/encoder_config.h"
 #include "drivers/plc/modbus_server.h"
+#include "drivers/strobe/strobe_config.h"
 
 namespace ici {
 
@@ -52,7 +54,12 @@ struct DaemonConfig {
     std::string source = "camera"; // nominal | camera | encoder
     double speedMmS = 100.0;       // nominal speed (+: content moves toward +v)
     double frameStepMm = 0.0;      // transport between frames; 0 = speed / camera.aravis.frame_rate_hz
+    EncoderConfig encoder;         // source encoder: the stage controller (docs/encoder.md)
+    // source encoder, a camera on its own clock: host arrival time stamp − this = the exposure's middle.
+    double exposureDelayUs = 0.0;
   } transport;
+
+  StrobeConfig strobe; // docs/strobe.md
 
   struct Scan {
     int maxFrames = 0;               // a scan ends after this many frames; 0 = at stop (or end of a finite source)

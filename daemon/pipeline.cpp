@@ -14,7 +14,9 @@
 #include "core/io/scan_io.h"
 #include "daemon/control/json.h"
 #include "daemon/scan_output.h"
+#include "daemon/strobe_driver.h"
 #include "daemon/thread_plan.h"
+#include "drivers/encoder/modbus_encoder.h"
 
 namespace ici {
 
@@ -42,6 +44,8 @@ const char *faultName(FaultCode code) {
   case FaultCode::Record: return "record";
   case FaultCode::Aborted: return "aborted";
   case FaultCode::Internal: return "internal";
+  case FaultCode::EncoderLost: return "encoder_lost";
+  case FaultCode::Strobe: return "strobe";
   }
   return "unknown";
 }
@@ -63,8 +67,10 @@ std::string stagesJson(const std::vector<StageSnapshot> &stages) {
   return out + "]";
 }
 
-Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks)
-    : config_(config), camera_(std::move(camera)), callbacks_(std::move(callbacks)),
+Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks,
+                   PipelineDevices devices)
+    : config_(config), camera_(std::move(camera)), encoder_(std::move(devices.encoder)),
+      strobe_(std::move(devices.strobe)), callbacks_(std::move(callbacks)),
       lossless_(cameraPacedByConsumer(config.camera)),
       framePool_(static_cast<uint32_t>(config.pipeline.framePool), [](PoolHandle) { return FrameSlot{}; }),
       rowPool_(static_cast<uint32_t>(config.pipeline.rowPool), [](PoolHandle) { return RowSlot{}; }),
@@ -84,12 +90,24 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
         static_cast<uint32_t>(config.pipeline.estimatePool), [](PoolHandle) { return EstimateSlot{}; }));
     matcherStats_.push_back(std::make_unique<StageStats>(fmt::format("matcher{}", k)));
   }
+  if (!encoder_ && config.transport.source == "encoder")
+    encoder_ = std::make_unique<ModbusEncoder>(config.transport.encoder);
+  if (!strobe_ && config.strobe.mode == "select")
+    strobe_ = makeStrobe(config.strobe, static_cast<int>(config.geometry.lightDirections.size() / 3));
+  if (strobe_) strobeDriver_ = std::make_unique<StrobeDriver>(*strobe_, nominalFrameRateHz(config.camera));
 }
 
 Pipeline::~Pipeline() { shutdown(); }
 
 void Pipeline::start() {
-  if (running_.exchange(true)) return;
+  if (running_.load()) return;
+  if (strobe_) {
+    strobe_->configure(); // throws StrobeError: the daemon does not start without its lights
+    strobeDriver_->start();
+    spdlog::info("strobe: {} ({} lights, mode select)", strobe_->name(), strobe_->lightCount());
+  }
+  if (encoder_) encoder_->start(); // samples from now on, so a scan starts with a known position
+  running_.store(true);
   threads_.emplace_back([this] { acquisitionLoop(); });
   threads_.emplace_back([this] { demuxLoop(); });
   for (int k = 0; k < config_.pipeline.matchers; ++k) threads_.emplace_back([this, k] { matcherLoop(k); });
@@ -105,7 +123,12 @@ void Pipeline::shutdown() {
   running_.store(false);
   for (auto &t : threads_) t.join();
   threads_.clear();
+  if (strobeDriver_) strobeDriver_->stop();
+  if (strobe_) strobe_->release();
+  if (encoder_) encoder_->stop();
 }
+
+uint64_t Pipeline::strobeLate() const { return strobeDriver_ ? strobeDriver_->late() : 0; }
 
 void Pipeline::beginScan(ScanContext *scan) {
   std::lock_guard lock(commandMutex_);
@@ -270,6 +293,17 @@ void Pipeline::acquisitionLoop() {
   const RingPolicy framesPolicy = ringPolicy(config_.pipeline.frames);
   const RingPolicy recordPolicy = ringPolicy(config_.pipeline.record);
   const bool nominal = config_.transport.source == "nominal";
+  const bool fromEncoder = encoder_ && config_.transport.source == "encoder";
+  const bool encoderFallback = config_.transport.encoder.fallback == "nominal";
+  const int64_t encoderStaleNs = int64_t{config_.transport.encoder.staleMs} * 1'000'000;
+  const auto exposureDelayNs = static_cast<int64_t>(std::llround(config_.transport.exposureDelayUs * 1e3));
+  // Encoder transport: relative to the first frame's encoder position (the grid starts there); the last
+  // placed frame carries the fallback on when the encoder is stale.
+  bool haveEncoderOrigin = false, haveFirstPlaced = false;
+  double encoderOriginMm = 0.0;
+  double lastTransportMm = 0.0;
+  int64_t lastExposureNs = 0;
+  int64_t nextCounter = 0; // the strobe's guess of the next scan's first counter
   // Sim and replay sources carry their own sequence; the origin setting is for live cameras.
   const bool fromAcquisition = config_.geometry.sequenceOrigin == "acquisition" && config_.camera.driver == "aravis";
   int64_t indexOrigin = 0;
@@ -284,6 +318,7 @@ void Pipeline::acquisitionLoop() {
     if (scan->recording) pushBlocking(recordRing_, m);
     if (callbacks_.acquisitionEnded) callbacks_.acquisitionEnded(*scan);
     scan = nullptr;
+    if (strobeDriver_) strobeDriver_->disarm();
     if (streaming) {
       streaming = false;
       try {
@@ -299,6 +334,52 @@ void Pipeline::acquisitionLoop() {
     if (scan && config_.scan.maxFrames > 0 &&
         scan->framesAcquired.load(std::memory_order_relaxed) >= static_cast<uint64_t>(config_.scan.maxFrames))
       endScan(MsgKind::End);
+  };
+
+  // transport.source encoder: the position at the exposure, relative to the scan's first frame. False
+  // when the encoder has none and the scan has been failed for it (fallback fault).
+  auto placeByEncoder = [&](FrameRecord &rec, int64_t exposureNs) {
+    const double startMm = scan->setup.plan.transportStartMm;
+    if (!haveFirstPlaced) {
+      lastTransportMm = startMm;
+      lastExposureNs = exposureNs;
+    }
+    // The sample after the exposure is normally one poll period away: wait for it while the encoder is
+    // fresh (bounded by transport.encoder.stale_ms).
+    std::optional<double> p = encoder_->positionAt(exposureNs);
+    const int64_t giveUpNs = monotonicNs() + encoderStaleNs;
+    while (!p && encoder_->fresh() && monotonicNs() < giveUpNs) {
+      sleepForNs(200'000);
+      p = encoder_->positionAt(exposureNs);
+    }
+    if (p) {
+      // The origin is set so that the first frame sits at the plan's start, and after a fallback run so
+      // that the position continues from where the fallback left it.
+      if (!haveEncoderOrigin) {
+        haveEncoderOrigin = true;
+        encoderOriginMm = *p - (haveFirstPlaced ? lastTransportMm + config_.transport.speedMmS * 1e-9 *
+                                                                       static_cast<double>(exposureNs - lastExposureNs) -
+                                                    startMm
+                                              : 0.0);
+        scan->encoderOriginMm.store(encoderOriginMm, std::memory_order_relaxed);
+      }
+      rec.transportMm = startMm + (*p - encoderOriginMm);
+    } else if (encoderFallback) {
+      if (scan->encoderFallbackFrames.fetch_add(1, std::memory_order_relaxed) == 0)
+        spdlog::warn("scan {}: no encoder position ({}); placing frames at transport.speed_mm_s", scan->id,
+                     encoder_->status());
+      rec.transportMm = lastTransportMm + config_.transport.speedMmS * 1e-9 * static_cast<double>(exposureNs - lastExposureNs);
+    } else {
+      scan->fail(FaultCode::EncoderLost, "encoder lost: no position for frame " + std::to_string(rec.index) + " (" +
+                                             encoder_->status() + ")");
+      reportFailure(scan);
+      endScan(MsgKind::Abort);
+      return false;
+    }
+    haveFirstPlaced = true;
+    lastTransportMm = rec.transportMm;
+    lastExposureNs = exposureNs;
+    return true;
   };
 
   // A camera that failed or fell silent during a scan is closed and reopened before the next one: its
@@ -336,8 +417,17 @@ void Pipeline::acquisitionLoop() {
         pushBlocking(framesRing_, m);
         if (scan->recording) pushBlocking(recordRing_, m);
         haveFirst = false;
+        haveFirstPlaced = false;
+        haveEncoderOrigin = false;
         lastFrame = Clock::now();
-        if (!cameraConnected()) {
+        std::string strobeWhy;
+        if (strobeDriver_ &&
+            !strobeDriver_->arm(StrobeSequence(scan->setup.plan.sequence, 0), fromAcquisition ? 0 : nextCounter,
+                                &strobeWhy)) {
+          scan->fail(FaultCode::Strobe, "strobe: " + strobeWhy);
+          reportFailure(scan);
+          endScan(MsgKind::Abort);
+        } else if (!cameraConnected()) {
           failCamera(FaultCode::CameraUnavailable, "camera not connected: " + cameraError());
         } else {
           try {
@@ -439,6 +529,11 @@ void Pipeline::acquisitionLoop() {
       indexOrigin = fromAcquisition ? meta.frameId : 0;
     }
     lastIndex = std::max(lastIndex, meta.frameId);
+    nextCounter = lastIndex + 1 - indexOrigin;
+    // When the exposure happened on this host's clock: what the encoder is read at and the strobe
+    // schedule is anchored on.
+    const int64_t exposureNs = meta.exposureMonoNs.value_or(meta.hostTimestampNs - exposureDelayNs);
+    if (strobeDriver_) strobeDriver_->onFrame(meta.frameId - indexOrigin, exposureNs);
     if (!h) { // no buffer: the frame is lost, its light assignment is not (it comes from the counter)
       scan->framesDropped.fetch_add(1, std::memory_order_relaxed);
       acqStats_.bump(acqStats_.drops);
@@ -458,7 +553,12 @@ void Pipeline::acquisitionLoop() {
     const LightSequence &seq = scan->setup.plan.sequence;
     slot.record.light = seq.lightOf(slot.record.index);
     if (meta.light && *meta.light != slot.record.light) scan->lightMismatches.fetch_add(1, std::memory_order_relaxed);
-    if (nominal || !meta.transportMm) {
+    if (fromEncoder) {
+      if (!placeByEncoder(slot.record, exposureNs)) {
+        framePool_.release(*h);
+        continue;
+      }
+    } else if (nominal || !meta.transportMm) {
       const double step = scan->setup.plan.frameStepMm;
       const double speed = config_.transport.speedMmS;
       slot.record.transportMm = scan->setup.plan.transportStartMm +

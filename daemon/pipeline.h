@@ -29,10 +29,13 @@
 #include "daemon/scan_context.h"
 #include "daemon/stage_stats.h"
 #include "drivers/camera/camera.h"
+#include "drivers/encoder/encoder.h"
+#include "drivers/strobe/strobe.h"
 
 namespace ici {
 
 class ScanOutput;
+class StrobeDriver;
 
 enum class MsgKind : uint8_t { Frame, Begin, End, Abort };
 
@@ -59,14 +62,24 @@ struct PipelineCallbacks {
   std::function<void(ScanContext &)> scanFailed;       // a stage reported a fault (first report only)
 };
 
+// The line devices besides the camera. Left empty, the pipeline builds what the config asks for
+// (transport.source encoder: a ModbusEncoder; strobe.mode select: the strobe backend); tests hand in
+// simulated twins.
+struct PipelineDevices {
+  std::unique_ptr<Encoder> encoder;
+  std::unique_ptr<Strobe> strobe;
+};
+
 class Pipeline {
 public:
-  Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks);
+  Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks,
+           PipelineDevices devices = {});
   ~Pipeline();
   Pipeline(const Pipeline &) = delete;
   Pipeline &operator=(const Pipeline &) = delete;
 
-  // Starts the stage threads; the acquisition thread opens the camera (and keeps retrying).
+  // Starts the stage threads; the acquisition thread opens the camera (and keeps retrying). Opens the
+  // strobe lines first: throws StrobeError when they cannot be had (no such chip, line busy).
   void start();
   // Stops and joins the stage threads (the controller drains a running scan first).
   void shutdown();
@@ -82,6 +95,11 @@ public:
   // Sensor and (for finite sources) the scan the camera plays; set once the camera is open.
   [[nodiscard]] std::optional<Sensor> sensor() const;
   [[nodiscard]] std::optional<SourceScan> sourceScan() const;
+
+  // The stage encoder (transport.source encoder) and the strobe (strobe.mode select); nullptr when unused.
+  [[nodiscard]] const Encoder *encoder() const { return encoder_.get(); }
+  [[nodiscard]] const Strobe *strobe() const { return strobe_.get(); }
+  [[nodiscard]] uint64_t strobeLate() const;
 
   [[nodiscard]] std::vector<StageSnapshot> stages() const;
   // Tile latency: from the newest frame integrated when the tile's last row closed to the tile written.
@@ -134,6 +152,9 @@ private:
 
   DaemonConfig config_;
   std::unique_ptr<Camera> camera_;
+  std::unique_ptr<Encoder> encoder_;
+  std::unique_ptr<Strobe> strobe_;
+  std::unique_ptr<StrobeDriver> strobeDriver_;
   PipelineCallbacks callbacks_;
   bool lossless_ = false; // a source paced by the pipeline: wait instead of dropping
 

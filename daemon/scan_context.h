@@ -26,6 +26,8 @@ enum class FaultCode : uint16_t {
   Record = 7,            // the raw scan could not be recorded
   Aborted = 8,           // abort command or daemon shutdown
   Internal = 9,
+  EncoderLost = 10,      // transport.source encoder: no position for a frame (stale, disconnected)
+  Strobe = 11,           // the strobe lines could not be driven for the scan
 };
 
 const char *faultName(FaultCode code);
@@ -47,6 +49,8 @@ struct ScanContext {
   std::atomic<uint64_t> framesRecorded{0};
   std::atomic<uint64_t> recordDropped{0};
   std::atomic<uint64_t> lightMismatches{0}; // frames whose reported light differs from the sequence
+  std::atomic<uint64_t> encoderFallbackFrames{0}; // transport.encoder.fallback nominal: frames placed by speed
+  std::atomic<double> encoderOriginMm{0.0};       // encoder position of the scan's first frame
   std::atomic<int64_t> acquisitionEndMonoNs{0};
   std::atomic<int64_t> rows{0};             // grid rows closed (set by the TGV stage at the end)
   std::atomic<int> terminalStagesLeft{0};   // output (+ recorder): the last one to finish reports the scan

@@ -115,7 +115,9 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
       .add("tiles", static_cast<int64_t>(scan.tilesWritten.load()))
       .add("frames_recorded", static_cast<int64_t>(scan.framesRecorded.load()))
       .add("record_dropped", static_cast<int64_t>(scan.recordDropped.load()))
-      .add("light_mismatches", static_cast<int64_t>(scan.lightMismatches.load()));
+      .add("light_mismatches", static_cast<int64_t>(scan.lightMismatches.load()))
+      .add("encoder_fallback_frames", static_cast<int64_t>(scan.encoderFallbackFrames.load()))
+      .add("encoder_origin_mm", scan.encoderOriginMm.load());
   json::ObjectBuilder summary;
   for (const auto &[k, v] : result.summary) {
     char *end = nullptr;

@@ -5,6 +5,6 @@ pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET GLOBAL aravis-0.8)
 
 add_library(ici_camera STATIC aravis_camera.cpp sim_camera.cpp replay_camera.cpp camera_config.cpp)
 target_include_directories(ici_camera PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(ici_camera PUBLIC ici_core ici_io ici_sim ici_config opencv_imgcodecs spdlog::spdlog
+target_link_libraries(ici_camera PUBLIC ici_core ici_io ici_sim ici_config ici_encoder opencv_imgcodecs spdlog::spdlog
                                  Threads::Threads
                                  PRIVATE PkgConfig::ARAVIS icid_warnings)

@@ -33,6 +33,10 @@ struct FrameMeta {
   int64_t frameId = 0;         // the camera's frame counter; gaps are dropped frames
   int64_t timestampNs = 0;     // exposure time stamp, camera clock (ns)
   int64_t hostTimestampNs = 0; // CLOCK_MONOTONIC when the frame reached the host (ns)
+  // Middle of the exposure on CLOCK_MONOTONIC when the backend knows it (sim: the exposure it paced).
+  // Empty for a camera on its own clock: the daemon estimates it from hostTimestampNs
+  // (transport.exposure_delay_us). The encoder is interpolated at this time.
+  std::optional<int64_t> exposureMonoNs;
   // Stage position at exposure when the camera itself knows it (replay: recorded; sim: the simulated
   // stage). Empty for a real camera: the transport source of the config supplies it.
   std::optional<double> transportMm;

@@ -53,6 +53,11 @@ void declareCameraConfig(config::Schema &s, CameraConfig *c, const std::string &
   s.number(km + "frame_rate_hz", &m->frameRateHz, 0, 100000,
            "frame pace on the host clock; 0 = as fast as the pipeline takes them");
   s.integer(km + "render_threads", &m->renderThreads, 0, 256, "threads rendering a frame; 0 = the scene's");
+  s.text(km + "stage", &m->stage, {"schedule", "encoder"},
+         "`schedule` = frames follow the scene's own transport schedule; `encoder` = the scene rides a real stage: "
+         "each frame is exposed at the frame rate and rendered at the position the stage encoder "
+         "(" + km + "stage_encoder.*) reports for that instant (a simulated camera over a pymodbus stage)");
+  declareEncoderConfig(s, &m->stageEncoder, km + "stage_encoder");
 
   const std::string kr = k + "replay.";
   s.text(kr + "path", &c->replay.path, {}, "ici-scan/1 directory to play");
@@ -68,6 +73,12 @@ void validateCameraConfig(const CameraConfig &c, const std::string &prefix) {
     throw config::ConfigError(k + "aravis.trigger_source: trigger hardware needs a source line");
   if (c.driver == "replay" && c.replay.path.empty())
     throw config::ConfigError(k + "replay.path: driver replay needs the scan directory");
+  if (c.driver == "sim" && c.sim.stage == "encoder") {
+    if (c.sim.frameRateHz <= 0.0)
+      throw config::ConfigError(k + "sim.frame_rate_hz: stage encoder needs a frame rate (the camera exposes on its own "
+                                "clock while the stage moves)");
+    validateEncoderConfig(c.sim.stageEncoder, k + "sim.stage_encoder");
+  }
   if (c.driver == "sim" && c.sim.scene.empty()) throw config::ConfigError(k + "sim.scene: must name a preset");
 }
 

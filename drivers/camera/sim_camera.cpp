@@ -6,10 +6,14 @@
 #include <thread>
 
 #include "core/clock.h"
+#include "drivers/encoder/modbus_encoder.h"
 #include "tools/sim/renderer.h"
 
 namespace ici {
 
+namespace {
+constexpr double kStagePollHz = 100.0;
+} // namespace
 
 // Splits each frame's rows over the calling thread and `threads − 1` workers that live as long as the
 // pool. Two barriers bracket a frame: the job fields are written before the first and read after it;
@@ -87,6 +91,15 @@ void SimCamera::open() {
     throw CameraError(what + ": the schedule cannot be reconstructed: " + e.what());
   }
   source_ = source;
+  if (config_.stage == "encoder" && !stage_) {
+    // The simulated world needs the stage's motion, not the fine timing the daemon's own encoder
+    // client works for: sampling it at 100 Hz keeps the load on a (Python) stage server low.
+    EncoderConfig stage = config_.stageEncoder;
+    stage.pollHz = std::min(stage.pollHz, kStagePollHz);
+    stage.staleMs = std::max(stage.staleMs, 1000);
+    stage_ = std::make_unique<ModbusEncoder>(stage);
+    stage_->start(); // connects on its own thread; grab() waits for its first position
+  }
   const int threads = config_.renderThreads > 0 ? config_.renderThreads : spec_.render.threads;
   pool_ = std::make_unique<RenderPool>(*renderer_, std::clamp(threads, 1, std::max(1, spec_.sensor.height)));
   if (opens_++ > 0) health_.add(health_.reconnects);
@@ -100,6 +113,9 @@ void SimCamera::start() {
   if (!renderer_) throw CameraError("sim camera '" + config_.scene + "': start() before open()");
   next_ = 0;
   startNs_ = monotonicNs();
+  stageIndex_ = schedule_.frames.empty() ? 0 : schedule_.frames.front().index;
+  stageOriginMm_.reset();
+  stageSpeedMmPerNs_ = 0.0;
   started_ = true;
 }
 
@@ -107,6 +123,8 @@ void SimCamera::stop() { started_ = false; }
 
 void SimCamera::close() {
   started_ = false;
+  if (stage_) stage_->stop();
+  stage_.reset();
   pool_.reset(); // before the renderer it borrows
   renderer_.reset();
   source_.reset();
@@ -118,6 +136,7 @@ GrabStatus SimCamera::grab(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseco
     health_.setError("sim camera '" + config_.scene + "': grab() before start()");
     return GrabStatus::Error;
   }
+  if (stage_) return grabOnStage(dst, meta, timeout);
   if (next_ >= schedule_.frames.size()) return GrabStatus::EndOfStream;
   const FrameRecord &rec = schedule_.frames[next_];
   if (config_.frameRateHz > 0.0) {
@@ -132,9 +151,64 @@ GrabStatus SimCamera::grab(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseco
     sleepUntilNs(dueNs);
   }
   dst.create(spec_.sensor.height, spec_.sensor.width, renderer_->frameType());
+  const int64_t exposureNs = monotonicNs();
   pool_->render(rec, dst);
   meta = recordedMeta(rec, monotonicNs());
+  meta.exposureMonoNs = exposureNs;
   ++next_;
+  health_.add(health_.framesCompleted);
+  return GrabStatus::Frame;
+}
+
+// Stage mode. The camera exposes on its own clock (start + k / rate) whether or not anyone grabs: an
+// exposure whose frame was not fetched within one period is lost (a gap in the counter), as on a line
+// camera whose buffers are full. The object position is the stage's at the exposure; when the stage's
+// encoder stops answering the stage is assumed to keep its last speed (the motion does not stop because
+// its reader did).
+GrabStatus SimCamera::grabOnStage(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseconds timeout) {
+  const double periodNs = 1e9 / config_.frameRateHz;
+  const int64_t first = schedule_.frames.front().index;
+  auto dueOf = [&](int64_t k) { return startNs_ + std::llround(static_cast<double>(k - first) * periodNs); };
+  const int64_t now = monotonicNs();
+  if (now - dueOf(stageIndex_) > static_cast<int64_t>(periodNs))
+    stageIndex_ = first + static_cast<int64_t>(std::floor(static_cast<double>(now - startNs_) / periodNs));
+  const int64_t dueNs = dueOf(stageIndex_);
+  if (dueNs > now + std::chrono::nanoseconds(timeout).count()) {
+    sleepForNs(std::chrono::nanoseconds(timeout).count());
+    return GrabStatus::Timeout;
+  }
+  sleepUntilNs(dueNs);
+  // The encoder's sample after the exposure arrives within a poll period or two.
+  std::optional<double> pos = stage_->positionAt(dueNs);
+  for (int i = 0; !pos && i < 50 && stage_->fresh(); ++i) {
+    sleepForNs(1'000'000);
+    pos = stage_->positionAt(dueNs);
+  }
+  if (pos) {
+    if (stageLastNs_ != 0 && dueNs > stageLastNs_)
+      stageSpeedMmPerNs_ = (*pos - stageLastMm_) / static_cast<double>(dueNs - stageLastNs_);
+  } else if (stageOriginMm_) {
+    pos = stageLastMm_ + stageSpeedMmPerNs_ * static_cast<double>(dueNs - stageLastNs_);
+  } else {
+    ++stageIndex_; // no position yet: nothing to expose against
+    health_.setError("sim camera '" + config_.scene + "': stage encoder: " + stage_->status());
+    return GrabStatus::Timeout;
+  }
+  stageLastMm_ = *pos;
+  stageLastNs_ = dueNs;
+  if (!stageOriginMm_) stageOriginMm_ = *pos;
+  FrameRecord rec;
+  rec.index = stageIndex_;
+  rec.timestampNs = dueNs; // this camera's clock is the host's (as with a PTP-synchronised camera)
+  rec.transportMm = schedule_.frames.front().transportMm + (*pos - *stageOriginMm_);
+  rec.light = static_cast<int>(stageIndex_ % static_cast<int64_t>(spec_.lights.size()));
+  if (rec.transportMm > schedule_.transportMaxMm || rec.transportMm < schedule_.transportMinMm)
+    return GrabStatus::EndOfStream; // the object has passed (or the stage runs backwards)
+  dst.create(spec_.sensor.height, spec_.sensor.width, renderer_->frameType());
+  pool_->render(rec, dst);
+  meta = recordedMeta(rec, monotonicNs());
+  meta.exposureMonoNs = dueNs;
+  ++stageIndex_;
   health_.add(health_.framesCompleted);
   return GrabStatus::Frame;
 }

@@ -15,6 +15,7 @@
 
 #include "drivers/camera/camera.h"
 #include "drivers/camera/health_counters.h"
+#include "drivers/encoder/encoder_config.h"
 #include "tools/sim/schedule.h"
 #include "tools/sim/sim_spec.h"
 
@@ -29,7 +30,15 @@ struct SimCameraConfig {
   std::vector<std::string> overrides; // "key.path=value", as ici-sim --set
   double frameRateHz = 0.0;           // 0: as fast as grab() is called; else paced on CLOCK_MONOTONIC
   int renderThreads = 0;              // 0: the scene's render.threads
+  // `schedule`: frames follow the scene's own transport schedule. `encoder`: the scene rides a real
+  // stage: frame k is exposed at start + k / frame_rate_hz and rendered at the position the stage's
+  // encoder (stageEncoder, a Modbus TCP server) reports for that instant, relative to the first frame;
+  // the stream ends when the object has passed (the schedule's transport range).
+  std::string stage = "schedule";
+  EncoderConfig stageEncoder;
 };
+
+class Encoder;
 
 class SimCamera final : public Camera {
 public:
@@ -55,6 +64,7 @@ public:
 
 private:
   class RenderPool;
+  GrabStatus grabOnStage(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseconds timeout);
 
   SimCameraConfig config_;
   sim::SimSpec spec_;
@@ -67,6 +77,12 @@ private:
   int64_t startNs_ = 0; // CLOCK_MONOTONIC at start()
   int opens_ = 0;
   camera_detail::HealthCounters health_;
+  // Stage mode (config_.stage == "encoder").
+  std::unique_ptr<Encoder> stage_;
+  int64_t stageIndex_ = 0;       // counter of the next exposure
+  std::optional<double> stageOriginMm_; // encoder position of the first frame
+  double stageLastMm_ = 0.0, stageSpeedMmPerNs_ = 0.0; // for an encoder that stops answering
+  int64_t stageLastNs_ = 0;
 };
 
 } // namespace ici

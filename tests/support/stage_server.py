@@ -5,7 +5,8 @@ request is answered. A sampler thread writes the true (CLOCK_MONOTONIC ns, posit
 at --trace-hz, independently of the requests, so the client's interpolation is compared with the truth
 at times of neither side's choosing.
 
-Profiles: const:SPEED (mm/s), varying (50 + 40 sin(2 pi 2 t) mm/s), wrap:SPEED (starts 100 ms of travel
+Profiles: const:SPEED (mm/s), varying (50 + 40 sin(2 pi 2 t) mm/s), vary:SPEED:AMPL:HZ
+(SPEED (1 + AMPL sin(2 pi HZ t)) mm/s), wrap:SPEED (starts 100 ms of travel
 below the int32 limit, so the counter overflows during the run). The profile's t = 0 is --t0-ns, or with
 --t0-ns -1 the first request (so a wrap happens after the client has seen the counter below the limit,
 however long Python took to start); the trace starts there too. SIGUSR1 freezes the register (the same
@@ -45,6 +46,10 @@ def make_profile(spec, counts_per_mm):
         return lambda t: v * t
     if kind == "varying":
         return lambda t: 50.0 * t - 40.0 / (4.0 * math.pi) * math.cos(4.0 * math.pi * t) + 40.0 / (4.0 * math.pi)
+    if kind == "vary":  # vary:SPEED:AMPL:HZ  v(t) = SPEED (1 + AMPL sin(2 pi HZ t))
+        v, amp, hz = (float(x) for x in arg.split(":"))
+        w = 2.0 * math.pi * hz
+        return lambda t: v * t + v * amp / w * (1.0 - math.cos(w * t))
     if kind == "wrap":
         v = float(arg)
         start = (2**31 - 1) / counts_per_mm - v * 0.100
@@ -64,9 +69,11 @@ def main():
     ap.add_argument("--trace", required=True)
     ap.add_argument("--trace-hz", type=float, default=2000.0)
     ap.add_argument("--t0-ns", type=int, default=0, help="profile origin (CLOCK_MONOTONIC ns); 0 = now")
+    ap.add_argument("--start-mm", type=float, default=0.0, help="position at the profile's t = 0")
     a = ap.parse_args()
 
-    profile = make_profile(a.profile, a.counts_per_mm)
+    base = make_profile(a.profile, a.counts_per_mm)
+    profile = lambda t: a.start_mm + base(t)
     state = {"frozen": None, "t0": None if a.t0_ns == -1 else (a.t0_ns or time.monotonic_ns())}
 
     def counts_now():
