@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Performance report: the Google Benchmark targets (bench_tgv, bench_matcher, bench_ring) and whole-scan ici-recon
-# throughput on the full-resolution EI preset. Prints a summary table and regenerates docs/performance.md.
+# throughput on the full-resolution EI preset. Prints a summary table and regenerates docs/performance.md,
+# except the Modbus section, which scripts/bench-modbus.sh writes and this script keeps.
 # Work files go to out/bench/ (git-ignored). About 5–8 minutes on 2 cores (24 frames), most of it in
 # rendering and the two ici-recon runs (default config, then without TGV).
 #
@@ -257,6 +258,12 @@ for st in sj["stages"]:
         f"{st['latency_p50_ms']:.2f} | {st['latency_p99_ms']:.2f} |")
 
 text = "\n".join(lines) + "\n"
+# Sections other scripts own (scripts/bench-modbus.sh) are kept as they are, after ours.
+if os.path.exists(doc):
+    old = open(doc).read()
+    begin, end = old.find("<!-- bench-modbus:begin"), old.find("<!-- bench-modbus:end -->")
+    if begin >= 0 and end > begin:
+        text += "\n" + old[begin:end + len("<!-- bench-modbus:end -->")] + "\n"
 with open(doc, "w") as f:
     f.write(text)
 print()
