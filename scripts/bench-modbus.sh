@@ -177,6 +177,11 @@ out(f"- command: `{cmd}`")
 out(f"- date: {started}; commit {commit}")
 out(f"- machine: {cores} cores (nproc), {cpu}; shared with other engineers' builds and tests while it ran,")
 out("  so the spread between scans of one arm is the yardstick for the cost: a cost inside it is noise")
+loads = [float(v) for s in a + b for v in s["load"].split(" → ")]
+if max(loads) > int(cores):
+    out(f"- **the 1-minute load average reached {max(loads):.1f} on {cores} cores**: the machine was oversubscribed, so")
+    out("  the pipeline and the poller competed with other work for time slices; rerun on a quiet machine")
+    out("  before reading the cost as icid's own")
 out(f"- scene: `{scene}`, {sceneLine}; frames per scan: {', '.join(map(str, frames))}; scans per arm: {scans}; "
     f"poll rate: {hz} Hz; registers per read: {registers}")
 out("")
