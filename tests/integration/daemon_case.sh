@@ -28,9 +28,14 @@ case "$case" in
     if "$bin/icid" --check --set pipeline.matchers=0 2>err; then echo "out of range accepted"; exit 1; fi
     cat err
     grep -q "pipeline.matchers" err
-    if "$bin/icid" --check --set transport.source=encoder --set camera.driver=aravis \
-        --set camera.aravis.address=127.0.0.1 2>err; then echo "encoder accepted"; exit 1; fi
+    if "$bin/icid" --check --set transport.source=encoder --set transport.encoder.sign=0 2>err; then
+      echo "encoder sign 0 accepted"; exit 1; fi
     cat err
+    grep -q "transport.encoder.sign" err
+    if "$bin/icid" --check --set strobe.mode=select --set 'strobe.lines=[1, 2]' 2>err; then
+      echo "2 strobe lines for 4 lights accepted"; exit 1; fi
+    cat err
+    grep -q "strobe.lines" err
     ;;
   once)
     # The README's main job: one scan on the simulated camera, results written and summarised.

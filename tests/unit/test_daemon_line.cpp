@@ -1,0 +1,179 @@
+// The daemon with its line devices, in one process: the sim strobe (strobe.mode select) records exactly
+// one pulse per camera frame counter, on the light the demux assigns, over a 1000-frame scan with
+// dropped frames; a stage encoder that stops answering mid-scan fails the scan (fallback fault) or is
+// bridged at the nominal speed (fallback nominal), counted.
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <filesystem>
+#include <map>
+#include <thread>
+
+#include "core/io/scan_io.h"
+#include "daemon/daemon.h"
+#include "daemon/daemon_config.h"
+#include "drivers/camera/camera_config.h"
+#include "drivers/encoder/sim_encoder.h"
+#include "drivers/strobe/sim_strobe.h"
+#include "tests/unit/temp_dir.h"
+#include "tools/sim/schedule.h"
+#include "tools/sim/sim_spec.h"
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+namespace {
+
+void waitConnected(const ici::Daemon &d) {
+  for (int i = 0; i < 1000 && !d.cameraConnected(); ++i) std::this_thread::sleep_for(10ms);
+  ASSERT_TRUE(d.cameraConnected());
+}
+
+} // namespace
+
+TEST(DaemonLine, SimStrobePulsesOncePerFrameCounterInSequenceOver1000FramesWithDrops) {
+  ici::test::TempDir tmp("icid_line");
+  const std::vector<std::string> scene{"transport.frames=1000", "transport.drop=0.03"};
+  const ici::sim::Schedule schedule = ici::sim::makeSchedule(ici::sim::buildSpec("ei-flat", {}, scene));
+  ASSERT_GT(schedule.dropped.size(), 10u);
+  std::vector<std::string> sets{"camera.sim.scene=ei-flat",
+                                "camera.sim.overrides=[\"transport.frames=1000\", \"transport.drop=0.03\"]",
+                                "camera.sim.frame_rate_hz=25", // a free-running camera: the strobe follows its clock
+                                "strobe.mode=select",
+                                "strobe.lines=[0, 1, 2, 3]",
+                                "output.dir=" + (tmp.path() / "out").string(),
+                                "record.dir=" + (tmp.path() / "rec").string(),
+                                "recon.tgv.iterations=20"};
+  const ici::DaemonConfig cfg = ici::loadDaemonConfig(std::nullopt, sets);
+  auto strobe = std::make_unique<ici::SimStrobe>(4);
+  const ici::SimStrobe *sim = strobe.get();
+  ici::PipelineDevices devices;
+  devices.strobe = std::move(strobe);
+  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
+  daemon.startPipeline();
+  waitConnected(daemon);
+  ASSERT_TRUE(daemon.start(3).ok);
+  ASSERT_TRUE(daemon.waitIdle(600s));
+  const auto last = daemon.lastScan();
+  ASSERT_TRUE(last);
+  daemon.shutdown(); // the strobe thread stops: its pulses can be read
+
+  // The frames the daemon received and the light it assigned to each (recorded).
+  ici::ScanReader recorded(tmp.path() / "rec" / last->id);
+  std::map<int64_t, int> lightOf;
+  for (const auto &f : recorded.frames()) lightOf[f.index] = f.light;
+  const int64_t first = schedule.frames.front().index, lastCounter = schedule.frames.back().index;
+  EXPECT_EQ(last->frames, schedule.frames.size());
+  // The camera's gaps, plus whatever the pipeline shed to keep up (ring policy drop).
+  EXPECT_GE(last->dropped, static_cast<uint64_t>(lastCounter - first + 1) - schedule.frames.size());
+
+  const std::vector<ici::StrobePulse> pulses = sim->pulses();
+  ASSERT_EQ(sim->droppedPulses(), 0u);
+  std::map<int64_t, int> pulsed; // counter -> pulses
+  int64_t previous = first - 1;
+  size_t beyond = 0;
+  for (const auto &p : pulses) {
+    EXPECT_EQ(p.frameCounter, previous + 1) << "pulses out of counter order";
+    previous = p.frameCounter;
+    EXPECT_EQ(p.light, static_cast<int>(p.frameCounter % 4)) << "counter " << p.frameCounter;
+    EXPECT_GE(p.fallNs, p.riseNs);
+    ++pulsed[p.frameCounter];
+    if (p.frameCounter > lastCounter) ++beyond;
+    const auto it = lightOf.find(p.frameCounter);
+    if (it != lightOf.end()) {
+      EXPECT_EQ(it->second, p.light) << "demux and strobe disagree at " << p.frameCounter;
+    }
+  }
+  // Every counter of the scan, dropped frames included, exactly once.
+  for (int64_t n = first; n <= lastCounter; ++n) EXPECT_EQ(pulsed[n], 1) << "counter " << n;
+  // After the last frame the strobe may already have selected the next exposure's light (it cannot know
+  // that the camera stops); never more than the one or two a late stop allows.
+  EXPECT_LE(beyond, 2u);
+  std::cout << pulses.size() << " pulses for counters " << first << ".." << lastCounter << " ("
+            << schedule.dropped.size() << " dropped frames), " << beyond << " after the last frame, "
+            << daemon.pipeline().strobeLate() << " late\n";
+}
+
+namespace {
+
+// A 48-frame paced sim scan placed by a SimEncoder that stops answering after `answerFrames` frames.
+struct EncoderRun {
+  ici::ScanReport report;
+  uint64_t fallbackFrames = 0;
+  ici::FaultCode fault = ici::FaultCode::None;
+};
+
+EncoderRun runWithEncoder(const fs::path &tmp, const std::string &fallback, uint64_t answerFrames) {
+  // 20 frames/s and the scene's 0.0507 mm step: 1.014 mm/s.
+  std::vector<std::string> sets{"camera.sim.scene=ei-flat",
+                                "camera.sim.overrides=[\"transport.frames=48\"]",
+                                "camera.sim.frame_rate_hz=20",
+                                "transport.source=encoder",
+                                "transport.speed_mm_s=1.014",
+                                "transport.encoder.stale_ms=50",
+                                "transport.encoder.fallback=" + fallback,
+                                "output.dir=" + (tmp / "out").string(),
+                                "recon.tgv.iterations=20"};
+  const ici::DaemonConfig cfg = ici::loadDaemonConfig(std::nullopt, sets);
+  auto encoder = std::make_unique<ici::SimEncoder>(ici::SimEncoder::constantSpeed(1.014, 500.0), 1000.0, 50);
+  ici::SimEncoder *enc = encoder.get();
+  ici::PipelineDevices devices;
+  devices.encoder = std::move(encoder);
+  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
+  daemon.startPipeline();
+  waitConnected(daemon);
+  for (int i = 0; i < 200 && !enc->fresh(); ++i) std::this_thread::sleep_for(10ms);
+  EncoderRun run;
+  EXPECT_TRUE(daemon.start(1).ok);
+  for (int i = 0; i < 3000 && daemon.counters().framesAcquired < answerFrames; ++i) std::this_thread::sleep_for(5ms);
+  enc->setAnswering(false);
+  EXPECT_TRUE(daemon.waitIdle(300s));
+  run.report = *daemon.lastScan();
+  run.fault = daemon.counters().faultCode;
+  const auto json = daemon.statusJson();
+  EXPECT_NE(json.find("\"state\""), std::string::npos);
+  daemon.shutdown();
+  return run;
+}
+
+} // namespace
+
+TEST(DaemonLine, AnEncoderThatStopsAnsweringFailsTheScan) {
+  ici::test::TempDir tmp("icid_line");
+  const EncoderRun run = runWithEncoder(tmp.path(), "fault", 10);
+  EXPECT_EQ(run.report.status, "failed");
+  EXPECT_EQ(run.fault, ici::FaultCode::EncoderLost);
+  EXPECT_GE(run.report.frames, 10u);
+  EXPECT_LT(run.report.frames, 48u);
+}
+
+TEST(DaemonLine, AnEncoderThatStopsAnsweringIsBridgedAtNominalSpeedWhenConfigured) {
+  ici::test::TempDir tmp("icid_line");
+  const EncoderRun run = runWithEncoder(tmp.path(), "nominal", 10);
+  EXPECT_EQ(run.report.status, "ok");
+  EXPECT_EQ(run.fault, ici::FaultCode::None);
+  EXPECT_EQ(run.report.frames, 48u);
+}
+
+TEST(DaemonLine, AStartWithAStaleEncoderIsRefusedWithTheReason) {
+  ici::test::TempDir tmp("icid_line");
+  const ici::DaemonConfig cfg = ici::loadDaemonConfig(
+      std::nullopt, {"camera.sim.scene=ei-flat", "camera.sim.overrides=[\"transport.frames=8\"]",
+                     "transport.source=encoder", "transport.encoder.stale_ms=50",
+                     "output.dir=" + (tmp.path() / "out").string()});
+  auto encoder = std::make_unique<ici::SimEncoder>(ici::SimEncoder::constantSpeed(1.0), 1000.0, 50);
+  encoder->setAnswering(false);
+  ici::PipelineDevices devices;
+  devices.encoder = std::move(encoder);
+  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
+  daemon.startPipeline();
+  waitConnected(daemon);
+  const ici::CommandOutcome o = daemon.start(1);
+  EXPECT_FALSE(o.ok);
+  EXPECT_EQ(o.refusal, ici::Refusal::Unavailable);
+  EXPECT_NE(o.error.find("encoder"), std::string::npos) << o.error;
+  EXPECT_EQ(daemon.state(), ici::DaemonState::Idle);
+  EXPECT_NE(daemon.healthJson().find("\"encoder\":{"), std::string::npos);
+  daemon.shutdown();
+}
