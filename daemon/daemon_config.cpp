@@ -174,6 +174,8 @@ DaemonConfig loadDaemonConfig(const std::optional<std::string> &path, const std:
     s.load(o, "--set");
   }
   validate(c);
+  // strobe.mode camera: the lights hang on the camera's output lines, configured with the camera.
+  for (const auto &[feature, value] : cameraStrobeSettings(c.strobe)) c.camera.aravis.features.push_back(feature + "=" + value);
   return c;
 }
 

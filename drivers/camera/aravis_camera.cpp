@@ -260,6 +260,12 @@ void AravisCamera::Impl::configureAcquisition() {
         fail("frame rate " + std::to_string(cfg.frameRateHz) + " Hz rejected by " + model + ": " + err.message());
     }
   }
+  // One at a time, in order: a selector (LineSelector) must be set before the features it selects.
+  for (const std::string &f : cfg.features) {
+    GErrorSlot ferr;
+    if (!arv_device_set_features_from_string(arv_camera_get_device(camera), f.c_str(), ferr.out()) || ferr)
+      fail("feature " + f + " rejected by " + model + ": " + (ferr ? ferr.message() : std::string("unknown feature")));
+  }
 }
 
 void AravisCamera::Impl::createStream() {

@@ -18,6 +18,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "drivers/camera/camera.h"
 
@@ -46,6 +47,9 @@ struct AravisConfig {
   int packetTimeoutMs = 0;          // wait for a missing packet before asking a resend; 0 = Aravis default
   int frameRetentionMs = 0;         // give up on an incomplete frame after; 0 = Aravis default
   int noFrameTimeoutMs = 3000;      // free-running: no complete frame for this long = camera gone; 0 = off
+  // GenICam features set in order after the image and acquisition settings, "Name=Value" each (the
+  // daemon appends the strobe's LineSelector/LineSource settings of strobe.mode camera).
+  std::vector<std::string> features;
 };
 
 class AravisCamera final : public Camera {

@@ -42,6 +42,9 @@ void declareCameraConfig(config::Schema &s, CameraConfig *c, const std::string &
             "wait for a missing packet before requesting a resend; 0 = Aravis default");
   s.integer(ka + "frame_retention_ms", &a->frameRetentionMs, 0, 60000,
             "drop an incomplete frame after this long; 0 = Aravis default");
+  s.texts(ka + "features", &a->features, 64,
+          "GenICam features set after the other settings, in order, as \"Name=Value\" (e.g. [\"LineSelector=Line1\", "
+          "\"LineMode=Output\"]); strobe.mode camera appends its line settings");
   s.integer(ka + "no_frame_timeout_ms", &a->noFrameTimeoutMs, 0, 600000,
             "free-running: no complete frame for this long is a camera failure; 0 = never");
 

@@ -190,3 +190,26 @@ TEST(AravisCamera, UnofferedPixelFormatListsWhatTheCameraOffers) {
   ici::AravisCamera mono8(localConfig("Mono8"));
   EXPECT_NO_THROW(mono8.open());
 }
+
+// camera.aravis.features (and strobe.mode camera's line settings) are applied in order at open; one the
+// camera does not have fails the open, naming it.
+TEST(AravisCamera, GenicamFeaturesAreAppliedInOrderAndAnUnknownOneIsNamed) {
+  const auto frames = randomFrames(1, 64, 48, CV_8UC1);
+  ici::test::GvFakeCamera fake(frames);
+  ici::AravisConfig c = localConfig("Mono8");
+  c.features = {"TriggerSelector=FrameStart", "TriggerActivation=RisingEdge"};
+  {
+    ici::AravisCamera cam(c);
+    ASSERT_NO_THROW(cam.open());
+    cam.close();
+  }
+  c.features = {"LineSelector=Line1", "LineMode=Output"}; // the fake camera has no output lines
+  ici::AravisCamera cam(c);
+  try {
+    cam.open();
+    FAIL() << "an unknown feature was accepted";
+  } catch (const ici::CameraError &e) {
+    EXPECT_NE(std::string(e.what()).find("feature LineSelector=Line1 rejected by Aravis Fake"), std::string::npos)
+        << e.what();
+  }
+}
