@@ -54,7 +54,14 @@ TEST(DaemonConfig, BadInputIsRefusedWithFileLineAndKey) {
   EXPECT_NE(refusal(std::nullopt, {"geometry.light_names=\"A,B\""}).find("geometry.light_names"), std::string::npos);
   EXPECT_NE(refusal(std::nullopt, {"geometry.sequence=[0,5]"}).find("light 5 does not exist"), std::string::npos);
   EXPECT_NE(refusal(std::nullopt, {"pipeline.frames.policy=block"}).find("pipeline.frames.policy"), std::string::npos);
-  EXPECT_NE(refusal(std::nullopt, {"transport.source=encoder"}).find("transport.source"), std::string::npos);
+  EXPECT_NE(refusal(std::nullopt, {"transport.source=encoder", "transport.encoder.counts_per_mm=0"})
+                .find("transport.encoder.counts_per_mm"),
+            std::string::npos);
+  EXPECT_NE(refusal(std::nullopt, {"strobe.mode=select", "strobe.lines=[0,1,2]"}).find("strobe.lines: 3 lines for 4"),
+            std::string::npos);
+  EXPECT_NE(refusal(std::nullopt, {"strobe.mode=camera", "strobe.lines=[1]"}).find("strobe.mode: camera"),
+            std::string::npos);
+  EXPECT_NE(refusal(std::nullopt, {"camera.sim.stage=encoder"}).find("camera.sim.frame_rate_hz"), std::string::npos);
 }
 
 TEST(DaemonConfig, OverridesApplyAfterTheFile) {
