@@ -187,8 +187,17 @@ int main(int argc, char **argv) {
     return 2;
   }
   if (check) {
-    std::cout << fmt::format("icid: config {} is valid: camera {}, transport {}, output {}, record {}, control {}\n",
-                             configPath.value_or("(embedded icid.yaml)"), cfg.camera.driver, cfg.transport.source,
+    const std::string transport =
+        cfg.transport.source == "encoder"
+            ? fmt::format("encoder {}:{}", cfg.transport.encoder.host, cfg.transport.encoder.port)
+            : cfg.transport.source;
+    const std::string strobe = cfg.strobe.mode == "select"   ? fmt::format("select ({} {})", cfg.strobe.backend, cfg.strobe.chip)
+                               : cfg.strobe.mode == "camera" ? std::string("camera output lines")
+                                                             : std::string("none");
+    std::cout << fmt::format("icid: config {} is valid: camera {}, transport {}, strobe {}, modbus {}, output {}, "
+                             "record {}, control {}\n",
+                             configPath.value_or("(embedded icid.yaml)"), cfg.camera.driver, transport, strobe,
+                             cfg.modbus.enabled ? fmt::format("{}:{}", cfg.modbus.bind, cfg.modbus.port) : "off",
                              cfg.output.dir, cfg.record.dir.empty() ? "off" : cfg.record.dir, cfg.control.socket);
     return 0;
   }

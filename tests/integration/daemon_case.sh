@@ -36,6 +36,11 @@ case "$case" in
       echo "2 strobe lines for 4 lights accepted"; exit 1; fi
     cat err
     grep -q "strobe.lines" err
+    # GPIO strobes on a machine without the chip: the daemon does not start, and says why.
+    if "$bin/icid" --once "${small[@]}" --set strobe.mode=select --set strobe.backend=gpiod \
+        --set strobe.chip=gpiochip7 --set 'strobe.lines=[1, 2, 3, 4]' 2>err; then echo "missing GPIO chip accepted"; exit 1; fi
+    cat err
+    grep -q "/dev/gpiochip7: no such GPIO chip" err
     ;;
   once)
     # The README's main job: one scan on the simulated camera, results written and summarised.
