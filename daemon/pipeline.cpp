@@ -184,13 +184,18 @@ std::vector<StageSnapshot> Pipeline::stages() const {
 }
 
 void Pipeline::idleWait(int &spins) {
-  // Spin briefly (a frame is usually close behind), then sleep: an idle stage costs no CPU.
+  // Spin briefly (a frame is usually close behind), yield, then sleep, longer the longer the stage has
+  // been idle: 100 µs doubling every 16 sleeps up to 1 ms. An idle stage wakes ~1000 times a second
+  // instead of 5000 (seven idle stages cost ~25 % of a core at 200 µs), and a stage that was idle for a
+  // while picks up its next item within 1 ms — well below a frame period's share of the tile latency.
   if (++spins < 64) return;
   if (spins < 128) {
     std::this_thread::yield();
     return;
   }
-  std::this_thread::sleep_for(std::chrono::microseconds(200));
+  const int level = std::min((spins - 128) / 16, 4);
+  std::this_thread::sleep_for(std::chrono::microseconds(std::min(1000, 100 << level)));
+  if (spins > 1'000'000) spins = 1'000; // stays at the longest sleep without overflowing
 }
 
 bool Pipeline::pushBlocking(SpscRing<Msg> &ring, const Msg &msg) {
