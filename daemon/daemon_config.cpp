@@ -142,6 +142,7 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
   declareThread(s, "pipeline.tgv", &p.tgv, "TGV+tile");
   declareThread(s, "pipeline.output", &p.output, "output");
   declareThread(s, "pipeline.recorder", &p.recorder, "recorder");
+  declareThread(s, "pipeline.strobe", &p.strobe, "strobe (mode select; give it a real-time priority on a line)");
   s.integers("pipeline.matcher_cpus", &p.matcherCpus, 0, 1023, 0, 8, "CPU per matching worker; [] = not pinned");
   s.integer("pipeline.matcher_rt_priority", &p.matcherRtPriority, 0, 99, "SCHED_FIFO priority of the matchers");
 

@@ -82,6 +82,7 @@ struct DaemonConfig {
     RingConfig tiles{8, "block"};      // TGV → output
     RingConfig record{64, "drop"};     // acquisition → recorder
     StageThreadConfig acquisition, demux, integrate, tgv, output, recorder;
+    StageThreadConfig strobe; // strobe.mode select: the thread that drives the light-select lines
     std::vector<int> matcherCpus; // per worker; empty = not pinned
     int matcherRtPriority = 0;
   } pipeline;

@@ -94,7 +94,8 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
     encoder_ = std::make_unique<ModbusEncoder>(config.transport.encoder);
   if (!strobe_ && config.strobe.mode == "select")
     strobe_ = makeStrobe(config.strobe, static_cast<int>(config.geometry.lightDirections.size() / 3));
-  if (strobe_) strobeDriver_ = std::make_unique<StrobeDriver>(*strobe_, nominalFrameRateHz(config.camera));
+  if (strobe_)
+    strobeDriver_ = std::make_unique<StrobeDriver>(*strobe_, nominalFrameRateHz(config.camera), config.pipeline.strobe);
 }
 
 Pipeline::~Pipeline() { shutdown(); }

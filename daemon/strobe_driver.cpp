@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include "core/clock.h"
+#include "daemon/thread_plan.h"
 
 namespace ici {
 
@@ -15,8 +16,8 @@ constexpr int64_t kNever = std::numeric_limits<int64_t>::max();
 constexpr int64_t kWaitSliceNs = 1'000'000; // longest sleep between looks at requests and frames
 } // namespace
 
-StrobeDriver::StrobeDriver(Strobe &strobe, double frameRateHz)
-    : strobe_(strobe), periodNs_(frameRateHz > 0.0 ? std::llround(1e9 / frameRateHz) : 0) {}
+StrobeDriver::StrobeDriver(Strobe &strobe, double frameRateHz, StageThreadConfig plan)
+    : strobe_(strobe), periodNs_(frameRateHz > 0.0 ? std::llround(1e9 / frameRateHz) : 0), plan_(plan) {}
 
 StrobeDriver::~StrobeDriver() { stop(); }
 
@@ -98,6 +99,7 @@ bool StrobeDriver::serve() {
 }
 
 void StrobeDriver::run() {
+  spdlog::info("stage strobe: {}", applyThreadPlan("ici-strobe", plan_));
   while (running_.load(std::memory_order_relaxed)) {
     if (serve()) continue;
     if (!armed_) {
@@ -116,9 +118,10 @@ void StrobeDriver::run() {
         std::atomic_thread_fence(std::memory_order_acquire);
         if ((v0 & 1) == 0 && anchorVersion_.load(std::memory_order_relaxed) == v0) break;
       }
-      // Frames beyond the last select (a camera counter that did not start where expected): their
-      // exposures are past; go on from the newest.
-      if (anchorCounter > selected_) selected_ = anchorCounter;
+      // A frame far beyond the last select (a camera counter that did not start where expected): go on
+      // from the newest. A few behind (this thread was starved) are still selected, late and counted, so
+      // every counter keeps exactly one select.
+      if (anchorCounter - selected_ > kMaxAhead) selected_ = anchorCounter;
     }
     const int64_t next = selected_ + 1;
     int64_t due = kNever;

@@ -19,6 +19,7 @@
 #include <optional>
 #include <thread>
 
+#include "daemon/daemon_config.h"
 #include "drivers/strobe/strobe.h"
 
 namespace ici {
@@ -28,7 +29,7 @@ public:
   // The longest run of selects issued ahead of the newest frame (frames dropped in a row).
   static constexpr int64_t kMaxAhead = 256;
 
-  StrobeDriver(Strobe &strobe, double frameRateHz);
+  StrobeDriver(Strobe &strobe, double frameRateHz, StageThreadConfig plan = {});
   ~StrobeDriver();
   StrobeDriver(const StrobeDriver &) = delete;
   StrobeDriver &operator=(const StrobeDriver &) = delete;
@@ -46,7 +47,8 @@ public:
   void disarm();
 
   [[nodiscard]] Strobe &strobe() { return strobe_; }
-  // Selects issued later than their due time (the thread was late; the light may have been wrong).
+  // Selects issued later than their due time (the thread was late: that exposure may have had the
+  // previous light). Every counter still gets its select, in order.
   [[nodiscard]] uint64_t late() const { return late_.load(std::memory_order_relaxed); }
 
 private:
@@ -56,6 +58,7 @@ private:
 
   Strobe &strobe_;
   const int64_t periodNs_; // 0: triggered camera
+  const StageThreadConfig plan_;
 
   std::thread thread_;
   std::atomic<bool> running_{false};
