@@ -219,21 +219,52 @@ void Schema::optionalNumber(const std::string &key, std::optional<double> *targe
                      }});
 }
 
-void Schema::walk(const YAML::Node &node, const std::string &prefix, const std::string &fileName) const {
+void Schema::addList(const std::string &key, size_t maxCount, const std::string &doc, std::vector<Field> items,
+                     ListLoader load) {
+  for (auto &f : items) f.apply = nullptr; // bound to a scratch entry: for the reference only
+  Field f{key, "list of up to " + std::to_string(maxCount) + " mappings (keys below)", "[]", doc, nullptr, nullptr,
+          std::move(items)};
+  f.applyList = [maxCount, load = std::move(load)](const YAML::Node &n, const std::string &fileName,
+                                                      const std::string &display) {
+    if (n.IsNull()) {
+      load(YAML::Node(YAML::NodeType::Sequence), fileName, display);
+      return;
+    }
+    if (!n.IsSequence()) fail(where(fileName, n, display), "expected a list of mappings");
+    if (n.size() > maxCount)
+      fail(where(fileName, n, display),
+           "expected at most " + std::to_string(maxCount) + " entries, got " + std::to_string(n.size()));
+    load(n, fileName, display);
+  };
+  fields_.push_back(std::move(f));
+}
+
+void Schema::loadEntry(const YAML::Node &node, const std::string &fileName, const std::string &display) const {
+  if (!node.IsMap()) fail(where(fileName, node, display), "expected a mapping of keys");
+  walk(node, "", fileName, display);
+}
+
+// prefix: the key path inside this schema; display: what errors call the schema's root (a list entry).
+void Schema::walk(const YAML::Node &node, const std::string &prefix, const std::string &fileName,
+                  const std::string &display) const {
   for (const auto &kv : node) {
     const std::string name = kv.first.Scalar();
     const std::string key = prefix.empty() ? name : prefix + "." + name;
+    const std::string shown = display.empty() ? key : display + "." + key;
     const auto field = std::find_if(fields_.begin(), fields_.end(), [&](const Field &f) { return f.key == key; });
     if (field != fields_.end()) {
-      field->apply(kv.second, where(fileName, kv.first, key));
+      if (field->applyList)
+        field->applyList(kv.second, fileName, shown);
+      else
+        field->apply(kv.second, where(fileName, kv.first, shown));
       continue;
     }
     const bool isSection = std::any_of(fields_.begin(), fields_.end(),
                                        [&](const Field &f) { return f.key.rfind(key + ".", 0) == 0; });
-    if (!isSection) fail(where(fileName, kv.first, key), "unknown key");
+    if (!isSection) fail(where(fileName, kv.first, shown), "unknown key");
     if (kv.second.IsNull()) continue;
-    if (!kv.second.IsMap()) fail(where(fileName, kv.first, key), "expected a mapping of keys");
-    walk(kv.second, key, fileName);
+    if (!kv.second.IsMap()) fail(where(fileName, kv.first, shown), "expected a mapping of keys");
+    walk(kv.second, key, fileName, display);
   }
 }
 
@@ -246,7 +277,11 @@ void Schema::load(const YAML::Node &root, const std::string &fileName) const {
 std::string Schema::reference() const {
   std::ostringstream s;
   s << "| key | type | default | meaning |\n| --- | --- | --- | --- |\n";
-  for (const auto &f : fields_) s << "| `" << f.key << "` | " << f.type << " | " << f.defaultText << " | " << f.doc << " |\n";
+  for (const auto &f : fields_) {
+    s << "| `" << f.key << "` | " << f.type << " | " << f.defaultText << " | " << f.doc << " |\n";
+    for (const auto &i : f.items)
+      s << "| `" << f.key << "[]." << i.key << "` | " << i.type << " | " << i.defaultText << " | " << i.doc << " |\n";
+  }
   return s.str();
 }
 

@@ -28,6 +28,9 @@ public:
     std::string defaultText;
     std::string doc;
     std::function<void(const YAML::Node &, const std::string &where)> apply;
+    // A list of mappings (list()): loads the sequence itself, naming each entry key[i]; apply is unset.
+    std::function<void(const YAML::Node &, const std::string &fileName, const std::string &key)> applyList;
+    std::vector<Field> items; // the keys of one entry, for the reference only (never applied)
   };
 
   void number(const std::string &key, double *target, double min, double max, const std::string &doc);
@@ -49,6 +52,28 @@ public:
   void optionalNumber(const std::string &key, std::optional<double> *target, double min, double max,
                       const std::string &doc);
 
+  // A list of at most maxCount mappings, each loaded by an item schema that declareItem(schema, &entry)
+  // builds with keys relative to the entry ("name", "region_mm"); an entry starts from T{}'s values.
+  // null or [] = no entries. Errors name the entry: "FILE:LINE: recipes[2].height_min_mm: problem". The
+  // reference lists the entry's keys as `recipes[].name`. Cross-field checks are the caller's (validate).
+  template <class T>
+  void list(const std::string &key, std::vector<T> *target, size_t maxCount,
+            std::function<void(Schema &, T *)> declareItem, const std::string &doc) {
+    T example{};
+    Schema item;
+    declareItem(item, &example);
+    addList(key, maxCount, doc, item.fields_,
+            [target, declareItem](const YAML::Node &seq, const std::string &fileName, const std::string &at) {
+              std::vector<T> out(seq.size());
+              for (size_t i = 0; i < seq.size(); ++i) {
+                Schema s;
+                declareItem(s, &out[i]);
+                s.loadEntry(seq[i], fileName, at + "[" + std::to_string(i) + "]");
+              }
+              *target = std::move(out);
+            });
+  }
+
   // Applies a parsed document: unknown keys, wrong types, out-of-range values throw ConfigError
   // "FILE:LINE: KEY: problem (expected ...)".
   void load(const YAML::Node &root, const std::string &fileName) const;
@@ -58,7 +83,13 @@ public:
   [[nodiscard]] const std::vector<Field> &fields() const { return fields_; }
 
 private:
-  void walk(const YAML::Node &node, const std::string &prefix, const std::string &fileName) const;
+  using ListLoader = std::function<void(const YAML::Node &, const std::string &, const std::string &)>;
+  void addList(const std::string &key, size_t maxCount, const std::string &doc, std::vector<Field> items,
+               ListLoader load);
+  // Loads one list entry (a mapping) whose keys are reported as `display`.KEY.
+  void loadEntry(const YAML::Node &node, const std::string &fileName, const std::string &display) const;
+  void walk(const YAML::Node &node, const std::string &prefix, const std::string &fileName,
+            const std::string &display = {}) const;
   std::vector<Field> fields_;
 };
 

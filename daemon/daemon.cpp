@@ -11,6 +11,7 @@
 
 #include "core/clock.h"
 #include "daemon/control/json.h"
+#include "daemon/scan_output.h"
 
 namespace ici {
 
@@ -77,14 +78,16 @@ std::string Daemon::newScanId() {
   return fmt::format("{}-{:04d}", buf, scans_ % 10000);
 }
 
-ReconSetup Daemon::setupFor(std::string &error) const {
+ReconSetup Daemon::setupFor(const Recipe &recipe, std::string &error) const {
   const auto sensor = pipeline_.sensor();
   if (!sensor) {
     error = "camera not connected: " + pipeline_.cameraError();
     return {};
   }
+  ReconParams params = config_.recon;
+  if (recipe.heightRangeMm) params.match.heightRangeMm = recipe.heightRangeMm; // the matcher searches the recipe's range
   try {
-    if (const auto src = pipeline_.sourceScan()) return makeReconSetup(src->info, src->plan, config_.recon);
+    if (const auto src = pipeline_.sourceScan()) return makeReconSetup(src->info, src->plan, params);
     const ScanInfo info = liveScanInfo(config_, *sensor);
     std::vector<int> pattern = config_.geometry.sequence;
     if (pattern.empty())
@@ -98,25 +101,34 @@ ReconSetup Daemon::setupFor(std::string &error) const {
       }
       plan.frameStepMm = config_.transport.speedMmS / fps;
     }
-    return makeReconSetup(info, plan, config_.recon);
+    return makeReconSetup(info, plan, params);
   } catch (const std::exception &e) {
     error = std::string("cannot reconstruct with this set-up: ") + e.what();
     return {};
   }
 }
 
-CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
+CommandOutcome Daemon::start(std::optional<uint32_t> partId, uint16_t recipeIndex) {
   std::lock_guard lock(mutex_);
+  if (recipeIndex >= recipeCount())
+    return reject("start", Refusal::UnknownRecipe,
+                  fmt::format("no recipe {} (the config has {})", recipeIndex,
+                              config_.recipes.empty() ? std::string("only the implicit recipe 0")
+                                                      : fmt::format("recipes 0..{}", config_.recipes.size() - 1)));
   if (state_ != DaemonState::Idle)
     return reject("start", Refusal::WrongState, fmt::format("not idle (state {}{})", stateName(state_),
                               state_ == DaemonState::Fault ? ": reset first" : ""));
   if (!pipeline_.cameraConnected()) return reject("start", Refusal::Unavailable, "camera not connected: " + pipeline_.cameraError());
+  const Recipe recipe = recipeAt(config_, recipeIndex);
   std::string error;
-  ReconSetup setup = setupFor(error);
+  ReconSetup setup = setupFor(recipe, error);
   if (!error.empty()) return reject("start", Refusal::Unavailable, error);
   auto scan = std::make_unique<ScanContext>();
   scan->id = newScanId();
   scan->partId = partId.value_or(defaultPart_);
+  scan->recipeIndex = recipeIndex;
+  scan->recipeName = recipe.name;
+  scan->tolerances = recipe.tolerances();
   scan->setup = std::move(setup);
   scan->recording = !config_.record.dir.empty();
   scan->startRealNs = realtimeNs();
@@ -126,7 +138,7 @@ CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
   ++accepted_;
   state_ = DaemonState::Scanning;
   current_ = std::move(scan);
-  spdlog::info("scan {} started (part {})", current_->id, current_->partId);
+  spdlog::info("scan {} started (part {}, recipe {} '{}')", current_->id, current_->partId, recipeIndex, recipe.name);
   pipeline_.beginScan(current_.get());
   changed_.notify_all();
   return {};
@@ -180,6 +192,10 @@ void Daemon::onScanFinished(ScanContext &scan) {
   r.dropped = scan.framesDropped.load();
   r.tiles = scan.tilesWritten.load();
   r.status = scan.failed() ? (scan.code() == FaultCode::Aborted ? "aborted" : "failed") : "ok";
+  r.recipeIndex = scan.recipeIndex;
+  r.recipeName = scan.recipeName;
+  // The output stage judged the result; a stage that failed the scan after it (the recorder) overrules.
+  r.verdict = scan.failed() ? failedScanVerdict(r.status, scan.failure()) : scan.verdict;
   try { // result.yaml only: the summary, not the rasters
     const auto path = std::filesystem::path(config_.output.dir) / scan.id / "result.yaml";
     std::ifstream in(path);
@@ -191,6 +207,11 @@ void Daemon::onScanFinished(ScanContext &scan) {
   } catch (const std::exception &) {
     // A failed scan may have no summary: its report keeps zeros.
   }
+  std::string reasons;
+  for (const auto &why : r.verdict.reasons) reasons += (reasons.empty() ? " (" : "; ") + why;
+  if (!reasons.empty()) reasons += ")";
+  spdlog::info("scan {} part {} recipe {} '{}': verdict {}{}", r.id, r.partId, r.recipeIndex, r.recipeName,
+               verdictName(r.verdict.result), reasons);
   last_ = r;
   ++finishedScans_;
   if (scan.failed()) {
@@ -249,11 +270,14 @@ DaemonCounters Daemon::counters() const {
   c.faultCode = faultCode_;
   if (const ScanContext *s = current_.get()) {
     c.partId = s->partId;
+    c.recipe = s->recipeIndex; // verdict stays None until this scan has finished
     c.framesAcquired = s->framesAcquired.load();
     c.framesDropped = s->framesDropped.load();
     c.tiles = s->tilesWritten.load();
   } else if (last_) {
     c.partId = last_->partId;
+    c.recipe = last_->recipeIndex;
+    c.verdict = last_->verdict.result;
     c.framesAcquired = last_->frames;
     c.framesDropped = last_->dropped;
     c.tiles = last_->tiles;
@@ -274,17 +298,17 @@ std::string Daemon::statusJson() const {
   w.add("state", stateName(state_));
   const ScanContext *s = current_.get();
   if (s) {
-    w.add("scan_id", s->id).add("part_id", s->partId);
+    w.add("scan_id", s->id).add("part_id", s->partId).add("recipe", s->recipeIndex);
     w.add("frames", static_cast<int64_t>(s->framesAcquired.load()))
         .add("dropped", static_cast<int64_t>(s->framesDropped.load()))
         .add("tiles", static_cast<int64_t>(s->tilesWritten.load()));
   } else if (last_) {
-    w.add("scan_id", last_->id).add("part_id", last_->partId);
+    w.add("scan_id", last_->id).add("part_id", last_->partId).add("recipe", last_->recipeIndex);
     w.add("frames", static_cast<int64_t>(last_->frames))
         .add("dropped", static_cast<int64_t>(last_->dropped))
         .add("tiles", static_cast<int64_t>(last_->tiles));
   } else {
-    w.addNull("scan_id").addNull("part_id").add("frames", 0).add("dropped", 0).add("tiles", 0);
+    w.addNull("scan_id").addNull("part_id").addNull("recipe").add("frames", 0).add("dropped", 0).add("tiles", 0);
   }
   if (faultCode_ != FaultCode::None) {
     json::ObjectBuilder f;
@@ -303,6 +327,9 @@ std::string Daemon::statusJson() const {
         .add("tiles", static_cast<int64_t>(last_->tiles))
         .add("mean_confidence", last_->meanConfidence)
         .add("coverage", last_->coverage);
+    json::ObjectBuilder recipe;
+    recipe.add("index", last_->recipeIndex).add("name", last_->recipeName);
+    l.addRaw("recipe", recipe.str()).addRaw("verdict", verdictJson(last_->verdict));
     w.addRaw("last_scan", l.str());
   } else {
     w.addNull("last_scan");

@@ -29,7 +29,7 @@ enum class DaemonState { Idle = 0, Scanning = 1, Processing = 2, Fault = 3 };
 const char *stateName(DaemonState s);
 
 // Why a command was refused (Modbus maps it to its exception codes and input register 20).
-enum class Refusal { None, WrongState, Unavailable };
+enum class Refusal { None, WrongState, Unavailable, UnknownRecipe };
 
 struct CommandOutcome {
   bool ok = true;
@@ -45,6 +45,9 @@ struct DaemonCounters {
   uint32_t partId = 0;
   uint64_t framesAcquired = 0, framesDropped = 0, tiles = 0;
   double meanConfidence = 0.0, coverage = 0.0; // last finished scan
+  // Of the scan whose part id is above: the current scan's verdict is None until it has finished.
+  uint16_t recipe = 0;
+  VerdictResult verdict = VerdictResult::None;
   bool cameraConnected = false;
   double uptimeS = 0.0;
   uint64_t scansCompleted = 0;
@@ -57,6 +60,9 @@ struct ScanReport {
   std::string status; // ok | failed | aborted
   uint64_t frames = 0, dropped = 0, tiles = 0;
   double meanConfidence = 0.0, coverage = 0.0;
+  uint16_t recipeIndex = 0;
+  std::string recipeName;
+  Verdict verdict; // Fail for every scan whose status is not ok
 };
 
 class Daemon {
@@ -68,7 +74,11 @@ public:
   // Aborts a running scan, waits up to `timeout` for its files, stops the pipeline.
   void shutdown(std::chrono::milliseconds timeout = std::chrono::seconds(20));
 
-  CommandOutcome start(std::optional<uint32_t> partId);
+  // Starts a scan of part partId (default: the daemon's choice) with recipe `recipe` (an index below
+  // recipeCount(); another is refused with Refusal::UnknownRecipe and changes nothing). The one-argument
+  // form uses recipe 0.
+  CommandOutcome start(std::optional<uint32_t> partId, uint16_t recipe);
+  CommandOutcome start(std::optional<uint32_t> partId) { return start(partId, 0); }
   CommandOutcome stop();
   CommandOutcome abort(const std::string &why = "abort command");
   CommandOutcome reset();
@@ -81,6 +91,8 @@ public:
   [[nodiscard]] std::optional<ScanReport> lastScan() const;
   [[nodiscard]] DaemonCounters counters() const;
   [[nodiscard]] bool cameraConnected() const { return pipeline_.cameraConnected(); }
+  // Recipes a start may select (the config's recipes, or 1: the implicit recipe 0). Fixed at construction.
+  [[nodiscard]] size_t recipeCount() const { return ici::recipeCount(config_); }
   // Blocks until the state is one of idle/fault (no scan in flight) or the timeout passes.
   bool waitIdle(std::chrono::milliseconds timeout) const;
 
@@ -91,7 +103,7 @@ private:
   void onScanFinished(ScanContext &scan);
   CommandOutcome reject(const char *command, Refusal refusal, const std::string &why);
   std::string newScanId();
-  ReconSetup setupFor(std::string &error) const;
+  ReconSetup setupFor(const Recipe &recipe, std::string &error) const;
 
   DaemonConfig config_;
   Pipeline pipeline_;

@@ -38,6 +38,45 @@ std::vector<std::string> splitNames(const std::string &text) {
   return out;
 }
 
+void declareRecipe(Schema &s, Recipe *r) {
+  s.text("name", &r->name, {}, "the recipe's name (unique, non-empty); its index in the list is Modbus holding 3");
+  s.optionalRange("height_range_mm", &r->heightRangeMm,
+                  "heights searched [min, max] in mm for scans of this recipe; null = recon.match.height_range_mm");
+  s.numbers("region_mm", &r->regionMm, -1e6, 1e6, 0, 4,
+            "[x0, y0, x1, y1] in the result grid's object coordinates (mm) judged by the tolerances; [] = the "
+            "whole grid. Region cells outside the grid count as uncovered");
+  s.optionalNumber("height_min_mm", &r->heightMinMm, -1e6, 1e6,
+                   "the robust minimum of the valid heights in the region must be at least this; null = no check");
+  s.optionalNumber("height_max_mm", &r->heightMaxMm, -1e6, 1e6,
+                   "the robust maximum of the valid heights in the region must be at most this; null = no check");
+  s.number("robust_fraction", &r->robustFraction, 0, 0.49,
+           "fraction of the valid heights ignored at each end for the robust minimum / maximum (0 = the extremes)");
+  s.optionalNumber("coverage_min", &r->coverageMin, 0, 1,
+                   "fraction of the region's cells with confidence >= 0.1 must be at least this; null = no check");
+  s.optionalNumber("mean_confidence_min", &r->meanConfidenceMin, 0, 1,
+                   "mean confidence over the region must be at least this; null = no check");
+}
+
+void validateRecipes(const std::vector<Recipe> &recipes) {
+  for (size_t i = 0; i < recipes.size(); ++i) {
+    const Recipe &r = recipes[i];
+    const std::string at = "recipes[" + std::to_string(i) + "].";
+    if (r.name.empty()) throw ConfigError(at + "name: must not be empty");
+    for (size_t j = 0; j < i; ++j) {
+      if (recipes[j].name == r.name)
+        throw ConfigError(at + "name: '" + r.name + "' is already the name of recipes[" + std::to_string(j) + "]");
+    }
+    if (!r.regionMm.empty()) {
+      if (r.regionMm.size() != 4) throw ConfigError(at + "region_mm: expected [x0, y0, x1, y1] or []");
+      if (!(r.regionMm[2] > r.regionMm[0])) throw ConfigError(at + "region_mm: x1 must be greater than x0");
+      if (!(r.regionMm[3] > r.regionMm[1])) throw ConfigError(at + "region_mm: y1 must be greater than y0");
+    }
+    if (r.heightMinMm && r.heightMaxMm && *r.heightMinMm > *r.heightMaxMm)
+      throw ConfigError(at + "height_min_mm: greater than height_max_mm (" + std::to_string(*r.heightMinMm) +
+                        " > " + std::to_string(*r.heightMaxMm) + ")");
+  }
+}
+
 void validate(const DaemonConfig &c) {
   config::validateRecon(c.recon);
   validateCameraConfig(c.camera, "camera");
@@ -72,6 +111,7 @@ void validate(const DaemonConfig &c) {
     throw ConfigError("pipeline.frames.policy: block would stall the camera; use drop or fault");
   if (c.output.dir.empty()) throw ConfigError("output.dir: must not be empty");
   if (c.control.socket.empty()) throw ConfigError("control.socket: must not be empty");
+  validateRecipes(c.recipes);
 }
 
 } // namespace
@@ -144,6 +184,9 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
   s.number("control.client_timeout_s", &c->control.clientTimeoutS, 0.1, 3600,
            "a control client silent this long is disconnected");
   s.text("log.level", &c->log.level, {"trace", "debug", "info", "warn", "error"}, "journal verbosity");
+  s.list<Recipe>("recipes", &c->recipes, kMaxRecipes, declareRecipe,
+                 "recipes the PLC selects per scan (Modbus holding 3 = index in this list; docs/modbus.md); [] = one "
+                 "implicit recipe 0, this config without tolerances (verdict none)");
 }
 
 const std::string &embeddedConfig() {
@@ -173,6 +216,24 @@ std::string daemonConfigReference() {
   Schema s;
   declareDaemon(s, &c);
   return s.reference();
+}
+
+Tolerances Recipe::tolerances() const {
+  Tolerances t;
+  if (regionMm.size() == 4) t.regionMm = std::array<double, 4>{regionMm[0], regionMm[1], regionMm[2], regionMm[3]};
+  t.heightMinMm = heightMinMm;
+  t.heightMaxMm = heightMaxMm;
+  t.robustFraction = robustFraction;
+  t.coverageMin = coverageMin;
+  t.meanConfidenceMin = meanConfidenceMin;
+  return t;
+}
+
+size_t recipeCount(const DaemonConfig &cfg) { return std::max<size_t>(cfg.recipes.size(), 1); }
+
+Recipe recipeAt(const DaemonConfig &cfg, size_t i) {
+  if (cfg.recipes.empty()) return Recipe{.name = "default"};
+  return cfg.recipes.at(i);
 }
 
 RingPolicy ringPolicy(const RingConfig &ring) {

@@ -12,6 +12,7 @@
 #include "config/schema.h"
 #include "core/recon_params.h"
 #include "core/scan.h"
+#include "core/verdict.h"
 #include "drivers/camera/camera_config.h"
 #include "drivers/plc/modbus_server.h"
 
@@ -30,6 +31,21 @@ struct RingConfig {
   int capacity = 64;
   std::string policy = "drop"; // drop | fault | block
 };
+
+// A recipe: a named config profile the PLC selects per scan (Modbus holding 3 = its index in
+// DaemonConfig::recipes): the height range the matcher searches and the tolerances the scan is judged
+// against (core/verdict.h, docs/modbus.md).
+struct Recipe {
+  std::string name;                                      // unique, non-empty
+  std::optional<std::pair<double, double>> heightRangeMm; // overrides recon.match.height_range_mm
+  std::vector<double> regionMm;                          // [] (the whole grid) or [x0, y0, x1, y1]
+  std::optional<double> heightMinMm, heightMaxMm, coverageMin, meanConfidenceMin;
+  double robustFraction = 0.005;
+
+  [[nodiscard]] Tolerances tolerances() const;
+};
+
+inline constexpr size_t kMaxRecipes = 64;
 
 struct DaemonConfig {
   CameraConfig camera;
@@ -98,7 +114,15 @@ struct DaemonConfig {
   struct Log {
     std::string level = "info";
   } log;
+
+  // Empty: one implicit recipe 0, the config itself, with no tolerances (verdict none).
+  std::vector<Recipe> recipes;
 };
+
+// Recipes a scan can select: recipes.size(), or 1 (the implicit recipe 0) when none is configured.
+[[nodiscard]] size_t recipeCount(const DaemonConfig &cfg);
+// The recipe of index i (< recipeCount): the configured one, or the implicit "default" without tolerances.
+[[nodiscard]] Recipe recipeAt(const DaemonConfig &cfg, size_t i);
 
 // Declares every key of the daemon config bound to cfg.
 void declareDaemon(config::Schema &schema, DaemonConfig *cfg);

@@ -1,4 +1,4 @@
-// icid --config F [--set key=value]... [--check] [--once [--part N]]
+// icid --config F [--set key=value]... [--check] [--once [--part N] [--recipe R]]
 // The inline computational imaging daemon (DESIGN §5–7): builds the camera and the pipeline from the
 // config, serves the control socket, tells systemd how it is doing, and runs until SIGTERM.
 
@@ -29,7 +29,7 @@
 
 namespace {
 
-constexpr const char *kUsage = R"(usage: icid [--config FILE] [--set key=value]... [--check] [--once [--part N]]
+constexpr const char *kUsage = R"(usage: icid [--config FILE] [--set key=value]... [--check] [--once [--part N] [--recipe R]]
 
   --config FILE              the daemon config (YAML); default: the embedded config/icid.yaml
   --set key=value            override any config key (value parsed as YAML), repeatable
@@ -37,6 +37,7 @@ constexpr const char *kUsage = R"(usage: icid [--config FILE] [--set key=value].
   --once                     run one scan as soon as the camera is ready, print its summary, exit
                              (0 when the scan succeeded, 1 when it failed)
   --part N                   part id of the --once scan
+  --recipe R                 recipe index of the --once scan (default 0; docs/modbus.md)
   --print-config-reference   print the config key reference (Markdown) and exit
   --print-default-config     print the embedded config/icid.yaml and exit
   --help
@@ -47,6 +48,9 @@ class ControlAdapter : public ici::ControlHandler {
 public:
   explicit ControlAdapter(ici::Daemon &d) : daemon_(d) {}
   ici::CommandResult start(std::optional<uint32_t> part) override { return of(daemon_.start(part)); }
+  ici::CommandResult startWithRecipe(std::optional<uint32_t> part, uint16_t recipe) override {
+    return of(daemon_.start(part, recipe));
+  }
   ici::CommandResult stop() override { return of(daemon_.stop()); }
   ici::CommandResult abort() override { return of(daemon_.abort("abort command (control socket)")); }
   ici::CommandResult reset() override { return of(daemon_.reset()); }
@@ -70,15 +74,12 @@ private:
   std::atomic<const ici::ModbusServer *> modbus_{nullptr};
 };
 
-// The PLC's Modbus commands and registers, from the daemon. Only recipe 0 (the config itself) exists
-// until recipes land; there is no verdict yet (input 14 reads 0, none).
+// The PLC's Modbus commands and registers, from the daemon. Holding 3 selects one of the config's
+// recipes (recipe 0, the config itself, when it has none); input 14 is the verdict of the scan in 4–5.
 class PlcAdapter : public ici::PlcHandler {
 public:
   explicit PlcAdapter(ici::Daemon &d) : daemon_(d) {}
-  ici::PlcCommandResult start(uint32_t partId, uint16_t recipe) override {
-    if (recipe != 0) return ici::PlcCommandResult::rejected(ici::PlcResult::UnknownRecipe, "no such recipe");
-    return of(daemon_.start(partId));
-  }
+  ici::PlcCommandResult start(uint32_t partId, uint16_t recipe) override { return of(daemon_.start(partId, recipe)); }
   ici::PlcCommandResult stop() override { return of(daemon_.stop()); }
   ici::PlcCommandResult abort() override { return of(daemon_.abort("abort command (Modbus)")); }
   ici::PlcCommandResult reset() override { return of(daemon_.reset()); }
@@ -97,24 +98,29 @@ public:
     s.cameraConnected = c.cameraConnected;
     s.uptimeS = static_cast<uint32_t>(c.uptimeS);
     s.scansCompleted = static_cast<uint32_t>(c.scansCompleted);
+    s.verdict = static_cast<uint16_t>(c.verdict);
+    s.recipe = c.recipe;
     return s;
   }
-  bool recipeExists(uint16_t recipe) override { return recipe == 0; }
+  bool recipeExists(uint16_t recipe) override { return recipe < daemon_.recipeCount(); }
 
 private:
   static ici::PlcCommandResult of(const ici::CommandOutcome &o) {
     if (o.ok) return ici::PlcCommandResult::accepted();
-    return ici::PlcCommandResult::rejected(
-        o.refusal == ici::Refusal::Unavailable ? ici::PlcResult::Unavailable : ici::PlcResult::WrongState, o.error);
+    switch (o.refusal) {
+    case ici::Refusal::Unavailable: return ici::PlcCommandResult::rejected(ici::PlcResult::Unavailable, o.error);
+    case ici::Refusal::UnknownRecipe: return ici::PlcCommandResult::rejected(ici::PlcResult::UnknownRecipe, o.error);
+    default: return ici::PlcCommandResult::rejected(ici::PlcResult::WrongState, o.error);
+    }
   }
   ici::Daemon &daemon_;
 };
 
-int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uint32_t> part) {
+int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uint32_t> part, uint16_t recipe) {
   using namespace std::chrono_literals;
   const auto deadline = std::chrono::steady_clock::now() + 30s;
   while (!daemon.cameraConnected() && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(20ms);
-  const ici::CommandOutcome o = daemon.start(part);
+  const ici::CommandOutcome o = daemon.start(part, recipe);
   if (!o.ok) {
     std::cerr << "icid: cannot start the scan: " << o.error << "\n";
     return 1;
@@ -131,10 +137,15 @@ int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uin
   const auto last = daemon.lastScan();
   if (!last) return 1;
   const auto dir = std::filesystem::path(cfg.output.dir) / last->id;
+  std::string reasons;
+  for (const auto &why : last->verdict.reasons) reasons += (reasons.empty() ? " (" : "; ") + why;
+  if (!reasons.empty()) reasons += ")";
   std::cout << fmt::format("icid: scan {} {}: {} frames ({} dropped), {} tiles, coverage {:.1f}%, mean confidence "
-                           "{:.3f}\n  result: {}\n  scan.json: {}\n",
+                           "{:.3f}\n  recipe {} '{}': verdict {}{}\n  result: {}\n  scan.json: {}\n",
                            last->id, last->status, last->frames, last->dropped, last->tiles, 100.0 * last->coverage,
-                           last->meanConfidence, dir.string(), (dir / "scan.json").string());
+                           last->meanConfidence, last->recipeIndex, last->recipeName,
+                           ici::verdictName(last->verdict.result), reasons, dir.string(),
+                           (dir / "scan.json").string());
   return last->status == "ok" ? 0 : 1;
 }
 
@@ -145,6 +156,7 @@ int main(int argc, char **argv) {
   std::vector<std::string> sets;
   bool check = false, once = false;
   std::optional<uint32_t> part;
+  uint16_t recipe = 0;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
@@ -165,6 +177,17 @@ int main(int argc, char **argv) {
         part = static_cast<uint32_t>(v);
       } catch (const std::exception &) {
         std::cerr << "icid: --part: expected an unsigned 32-bit number\n";
+        return 2;
+      }
+    } else if (a == "--recipe" && i + 1 < argc) {
+      try {
+        const std::string text = argv[++i];
+        size_t used = 0;
+        const unsigned long v = std::stoul(text, &used);
+        if (used != text.size() || v > 0xffffUL) throw std::out_of_range("recipe");
+        recipe = static_cast<uint16_t>(v);
+      } catch (const std::exception &) {
+        std::cerr << "icid: --recipe: expected a recipe index 0..65535\n";
         return 2;
       }
     } else if (a == "--print-config-reference") {
@@ -190,6 +213,9 @@ int main(int argc, char **argv) {
     std::cout << fmt::format("icid: config {} is valid: camera {}, transport {}, output {}, record {}, control {}\n",
                              configPath.value_or("(embedded icid.yaml)"), cfg.camera.driver, cfg.transport.source,
                              cfg.output.dir, cfg.record.dir.empty() ? "off" : cfg.record.dir, cfg.control.socket);
+    for (size_t r = 0; r < cfg.recipes.size(); ++r)
+      std::cout << fmt::format("  recipe {}: {}{}\n", r, cfg.recipes[r].name,
+                               cfg.recipes[r].tolerances().any() ? "" : " (no tolerances: verdict none)");
     return 0;
   }
   spdlog::set_level(spdlog::level::from_str(cfg.log.level));
@@ -244,7 +270,7 @@ int main(int argc, char **argv) {
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
       }
     });
-    rc = runOnce(*daemon, cfg, part);
+    rc = runOnce(*daemon, cfg, part, recipe);
     finished.store(true);
     watchdog.join();
   } else {

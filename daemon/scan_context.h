@@ -11,6 +11,7 @@
 #include <string>
 
 #include "core/reconstructor.h"
+#include "core/verdict.h"
 
 namespace ici {
 
@@ -33,6 +34,9 @@ const char *faultName(FaultCode code);
 struct ScanContext {
   std::string id;
   uint32_t partId = 0;
+  uint16_t recipeIndex = 0;  // Modbus holding 3 at start
+  std::string recipeName;
+  Tolerances tolerances;     // the recipe's, fixed at start
   ReconSetup setup;
   bool recording = false;
   int64_t startRealNs = 0; // CLOCK_REALTIME at start
@@ -50,6 +54,11 @@ struct ScanContext {
   std::atomic<int64_t> acquisitionEndMonoNs{0};
   std::atomic<int64_t> rows{0};             // grid rows closed (set by the TGV stage at the end)
   std::atomic<int> terminalStagesLeft{0};   // output (+ recorder): the last one to finish reports the scan
+
+  // Written by the output stage when it assembles the result, before it decrements terminalStagesLeft
+  // (whose read-modify-write orders it before the scan-finished callback, which reads it). A stage that
+  // fails the scan later (the recorder) makes it moot: the daemon then reports the failed-scan verdict.
+  Verdict verdict;
 
   void fail(FaultCode code, const std::string &why) {
     std::lock_guard lock(mutex_);

@@ -43,7 +43,33 @@ Tile tileOf(const Result &r, int64_t row, int col) {
   return t;
 }
 
+void addVerdictSummary(Result &result, const ScanContext &scan) {
+  result.summary["recipe_index"] = std::to_string(scan.recipeIndex);
+  result.summary["recipe"] = scan.recipeName;
+  result.summary["verdict"] = verdictName(scan.verdict.result);
+  std::string reasons;
+  for (const auto &r : scan.verdict.reasons) reasons += (reasons.empty() ? "" : "; ") + r;
+  result.summary["verdict_reasons"] = reasons;
+}
+
 } // namespace
+
+std::string verdictJson(const Verdict &v) {
+  std::string reasons = "[";
+  for (size_t i = 0; i < v.reasons.size(); ++i) reasons += (i ? "," : "") + json::quote(v.reasons[i]);
+  reasons += "]";
+  std::string checks = "[";
+  for (size_t i = 0; i < v.checks.size(); ++i) {
+    const VerdictCheck &c = v.checks[i];
+    json::ObjectBuilder o;
+    o.add("name", c.name).add("value", c.value).add("limit", c.limit).add("ok", c.ok);
+    checks += (i ? "," : "") + o.str();
+  }
+  checks += "]";
+  json::ObjectBuilder w;
+  w.add("result", verdictName(v.result)).addRaw("reasons", reasons).addRaw("checks", checks);
+  return w.str();
+}
 
 ScanOutput::ScanOutput(std::filesystem::path root, bool keepTiles) : root_(std::move(root)), keepTiles_(keepTiles) {}
 
@@ -100,11 +126,15 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
     result.status = "failed";
     result.failure = scan.failed() ? scan.failure() : (aborted ? "aborted" : "no grid rows were completed");
   }
+  const std::string status = ok ? "ok" : (scan.code() == FaultCode::Aborted || (aborted && !scan.failed())) ? "aborted" : "failed";
+  // One pass over the recipe's region of the assembled rasters; a scan that did not complete never passes.
+  scan.verdict = ok ? judge(result.height, result.confidence, result.grid, scan.tolerances)
+                    : failedScanVerdict(status, result.failure);
+  addVerdictSummary(result, scan);
   writeResult(dir, result);
   if (ok && !keepTiles_) std::filesystem::remove_all(dir / "tiles");
 
   // scan.json: everything a person or a line system wants to know about the scan, in one file.
-  const std::string status = ok ? "ok" : (scan.code() == FaultCode::Aborted || (aborted && !scan.failed())) ? "aborted" : "failed";
   const int64_t now = monotonicNs();
   json::ObjectBuilder counters;
   counters.add("frames_acquired", static_cast<int64_t>(scan.framesAcquired.load()))
@@ -135,12 +165,16 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
   latency.add("count", static_cast<int64_t>(tileLatency.count()))
       .add("p50_ms", tileLatency.quantileMs(0.5))
       .add("p99_ms", tileLatency.quantileMs(0.99));
+  json::ObjectBuilder recipe;
+  recipe.add("index", scan.recipeIndex).add("name", scan.recipeName);
   const int64_t acqEnd = scan.acquisitionEndMonoNs.load();
   json::ObjectBuilder doc;
   doc.add("format", "icid-scan/1")
       .add("scan_id", scan.id)
       .add("part_id", scan.partId)
       .add("status", status)
+      .addRaw("recipe", recipe.str())
+      .addRaw("verdict", verdictJson(scan.verdict))
       .addRaw("fault", fault.str())
       .add("started_at", isoUtc(scan.startRealNs))
       .add("acquisition_s", acqEnd > 0 ? static_cast<double>(acqEnd - scan.startMonoNs) / 1e9 : 0.0)

@@ -18,6 +18,10 @@ namespace ici {
 
 struct StageSnapshot;
 
+// {"result":"pass","reasons":[...],"checks":[{"name":..,"value":..,"limit":..,"ok":..}, ...]} (scan.json,
+// status); a value that could not be measured is null.
+std::string verdictJson(const Verdict &verdict);
+
 class ScanOutput {
 public:
   ScanOutput(std::filesystem::path root, bool keepTiles);
@@ -25,7 +29,8 @@ public:
   // Creates output.dir/<scan id>/tiles/. Throws std::runtime_error naming the path.
   void begin(const ScanContext &scan);
   void addTile(const Tile &tile);
-  // Assembles and writes the result (or a failed result naming the fault) and scan.json.
+  // Assembles and writes the result (or a failed result naming the fault) and scan.json, and judges it
+  // against the recipe's tolerances (scan.verdict; a failed or aborted scan always fails).
   void finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
               const LatencyHistogram &tileLatency);
 

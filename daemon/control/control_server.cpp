@@ -24,7 +24,8 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-constexpr std::string_view kExpected = "expected start [PART_ID] | stop | abort | reset | status | health";
+constexpr std::string_view kExpected =
+    "expected start [PART_ID] [recipe=R] | stop | abort | reset | status | health";
 // A client that does not read its replies stops being read once this much is waiting for it, so a
 // stream of pipelined requests cannot grow the server's memory.
 constexpr size_t kMaxPendingReplyBytes = 64 * 1024;
@@ -105,17 +106,29 @@ std::string answerRequest(ControlHandler &handler, std::string_view line, bool *
 
   try {
     if (command == "start") {
-      if (words.size() > 2) return bad("start: too many arguments; expected start [PART_ID]");
       std::optional<uint32_t> partId;
-      if (words.size() == 2) {
+      std::optional<uint16_t> recipe;
+      constexpr std::string_view kRecipe = "recipe=";
+      for (size_t k = 1; k < words.size(); ++k) {
+        const std::string_view w = words[k];
+        if (w.substr(0, kRecipe.size()) == kRecipe) {
+          const std::string_view r = w.substr(kRecipe.size());
+          uint16_t v = 0;
+          const auto res = std::from_chars(r.data(), r.data() + r.size(), v, 10);
+          if (recipe || r.empty() || res.ec != std::errc() || res.ptr != r.data() + r.size())
+            return bad(fmt::format("start: bad recipe {} (expected one recipe=R, R a decimal integer 0..65535)",
+                                   quoteWord(w)));
+          recipe = v;
+          continue;
+        }
+        if (partId) return bad("start: too many arguments; expected start [PART_ID] [recipe=R]");
         uint32_t v = 0;
-        const std::string_view w = words[1];
-        const auto r = std::from_chars(w.data(), w.data() + w.size(), v, 10);
-        if (r.ec != std::errc() || r.ptr != w.data() + w.size())
+        const auto res = std::from_chars(w.data(), w.data() + w.size(), v, 10);
+        if (res.ec != std::errc() || res.ptr != w.data() + w.size())
           return bad(fmt::format("start: bad part id {} (expected a decimal integer 0..4294967295)", quoteWord(w)));
         partId = v;
       }
-      return commandReply(command, handler.start(partId));
+      return commandReply(command, recipe ? handler.startWithRecipe(partId, *recipe) : handler.start(partId));
     }
     if (command == "stop") return commandReply(command, handler.stop());
     if (command == "abort") return commandReply(command, handler.abort());

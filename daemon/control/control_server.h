@@ -6,7 +6,8 @@
 // Protocol. A request is one line of printable ASCII ending in '\n' (a '\r' before it is ignored), at
 // most kMaxRequestBytes long, words separated by spaces or tabs:
 //
-//   start [PART_ID]    PART_ID: decimal uint32; without it the daemon chooses (docs/control.md)
+//   start [PART_ID] [recipe=R]   PART_ID: decimal uint32; without it the daemon chooses (docs/control.md);
+//                                R: recipe index (decimal uint16), without it recipe 0
 //   stop | abort | reset | status | health
 //
 // Every request gets exactly one reply line, in request order: a JSON object whose first member is
@@ -59,6 +60,12 @@ class ControlHandler {
 public:
   virtual ~ControlHandler() = default;
   virtual CommandResult start(std::optional<uint32_t> partId) = 0;
+  // start with recipe=R. The default serves handlers without recipes: recipe 0 is start(partId), any
+  // other is refused.
+  virtual CommandResult startWithRecipe(std::optional<uint32_t> partId, uint16_t recipe) {
+    if (recipe != 0) return CommandResult::rejected("no recipe " + std::to_string(recipe));
+    return start(partId);
+  }
   virtual CommandResult stop() = 0;
   virtual CommandResult abort() = 0;
   virtual CommandResult reset() = 0;

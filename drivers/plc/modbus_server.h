@@ -18,7 +18,7 @@
 //   input 12       mean confidence ×1000 of the last scan
 //   input 13       coverage ‰ of the last scan
 //   -- the project's own --
-//   input 14       verdict of the last scan: 0 none, 1 pass, 2 fail
+//   input 14       verdict of the scan in 4–5: 0 none (also while it runs), 1 pass, 2 fail
 //   input 15       camera connected: 0 / 1
 //   input 16–17    daemon uptime, s
 //   input 18–19    holding-register writes this server refused (illegal value, unknown recipe, wrong state)
@@ -121,7 +121,7 @@ struct PlcSnapshot {
   uint64_t framesAcquired = 0, framesDropped = 0, tilesPublished = 0;
   uint16_t meanConfidenceMilli = 0; // last finished scan
   uint16_t coveragePermille = 0;    // last finished scan
-  uint16_t verdict = 0;             // 0 none, 1 pass, 2 fail
+  uint16_t verdict = 0;             // of the scan in partId: 0 none (also while it runs), 1 pass, 2 fail
   bool cameraConnected = false;
   uint32_t uptimeS = 0;
   uint32_t scansCompleted = 0;

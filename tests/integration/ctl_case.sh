@@ -66,6 +66,9 @@ expect 4 ctl wait-state scanning --timeout 0.3
 has "state is 'idle', not 'scanning'"
 [ "$(field state)" = idle ] || fail "last status not printed"
 
+# The toy daemon has no recipes: recipe 0 is a plain start, recipe 1 is refused by the daemon.
+expect 1 ctl start --part 50 --recipe 1
+has "start: no recipe 1"
 expect 1 ctl abort
 has "abort: no scan to abort (state idle)"
 expect 0 ctl start --part 13 # the toy daemon faults on part 13
@@ -92,6 +95,9 @@ expect 2 ctl start --part x
 expect 2 ctl start --part 4294967296
 expect 2 ctl start --part
 expect 2 ctl stop --part 3
+expect 2 ctl start --recipe 65536
+expect 2 ctl start --part 1 --recipe x
+expect 2 ctl stop --recipe 1
 expect 2 ctl status now
 expect 2 ctl --timeout 0 status
 expect 2 ctl --bogus status

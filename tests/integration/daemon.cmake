@@ -1,6 +1,6 @@
 # The icid binary end to end with real peers (ici-ctl, a NOTIFY_SOCKET listener, the Aravis fake camera).
 set(_d_dir ${CMAKE_CURRENT_LIST_DIR})
-foreach(_case check once ctl notify modbus fake-gv fake-gv-loss)
+foreach(_case check once ctl notify modbus recipes fake-gv fake-gv-loss)
   add_test(NAME daemon.${_case}
            COMMAND ${_d_dir}/daemon_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${PROJECT_SOURCE_DIR}
                    ${CMAKE_BINARY_DIR}/daemon-tests ${_case})

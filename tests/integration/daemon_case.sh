@@ -202,6 +202,65 @@ PY
     ctl status | tee s; json "d['last_scan']['part_id'], d['last_scan']['status']" <s | grep -q "(4321, 'ok')"
     kill -TERM "${pids[0]}"; wait "${pids[0]}"
     ;;
+  recipes)
+    # Two recipes: the sim pyramid (heights ~0..0.3 mm) passes "good" and fails "low" (its top is above
+    # 0.2 mm). mbpoll starts each scan with one FC 16 write of holding 0..3 (command, part, recipe) and
+    # reads the verdict (input 14) and recipe (23); a recipe that is not configured is refused (03).
+    port=15503
+    mb() { mbpoll -m tcp -p "$port" -0 -1 "$@"; }
+    reg() { mb -t 3 -r "$1" -c 1 127.0.0.1 | sed -n 's/^\[[0-9]*\]:[[:space:]]*\([0-9-]*\).*/\1/p' | head -1; }
+    scans() { reg 22; }
+    finish() { # waits for the scan count to pass $1 and the state to be idle
+      for _ in $(seq 300); do [ "$(scans)" -gt "$1" ] && [ "$(reg 0)" = 0 ] && break; sleep 0.2; done
+      test "$(reg 0)" = 0
+    }
+    recipes='[{name: good, height_range_mm: [-0.5, 1.0], height_min_mm: -0.3, height_max_mm: 0.6, coverage_min: 0.2, mean_confidence_min: 0.1}, {name: low, height_max_mm: 0.2}]'
+    "$bin/icid" "${small[@]}" --set modbus.port=$port --set "recipes=$recipes" >log 2>&1 &
+    pids+=($!)
+    for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
+    test "$(reg 14)" = 0                                  # no scan yet: no verdict
+    mb -t 4 -r 0 127.0.0.1 1 0 101 0                      # start part 101, recipe 0 (good)
+    finish 0
+    test "$(reg 5)" = 101; test "$(reg 23)" = 0
+    test "$(reg 14)" = 1                                  # pass
+    ctl status | tee s
+    id=$(json "d['last_scan']['scan_id']" <s)
+    json "d['recipe'], d['verdict']['result'], d['summary']['search_height_range_mm']" <"results/$id/scan.json" | tee v
+    grep -q "({'index': 0, 'name': 'good'}, 'pass', '\[-0.5, 1\]')" v # the recipe's height range was searched
+    grep -q '"verdict": "pass"' "results/$id/result.yaml"
+    mb -t 4 -r 0 127.0.0.1 1 0 102 1                      # start part 102, recipe 1 (low)
+    finish 1
+    test "$(reg 5)" = 102; test "$(reg 23)" = 1
+    test "$(reg 14)" = 2                                  # fail
+    ctl status | tee s
+    json "d['last_scan']['verdict']['result'], d['last_scan']['recipe']['name']" <s | grep -q "('fail', 'low')"
+    id=$(json "d['last_scan']['scan_id']" <s)
+    /usr/bin/python3 - "results/$id/scan.json" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1]))
+v = d["verdict"]
+print(json.dumps(v))
+assert d["status"] == "ok" and d["recipe"] == {"index": 1, "name": "low"}, d["recipe"]
+assert v["result"] == "fail" and any("height_max_mm" in r for r in v["reasons"]), v
+(c,) = [c for c in v["checks"] if c["name"] == "height_max_mm"]
+assert not c["ok"] and c["limit"] == 0.2 and c["value"] > 0.2, c
+PY
+    grep -q "recipe 1 'low': verdict fail (height_max_mm" log
+    # Recipe 2 is not configured: exception 03, counted, and nothing changes (no scan, holding 1-3 kept).
+    if mb -t 4 -r 0 127.0.0.1 1 0 103 2 >err 2>&1; then echo "recipe 2 accepted"; exit 1; fi
+    cat err; grep -qi "illegal data value" err
+    test "$(reg 20)" = 2                                  # unknown recipe
+    test "$(reg 19)" = 1                                  # one refused write
+    if mb -t 4 -r 3 127.0.0.1 2 >err 2>&1; then echo "holding 3 = 2 accepted"; exit 1; fi
+    grep -qi "illegal data value" err
+    test "$(reg 19)" = 2
+    test "$(reg 0)" = 0; test "$(reg 5)" = 102; test "$(reg 23)" = 1; test "$(reg 14)" = 2
+    mb -t 4 -r 1 -c 3 127.0.0.1 | tee h; grep -q "^\[2\]:[[:space:]]*102" h; grep -q "^\[3\]:[[:space:]]*1" h
+    # The control socket selects recipes too (the daemon's reason: its recipes, not the handler's default).
+    if ctl start --part 104 --recipe 2 2>err; then echo "ici-ctl recipe 2 accepted"; exit 1; fi
+    cat err; grep -q "start: no recipe 2 (the config has recipes 0..1)" err
+    kill -TERM "${pids[0]}"; wait "${pids[0]}"
+    ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac
 echo "1 passed, 0 failed"

@@ -7,3 +7,4 @@ ici_add_unit_test(test_reconstructor SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_reco
 ici_add_unit_test(test_steady_state SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_steady_state.cpp
                   LIBS ici_core ici_sim ici_test_alloc)
 ici_add_unit_test(test_box_filter SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_box_filter.cpp LIBS ici_core)
+ici_add_unit_test(test_verdict SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_verdict.cpp LIBS ici_core)

@@ -199,6 +199,17 @@ TEST_F(ControlServerTest, EachCommandReachesTheHandlerWithItsArgument) {
             (std::vector<std::string>{"start", "start 42", "start 4294967295", "start 7", "stop", "abort", "reset"}));
 }
 
+TEST_F(ControlServerTest, StartTakesARecipeInEitherOrder) {
+  startServer();
+  RawClient c(socket_);
+  // FakeHandler keeps ControlHandler's default startWithRecipe: recipe 0 is a plain start, others refused.
+  EXPECT_EQ(c.request("start 42 recipe=0"), R"({"ok":true})");
+  EXPECT_EQ(c.request("start recipe=0 43"), R"({"ok":true})");
+  EXPECT_EQ(c.request("start recipe=0"), R"({"ok":true})");
+  EXPECT_EQ(c.request("start 44 recipe=2"), R"j({"ok":false,"error":"start: no recipe 2"})j");
+  EXPECT_EQ(handler_.calls(), (std::vector<std::string>{"start 42", "start 43", "start"}));
+}
+
 TEST_F(ControlServerTest, StatusAndHealthAreTheHandlersObjectAfterOk) {
   startServer();
   RawClient c(socket_);
@@ -267,6 +278,11 @@ TEST_F(ControlServerTest, BadRequestsNameWhatIsWrongAndNeverReachTheHandler) {
       {"start 4294967296", "start: bad part id '4294967296'"},
       {"start 12x", "start: bad part id '12x'"},
       {"start 1 2", "start: too many arguments"},
+      {"start 1 recipe=x", "start: bad recipe 'recipe=x'"},
+      {"start recipe=", "start: bad recipe 'recipe='"},
+      {"start recipe=65536", "start: bad recipe"},
+      {"start recipe=1 recipe=1", "start: bad recipe"},
+      {"start 1 recipe=0 2", "start: too many arguments"},
       {"stop now", "stop: takes no argument (got 'now')"},
       {"status please", "status: takes no argument"},
       {std::string("st\0tus", 6), "byte 0x00 at offset 2"},

@@ -1,4 +1,4 @@
-// ici-ctl [--socket P] [--timeout S] start [--part N] | stop | abort | reset | status | health
+// ici-ctl [--socket P] [--timeout S] start [--part N] [--recipe R] | stop | abort | reset | status | health
 //         | wait-state STATE
 // Local control of a running icid over its control socket (DESIGN §6, docs/control.md).
 
@@ -22,7 +22,9 @@ constexpr const char *kUsage = R"(usage: ici-ctl [--socket P] [--timeout S] COMM
 Controls the icid daemon running on this machine through its control socket.
 
 commands:
-  start [--part N]    start a scan; N: part id (decimal, 0..4294967295)
+  start [--part N] [--recipe R]
+                      start a scan; N: part id (decimal, 0..4294967295); R: recipe index (0..65535,
+                      default 0; docs/modbus.md)
   stop                end the scan; the daemon finishes processing it
   abort               end the scan at once; it is marked failed
   reset               clear a fault
@@ -150,7 +152,7 @@ std::optional<std::chrono::milliseconds> parseTimeout(const std::string &s) {
 } // namespace
 
 int main(int argc, char **argv) {
-  std::optional<std::string> socketArg, partArg;
+  std::optional<std::string> socketArg, partArg, recipeArg;
   std::chrono::milliseconds timeout{5000};
   std::vector<std::string> positional;
   for (int i = 1; i < argc; ++i) {
@@ -180,6 +182,9 @@ int main(int argc, char **argv) {
     } else if (a == "--part") {
       partArg = takeValue();
       if (!partArg) return usageError("--part needs a part id");
+    } else if (a == "--recipe") {
+      recipeArg = takeValue();
+      if (!recipeArg) return usageError("--recipe needs a recipe index");
     } else if (a.size() > 1 && a[0] == '-') {
       return usageError("unknown option '" + a + "'");
     } else {
@@ -190,6 +195,7 @@ int main(int argc, char **argv) {
   const std::string &command = positional[0];
   const std::filesystem::path socket = socketArg ? std::filesystem::path(*socketArg) : defaultSocket();
   if (partArg && command != "start") return usageError("--part goes with start only");
+  if (recipeArg && command != "start") return usageError("--recipe goes with start only");
 
   if (command == "wait-state") {
     if (positional.size() != 2) return usageError("wait-state needs one STATE (idle, scanning, processing, fault)");
@@ -204,6 +210,12 @@ int main(int argc, char **argv) {
     const auto part = parsePartId(*partArg);
     if (!part) return usageError("--part: '" + *partArg + "' is not a part id (decimal integer 0..4294967295)");
     request += " " + std::to_string(*part);
+  }
+  if (recipeArg) {
+    const auto recipe = parsePartId(*recipeArg);
+    if (!recipe || *recipe > 0xffff)
+      return usageError("--recipe: '" + *recipeArg + "' is not a recipe index (decimal integer 0..65535)");
+    request += " recipe=" + std::to_string(*recipe);
   }
   return runCommand(socket, request, timeout);
 }
