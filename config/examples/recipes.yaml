@@ -3,8 +3,10 @@
 #   build/bin/icid --config config/examples/recipes.yaml --check
 #   build/bin/icid --config config/examples/recipes.yaml --once --part 1 --recipe 0    # verdict pass
 #   build/bin/icid --config config/examples/recipes.yaml --once --part 2 --recipe 1    # verdict fail
-# The sim's pyramid scene is ~0..0.3 mm high: recipe 0 accepts it, recipe 1 wants parts no higher than
-# 0.2 mm and rejects it. Everything but `recipes` is config/icid.yaml.
+# The sim's pyramid is 0.4 mm high on a flat plate; its apex is a small part of the grid, so the robust
+# maximum (99.5th percentile of the valid heights) is ~0.27 mm. Recipe 0 accepts it (coverage 85%, mean
+# confidence 0.69); recipe 1 wants parts no higher than 0.2 mm and rejects it ("height_max_mm: robust
+# maximum 0.2652 mm > 0.2000 mm"). Everything but `recipes` is config/icid.yaml.
 
 camera:
   driver: sim

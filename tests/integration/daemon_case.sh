@@ -203,8 +203,8 @@ PY
     kill -TERM "${pids[0]}"; wait "${pids[0]}"
     ;;
   recipes)
-    # Two recipes: the sim pyramid (heights ~0..0.3 mm) passes "good" and fails "low" (its top is above
-    # 0.2 mm). mbpoll starts each scan with one FC 16 write of holding 0..3 (command, part, recipe) and
+    # Two recipes: the sim pyramid (0.4 mm high; robust maximum ~0.3 mm in this short scan) passes "good"
+    # and fails "low" (no higher than 0.2 mm). mbpoll starts each scan with one FC 16 write of holding 0..3 (command, part, recipe) and
     # reads the verdict (input 14) and recipe (23); a recipe that is not configured is refused (03).
     port=15503
     mb() { mbpoll -m tcp -p "$port" -0 -1 "$@"; }
@@ -229,6 +229,12 @@ PY
     grep -q "({'index': 0, 'name': 'good'}, 'pass', '\[-0.5, 1\]')" v # the recipe's height range was searched
     grep -q '"verdict": "pass"' "results/$id/result.yaml"
     mb -t 4 -r 0 127.0.0.1 1 0 102 1                      # start part 102, recipe 1 (low)
+    # One read is one snapshot: while the scan runs, input 14 is 0, not the previous part's pass.
+    mb -t 3 -r 0 -c 24 127.0.0.1 | sed -n 's/^\[\([0-9]*\)\]:[[:space:]]*\([0-9-]*\).*/\1 \2/p' >snap
+    cat snap
+    if [ "$(awk '$1 == 0 {print $2}' snap)" != 0 ]; then
+      test "$(awk '$1 == 14 {print $2}' snap)" = 0; test "$(awk '$1 == 5 {print $2}' snap)" = 102
+    fi
     finish 1
     test "$(reg 5)" = 102; test "$(reg 23)" = 1
     test "$(reg 14)" = 2                                  # fail
