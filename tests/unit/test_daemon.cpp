@@ -158,6 +158,18 @@ TEST(Daemon, CommandsInTheWrongStateAreRejectedAndChangeNothing) {
   const fs::path dir = tmp.path() / "out" / last->id;
   EXPECT_EQ(ici::readResult(dir).status, "failed"); // never published as good
   EXPECT_NE(slurp(dir / "scan.json").find("\"status\":\"aborted\""), std::string::npos);
+  // An aborted part was not measured: it fails, whatever its recipe (here the implicit one, no tolerances).
+  EXPECT_EQ(last->verdict.result, ici::VerdictResult::Fail);
+  ASSERT_EQ(last->verdict.reasons.size(), 1u);
+  EXPECT_EQ(last->verdict.reasons[0].rfind("scan aborted: ", 0), 0u) << last->verdict.reasons[0];
+  EXPECT_EQ(daemon.counters().verdict, ici::VerdictResult::Fail);
+  EXPECT_NE(slurp(dir / "scan.json").find("\"verdict\":{\"result\":\"fail\""), std::string::npos);
+  // Without recipes only recipe 0 exists: another is refused and nothing changes.
+  const ici::CommandOutcome unknown = daemon.start(3, 1);
+  EXPECT_FALSE(unknown.ok);
+  EXPECT_EQ(unknown.refusal, ici::Refusal::UnknownRecipe);
+  EXPECT_EQ(daemon.state(), ici::DaemonState::Idle);
+  EXPECT_EQ(daemon.lastScan()->id, last->id);
   daemon.shutdown();
 }
 
@@ -181,6 +193,7 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
   const auto failed = daemon.lastScan();
   ASSERT_TRUE(failed);
   EXPECT_EQ(failed->status, "failed");
+  EXPECT_EQ(failed->verdict.result, ici::VerdictResult::Fail); // a scan that failed never passes
   EXPECT_EQ(ici::readResult(tmp.path() / "out" / failed->id).status, "failed");
   EXPECT_FALSE(daemon.start(6).ok); // fault latched
 
@@ -191,6 +204,8 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
   ASSERT_TRUE(daemon.waitIdle(120s));
   EXPECT_EQ(daemon.state(), ici::DaemonState::Idle);
   EXPECT_EQ(daemon.lastScan()->status, "ok");
+  EXPECT_EQ(daemon.lastScan()->verdict.result, ici::VerdictResult::None); // no tolerances: not judged
+  EXPECT_EQ(daemon.counters().verdict, ici::VerdictResult::None);
   daemon.shutdown();
 }
 
