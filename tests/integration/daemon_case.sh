@@ -186,7 +186,9 @@ PY
     port=15502
     mb() { mbpoll -m tcp -p "$port" -0 -1 "$@"; }
     reg() { mb -t 3 -r "$1" -c 1 127.0.0.1 | sed -n 's/^\[[0-9]*\]:[[:space:]]*\([0-9-]*\).*/\1/p' | head -1; }
-    "$bin/icid" "${small[@]}" --set camera.sim.frame_rate_hz=20 --set modbus.port=$port >log 2>&1 &
+    # 160 frames at 20 frames/s: the scan runs for 8 s, longer than the checks below take.
+    "$bin/icid" "${small[@]}" --set 'camera.sim.overrides=["transport.frames=160"]' --set camera.sim.frame_rate_hz=20 \
+      --set modbus.port=$port >log 2>&1 &
     pids+=($!)
     for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
     test "$(reg 15)" = 1                                  # camera connected
