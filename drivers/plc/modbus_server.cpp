@@ -28,8 +28,8 @@ namespace {
 using Clock = std::chrono::steady_clock;
 namespace map = modbus_map;
 
-constexpr size_t kMbapBytes = 7;         // transaction id, protocol id, length, unit id
-constexpr size_t kMaxAduBytes = 7 + 253; // MBAP + the largest PDU
+constexpr size_t kMbapBytes = ModbusRequestHandler::kMbapBytes;
+constexpr size_t kMaxAduBytes = ModbusRequestHandler::kMaxAduBytes;
 constexpr size_t kClientBufferBytes = 2 * kMaxAduBytes;
 // Answer at most this many requests of one client per poll round, so a client pipelining requests
 // cannot starve the others.
@@ -46,6 +46,20 @@ constexpr uint16_t kMaxWriteRegisters = 123;
 std::string errnoText(int err) { return std::error_code(err, std::generic_category()).message(); }
 
 uint16_t be16(const uint8_t *p) { return static_cast<uint16_t>((p[0] << 8) | p[1]); }
+void putBe16(uint8_t *p, uint16_t v) {
+  p[0] = static_cast<uint8_t>(v >> 8);
+  p[1] = static_cast<uint8_t>(v);
+}
+
+// The reply's MBAP header: the request's transaction and unit id, the length of the reply's PDU + 1.
+size_t finishReply(const uint8_t *adu, size_t pduBytes, ModbusRequestHandler::Reply &reply) {
+  reply[0] = adu[0];
+  reply[1] = adu[1];
+  putBe16(&reply[2], 0);
+  putBe16(&reply[4], static_cast<uint16_t>(pduBytes + 1));
+  reply[6] = adu[6];
+  return kMbapBytes + pduBytes;
+}
 
 
 } // namespace
@@ -99,13 +113,186 @@ void validateModbusConfig(const ModbusConfig &c, const std::string &prefix) {
   }
 }
 
+ModbusRequestHandler::ModbusRequestHandler(PlcHandler &handler, ModbusRequestCounters &counters,
+                                           std::string cpuTemperaturePath)
+    : handler_(handler), counters_(counters), cpuTemperaturePath_(std::move(cpuTemperaturePath)),
+      started_(Clock::now()) {}
+
+size_t ModbusRequestHandler::handle(std::span<const uint8_t> request, Reply &reply, std::string_view peer) {
+  const size_t total = request.size();
+  if (total < kMbapBytes + 1 || total > kMaxAduBytes) return 0;
+  const uint8_t *adu = request.data();
+  if (be16(adu + 2) != 0 || 6 + size_t{be16(adu + 4)} != total) return 0;
+  counters_.requests.fetch_add(1, std::memory_order_relaxed);
+  const uint8_t *pdu = adu + kMbapBytes;
+  const size_t pduLen = total - kMbapBytes;
+  switch (pdu[0]) {
+  case MODBUS_FC_READ_HOLDING_REGISTERS:
+  case MODBUS_FC_READ_INPUT_REGISTERS: {
+    if (pduLen != 5) return exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE, reply);
+    const uint16_t address = be16(pdu + 1), count = be16(pdu + 3);
+    const bool input = pdu[0] == MODBUS_FC_READ_INPUT_REGISTERS;
+    if (count < 1 || count > kMaxReadRegisters) return exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE, reply);
+    if (address + count > (input ? map::kInputCount : map::kHoldingCount))
+      return exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS, reply);
+    if (input && !refreshInputs()) return exception(adu, MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE, reply);
+    const uint16_t *registers = input ? input_.data() : holding_.data();
+    uint8_t *out = reply.data() + kMbapBytes;
+    out[0] = pdu[0];
+    out[1] = static_cast<uint8_t>(2 * count);
+    for (uint16_t i = 0; i < count; ++i) putBe16(out + 2 + 2 * i, registers[address + i]);
+    return finishReply(adu, 2 + 2 * size_t{count}, reply);
+  }
+  case MODBUS_FC_WRITE_SINGLE_REGISTER: {
+    if (pduLen != 5) return exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE, reply);
+    const uint16_t address = be16(pdu + 1);
+    const uint16_t value = be16(pdu + 3);
+    if (address >= map::kHoldingCount) return exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS, reply);
+    return write(adu, address, &value, 1, reply, peer);
+  }
+  case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
+    const uint16_t address = pduLen >= 6 ? be16(pdu + 1) : 0, count = pduLen >= 6 ? be16(pdu + 3) : 0;
+    const size_t bytes = pduLen >= 6 ? pdu[5] : 0;
+    if (pduLen < 6 || count < 1 || count > kMaxWriteRegisters || bytes != 2u * count || pduLen != 6 + bytes)
+      return exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE, reply);
+    if (address + count > map::kHoldingCount) return exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS, reply);
+    std::array<uint16_t, map::kHoldingCount> values{};
+    for (uint16_t i = 0; i < count; ++i) values[i] = be16(pdu + 6 + 2 * i);
+    return write(adu, address, values.data(), count, reply, peer);
+  }
+  default: // coils, discrete inputs, diagnostics, ...: this server has holding and input registers only
+    return exception(adu, MODBUS_EXCEPTION_ILLEGAL_FUNCTION, reply);
+  }
+}
+
+size_t ModbusRequestHandler::exception(const uint8_t *adu, uint8_t code, Reply &reply) {
+  counters_.exceptions[code].fetch_add(1, std::memory_order_relaxed);
+  reply[kMbapBytes] = static_cast<uint8_t>(adu[kMbapBytes] | 0x80);
+  reply[kMbapBytes + 1] = code;
+  return finishReply(adu, 2, reply);
+}
+
+// A write to holding registers [address, address + count): checked and executed as a whole, and
+// stored only when nothing refused it, so an exception answer always means "no effect".
+size_t ModbusRequestHandler::write(const uint8_t *adu, uint16_t address, const uint16_t *values, uint16_t count,
+                                   Reply &reply, std::string_view peer) {
+  std::array<uint16_t, map::kHoldingCount> next = holding_;
+  std::copy_n(values, count, next.begin() + address);
+  const bool hasCommand = address == map::kHoldingCommand;
+  const bool hasRecipe = address + count > map::kHoldingRecipe;
+  const uint16_t command = next[map::kHoldingCommand];
+  const uint16_t recipe = next[map::kHoldingRecipe];
+
+  PlcCommandResult result;
+  try {
+    if (hasCommand && (command < 1 || command > 4)) {
+      result = PlcCommandResult::rejected(PlcResult::IllegalCommand, fmt::format("command {} is not 1..4", command));
+    } else if ((hasRecipe || (hasCommand && command == uint16_t(PlcCommand::Start))) && !handler_.recipeExists(recipe)) {
+      result = PlcCommandResult::rejected(PlcResult::UnknownRecipe, fmt::format("no recipe {}", recipe));
+    } else if (hasCommand) {
+      result = execute(static_cast<PlcCommand>(command),
+                       (uint32_t{next[map::kHoldingPartIdHigh]} << 16) | next[map::kHoldingPartIdLow], recipe);
+    }
+  } catch (const std::exception &e) {
+    result = PlcCommandResult::rejected(PlcResult::Internal, e.what());
+  } catch (...) {
+    result = PlcCommandResult::rejected(PlcResult::Internal, "unknown exception");
+  }
+  lastResult_ = result.result;
+  if (!result.ok()) {
+    counters_.writesRefused.fetch_add(1, std::memory_order_relaxed);
+    spdlog::info("modbus: {}: write of holding {}..{} refused: {}", peer, address, address + count - 1,
+                 result.error.empty() ? "rejected" : result.error);
+    const bool badValue = result.result == PlcResult::IllegalCommand || result.result == PlcResult::UnknownRecipe;
+    return exception(adu, badValue ? MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE : MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE,
+                     reply);
+  }
+  if (hasCommand) counters_.commandsAccepted.fetch_add(1, std::memory_order_relaxed);
+  holding_ = next;
+  // The reply echoes the function code and address, then the value (06) or the quantity (16).
+  const uint8_t *pdu = adu + kMbapBytes;
+  std::copy_n(pdu, 5, reply.data() + kMbapBytes);
+  return finishReply(adu, 5, reply);
+}
+
+PlcCommandResult ModbusRequestHandler::execute(PlcCommand command, uint32_t partId, uint16_t recipe) {
+  switch (command) {
+  case PlcCommand::Start: return handler_.start(partId, recipe);
+  case PlcCommand::Stop: return handler_.stop();
+  case PlcCommand::Abort: return handler_.abort();
+  case PlcCommand::Reset: return handler_.reset();
+  }
+  return PlcCommandResult::rejected(PlcResult::IllegalCommand);
+}
+
+bool ModbusRequestHandler::refreshInputs() {
+  PlcSnapshot p;
+  try {
+    p = handler_.snapshot();
+  } catch (const std::exception &e) {
+    spdlog::error("modbus: snapshot: {}", e.what());
+    return false;
+  } catch (...) {
+    spdlog::error("modbus: snapshot: unknown exception");
+    return false;
+  }
+  uint16_t *r = input_.data();
+  auto put32 = [r](uint16_t at, uint64_t v) { // low 32 bits, high word first
+    r[at] = static_cast<uint16_t>(v >> 16);
+    r[at + 1] = static_cast<uint16_t>(v);
+  };
+  const auto now = Clock::now();
+  r[map::kInputState] = static_cast<uint16_t>(p.state);
+  r[map::kInputHeartbeat] = static_cast<uint16_t>((now - started_) / kHeartbeatPeriod);
+  r[map::kInputAcceptedCommands] = static_cast<uint16_t>(p.acceptedCommands);
+  r[map::kInputFaultCode] = p.faultCode;
+  put32(map::kInputPartId, p.partId);
+  put32(map::kInputFramesAcquired, p.framesAcquired);
+  put32(map::kInputFramesDropped, p.framesDropped);
+  put32(map::kInputTilesPublished, p.tilesPublished);
+  r[map::kInputMeanConfidence] = p.meanConfidenceMilli;
+  r[map::kInputCoverage] = p.coveragePermille;
+  r[map::kInputVerdict] = p.verdict;
+  r[map::kInputCameraConnected] = p.cameraConnected ? 1 : 0;
+  put32(map::kInputUptime, p.uptimeS);
+  put32(map::kInputRejectedWrites, counters_.writesRefused.load(std::memory_order_relaxed));
+  r[map::kInputLastResult] = static_cast<uint16_t>(lastResult_);
+  put32(map::kInputScansCompleted, p.scansCompleted);
+  r[map::kInputRecipe] = p.recipe;
+  r[map::kInputCpuTemperature] = cpuTemperature(now);
+  return true;
+}
+
+// ×10 °C as int16 in a uint16, or kTemperatureUnknown; read without allocating, at most once per period.
+uint16_t ModbusRequestHandler::cpuTemperature(Clock::time_point now) {
+  if (temperatureReadAt_ && now - *temperatureReadAt_ < kTemperaturePeriod) return temperature_;
+  temperatureReadAt_ = now;
+  temperature_ = map::kTemperatureUnknown;
+  if (cpuTemperaturePath_.empty()) return temperature_;
+  const int fd = ::open(cpuTemperaturePath_.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return temperature_;
+  char text[32];
+  const ssize_t n = ::read(fd, text, sizeof text - 1);
+  ::close(fd);
+  if (n <= 0) return temperature_;
+  const char *end = text + n;
+  while (end > text && (end[-1] == '\n' || end[-1] == ' ')) --end;
+  long milli = 0;
+  const auto res = std::from_chars(text, end, milli);
+  if (res.ec != std::errc() || res.ptr != end || text == end) return temperature_;
+  const long tenths = std::lround(static_cast<double>(milli) / 100.0);
+  if (tenths < -32767 || tenths > 32767) return temperature_;
+  temperature_ = static_cast<uint16_t>(static_cast<int16_t>(tenths));
+  return temperature_;
+}
+
 // The server's thread: one poll() over the wake eventfd, the listening socket and every client.
-// Owns the libmodbus context (used only to build and send replies: modbus_set_socket selects the
-// client before each one), the register mapping and the clients.
+// Owns the request handler (the registers) and the clients; frames each client's byte stream into
+// requests and sends the handler's replies.
 class ModbusServer::Loop {
 public:
-  Loop(ModbusServer &server, modbus_t *ctx, modbus_mapping_t *mapping)
-      : s_(server), ctx_(ctx), mapping_(mapping), started_(Clock::now()) {
+  explicit Loop(ModbusServer &server)
+      : s_(server), handler_(server.handler_, server.requestCounters_, server.config_.cpuTemperaturePath) {
     const auto cap = static_cast<size_t>(s_.config_.maxClients);
     clients_.reserve(cap);
     fds_.reserve(cap + 2);
@@ -226,183 +413,15 @@ private:
   }
 
   void answer(Client &c, const uint8_t *adu, size_t total) {
-    s_.requests_.fetch_add(1, std::memory_order_relaxed);
-    modbus_set_socket(ctx_, c.fd);
-    const uint8_t *pdu = adu + kMbapBytes;
-    const size_t pduLen = total - kMbapBytes;
-    const int len = static_cast<int>(total);
-    int rc = 0;
-    switch (pdu[0]) {
-    case MODBUS_FC_READ_HOLDING_REGISTERS:
-    case MODBUS_FC_READ_INPUT_REGISTERS: {
-      if (pduLen != 5) {
-        rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
-        break;
-      }
-      const uint16_t address = be16(pdu + 1), count = be16(pdu + 3);
-      const bool input = pdu[0] == MODBUS_FC_READ_INPUT_REGISTERS;
-      if (count < 1 || count > kMaxReadRegisters) {
-        rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
-      } else if (address + count > (input ? map::kInputCount : map::kHoldingCount)) {
-        rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS);
-      } else if (input && !refreshInputs()) {
-        rc = exception(adu, MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE);
-      } else {
-        rc = modbus_reply(ctx_, adu, len, mapping_);
-      }
-      break;
-    }
-    case MODBUS_FC_WRITE_SINGLE_REGISTER: {
-      if (pduLen != 5) {
-        rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
-        break;
-      }
-      const uint16_t address = be16(pdu + 1);
-      const uint16_t value = be16(pdu + 3);
-      if (address >= map::kHoldingCount) {
-        rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS);
-      } else {
-        rc = write(c, adu, len, address, &value, 1);
-      }
-      break;
-    }
-    case MODBUS_FC_WRITE_MULTIPLE_REGISTERS: {
-      const uint16_t address = pduLen >= 6 ? be16(pdu + 1) : 0, count = pduLen >= 6 ? be16(pdu + 3) : 0;
-      const size_t bytes = pduLen >= 6 ? pdu[5] : 0;
-      if (pduLen < 6 || count < 1 || count > kMaxWriteRegisters || bytes != 2u * count || pduLen != 6 + bytes) {
-        rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE);
-      } else if (address + count > map::kHoldingCount) {
-        rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_DATA_ADDRESS);
-      } else {
-        std::array<uint16_t, map::kHoldingCount> values{};
-        for (uint16_t i = 0; i < count; ++i) values[i] = be16(pdu + 6 + 2 * i);
-        rc = write(c, adu, len, address, values.data(), count);
-      }
-      break;
-    }
-    default: // coils, discrete inputs, diagnostics, ...: this server has holding and input registers only
-      rc = exception(adu, MODBUS_EXCEPTION_ILLEGAL_FUNCTION);
-      break;
-    }
-    if (rc < 0) { // the reply did not go out whole: the client does not read, or is gone
-      spdlog::info("modbus: closing {}: reply not sent: {}", c.peer, modbus_strerror(errno));
+    ModbusRequestHandler::Reply reply;
+    const size_t n = handler_.handle({adu, total}, reply, c.peer);
+    // Framing was checked by the caller, so there is always a reply. It goes out whole or the client is
+    // closed: a client that does not read its replies is gone or broken.
+    const ssize_t sent = n == 0 ? -1 : ::send(c.fd, reply.data(), n, MSG_NOSIGNAL | MSG_DONTWAIT);
+    if (sent != static_cast<ssize_t>(n)) {
+      spdlog::info("modbus: closing {}: reply not sent: {}", c.peer, sent < 0 ? errnoText(errno) : "partial write");
       closeClient(c);
     }
-  }
-
-  int exception(const uint8_t *adu, unsigned code) {
-    s_.exceptions_[code].fetch_add(1, std::memory_order_relaxed);
-    return modbus_reply_exception(ctx_, adu, code);
-  }
-
-  // A write to holding registers [address, address + count): checked and executed as a whole, and
-  // stored only when nothing refused it, so an exception answer always means "no effect".
-  int write(Client &c, const uint8_t *adu, int len, uint16_t address, const uint16_t *values, uint16_t count) {
-    std::array<uint16_t, map::kHoldingCount> next{};
-    std::copy_n(mapping_->tab_registers, next.size(), next.begin());
-    std::copy_n(values, count, next.begin() + address);
-    const bool hasCommand = address == map::kHoldingCommand;
-    const bool hasRecipe = address + count > map::kHoldingRecipe;
-    const uint16_t command = next[map::kHoldingCommand];
-    const uint16_t recipe = next[map::kHoldingRecipe];
-
-    PlcCommandResult result;
-    try {
-      if (hasCommand && (command < 1 || command > 4)) {
-        result = PlcCommandResult::rejected(PlcResult::IllegalCommand, fmt::format("command {} is not 1..4", command));
-      } else if ((hasRecipe || (hasCommand && command == uint16_t(PlcCommand::Start))) &&
-                 !s_.handler_.recipeExists(recipe)) {
-        result = PlcCommandResult::rejected(PlcResult::UnknownRecipe, fmt::format("no recipe {}", recipe));
-      } else if (hasCommand) {
-        result = execute(static_cast<PlcCommand>(command),
-                         (uint32_t{next[map::kHoldingPartIdHigh]} << 16) | next[map::kHoldingPartIdLow], recipe);
-      }
-    } catch (const std::exception &e) {
-      result = PlcCommandResult::rejected(PlcResult::Internal, e.what());
-    } catch (...) {
-      result = PlcCommandResult::rejected(PlcResult::Internal, "unknown exception");
-    }
-    lastResult_ = result.result;
-    if (!result.ok()) {
-      s_.writesRefused_.fetch_add(1, std::memory_order_relaxed);
-      spdlog::info("modbus: {}: write of holding {}..{} refused: {}", c.peer, address, address + count - 1,
-                   result.error.empty() ? "rejected" : result.error);
-      const bool badValue = result.result == PlcResult::IllegalCommand || result.result == PlcResult::UnknownRecipe;
-      return exception(adu, badValue ? MODBUS_EXCEPTION_ILLEGAL_DATA_VALUE : MODBUS_EXCEPTION_SLAVE_OR_SERVER_FAILURE);
-    }
-    if (hasCommand) s_.commandsAccepted_.fetch_add(1, std::memory_order_relaxed);
-    return modbus_reply(ctx_, adu, len, mapping_); // stores the values and echoes the request
-  }
-
-  PlcCommandResult execute(PlcCommand command, uint32_t partId, uint16_t recipe) {
-    switch (command) {
-    case PlcCommand::Start: return s_.handler_.start(partId, recipe);
-    case PlcCommand::Stop: return s_.handler_.stop();
-    case PlcCommand::Abort: return s_.handler_.abort();
-    case PlcCommand::Reset: return s_.handler_.reset();
-    }
-    return PlcCommandResult::rejected(PlcResult::IllegalCommand);
-  }
-
-  bool refreshInputs() {
-    PlcSnapshot p;
-    try {
-      p = s_.handler_.snapshot();
-    } catch (const std::exception &e) {
-      spdlog::error("modbus: snapshot: {}", e.what());
-      return false;
-    } catch (...) {
-      spdlog::error("modbus: snapshot: unknown exception");
-      return false;
-    }
-    uint16_t *r = mapping_->tab_input_registers;
-    auto put32 = [r](uint16_t at, uint64_t v) { // low 32 bits, high word first
-      r[at] = static_cast<uint16_t>(v >> 16);
-      r[at + 1] = static_cast<uint16_t>(v);
-    };
-    const auto now = Clock::now();
-    r[map::kInputState] = static_cast<uint16_t>(p.state);
-    r[map::kInputHeartbeat] = static_cast<uint16_t>((now - started_) / kHeartbeatPeriod);
-    r[map::kInputAcceptedCommands] = static_cast<uint16_t>(p.acceptedCommands);
-    r[map::kInputFaultCode] = p.faultCode;
-    put32(map::kInputPartId, p.partId);
-    put32(map::kInputFramesAcquired, p.framesAcquired);
-    put32(map::kInputFramesDropped, p.framesDropped);
-    put32(map::kInputTilesPublished, p.tilesPublished);
-    r[map::kInputMeanConfidence] = p.meanConfidenceMilli;
-    r[map::kInputCoverage] = p.coveragePermille;
-    r[map::kInputVerdict] = p.verdict;
-    r[map::kInputCameraConnected] = p.cameraConnected ? 1 : 0;
-    put32(map::kInputUptime, p.uptimeS);
-    put32(map::kInputRejectedWrites, s_.writesRefused_.load(std::memory_order_relaxed));
-    r[map::kInputLastResult] = static_cast<uint16_t>(lastResult_);
-    put32(map::kInputScansCompleted, p.scansCompleted);
-    r[map::kInputRecipe] = p.recipe;
-    r[map::kInputCpuTemperature] = cpuTemperature(now);
-    return true;
-  }
-
-  // ×10 °C as int16 in a uint16, or kTemperatureUnknown; read without allocating, at most once per period.
-  uint16_t cpuTemperature(Clock::time_point now) {
-    if (temperatureReadAt_ && now - *temperatureReadAt_ < kTemperaturePeriod) return temperature_;
-    temperatureReadAt_ = now;
-    temperature_ = map::kTemperatureUnknown;
-    if (s_.config_.cpuTemperaturePath.empty()) return temperature_;
-    const int fd = ::open(s_.config_.cpuTemperaturePath.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return temperature_;
-    char text[32];
-    const ssize_t n = ::read(fd, text, sizeof text - 1);
-    ::close(fd);
-    if (n <= 0) return temperature_;
-    const char *end = text + n;
-    while (end > text && (end[-1] == '\n' || end[-1] == ' ')) --end;
-    long milli = 0;
-    const auto res = std::from_chars(text, end, milli);
-    if (res.ec != std::errc() || res.ptr != end || text == end) return temperature_;
-    const long tenths = std::lround(static_cast<double>(milli) / 100.0);
-    if (tenths < -32767 || tenths > 32767) return temperature_;
-    temperature_ = static_cast<uint16_t>(static_cast<int16_t>(tenths));
-    return temperature_;
   }
 
   void acceptAll(Clock::time_point now) {
@@ -454,17 +473,12 @@ private:
   }
 
   ModbusServer &s_;
-  modbus_t *ctx_;
-  modbus_mapping_t *mapping_;
-  Clock::time_point started_;
+  ModbusRequestHandler handler_;
   Clock::duration idleTimeout_{};
   Clock::duration requestTimeout_{};
   std::vector<Client> clients_;
   std::vector<pollfd> fds_;
   Clock::time_point acceptPausedUntil_{};
-  PlcResult lastResult_ = PlcResult::Ok;
-  std::optional<Clock::time_point> temperatureReadAt_;
-  uint16_t temperature_ = map::kTemperatureUnknown;
 };
 
 ModbusServer::ModbusServer(PlcHandler &handler, ModbusConfig config) : handler_(handler), config_(std::move(config)) {}
@@ -485,24 +499,20 @@ void ModbusServer::start() {
 
   modbus_t *ctx = modbus_new_tcp(config_.bind.c_str(), config_.port);
   if (!ctx) throw ModbusError(fmt::format("modbus {}: {}", where, modbus_strerror(errno)));
-  modbus_mapping_t *mapping = modbus_mapping_new(0, 0, map::kHoldingCount, map::kInputCount);
-  if (!mapping) {
-    modbus_free(ctx);
-    throw ModbusError(fmt::format("modbus {}: out of memory", where));
-  }
   auto fail = [&](const std::string &what, int err) {
     if (listenFd_ >= 0) ::close(listenFd_);
     if (wakeFd_ >= 0) ::close(wakeFd_);
     listenFd_ = wakeFd_ = -1;
-    modbus_mapping_free(mapping);
-    modbus_free(ctx);
     return ModbusError(fmt::format("modbus {}: {}: {}", where, what, errnoText(err)));
   };
+  // libmodbus only opens the listening socket (its context keeps no socket of its own); requests are
+  // framed and answered by the Loop and the ModbusRequestHandler.
   listenFd_ = modbus_tcp_listen(ctx, kListenBacklog);
+  const int listenErr = errno;
+  modbus_free(ctx);
   if (listenFd_ < 0) {
-    const int err = errno;
-    ModbusError e = fail("listen", err); // frees the context either way
-    if (err == EADDRINUSE)
+    ModbusError e = fail("listen", listenErr);
+    if (listenErr == EADDRINUSE)
       throw ModbusError(fmt::format("modbus {}: the port is in use (another icid? set modbus.port)", where));
     throw e;
   }
@@ -515,15 +525,10 @@ void ModbusServer::start() {
   wakeFd_ = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (wakeFd_ < 0) throw fail("eventfd", errno);
 
-  requests_ = commandsAccepted_ = writesRefused_ = clientsAccepted_ = clientsRefused_ = clientsDenied_ =
-      clientsTimedOut_ = clientsBadFrames_ = clientsConnected_ = 0;
-  for (auto &e : exceptions_) e = 0;
-  thread_ = std::thread([this, ctx, mapping] {
-    Loop(*this, ctx, mapping).run();
-    modbus_set_socket(ctx, -1); // the clients' fds are closed already; modbus_free must not touch them
-    modbus_mapping_free(mapping);
-    modbus_free(ctx);
-  });
+  requestCounters_.requests = requestCounters_.commandsAccepted = requestCounters_.writesRefused = 0;
+  for (auto &e : requestCounters_.exceptions) e = 0;
+  clientsAccepted_ = clientsRefused_ = clientsDenied_ = clientsTimedOut_ = clientsBadFrames_ = clientsConnected_ = 0;
+  thread_ = std::thread([this] { Loop(*this).run(); });
   spdlog::info("modbus: listening on {}:{}{}", config_.bind, port(),
                allow_.empty() ? "" : fmt::format(" (clients from {} only)", fmt::join(config_.allow, ", ")));
 }
@@ -547,10 +552,11 @@ void ModbusServer::stop() {
 
 ModbusServerStats ModbusServer::stats() const {
   ModbusServerStats s;
-  s.requests = requests_.load(std::memory_order_relaxed);
-  for (size_t i = 0; i < s.exceptions.size(); ++i) s.exceptions[i] = exceptions_[i].load(std::memory_order_relaxed);
-  s.commandsAccepted = commandsAccepted_.load(std::memory_order_relaxed);
-  s.writesRefused = writesRefused_.load(std::memory_order_relaxed);
+  const ModbusRequestCounters &r = requestCounters_;
+  s.requests = r.requests.load(std::memory_order_relaxed);
+  for (size_t i = 0; i < s.exceptions.size(); ++i) s.exceptions[i] = r.exceptions[i].load(std::memory_order_relaxed);
+  s.commandsAccepted = r.commandsAccepted.load(std::memory_order_relaxed);
+  s.writesRefused = r.writesRefused.load(std::memory_order_relaxed);
   s.clientsAccepted = clientsAccepted_.load(std::memory_order_relaxed);
   s.clientsRefused = clientsRefused_.load(std::memory_order_relaxed);
   s.clientsDenied = clientsDenied_.load(std::memory_order_relaxed);

@@ -46,9 +46,13 @@
 
 #include <array>
 #include <atomic>
+#include <chrono>
 #include <cstdint>
+#include <optional>
+#include <span>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -191,6 +195,52 @@ struct ModbusServerStats {
   uint64_t clientsConnected = 0;
 };
 
+// Counters of the request handler; updated on the server's thread, read from any (ModbusServer::stats()).
+struct ModbusRequestCounters {
+  std::atomic<uint64_t> requests{0};                // complete requests answered
+  std::array<std::atomic<uint64_t>, 5> exceptions{}; // [code] for codes 1..4; [0] unused
+  std::atomic<uint64_t> commandsAccepted{0};
+  std::atomic<uint64_t> writesRefused{0};
+};
+
+// One Modbus TCP request turned into its reply with no socket involved: the register map, the checks and
+// the PlcHandler calls described above. The server's thread feeds it every complete request of every
+// client; the fuzz target (tests/fuzz/fuzz_modbus.cpp) and the unit tests call it directly. Thread-bound
+// to its caller; allocates nothing per request.
+class ModbusRequestHandler {
+public:
+  static constexpr size_t kMbapBytes = 7;          // transaction id, protocol id, length, unit id
+  static constexpr size_t kMaxAduBytes = 7 + 253;  // MBAP + the largest PDU, for a request and a reply
+  using Reply = std::array<uint8_t, kMaxAduBytes>;
+
+  // handler and counters are borrowed. cpuTemperaturePath: input register 24's source; empty = none.
+  ModbusRequestHandler(PlcHandler &handler, ModbusRequestCounters &counters, std::string cpuTemperaturePath);
+
+  // request: one ADU, the MBAP header and the PDU its length field announces. Writes the reply to `reply`
+  // and returns its length; 0 when the bytes are not one Modbus TCP request (shorter than a header and a
+  // function code, protocol id ≠ 0, length field other than the bytes given): nothing to answer, and the
+  // caller closes the connection. `peer` names the client in the log.
+  [[nodiscard]] size_t handle(std::span<const uint8_t> request, Reply &reply, std::string_view peer = {});
+
+private:
+  size_t exception(const uint8_t *adu, uint8_t code, Reply &reply);
+  size_t write(const uint8_t *adu, uint16_t address, const uint16_t *values, uint16_t count, Reply &reply,
+               std::string_view peer);
+  PlcCommandResult execute(PlcCommand command, uint32_t partId, uint16_t recipe);
+  bool refreshInputs();
+  uint16_t cpuTemperature(std::chrono::steady_clock::time_point now);
+
+  PlcHandler &handler_;
+  ModbusRequestCounters &counters_;
+  std::string cpuTemperaturePath_;
+  std::chrono::steady_clock::time_point started_;
+  std::array<uint16_t, modbus_map::kHoldingCount> holding_{};
+  std::array<uint16_t, modbus_map::kInputCount> input_{};
+  PlcResult lastResult_ = PlcResult::Ok;
+  std::optional<std::chrono::steady_clock::time_point> temperatureReadAt_;
+  uint16_t temperature_ = modbus_map::kTemperatureUnknown;
+};
+
 class ModbusServer {
 public:
   // handler is borrowed: it must outlive the server (or at least its stop()).
@@ -222,10 +272,7 @@ private:
   std::atomic<int> port_{0};
   std::thread thread_;
 
-  std::atomic<uint64_t> requests_{0};
-  std::array<std::atomic<uint64_t>, 5> exceptions_{};
-  std::atomic<uint64_t> commandsAccepted_{0};
-  std::atomic<uint64_t> writesRefused_{0};
+  ModbusRequestCounters requestCounters_;
   std::atomic<uint64_t> clientsAccepted_{0};
   std::atomic<uint64_t> clientsRefused_{0};
   std::atomic<uint64_t> clientsDenied_{0};
