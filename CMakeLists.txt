@@ -13,6 +13,7 @@ option(ICID_WERROR "Treat warnings as errors" ON)
 set(ICID_SANITIZE "" CACHE STRING "Sanitizers to enable, e.g. address;undefined or thread")
 option(ICID_BUILD_TESTS "Build the test suite" ON)
 option(ICID_BUILD_BENCH "Build the Google Benchmark targets" ON)
+option(ICI_FUZZ "Build only the libFuzzer targets in tests/fuzz (clang; the fuzz preset, scripts/fuzz.sh)" OFF)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
@@ -36,6 +37,12 @@ find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(Threads REQUIRED)
+
+if(ICI_FUZZ)
+  # The fuzz preset builds tests/fuzz and the few sources its targets reach, nothing else.
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 add_subdirectory(core)
 add_subdirectory(config)

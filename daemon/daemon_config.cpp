@@ -160,14 +160,14 @@ const std::string &embeddedConfig() {
   return text;
 }
 
-DaemonConfig loadDaemonConfig(const std::optional<std::string> &path, const std::vector<std::string> &overrides) {
+namespace {
+
+// Defaults, then the document, then the overrides, then the cross-field checks.
+DaemonConfig loadDocument(const YAML::Node &doc, const std::string &fileName, const std::vector<std::string> &overrides) {
   DaemonConfig c;
   Schema s;
   declareDaemon(s, &c);
-  if (path)
-    s.load(config::loadYamlFile(*path), *path);
-  else
-    s.load(config::parseYaml(embeddedConfig(), "icid.yaml (embedded)"), "icid.yaml (embedded)");
+  s.load(doc, fileName);
   if (!overrides.empty()) {
     YAML::Node o(YAML::NodeType::Map);
     config::applyOverrides(o, overrides);
@@ -177,6 +177,18 @@ DaemonConfig loadDaemonConfig(const std::optional<std::string> &path, const std:
   // strobe.mode camera: the lights hang on the camera's output lines, configured with the camera.
   for (const auto &[feature, value] : cameraStrobeSettings(c.strobe)) c.camera.aravis.features.push_back(feature + "=" + value);
   return c;
+}
+
+} // namespace
+
+DaemonConfig loadDaemonConfig(const std::optional<std::string> &path, const std::vector<std::string> &overrides) {
+  if (path) return loadDocument(config::loadYamlFile(*path), *path, overrides);
+  return parseDaemonConfig(embeddedConfig(), "icid.yaml (embedded)", overrides);
+}
+
+DaemonConfig parseDaemonConfig(const std::string &text, const std::string &fileName,
+                               const std::vector<std::string> &overrides) {
+  return loadDocument(config::parseYaml(text, fileName), fileName, overrides);
 }
 
 std::string daemonConfigReference() {

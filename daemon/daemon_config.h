@@ -113,6 +113,9 @@ void declareDaemon(config::Schema &schema, DaemonConfig *cfg);
 // Loads defaults, then the file (or the embedded config/icid.yaml when path is empty), then --set
 // overrides, then cross-field checks. Throws config::ConfigError naming file, line and key.
 DaemonConfig loadDaemonConfig(const std::optional<std::string> &path, const std::vector<std::string> &overrides);
+// The same on YAML text (`fileName` names it in errors); the fuzz target's entry (tests/fuzz/fuzz_config.cpp).
+DaemonConfig parseDaemonConfig(const std::string &text, const std::string &fileName,
+                               const std::vector<std::string> &overrides = {});
 
 // The embedded config/icid.yaml.
 const std::string &embeddedConfig();

@@ -75,6 +75,8 @@ std::string yamlName(const std::string &name) {
   return plain ? name : io_detail::yamlQuote(name);
 }
 
+constexpr size_t kPngHeaderBytes = 33; // signature (8) + IHDR length/type (8) + IHDR data (13) + CRC (4)
+
 uint32_t readBe32(const unsigned char *p) {
   return (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) | uint32_t{p[3]};
 }
@@ -304,12 +306,16 @@ PngHeader readPngHeader(const std::filesystem::path &path) {
   std::ifstream in(path, std::ios::binary);
   if (!in)
     throw FormatError(file + ": file: missing or unreadable (expected the frame's PNG)");
-  std::array<unsigned char, 33> b{}; // signature (8) + IHDR length/type (8) + IHDR data (13) + CRC (4)
+  std::array<unsigned char, kPngHeaderBytes> b{};
   in.read(reinterpret_cast<char *>(b.data()), b.size());
-  if (in.gcount() != static_cast<std::streamsize>(b.size()))
+  return parsePngHeader(b.data(), static_cast<size_t>(in.gcount()), file);
+}
+
+PngHeader parsePngHeader(const unsigned char *b, size_t size, const std::string &file) {
+  if (size < kPngHeaderBytes)
     throw FormatError(file + ": png: truncated header (expected a PNG file)");
   static constexpr std::array<unsigned char, 8> kSig{0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  if (!std::equal(kSig.begin(), kSig.end(), b.begin()))
+  if (!std::equal(kSig.begin(), kSig.end(), b))
     throw FormatError(file + ": png: bad signature (expected a PNG file)");
   if (readBe32(&b[8]) != 13 || std::memcmp(&b[12], "IHDR", 4) != 0)
     throw FormatError(file + ": png.IHDR: missing (expected IHDR as the first chunk)");

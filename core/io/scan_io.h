@@ -110,5 +110,8 @@ struct PngHeader {
   uint32_t colorType = 0; // 0 = grayscale
 };
 PngHeader readPngHeader(const std::filesystem::path &path);
+// The same from the file's first bytes (at least the 33 of signature and IHDR); `fileName` is used in
+// error messages only.
+PngHeader parsePngHeader(const unsigned char *bytes, size_t size, const std::string &fileName);
 
 } // namespace ici

@@ -85,11 +85,4 @@ void validateCameraConfig(const CameraConfig &c, const std::string &prefix) {
   if (c.driver == "sim" && c.sim.scene.empty()) throw config::ConfigError(k + "sim.scene: must name a preset");
 }
 
-std::unique_ptr<Camera> makeCamera(const CameraConfig &c) {
-  if (c.driver == "sim") return std::make_unique<SimCamera>(c.sim);
-  if (c.driver == "replay") return std::make_unique<ReplayCamera>(c.replay);
-  if (c.driver == "aravis") return std::make_unique<AravisCamera>(c.aravis);
-  throw config::ConfigError("camera.driver: '" + c.driver + "' is not a camera driver (expected sim, replay, aravis)");
-}
-
 } // namespace ici

@@ -2,9 +2,6 @@
 
 #include <algorithm>
 
-#include "drivers/strobe/gpiod_strobe.h"
-#include "drivers/strobe/sim_strobe.h"
-
 namespace ici {
 
 void declareStrobeConfig(config::Schema &s, StrobeConfig *c, const std::string &prefix) {
@@ -46,13 +43,6 @@ void validateStrobeConfig(const StrobeConfig &c, int lightCount, const std::stri
       throw config::ConfigError(k + "lines: " + std::to_string(c.lines.size()) + " camera output lines for " +
                                 std::to_string(lightCount) + " lights");
   }
-}
-
-std::unique_ptr<Strobe> makeStrobe(const StrobeConfig &c, int lightCount) {
-  if (c.mode != "select") return nullptr;
-  if (c.backend == "sim") return std::make_unique<SimStrobe>(lightCount, c.settleUs);
-  if (c.backend == "gpiod") return std::make_unique<GpiodStrobe>(c.chip, c.lines, c.activeLow, c.settleUs);
-  throw config::ConfigError("strobe.backend: '" + c.backend + "' is not a strobe backend (expected sim, gpiod)");
 }
 
 std::vector<std::pair<std::string, std::string>> cameraStrobeSettings(const StrobeConfig &c) {

@@ -623,6 +623,53 @@ TEST_F(ModbusServerTest, PortInUseIsAnError) {
   }
 }
 
+// ModbusRequestHandler: the server's request logic, driven without sockets (as tests/fuzz/fuzz_modbus.cpp does).
+std::vector<uint8_t> handleBytes(ModbusRequestHandler &h, std::vector<uint8_t> request) {
+  ModbusRequestHandler::Reply reply{};
+  const size_t n = h.handle(request, reply);
+  return {reply.begin(), reply.begin() + static_cast<std::ptrdiff_t>(n)};
+}
+
+TEST(ModbusRequestHandlerTest, AnswersRequestsWithoutASocket) {
+  FakePlc plc;
+  ModbusRequestCounters counters;
+  ModbusRequestHandler h(plc, counters, "");
+  // Write part id 0x00010002 and recipe 2 (16), then start (06): replies echo the address and quantity/value.
+  EXPECT_EQ(handleBytes(h, {0, 7, 0, 0, 0, 13, 5, 16, 0, 1, 0, 3, 6, 0, 1, 0, 2, 0, 2}),
+            (std::vector<uint8_t>{0, 7, 0, 0, 0, 6, 5, 16, 0, 1, 0, 3}));
+  EXPECT_EQ(handleBytes(h, {0, 8, 0, 0, 0, 6, 5, 6, 0, 0, 0, 1}), (std::vector<uint8_t>{0, 8, 0, 0, 0, 6, 5, 6, 0, 0, 0, 1}));
+  EXPECT_EQ(plc.state(), 1);
+  EXPECT_EQ(plc.partId(), 0x00010002u);
+  // Input 0 (state: scanning) and 4–5 (part id).
+  EXPECT_EQ(handleBytes(h, {0, 9, 0, 0, 0, 6, 5, 4, 0, 0, 0, 1}), (std::vector<uint8_t>{0, 9, 0, 0, 0, 5, 5, 4, 2, 0, 1}));
+  EXPECT_EQ(handleBytes(h, {0, 9, 0, 0, 0, 6, 5, 4, 0, 4, 0, 2}),
+            (std::vector<uint8_t>{0, 9, 0, 0, 0, 7, 5, 4, 4, 0, 1, 0, 2}));
+  // Start again: refused (04), and the holding registers keep what they had.
+  EXPECT_EQ(handleBytes(h, {0, 10, 0, 0, 0, 13, 5, 16, 0, 0, 0, 3, 6, 0, 1, 0, 9, 0, 9}),
+            (std::vector<uint8_t>{0, 10, 0, 0, 0, 3, 5, 0x90, 4}));
+  EXPECT_EQ(handleBytes(h, {0, 11, 0, 0, 0, 6, 5, 3, 0, 0, 0, 4}),
+            (std::vector<uint8_t>{0, 11, 0, 0, 0, 11, 5, 3, 8, 0, 1, 0, 1, 0, 2, 0, 2}));
+  // Coils: illegal function; a read past the map: illegal address.
+  EXPECT_EQ(handleBytes(h, {0, 12, 0, 0, 0, 6, 5, 1, 0, 0, 0, 1}), (std::vector<uint8_t>{0, 12, 0, 0, 0, 3, 5, 0x81, 1}));
+  EXPECT_EQ(handleBytes(h, {0, 13, 0, 0, 0, 6, 5, 4, 0, 24, 0, 2}), (std::vector<uint8_t>{0, 13, 0, 0, 0, 3, 5, 0x84, 2}));
+  EXPECT_EQ(counters.requests, 8u);
+  EXPECT_EQ(counters.commandsAccepted, 1u);
+  EXPECT_EQ(counters.writesRefused, 1u);
+  EXPECT_EQ(counters.exceptions[1] + counters.exceptions[2] + counters.exceptions[4], 3u);
+}
+
+TEST(ModbusRequestHandlerTest, BytesThatAreNotOneRequestGetNoReply) {
+  FakePlc plc;
+  ModbusRequestCounters counters;
+  ModbusRequestHandler h(plc, counters, "");
+  EXPECT_TRUE(handleBytes(h, {}).empty());
+  EXPECT_TRUE(handleBytes(h, {0, 1, 0, 0, 0, 1, 5}).empty());                 // no function code
+  EXPECT_TRUE(handleBytes(h, {0, 1, 0, 1, 0, 6, 5, 3, 0, 0, 0, 1}).empty());  // protocol id 1
+  EXPECT_TRUE(handleBytes(h, {0, 1, 0, 0, 0, 7, 5, 3, 0, 0, 0, 1}).empty());  // length field one too many
+  EXPECT_TRUE(handleBytes(h, std::vector<uint8_t>(300, 0)).empty());          // longer than any ADU
+  EXPECT_EQ(counters.requests, 0u);
+}
+
 TEST(ModbusConfigTest, SchemaDeclaresTheKeys) {
   ModbusConfig cfg;
   config::Schema schema;

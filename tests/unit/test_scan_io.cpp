@@ -255,6 +255,22 @@ TEST(ScanFiles, ReadFrameChecksPngBeforeDecoding) {
   expectFormatError([&] { (void)r16.readFrame(r16.frames()[0]); }, {"png.bit_depth: 8", "expected 16"});
 }
 
+TEST(ScanFiles, PngHeaderFromMemory) {
+  // Signature, IHDR of 100000 x 100000, 16 bit, grayscale: read as given (readFrame compares it to scan.yaml).
+  std::vector<unsigned char> b = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n', 0, 0, 0, 13, 'I', 'H', 'D', 'R',
+                                  0, 1, 0x86, 0xa0, 0, 1, 0x86, 0xa0, 16, 0, 0, 0, 0, 0, 0, 0, 0};
+  const PngHeader h = parsePngHeader(b.data(), b.size(), "f.png");
+  EXPECT_EQ(h.width, 100000u);
+  EXPECT_EQ(h.height, 100000u);
+  EXPECT_EQ(h.bitDepth, 16u);
+  EXPECT_EQ(h.colorType, 0u);
+  expectFormatError([&] { (void)parsePngHeader(b.data(), b.size() - 1, "f.png"); }, {"f.png: png: truncated header"});
+  b[12] = 'X';
+  expectFormatError([&] { (void)parsePngHeader(b.data(), b.size(), "f.png"); }, {"f.png: png.IHDR: missing"});
+  b[1] = 'Q';
+  expectFormatError([&] { (void)parsePngHeader(b.data(), b.size(), "f.png"); }, {"f.png: png: bad signature"});
+}
+
 TEST(ScanFiles, ReaderNamesMissingAndBadFiles) {
   TempDir tmp;
   expectFormatError([&] { ScanReader r(tmp.path()); }, {"scan.yaml: file: missing"});

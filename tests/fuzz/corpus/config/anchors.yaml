@@ -1,0 +1,4 @@
+camera: &a {driver: sim}
+strobe: *a
+? [complex, key]
+: 1

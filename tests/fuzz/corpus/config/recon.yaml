@@ -1,0 +1,4 @@
+match:
+  search_px: 8
+tgv:
+  iterations: 50

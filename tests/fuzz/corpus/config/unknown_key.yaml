@@ -1,0 +1,3 @@
+camera:
+  drivr: sim
+recon: {match: {search_px: 1e400}}
