@@ -1,6 +1,6 @@
 # icid: the embedded default configuration (DESIGN §6). `icid` without --config runs exactly this:
 # a simulated camera (the ici-sim renderer, rendering each frame on the fly), results under ./results,
-# the control socket ./icid.sock. Every key, its type, range and default: docs/config.md
+# DDS on loopback only, the control socket ./icid.sock. Every key, its type, range and default: docs/config.md
 # (`icid --print-config-reference`). Validate a config with `icid --config FILE --check`.
 
 camera:
@@ -25,6 +25,11 @@ output:
 
 record:
   dir: ""                     # set to record every scan as ici-scan/1 (readable by ici-recon)
+
+dds:
+  enabled: true               # tiles, scan events, health on DDS (docs/dds.md); ici-sub assembles them
+  domain: 0
+  config: ""                  # "" = built-in config/cyclonedds-loopback.xml (lo only), unless CYCLONEDDS_URI is set
 
 control:
   socket: icid.sock           # ici-ctl --socket icid.sock status

@@ -86,6 +86,8 @@ public:
   void finish(const RowSink &sink);
 
   [[nodiscard]] const IntegrateCounters &counters() const { return counters_; }
+  // One past the last row any sample has reached: rows below it have been seen by some frame.
+  [[nodiscard]] int64_t rowsReached() const { return integrator_.rowsReached(); }
 
 private:
   // Smallest and largest row a frame at this transport can reach (any height of the search range).

@@ -16,7 +16,7 @@ configure_file(embedded_config.h.in ${CMAKE_CURRENT_BINARY_DIR}/generated/daemon
 # icid_daemon: the composition root (config → drivers → pipeline) and the scan lifecycle.
 add_library(icid_daemon STATIC daemon.cpp daemon_config.cpp pipeline.cpp scan_output.cpp thread_plan.cpp)
 target_include_directories(icid_daemon PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/generated)
-target_link_libraries(icid_daemon PUBLIC ici_core ici_io ici_config ici_camera ici_plc icid_control Threads::Threads
+target_link_libraries(icid_daemon PUBLIC ici_core ici_io ici_config ici_camera ici_plc ici_dds icid_control Threads::Threads
                                   PRIVATE icid_warnings)
 
 add_executable(icid main.cpp)

@@ -38,11 +38,13 @@ const char *stateName(DaemonState s) {
   return "unknown";
 }
 
-Daemon::Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera)
-    : config_(config),
+Daemon::Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera, std::unique_ptr<Publisher> publisher)
+    : config_(config), publisher_(std::move(publisher)),
       pipeline_(config, std::move(camera),
                 PipelineCallbacks{[this](ScanContext &s) { onAcquisitionEnded(s); },
-                                  [this](ScanContext &s) { onScanFinished(s); }, nullptr}),
+                                  [this](ScanContext &s) { onScanFinished(s); }, nullptr,
+                                  [this] { return healthInfo(); }},
+                publisher_.get()),
       startMonoNs_(monotonicNs()) {}
 
 Daemon::~Daemon() { shutdown(std::chrono::seconds(5)); }
@@ -121,13 +123,14 @@ CommandOutcome Daemon::start(std::optional<uint32_t> partId) {
   scan->recording = !config_.record.dir.empty();
   scan->startRealNs = realtimeNs();
   scan->startMonoNs = monotonicNs();
-  scan->terminalStagesLeft.store(scan->recording ? 2 : 1);
+  scan->terminalStagesLeft.store(1 + (scan->recording ? 1 : 0) + (pipeline_.publishing() ? 1 : 0));
   ++scans_;
   ++accepted_;
   state_ = DaemonState::Scanning;
   current_ = std::move(scan);
   spdlog::info("scan {} started (part {})", current_->id, current_->partId);
   pipeline_.beginScan(current_.get());
+  pipeline_.requestHealth();
   changed_.notify_all();
   return {};
 }
@@ -157,6 +160,7 @@ CommandOutcome Daemon::reset() {
   state_ = DaemonState::Idle;
   faultCode_ = FaultCode::None;
   faultMessage_.clear();
+  pipeline_.requestHealth();
   changed_.notify_all();
   spdlog::info("fault reset");
   return {};
@@ -166,6 +170,7 @@ void Daemon::onAcquisitionEnded(ScanContext &scan) {
   std::lock_guard lock(mutex_);
   if (current_.get() == &scan && state_ == DaemonState::Scanning) {
     state_ = DaemonState::Processing;
+    pipeline_.requestHealth();
     changed_.notify_all();
   }
 }
@@ -210,6 +215,7 @@ void Daemon::onScanFinished(ScanContext &scan) {
   if (current_.get() == &scan) retired_.push_back(std::move(current_));
   // Stages drop their pointer to a scan when they pass its End; two scans back nobody holds it.
   while (retired_.size() > 2) retired_.pop_front();
+  pipeline_.requestHealth();
   changed_.notify_all();
 }
 
@@ -333,7 +339,58 @@ std::string Daemon::healthJson() const {
       .add("p99_ms", pipeline_.tileLatency().quantileMs(0.99));
   json::ObjectBuilder w;
   w.add("state", stateName(state())).addRaw("camera", cam.str()).addRaw("stages", stages).addRaw("tile_latency", tl.str());
+  if (pipeline_.publishing()) {
+    const PublishCounters p = pipeline_.publishCounters();
+    json::ObjectBuilder d;
+    d.add("tiles_published", static_cast<int64_t>(p.tilesPublished))
+        .add("tiles_dropped", static_cast<int64_t>(p.tilesDropped))
+        .add("write_timeouts", static_cast<int64_t>(p.writeTimeouts))
+        .add("bytes_published", static_cast<int64_t>(p.bytesPublished))
+        .add("tile_readers", static_cast<int64_t>(p.tileReaders));
+    w.addRaw("dds", d.str());
+  }
   return w.str();
+}
+
+HealthInfo Daemon::healthInfo() const {
+  const DaemonCounters c = counters();
+  HealthInfo h;
+  h.timeNs = realtimeNs();
+  h.state = stateName(c.state);
+  h.faultCode = static_cast<uint16_t>(c.faultCode);
+  {
+    std::lock_guard lock(mutex_);
+    h.faultMessage = faultMessage_;
+    if (current_) h.scanId = current_->id;
+    else if (last_) h.scanId = last_->id;
+  }
+  h.uptimeS = c.uptimeS;
+  h.commandsAccepted = c.acceptedCommands;
+  h.commandsRejected = c.rejectedCommands;
+  h.scansCompleted = c.scansCompleted;
+  h.partId = c.partId;
+  h.framesAcquired = c.framesAcquired;
+  h.framesDropped = c.framesDropped;
+  h.tiles = c.tiles;
+  h.meanConfidence = c.meanConfidence;
+  h.coverage = c.coverage;
+  const CameraHealth cam = pipeline_.cameraHealth();
+  h.cameraConnected = c.cameraConnected;
+  h.cameraFramesCompleted = cam.framesCompleted;
+  h.cameraFramesIncomplete = cam.framesIncomplete;
+  h.cameraMissingPackets = cam.missingPackets;
+  h.cameraReconnects = cam.reconnects;
+  const PublishCounters p = pipeline_.publishCounters();
+  h.tilesPublished = p.tilesPublished;
+  h.tilesDropped = p.tilesDropped;
+  h.writeTimeouts = p.writeTimeouts;
+  h.bytesPublished = p.bytesPublished;
+  h.tileReaders = p.tileReaders;
+  h.tileLatencyP50Ms = pipeline_.tileLatency().quantileMs(0.5);
+  h.tileLatencyP99Ms = pipeline_.tileLatency().quantileMs(0.99);
+  for (const auto &s : pipeline_.stages())
+    h.stages.push_back({s.name, s.in, s.out, s.drops, s.ringHighWater, s.latencyP50Ms, s.latencyP99Ms});
+  return h;
 }
 
 } // namespace ici

@@ -61,7 +61,8 @@ struct ScanReport {
 
 class Daemon {
 public:
-  Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera);
+  // publisher (may be null: nothing is published) is owned by the daemon and fed by the pipeline.
+  Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera, std::unique_ptr<Publisher> publisher = nullptr);
   ~Daemon();
 
   void startPipeline();
@@ -76,6 +77,8 @@ public:
   [[nodiscard]] DaemonState state() const;
   [[nodiscard]] std::string statusJson() const;
   [[nodiscard]] std::string healthJson() const;
+  // The Health topic's sample: the counters of status and health in one value.
+  [[nodiscard]] HealthInfo healthInfo() const;
   [[nodiscard]] uint64_t acceptedCommands() const;
   [[nodiscard]] uint64_t rejectedCommands() const;
   [[nodiscard]] std::optional<ScanReport> lastScan() const;
@@ -94,6 +97,7 @@ private:
   ReconSetup setupFor(std::string &error) const;
 
   DaemonConfig config_;
+  std::unique_ptr<Publisher> publisher_; // before pipeline_: outlives its stage threads
   Pipeline pipeline_;
   mutable std::mutex mutex_;
   mutable std::condition_variable changed_;

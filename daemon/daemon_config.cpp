@@ -42,6 +42,7 @@ void validate(const DaemonConfig &c) {
   config::validateRecon(c.recon);
   validateCameraConfig(c.camera, "camera");
   validateModbusConfig(c.modbus, "modbus");
+  validateDdsConfig(c.dds, "dds");
   const auto &g = c.geometry;
   if (g.lightDirections.size() % 3 != 0)
     throw ConfigError("geometry.light_directions: " + std::to_string(g.lightDirections.size()) +
@@ -140,6 +141,7 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
   s.boolean("output.keep_tiles", &c->output.keepTiles, "keep output.dir/<scan id>/tiles/ after assembly");
   s.text("record.dir", &c->record.dir, {}, "raw scans as ici-scan/1 under record.dir/<scan id>/; empty = off");
   declareModbusConfig(s, &c->modbus, "modbus");
+  declareDdsConfig(s, &c->dds, "dds");
   s.text("control.socket", &c->control.socket, {}, "path of the local control socket (ici-ctl)");
   s.number("control.client_timeout_s", &c->control.clientTimeoutS, 0.1, 3600,
            "a control client silent this long is disconnected");

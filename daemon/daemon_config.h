@@ -13,6 +13,7 @@
 #include "core/recon_params.h"
 #include "core/scan.h"
 #include "drivers/camera/camera_config.h"
+#include "drivers/dds/dds_config.h"
 #include "drivers/plc/modbus_server.h"
 
 namespace ici {
@@ -89,6 +90,8 @@ struct DaemonConfig {
   } record;
 
   ModbusConfig modbus; // the PLC's Modbus TCP server (docs/modbus.md)
+
+  DdsConfig dds; // publishing over DDS (docs/dds.md)
 
   struct Control {
     std::string socket = "icid.sock";

@@ -26,6 +26,7 @@
 #include "daemon/notify.h"
 #include "drivers/plc/modbus_server.h"
 #include "drivers/camera/camera_config.h"
+#include "drivers/dds/dds_publisher.h"
 
 namespace {
 
@@ -124,8 +125,13 @@ int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uin
     const ici::DaemonState st = daemon.state();
     if (st == ici::DaemonState::Scanning || st == ici::DaemonState::Processing) {
       const auto h = daemon.pipeline().stages();
+      auto stage = [&](const char *name) {
+        for (const auto &s : h)
+          if (s.name == name) return s;
+        return ici::StageSnapshot{};
+      };
       spdlog::info("{}: {} frames in, {} estimates integrated, {} tiles written", ici::stateName(st),
-                   h.front().in, h[h.size() - 4].in, h[h.size() - 2].out);
+                   h.front().in, stage("integrate").in, stage("output").out);
     }
   }
   const auto last = daemon.lastScan();
@@ -212,7 +218,9 @@ int main(int argc, char **argv) {
   std::unique_ptr<ici::ControlServer> server;
   std::unique_ptr<ici::ModbusServer> modbus;
   try {
-    daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera));
+    std::unique_ptr<ici::Publisher> publisher; // DDS (docs/dds.md); none when dds.enabled is false
+    if (cfg.dds.enabled) publisher = std::make_unique<ici::DdsPublisher>(cfg.dds);
+    daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera), std::move(publisher));
     daemon->startPipeline();
     adapter = std::make_unique<ControlAdapter>(*daemon);
     ici::ControlServerOptions opts;
@@ -231,8 +239,9 @@ int main(int argc, char **argv) {
     spdlog::error("start-up failed: {}", e.what());
     return 1;
   }
-  spdlog::info("icid ready: camera {}, control socket {}, Modbus {}, results in {}", cfg.camera.driver,
-               cfg.control.socket, modbus ? fmt::format("{}:{}", cfg.modbus.bind, modbus->port()) : "off", cfg.output.dir);
+  spdlog::info("icid ready: camera {}, control socket {}, Modbus {}, DDS {}, results in {}", cfg.camera.driver,
+               cfg.control.socket, modbus ? fmt::format("{}:{}", cfg.modbus.bind, modbus->port()) : "off",
+               cfg.dds.enabled ? fmt::format("domain {}", cfg.dds.domain) : "off", cfg.output.dir);
   notifier.readyWithStatus("idle");
 
   int rc = 0;

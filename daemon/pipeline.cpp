@@ -63,16 +63,22 @@ std::string stagesJson(const std::vector<StageSnapshot> &stages) {
   return out + "]";
 }
 
-Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks)
+Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks,
+                   Publisher *publisher)
     : config_(config), camera_(std::move(camera)), callbacks_(std::move(callbacks)),
       lossless_(cameraPacedByConsumer(config.camera)),
       framePool_(static_cast<uint32_t>(config.pipeline.framePool), [](PoolHandle) { return FrameSlot{}; }),
       rowPool_(static_cast<uint32_t>(config.pipeline.rowPool), [](PoolHandle) { return RowSlot{}; }),
-      tilePool_(static_cast<uint32_t>(config.pipeline.tilePool), [](PoolHandle) { return TileSlot{}; }),
+      // Tiles queued for the publisher hold their slot: the pool is larger by that queue, so the TGV
+      // stage never waits on DDS.
+      tilePool_(static_cast<uint32_t>(config.pipeline.tilePool + (publisher ? config.dds.queue : 0)),
+                [](PoolHandle) { return TileSlot{}; }),
       framesRing_(static_cast<size_t>(config.pipeline.frames.capacity)),
       rowsRing_(static_cast<size_t>(config.pipeline.rows.capacity)),
       tilesRing_(static_cast<size_t>(config.pipeline.tiles.capacity)),
-      recordRing_(static_cast<size_t>(config.pipeline.record.capacity)), cameraError_("opening the camera") {
+      recordRing_(static_cast<size_t>(config.pipeline.record.capacity)), publisher_(publisher),
+      publishQueue_(static_cast<size_t>(config.dds.queue)), publishRing_(static_cast<size_t>(config.dds.queue) + 4),
+      cameraError_("opening the camera") {
   // spdlog's registry is created on first use: make that happen here, before the stage threads log.
   spdlog::default_logger();
   const int workers = config.pipeline.matchers;
@@ -97,6 +103,7 @@ void Pipeline::start() {
   threads_.emplace_back([this] { tgvLoop(); });
   threads_.emplace_back([this] { outputLoop(); });
   threads_.emplace_back([this] { recorderLoop(); });
+  if (publisher_) threads_.emplace_back([this] { publishLoop(); });
 }
 
 void Pipeline::shutdown() {
@@ -157,7 +164,18 @@ std::vector<StageSnapshot> Pipeline::stages() const {
   snap(tgvStats_);
   snap(outputStats_);
   snap(recordStats_);
+  if (publisher_) snap(publishStats_);
   return out;
+}
+
+PublishCounters Pipeline::publishCounters() const {
+  PublishCounters c;
+  c.tilesPublished = pubTiles_.load(std::memory_order_relaxed);
+  c.tilesDropped = pubDropped_.load(std::memory_order_relaxed);
+  c.writeTimeouts = pubTimeouts_.load(std::memory_order_relaxed);
+  c.bytesPublished = pubBytes_.load(std::memory_order_relaxed);
+  c.tileReaders = publisher_ ? publisher_->tileReaders() : 0;
+  return c;
 }
 
 void Pipeline::idleWait(int &spins) {
@@ -656,6 +674,17 @@ void Pipeline::integrateLoop() {
   size_t cursor = 0;
   int spins = 0;
   Msg m;
+  // Which frame first reached which rows (for the tiles' provenance): entry k covers rows
+  // [rowEnd of k-1, rowEnd of k). A fixed ring; when it is full the oldest entries are overwritten
+  // and rows fall back to the newest frame.
+  struct Reach {
+    int64_t rowEnd = 0;
+    FrameStamp frame;
+  };
+  std::vector<Reach> reach(4096);
+  size_t reachHead = 0, reachCount = 0;
+  FrameStamp newest;
+  int64_t realOffsetNs = 0; // CLOCK_REALTIME − CLOCK_MONOTONIC of this scan
   const auto rowSink = [&](const GridRow &row) {
     std::optional<PoolHandle> h = rowPool_.tryAcquire();
     int s = 0;
@@ -669,6 +698,12 @@ void Pipeline::integrateLoop() {
       slot.row.allocate(static_cast<int>(row.lightHeight.size()), row.height.cols);
     row.copyTo(slot.row);
     slot.lastFrameHostNs = newestHostNs;
+    while (reachCount > 0 && reach[reachHead].rowEnd <= row.j) {
+      reachHead = (reachHead + 1) % reach.size();
+      --reachCount;
+    }
+    slot.firstFrame = reachCount > 0 ? reach[reachHead].frame : newest;
+    slot.lastFrame = newest;
     scan->rowsClosed.fetch_add(1, std::memory_order_relaxed);
     if (pushBlocking(rowsRing_, {MsgKind::Frame, *h, scan}))
       integrateStats_.bump(integrateStats_.out);
@@ -690,6 +725,9 @@ void Pipeline::integrateLoop() {
       scan = m.scan;
       discard = false;
       newestHostNs = 0;
+      reachHead = reachCount = 0;
+      newest = FrameStamp{};
+      realOffsetNs = scan->startRealNs - scan->startMonoNs;
       try {
         integrator = std::make_unique<FrameIntegrator>(scan->setup);
       } catch (const std::exception &e) {
@@ -713,9 +751,22 @@ void Pipeline::integrateLoop() {
     EstimateSlot &slot = pool->at(m.handle);
     const auto t0 = monotonicNs();
     if (integrator && !discard && !scan->failed()) {
+      if (slot.hostNs >= newestHostNs)
+        newest = {slot.record.index, slot.record.timestampNs, slot.hostNs + realOffsetNs, slot.record.transportMm};
       newestHostNs = std::max(newestHostNs, slot.hostNs);
       const FrameEstimate e{slot.record, slot.image, slot.height, slot.confidence, slot.weight};
+      const int64_t reachedBefore = integrator->rowsReached();
       integrator->add(slot.light, e, rowSink);
+      if (integrator->rowsReached() > reachedBefore) {
+        const FrameStamp self{slot.record.index, slot.record.timestampNs, slot.hostNs + realOffsetNs,
+                              slot.record.transportMm};
+        if (reachCount == reach.size()) { // full: drop the oldest
+          reachHead = (reachHead + 1) % reach.size();
+          --reachCount;
+        }
+        reach[(reachHead + reachCount) % reach.size()] = {integrator->rowsReached(), self};
+        ++reachCount;
+      }
       scan->estimatesIntegrated.fetch_add(1, std::memory_order_relaxed);
     }
     pool->release(m.handle);
@@ -731,6 +782,9 @@ void Pipeline::tgvLoop() {
   ScanContext *scan = nullptr;
   bool discard = false;
   int64_t lastFrameHostNs = 0;
+  // First frame of each row still within a tile's reach (row j at j mod size), newest frame so far.
+  std::vector<FrameStamp> rowFirst;
+  FrameStamp lastFrame;
   int spins = 0;
   Msg m;
   const auto tileSink = [&](const Tile &t) {
@@ -753,7 +807,9 @@ void Pipeline::tgvLoop() {
         return;
       }
       slot.full[i].create(side, side, src.type());
-      view = slot.full[i](cv::Rect(0, 0, src.cols, src.rows));
+      // A continuous plane over the front of the buffer (not an ROI of it), so an edge tile too can be
+      // handed to the DDS serialiser as one array.
+      view = cv::Mat(src.rows, src.cols, src.type(), slot.full[i].data);
       src.copyTo(view);
     };
     Tile &d = slot.tile;
@@ -771,6 +827,8 @@ void Pipeline::tgvLoop() {
       into(5 + 2 * l, t.lightConf[l], d.lightConf[l]);
     }
     slot.lastFrameHostNs = lastFrameHostNs;
+    slot.firstFrame = rowFirst.empty() ? lastFrame : rowFirst[static_cast<size_t>(t.tileRow * side) % rowFirst.size()];
+    slot.lastFrame = lastFrame;
     if (pushBlocking(tilesRing_, {MsgKind::Frame, *h, scan}))
       tgvStats_.bump(tgvStats_.out);
     else
@@ -789,6 +847,8 @@ void Pipeline::tgvLoop() {
       discard = false;
       try {
         finisher = std::make_unique<TileFinisher>(finisherSetupOf(scan->setup));
+        rowFirst.assign(static_cast<size_t>(2 * (finisher->tileSide() + finisher->lookaheadRows()) + 8), FrameStamp{});
+        lastFrame = FrameStamp{};
       } catch (const std::exception &e) {
         discard = true;
         scan->fail(FaultCode::Reconstruction, e.what());
@@ -817,6 +877,8 @@ void Pipeline::tgvLoop() {
     const auto t0 = monotonicNs();
     if (finisher && !discard && !scan->failed()) {
       lastFrameHostNs = slot.lastFrameHostNs;
+      lastFrame = slot.lastFrame;
+      if (!rowFirst.empty()) rowFirst[static_cast<size_t>(slot.row.j) % rowFirst.size()] = slot.firstFrame;
       try {
         finisher->addRow(slot.row, tileSink);
       } catch (const std::exception &e) {
@@ -854,6 +916,7 @@ void Pipeline::outputLoop() {
         scan->fail(FaultCode::Output, e.what());
         reportFailure(scan);
       }
+      if (publisher_) pushBlocking(publishRing_, m); // room is kept for control messages: no wait in practice
       continue;
     }
     if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
@@ -871,6 +934,7 @@ void Pipeline::outputLoop() {
         reportFailure(scan);
         spdlog::error("scan {}: results not written: {}", scan->id, e.what());
       }
+      if (publisher_) pushBlocking(publishRing_, m); // after scan->outcome is written
       terminalDone(scan);
       scan = nullptr;
       continue;
@@ -878,6 +942,17 @@ void Pipeline::outputLoop() {
     outputStats_.bump(outputStats_.in);
     TileSlot &slot = tilePool_.at(m.handle);
     const auto t0 = monotonicNs();
+    if (publisher_ && !scan->failed()) {
+      // Hand the tile to the publish stage before writing it: the bus gets it without waiting for the
+      // disk. Never wait for the publisher: a full queue costs the bus this tile, counted.
+      tilePool_.retain(m.handle);
+      if (publishRing_.size() >= publishQueue_ || !publishRing_.tryPush({MsgKind::Frame, m.handle, scan})) {
+        tilePool_.release(m.handle);
+        scan->tilesUnpublished.fetch_add(1, std::memory_order_relaxed);
+        pubDropped_.fetch_add(1, std::memory_order_relaxed);
+        publishStats_.bump(publishStats_.drops);
+      }
+    }
     if (!scan->failed()) {
       try {
         output.addTile(slot.tile);
@@ -951,6 +1026,114 @@ void Pipeline::recorderLoop() {
     }
     framePool_.release(m.handle);
     recordStats_.latency.record(monotonicNs() - t0);
+  }
+}
+
+// ---- publish (DDS) -------------------------------------------------------------------------------
+
+void Pipeline::publishHealth() {
+  if (!callbacks_.health) return;
+  try {
+    if (publisher_->publishHealth(callbacks_.health()) == WriteResult::Ok) return;
+  } catch (const std::exception &e) {
+    spdlog::warn("health: {}", e.what());
+  }
+}
+
+void Pipeline::publishLoop() {
+  // Off the frame path: not pinned, normal scheduling (a slow bus must not take a pipeline CPU).
+  spdlog::debug("stage publish: {}", applyThreadPlan("ici-publish", StageThreadConfig{}));
+  const auto periodNs = static_cast<int64_t>(config_.dds.healthPeriodS * 1e9);
+  int64_t nextHealthNs = 0;
+  ScanContext *scan = nullptr;
+  int spins = 0;
+  Msg m;
+  auto eventOf = [&](ScanEventKind kind) {
+    ScanEventInfo e;
+    e.kind = kind;
+    e.scanId = scan->id;
+    e.partId = scan->partId;
+    e.timeNs = realtimeNs();
+    e.startedAtNs = scan->startRealNs;
+    e.tileSide = scan->setup.params.tgv.tileSize;
+    for (const auto &l : scan->setup.info.lights) e.lights.push_back(l.name);
+    return e;
+  };
+  while (running_.load(std::memory_order_relaxed)) {
+    const int64_t now = monotonicNs();
+    if (now >= nextHealthNs || (healthRequested_.load(std::memory_order_relaxed) && healthRequested_.exchange(false))) {
+      publishHealth();
+      nextHealthNs = now + periodNs;
+    }
+    if (!publishRing_.tryPop(m)) {
+      idleWait(spins);
+      continue;
+    }
+    spins = 0;
+    publishStats_.ringHighWater.store(publishRing_.highWaterMark(), std::memory_order_relaxed);
+    if (m.kind == MsgKind::Begin) {
+      scan = m.scan;
+      ScanEventInfo e = eventOf(ScanEventKind::Started);
+      e.status = "scanning";
+      publisher_->publishScanEvent(e);
+      continue;
+    }
+    if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      const ScanOutcome &o = scan->outcome;
+      ScanEventInfo e = eventOf(o.status == "ok" ? ScanEventKind::Ended : ScanEventKind::Failed);
+      e.status = o.status.empty() ? "failed" : o.status; // empty: the results could not be written
+      e.faultCode = static_cast<uint16_t>(scan->code());
+      e.faultName = faultName(scan->code());
+      e.faultMessage = o.failure.empty() ? scan->failure() : o.failure; // result.yaml's failure text
+      e.verdict = o.verdict;
+      e.verdictReason = o.verdictReason;
+      e.grid = o.grid;
+      e.framesAcquired = scan->framesAcquired.load();
+      e.framesDropped = scan->framesDropped.load();
+      e.tilesWritten = scan->tilesWritten.load();
+      e.tilesPublished = scan->tilesPublished.load();
+      e.tilesDropped = scan->tilesUnpublished.load();
+      e.lights = o.lights;
+      e.normals = o.normals;
+      e.summary = o.summary;
+      e.scanJson = o.scanJson;
+      if (publisher_->publishScanEvent(e) != WriteResult::Ok)
+        spdlog::warn("scan {}: the scan event was not published", scan->id);
+      ScanContext *done = scan;
+      scan = nullptr;
+      terminalDone(done);
+      requestHealth();
+      continue;
+    }
+    publishStats_.bump(publishStats_.in);
+    TileSlot &slot = tilePool_.at(m.handle);
+    const auto t0 = monotonicNs();
+    TileMeta meta;
+    meta.scanId = m.scan->id;
+    meta.partId = m.scan->partId;
+    meta.tileSide = m.scan->setup.params.tgv.tileSize;
+    meta.first = slot.firstFrame;
+    meta.last = slot.lastFrame;
+    meta.lights = &m.scan->setup.info.lights;
+    WriteResult r = WriteResult::Error;
+    try {
+      r = publisher_->publishTile(meta, slot.tile);
+    } catch (const std::exception &e) {
+      spdlog::warn("scan {}: tile {},{} not published: {}", m.scan->id, slot.tile.tileRow, slot.tile.tileCol, e.what());
+    }
+    if (r == WriteResult::Ok) {
+      m.scan->tilesPublished.fetch_add(1, std::memory_order_relaxed);
+      pubTiles_.fetch_add(1, std::memory_order_relaxed);
+      pubBytes_.fetch_add(Publisher::tileBytes(slot.tile), std::memory_order_relaxed);
+      publishStats_.bump(publishStats_.out);
+    } else {
+      if (r == WriteResult::Timeout) pubTimeouts_.fetch_add(1, std::memory_order_relaxed);
+      m.scan->tilesUnpublished.fetch_add(1, std::memory_order_relaxed);
+      pubDropped_.fetch_add(1, std::memory_order_relaxed);
+      publishStats_.bump(publishStats_.drops);
+    }
+    tilePool_.release(m.handle);
+    publishStats_.latency.record(monotonicNs() - t0);
   }
 }
 

@@ -4,7 +4,7 @@
 //
 //   camera ─► acquisition ─[frames]─► demux ─[light s]─► matcher k (lights s ≡ k mod M) ─[estimates k]─►
 //            │                                    fuse+integrate ─[rows]─► TGV+tile ─[tiles]─► output
-//            └─[record]─► recorder (when record.dir is set)
+//            └─[record]─► recorder (when record.dir is set)                            └─[publish]─► DDS publisher
 //
 // Scans travel as Begin … frames … End (or Abort) messages carrying their ScanContext. A stage with several
 // input rings hands a control message on only once it heads all of them, so every stage sees the whole
@@ -29,6 +29,7 @@
 #include "daemon/scan_context.h"
 #include "daemon/stage_stats.h"
 #include "drivers/camera/camera.h"
+#include "drivers/dds/publisher.h"
 
 namespace ici {
 
@@ -57,11 +58,20 @@ struct PipelineCallbacks {
   std::function<void(ScanContext &)> acquisitionEnded; // the scan's last frame was taken (→ processing)
   std::function<void(ScanContext &)> scanFinished;     // results and recording are complete (→ idle/fault)
   std::function<void(ScanContext &)> scanFailed;       // a stage reported a fault (first report only)
+  std::function<HealthInfo()> health;                  // the daemon's counters, for the Health topic
+};
+
+// The publish stage's counters (cumulative since start).
+struct PublishCounters {
+  uint64_t tilesPublished = 0, tilesDropped = 0, writeTimeouts = 0, bytesPublished = 0;
+  uint32_t tileReaders = 0;
 };
 
 class Pipeline {
 public:
-  Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks);
+  // publisher (borrowed, may be null: nothing is published) must outlive the pipeline.
+  Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks,
+           Publisher *publisher = nullptr);
   ~Pipeline();
   Pipeline(const Pipeline &) = delete;
   Pipeline &operator=(const Pipeline &) = delete;
@@ -84,6 +94,10 @@ public:
   [[nodiscard]] std::optional<SourceScan> sourceScan() const;
 
   [[nodiscard]] std::vector<StageSnapshot> stages() const;
+  // Publishing (DDS): whether a publisher is attached, its counters, and a health sample soon.
+  [[nodiscard]] bool publishing() const { return publisher_ != nullptr; }
+  [[nodiscard]] PublishCounters publishCounters() const;
+  void requestHealth() { healthRequested_.store(true, std::memory_order_release); }
   // Tile latency: from the newest frame integrated when the tile's last row closed to the tile written.
   [[nodiscard]] const LatencyHistogram &tileLatency() const { return tileLatency_; }
 
@@ -102,11 +116,13 @@ private:
   struct RowSlot {
     GridRow row;
     int64_t lastFrameHostNs = 0;
+    FrameStamp firstFrame, lastFrame; // first frame that reached the row; newest when it closed
   };
   struct TileSlot {
-    Tile tile;                 // views into the buffers below
+    Tile tile;                 // continuous headers over the front of the buffers below
     std::vector<cv::Mat> full; // planes at full tile size, allocated once
     int64_t lastFrameHostNs = 0;
+    FrameStamp firstFrame, lastFrame;
   };
   enum class Command { None, Begin, Stop, Abort };
 
@@ -117,6 +133,8 @@ private:
   void tgvLoop();
   void outputLoop();
   void recorderLoop();
+  void publishLoop();
+  void publishHealth();
 
   // Pops the next message from several rings: frames in turn, a control message once it heads all.
   bool popMerged(std::vector<SpscRing<Msg> *> &rings, size_t &cursor, Msg &out, size_t *from = nullptr);
@@ -148,9 +166,14 @@ private:
   SpscRing<Msg> rowsRing_;
   SpscRing<Msg> tilesRing_;
   SpscRing<Msg> recordRing_;
+  Publisher *publisher_ = nullptr;
+  size_t publishQueue_ = 0; // tiles that may wait in publishRing_ (dds.queue); the rest is room for controls
+  SpscRing<Msg> publishRing_; // output → publish: tile handles (retained) and the scan's Begin/End
+  std::atomic<bool> healthRequested_{false};
+  std::atomic<uint64_t> pubTiles_{0}, pubDropped_{0}, pubTimeouts_{0}, pubBytes_{0};
 
   StageStats acqStats_{"acquisition"}, demuxStats_{"demux"}, integrateStats_{"integrate"}, tgvStats_{"tgv"},
-      outputStats_{"output"}, recordStats_{"recorder"};
+      outputStats_{"output"}, recordStats_{"recorder"}, publishStats_{"publish"};
   std::vector<std::unique_ptr<StageStats>> matcherStats_;
   LatencyHistogram tileLatency_;
 

@@ -7,10 +7,13 @@
 
 #include <atomic>
 #include <cstdint>
+#include <map>
 #include <mutex>
 #include <string>
+#include <vector>
 
 #include "core/reconstructor.h"
+#include "drivers/dds/publisher.h"
 
 namespace ici {
 
@@ -30,6 +33,21 @@ enum class FaultCode : uint16_t {
 
 const char *faultName(FaultCode code);
 
+// What the output stage wrote when the scan ended: the scan event at its end repeats it (DDS). Written
+// by the output stage before it hands the scan's End to the publish stage (the ring orders it).
+struct ScanOutcome {
+  std::string status; // ok | failed | aborted
+  std::string failure; // result.yaml's failure when not ok
+  Grid grid;          // of the result
+  bool normals = false;
+  std::vector<std::string> lights;
+  std::map<std::string, std::string> summary; // result.yaml's summary
+  std::string scanJson;                       // scan.json as written
+  // The pass/fail verdict: none until recipes judge a scan (set it here, in ScanOutput::finish).
+  Verdict verdict = Verdict::None;
+  std::string verdictReason;
+};
+
 struct ScanContext {
   std::string id;
   uint32_t partId = 0;
@@ -47,9 +65,12 @@ struct ScanContext {
   std::atomic<uint64_t> framesRecorded{0};
   std::atomic<uint64_t> recordDropped{0};
   std::atomic<uint64_t> lightMismatches{0}; // frames whose reported light differs from the sequence
+  std::atomic<uint64_t> tilesPublished{0};  // sent over DDS
+  std::atomic<uint64_t> tilesUnpublished{0}; // not sent: the publisher's queue was full or a write timed out
   std::atomic<int64_t> acquisitionEndMonoNs{0};
   std::atomic<int64_t> rows{0};             // grid rows closed (set by the TGV stage at the end)
-  std::atomic<int> terminalStagesLeft{0};   // output (+ recorder): the last one to finish reports the scan
+  std::atomic<int> terminalStagesLeft{0};   // output (+ recorder, + publish): the last one to finish reports the scan
+  ScanOutcome outcome;                      // see ScanOutcome
 
   void fail(FaultCode code, const std::string &why) {
     std::lock_guard lock(mutex_);

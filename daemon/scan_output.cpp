@@ -10,6 +10,7 @@
 #include "core/clock.h"
 #include "core/io/result_io.h"
 #include "core/io/scan_io.h"
+#include "core/io/tile_dirs.h"
 #include "daemon/control/json.h"
 #include "daemon/pipeline.h"
 
@@ -27,22 +28,6 @@ std::string isoUtc(int64_t realNs) {
 }
 
 
-Tile tileOf(const Result &r, int64_t row, int col) {
-  Tile t;
-  t.tileRow = row;
-  t.tileCol = col;
-  t.grid = r.grid;
-  t.height = r.height;
-  t.confidence = r.confidence;
-  t.texture = r.texture;
-  t.normals = r.normals;
-  for (const auto &l : r.lights) {
-    t.lightHeight.push_back(l.height);
-    t.lightConf.push_back(l.confidence);
-  }
-  return t;
-}
-
 } // namespace
 
 ScanOutput::ScanOutput(std::filesystem::path root, bool keepTiles) : root_(std::move(root)), keepTiles_(keepTiles) {}
@@ -50,6 +35,8 @@ ScanOutput::ScanOutput(std::filesystem::path root, bool keepTiles) : root_(std::
 void ScanOutput::begin(const ScanContext &scan) {
   tiles_.clear();
   lights_ = scan.setup.info.lights;
+  lightNames_.clear();
+  for (const auto &l : lights_) lightNames_.push_back(l.name);
   const auto dir = scanDir(scan) / "tiles";
   tileDir_ = dir;
   std::error_code ec;
@@ -58,18 +45,8 @@ void ScanOutput::begin(const ScanContext &scan) {
 }
 
 void ScanOutput::addTile(const Tile &tile) {
-  Result r;
-  r.grid = tile.grid;
-  r.height = tile.height;
-  r.confidence = tile.confidence;
-  r.texture = tile.texture;
-  r.normals = tile.normals;
-  for (size_t l = 0; l < lights_.size() && l < tile.lightHeight.size(); ++l)
-    r.lights.push_back({lights_[l].name, tile.lightHeight[l], tile.lightConf[l]});
-  r.summary["tile_row"] = std::to_string(tile.tileRow);
-  r.summary["tile_col"] = std::to_string(tile.tileCol);
-  const auto out = tileDir_ / fmt::format("r{:05d}_c{:03d}", tile.tileRow, tile.tileCol);
-  writeResult(out, r);
+  const auto out = tileDirOf(tileDir_, tile.tileRow, tile.tileCol);
+  writeTileDir(out, tile, lightNames_);
   tiles_.push_back(out);
 }
 
@@ -84,10 +61,7 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
   if (ok) {
     const bool normals = scan.setup.params.photometric.enabled && lights_.size() >= 3;
     result = emptyResult(grid, lights_, normals);
-    for (const auto &t : tiles_) {
-      const Result tr = readResult(t);
-      placeTile(result, tileOf(tr, 0, 0));
-    }
+    placeTileDirs(result, tiles_);
     summarize(result, scan.setup.heightUnitMm);
     ReconStats stats;
     stats.framesIn = scan.framesMatched.load();
@@ -152,6 +126,18 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
       .addRaw("tile_latency", latency.str())
       .add("recording", scan.recording ? scan.id : "");
   writeFileAtomic(dir / "scan.json", doc.str() + "\n");
+  // What the scan event at the end repeats (DDS): the same result, so a subscriber writes the same files.
+  ScanOutcome &o = scan.outcome;
+  o.status = status;
+  o.failure = result.failure;
+  o.grid = result.grid;
+  o.normals = !result.normals.empty();
+  o.lights.clear();
+  for (const auto &l : result.lights) o.lights.push_back(l.name);
+  o.summary = result.summary;
+  o.scanJson = doc.str() + "\n";
+  o.verdict = Verdict::None; // recipes will judge the scan here
+  o.verdictReason.clear();
   spdlog::info("scan {} {}: {} frames ({} dropped), {} tiles{}{}", scan.id, status, scan.framesAcquired.load(),
                scan.framesDropped.load(), scan.tilesWritten.load(), ok ? "" : ": ", ok ? "" : result.failure);
 }

@@ -1,5 +1,5 @@
 #pragma once
-// The output stage's file side (until DDS lands): each finished tile is written as soon as it arrives
+// The output stage's file side (the bus side is the publish stage, drivers/dds): each finished tile is written as soon as it arrives
 // under output.dir/<scan id>/tiles/rRRRRR_cCCC/ (a DESIGN §3 directory of the tile's own grid), and at the
 // end of the scan the assembled result of DESIGN §3 plus scan.json (ids, timing, counters, summary)
 // go to output.dir/<scan id>/. Memory does not grow with scan length: the assembly reads the tiles back
@@ -36,6 +36,7 @@ private:
   bool keepTiles_;
   std::vector<std::filesystem::path> tiles_; // written this scan
   std::vector<Light> lights_;
+  std::vector<std::string> lightNames_;
   std::filesystem::path tileDir_;
 };
 

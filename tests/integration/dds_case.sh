@@ -1,0 +1,132 @@
+#!/usr/bin/env bash
+# icid on DDS with real peers in other processes: ici-sub assembling scans, late joiners, slow and
+# killed subscribers, a wrong-typed writer and a writer of malformed samples. Runs inside the test
+# command's private network namespace; each case has its own DDS domain (no cross-talk under ctest -j).
+# usage: dds_case.sh BIN_DIR SOURCE_DIR WORK_DIR CASE DOMAIN
+set -euo pipefail
+bin="$1" src="$2" work="$3" case="$4" domain="$5"
+dir="$work/dds-$case"
+rm -rf "$dir"
+mkdir -p "$dir"
+cd "$dir"
+pids=()
+cleanup() { for p in "${pids[@]}"; do kill -9 "$p" 2>/dev/null || true; done; }
+trap cleanup EXIT
+ctl() { "$bin/ici-ctl" --socket "$dir/icid.sock" "$@"; }
+json() { /usr/bin/python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1]))" "$1"; }
+compare() { /usr/bin/python3 "$src/tests/integration/compare_results.py" "$@"; }
+# A small sim scene so a scan takes seconds; DDS on this case's domain, the built-in loopback XML.
+small=(--set 'camera.sim.overrides=["transport.frames=48"]' --set recon.tgv.iterations=60 --set output.dir="$dir/results"
+       --set control.socket="$dir/icid.sock" --set modbus.enabled=false --set dds.domain="$domain" --set dds.source=line1)
+sub() { "$bin/ici-sub" --domain "$domain" "$@"; }
+# Starts icid in the background, waits for its camera.
+start_icid() {
+  "$bin/icid" "${small[@]}" "$@" >icid.log 2>&1 &
+  pids+=($!)
+  for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && return 0; sleep 0.2; done
+  echo "icid did not come up"; cat icid.log; exit 1
+}
+# Waits until the daemon's tile writer has matched N readers (discovery over unicast loopback).
+wait_readers() {
+  for _ in $(seq 100); do
+    [ "$(ctl health | json "d['dds']['tile_readers']")" -ge "$1" ] && return 0
+    sleep 0.1
+  done
+  echo "ici-sub was not discovered"; ctl health; exit 1
+}
+scan() { ctl start --part "$1" && ctl wait-state idle --timeout 120; }
+last_id() { ctl status | json "d['last_scan']['scan_id']"; }
+
+case "$case" in
+  identical)
+    # ici-sub in its own process receives every tile of a scan and writes exactly the daemon's files.
+    sub --out "$dir/sub" --count 1 --timeout 120 --events >sub.out 2>sub.err &
+    subpid=$!
+    pids+=($subpid)
+    start_icid
+    wait_readers 1
+    scan 21
+    id=$(last_id)
+    rc=0; wait "$subpid" || rc=$?
+    cat sub.out sub.err
+    test "$rc" -eq 0
+    grep -q "scan $id part 21 from line1: ok, 6/6 tiles" sub.out
+    compare "results/$id" "sub/$id"
+    ctl health | tee h
+    json "d['dds']['tiles_published'], d['dds']['tiles_dropped']" <h | grep -qx "(6, 0)"
+    ;;
+  late-joiner)
+    # A subscriber that starts after the scan still gets the last ScanEvent and Health (transient-local):
+    # health is published once a minute here, so only durability can deliver it within the timeout.
+    start_icid --set dds.health_period_s=60
+    scan 22
+    id=$(last_id)
+    sleep 1
+    sub --out "$dir/sub" --timeout 4 --events >sub.out 2>sub.err || true
+    cat sub.out sub.err
+    grep -q "event line1 ended: scan $id part 22 ok" sub.out
+    grep -q "last scan from line1 before this subscriber: $id part 22 ok" sub.out
+    grep -q "health line1: state idle, scans 1, last scan $id" sub.out
+    test ! -e "sub/$id" # history is reported, not written as an empty scan
+    ;;
+  slow-killed)
+    # Scan A with no subscriber; scan B with a slow subscriber (one tile buffered, 1.5 s per tile) and one
+    # killed mid-scan. The daemon drops no frame in either, and its results are the same bit for bit.
+    start_icid --set camera.sim.frame_rate_hz=20
+    scan 31
+    a=$(last_id)
+    sub --out "$dir/slow" --depth 1 --delay-ms 1500 --grace 1 --count 1 --timeout 120 >slow.out 2>&1 &
+    slow=$!
+    pids+=($slow)
+    sub --out "$dir/killed" >killed.out 2>&1 &
+    killed=$!
+    pids+=($killed)
+    wait_readers 2
+    ctl start --part 32
+    for _ in $(seq 300); do [ "$(ctl status | json "d['tiles']")" -ge 1 ] && break; sleep 0.1; done
+    kill -9 "$killed"
+    ctl wait-state idle --timeout 120
+    b=$(last_id)
+    for id in "$a" "$b"; do
+      json "d['status'], d['counters']['frames_acquired'], d['counters']['frames_dropped']" <"results/$id/scan.json" | tee s
+      grep -qx "('ok', 48, 0)" s
+    done
+    mkdir -p ra rb
+    for f in height.tiff confidence.tiff texture.png normals.tiff lights; do
+      [ -e "results/$a/$f" ] && cp -r "results/$a/$f" ra/ && cp -r "results/$b/$f" rb/
+    done
+    compare ra rb
+    rc=0; wait "$slow" || rc=$?
+    cat slow.out
+    ctl health | tee h
+    # The slow subscriber lost tiles in its own one-deep buffer and says which; exit 1 = incomplete.
+    test "$rc" -eq 1
+    grep -q "INCOMPLETE" slow.out
+    ;;
+  bad-peers)
+    # A writer of icid/v1/Tile with a different type never matches; malformed samples are refused with the
+    # reason; ici-sub then assembles a real scan as if nothing happened.
+    sub --out "$dir/sub" --count 1 --timeout 120 >sub.out 2>sub.err &
+    subpid=$!
+    pids+=($subpid)
+    "$bin/dds_wrong_type_peer" "$domain" | tee wrong.out
+    grep -q "matched readers: 0" wrong.out
+    "$bin/dds_malformed_peer" "$domain" | tee bad.out
+    grep -q "sent 9 malformed samples to 1 reader" bad.out
+    start_icid
+    wait_readers 1
+    scan 41
+    id=$(last_id)
+    rc=0; wait "$subpid" || rc=$?
+    cat sub.out sub.err
+    test "$rc" -eq 0
+    for why in "height: 10 values for a 4x4 tile" "tile -5, 0: out of range" "scan_id: '../../etc'" \
+               "grid.pitch_mm: nan" "grid: 0x4 cells" "tile_side: 0" "lights\[0\].confidence: 3 values" \
+               "normals: 5 values" "lights\[0\].name: '../x'"; do
+      grep -q "rejected tile from 'impostor': $why" sub.err || { echo "no complaint: $why"; exit 1; }
+    done
+    compare "results/$id" "sub/$id"
+    ;;
+  *) echo "unknown case $case"; exit 2 ;;
+esac
+echo "1 passed, 0 failed"

@@ -1,0 +1,200 @@
+#include "tools/sub/scan_assembler.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <fmt/format.h>
+
+#include "core/io/result_io.h"
+#include "core/io/scan_io.h"
+#include "core/io/tile_dirs.h"
+
+namespace ici {
+
+namespace {
+
+std::string tileName(int64_t row, int col) { return fmt::format("r{:05d}_c{:03d}", row, col); }
+
+std::string summaryText(const std::map<std::string, std::string> &summary) {
+  std::string out;
+  auto pct = [&](const char *key, const char *label) {
+    const auto it = summary.find(key);
+    if (it == summary.end()) return;
+    try {
+      out += fmt::format(", {} {:.1f}%", label, 100.0 * std::stod(it->second));
+    } catch (const std::exception &) {
+    }
+  };
+  pct("coverage", "coverage");
+  if (const auto it = summary.find("mean_confidence"); it != summary.end()) out += ", mean confidence " + it->second;
+  return out;
+}
+
+} // namespace
+
+ScanAssembler::ScanAssembler(std::filesystem::path root, double graceS, bool writeFiles)
+    : root_(std::move(root)), graceNs_(static_cast<int64_t>(graceS * 1e9)), writeFiles_(writeFiles) {}
+
+std::string ScanAssembler::onStarted(const std::string &source, const ScanEventInfo &e, int64_t) {
+  const Key key{source, e.scanId};
+  if (finished_.count(key) || scans_.count(key)) return "";
+  State &s = scans_[key];
+  s.source = source;
+  s.scanId = e.scanId;
+  s.partId = e.partId;
+  s.tileSide = e.tileSide;
+  return fmt::format("scan {} part {} from {}: started", e.scanId, e.partId, source);
+}
+
+std::string ScanAssembler::onTile(const std::string &source, const std::string &scanId, uint32_t partId, int tileSide,
+                                  const Tile &tile, const std::vector<std::string> &lightNames, int64_t) {
+  const Key key{source, scanId};
+  if (finished_.count(key)) {
+    ++late_;
+    return fmt::format("scan {}: tile {} arrived after the scan was written: ignored", scanId,
+                       tileName(tile.tileRow, tile.tileCol));
+  }
+  std::string line;
+  auto it = scans_.find(key);
+  if (it == scans_.end()) { // joined mid-scan: the start event went by before this subscriber
+    it = scans_.emplace(key, State{}).first;
+    it->second.source = source;
+    it->second.scanId = scanId;
+    line = fmt::format("scan {} part {} from {}: joined while running (tiles before now are missing)", scanId,
+                       partId, source);
+  }
+  State &s = it->second;
+  s.partId = partId;
+  s.tileSide = tileSide;
+  if (!s.tiles.insert({tile.tileRow, tile.tileCol}).second) {
+    ++duplicates_;
+    return "";
+  }
+  if (writeFiles_) {
+    const auto dir = tileDirOf(root_ / scanId / "tiles", tile.tileRow, tile.tileCol);
+    writeTileDir(dir, tile, lightNames);
+    s.dirs.push_back({{tile.tileRow, tile.tileCol}, dir});
+  }
+  return line;
+}
+
+std::string ScanAssembler::onEnded(const std::string &source, const ScanEventInfo &e, int64_t nowNs) {
+  const Key key{source, e.scanId};
+  if (finished_.count(key)) return "";
+  auto it = scans_.find(key);
+  if (it == scans_.end()) // the last event before this subscriber joined (transient-local): history only
+    return fmt::format("last scan from {} before this subscriber: {} part {} {}, {} tiles", source, e.scanId,
+                       e.partId, e.status, e.tilesWritten);
+  it->second.end = e;
+  it->second.endNs = nowNs;
+  it->second.partId = e.partId;
+  return "";
+}
+
+std::vector<AssembledScan> ScanAssembler::poll(int64_t nowNs) {
+  std::vector<AssembledScan> out;
+  for (auto it = scans_.begin(); it != scans_.end();) {
+    State &s = it->second;
+    bool ready = false;
+    if (s.end) {
+      const ScanEventInfo &e = *s.end;
+      const int64_t side = std::max(1, e.tileSide);
+      // Tiles and events travel on different topics: tiles may still be on their way after the end.
+      // Wait for every expected tile (ended) or every published one (failed), or the grace period.
+      const uint64_t wanted = e.kind == ScanEventKind::Ended
+                                  ? static_cast<uint64_t>((e.grid.height + side - 1) / side) *
+                                        static_cast<uint64_t>((e.grid.width + side - 1) / side)
+                                  : e.tilesPublished;
+      ready = s.tiles.size() >= wanted || nowNs - s.endNs >= graceNs_;
+    }
+    if (ready) {
+      out.push_back(write(s));
+      finished_.insert(it->first);
+      it = scans_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  return out;
+}
+
+std::vector<AssembledScan> ScanAssembler::flush() {
+  std::vector<AssembledScan> out;
+  for (auto it = scans_.begin(); it != scans_.end();) {
+    if (it->second.end) {
+      out.push_back(write(it->second));
+      finished_.insert(it->first);
+      it = scans_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+  return out;
+}
+
+AssembledScan ScanAssembler::write(State &s) {
+  const ScanEventInfo &e = *s.end;
+  AssembledScan a;
+  a.source = s.source;
+  a.scanId = s.scanId;
+  a.partId = e.partId;
+  a.tilesReceived = s.tiles.size();
+  const auto dir = root_ / s.scanId;
+  Result result;
+  if (e.kind == ScanEventKind::Ended) {
+    const int side = std::max(1, e.tileSide);
+    const int rows = (e.grid.height + side - 1) / side, cols = (e.grid.width + side - 1) / side;
+    a.tilesExpected = static_cast<size_t>(rows) * static_cast<size_t>(cols);
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < cols; ++c)
+        if (!s.tiles.count({r, c})) a.missing.push_back(tileName(r, c));
+    // Tiles outside the grid the end event announced (a peer's mistake) are never placed.
+    std::vector<std::filesystem::path> inside;
+    for (const auto &[index, path] : s.dirs)
+      if (index.first < rows && index.second < cols) inside.push_back(path);
+    a.complete = a.missing.empty();
+    if (a.complete) {
+      std::vector<Light> lights;
+      for (const auto &n : e.lights) lights.push_back({n, {0.0, 0.0, 1.0}});
+      result = emptyResult(e.grid, lights, e.normals);
+      if (writeFiles_) placeTileDirs(result, inside);
+      result.summary = e.summary;
+      a.status = "ok";
+    } else {
+      result.grid = e.grid;
+      result.status = "failed";
+      std::string list;
+      for (size_t i = 0; i < a.missing.size() && i < 32; ++i) list += (i ? ", " : "") + a.missing[i];
+      if (a.missing.size() > 32) list += fmt::format(", ... ({} more)", a.missing.size() - 32);
+      result.failure = fmt::format("incomplete: {} of {} tiles received over DDS; missing {}", a.tilesReceived,
+                                   a.tilesExpected, list);
+      a.status = "failed";
+    }
+  } else {
+    result.grid = e.grid;
+    if (!(result.grid.pitchMm > 0)) result.grid.pitchMm = 1.0;
+    result.status = "failed";
+    result.failure = e.faultMessage;
+    a.status = e.status.empty() ? "failed" : e.status;
+  }
+  if (writeFiles_) {
+    std::filesystem::create_directories(dir);
+    writeResult(dir, result);
+    if (!e.scanJson.empty()) writeFileAtomic(dir / "scan.json", e.scanJson);
+  }
+  if (e.kind == ScanEventKind::Ended && a.complete) {
+    a.line = fmt::format("scan {} part {} from {}: ok, {}/{} tiles{} -> {}", s.scanId, e.partId, s.source,
+                         a.tilesReceived, a.tilesExpected, summaryText(e.summary), dir.string());
+  } else if (e.kind == ScanEventKind::Ended) {
+    a.line = fmt::format("scan {} part {} from {}: INCOMPLETE, {}/{} tiles ({} not published by the daemon); "
+                         "missing: {}",
+                         s.scanId, e.partId, s.source, a.tilesReceived, a.tilesExpected, e.tilesDropped,
+                         result.failure.substr(result.failure.find("missing ") + 8));
+  } else {
+    a.line = fmt::format("scan {} part {} from {}: {} ({}): {}, {} tiles received", s.scanId, e.partId, s.source,
+                         a.status, e.faultName, e.faultMessage, a.tilesReceived);
+  }
+  return a;
+}
+
+} // namespace ici
