@@ -103,8 +103,12 @@ DdsPublisher::DdsPublisher(const DdsConfig &config) : impl_(std::make_unique<Imp
     const std::string h = dds::ros2Topic(config.ros2Prefix, "height"), c = dds::ros2Topic(config.ros2Prefix, "confidence");
     m.rosHeightTopic = topic(&sensor_msgs_msg_dds__Image__desc, h);
     m.rosConfTopic = topic(&sensor_msgs_msg_dds__Image__desc, c);
-    m.rosHeightWriter = writer(m.rosHeightTopic, tq, h);
-    m.rosConfWriter = writer(m.rosConfTopic, tq, c);
+    // ROS 2 (rmw_cyclonedds) speaks plain CDR (XCDR1): say so, whatever Cyclone's default becomes.
+    const dds::Qos rq = dds::tileQos(config.tileHistory, config.maxBlockingMs);
+    const dds_data_representation_id_t xcdr1[] = {DDS_DATA_REPRESENTATION_XCDR1};
+    dds_qset_data_representation(rq.get(), 1, xcdr1);
+    m.rosHeightWriter = writer(m.rosHeightTopic, rq, h);
+    m.rosConfWriter = writer(m.rosConfTopic, rq, c);
   }
   put(m.tile.source, m.source);
   m.tile.lights._buffer = m.lights;
