@@ -3,3 +3,6 @@
 # RESOURCE_LOCK so its cases never overlap.
 ici_add_unit_test(test_dds SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_dds.cpp
                   LIBS ici_dds ici_sub_assembler LABELS dds PROPERTIES RESOURCE_LOCK dds_unit)
+# The daemon's publish stage against the Publisher twin (no sockets).
+ici_add_unit_test(test_daemon_publish SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon_publish.cpp
+                  LIBS icid_daemon ici_sim LABELS dds)
