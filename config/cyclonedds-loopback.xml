@@ -22,7 +22,10 @@
       </Peers>
     </Discovery>
     <Internal>
-      <SocketReceiveBufferSize min="default"/>
+      <!-- A whole tile (3.4 MB with 4 lights and normals) arrives as one burst of fragments: a receive
+           buffer that holds it avoids losses and their 100 ms repair round (p50 100 ms -> 2.5 ms,
+           docs/dds.md). Capped by net.core.rmem_max; a smaller grant costs latency, not data. -->
+      <SocketReceiveBufferSize min="default" max="4MB"/>
       <Watermarks>
         <WhcHigh>8MB</WhcHigh>
       </Watermarks>

@@ -20,7 +20,7 @@ pids=()
 trap 'for p in "${pids[@]}"; do kill -9 "$p" 2>/dev/null || true; done' EXIT
 
 echo "== 1. daemon at full rate: tile latency publish -> receipt (ici-sub, another process)"
-"$bin/ici-sub" --domain 50 --out sub1 --count 1 --timeout 600 --stats >lat.out 2>&1 &
+"$bin/ici-sub" --domain 50 --no-write --count 1 --timeout 600 --stats >lat.out 2>&1 &
 sp=$!; pids+=($sp)
 sleep 1
 "$bin/icid" --once --part 1 --set log.level=warn --set dds.domain=50 --set output.dir="$work/results" \
@@ -41,7 +41,7 @@ for n in 1 3; do
   echo "== 2. sustained, $n subscriber(s), ${secs} s, sample $size bytes"
   subs=()
   for i in $(seq "$n"); do
-    "$bin/ici-sub" --domain 52 --no-write --stats --timeout $((secs + 6)) --depth 64 >"sub$n-$i.out" 2>&1 &
+    "$bin/ici-sub" --domain 52 --no-write --stats --timeout $((secs + 6)) --depth 8 >"sub$n-$i.out" 2>&1 &
     subs+=($!); pids+=($!)
   done
   "$bin/bench_dds_publish" 52 "$secs" --readers "$n"
@@ -50,21 +50,23 @@ for n in 1 3; do
   echo "-- ddsperf, same sample size, $n subscriber(s)"
   dsubs=()
   for i in $(seq "$n"); do
-    ddsperf -i 53 -D $((secs + 2)) sub >"ddsperf$n-$i.out" 2>&1 &
+    ddsperf -i 53 -D $((secs + 2)) -k 8 sub >"ddsperf$n-$i.out" 2>&1 &
     dsubs+=($!); pids+=($!)
   done
   sleep 1
-  ddsperf -i 53 -D "$secs" -Qminmatch:$((n + 1)) -Qinitwait:5 pub size "$size" >"ddsperf-pub$n.out" 2>&1 || true
+  # Reliable keep-last 8, as icid/v1/Tile: the writer never waits, a subscriber takes what it can.
+  ddsperf -i 53 -D "$secs" -k 8 -Qminmatch:"$n" -Qinitwait:5 pub size "$size" >"ddsperf-pub$n.out" 2>&1 || true
   for p in "${dsubs[@]}"; do wait "$p" || true; done
   for i in $(seq "$n"); do
     python3 - "ddsperf$n-$i.out" "$size" <<'PY'
 import re, sys
-rates = [float(m.group(1)) for m in re.finditer(r"rate ([0-9.]+) kS/s", open(sys.argv[1]).read())]
+# "rate X kS/s Y Mb/s": Y is the payload bit rate of the last interval.
+rates = [float(m.group(1)) for m in re.finditer(r"rate [0-9.]+ kS/s ([0-9.]+) Mb/s", open(sys.argv[1]).read())]
 rates = rates[1:-1] or rates  # drop the partial first and last seconds
 size = int(sys.argv[2])
 if rates:
-    r = sum(rates) / len(rates) * 1e3
-    print(f"ddsperf sub: {r:.1f} samples/s, {r * size / 1e6:.1f} MB/s (mean of {len(rates)} one-second reports)")
+    mb = sum(rates) / len(rates) / 8
+    print(f"ddsperf sub: {mb * 1e6 / size:.1f} samples/s, {mb:.1f} MB/s (mean of {len(rates)} one-second reports)")
 else:
     print("ddsperf sub: no data")
 PY

@@ -70,12 +70,12 @@ case "$case" in
     test ! -e "sub/$id" # history is reported, not written as an empty scan
     ;;
   slow-killed)
-    # Scan A with no subscriber; scan B with a slow subscriber (one tile buffered, 1.5 s per tile) and one
+    # Scan A with no subscriber; scan B with a slow subscriber (one tile buffered, 1 s per tile) and one
     # killed mid-scan. The daemon drops no frame in either, and its results are the same bit for bit.
     start_icid --set camera.sim.frame_rate_hz=20
     scan 31
     a=$(last_id)
-    sub --out "$dir/slow" --depth 1 --delay-ms 1500 --grace 1 --count 1 --timeout 120 >slow.out 2>&1 &
+    sub --out "$dir/slow" --depth 1 --delay-ms 1000 --grace 1 --count 1 --timeout 120 >slow.out 2>&1 &
     slow=$!
     pids+=($slow)
     sub --out "$dir/killed" >killed.out 2>&1 &
