@@ -61,8 +61,7 @@ struct ScanReport {
 
 class Daemon {
 public:
-  // publisher (may be null: nothing is published) is owned by the daemon and fed by the pipeline.
-  Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera, std::unique_ptr<Publisher> publisher = nullptr);
+  Daemon(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineDevices devices = {});
   ~Daemon();
 
   void startPipeline();
@@ -97,7 +96,6 @@ private:
   ReconSetup setupFor(std::string &error) const;
 
   DaemonConfig config_;
-  std::unique_ptr<Publisher> publisher_; // before pipeline_: outlives its stage threads
   Pipeline pipeline_;
   mutable std::mutex mutex_;
   mutable std::condition_variable changed_;

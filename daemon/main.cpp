@@ -193,8 +193,17 @@ int main(int argc, char **argv) {
     return 2;
   }
   if (check) {
-    std::cout << fmt::format("icid: config {} is valid: camera {}, transport {}, output {}, record {}, control {}\n",
-                             configPath.value_or("(embedded icid.yaml)"), cfg.camera.driver, cfg.transport.source,
+    const std::string transport =
+        cfg.transport.source == "encoder"
+            ? fmt::format("encoder {}:{}", cfg.transport.encoder.host, cfg.transport.encoder.port)
+            : cfg.transport.source;
+    const std::string strobe = cfg.strobe.mode == "select"   ? fmt::format("select ({} {})", cfg.strobe.backend, cfg.strobe.chip)
+                               : cfg.strobe.mode == "camera" ? std::string("camera output lines")
+                                                             : std::string("none");
+    std::cout << fmt::format("icid: config {} is valid: camera {}, transport {}, strobe {}, modbus {}, output {}, "
+                             "record {}, control {}\n",
+                             configPath.value_or("(embedded icid.yaml)"), cfg.camera.driver, transport, strobe,
+                             cfg.modbus.enabled ? fmt::format("{}:{}", cfg.modbus.bind, cfg.modbus.port) : "off",
                              cfg.output.dir, cfg.record.dir.empty() ? "off" : cfg.record.dir, cfg.control.socket);
     return 0;
   }
@@ -218,9 +227,9 @@ int main(int argc, char **argv) {
   std::unique_ptr<ici::ControlServer> server;
   std::unique_ptr<ici::ModbusServer> modbus;
   try {
-    std::unique_ptr<ici::Publisher> publisher; // DDS (docs/dds.md); none when dds.enabled is false
-    if (cfg.dds.enabled) publisher = std::make_unique<ici::DdsPublisher>(cfg.dds);
-    daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera), std::move(publisher));
+    ici::PipelineDevices devices; // encoder and strobe: built by the pipeline from the config
+    if (cfg.dds.enabled) devices.publisher = std::make_unique<ici::DdsPublisher>(cfg.dds); // docs/dds.md
+    daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera), std::move(devices));
     daemon->startPipeline();
     adapter = std::make_unique<ControlAdapter>(*daemon);
     ici::ControlServerOptions opts;

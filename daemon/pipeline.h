@@ -30,10 +30,13 @@
 #include "daemon/stage_stats.h"
 #include "drivers/camera/camera.h"
 #include "drivers/dds/publisher.h"
+#include "drivers/encoder/encoder.h"
+#include "drivers/strobe/strobe.h"
 
 namespace ici {
 
 class ScanOutput;
+class StrobeDriver;
 
 enum class MsgKind : uint8_t { Frame, Begin, End, Abort };
 
@@ -67,16 +70,25 @@ struct PublishCounters {
   uint32_t tileReaders = 0;
 };
 
+// The line devices besides the camera. Left empty, the pipeline builds what the config asks for
+// (transport.source encoder: a ModbusEncoder; strobe.mode select: the strobe backend); tests hand in
+// simulated twins.
+struct PipelineDevices {
+  std::unique_ptr<Encoder> encoder;
+  std::unique_ptr<Strobe> strobe;
+  std::unique_ptr<Publisher> publisher; // DDS (main.cpp builds it when dds.enabled); null: nothing is published
+};
+
 class Pipeline {
 public:
-  // publisher (borrowed, may be null: nothing is published) must outlive the pipeline.
   Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, PipelineCallbacks callbacks,
-           Publisher *publisher = nullptr);
+           PipelineDevices devices = {});
   ~Pipeline();
   Pipeline(const Pipeline &) = delete;
   Pipeline &operator=(const Pipeline &) = delete;
 
-  // Starts the stage threads; the acquisition thread opens the camera (and keeps retrying).
+  // Starts the stage threads; the acquisition thread opens the camera (and keeps retrying). Opens the
+  // strobe lines first: throws StrobeError when they cannot be had (no such chip, line busy).
   void start();
   // Stops and joins the stage threads (the controller drains a running scan first).
   void shutdown();
@@ -92,6 +104,11 @@ public:
   // Sensor and (for finite sources) the scan the camera plays; set once the camera is open.
   [[nodiscard]] std::optional<Sensor> sensor() const;
   [[nodiscard]] std::optional<SourceScan> sourceScan() const;
+
+  // The stage encoder (transport.source encoder) and the strobe (strobe.mode select); nullptr when unused.
+  [[nodiscard]] const Encoder *encoder() const { return encoder_.get(); }
+  [[nodiscard]] const Strobe *strobe() const { return strobe_.get(); }
+  [[nodiscard]] uint64_t strobeLate() const;
 
   [[nodiscard]] std::vector<StageSnapshot> stages() const;
   // Publishing (DDS): whether a publisher is attached, its counters, and a health sample soon.
@@ -152,6 +169,9 @@ private:
 
   DaemonConfig config_;
   std::unique_ptr<Camera> camera_;
+  std::unique_ptr<Encoder> encoder_;
+  std::unique_ptr<Strobe> strobe_;
+  std::unique_ptr<StrobeDriver> strobeDriver_;
   PipelineCallbacks callbacks_;
   bool lossless_ = false; // a source paced by the pipeline: wait instead of dropping
 
@@ -166,7 +186,7 @@ private:
   SpscRing<Msg> rowsRing_;
   SpscRing<Msg> tilesRing_;
   SpscRing<Msg> recordRing_;
-  Publisher *publisher_ = nullptr;
+  std::unique_ptr<Publisher> publisher_; // declared after tilePool_: its size is read from devices first
   size_t publishQueue_ = 0; // tiles that may wait in publishRing_ (dds.queue); the rest is room for controls
   SpscRing<Msg> publishRing_; // output → publish: tile handles (retained) and the scan's Begin/End
   std::atomic<bool> healthRequested_{false};

@@ -59,7 +59,9 @@ TEST_F(DaemonPublish, EventsTilesAndHealthFollowTheScan) {
   auto pub = std::make_unique<ici::MemoryPublisher>();
   ici::MemoryPublisher *p = pub.get();
   const ici::DaemonConfig cfg = replayConfig(tmp_->path() / "scan", out);
-  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(pub));
+  ici::PipelineDevices devices;
+  devices.publisher = std::move(pub);
+  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
   const std::string id = runScan(daemon);
   const auto events = p->events();
   ASSERT_EQ(events.size(), 2u);
@@ -108,7 +110,9 @@ TEST_F(DaemonPublish, ABusThatCannotKeepUpCostsTilesNotTheScan) {
   auto pub = std::make_unique<ici::MemoryPublisher>(1500ms); // every write takes 1.5 s
   ici::MemoryPublisher *p = pub.get();
   const ici::DaemonConfig cfg = replayConfig(tmp_->path() / "scan", outB, {"dds.queue=1"});
-  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(pub));
+  ici::PipelineDevices devices;
+  devices.publisher = std::move(pub);
+  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
   b = runScan(daemon);
   const auto events = p->events();
   ASSERT_EQ(events.size(), 2u);
