@@ -99,7 +99,8 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
     encoder_ = std::make_unique<ModbusEncoder>(config.transport.encoder);
   if (!strobe_ && config.strobe.mode == "select")
     strobe_ = makeStrobe(config.strobe, static_cast<int>(config.geometry.lightDirections.size() / 3));
-  if (strobe_) strobeDriver_ = std::make_unique<StrobeDriver>(*strobe_, nominalFrameRateHz(config.camera));
+  if (strobe_)
+    strobeDriver_ = std::make_unique<StrobeDriver>(*strobe_, nominalFrameRateHz(config.camera), config.pipeline.strobe);
 }
 
 Pipeline::~Pipeline() { shutdown(); }
@@ -1189,8 +1190,10 @@ void Pipeline::publishLoop() {
       e.faultCode = static_cast<uint16_t>(scan->code());
       e.faultName = faultName(scan->code());
       e.faultMessage = o.failure.empty() ? scan->failure() : o.failure; // result.yaml's failure text
-      e.verdict = o.verdict;
-      e.verdictReason = o.verdictReason;
+      // The verdict as the daemon reports it (Daemon::onScanFinished): a scan that failed fails.
+      const Verdict v = scan->failed() ? failedScanVerdict(e.status, scan->failure()) : scan->verdict;
+      e.verdict = v.result;
+      for (const auto &why : v.reasons) e.verdictReason += (e.verdictReason.empty() ? "" : "; ") + why;
       e.grid = o.grid;
       e.framesAcquired = scan->framesAcquired.load();
       e.framesDropped = scan->framesDropped.load();

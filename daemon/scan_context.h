@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "core/reconstructor.h"
+#include "core/verdict.h"
 #include "drivers/dds/publisher.h"
 
 namespace ici {
@@ -35,7 +36,8 @@ enum class FaultCode : uint16_t {
 
 const char *faultName(FaultCode code);
 
-// What the output stage wrote when the scan ended: the scan event at its end repeats it (DDS). Written
+// What the output stage wrote when the scan ended: the scan event at its end repeats it (DDS; the verdict
+// is ScanContext::verdict, as the daemon reports it). Written
 // by the output stage before it hands the scan's End to the publish stage (the ring orders it).
 struct ScanOutcome {
   std::string status; // ok | failed | aborted
@@ -45,14 +47,14 @@ struct ScanOutcome {
   std::vector<std::string> lights;
   std::map<std::string, std::string> summary; // result.yaml's summary
   std::string scanJson;                       // scan.json as written
-  // The pass/fail verdict: none until recipes judge a scan (set it here, in ScanOutput::finish).
-  Verdict verdict = Verdict::None;
-  std::string verdictReason;
 };
 
 struct ScanContext {
   std::string id;
   uint32_t partId = 0;
+  uint16_t recipeIndex = 0;  // Modbus holding 3 at start
+  std::string recipeName;
+  Tolerances tolerances;     // the recipe's, fixed at start
   ReconSetup setup;
   bool recording = false;
   int64_t startRealNs = 0; // CLOCK_REALTIME at start
@@ -75,6 +77,11 @@ struct ScanContext {
   std::atomic<int64_t> rows{0};             // grid rows closed (set by the TGV stage at the end)
   std::atomic<int> terminalStagesLeft{0};   // output (+ recorder, + publish): the last one to finish reports the scan
   ScanOutcome outcome;                      // see ScanOutcome
+
+  // Written by the output stage when it assembles the result, before it decrements terminalStagesLeft
+  // (whose read-modify-write orders it before the scan-finished callback, which reads it). A stage that
+  // fails the scan later (the recorder) makes it moot: the daemon then reports the failed-scan verdict.
+  Verdict verdict;
 
   void fail(FaultCode code, const std::string &why) {
     std::lock_guard lock(mutex_);

@@ -193,8 +193,8 @@ WriteResult DdsPublisher::publishScanEvent(const ScanEventInfo &e) {
   s.fault_code = e.faultCode;
   put(s.fault_name, e.faultName);
   put(s.fault_message, e.faultMessage);
-  s.verdict = e.verdict == Verdict::Pass ? icid_v1_VERDICT_PASS
-              : e.verdict == Verdict::Fail ? icid_v1_VERDICT_FAIL
+  s.verdict = e.verdict == VerdictResult::Pass ? icid_v1_VERDICT_PASS
+              : e.verdict == VerdictResult::Fail ? icid_v1_VERDICT_FAIL
                                            : icid_v1_VERDICT_NONE;
   put(s.verdict_reason, e.verdictReason);
   s.grid = gridSpec(e.grid);

@@ -15,6 +15,7 @@
 #include "core/geometry.h"
 #include "core/scan.h"
 #include "core/tiler.h"
+#include "core/verdict.h"
 
 namespace ici {
 
@@ -36,8 +37,6 @@ struct TileMeta {
 };
 
 enum class ScanEventKind : uint8_t { Started, Ended, Failed };
-// The pass/fail verdict of a scan (recipes): none until a recipe judges it.
-enum class Verdict : uint8_t { None = 0, Pass = 1, Fail = 2 };
 
 struct ScanEventInfo {
   ScanEventKind kind = ScanEventKind::Started;
@@ -47,8 +46,8 @@ struct ScanEventInfo {
   std::string status;                  // scanning | ok | failed | aborted
   uint16_t faultCode = 0;
   std::string faultName, faultMessage;
-  Verdict verdict = Verdict::None;
-  std::string verdictReason;
+  VerdictResult verdict = VerdictResult::None; // the recipe's pass/fail (core/verdict.h)
+  std::string verdictReason;                   // its reasons, "; "-separated
   Grid grid;
   int tileSide = 0;
   uint64_t framesAcquired = 0, framesDropped = 0;

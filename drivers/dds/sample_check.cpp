@@ -134,9 +134,9 @@ ScanEventInfo scanEventOf(const icid_v1_ScanEvent &s) {
   e.faultCode = s.fault_code;
   e.faultName = std::string(text(s.fault_name, sizeof s.fault_name));
   e.faultMessage = std::string(text(s.fault_message, sizeof s.fault_message));
-  e.verdict = s.verdict == icid_v1_VERDICT_PASS ? Verdict::Pass
-              : s.verdict == icid_v1_VERDICT_FAIL ? Verdict::Fail
-                                                  : Verdict::None;
+  e.verdict = s.verdict == icid_v1_VERDICT_PASS ? VerdictResult::Pass
+              : s.verdict == icid_v1_VERDICT_FAIL ? VerdictResult::Fail
+                                                  : VerdictResult::None;
   e.verdictReason = std::string(text(s.verdict_reason, sizeof s.verdict_reason));
   e.grid = gridOf(s.grid);
   e.tileSide = static_cast<int>(s.tile_side);

@@ -71,7 +71,7 @@ TEST_F(DaemonPublish, EventsTilesAndHealthFollowTheScan) {
   const ici::ScanEventInfo &end = events[1];
   EXPECT_EQ(end.kind, ici::ScanEventKind::Ended);
   EXPECT_EQ(end.status, "ok");
-  EXPECT_EQ(end.verdict, ici::Verdict::None);
+  EXPECT_EQ(end.verdict, ici::VerdictResult::None);
   const ici::Result r = ici::readResult(out / id);
   EXPECT_EQ(end.summary, r.summary);
   EXPECT_EQ(end.grid.width, r.grid.width);

@@ -220,7 +220,7 @@ TEST(DdsPublisher, TilesEventsAndHealthArriveAsPublished) {
     EXPECT_EQ(dds::checkScanEvent(s), "");
     const ici::ScanEventInfo r = dds::scanEventOf(s);
     EXPECT_EQ(r.kind, ici::ScanEventKind::Ended);
-    EXPECT_EQ(r.verdict, ici::Verdict::None);
+    EXPECT_EQ(r.verdict, ici::VerdictResult::None);
     EXPECT_EQ(r.lights, e.lights);
     EXPECT_EQ(r.summary, e.summary);
     EXPECT_EQ(r.scanJson, e.scanJson);
