@@ -86,6 +86,8 @@ public:
   [[nodiscard]] DaemonState state() const;
   [[nodiscard]] std::string statusJson() const;
   [[nodiscard]] std::string healthJson() const;
+  // The Health topic's sample: the counters of status and health in one value.
+  [[nodiscard]] HealthInfo healthInfo() const;
   [[nodiscard]] uint64_t acceptedCommands() const;
   [[nodiscard]] uint64_t rejectedCommands() const;
   [[nodiscard]] std::optional<ScanReport> lastScan() const;

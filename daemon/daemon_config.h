@@ -14,6 +14,7 @@
 #include "core/scan.h"
 #include "core/verdict.h"
 #include "drivers/camera/camera_config.h"
+#include "drivers/dds/dds_config.h"
 #include "drivers/encoder/encoder_config.h"
 #include "drivers/plc/modbus_server.h"
 #include "drivers/strobe/strobe_config.h"
@@ -113,6 +114,8 @@ struct DaemonConfig {
   } record;
 
   ModbusConfig modbus; // the PLC's Modbus TCP server (docs/modbus.md)
+
+  DdsConfig dds; // publishing over DDS (docs/dds.md)
 
   struct Control {
     std::string socket = "icid.sock";

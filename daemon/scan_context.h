@@ -7,11 +7,14 @@
 
 #include <atomic>
 #include <cstdint>
+#include <map>
 #include <mutex>
 #include <string>
+#include <vector>
 
 #include "core/reconstructor.h"
 #include "core/verdict.h"
+#include "drivers/dds/publisher.h"
 
 namespace ici {
 
@@ -32,6 +35,19 @@ enum class FaultCode : uint16_t {
 };
 
 const char *faultName(FaultCode code);
+
+// What the output stage wrote when the scan ended: the scan event at its end repeats it (DDS; the verdict
+// is ScanContext::verdict, as the daemon reports it). Written
+// by the output stage before it hands the scan's End to the publish stage (the ring orders it).
+struct ScanOutcome {
+  std::string status; // ok | failed | aborted
+  std::string failure; // result.yaml's failure when not ok
+  Grid grid;          // of the result
+  bool normals = false;
+  std::vector<std::string> lights;
+  std::map<std::string, std::string> summary; // result.yaml's summary
+  std::string scanJson;                       // scan.json as written
+};
 
 struct ScanContext {
   std::string id;
@@ -55,9 +71,12 @@ struct ScanContext {
   std::atomic<uint64_t> lightMismatches{0}; // frames whose reported light differs from the sequence
   std::atomic<uint64_t> encoderFallbackFrames{0}; // transport.encoder.fallback nominal: frames placed by speed
   std::atomic<double> encoderOriginMm{0.0};       // encoder position of the scan's first frame
+  std::atomic<uint64_t> tilesPublished{0};  // sent over DDS
+  std::atomic<uint64_t> tilesUnpublished{0}; // not sent: the publisher's queue was full or a write timed out
   std::atomic<int64_t> acquisitionEndMonoNs{0};
   std::atomic<int64_t> rows{0};             // grid rows closed (set by the TGV stage at the end)
-  std::atomic<int> terminalStagesLeft{0};   // output (+ recorder): the last one to finish reports the scan
+  std::atomic<int> terminalStagesLeft{0};   // output (+ recorder, + publish): the last one to finish reports the scan
+  ScanOutcome outcome;                      // see ScanOutcome
 
   // Written by the output stage when it assembles the result, before it decrements terminalStagesLeft
   // (whose read-modify-write orders it before the scan-finished callback, which reads it). A stage that
