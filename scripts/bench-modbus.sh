@@ -116,6 +116,16 @@ done
 echo "== back to back against the idle daemon, $floorS s"
 "${mb[@]}" --hz 0 --registers "$registers" --duration "$floorS" --samples "$work/floor.samples" >"$work/floor.json" \
   2>>"$work/driver.log"
+# The direct cost: CPU time of the daemon's Modbus server thread (ici-modbus) over 20 s of polling at
+# the poll rate against the idle daemon, from /proc (utime + stime, clock ticks).
+modbusTid="$(ps -L -o tid=,comm= -p "$icidPid" | awk '$2 == "ici-modbus" {print $1}')"
+ticks() { awk '{print $14 + $15}' "/proc/$icidPid/task/$modbusTid/stat"; }
+cpuS=20
+echo "== server thread CPU at $hz Hz against the idle daemon, $cpuS s"
+t0="$(ticks)"
+"${mb[@]}" --hz "$hz" --registers "$registers" --duration "$cpuS" >"$work/cpu.json" 2>>"$work/driver.log"
+t1="$(ticks)"
+echo "$t0 $t1 $(getconf CLK_TCK) $cpuS" >"$work/cpu.txt"
 kill -TERM "$icidPid"
 wait "$icidPid" || true
 icidPid=""
@@ -202,6 +212,12 @@ out(f"| round trip during B scans, p50 / p90 / p99 / max | {pct(polled, .5):.0f}
 out(f"| round trip back to back, idle daemon, p50 / p90 / p99 / max | {pct(floorUs, .5):.0f} / {pct(floorUs, .9):.0f} / "
     f"{pct(floorUs, .99):.0f} / {floorUs[-1]:.0f} µs ({floor['count']} reads in {floor['elapsed_s']:.1f} s, "
     f"{floor['count'] / floor['elapsed_s']:.0f} reads/s, {floor['errors']} errors) |")
+t0, t1, tck, cpuS = (float(x) for x in open(f"{work}/cpu.txt").read().split())
+cpuJ = json.load(open(f"{work}/cpu.json"))
+serverS = (t1 - t0) / tck
+out(f"| CPU of the Modbus server thread at {hz} Hz (idle daemon, {cpuS:.0f} s, {cpuJ['count']} reads) | "
+    f"{serverS * 1000:.0f} ms = {100 * serverS / cpuS:.2f}% of one core, {100 * serverS / cpuS / int(cores):.2f}% of the "
+    f"machine; {1e6 * serverS / max(1, cpuJ['count']):.0f} µs per read |")
 out("")
 out("Per polled scan (bench_modbus's own summary): " +
     "; ".join(f"B{i + 1} p50 {p['p50_us']:.0f} µs, p99 {p['p99_us']:.0f} µs, {p['count']} reads" for i, p in enumerate(polls)) + ".")

@@ -1,5 +1,6 @@
 #include "daemon/control/control_server.h"
 
+#include <pthread.h>
 #include <fcntl.h>
 #include <poll.h>
 #include <sys/eventfd.h>
@@ -458,7 +459,10 @@ void ControlServer::start() {
   if (wakeFd_ < 0) throw fail("eventfd", errno, true);
 
   clientsAccepted_ = clientsRefused_ = clientsTimedOut_ = requests_ = badRequests_ = 0;
-  thread_ = std::thread([this] { Loop(*this).run(); });
+  thread_ = std::thread([this] {
+    pthread_setname_np(pthread_self(), "ici-control"); // shown by top -H, ps -L
+    Loop(*this).run();
+  });
   spdlog::info("control: listening on {}", path);
 }
 

@@ -1,5 +1,6 @@
 #include "drivers/encoder/modbus_encoder.h"
 
+#include <pthread.h>
 #include <modbus.h>
 
 #include <algorithm>
@@ -19,7 +20,10 @@ ModbusEncoder::~ModbusEncoder() { stop(); }
 
 void ModbusEncoder::start() {
   if (running_.exchange(true)) return;
-  thread_ = std::thread([this] { pollLoop(); });
+  thread_ = std::thread([this] {
+    pthread_setname_np(pthread_self(), "ici-encoder"); // shown by top -H, ps -L
+    pollLoop();
+  });
 }
 
 void ModbusEncoder::stop() {

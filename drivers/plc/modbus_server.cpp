@@ -1,5 +1,6 @@
 #include "drivers/plc/modbus_server.h"
 
+#include <pthread.h>
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <netinet/in.h>
@@ -528,7 +529,10 @@ void ModbusServer::start() {
   requestCounters_.requests = requestCounters_.commandsAccepted = requestCounters_.writesRefused = 0;
   for (auto &e : requestCounters_.exceptions) e = 0;
   clientsAccepted_ = clientsRefused_ = clientsDenied_ = clientsTimedOut_ = clientsBadFrames_ = clientsConnected_ = 0;
-  thread_ = std::thread([this] { Loop(*this).run(); });
+  thread_ = std::thread([this] {
+    pthread_setname_np(pthread_self(), "ici-modbus"); // shown by top -H, ps -L
+    Loop(*this).run();
+  });
   spdlog::info("modbus: listening on {}:{}{}", config_.bind, port(),
                allow_.empty() ? "" : fmt::format(" (clients from {} only)", fmt::join(config_.allow, ", ")));
 }

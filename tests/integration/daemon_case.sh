@@ -5,14 +5,7 @@
 set -euo pipefail
 bin="$1" src="$2" work="$3" case="$4"
 dir="$work/daemon-$case"
-rm -rf "$dir"
-mkdir -p "$dir"
-cd "$dir"
-pids=()
-cleanup() { for p in "${pids[@]}"; do kill -9 "$p" 2>/dev/null || true; done; }
-trap cleanup EXIT
-ctl() { "$bin/ici-ctl" --socket "$dir/icid.sock" "$@"; }
-json() { /usr/bin/python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1]))" "$1"; }
+source "$(dirname "${BASH_SOURCE[0]}")/case_lib.sh"
 # A small sim scene so a scan takes seconds.
 small=(--set 'camera.sim.overrides=["transport.frames=48"]' --set recon.tgv.iterations=60 --set output.dir="$dir/results"
        --set control.socket="$dir/icid.sock" --set modbus.port=0)

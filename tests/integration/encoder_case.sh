@@ -10,14 +10,7 @@
 set -euo pipefail
 bin="$1" src="$2" work="$3" case="$4"
 dir="$work/encoder-$case"
-rm -rf "$dir"
-mkdir -p "$dir"
-cd "$dir"
-pids=()
-cleanup() { for p in "${pids[@]}"; do kill -9 "$p" 2>/dev/null || true; done; }
-trap cleanup EXIT
-ctl() { "$bin/ici-ctl" --socket "$dir/icid.sock" "$@"; }
-json() { /usr/bin/python3 -c "import json,sys; d=json.load(sys.stdin); print(eval(sys.argv[1]))" "$1"; }
+source "$(dirname "${BASH_SOURCE[0]}")/case_lib.sh"
 
 stage_port=15620
 cpm=100000 # counts per mm: 10 nm counts
