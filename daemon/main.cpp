@@ -24,6 +24,7 @@
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
 #include "daemon/notify.h"
+#include "daemon/scan_output.h"
 #include "drivers/plc/modbus_server.h"
 #include "drivers/camera/camera_config.h"
 
@@ -246,6 +247,12 @@ int main(int argc, char **argv) {
   std::unique_ptr<PlcAdapter> plcAdapter;
   std::unique_ptr<ici::ControlServer> server;
   std::unique_ptr<ici::ModbusServer> modbus;
+  try { // before any scan can start: the scans a killed daemon left are closed as failed, never left open
+    const auto closed = ici::recoverInterruptedScans(cfg.output.dir);
+    if (!closed.empty()) spdlog::warn("start-up: {} interrupted scan(s) in {} closed as failed", closed.size(), cfg.output.dir);
+  } catch (const std::exception &e) {
+    spdlog::error("start-up: {}", e.what());
+  }
   try {
     daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera));
     daemon->startPipeline();

@@ -46,6 +46,7 @@ const char *faultName(FaultCode code) {
   case FaultCode::Internal: return "internal";
   case FaultCode::EncoderLost: return "encoder_lost";
   case FaultCode::Strobe: return "strobe";
+  case FaultCode::Interrupted: return "interrupted";
   }
   return "unknown";
 }

@@ -29,6 +29,7 @@ enum class FaultCode : uint16_t {
   Internal = 9,
   EncoderLost = 10,      // transport.source encoder: no position for a frame (stale, disconnected)
   Strobe = 11,           // the strobe lines could not be driven for the scan
+  Interrupted = 12,      // the daemon stopped during the scan (killed, crashed); set at the next start-up
 };
 
 const char *faultName(FaultCode code);

@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
+#include <yaml-cpp/yaml.h>
 
 #include "core/clock.h"
 #include "core/io/result_io.h"
@@ -52,7 +53,86 @@ void addVerdictSummary(Result &result, const ScanContext &scan) {
   result.summary["verdict_reasons"] = reasons;
 }
 
+// Temporary names of writeFileAtomic (".NAME.tmp.PID.N"): what a write cut short by a kill leaves.
+bool isTemporaryName(const std::string &name) {
+  return name.size() > 1 && name[0] == '.' && name.find(".tmp.") != std::string::npos;
+}
+
+void removeTemporaries(const std::filesystem::path &dir) {
+  std::error_code ec;
+  for (auto it = std::filesystem::recursive_directory_iterator(dir, ec);
+       !ec && it != std::filesystem::recursive_directory_iterator(); it.increment(ec))
+    if (it->is_regular_file(ec) && isTemporaryName(it->path().filename().string())) std::filesystem::remove(it->path(), ec);
+}
+
 } // namespace
+
+std::vector<std::string> recoverInterruptedScans(const std::filesystem::path &root) {
+  std::vector<std::string> closed;
+  std::error_code ec;
+  if (!std::filesystem::is_directory(root, ec)) return closed;
+  std::vector<std::filesystem::path> dirs;
+  for (const auto &e : std::filesystem::directory_iterator(root, ec))
+    if (e.is_directory(ec)) dirs.push_back(e.path());
+  std::sort(dirs.begin(), dirs.end());
+  for (const auto &dir : dirs) {
+    const bool marker = std::filesystem::exists(dir / kScanRunningMarker, ec);
+    // A directory of a daemon without the marker: tiles but no scan.json is a scan it never finished.
+    const bool unfinished = marker || (std::filesystem::is_directory(dir / "tiles", ec) &&
+                                       !std::filesystem::exists(dir / "scan.json", ec));
+    if (!unfinished) continue;
+    const std::string id = dir.filename().string();
+    int64_t partId = 0;
+    int recipeIndex = 0;
+    std::string recipeName = "default", startedAt;
+    if (marker) {
+      try { // written by begin() (JSON, which YAML reads); a torn or foreign one leaves the defaults
+        const YAML::Node m = YAML::LoadFile((dir / kScanRunningMarker).string());
+        partId = m["part_id"].as<int64_t>(0);
+        recipeIndex = m["recipe"]["index"].as<int>(0);
+        recipeName = m["recipe"]["name"].as<std::string>("default");
+        startedAt = m["started_at"].as<std::string>("");
+      } catch (const std::exception &e) {
+        spdlog::warn("{}: unreadable ({}); closing the scan without its ids", (dir / kScanRunningMarker).string(), e.what());
+      }
+    }
+    const std::string why = "interrupted: the daemon stopped during the scan";
+    removeTemporaries(dir);
+    Result result;
+    result.grid.pitchMm = 1.0;
+    result.status = "failed";
+    result.failure = why;
+    result.summary["recipe_index"] = std::to_string(recipeIndex);
+    result.summary["recipe"] = recipeName;
+    result.summary["verdict"] = "fail";
+    result.summary["verdict_reasons"] = "scan failed: " + why;
+    try {
+      writeResult(dir, result);
+      Verdict verdict = failedScanVerdict("failed", why);
+      json::ObjectBuilder fault;
+      fault.add("code", static_cast<int>(FaultCode::Interrupted)).add("name", faultName(FaultCode::Interrupted)).add("message", why);
+      json::ObjectBuilder recipe;
+      recipe.add("index", recipeIndex).add("name", recipeName);
+      json::ObjectBuilder doc;
+      doc.add("format", "icid-scan/1")
+          .add("scan_id", id)
+          .add("part_id", partId)
+          .add("status", "failed")
+          .addRaw("recipe", recipe.str())
+          .addRaw("verdict", verdictJson(verdict))
+          .addRaw("fault", fault.str())
+          .add("started_at", startedAt)
+          .add("recovered", true);
+      writeFileAtomic(dir / "scan.json", doc.str() + "\n");
+      std::filesystem::remove(dir / kScanRunningMarker);
+    } catch (const std::exception &e) {
+      throw std::runtime_error(fmt::format("cannot close the interrupted scan {}: {}", dir.string(), e.what()));
+    }
+    spdlog::warn("scan {} (part {}) was interrupted: the daemon stopped during the scan; closed as failed", id, partId);
+    closed.push_back(id);
+  }
+  return closed;
+}
 
 std::string verdictJson(const Verdict &v) {
   std::string reasons = "[";
@@ -81,6 +161,17 @@ void ScanOutput::begin(const ScanContext &scan) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", dir.string(), ec.message()));
+  // The marker recoverInterruptedScans() reads after a kill: the ids the scan would otherwise lose.
+  json::ObjectBuilder recipe;
+  recipe.add("index", scan.recipeIndex).add("name", scan.recipeName);
+  json::ObjectBuilder marker;
+  marker.add("format", "icid-scan/1")
+      .add("scan_id", scan.id)
+      .add("part_id", scan.partId)
+      .add("status", "running")
+      .addRaw("recipe", recipe.str())
+      .add("started_at", isoUtc(scan.startRealNs));
+  writeFileAtomic(scanDir(scan) / kScanRunningMarker, marker.str() + "\n", Durability::kNoSync);
 }
 
 void ScanOutput::addTile(const Tile &tile) {
@@ -188,6 +279,7 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
       .addRaw("tile_latency", latency.str())
       .add("recording", scan.recording ? scan.id : "");
   writeFileAtomic(dir / "scan.json", doc.str() + "\n");
+  std::filesystem::remove(dir / kScanRunningMarker);
   spdlog::info("scan {} {}: {} frames ({} dropped), {} tiles{}{}", scan.id, status, scan.framesAcquired.load(),
                scan.framesDropped.load(), scan.tilesWritten.load(), ok ? "" : ": ", ok ? "" : result.failure);
 }

@@ -4,7 +4,9 @@
 // end of the scan the assembled result of DESIGN §3 plus scan.json (ids, timing, counters, summary)
 // go to output.dir/<scan id>/. Memory does not grow with scan length: the assembly reads the tiles back
 // once the scan is over. Every file is written under a temporary name and renamed, and result.yaml and
-// scan.json come last, so a directory never looks complete before it is. Thread-bound (output stage).
+// scan.json come last, so a directory never looks complete before it is. While a scan runs its directory
+// holds scan.running.json (ids, start); finish() removes it once scan.json is written, so a directory that
+// still has it after a restart is a scan the daemon never finished. Thread-bound (output stage).
 
 #include <filesystem>
 #include <string>
@@ -21,6 +23,16 @@ struct StageSnapshot;
 // {"result":"pass","reasons":[...],"checks":[{"name":..,"value":..,"limit":..,"ok":..}, ...]} (scan.json,
 // status); a value that could not be measured is null.
 std::string verdictJson(const Verdict &verdict);
+
+// The marker of a scan begun and not yet finished (output.dir/<scan id>/scan.running.json).
+inline constexpr const char *kScanRunningMarker = "scan.running.json";
+
+// Start-up (before the pipeline runs): closes every scan in `root` that a daemon began and never finished
+// (killed, crashed, power lost: scan.running.json still there, or tiles without scan.json) as failed with
+// fault `interrupted`: result.yaml status failed, scan.json status failed, the ids from the marker, the
+// marker and leftover temporary files removed. Finished scans are not touched. Returns the ids closed;
+// throws std::runtime_error naming the path when one cannot be written (the caller logs it and goes on).
+std::vector<std::string> recoverInterruptedScans(const std::filesystem::path &root);
 
 class ScanOutput {
 public:
