@@ -16,7 +16,9 @@ for line in open(log, errors="replace"):
     m = re.search(r"RELIABILITY (.*)$", line)
     if not m:
         continue
-    kv = dict(re.findall(r"(\w+)=(\S+)", m.group(1)))
+    head, _, note = m.group(1).partition(" note=")
+    kv = dict(re.findall(r"(\w+)=(\S+)", head))
+    kv["note"] = note.strip()
     rows[kv["case"]] = kv
 order = ["plc-flood", "plc-misbehave", "plc-start-storm", "disk-output", "disk-record", "sigkill"]
 what = {
@@ -51,7 +53,7 @@ lines = [
 for c in order:
     r = rows[c]
     lines.append(f"| {what[c]} | {r['detected']} | {s(r.get('detected_s'))} | {r['channels'].replace(',', ', ')} | "
-                 f"{r['lost']} | {r['recovered']} | {s(r.get('recovered_s'))} | {r.get('note', '').replace('_', ' ')} |")
+                 f"{r['lost']} | {r['recovered']} | {s(r.get('recovered_s'))} | {r['note']} |")
 lines += [
     "",
     "How to read the columns:",
@@ -59,15 +61,17 @@ lines += [
     "- **detected, in**: PLC cases: the longest time until the server closed a bad client or answered a",
     "  refused command (0 where the refusal is immediate, at accept); disk cases: from the start command to",
     "  state `fault` on the control socket; SIGKILL: from the kill to the restarted daemon serving, with the",
-    "  interrupted scan already closed as failed (the daemon cannot see its own death: the next start does).",
+    "  interrupted scan already closed as failed (the daemon cannot see its own death: the next start-up",
+    "  does; docs/daemon.md, Interrupted scans).",
     "- **reported on**: `modbus_input_0_3` state 3 and fault code in input 3; `modbus_exception` the",
     "  exception code in the answer; `modbus_input_18_20` refused writes and the last write's result;",
     "  `status`/`health` `ici-ctl`; `log` the daemon's log; `scan.json`/`result.yaml` the scan's files.",
     "  DDS is not listed: the publisher has not landed yet.",
     "- **data lost**: `none` means every file of every earlier scan is byte for byte the same after the",
     "  fault, and the scan hit by the fault is marked failed, never left looking complete.",
-    "- **recovered, in**: disk cases: from freeing the space to the next scan finished ok (reset, start,",
-    "  scan, results written); SIGKILL: from the kill to the next scan finished ok; PLC cases: the daemon",
+    "- **recovered, in**: the time until the line can run again; every case then also asserts that the",
+    "  next scan ends ok. Disk cases: from freeing the space to `reset` and the next `start` accepted;",
+    "  SIGKILL: from the kill to the restarted daemon idle with its camera connected; PLC cases: the daemon",
     "  never stopped serving (plc-flood: until a new client is served once the flood has gone).",
     "",
     "Regenerate: `scripts/build.sh && sudo scripts/reliability.sh` (root: the disk cases mount tmpfs in a",

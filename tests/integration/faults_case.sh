@@ -2,7 +2,8 @@
 # Fault injection against a running icid (DESIGN §7): misbehaving PLCs, a full disk under output.dir and
 # record.dir, SIGKILL mid-scan. Each case asserts what the line sees (Modbus, ici-ctl status, the log) and
 # what is kept (results of earlier scans byte for byte), and prints one line for docs/reliability.md:
-#   RELIABILITY case=NAME detected=yes|no detected_s=S channels=A,B lost=none|WHAT recovered=yes|no recovered_s=S
+#   RELIABILITY case=NAME detected=yes|no detected_s=S channels=A,B lost=none|WHAT recovered=yes|no recovered_s=S note=TEXT
+# (note last: it runs to the end of the line).
 # The times are measurements for the report, never asserted (the machine is noisy).
 # Runs inside the test command's private network namespace; the disk cases re-run themselves in a private
 # mount namespace too, where they mount small tmpfs file systems (root only).
@@ -91,14 +92,14 @@ case "$case" in
     ctl stop; ctl wait-state idle --timeout 60
     ctl status >s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -qx "('ok', 1)"
     report "detected=yes detected_s=0 channels=health,log lost=none recovered=yes" \
-           "recovered_s=$(json "d['recovered_s']" <r) note=35_of_50_refused_poller_worst_$(json "d['poller']['worst_s']" <r)s"
+           "recovered_s=$(json "d['recovered_s']" <r) note=35 of 50 closed at accept and counted; poller's slowest answer $(json "d['poller']['worst_s']" <r) s; the scan ended ok"
     ;;
   plc-misbehave)
     # Garbage, a silent client, half a request and commands in the wrong state, against a running icid:
     # each bad client closed and counted, each bad command answered with its exception and not executed,
     # the poller undisturbed.
     port=15702
-    run_icid log --set modbus.client_timeout_s=1 --set modbus.request_timeout_ms=300
+    run_icid log --set modbus.client_timeout_s=3 --set modbus.request_timeout_ms=300 # 3 s: 30 polls of margin on a loaded machine
     /usr/bin/python3 "$here/faults_plc.py" "$port" misbehave | tee r
     /usr/bin/python3 - r <<'PY'
 import json, sys
@@ -120,7 +121,7 @@ PY
     scan_ok 2
     det=$(json "max(d['garbage_closed_s'], d['silent_closed_s'], d['half_request_closed_s'])" <r)
     report "detected=yes detected_s=$det channels=modbus_exception,health,log lost=none recovered=yes recovered_s=0" \
-           "note=garbage_closed_in_$(json "d['garbage_closed_s']" <r)s_silent_$(json "d['silent_closed_s']" <r)s_(client_timeout_s=1)"
+           "note=garbage closed in $(json "d['garbage_closed_s']" <r) s, a silent client in $(json "d['silent_closed_s']" <r) s (modbus.client_timeout_s 3), half a request in $(json "d['half_request_closed_s']" <r) s (request_timeout_ms 300); 5 wrong commands answered 04/03/02/01, none executed"
     ;;
   plc-start-storm)
     # 100 start writes a second for 2 s during one scan: exactly one accepted, the other 199 refused with
@@ -134,7 +135,7 @@ PY
     ctl stop; ctl wait-state idle --timeout 60
     ctl status >s; json "d['last_scan']['status'], d['scans']" <s | grep -qx "('ok', 1)"
     report "detected=yes detected_s=$(json "d['worst_answer_s']" <r) channels=modbus_exception,modbus_input_18_20,log" \
-           "lost=none recovered=yes recovered_s=0 note=199_of_200_refused_in_$(json "d['elapsed_s']" <r)s"
+           "lost=none recovered=yes recovered_s=0 note=1 start accepted, 199 refused with 04 in $(json "d['elapsed_s']" <r) s (slowest answer in 'in'); one scan, ended ok"
     ;;
   disk-output|disk-record)
     # output.dir or record.dir on a full file system: the scan fails with fault output (6) / record (7),
@@ -178,8 +179,10 @@ PY
     rm -f "$full/.fill"                                            # space returns
     t1=$(now)
     ctl reset
-    scan_ok 3
-    rec=$(since "$t1")
+    ctl start --part 3
+    rec=$(since "$t1")                                              # the line can run again
+    ctl wait-state idle --timeout 60
+    ctl status >s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -q "('ok', 3)"
     sums out | grep -F -f <(awk '{print $2}' before) >after       # scan 1's files, byte for byte
     diff before after
     test "$(reg 0)" = 0; test "$(reg 3)" = 0
@@ -187,13 +190,15 @@ PY
     kill -TERM "${pids[0]}"; wait "${pids[0]}"; pids=()
     umount "$dir/out"; if [ "$case" = disk-record ]; then umount "$dir/rec"; fi
     chan=modbus_input_0_3,status,log; [ "$case" = disk-record ] && chan+=,scan.json # (a full output.dir takes scan.json too)
-    report "detected=yes detected_s=$det channels=$chan lost=none recovered=yes recovered_s=$rec"
+    report "detected=yes detected_s=$det channels=$chan lost=none recovered=yes recovered_s=$rec" \
+           "note=fault $code '$name' naming the path and ENOSPC; after the space returns: reset, start accepted, scan ok"
     ;;
   sigkill)
     # SIGKILL mid-scan, then restart on the same output.dir: earlier results byte for byte intact, the
     # interrupted scan closed as failed (fault interrupted), the daemon idle and able to scan.
     port=15706
-    run_icid log --set output.dir="$dir/out" "${paced[@]}"
+    short=("${paced[@]}" --set 'camera.sim.overrides=["transport.frames=80"]') # 4 s scans
+    run_icid log --set output.dir="$dir/out" "${short[@]}"
     scan_ok 1
     sums out >before
     ctl start --part 33
@@ -204,7 +209,7 @@ PY
     kill -9 "${pids[0]}"; wait "${pids[0]}" 2>/dev/null || true; pids=()
     t0=$(now)
     test ! -e "out/$id/scan.json"
-    run_icid log2 --set output.dir="$dir/out" "${paced[@]}" 
+    run_icid log2 --set output.dir="$dir/out" "${short[@]}" 
     up=$(since "$t0")
     grep -q "scan $id (part 33) was interrupted" log2
     ctl status | tee s; json "d['state'], d['fault']" <s | grep -qx "('idle', None)"
@@ -219,10 +224,9 @@ PY
     diff before after
     no_false_complete out
     scan_ok 34
-    rec=$(since "$t0")
     kill -TERM "${pids[0]}"; wait "${pids[0]}"; pids=()
-    report "detected=yes detected_s=$up channels=scan.json,result.yaml,log lost=none recovered=yes recovered_s=$rec" \
-           "note=detected_at_restart"
+    report "detected=yes detected_s=$up channels=scan.json,result.yaml,log lost=none recovered=yes recovered_s=$up" \
+           "note=found at the restart, before the daemon serves: both times are kill to restarted daemon idle with its camera; the next scan ended ok"
     ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac
