@@ -67,6 +67,35 @@ void removeTemporaries(const std::filesystem::path &dir) {
 
 } // namespace
 
+void ScanOutput::writeClosedAsFailed(const ClosedScan &c) {
+  removeTemporaries(c.dir);
+  Result result;
+  result.grid.pitchMm = 1.0;
+  result.status = "failed";
+  result.failure = c.message;
+  result.summary["recipe_index"] = std::to_string(c.recipeIndex);
+  result.summary["recipe"] = c.recipeName;
+  result.summary["verdict"] = "fail";
+  result.summary["verdict_reasons"] = "scan failed: " + c.message;
+  writeResult(c.dir, result);
+  json::ObjectBuilder fault;
+  fault.add("code", static_cast<int>(c.code)).add("name", faultName(c.code)).add("message", c.message);
+  json::ObjectBuilder recipe;
+  recipe.add("index", c.recipeIndex).add("name", c.recipeName);
+  json::ObjectBuilder doc;
+  doc.add("format", "icid-scan/1")
+      .add("scan_id", c.dir.filename().string())
+      .add("part_id", c.partId)
+      .add("status", "failed")
+      .addRaw("recipe", recipe.str())
+      .addRaw("verdict", verdictJson(failedScanVerdict("failed", c.message)))
+      .addRaw("fault", fault.str())
+      .add("started_at", c.startedAt)
+      .add("recovered", true);
+  writeFileAtomic(c.dir / "scan.json", doc.str() + "\n");
+  std::filesystem::remove(c.dir / kScanRunningMarker);
+}
+
 std::vector<std::string> recoverInterruptedScans(const std::filesystem::path &root) {
   std::vector<std::string> closed;
   std::error_code ec;
@@ -82,49 +111,24 @@ std::vector<std::string> recoverInterruptedScans(const std::filesystem::path &ro
                                        !std::filesystem::exists(dir / "scan.json", ec));
     if (!unfinished) continue;
     const std::string id = dir.filename().string();
-    int64_t partId = 0;
-    int recipeIndex = 0;
+    uint32_t partId = 0;
+    uint16_t recipeIndex = 0;
     std::string recipeName = "default", startedAt;
     if (marker) {
       try { // written by begin() (JSON, which YAML reads); a torn or foreign one leaves the defaults
         const YAML::Node m = YAML::LoadFile((dir / kScanRunningMarker).string());
-        partId = m["part_id"].as<int64_t>(0);
-        recipeIndex = m["recipe"]["index"].as<int>(0);
+        partId = m["part_id"].as<uint32_t>(0);
+        recipeIndex = m["recipe"]["index"].as<uint16_t>(0);
         recipeName = m["recipe"]["name"].as<std::string>("default");
         startedAt = m["started_at"].as<std::string>("");
       } catch (const std::exception &e) {
         spdlog::warn("{}: unreadable ({}); closing the scan without its ids", (dir / kScanRunningMarker).string(), e.what());
       }
     }
-    const std::string why = "interrupted: the daemon stopped during the scan";
-    removeTemporaries(dir);
-    Result result;
-    result.grid.pitchMm = 1.0;
-    result.status = "failed";
-    result.failure = why;
-    result.summary["recipe_index"] = std::to_string(recipeIndex);
-    result.summary["recipe"] = recipeName;
-    result.summary["verdict"] = "fail";
-    result.summary["verdict_reasons"] = "scan failed: " + why;
+    ScanOutput::ClosedScan c{dir, partId, recipeIndex, recipeName, startedAt, FaultCode::Interrupted,
+                             "interrupted: the daemon stopped during the scan"};
     try {
-      writeResult(dir, result);
-      Verdict verdict = failedScanVerdict("failed", why);
-      json::ObjectBuilder fault;
-      fault.add("code", static_cast<int>(FaultCode::Interrupted)).add("name", faultName(FaultCode::Interrupted)).add("message", why);
-      json::ObjectBuilder recipe;
-      recipe.add("index", recipeIndex).add("name", recipeName);
-      json::ObjectBuilder doc;
-      doc.add("format", "icid-scan/1")
-          .add("scan_id", id)
-          .add("part_id", partId)
-          .add("status", "failed")
-          .addRaw("recipe", recipe.str())
-          .addRaw("verdict", verdictJson(verdict))
-          .addRaw("fault", fault.str())
-          .add("started_at", startedAt)
-          .add("recovered", true);
-      writeFileAtomic(dir / "scan.json", doc.str() + "\n");
-      std::filesystem::remove(dir / kScanRunningMarker);
+      ScanOutput::writeClosedAsFailed(c);
     } catch (const std::exception &e) {
       throw std::runtime_error(fmt::format("cannot close the interrupted scan {}: {}", dir.string(), e.what()));
     }
@@ -154,6 +158,16 @@ std::string verdictJson(const Verdict &v) {
 ScanOutput::ScanOutput(std::filesystem::path root, bool keepTiles) : root_(std::move(root)), keepTiles_(keepTiles) {}
 
 void ScanOutput::begin(const ScanContext &scan) {
+  if (unclosed_) { // the last scan's failed result could not be written (disk full): try again now
+    try {
+      writeClosedAsFailed(*unclosed_);
+      spdlog::info("scan {}: its failed result is written now (fault {}: {})", unclosed_->dir.filename().string(),
+                   faultName(unclosed_->code), unclosed_->message);
+      unclosed_.reset();
+    } catch (const std::exception &e) {
+      spdlog::warn("scan {}: its failed result still cannot be written: {}", unclosed_->dir.filename().string(), e.what());
+    }
+  }
   tiles_.clear();
   lights_ = scan.setup.info.lights;
   const auto dir = scanDir(scan) / "tiles";
@@ -192,6 +206,20 @@ void ScanOutput::addTile(const Tile &tile) {
 
 void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
                         const LatencyHistogram &tileLatency) {
+  try {
+    writeFinished(scan, aborted, stages, tileLatency);
+  } catch (const std::exception &e) {
+    // Remembered so that the directory is closed as failed, with this reason, once writing works again
+    // (the next begin()); until then nothing in it looks complete (no scan.json, result.yaml removed).
+    unclosed_ = ClosedScan{scanDir(scan), scan.partId, scan.recipeIndex, scan.recipeName, isoUtc(scan.startRealNs),
+                           scan.failed() ? scan.code() : FaultCode::Output, // the first cause, as the daemon reports it
+                           scan.failed() ? scan.failure() : std::string(e.what())};
+    throw;
+  }
+}
+
+void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
+                               const LatencyHistogram &tileLatency) {
   const auto dir = scanDir(scan);
   std::filesystem::create_directories(dir);
   const int64_t rows = scan.rows.load();

@@ -6,9 +6,11 @@
 // once the scan is over. Every file is written under a temporary name and renamed, and result.yaml and
 // scan.json come last, so a directory never looks complete before it is. While a scan runs its directory
 // holds scan.running.json (ids, start); finish() removes it once scan.json is written, so a directory that
-// still has it after a restart is a scan the daemon never finished. Thread-bound (output stage).
+// still has it after a restart is a scan the daemon never finished. A scan whose failed result cannot be
+// written (disk full) is remembered and closed at the next begin(). Thread-bound (output stage).
 
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -48,12 +50,29 @@ public:
 
   [[nodiscard]] std::filesystem::path scanDir(const ScanContext &scan) const { return root_ / scan.id; }
 
+  // A scan directory closed as failed without its data: result.yaml status failed, scan.json with the
+  // ids, the fault and "recovered": true; the running marker and temporary files removed. Throws on I/O.
+  struct ClosedScan {
+    std::filesystem::path dir;
+    uint32_t partId = 0;
+    uint16_t recipeIndex = 0;
+    std::string recipeName = "default";
+    std::string startedAt;
+    FaultCode code = FaultCode::Output;
+    std::string message;
+  };
+  static void writeClosedAsFailed(const ClosedScan &scan);
+
 private:
+  void writeFinished(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
+                     const LatencyHistogram &tileLatency);
+
   std::filesystem::path root_;
   bool keepTiles_;
   std::vector<std::filesystem::path> tiles_; // written this scan
   std::vector<Light> lights_;
   std::filesystem::path tileDir_;
+  std::optional<ClosedScan> unclosed_; // a failed scan whose files could not be written (retried at begin)
 };
 
 } // namespace ici

@@ -183,6 +183,12 @@ PY
     rec=$(since "$t1")                                              # the line can run again
     ctl wait-state idle --timeout 60
     ctl status >s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -q "('ok', 3)"
+    if [ "$case" = disk-output ]; then # scan 2, whose failed result could not be written then, is closed now
+      json "d['status'], d['part_id'], d['fault']['name'], 'No space left on device' in d['fault']['message']" \
+        <"out/$id2/scan.json" | grep -qx "('failed', 2, 'output', True)"
+      grep -q "status: failed" "out/$id2/result.yaml"
+      grep -q "scan $id2: its failed result is written now" log
+    fi
     sums out | grep -F -f <(awk '{print $2}' before) >after       # scan 1's files, byte for byte
     diff before after
     test "$(reg 0)" = 0; test "$(reg 3)" = 0
@@ -197,10 +203,11 @@ PY
     # SIGKILL mid-scan, then restart on the same output.dir: earlier results byte for byte intact, the
     # interrupted scan closed as failed (fault interrupted), the daemon idle and able to scan.
     port=15706
-    short=("${paced[@]}" --set 'camera.sim.overrides=["transport.frames=80"]') # 4 s scans
-    run_icid log --set output.dir="$dir/out" "${short[@]}"
-    scan_ok 1
+    # The scans before and after run unpaced (48 frames, --once and the restarted daemon); only the one
+    # that is killed is paced (80 frames at 20 frames/s: 4 s of acquisition to kill it in).
+    "$bin/icid" --once --part 1 "${small[@]}" --set modbus.port=0 --set output.dir="$dir/out" >log0 2>&1
     sums out >before
+    run_icid log --set output.dir="$dir/out" "${paced[@]}" --set 'camera.sim.overrides=["transport.frames=80"]'
     ctl start --part 33
     sleep 1.5
     ctl status | tee s; json "d['state']" <s | grep -Eqx "scanning|processing"
@@ -209,7 +216,7 @@ PY
     kill -9 "${pids[0]}"; wait "${pids[0]}" 2>/dev/null || true; pids=()
     t0=$(now)
     test ! -e "out/$id/scan.json"
-    run_icid log2 --set output.dir="$dir/out" "${short[@]}" 
+    run_icid log2 --set output.dir="$dir/out" 
     up=$(since "$t0")
     grep -q "scan $id (part 33) was interrupted" log2
     ctl status | tee s; json "d['state'], d['fault']" <s | grep -qx "('idle', None)"
