@@ -307,7 +307,9 @@ void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vecto
       .addRaw("tile_latency", latency.str())
       .add("recording", scan.recording ? scan.id : "");
   writeFileAtomic(dir / "scan.json", doc.str() + "\n");
-  std::filesystem::remove(dir / kScanRunningMarker);
+  std::error_code ec; // the scan is complete now: a marker that cannot be removed must not fail it
+  std::filesystem::remove(dir / kScanRunningMarker, ec);
+  if (ec) spdlog::warn("scan {}: cannot remove {}: {}", scan.id, (dir / kScanRunningMarker).string(), ec.message());
   spdlog::info("scan {} {}: {} frames ({} dropped), {} tiles{}{}", scan.id, status, scan.framesAcquired.load(),
                scan.framesDropped.load(), scan.tilesWritten.load(), ok ? "" : ": ", ok ? "" : result.failure);
 }

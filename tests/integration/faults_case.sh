@@ -197,7 +197,7 @@ PY
     umount "$dir/out"; if [ "$case" = disk-record ]; then umount "$dir/rec"; fi
     chan=modbus_input_0_3,status,log; [ "$case" = disk-record ] && chan+=,scan.json # (a full output.dir takes scan.json too)
     report "detected=yes detected_s=$det channels=$chan lost=none recovered=yes recovered_s=$rec" \
-           "note=fault $code '$name' naming the path and ENOSPC; after the space returns: reset, start accepted, scan ok"
+           "note=fault $code '$name' naming the path and ENOSPC; after the space returns: reset, start accepted, scan ok$([ "$case" = disk-output ] && echo "; the failed scan.json of the hit scan written then")"
     ;;
   sigkill)
     # SIGKILL mid-scan, then restart on the same output.dir: earlier results byte for byte intact, the
