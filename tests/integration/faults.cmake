@@ -1,9 +1,10 @@
 # Fault injection against the running icid (docs/reliability.md; scripts/reliability.sh collects the
-# RELIABILITY lines the cases print). The disk cases mount tmpfs in a private mount namespace: root only.
+# RELIABILITY lines the cases print). The disk cases mount tmpfs in a private mount namespace: root only (skipped otherwise).
 set(_f_dir ${CMAKE_CURRENT_LIST_DIR})
 foreach(_case plc-flood plc-misbehave plc-start-storm disk-output disk-record sigkill)
   add_test(NAME fault.${_case}
            COMMAND ${_f_dir}/faults_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${PROJECT_SOURCE_DIR}
                    ${CMAKE_BINARY_DIR}/fault-tests ${_case})
-  set_tests_properties(fault.${_case} PROPERTIES LABELS "fault;integration" TIMEOUT 120)
+  set_tests_properties(fault.${_case} PROPERTIES LABELS "fault;integration" TIMEOUT 120
+                       SKIP_RETURN_CODE 77) # the disk cases without root
 endforeach()

@@ -15,6 +15,9 @@ here="$(cd "$(dirname "$0")" && pwd)"
 case "$case" in
   disk-output|disk-record)
     if [ -z "${ICI_FAULTS_MOUNTNS:-}" ]; then
+      if ! unshare --mount --propagation private -- true 2>/dev/null; then
+        echo "skipped: a private mount namespace needs root (CAP_SYS_ADMIN)"; exit 77
+      fi
       ICI_FAULTS_MOUNTNS=1 exec unshare --mount --propagation private -- "$0" "$@"
     fi ;;
 esac
