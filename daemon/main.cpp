@@ -24,6 +24,7 @@
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
 #include "daemon/notify.h"
+#include "daemon/scan_output.h"
 #include "drivers/plc/modbus_server.h"
 #include "drivers/camera/camera_config.h"
 #include "drivers/dds/dds_publisher.h"
@@ -252,6 +253,12 @@ int main(int argc, char **argv) {
   std::unique_ptr<PlcAdapter> plcAdapter;
   std::unique_ptr<ici::ControlServer> server;
   std::unique_ptr<ici::ModbusServer> modbus;
+  try { // before any scan can start: the scans a killed daemon left are closed as failed, never left open
+    const auto closed = ici::recoverInterruptedScans(cfg.output.dir);
+    if (!closed.empty()) spdlog::warn("start-up: {} interrupted scan(s) in {} closed as failed", closed.size(), cfg.output.dir);
+  } catch (const std::exception &e) {
+    spdlog::error("start-up: {}", e.what());
+  }
   try {
     ici::PipelineDevices devices; // encoder and strobe: built by the pipeline from the config
     if (cfg.dds.enabled) devices.publisher = std::make_unique<ici::DdsPublisher>(cfg.dds); // docs/dds.md

@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
+#include <yaml-cpp/yaml.h>
 
 #include "core/clock.h"
 #include "core/io/result_io.h"
@@ -37,7 +38,90 @@ void addVerdictSummary(Result &result, const ScanContext &scan) {
   result.summary["verdict_reasons"] = reasons;
 }
 
+// Temporary names of writeFileAtomic (".NAME.tmp.PID.N"): what a write cut short by a kill leaves.
+bool isTemporaryName(const std::string &name) {
+  return name.size() > 1 && name[0] == '.' && name.find(".tmp.") != std::string::npos;
+}
+
+void removeTemporaries(const std::filesystem::path &dir) {
+  std::error_code ec;
+  for (auto it = std::filesystem::recursive_directory_iterator(dir, ec);
+       !ec && it != std::filesystem::recursive_directory_iterator(); it.increment(ec))
+    if (it->is_regular_file(ec) && isTemporaryName(it->path().filename().string())) std::filesystem::remove(it->path(), ec);
+}
+
 } // namespace
+
+void ScanOutput::writeClosedAsFailed(const ClosedScan &c) {
+  removeTemporaries(c.dir);
+  Result result;
+  result.grid.pitchMm = 1.0;
+  result.status = "failed";
+  result.failure = c.message;
+  result.summary["recipe_index"] = std::to_string(c.recipeIndex);
+  result.summary["recipe"] = c.recipeName;
+  result.summary["verdict"] = "fail";
+  result.summary["verdict_reasons"] = "scan failed: " + c.message;
+  writeResult(c.dir, result);
+  json::ObjectBuilder fault;
+  fault.add("code", static_cast<int>(c.code)).add("name", faultName(c.code)).add("message", c.message);
+  json::ObjectBuilder recipe;
+  recipe.add("index", c.recipeIndex).add("name", c.recipeName);
+  json::ObjectBuilder doc;
+  doc.add("format", "icid-scan/1")
+      .add("scan_id", c.dir.filename().string())
+      .add("part_id", c.partId)
+      .add("status", "failed")
+      .addRaw("recipe", recipe.str())
+      .addRaw("verdict", verdictJson(failedScanVerdict("failed", c.message)))
+      .addRaw("fault", fault.str())
+      .add("started_at", c.startedAt)
+      .add("recovered", true);
+  writeFileAtomic(c.dir / "scan.json", doc.str() + "\n");
+  std::filesystem::remove(c.dir / kScanRunningMarker);
+}
+
+std::vector<std::string> recoverInterruptedScans(const std::filesystem::path &root) {
+  std::vector<std::string> closed;
+  std::error_code ec;
+  if (!std::filesystem::is_directory(root, ec)) return closed;
+  std::vector<std::filesystem::path> dirs;
+  for (const auto &e : std::filesystem::directory_iterator(root, ec))
+    if (e.is_directory(ec)) dirs.push_back(e.path());
+  std::sort(dirs.begin(), dirs.end());
+  for (const auto &dir : dirs) {
+    const bool marker = std::filesystem::exists(dir / kScanRunningMarker, ec);
+    // A directory of a daemon without the marker: tiles but no scan.json is a scan it never finished.
+    const bool unfinished = marker || (std::filesystem::is_directory(dir / "tiles", ec) &&
+                                       !std::filesystem::exists(dir / "scan.json", ec));
+    if (!unfinished) continue;
+    const std::string id = dir.filename().string();
+    uint32_t partId = 0;
+    uint16_t recipeIndex = 0;
+    std::string recipeName = "default", startedAt;
+    if (marker) {
+      try { // written by begin() (JSON, which YAML reads); a torn or foreign one leaves the defaults
+        const YAML::Node m = YAML::LoadFile((dir / kScanRunningMarker).string());
+        partId = m["part_id"].as<uint32_t>(0);
+        recipeIndex = m["recipe"]["index"].as<uint16_t>(0);
+        recipeName = m["recipe"]["name"].as<std::string>("default");
+        startedAt = m["started_at"].as<std::string>("");
+      } catch (const std::exception &e) {
+        spdlog::warn("{}: unreadable ({}); closing the scan without its ids", (dir / kScanRunningMarker).string(), e.what());
+      }
+    }
+    ScanOutput::ClosedScan c{dir, partId, recipeIndex, recipeName, startedAt, FaultCode::Interrupted,
+                             "interrupted: the daemon stopped during the scan"};
+    try {
+      ScanOutput::writeClosedAsFailed(c);
+    } catch (const std::exception &e) {
+      throw std::runtime_error(fmt::format("cannot close the interrupted scan {}: {}", dir.string(), e.what()));
+    }
+    spdlog::warn("scan {} (part {}) was interrupted: the daemon stopped during the scan; closed as failed", id, partId);
+    closed.push_back(id);
+  }
+  return closed;
+}
 
 std::string verdictJson(const Verdict &v) {
   std::string reasons = "[";
@@ -59,6 +143,16 @@ std::string verdictJson(const Verdict &v) {
 ScanOutput::ScanOutput(std::filesystem::path root, bool keepTiles) : root_(std::move(root)), keepTiles_(keepTiles) {}
 
 void ScanOutput::begin(const ScanContext &scan) {
+  if (unclosed_) { // the last scan's failed result could not be written (disk full): try again now
+    try {
+      writeClosedAsFailed(*unclosed_);
+      spdlog::info("scan {}: its failed result is written now (fault {}: {})", unclosed_->dir.filename().string(),
+                   faultName(unclosed_->code), unclosed_->message);
+      unclosed_.reset();
+    } catch (const std::exception &e) {
+      spdlog::warn("scan {}: its failed result still cannot be written: {}", unclosed_->dir.filename().string(), e.what());
+    }
+  }
   tiles_.clear();
   lights_ = scan.setup.info.lights;
   lightNames_.clear();
@@ -68,6 +162,17 @@ void ScanOutput::begin(const ScanContext &scan) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   if (ec) throw std::runtime_error(fmt::format("cannot create {}: {}", dir.string(), ec.message()));
+  // The marker recoverInterruptedScans() reads after a kill: the ids the scan would otherwise lose.
+  json::ObjectBuilder recipe;
+  recipe.add("index", scan.recipeIndex).add("name", scan.recipeName);
+  json::ObjectBuilder marker;
+  marker.add("format", "icid-scan/1")
+      .add("scan_id", scan.id)
+      .add("part_id", scan.partId)
+      .add("status", "running")
+      .addRaw("recipe", recipe.str())
+      .add("started_at", isoUtc(scan.startRealNs));
+  writeFileAtomic(scanDir(scan) / kScanRunningMarker, marker.str() + "\n", Durability::kNoSync);
 }
 
 void ScanOutput::addTile(const Tile &tile) {
@@ -78,6 +183,20 @@ void ScanOutput::addTile(const Tile &tile) {
 
 void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
                         const LatencyHistogram &tileLatency) {
+  try {
+    writeFinished(scan, aborted, stages, tileLatency);
+  } catch (const std::exception &e) {
+    // Remembered so that the directory is closed as failed, with this reason, once writing works again
+    // (the next begin()); until then nothing in it looks complete (no scan.json, result.yaml removed).
+    unclosed_ = ClosedScan{scanDir(scan), scan.partId, scan.recipeIndex, scan.recipeName, isoUtc(scan.startRealNs),
+                           scan.failed() ? scan.code() : FaultCode::Output, // the first cause, as the daemon reports it
+                           scan.failed() ? scan.failure() : std::string(e.what())};
+    throw;
+  }
+}
+
+void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vector<StageSnapshot> &stages,
+                               const LatencyHistogram &tileLatency) {
   const auto dir = scanDir(scan);
   std::filesystem::create_directories(dir);
   const int64_t rows = scan.rows.load();
@@ -172,6 +291,9 @@ void ScanOutput::finish(ScanContext &scan, bool aborted, const std::vector<Stage
   for (const auto &l : result.lights) o.lights.push_back(l.name);
   o.summary = result.summary;
   o.scanJson = doc.str() + "\n";
+  std::error_code ec; // the scan is complete now: a marker that cannot be removed must not fail it
+  std::filesystem::remove(dir / kScanRunningMarker, ec);
+  if (ec) spdlog::warn("scan {}: cannot remove {}: {}", scan.id, (dir / kScanRunningMarker).string(), ec.message());
   spdlog::info("scan {} {}: {} frames ({} dropped), {} tiles{}{}", scan.id, status, scan.framesAcquired.load(),
                scan.framesDropped.load(), scan.tilesWritten.load(), ok ? "" : ": ", ok ? "" : result.failure);
 }
