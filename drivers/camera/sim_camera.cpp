@@ -116,6 +116,7 @@ void SimCamera::start() {
   stageIndex_ = schedule_.frames.empty() ? 0 : schedule_.frames.front().index;
   stageOriginMm_.reset();
   stageSpeedMmPerNs_ = 0.0;
+  stageLastNs_ = 0;
   started_ = true;
 }
 
