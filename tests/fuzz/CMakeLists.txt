@@ -19,6 +19,10 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 file(READ ${PROJECT_SOURCE_DIR}/config/icid.yaml ICID_EMBEDDED_CONFIG)
 configure_file(${PROJECT_SOURCE_DIR}/daemon/embedded_config.h.in
                ${CMAKE_CURRENT_BINARY_DIR}/generated/daemon/embedded_config.h @ONLY)
+# config/cyclonedds-loopback.xml compiled in, as drivers/dds/CMakeLists.txt does for the dds.* keys.
+file(READ ${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml ICID_LOOPBACK_XML)
+configure_file(${PROJECT_SOURCE_DIR}/drivers/dds/loopback_xml.h.in
+               ${CMAKE_CURRENT_BINARY_DIR}/generated/drivers/dds/loopback_xml.h @ONLY)
 
 set(_src ${PROJECT_SOURCE_DIR})
 # Sources two targets share, compiled once.
@@ -29,7 +33,7 @@ target_link_libraries(ici_fuzz_common PUBLIC ici_fuzz_flags yaml-cpp spdlog::spd
 # declarations it pulls in (the drivers' config files only, not the drivers).
 add_executable(fuzz_config fuzz_config.cpp ${_src}/config/recon_config.cpp ${_src}/daemon/daemon_config.cpp
   ${_src}/drivers/camera/camera_config.cpp ${_src}/drivers/encoder/encoder_config.cpp
-  ${_src}/drivers/strobe/strobe_config.cpp)
+  ${_src}/drivers/strobe/strobe_config.cpp ${_src}/drivers/dds/dds_config.cpp)
 target_include_directories(fuzz_config PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(fuzz_config PRIVATE ici_fuzz_common Eigen3::Eigen opencv_core)
 
