@@ -7,6 +7,8 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <thread>
 
@@ -131,9 +133,14 @@ EncoderRun runWithEncoder(const fs::path &tmp, const std::string &fallback, uint
   EXPECT_TRUE(daemon.waitIdle(300s));
   run.report = *daemon.lastScan();
   run.fault = daemon.counters().faultCode;
-  const auto json = daemon.statusJson();
-  EXPECT_NE(json.find("\"state\""), std::string::npos);
   daemon.shutdown();
+  // Frames placed at the nominal speed, as scan.json counts them.
+  std::ifstream in(tmp / "out" / run.report.id / "scan.json");
+  const std::string doc((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string key = "\"encoder_fallback_frames\":";
+  const size_t at = doc.find(key);
+  EXPECT_NE(at, std::string::npos) << "scan.json without encoder_fallback_frames";
+  if (at != std::string::npos) run.fallbackFrames = std::stoull(doc.substr(at + key.size()));
   return run;
 }
 
@@ -146,6 +153,7 @@ TEST(DaemonLine, AnEncoderThatStopsAnsweringFailsTheScan) {
   EXPECT_EQ(run.fault, ici::FaultCode::EncoderLost);
   EXPECT_GE(run.report.frames, 10u);
   EXPECT_LT(run.report.frames, 48u);
+  EXPECT_EQ(run.fallbackFrames, 0u);
 }
 
 TEST(DaemonLine, AnEncoderThatStopsAnsweringIsBridgedAtNominalSpeedWhenConfigured) {
@@ -154,6 +162,8 @@ TEST(DaemonLine, AnEncoderThatStopsAnsweringIsBridgedAtNominalSpeedWhenConfigure
   EXPECT_EQ(run.report.status, "ok");
   EXPECT_EQ(run.fault, ici::FaultCode::None);
   EXPECT_EQ(run.report.frames, 48u);
+  EXPECT_GT(run.fallbackFrames, 0u); // the encoder really went silent, and the frames after were bridged
+  EXPECT_LE(run.fallbackFrames, 48u - 10u);
 }
 
 TEST(DaemonLine, AStartWithAStaleEncoderIsRefusedWithTheReason) {
