@@ -59,25 +59,62 @@ if os.path.exists(rep):
     print("| ours µm | SGBM µm | ratio |\n| --- | --- | --- |")
     print(f"| {um(r['ours_noise_mm'])} | {um(r['sgbm_noise_mm'])} | {ratio(r['ours_noise_mm'], r['sgbm_noise_mm'])} |")
 
-print("""
-## Targets of the measurement issue, and where we stand
+# Targets of the measurement issue, each checked on the numbers above (the ctest accuracy cases assert
+# the same ones, tests/integration/accuracy.cmake).
+def load(p):
+    path = f"{work}/{p}.json"
+    return json.load(open(path)) if os.path.exists(path) else None
 
-| scene | target | status |
-| --- | --- | --- |
-| ei-pyramid | RMSE ≤ 1/3 of SGBM, completeness ≥ 95% | met |
-| ei-relief | RMSE ≤ 1/3 of SGBM, completeness ≥ 90% | met |
-| sensors-trenches | each depth ±1.5 µm, RMSE ≤ 1/2 of SGBM, completeness ≥ 93% | depths and RMSE met; completeness not |
-| ei-sphere-jitter | RMSE ≤ 1/3 of SGBM, completeness ≥ 95% | met |
-| ei-flat twice | temporal noise ≤ 1/5 of SGBM | met |
-| every preset | bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5 | met |
 
-**Why trench completeness stops near 88%.** The trenches run along the transport, so the view of a
-strip of floor beside a wall never changes from frame to frame. With the hypercentric optics, a floor
-point at lateral position X and depth hf is seen along a ray that moves by X·hf/(Zc − hf) while it rises
-to the plate. Where that motion points at the wall, the strip is hidden from every view: about 1.7 px
-beside the 25 µm trench, 2 px on each side of the 100 µm trench and 3.4 px beside the 50 µm trench,
-roughly 5% of the evaluation region. The 1–2 cells where matching windows straddle each wall add about
-as much again. The reconstruction fills hidden strips from the visibility model (docs/reconstruction.md),
-which is what brings RMSE under half of SGBM's. It gives those cells no confidence, because nothing
-measured them.
+def step_ok(r, tol_mm):
+    return all(abs(st["error_mm"]) <= tol_mm for st in r["ours"]["steps"])
+
+
+def honest(r):
+    o = r["ours"]
+    if o["high_conf_bad_pct"] is None or o["mid_conf_bad_pct"] is None:
+        return True
+    return o["high_conf_bad_pct"] == 0 or o["high_conf_bad_pct"] <= 0.5 * o["mid_conf_bad_pct"]
+
+
+targets = [
+    ("ei-pyramid", "RMSE ≤ 1/3 of SGBM, completeness ≥ 95%",
+     lambda r: r["ours"]["rmse_mm"] <= r["sgbm"]["rmse_mm"] / 3 and r["ours"]["completeness_pct"] >= 95),
+    ("ei-relief", "RMSE ≤ 1/3 of SGBM, completeness ≥ 90%",
+     lambda r: r["ours"]["rmse_mm"] <= r["sgbm"]["rmse_mm"] / 3 and r["ours"]["completeness_pct"] >= 90),
+    ("sensors-trenches", "each depth ±1.5 µm, RMSE ≤ 1/2 of SGBM, completeness ≥ 93%",
+     lambda r: step_ok(r, 0.0015) and r["ours"]["rmse_mm"] <= r["sgbm"]["rmse_mm"] / 2
+     and r["ours"]["completeness_pct"] >= 93),
+    ("ei-sphere-jitter", "RMSE ≤ 1/3 of SGBM, completeness ≥ 95%",
+     lambda r: r["ours"]["rmse_mm"] <= r["sgbm"]["rmse_mm"] / 3 and r["ours"]["completeness_pct"] >= 95),
+]
+print("\n## Targets of the measurement issue, and where we stand\n")
+print("Each status is computed from the numbers above.\n")
+print("| scene | target | status |\n| --- | --- | --- |")
+for p, text, ok in targets:
+    r = load(p)
+    print(f"| {p} | {text} | {'–' if r is None else ('met' if ok(r) else 'NOT met')} |")
+if os.path.exists(rep):
+    r = json.load(open(rep))
+    met = r["ours_noise_mm"] is not None and r["sgbm_noise_mm"] and r["ours_noise_mm"] <= r["sgbm_noise_mm"] / 5
+    print(f"| ei-flat twice | temporal noise ≤ 1/5 of SGBM | {'met' if met else 'NOT met'} |")
+reports = [load(p) for p in presets]
+print("| every preset | bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5 | "
+      f"{'met' if all(honest(r) for r in reports if r) else 'NOT met'} |")
+
+hidden = {p: load(p)["region"].get("hidden_pixels", 0) for p in presets if load(p)}
+print(f"""
+**Hidden points.** Completeness does not count points that no view of the middle third can see
+(docs/eval.md): the scene itself blocks every ray to them. RMSE and the other metrics still score
+the heights reported there. Hidden per scene: {", ".join(f"{p} {n} px" for p, n in hidden.items())}.
+Only the hypercentric trenches hide anything. Their trenches run along the transport, so the view of
+a strip of floor beside a wall never changes from frame to frame. Rays lean outwards as they rise,
+so beside the outer wall of each trench a strip |X_wall|·d/|Zc| wide is hidden from every frame:
+about 1.8 px for the 25 µm trench, 2 px on each side of the 100 µm trench (it straddles the axis)
+and 3.5 px for the 50 µm trench. The reconstruction fills those strips from the visibility model
+(docs/reconstruction.md), which keeps their heights close to the floor. It gives them no confidence,
+because nothing measured them. What remains incomplete in that scene is the cell or two beside each
+wall where the image of the floor meets the image of the wall's top edge. Most of the scene's RMSE
+comes from the wall cells themselves: there the truth, interpolated between a floor sample and a plate
+sample, lies between the two surfaces.
 """)

@@ -136,6 +136,89 @@ TEST(Eval, RegionFollowsTheMiddleThirds) {
   EXPECT_THROW((void)eval::evalRegion(scan.info(), few, kResultGrid, {}), std::runtime_error);
 }
 
+// A trench along the transport, at the Sensors 2022 scale (0.7 µm/px, hypercentric, Zc = −0.667 mm):
+// rays lean outwards as they rise, so the floor beside the outer wall (the one farther from the axis)
+// is hidden from every frame, a strip of |X_wall|·d/|Zc| (DESIGN §1: a floor point X is imaged where
+// the plate point X·Zc/(Zc + d) would be). The floor beside the inner wall and the plate are seen.
+TEST(Eval, PointsHiddenFromEveryViewAreMarked) {
+  constexpr double kP = 0.0007, kD = 0.05, kOuter = -0.030, kInner = -0.012;
+  ScanInfo info;
+  info.sensor = {320, 240, 8};
+  info.optics.pixelPitchMm = kP;
+  info.optics.projectionCenterMm = -0.667;
+  info.optics.u0 = 159.5;
+  info.optics.v0 = 119.5;
+  info.lights = {{"C1", {0.0, 0.0, 1.0}}};
+  std::vector<FrameRecord> frames;
+  for (int k = 0; k < 120; ++k)
+    frames.push_back({k, 0, 0, -0.1 + k * 0.2 / 119});
+  Truth truth;
+  truth.grid = {-0.15, -0.3, kP, 429, 858};
+  truth.height = cv::Mat(truth.grid.height, truth.grid.width, CV_32FC1);
+  auto inTrench = [&](double x) { return x > kOuter && x < kInner; };
+  for (int i = 0; i < truth.grid.height; ++i)
+    for (int j = 0; j < truth.grid.width; ++j)
+      truth.height.at<float>(i, j) = inTrench(truth.grid.xOf(j)) ? static_cast<float>(-kD) : 0.0f;
+  const Grid result{-0.15 + 0.3 * kP, -0.3 + 0.3 * kP, kP, 428, 857}; // another phase than the truth's
+  eval::Region r = eval::evalRegion(info, frames, result, {});
+  const cv::Mat truthL = eval::resampleBilinear(truth.height, truth.grid, r.lattice);
+  eval::markHidden(r, info, frames, truth, truthL);
+  ASSERT_GT(r.hiddenPixels, 0);
+
+  // Hidden: the floor cells that image outside the outer wall's edge, give or take the cell at the edge.
+  const double zc = -0.667, edge = kOuter * (zc + kD) / zc; // the floor point imaged at the wall's top edge
+  int expectedCols = 0, hiddenCols = 0;
+  for (int j = 0; j < r.lattice.width; ++j) {
+    const double x = r.lattice.xOf(j);
+    int hidden = 0, inBand = 0;
+    for (int i = 0; i < r.lattice.height; ++i) {
+      inBand += r.mask.at<uchar>(i, j) != 0;
+      hidden += r.mask.at<uchar>(i, j) && r.hidden.at<uchar>(i, j);
+    }
+    if (inBand == 0)
+      continue;
+    const bool clearlyHidden = x > kOuter + 0.5 * kP && x < edge - 0.5 * kP;
+    const bool clearlySeen = x < kOuter - 0.5 * kP || x > edge + 0.5 * kP;
+    if (clearlyHidden) {
+      ++expectedCols;
+      EXPECT_EQ(hidden, inBand) << "x " << x << ": floor beside the outer wall must be hidden in every row";
+    }
+    if (clearlySeen) {
+      EXPECT_EQ(hidden, 0) << "x " << x << ": seen from the middle third, must stay in the region";
+    }
+    hiddenCols += hidden == inBand;
+  }
+  EXPECT_GE(expectedCols, 2); // |X|·d/|Zc| = 2.2 µm = 3.2 px
+  EXPECT_LE(hiddenCols, expectedCols + 2);
+
+  // Completeness counts only what could be seen; a height reported at a hidden point is still scored.
+  cv::Mat height = truthL.clone(), conf(truthL.size(), CV_32FC1, cv::Scalar(1.0));
+  height.setTo(0.0f, r.hidden); // wrong by the depth, and not confident
+  conf.setTo(0.0f, r.hidden);
+  const eval::MethodMetrics m = eval::computeMetrics(r, truthL, height, conf, {}, {}, 0.001, {});
+  EXPECT_EQ(m.seenPixels, m.regionPixels - r.hiddenPixels);
+  EXPECT_NEAR(m.completenessPct, 100.0, 1e-9);
+  EXPECT_EQ(m.finitePixels, m.regionPixels);
+  double sq = 0.0;
+  int off = 0; // hidden pixels wrong by more than the tolerance
+  for (int i = 0; i < r.lattice.height; ++i)
+    for (int j = 0; j < r.lattice.width; ++j)
+      if (r.mask.at<uchar>(i, j) && r.hidden.at<uchar>(i, j)) {
+        const double e = truthL.at<float>(i, j);
+        sq += e * e;
+        off += std::abs(e) > 0.001;
+      }
+  EXPECT_GT(sq, 0.0);
+  EXPECT_NEAR(m.rmseMm, std::sqrt(sq / m.finitePixels), 1e-7);
+  EXPECT_NEAR(m.badPct, 100.0 * off / m.finitePixels, 1e-9);
+
+  // Entocentric EI-like rays (Zc = 100 mm) lean by X/Zc: nothing of the same trench is hidden.
+  info.optics.projectionCenterMm = 100.0;
+  eval::Region e = eval::evalRegion(info, frames, result, {});
+  eval::markHidden(e, info, frames, truth, eval::resampleBilinear(truth.height, truth.grid, e.lattice));
+  EXPECT_EQ(e.hiddenPixels, 0);
+}
+
 TEST(Eval, MetricsOfFabricatedResults) {
   TempDir tmp;
   const double plate = 5.0;

@@ -125,6 +125,81 @@ Region evalRegion(const ScanInfo &info, const std::vector<FrameRecord> &frames, 
   return r;
 }
 
+void markHidden(Region &region, const ScanInfo &info, const std::vector<FrameRecord> &frames, const Truth &truth,
+                const cv::Mat &truthL) {
+  CV_Assert(truthL.type() == CV_32FC1 && truthL.size() == region.mask.size());
+  region.hidden = cv::Mat::zeros(region.mask.size(), CV_8UC1);
+  region.hiddenPixels = 0;
+  const Optics &o = info.optics;
+  if (o.telecentric() || frames.empty() || truth.height.empty())
+    return;
+  const double zc = o.zc();
+  const Grid &tg = truth.grid;
+  const double q = tg.pitchMm;
+  double hTop = -INFINITY;
+  for (int i = 0; i < truth.height.rows; ++i)
+    for (int j = 0; j < truth.height.cols; ++j)
+      if (const float v = truth.height.at<float>(i, j); std::isfinite(v))
+        hTop = std::max(hTop, static_cast<double>(v));
+  double tMin = frames.front().transportMm, tMax = tMin;
+  for (const auto &f : frames) {
+    tMin = std::min(tMin, f.transportMm);
+    tMax = std::max(tMax, f.transportMm);
+  }
+  // Truth height at (X, Y): the nearest sample, so a step in the truth raster stays a wall halfway
+  // between its samples (a bilinear ramp would let grazing rays slip through it). NaN outside.
+  auto surface = [&](double x, double y) -> double {
+    const long j = std::lround(tg.colOf(x)), i = std::lround(tg.rowOf(y));
+    if (j < 0 || i < 0 || j >= truth.height.cols || i >= truth.height.rows)
+      return NAN;
+    return truth.height.at<float>(static_cast<int>(i), static_cast<int>(j));
+  };
+  // Occluding means rising clearly above the ray: a twentieth of a truth pixel in height, so the
+  // interpolated surface next to the start point never hides it from itself.
+  const double eps = 0.05 * q;
+  const double h = info.sensor.height;
+  // Whether the ray from (x, y, h0) to the camera at transport t clears the surface.
+  auto seenAt = [&](double x, double y, double h0, double t) {
+    if (!(hTop > h0 + eps))
+      return true;
+    const double k = 1.0 / (zc - h0);
+    const double reach = std::hypot(x, y + t) * std::abs((hTop - h0) * k); // lateral travel up to hTop
+    const int n = static_cast<int>(std::ceil(reach / (0.1 * q)));
+    double below = h0; // the ray's height at the previous step: where it entered the cell it is in now
+    for (int s = 1; s <= n; ++s) {
+      const double hh = h0 + (hTop - h0) * s / n;
+      const double f = (zc - hh) * k;
+      const double surf = surface(x * f, (y + t) * f - t);
+      if (reach * s / n >= 0.75 * q && std::isfinite(surf) && surf > below + eps)
+        return false;
+      below = hh;
+    }
+    return true;
+  };
+  for (int i = 0; i < region.lattice.height; ++i) {
+    const double y = region.lattice.yOf(i);
+    for (int j = 0; j < region.lattice.width; ++j) {
+      const float h0 = truthL.at<float>(i, j);
+      if (!region.mask.at<uchar>(i, j) || !std::isfinite(h0))
+        continue;
+      const double x = region.lattice.xOf(j);
+      bool seen = false, anyView = false;
+      for (int k = 0; k < kHiddenViews && !seen; ++k) {
+        const double row = h / 3.0 + (h / 3.0) * k / (kHiddenViews - 1);
+        const double t = (row - o.v0) * o.pixelPitchMm / o.scale(h0) - y; // the transport that images it there
+        if (t < tMin || t > tMax)
+          continue;
+        anyView = true;
+        seen = seenAt(x, y, h0, t);
+      }
+      if (anyView && !seen) {
+        region.hidden.at<uchar>(i, j) = 255;
+        ++region.hiddenPixels;
+      }
+    }
+  }
+}
+
 cv::Mat resampleBilinear(const cv::Mat &src, const Grid &srcGrid, const Grid &dstGrid) {
   CV_Assert(src.type() == CV_32FC1);
   cv::Mat dst(dstGrid.height, dstGrid.width, CV_32FC1, cv::Scalar(NAN));
@@ -220,6 +295,8 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
       if (!std::isfinite(t))
         continue;
       ++m.regionPixels;
+      const bool seen = region.hidden.empty() || !region.hidden.at<uchar>(i, j);
+      m.seenPixels += seen;
       const float h = heightMm.at<float>(i, j);
       if (!std::isfinite(h))
         continue;
@@ -234,7 +311,7 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
       sum += e;
       absErr.push_back(std::abs(e));
       bad += isBad;
-      if (c >= kCompleteConfidence)
+      if (seen && c >= kCompleteConfidence)
         ++complete;
       if (c >= kHighConfidence) {
         ++m.highConfPixels;
@@ -253,8 +330,8 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
       }
     }
   }
-  if (m.regionPixels > 0)
-    m.completenessPct = 100.0 * complete / m.regionPixels;
+  if (m.seenPixels > 0)
+    m.completenessPct = 100.0 * complete / m.seenPixels;
   if (m.finitePixels > 0) {
     m.rmseMm = std::sqrt(sumSq / m.finitePixels);
     m.maeMm = sumAbs / m.finitePixels;
@@ -364,6 +441,7 @@ EvalReport evaluate(const std::filesystem::path &scanPath, const std::filesystem
   requireSameLattice(result.grid, L);
   const cv::Mat truthL = resampleBilinear(truth.height, truth.grid, L);
   const cv::Mat truthN = resampleNormals(normalsFromHeight(truth.height, truth.grid.pitchMm), truth.grid, L);
+  markHidden(rep.region, info, scan.frames(), truth, truthL);
 
   int withTruth = 0;
   for (int i = 0; i < L.height; ++i)

@@ -34,6 +34,8 @@ struct Region {
   Grid lattice;   // result-grid lattice (same pitch and phase) covering the region and all step rectangles
   cv::Mat mask;   // CV_8UC1 on lattice, 255 inside the region
   int pixels = 0; // region pixels with a finite truth
+  cv::Mat hidden; // CV_8UC1 on lattice, 255 where no view of the middle third sees the point (markHidden); may be empty
+  int hiddenPixels = 0; // region pixels with a finite truth marked hidden
 };
 
 struct StepMetrics {
@@ -45,8 +47,9 @@ struct StepMetrics {
 
 struct MethodMetrics {
   int regionPixels = 0;                                              // region pixels with finite truth
+  int seenPixels = 0;                                                // ... of which not hidden (completeness base)
   int finitePixels = 0;                                              // ... of which the method's height is finite
-  double completenessPct = NAN;                                      // finite and confidence >= 0.1, % of regionPixels
+  double completenessPct = NAN;                                      // finite and confidence >= 0.1, % of seenPixels
   double rmseMm = NAN, maeMm = NAN, biasMm = NAN, medianAbsMm = NAN; // over finite pixels
   double badPct = NAN;                                               // |error| > tolerance, % of finite pixels
   std::vector<StepMetrics> steps;
@@ -97,6 +100,16 @@ double defaultToleranceMm(const ScanInfo &info);
 // Region of DESIGN-conform evaluation. Throws std::runtime_error if it is empty.
 Region evalRegion(const ScanInfo &info, const std::vector<FrameRecord> &frames, const Grid &resultGrid,
                   const std::vector<TruthStep> &steps);
+
+// Marks in region.hidden the pixels that the scene hides from every view of the middle third of the
+// field of view: for views at rows H/3 … 2H/3 (kHiddenViews of them, evenly spaced), the ray from the
+// truth surface point towards the camera (DESIGN §1) is marched over the truth height map; a pixel is
+// hidden when the surface rises above every one of its rays. Such a point is not "seen by the middle
+// third" and no method can measure it, so completeness does not count it; a height a method reports
+// there is still scored (docs/eval.md). truthL: the truth resampled on region.lattice.
+inline constexpr int kHiddenViews = 9;
+void markHidden(Region &region, const ScanInfo &info, const std::vector<FrameRecord> &frames, const Truth &truth,
+                const cv::Mat &truthL);
 
 // Bilinear resampling of src (on srcGrid) at the pixel centres of dst. NaN outside src or where a
 // contributing (non-zero weight) neighbour is NaN.

@@ -109,7 +109,7 @@ private:
 
 void metricsJson(Json &j, const char *key, const MethodMetrics &m) {
   j.open(key);
-  j.integer("region_pixels", m.regionPixels).integer("finite_pixels", m.finitePixels);
+  j.integer("region_pixels", m.regionPixels).integer("seen_pixels", m.seenPixels).integer("finite_pixels", m.finitePixels);
   j.number("completeness_pct", m.completenessPct);
   j.number("rmse_mm", m.rmseMm).number("mae_mm", m.maeMm).number("bias_mm", m.biasMm);
   j.number("median_abs_mm", m.medianAbsMm).number("bad_pct", m.badPct);
@@ -151,7 +151,11 @@ std::string formatTable(const EvalReport &r) {
   o << "  truth:     scene " << (r.scene.empty() ? "?" : r.scene) << ", height range [" << num(r.heightMinMm, 4) << ", "
     << num(r.heightMaxMm, 4) << "] mm\n";
   o << "  region:    X [" << num(r.region.xMinMm, 4) << ", " << num(r.region.xMaxMm, 4) << "] mm, Y ["
-    << num(r.region.yMinMm, 4) << ", " << num(r.region.yMaxMm, 4) << "] mm, " << r.region.pixels << " px\n";
+    << num(r.region.yMinMm, 4) << ", " << num(r.region.yMaxMm, 4) << "] mm, " << r.region.pixels << " px";
+  if (r.region.hiddenPixels > 0)
+    o << ", of which " << r.region.hiddenPixels
+      << " hidden by the scene from every view of the middle third (not counted in completeness)";
+  o << "\n";
   o << "  tolerance: " << num(r.tolMm * 1000.0, 3) << " um"
     << (r.tolSource == "optics" ? " (0.25 px disparity at a baseline of H/3 px)" : " (--tol-mm)") << "\n";
   if (r.sgbm)
@@ -225,6 +229,7 @@ std::string toJson(const EvalReport &r) {
   j.open("region");
   j.number("x_min_mm", r.region.xMinMm).number("x_max_mm", r.region.xMaxMm);
   j.number("y_min_mm", r.region.yMinMm).number("y_max_mm", r.region.yMaxMm).integer("pixels", r.region.pixels);
+  j.integer("hidden_pixels", r.region.hiddenPixels);
   j.close();
   metricsJson(j, "ours", r.ours);
   if (r.sgbm) {
