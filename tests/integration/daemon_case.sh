@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The icid binary with real peers: ici-ctl as the operator, a listening NOTIFY_SOCKET as systemd,
-# arv-fake-gv-camera-0.8 as the camera. Runs inside the test command's private network namespace.
+# The icid binary with real peers: ici-ctl as the operator, a listening NOTIFY_SOCKET as systemd, mbpoll
+# as the PLC (the Aravis fake camera's cases are in faults_case.sh). Runs inside the test command's private
+# network namespace.
 # usage: daemon_case.sh BIN_DIR SOURCE_DIR WORK_DIR CASE
 set -euo pipefail
 bin="$1" src="$2" work="$3" case="$4"
@@ -110,68 +111,6 @@ assert len(dogs) >= 5 and max(gaps) < 0.4, "watchdog not pinged within WATCHDOG_
 assert any("STOPPING=1" in m for _, m in msgs), "no STOPPING=1"
 assert rc == 0, f"exit code {rc}"
 PY
-    ;;
-  fake-gv)
-    # The shipped example against arv-fake-gv-camera-0.8; the camera dies mid-scan and comes back.
-    fake=$(command -v arv-fake-gv-camera-0.8)
-    "$fake" -i 127.0.0.1 >fake.log 2>&1 &
-    pids+=($!)
-    "$bin/icid" --config "$src/config/examples/fake-gv.yaml" --set output.dir="$dir/results" --set scan.max_frames=40 \
-      --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=2 --set scan.reconnect_interval_s=0.5 \
-      --set modbus.port=0 >log 2>&1 &
-    pids+=($!)
-    for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
-    ctl status | tee s; json "d['camera_connected']" <s | grep -qx True
-    ctl start --part 1
-    ctl wait-state idle --timeout 60
-    ctl status | tee s; json "d['last_scan']['status'], d['last_scan']['frames'] >= 30" <s | grep -q "('ok', True)"
-    ctl start --part 2
-    sleep 1
-    kill -9 "${pids[0]}"; wait "${pids[0]}" 2>/dev/null || true
-    ctl wait-state fault --timeout 30
-    ctl status | tee s; json "d['fault']['name'], d['last_scan']['status']" <s | grep -Eq "\('camera_(lost|timeout)', 'failed'\)"
-    "$fake" -i 127.0.0.1 >fake2.log 2>&1 &
-    pids[0]=$!
-    for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
-    ctl reset
-    ctl start --part 3
-    ctl wait-state idle --timeout 60
-    ctl status | tee s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -q "('ok', 3)"
-    ctl health | tee h; json "d['camera']['reconnects'] >= 1" <h | grep -qx True
-    kill -TERM "${pids[1]}"; wait "${pids[1]}"
-    ;;
-  fake-gv-loss)
-    # Packet loss on the link (-r: lost packets per thousand): lost packets are counted, frames that
-    # cannot be completed are dropped and counted, and the light of every later frame still follows its
-    # frame counter (checked on the recording: light == sequence[index mod 4], gaps where frames died).
-    fake=$(command -v arv-fake-gv-camera-0.8)
-    "$fake" -i 127.0.0.1 -r 5 >fake.log 2>&1 &
-    pids+=($!)
-    "$bin/icid" --config "$src/config/examples/fake-gv.yaml" --set output.dir="$dir/results" --set scan.max_frames=60 \
-      --set record.dir="$dir/rec" --set control.socket="$dir/icid.sock" --set scan.frame_timeout_s=5 \
-      --set modbus.port=0 >log 2>&1 &
-    pids+=($!)
-    for _ in $(seq 100); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
-    ctl start --part 5
-    ctl wait-state idle --timeout 90
-    ctl status | tee s
-    ctl health | tee h
-    json "d['camera']['missing_packets'] > 0" <h | grep -qx True
-    id=$(json "d['last_scan']['scan_id']" <s)
-    /usr/bin/python3 - "rec/$id/frames.csv" "results/$id/scan.json" "$(json "d['camera']['frames_incomplete']" <h)" <<'PY'
-import csv, json, sys
-rows = list(csv.DictReader(open(sys.argv[1])))
-scan = json.load(open(sys.argv[2]))
-incomplete = int(sys.argv[3])
-idx = [int(r["index"]) for r in rows]
-gaps = sum(b - a - 1 for a, b in zip(idx, idx[1:]))
-wrong = [r for r in rows if int(r["light"]) != int(r["index"]) % 4]
-print(f"{len(rows)} frames recorded, {gaps} gaps, {incomplete} incomplete buffers, dropped {scan['counters']['frames_dropped']}, status {scan['status']}")
-assert not wrong, f"{len(wrong)} frames with the wrong light, first {wrong[0]}"
-assert scan["counters"]["frames_dropped"] >= gaps, "gaps in the counter not counted as dropped"
-assert scan["status"] == "ok", scan["status"]
-PY
-    kill -TERM "${pids[1]}"; wait "${pids[1]}"
     ;;
   modbus)
     # mbpoll as the PLC against a running icid: part id and start, state, stop, counters; commands in the

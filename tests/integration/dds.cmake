@@ -17,9 +17,17 @@ target_link_libraries(dds_malformed_peer PRIVATE ici_dds icid_warnings)
 
 set(_dds_domain 11)
 foreach(_case identical late-joiner slow-killed bad-peers)
-  add_test(NAME dds.${_case}
+  # The slow and killed subscribers are rows of docs/reliability.md: in the fault suite.
+  if(_case STREQUAL slow-killed)
+    set(_name fault.dds-slow-killed)
+    set(_labels "fault;integration;dds")
+  else()
+    set(_name dds.${_case})
+    set(_labels "integration;dds")
+  endif()
+  add_test(NAME ${_name}
            COMMAND ${CMAKE_CURRENT_LIST_DIR}/dds_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
                    ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/dds-tests ${_case} ${_dds_domain})
-  set_tests_properties(dds.${_case} PROPERTIES LABELS "integration;dds" TIMEOUT 300)
+  set_tests_properties(${_name} PROPERTIES LABELS "${_labels}" TIMEOUT 300)
   math(EXPR _dds_domain "${_dds_domain} + 1")
 endforeach()

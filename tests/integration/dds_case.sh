@@ -78,6 +78,7 @@ case "$case" in
     ctl start --part 32
     for _ in $(seq 300); do [ "$(ctl status | json "d['tiles']")" -ge 1 ] && break; sleep 0.1; done
     kill -9 "$killed"
+    tk=$(date +%s.%N)
     ctl wait-state idle --timeout 120
     b=$(last_id)
     for id in "$a" "$b"; do
@@ -95,6 +96,18 @@ case "$case" in
     # The slow subscriber lost tiles in its own one-deep buffer and says which; exit 1 = incomplete.
     test "$rc" -eq 1
     grep -q "INCOMPLETE" slow.out
+    # The killed reader is unmatched when its lease runs out (Cyclone's default 10 s): tile_readers falls
+    # to 0 (the slow one has exited too). Measured, not asserted in time.
+    for _ in $(seq 150); do [ "$(ctl health | json "d['dds']['tile_readers']")" = 0 ] && break; sleep 0.1; done
+    gone=$(awk -v a="$tk" -v b="$(date +%s.%N)" 'BEGIN { printf "%.3f", b - a }')
+    ctl health | tee h
+    json "d['dds']['tile_readers']" <h | grep -qx 0
+    pub="tiles published $(json "d['dds']['tiles_published']" <h), dropped $(json "d['dds']['tiles_dropped']" <h), write time-outs $(json "d['dds']['write_timeouts']" <h)"
+    # docs/reliability.md rows (tests/integration/faults_case.sh explains the format).
+    echo "RELIABILITY case=dds-killed detected=yes detected_s=$gone channels=health lost=none recovered=yes" \
+         "recovered_s=0 note=kill -9 of a subscriber mid-scan: the scan ok, 0 frames dropped, files equal to a scan without subscribers; the daemon unmatches the dead reader when its DDS lease expires ($pub)"
+    echo "RELIABILITY case=dds-slow detected=yes detected_s=0 channels=subscriber lost=none recovered=yes" \
+         "recovered_s=0 note=a reader at 1 s per tile, 1 tile deep: the daemon drops no frame, files unchanged; the reader itself reports INCOMPLETE with the missing tiles ($(grep -o "INCOMPLETE.*" slow.out | head -1 | cut -c1-120))"
     ;;
   bad-peers)
     # A writer of icid/v1/Tile with a different type never matches; malformed samples are refused with the

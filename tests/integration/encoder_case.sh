@@ -6,7 +6,7 @@
 # usage: encoder_case.sh BIN_DIR SOURCE_DIR WORK_DIR CASE
 #   constant  stage at a constant speed: recorded transport_mm against the stage's true motion; accuracy
 #   varying   speed ±30 % (smooth): the same, and the result meets the jitter case's accuracy targets
-#   lost      the stage server is stopped mid-scan: encoder fault on Modbus (state 3, fault 10) and status
+# (The stage stopped, frozen or running backwards mid-scan: faults_case.sh encoder-*.)
 set -euo pipefail
 bin="$1" src="$2" work="$3" case="$4"
 dir="$work/encoder-$case"
@@ -80,32 +80,6 @@ case "$case" in
     grep -q "('ok', 0, True)" s
     check_transport 10
     accuracy
-    ;;
-  lost)
-    port=15621
-    mb() { mbpoll -m tcp -p "$port" -0 -1 "$@"; }
-    reg() { mb -t 3 -r "$1" -c 1 127.0.0.1 | sed -n 's/^\[[0-9]*\]:[[:space:]]*\([0-9-]*\).*/\1/p' | head -1; }
-    stage "const:$speed"
-    "$bin/icid" "${enc[@]}" --set modbus.port=$port --set transport.encoder.stale_ms=200 >log 2>&1 &
-    pids+=($!)
-    for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
-    ctl health | json "d['encoder']['connected'], d['encoder']['stale']" | grep -q "(True, False)"
-    mb -t 4 -r 0 127.0.0.1 1                              # start
-    for _ in $(seq 100); do [ "$(ctl status | json "d['frames']")" -ge 4 ] && break; sleep 0.2; done
-    kill -TERM "$stage_pid"                               # the stage controller goes away mid-scan
-    for _ in $(seq 150); do [ "$(reg 0)" = 3 ] && break; sleep 0.2; done
-    mb -t 3 -r 0 -c 4 127.0.0.1 | tee regs
-    test "$(reg 0)" = 3                                   # fault
-    test "$(reg 3)" = 10                                  # encoder lost
-    ctl status | tee s
-    json "d['fault']['name'], d['last_scan']['status']" <s | grep -q "('encoder_lost', 'failed')"
-    json "d['fault']['message']" <s | grep -q "encoder lost"
-    ctl health | json "d['encoder']['stale']" | grep -q True
-    # A new scan is refused while the encoder is gone, with the reason.
-    mb -t 4 -r 0 127.0.0.1 4                              # reset
-    if mb -t 4 -r 0 127.0.0.1 1 >err 2>&1; then echo "start without an encoder accepted"; exit 1; fi
-    test "$(reg 20)" = 4                                  # unavailable
-    kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
     ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac

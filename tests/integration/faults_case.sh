@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Fault injection against a running icid (DESIGN §7): misbehaving PLCs, a full disk under output.dir and
-# record.dir, SIGKILL mid-scan. Each case asserts what the line sees (Modbus, ici-ctl status, the log) and
+# Fault injection against a running icid (DESIGN §7): a camera that dies, falls silent, loses packets or
+# skips frame counters; a stage encoder that stops, freezes or runs backwards; misbehaving PLCs; a full disk
+# under output.dir and record.dir; SIGKILL mid-scan. (The DDS subscriber cases are dds_case.sh slow-killed.) Each case asserts what the line sees (Modbus, ici-ctl status, the log) and
 # what is kept (results of earlier scans byte for byte), and prints one line for docs/reliability.md:
 #   RELIABILITY case=NAME detected=yes|no detected_s=S channels=A,B lost=none|WHAT recovered=yes|no recovered_s=S note=TEXT
 # (note last: it runs to the end of the line).
@@ -36,7 +37,7 @@ small=(--set 'camera.sim.overrides=["transport.frames=48"]' --set recon.tgv.iter
 paced=(--set 'camera.sim.overrides=["transport.frames=160"]' --set camera.sim.frame_rate_hz=20)
 run_icid() { # run_icid LOG ARGS...: starts icid, waits until it serves and its camera is connected
   local log="$1"; shift
-  "$bin/icid" "${small[@]}" --set modbus.port="$port" "$@" >>"$log" 2>&1 &
+  "$bin/icid" ${pre[@]+"${pre[@]}"} "${small[@]}" --set modbus.port="$port" "$@" >>"$log" 2>&1 &
   pids+=($!)
   for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && return 0; sleep 0.2; done
   cat "$log"; echo "icid did not come up"; return 1
@@ -45,6 +46,44 @@ scan_ok() { # scan_ok PART: one scan start to finish on the control socket; it m
   ctl start --part "$1"
   ctl wait-state idle --timeout 60
   ctl status >s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -q "('ok', $1)"
+}
+# The camera cases: arv-fake-gv-camera-0.8 on 127.0.0.1 (its GVCP port is fixed: RESOURCE_LOCK gvcamera),
+# the shipped example config (pre: --config first) with a 256x256 region, 48 frames a scan at 25 frames/s.
+fake_gv() { # fake_gv [LOSS_PER_THOUSAND]: starts the fake camera, its pid in $fake
+  arv-fake-gv-camera-0.8 -i 127.0.0.1 ${1:+-r "$1"} >>fake.log 2>&1 &
+  fake=$!; pids+=($fake)
+}
+gv=(--set output.dir="$dir/out" --set scan.max_frames=48 --set camera.aravis.roi.width=256 --set camera.aravis.roi.height=256
+    --set scan.frame_timeout_s=2 --set scan.reconnect_interval_s=0.5)
+midscan() { # waits until the running scan has 8 frames
+  local n
+  for _ in $(seq 200); do
+    n=$(ctl status | grep -o '"frames":[0-9]*' | head -1 | cut -d: -f2)
+    [ "${n:-0}" -ge 8 ] && return 0
+    sleep 0.02
+  done
+  echo "the scan did not get 8 frames"; return 1
+}
+connected() { # connected TIMEOUT_S: waits until the daemon's camera is connected
+  for _ in $(seq $(( $1 * 5 ))); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && return 0; sleep 0.2; done
+  ctl status; echo "the camera did not connect"; return 1
+}
+# DDS as the line sees it: ici-sub --events on this case's own domain prints every ScanEvent and each
+# change of Health (state, and the fault code and message while one is latched).
+dds_sub() { # dds_sub DOMAIN: sets $dds (the daemon's keys) and starts the subscriber
+  dds=(--set dds.domain="$1" --set dds.source=line1)
+  "$bin/ici-sub" --domain "$1" --source line1 --out "$dir/sub" --events --timeout 300 >sub.out 2>sub.err &
+  pids+=($!)
+}
+wait_readers() { # the daemon's tile writer has matched the subscriber
+  for _ in $(seq 100); do [ "$(ctl health | json "d['dds']['tile_readers']")" -ge 1 ] && return 0; sleep 0.1; done
+  echo "ici-sub was not discovered"; return 1
+}
+dds_saw_fault() { # dds_saw_fault SCAN_ID CODE: a failed ScanEvent for the scan, Health in fault with the code
+  for _ in $(seq 50); do grep -q "health line1: state fault, .*, fault $2: " sub.out && break; sleep 0.1; done
+  cat sub.out
+  grep -q "event line1 failed: scan $1 part [0-9]* failed" sub.out
+  grep -q "health line1: state fault, .*, fault $2: " sub.out
 }
 sums() { (cd "$1" && find . -type f ! -name '.*' -print0 | sort -z | xargs -0 sha256sum); }
 # Nothing in DIR looks complete without being so: every result.yaml has a scan.json beside it that says
@@ -230,6 +269,231 @@ PY
     kill -TERM "${pids[0]}"; wait "${pids[0]}"; pids=()
     report "detected=yes detected_s=$up channels=scan.json,result.yaml,log lost=none recovered=yes recovered_s=$up" \
            "note=found at the restart, before the daemon serves: both times are kill to restarted daemon idle with its camera; the next scan ended ok"
+    ;;
+  camera-restart)
+    # The camera dies mid-scan (SIGKILL of the fake camera) and comes back: the scan fails with
+    # camera_lost or camera_timeout on every channel, earlier results are kept, the daemon reconnects by
+    # itself and after a reset the next scan is ok.
+    port=15710
+    pre=(--config "$src/config/examples/fake-gv.yaml")
+    dds_sub 40
+    fake_gv
+    run_icid log "${gv[@]}" "${dds[@]}"
+    wait_readers
+    scan_ok 1
+    sums out >before
+    ctl start --part 2
+    midscan
+    kill -9 "$fake"; wait "$fake" 2>/dev/null || true
+    t0=$(now)
+    ctl wait-state fault --timeout 30
+    det=$(since "$t0")
+    test "$(reg 0)" = 3; code=$(reg 3); echo "fault code $code"; [ "$code" = 1 ] || [ "$code" = 2 ]
+    ctl status | tee s
+    json "d['fault']['name'], d['last_scan']['status'], d['last_scan']['part_id']" <s |
+      grep -Eqx "\('camera_(lost|timeout)', 'failed', 2\)"
+    id2=$(json "d['last_scan']['scan_id']" <s)
+    json "d['status'], d['fault']['name']" <"out/$id2/scan.json" | grep -Eqx "\('failed', 'camera_(lost|timeout)'\)"
+    grep -q "status: failed" "out/$id2/result.yaml"
+    grep -Eq "scan $id2 .*failed" log
+    dds_saw_fault "$id2" "$code"
+    no_false_complete out
+    fake_gv
+    t1=$(now)
+    connected 30
+    ctl reset
+    ctl start --part 3
+    rec=$(since "$t1")
+    ctl wait-state idle --timeout 60
+    ctl status >s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -qx "('ok', 3)"
+    ctl health | tee h; json "d['camera']['reconnects'] >= 1" <h | grep -qx True
+    sums out | grep -F -f <(awk '{print $2}' before) >after
+    diff before after
+    kill -TERM "${pids[-2]}"; wait "${pids[-2]}"
+    name=$(json "d['fault']['name'] if d['fault'] else '-'" <s)
+    report "detected=yes detected_s=$det channels=modbus_input_0_3,status,log,scan.json,dds_event,dds_health" \
+           "lost=none recovered=yes recovered_s=$rec note=fault $code ($([ "$code" = 1 ] && echo camera_lost || echo camera_timeout), scan.frame_timeout_s 2); recovered = camera restarted to reconnected (scan.reconnect_interval_s 0.5), reset and start accepted; next scan ok"
+    ;;
+  camera-silent)
+    # A camera that never answers (the fake camera SIGSTOPped: its sockets open, nothing comes back).
+    # Before a scan: never connected, start refused as unavailable. Mid-scan: no frame within
+    # scan.frame_timeout_s fails the scan. SIGCONT: it reconnects, reset, next scan ok.
+    port=15711
+    fake_gv
+    sleep 0.5
+    kill -STOP "$fake"
+    "$bin/icid" --config "$src/config/examples/fake-gv.yaml" "${small[@]}" --set modbus.port="$port" "${gv[@]}" >>log 2>&1 &
+    pids+=($!)
+    for _ in $(seq 100); do ctl status >s 2>/dev/null && break; sleep 0.2; done
+    sleep 2                                                         # a few connect attempts
+    ctl status | tee s; json "d['state'], d['camera_connected']" <s | grep -qx "('idle', False)"
+    test "$(reg 15)" = 0
+    if mb -t 4 -r 0 127.0.0.1 1 >err 2>&1; then echo "start without a camera accepted"; exit 1; fi
+    test "$(reg 20)" = 4                                            # unavailable
+    if ctl start --part 1 2>err; then echo "start without a camera accepted"; exit 1; fi
+    cat err; grep -q "camera" err
+    kill -CONT "$fake"
+    connected 30
+    scan_ok 1
+    sums out >before
+    ctl start --part 2
+    midscan
+    kill -STOP "$fake"
+    t0=$(now)
+    ctl wait-state fault --timeout 30
+    det=$(since "$t0")
+    test "$(reg 0)" = 3; code=$(reg 3); echo "fault code $code"; [ "$code" = 1 ] || [ "$code" = 2 ]
+    ctl status | tee s
+    json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -qx "('failed', 2)"
+    json "d['fault']['message']" <s | tee msg
+    id2=$(json "d['last_scan']['scan_id']" <s)
+    json "d['status']" <"out/$id2/scan.json" | grep -qx failed
+    no_false_complete out
+    kill -CONT "$fake"
+    t1=$(now)
+    connected 30
+    ctl reset
+    ctl start --part 3
+    rec=$(since "$t1")
+    ctl wait-state idle --timeout 60
+    ctl status >s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -qx "('ok', 3)"
+    sums out | grep -F -f <(awk '{print $2}' before) >after
+    diff before after
+    kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
+    report "detected=yes detected_s=$det channels=modbus_input_0_3,modbus_input_15_20,status,log,scan.json" \
+           "lost=none recovered=yes recovered_s=$rec note=silent before a scan: not connected, start refused (04, input 20 = 4); silent mid-scan: fault $code '$(cat msg)'; SIGCONT to reset and start accepted"
+    ;;
+  camera-loss-1|camera-loss-5|camera-loss-20)
+    # Packet loss on the link (-r: lost packets per thousand): lost packets are counted, frames that
+    # cannot be completed are dropped and counted, and the light of every frame that arrives still
+    # follows its frame counter (the recording: light == sequence[index mod 4], gaps where frames died).
+    # Each scan is either ok with that, or failed with a fault on every channel: never ok with wrong data.
+    # Two scans: the first's files are unchanged by the second.
+    permille=$(( ${case#camera-loss-} * 10 ))
+    port=$(( 15711 + ${case#camera-loss-} ))
+    pre=(--config "$src/config/examples/fake-gv.yaml")
+    fake_gv "$permille"
+    run_icid log "${gv[@]}" --set record.dir="$dir/rec" --set scan.max_frames=60 --set scan.frame_timeout_s=5
+    for part in 5 6; do
+      ctl start --part $part
+      for _ in $(seq 450); do ctl status | json "d['state']" | grep -Eqx "idle|fault" && break; sleep 0.2; done
+      ctl status | tee s
+      ctl health | tee h
+      id=$(json "d['last_scan']['scan_id']" <s)
+      st=$(json "d['last_scan']['status']" <s)
+      json "d['camera']['missing_packets'] > 0" <h | grep -qx True
+      if [ "$st" = ok ]; then
+        /usr/bin/python3 - "rec/$id/frames.csv" "out/$id/scan.json" "$(json "d['camera']['frames_incomplete']" <h)" <<'PY' | tee -a lossy
+import csv, json, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+scan = json.load(open(sys.argv[2]))
+incomplete = int(sys.argv[3])
+idx = [int(r["index"]) for r in rows]
+gaps = sum(b - a - 1 for a, b in zip(idx, idx[1:]))
+wrong = [r for r in rows if int(r["light"]) != int(r["index"]) % 4]
+print(f"{len(rows)} frames recorded, {gaps} gaps, {incomplete} incomplete buffers, dropped {scan['counters']['frames_dropped']}, status {scan['status']}")
+assert not wrong, f"{len(wrong)} frames with the wrong light, first {wrong[0]}"
+assert scan["counters"]["frames_dropped"] >= gaps, "gaps in the counter not counted as dropped"
+assert scan["status"] == "ok", scan["status"]
+PY
+        test "$(reg 0)" = 0; test "$(reg 3)" = 0
+      else
+        echo "scan $part $st" | tee -a lossy
+        test "$(reg 0)" = 3; test "$(reg 3)" != 0
+        json "d['status']" <"out/$id/scan.json" | grep -qx failed
+        grep -q "status: failed" "out/$id/result.yaml"
+        ctl reset
+      fi
+      [ $part = 6 ] || sums out >before
+    done
+    no_false_complete out
+    sums out | grep -F -f <(awk '{print $2}' before) >after
+    diff before after
+    oks=$(grep -c "status ok" lossy || true)
+    kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
+    report "detected=yes detected_s=0 channels=health,scan.json,modbus_input_8_9$([ "$oks" = 2 ] || echo ,modbus_input_0_3,status) lost=none" \
+           "recovered=$([ "$oks" -ge 1 ] && echo yes || echo no) recovered_s=0 note=-r $permille: $(json "d['camera']['missing_packets']" <h) packets lost, $(json "d['camera']['frames_incomplete']" <h) frames incomplete over 2 scans; $(sed 's/$/;/' lossy | tr '\n' ' ')"
+    ;;
+  camera-counter-jump)
+    # The camera's frame counter jumps (the sim camera skips frame ids 20-29: transport.drop_list): the ten
+    # missing frames are counted as dropped, every frame keeps the light of its own counter, and the scan
+    # is ok (the frames around the gap still cover the part; positions follow the counter). Nothing is
+    # latched, so there is nothing to recover from: the line goes on.
+    port=15730
+    "$bin/icid" --once --part 1 "${small[@]}" --set modbus.port=0 --set output.dir="$dir/out" >log0 2>&1
+    sums out >before
+    jump='camera.sim.overrides=["transport.frames=48", "transport.drop_list=[20,21,22,23,24,25,26,27,28,29]"]'
+    run_icid log --set output.dir="$dir/out" --set record.dir="$dir/rec" --set "$jump"
+    ctl start --part 2
+    ctl wait-state idle --timeout 60
+    ctl status | tee s
+    id2=$(json "d['last_scan']['scan_id']" <s)
+    json "d['last_scan']['status'], d['last_scan']['frames'], d['last_scan']['dropped']" <s | grep -qx "('ok', 38, 10)"
+    test "$(reg 8)" = 0; test "$(reg 9)" = 10                      # frames dropped, high word first
+    test "$(reg 0)" = 0; test "$(reg 3)" = 0
+    /usr/bin/python3 - "rec/$id2/frames.csv" "out/$id2/scan.json" <<'PY'
+import csv, json, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+scan = json.load(open(sys.argv[2]))
+idx = [int(r["index"]) for r in rows]
+assert 19 in idx and 30 in idx and not set(range(20, 30)) & set(idx), idx
+assert all(int(r["light"]) == int(r["index"]) % 4 for r in rows), "a frame with the wrong light"
+c = scan["counters"]
+print(f"{len(rows)} frames, dropped {c['frames_dropped']}, status {scan['status']}")
+assert c["frames_dropped"] == 10 and c["frames_acquired"] == 38, c
+assert scan["status"] == "ok", scan["status"]
+PY
+    grep -q "scan $id2 ok: 38 frames (10 dropped)" log
+    sums out | grep -F -f <(awk '{print $2}' before) >after
+    diff before after
+    no_false_complete out
+    kill -TERM "${pids[0]}"; wait "${pids[0]}"; pids=()
+    report "detected=yes detected_s=0 channels=modbus_input_8_9,status,log,scan.json lost=none recovered=yes recovered_s=0" \
+           "note=counter 19 -> 30: 10 frames counted as dropped as they are found missing, lights kept by counter; scan ok with 38 frames, coverage $(json "d['last_scan']['coverage']" <s); nothing latched"
+    ;;
+  encoder-stopped|encoder-frozen|encoder-backwards)
+    # The stage controller (tests/support/stage_server.py, the sim camera riding the same stage) mid-scan:
+    # stopped (SIGTERM: no answer), frozen (SIGUSR1: the same counts), backwards (SIGHUP: the stage runs back).
+    # 48 frames at 20 frames/s, the stage at one frame step (0.0507 mm) per frame period.
+    case_no=$(( $(echo "stopped frozen backwards" | tr ' ' '\n' | grep -n "^${case#encoder-}$" | cut -d: -f1) ))
+    port=$(( 15740 + case_no )) stage_port=$(( 15745 + case_no )) cpm=100000
+    stage_up() {
+      /usr/bin/python3 "$src/tests/support/stage_server.py" --port $stage_port --counts-per-mm $cpm \
+        --start-mm 1234.5 --profile const:1.014 --trace "$dir/trace.txt" >>stage.log 2>&1 &
+      stage=$!; pids+=($stage)
+      for _ in $(seq 100); do
+        mbpoll -m tcp -p $stage_port -0 -1 -t 4 -r 0 -c 2 127.0.0.1 >/dev/null 2>&1 && return 0
+        sleep 0.1
+      done
+      echo "stage server did not come up"; cat stage.log; exit 1
+    }
+    enc=(--set transport.source=encoder --set transport.encoder.port=$stage_port
+         --set transport.encoder.counts_per_mm=$cpm --set transport.encoder.poll_hz=500
+         --set transport.encoder.stale_ms=200 --set transport.encoder.max_round_trip_us=20000
+         --set camera.sim.stage=encoder --set camera.sim.frame_rate_hz=20
+         --set camera.sim.stage_encoder.port=$stage_port --set camera.sim.stage_encoder.counts_per_mm=$cpm
+         --set output.dir="$dir/out" --set record.dir="$dir/rec")
+    dds_sub $(( 40 + case_no ))
+    stage_up
+    run_icid log "${enc[@]}" "${dds[@]}"
+    wait_readers
+    scan_ok 1
+    sums out >before
+    ctl start --part 2
+    for _ in $(seq 100); do [ "$(ctl status | json "d['frames']")" -ge 8 ] && break; sleep 0.1; done
+    case "$case" in
+      encoder-stopped) kill -TERM "$stage"; wait "$stage" || true ;;
+      encoder-frozen) kill -USR1 "$stage" ;;
+      encoder-backwards) kill -HUP "$stage" ;;
+    esac
+    t0=$(now)
+    for _ in $(seq 300); do ctl status | json "d['state']" | grep -Eqx "idle|fault" && break; sleep 0.1; done
+    det=$(since "$t0")
+    ctl status | tee s
+    ctl health | tee h
+    id2=$(json "d['last_scan']['scan_id']" <s)
+    cat "out/$id2/scan.json"
+    exit 9
     ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac

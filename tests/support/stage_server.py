@@ -10,7 +10,8 @@ Profiles: const:SPEED (mm/s), varying (50 + 40 sin(2 pi 2 t) mm/s), vary:SPEED:A
 below the int32 limit, so the counter overflows during the run). The profile's t = 0 is --t0-ns, or with
 --t0-ns -1 the first request (so a wrap happens after the client has seen the counter below the limit,
 however long Python took to start); the trace starts there too. SIGUSR1 freezes the register (the same
-counts keep being answered while the truth moves on); SIGUSR2 unfreezes.
+counts keep being answered while the truth moves on); SIGUSR2 unfreezes. SIGHUP reverses the stage: from
+that moment the position runs back along the path it came (p(t) = p(2 t_r - t)), the trace with it.
 
 Run with Debian's /usr/bin/python3 (python3-pymodbus)."""
 
@@ -73,8 +74,11 @@ def main():
     a = ap.parse_args()
 
     base = make_profile(a.profile, a.counts_per_mm)
-    profile = lambda t: a.start_mm + base(t)
-    state = {"frozen": None, "t0": None if a.t0_ns == -1 else (a.t0_ns or time.monotonic_ns())}
+    state = {"frozen": None, "t0": None if a.t0_ns == -1 else (a.t0_ns or time.monotonic_ns()), "reverse_t": None}
+
+    def profile(t):
+        tr = state["reverse_t"]
+        return a.start_mm + base(t if tr is None or t <= tr else 2.0 * tr - t)
 
     def counts_now():
         if state["t0"] is None:
@@ -126,8 +130,13 @@ def main():
     def unfreeze(*_):
         state["frozen"] = None
 
+    def reverse(*_):
+        if state["t0"] is not None and state["reverse_t"] is None:
+            state["reverse_t"] = (time.monotonic_ns() - state["t0"]) * 1e-9
+
     signal.signal(signal.SIGUSR1, freeze)
     signal.signal(signal.SIGUSR2, unfreeze)
+    signal.signal(signal.SIGHUP, reverse)
 
     def terminate(*_):
         stop.set()

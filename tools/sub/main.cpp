@@ -278,10 +278,13 @@ int main(int argc, char **argv) {
       const std::string source = text(h.source, sizeof h.source);
       if (!wanted(source) || !o.events) continue;
       const std::string line = fmt::format("health {}: state {}, scans {}, last scan {}, tiles published {}, dropped {}, "
-                                           "readers {}",
+                                           "readers {}{}",
                                            source, text(h.state, sizeof h.state), h.scans_completed,
                                            text(h.scan_id, sizeof h.scan_id), h.dds_tiles_published,
-                                           h.dds_tiles_dropped, h.dds_tile_readers);
+                                           h.dds_tiles_dropped, h.dds_tile_readers,
+                                           h.fault_code == 0 ? std::string()
+                                                             : fmt::format(", fault {}: {}", h.fault_code,
+                                                                           text(h.fault_message, sizeof h.fault_message)));
       if (lastHealth[source] != line) {
         std::cout << line << "\n" << std::flush;
         lastHealth[source] = line;
