@@ -364,55 +364,66 @@ PY
            "lost=none recovered=yes recovered_s=$rec note=silent before a scan: not connected, start refused (04, input 20 = 4); silent mid-scan: fault $code '$(cat msg)'; SIGCONT to reset and start accepted"
     ;;
   camera-loss-1|camera-loss-5|camera-loss-20)
-    # Packet loss on the link (-r: lost packets per thousand): lost packets are counted, frames that
-    # cannot be completed are dropped and counted, and the light of every frame that arrives still
-    # follows its frame counter (the recording: light == sequence[index mod 4], gaps where frames died).
-    # Each scan is either ok with that, or failed with a fault on every channel: never ok with wrong data.
-    # Two scans: the first's files are unchanged by the second.
-    permille=$(( ${case#camera-loss-} * 10 ))
-    port=$(( 15711 + ${case#camera-loss-} ))
+    # Packet loss on the link (-r: lost packets per thousand; the fake camera does not answer resend
+    # requests): lost packets are counted, frames that cannot be completed are dropped and counted, and
+    # the light of every frame that arrives still follows its frame counter (the recording: light ==
+    # sequence[index mod 4], gaps where frames died). A scan that gets frames is ok with them (1 %: about
+    # 60 % of the 256x256 frames complete), one that gets none fails with a fault on every channel (20 %:
+    # the camera is declared lost when no frame completes for 3 s); 5 % may end either way. Never ok with a
+    # wrong frame. Two scans of 2 s on the same lossy link: the second ends the same way (after a reset
+    # where the first failed), and the first one's files are unchanged by it.
+    pct=${case#camera-loss-} permille=$(( ${case#camera-loss-} * 10 ))
+    port=$(( 15711 + pct ))
     pre=(--config "$src/config/examples/fake-gv.yaml")
     fake_gv "$permille"
-    run_icid log "${gv[@]}" --set record.dir="$dir/rec" --set scan.max_frames=60 --set scan.frame_timeout_s=5
+    run_icid log "${gv[@]}" --set record.dir="$dir/rec" --set scan.max_frames=0 --set scan.frame_timeout_s=5
     for part in 5 6; do
+      t0=$(now)
       ctl start --part $part
-      for _ in $(seq 450); do ctl status | json "d['state']" | grep -Eqx "idle|fault" && break; sleep 0.2; done
+      sleep 2                                                         # 2 s of acquisition (50 frame periods)
+      ctl stop || true                                                # refused if the scan has failed already
+      for _ in $(seq 300); do ctl status | json "d['state']" | grep -Eqx "idle|fault" && break; sleep 0.1; done
+      det=$(since "$t0")
       ctl status | tee s
       ctl health | tee h
       id=$(json "d['last_scan']['scan_id']" <s)
       st=$(json "d['last_scan']['status']" <s)
-      json "d['camera']['missing_packets'] > 0" <h | grep -qx True
+      lost=$(json "d['camera']['missing_packets']" <h) incomplete=$(json "d['camera']['frames_incomplete']" <h)
+      test "$lost" -gt 0; test "$incomplete" -gt 0
+      case "$pct:$st" in 1:ok|5:ok|5:failed|20:failed) ;; *) echo "loss $pct %: scan $st"; exit 1 ;; esac
       if [ "$st" = ok ]; then
-        /usr/bin/python3 - "rec/$id/frames.csv" "out/$id/scan.json" "$(json "d['camera']['frames_incomplete']" <h)" <<'PY' | tee -a lossy
+        /usr/bin/python3 - "rec/$id/frames.csv" "out/$id/scan.json" <<'PY' | tee what
 import csv, json, sys
 rows = list(csv.DictReader(open(sys.argv[1])))
 scan = json.load(open(sys.argv[2]))
-incomplete = int(sys.argv[3])
 idx = [int(r["index"]) for r in rows]
 gaps = sum(b - a - 1 for a, b in zip(idx, idx[1:]))
 wrong = [r for r in rows if int(r["light"]) != int(r["index"]) % 4]
-print(f"{len(rows)} frames recorded, {gaps} gaps, {incomplete} incomplete buffers, dropped {scan['counters']['frames_dropped']}, status {scan['status']}")
+print(f"scan ok with {len(rows)} frames, {gaps} gaps in the counter, {scan['counters']['frames_dropped']} counted as dropped")
 assert not wrong, f"{len(wrong)} frames with the wrong light, first {wrong[0]}"
-assert scan["counters"]["frames_dropped"] >= gaps, "gaps in the counter not counted as dropped"
+assert gaps > 0 and scan["counters"]["frames_dropped"] >= gaps, "gaps in the counter not counted as dropped"
 assert scan["status"] == "ok", scan["status"]
 PY
-        test "$(reg 0)" = 0; test "$(reg 3)" = 0
+        test "$(reg 0)" = 0; test "$(reg 3)" = 0; test "$(reg 9)" -gt 0  # frames dropped (low word)
+        chan=health,modbus_input_8_9,status,scan.json
+        det=0                                                         # each frame counted as it is found missing
       else
-        echo "scan $part $st" | tee -a lossy
-        test "$(reg 0)" = 3; test "$(reg 3)" != 0
+        test "$(reg 0)" = 3; code=$(reg 3); test "$code" != 0
         json "d['status']" <"out/$id/scan.json" | grep -qx failed
         grep -q "status: failed" "out/$id/result.yaml"
-        ctl reset
+        echo "scan failed: fault $code $(json "d['fault']['name'] + ': ' + d['fault']['message']" <s)" | tee what
+        chan=health,modbus_input_0_3,status,log,scan.json
       fi
-      [ $part = 6 ] || sums out >before
+      no_false_complete out
+      if [ $part = 5 ]; then sums out >before; first=$st; firstwhat=$(cat what); fi
+      [ "$st" = ok ] || ctl reset
     done
-    no_false_complete out
     sums out | grep -F -f <(awk '{print $2}' before) >after
     diff before after
-    oks=$(grep -c "status ok" lossy || true)
     kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
-    report "detected=yes detected_s=0 channels=health,scan.json,modbus_input_8_9$([ "$oks" = 2 ] || echo ,modbus_input_0_3,status) lost=none" \
-           "recovered=$([ "$oks" -ge 1 ] && echo yes || echo no) recovered_s=0 note=-r $permille: $(json "d['camera']['missing_packets']" <h) packets lost, $(json "d['camera']['frames_incomplete']" <h) frames incomplete over 2 scans; $(sed 's/$/;/' lossy | tr '\n' ' ')"
+    if [ "$st" = ok ]; then rec=0; recovered=yes; else rec=; recovered=no; fi
+    report "detected=yes detected_s=$det channels=$chan lost=none recovered=$recovered recovered_s=$rec" \
+           "note=-r $permille: $lost packets lost, $incomplete frames incomplete in two 2 s scans; first: $firstwhat; second: $(cat what)$([ "$recovered" = yes ] || echo "; no recovery while the link stays lossy: every scan fails, each clearly")"
     ;;
   camera-counter-jump)
     # The camera's frame counter jumps (the sim camera skips frame ids 20-29: transport.drop_list): the ten
