@@ -149,6 +149,10 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
            "nominal transport between consecutive frames; 0 = speed / camera frame rate");
 
   declareEncoderConfig(s, &c->transport.encoder, "transport.encoder");
+  s.integer("transport.encoder.stall_frames", &c->transport.encoderStallFrames, 0, 1'000'000,
+            "source encoder: fail the scan (encoder_lost) when this many frames in a row advance less than a tenth "
+            "of a frame step (a frozen counter, or a stage that stopped mid-scan); 0 = never. A frame placed more "
+            "than half a frame step behind the furthest one fails it at once (the stage ran backwards)");
   s.number("transport.exposure_delay_us", &c->transport.exposureDelayUs, 0, 1e7,
            "source encoder with a camera on its own clock (aravis): time from the middle of an exposure to the "
            "frame's arrival on the host, subtracted from the arrival time stamp before the encoder is "

@@ -72,6 +72,9 @@ struct DaemonConfig {
     double speedMmS = 100.0;       // nominal speed (+: content moves toward +v)
     double frameStepMm = 0.0;      // transport between frames; 0 = speed / camera.aravis.frame_rate_hz
     EncoderConfig encoder;         // source encoder: the stage controller (docs/encoder.md)
+    // source encoder: this many frames in a row that advance less than a tenth of a frame step fail the
+    // scan (a frozen counter, or a stage that stopped mid-scan); 0 = never.
+    int encoderStallFrames = 16;
     // source encoder, a camera on its own clock: host arrival time stamp − this = the exposure's middle.
     double exposureDelayUs = 0.0;
   } transport;

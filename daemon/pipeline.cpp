@@ -327,6 +327,10 @@ void Pipeline::acquisitionLoop() {
   double encoderOriginMm = 0.0;
   double lastTransportMm = 0.0;
   int64_t lastExposureNs = 0;
+  // Encoder motion checks (transport.encoder.stall_frames): the furthest position along the plan's
+  // direction, and where and since which frame the position last moved on by a tenth of a step.
+  double furthestMm = 0.0, movedMm = 0.0;
+  int64_t movedIndex = 0;
   int64_t nextCounter = 0; // the strobe's guess of the next scan's first counter
   // Sim and replay sources carry their own sequence; the origin setting is for live cameras.
   const bool fromAcquisition = config_.geometry.sequenceOrigin == "acquisition" && config_.camera.driver == "aravis";
@@ -367,6 +371,8 @@ void Pipeline::acquisitionLoop() {
     if (!haveFirstPlaced) {
       lastTransportMm = startMm;
       lastExposureNs = exposureNs;
+      furthestMm = movedMm = startMm; // where the first frame is placed
+      movedIndex = rec.index;
     }
     // The sample after the exposure is normally one poll period away: wait for it while the encoder is
     // fresh (bounded by transport.encoder.stale_ms).
@@ -388,6 +394,34 @@ void Pipeline::acquisitionLoop() {
         scan->encoderOriginMm.store(encoderOriginMm, std::memory_order_relaxed);
       }
       rec.transportMm = startMm + (*p - encoderOriginMm);
+      // A stage that runs backwards reaches rows the streaming grid has closed, and a frozen counter puts a
+      // moving part at one place: both would make a wrong result look complete, so both fail the scan.
+      const double step = scan->setup.plan.frameStepMm;
+      if (step != 0.0) {
+        const double dir = step > 0.0 ? 1.0 : -1.0;
+        std::string why;
+        if (dir * (rec.transportMm - furthestMm) < -0.5 * std::abs(step)) {
+          why = fmt::format("encoder ran backwards: frame {} at {:.4f} mm, {:.4f} mm behind the furthest frame "
+                            "(frame step {:.4f} mm; {})",
+                            rec.index, rec.transportMm, std::abs(rec.transportMm - furthestMm), step, encoder_->status());
+        } else if (dir * (rec.transportMm - movedMm) >= 0.1 * std::abs(step)) {
+          movedMm = rec.transportMm;
+          movedIndex = rec.index;
+        } else if (config_.transport.encoderStallFrames > 0 &&
+                   rec.index - movedIndex >= config_.transport.encoderStallFrames) {
+          why = fmt::format("encoder frozen or stage stopped: frames {}..{} all within {:.4f} mm of {:.4f} mm "
+                            "(transport.encoder.stall_frames {}; {})",
+                            movedIndex, rec.index, 0.1 * std::abs(step), movedMm,
+                            config_.transport.encoderStallFrames, encoder_->status());
+        }
+        if (!why.empty()) {
+          scan->fail(FaultCode::EncoderLost, why);
+          reportFailure(scan);
+          endScan(MsgKind::Abort);
+          return false;
+        }
+        if (dir * (rec.transportMm - furthestMm) > 0.0) furthestMm = rec.transportMm;
+      }
     } else if (encoderFallback) {
       if (scan->encoderFallbackFrames.fetch_add(1, std::memory_order_relaxed) == 0)
         spdlog::warn("scan {}: no encoder position ({}); placing frames at transport.speed_mm_s", scan->id,

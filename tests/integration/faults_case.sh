@@ -405,6 +405,7 @@ assert gaps > 0 and scan["counters"]["frames_dropped"] >= gaps, "gaps in the cou
 assert scan["status"] == "ok", scan["status"]
 PY
         test "$(reg 0)" = 0; test "$(reg 3)" = 0; test "$(reg 9)" -gt 0  # frames dropped (low word)
+        echo ", coverage $(json "d['last_scan']['coverage']" <s)" >>what
         chan=health,modbus_input_8_9,status,scan.json
         det=0                                                         # each frame counted as it is found missing
       else
@@ -415,7 +416,7 @@ PY
         chan=health,modbus_input_0_3,status,log,scan.json
       fi
       no_false_complete out
-      if [ $part = 5 ]; then sums out >before; first=$st; firstwhat=$(cat what); fi
+      if [ $part = 5 ]; then sums out >before; firstwhat=$(tr -d '\n' <what); fi
       [ "$st" = ok ] || ctl reset
     done
     sums out | grep -F -f <(awk '{print $2}' before) >after
@@ -423,7 +424,7 @@ PY
     kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
     if [ "$st" = ok ]; then rec=0; recovered=yes; else rec=; recovered=no; fi
     report "detected=yes detected_s=$det channels=$chan lost=none recovered=$recovered recovered_s=$rec" \
-           "note=-r $permille: $lost packets lost, $incomplete frames incomplete in two 2 s scans; first: $firstwhat; second: $(cat what)$([ "$recovered" = yes ] || echo "; no recovery while the link stays lossy: every scan fails, each clearly")"
+           "note=-r $permille: $lost packets lost, $incomplete frames incomplete in two 2 s scans; first: $firstwhat; second: $(tr -d '\n' <what)$([ "$recovered" = yes ] || echo "; recovered: no, the link stays lossy and the next scan failed too, clearly")"
     ;;
   camera-counter-jump)
     # The camera's frame counter jumps (the sim camera skips frame ids 20-29: transport.drop_list): the ten
@@ -465,7 +466,10 @@ PY
   encoder-stopped|encoder-frozen|encoder-backwards)
     # The stage controller (tests/support/stage_server.py, the sim camera riding the same stage) mid-scan:
     # stopped (SIGTERM: no answer), frozen (SIGUSR1: the same counts), backwards (SIGHUP: the stage runs back).
-    # 48 frames at 20 frames/s, the stage at one frame step (0.0507 mm) per frame period.
+    # 48 frames at 20 frames/s, the stage at one frame step (0.0507 mm) per frame period. Each fails the scan
+    # with fault 10 encoder_lost and its reason (no position; transport.encoder.stall_frames frames without
+    # motion; a frame half a step behind the furthest), on every channel; after the stage is back (restarted,
+    # unfrozen, forwards again) the next scan is ok and the earlier results are unchanged.
     case_no=$(( $(echo "stopped frozen backwards" | tr ' ' '\n' | grep -n "^${case#encoder-}$" | cut -d: -f1) ))
     port=$(( 15740 + case_no )) stage_port=$(( 15745 + case_no )) cpm=100000
     stage_up() {
@@ -503,8 +507,41 @@ PY
     ctl status | tee s
     ctl health | tee h
     id2=$(json "d['last_scan']['scan_id']" <s)
-    cat "out/$id2/scan.json"
-    exit 9
+    test "$(reg 0)" = 3; test "$(reg 3)" = 10                      # fault, encoder_lost
+    json "d['fault']['name'], d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -qx "('encoder_lost', 'failed', 2)"
+    json "d['fault']['message']" <s | tee msg
+    case "$case" in
+      encoder-stopped) grep -q "encoder lost: no position for frame" msg
+                       json "d['encoder']['stale']" <h | grep -qx True ;;
+      encoder-frozen) grep -q "encoder frozen or stage stopped: frames .* (transport.encoder.stall_frames 16" msg ;;
+      encoder-backwards) grep -q "encoder ran backwards: frame " msg ;;
+    esac
+    json "d['status'], d['fault']['code']" <"out/$id2/scan.json" | grep -qx "('failed', 10)"
+    grep -q "status: failed" "out/$id2/result.yaml"
+    grep -q "scan $id2 failed: .*(encoder_lost)" log
+    dds_saw_fault "$id2" 10
+    no_false_complete out
+    t1=$(now)
+    case "$case" in
+      encoder-stopped)                                              # no start while the encoder is gone
+        ctl reset
+        if mb -t 4 -r 0 127.0.0.1 1 >err 2>&1; then echo "start without an encoder accepted"; exit 1; fi
+        test "$(reg 20)" = 4                                        # unavailable
+        stage_up ;;
+      encoder-frozen) kill -USR2 "$stage" ;;
+      encoder-backwards) kill -TERM "$stage"; wait "$stage" || true; stage_up ;; # a stage that runs forward again
+    esac
+    for _ in $(seq 100); do ctl health | json "d['encoder']['stale']" | grep -qx False && break; sleep 0.1; done
+    [ "$(reg 0)" = 0 ] || ctl reset
+    ctl start --part 3
+    rec=$(since "$t1")
+    ctl wait-state idle --timeout 60
+    ctl status >s; json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -qx "('ok', 3)"
+    sums out | grep -F -f <(awk '{print $2}' before) >after
+    diff before after
+    kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
+    report "detected=yes detected_s=$det channels=modbus_input_0_3,status,log,scan.json,dds_event,dds_health lost=none" \
+           "recovered=yes recovered_s=$rec note=fault 10 '$(cut -c1-150 msg)...'; recovered = stage $(case "$case" in encoder-stopped) echo "restarted (a start refused with 04, input 20 = 4, until then)";; encoder-frozen) echo "unfrozen";; *) echo "restarted forwards";; esac) to start accepted; next scan ok"
     ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac
