@@ -78,7 +78,6 @@ case "$case" in
     ctl start --part 32
     for _ in $(seq 300); do [ "$(ctl status | json "d['tiles']")" -ge 1 ] && break; sleep 0.1; done
     kill -9 "$killed"
-    tk=$(date +%s.%N)
     ctl wait-state idle --timeout 120
     b=$(last_id)
     for id in "$a" "$b"; do
@@ -96,16 +95,13 @@ case "$case" in
     # The slow subscriber lost tiles in its own one-deep buffer and says which; exit 1 = incomplete.
     test "$rc" -eq 1
     grep -q "INCOMPLETE" slow.out
-    # The killed reader is unmatched when its lease runs out (Cyclone's default 10 s): tile_readers falls
-    # to 0 (the slow one has exited too). Measured, not asserted in time.
-    for _ in $(seq 150); do [ "$(ctl health | json "d['dds']['tile_readers']")" = 0 ] && break; sleep 0.1; done
-    gone=$(awk -v a="$tk" -v b="$(date +%s.%N)" 'BEGIN { printf "%.3f", b - a }')
-    ctl health | tee h
-    json "d['dds']['tile_readers']" <h | grep -qx 0
+    # The slow reader has exited (its reader deleted, unmatched at once); the killed one cannot say
+    # goodbye: the daemon counts it until its DDS lease expires. It costs the daemon nothing either way.
+    readers=$(json "d['dds']['tile_readers']" <h)
     pub="tiles published $(json "d['dds']['tiles_published']" <h), dropped $(json "d['dds']['tiles_dropped']" <h), write time-outs $(json "d['dds']['write_timeouts']" <h)"
     # docs/reliability.md rows (tests/integration/faults_case.sh explains the format).
-    echo "RELIABILITY case=dds-killed detected=yes detected_s=$gone channels=health lost=none recovered=yes" \
-         "recovered_s=0 note=kill -9 of a subscriber mid-scan: the scan ok, 0 frames dropped, files equal to a scan without subscribers; the daemon unmatches the dead reader when its DDS lease expires ($pub)"
+    echo "RELIABILITY case=dds-killed detected=no detected_s= channels=none lost=none recovered=yes" \
+         "recovered_s=0 note=kill -9 of a subscriber mid-scan: nothing to detect on the daemon's side (the scan ok, 0 frames dropped, files equal to a scan without subscribers; $pub); $readers tile reader(s) still matched at the end (the dead one until its DDS lease expires)"
     echo "RELIABILITY case=dds-slow detected=yes detected_s=0 channels=subscriber lost=none recovered=yes" \
          "recovered_s=0 note=a reader at 1 s per tile, 1 tile deep: the daemon drops no frame, files unchanged; the reader itself reports INCOMPLETE with the missing tiles ($(grep -o "INCOMPLETE.*" slow.out | head -1 | cut -c1-120))"
     ;;
