@@ -405,7 +405,6 @@ assert gaps > 0 and scan["counters"]["frames_dropped"] >= gaps, "gaps in the cou
 assert scan["status"] == "ok", scan["status"]
 PY
         test "$(reg 0)" = 0; test "$(reg 3)" = 0; test "$(reg 9)" -gt 0  # frames dropped (low word)
-        echo ", coverage $(json "d['last_scan']['coverage']" <s)" >>what
         chan=health,modbus_input_8_9,status,scan.json
         det=0                                                         # each frame counted as it is found missing
       else

@@ -1,17 +1,21 @@
 // The daemon with its line devices, in one process: the sim strobe (strobe.mode select) records exactly
 // one pulse per camera frame counter, on the light the demux assigns, over a 1000-frame scan with
 // dropped frames; a stage encoder that stops answering mid-scan fails the scan (fallback fault) or is
-// bridged at the nominal speed (fallback nominal), counted.
+// bridged at the nominal speed (fallback nominal), counted; one that freezes or runs backwards under a
+// moving part fails the scan (encoder_lost, transport.encoder.stall_frames).
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <map>
+#include <memory>
 #include <thread>
 
+#include "core/clock.h"
 #include "core/io/scan_io.h"
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
@@ -186,4 +190,68 @@ TEST(DaemonLine, AStartWithAStaleEncoderIsRefusedWithTheReason) {
   EXPECT_EQ(daemon.state(), ici::DaemonState::Idle);
   EXPECT_NE(daemon.healthJson().find("\"encoder\":{"), std::string::npos);
   daemon.shutdown();
+}
+
+namespace {
+
+// A paced 48-frame sim scan (the part moves at 1.014 mm/s, 20 frames/s) placed by a SimEncoder that
+// follows the part until the scan has 10 frames, then stands still (frozen counter) or runs back.
+std::string runWithMotionFault(const fs::path &tmp, bool backwards, ici::ScanReport *report,
+                               ici::FaultCode *fault) {
+  std::vector<std::string> sets{"camera.sim.scene=ei-flat",
+                                "camera.sim.overrides=[\"transport.frames=48\"]",
+                                "camera.sim.frame_rate_hz=20",
+                                "transport.source=encoder",
+                                "transport.speed_mm_s=1.014",
+                                "transport.encoder.stale_ms=50",
+                                "output.dir=" + (tmp / "out").string(),
+                                "recon.tgv.iterations=20"};
+  const ici::DaemonConfig cfg = ici::loadDaemonConfig(std::nullopt, sets);
+  auto switchAt = std::make_shared<std::atomic<double>>(1e9); // seconds since the encoder's start
+  auto encoder = std::make_unique<ici::SimEncoder>(
+      [switchAt, backwards](double t) {
+        const double s = switchAt->load();
+        return 1.014 * (t <= s ? t : backwards ? 2.0 * s - t : s);
+      },
+      1000.0, 50);
+  ici::SimEncoder *enc = encoder.get();
+  ici::PipelineDevices devices;
+  devices.encoder = std::move(encoder);
+  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
+  daemon.startPipeline();
+  waitConnected(daemon);
+  for (int i = 0; i < 200 && !enc->fresh(); ++i) std::this_thread::sleep_for(10ms);
+  EXPECT_TRUE(daemon.start(1).ok);
+  for (int i = 0; i < 3000 && daemon.counters().framesAcquired < 10; ++i) std::this_thread::sleep_for(5ms);
+  switchAt->store(static_cast<double>(ici::monotonicNs() - enc->startNs()) * 1e-9);
+  EXPECT_TRUE(daemon.waitIdle(300s));
+  *report = *daemon.lastScan();
+  *fault = daemon.counters().faultCode;
+  const std::string status = daemon.statusJson();
+  daemon.shutdown();
+  return status;
+}
+
+} // namespace
+
+TEST(DaemonLine, AFrozenEncoderUnderAMovingPartFailsTheScan) {
+  ici::test::TempDir tmp("icid_line");
+  ici::ScanReport report;
+  ici::FaultCode fault = ici::FaultCode::None;
+  const std::string status = runWithMotionFault(tmp.path(), false, &report, &fault);
+  EXPECT_EQ(report.status, "failed");
+  EXPECT_EQ(fault, ici::FaultCode::EncoderLost);
+  EXPECT_LT(report.frames, 48u);
+  EXPECT_NE(status.find("encoder frozen or stage stopped"), std::string::npos) << status;
+}
+
+TEST(DaemonLine, AnEncoderRunningBackwardsFailsTheScan) {
+  ici::test::TempDir tmp("icid_line");
+  ici::ScanReport report;
+  ici::FaultCode fault = ici::FaultCode::None;
+  const std::string status = runWithMotionFault(tmp.path(), true, &report, &fault);
+  EXPECT_EQ(report.status, "failed");
+  EXPECT_EQ(fault, ici::FaultCode::EncoderLost);
+  EXPECT_LT(report.frames, 48u);
+  EXPECT_NE(status.find("encoder ran backwards"), std::string::npos) << status;
 }
