@@ -465,7 +465,7 @@ PY
   encoder-stopped|encoder-frozen|encoder-backwards)
     # The stage controller (tests/support/stage_server.py, the sim camera riding the same stage) mid-scan:
     # stopped (SIGTERM: no answer), frozen (SIGUSR1: the same counts), backwards (SIGHUP: the stage runs back).
-    # 48 frames at 20 frames/s, the stage at one frame step (0.0507 mm) per frame period. Each fails the scan
+    # 64 frames at 20 frames/s, the stage at one frame step (0.0507 mm) per frame period. Each fails the scan
     # with fault 10 encoder_lost and its reason (no position; transport.encoder.stall_frames frames without
     # motion; a frame half a step behind the furthest), on every channel; after the stage is back (restarted,
     # unfrozen, forwards again) the next scan is ok and the earlier results are unchanged.
@@ -489,12 +489,12 @@ PY
          --set output.dir="$dir/out" --set record.dir="$dir/rec")
     dds_sub $(( 40 + case_no ))
     stage_up
-    run_icid log "${enc[@]}" "${dds[@]}"
+    run_icid log "${enc[@]}" "${dds[@]}" --set 'camera.sim.overrides=["transport.frames=64"]' # 3.2 s to act in
     wait_readers
     scan_ok 1
     sums out >before
     ctl start --part 2
-    for _ in $(seq 100); do [ "$(ctl status | json "d['frames']")" -ge 8 ] && break; sleep 0.1; done
+    midscan
     case "$case" in
       encoder-stopped) kill -TERM "$stage"; wait "$stage" || true ;;
       encoder-frozen) kill -USR1 "$stage" ;;
