@@ -95,6 +95,15 @@ case "$case" in
     # The slow subscriber lost tiles in its own one-deep buffer and says which; exit 1 = incomplete.
     test "$rc" -eq 1
     grep -q "INCOMPLETE" slow.out
+    # The slow reader has exited (its reader deleted, unmatched at once); the killed one cannot say
+    # goodbye: the daemon counts it until its DDS lease expires. It costs the daemon nothing either way.
+    readers=$(json "d['dds']['tile_readers']" <h)
+    pub="tiles published $(json "d['dds']['tiles_published']" <h), dropped $(json "d['dds']['tiles_dropped']" <h), write time-outs $(json "d['dds']['write_timeouts']" <h)"
+    # docs/reliability.md rows (tests/integration/faults_case.sh explains the format).
+    echo "RELIABILITY case=dds-killed detected=no detected_s= channels=none lost=none recovered=yes" \
+         "recovered_s=0 note=kill -9 of a subscriber mid-scan: nothing to detect on the daemon's side (the scan ok, 0 frames dropped, files equal to a scan without subscribers; $pub); $readers tile reader(s) still matched at the end (the dead one until its DDS lease expires)"
+    echo "RELIABILITY case=dds-slow detected=yes detected_s=0 channels=subscriber lost=none recovered=yes" \
+         "recovered_s=0 note=a reader at 1 s per tile, 1 tile deep: the daemon drops no frame, files unchanged; the reader itself reports INCOMPLETE with the missing tiles ($(grep -o "INCOMPLETE.*" slow.out | head -1 | cut -c1-120))"
     ;;
   bad-peers)
     # A writer of icid/v1/Tile with a different type never matches; malformed samples are refused with the
