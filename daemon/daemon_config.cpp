@@ -165,6 +165,10 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
            "no frame for this long while scanning is a camera fault");
   s.number("scan.reconnect_interval_s", &c->scan.reconnectIntervalS, 0.05, 600,
            "how often a camera that failed is reopened");
+  s.number("scan.max_dropped_fraction", &c->scan.maxDroppedFraction, 0, 1,
+           "a scan that lost more than this share of its frames (dropped / (acquired + dropped): counter gaps, "
+           "incomplete frames, full rings) fails with fault frames_lost instead of publishing a result made of "
+           "what is left; 1 = never");
 
   config::declareRecon(s, &c->recon, "recon");
 

@@ -85,6 +85,7 @@ struct DaemonConfig {
     int maxFrames = 0;               // a scan ends after this many frames; 0 = at stop (or end of a finite source)
     double frameTimeoutS = 5.0;      // no frame for this long while scanning → fault
     double reconnectIntervalS = 1.0; // how often a lost camera is reopened
+    double maxDroppedFraction = 0.5; // a scan that lost more of its frames than this fails (frames_lost)
   } scan;
 
   ReconParams recon;

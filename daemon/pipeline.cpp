@@ -47,6 +47,7 @@ const char *faultName(FaultCode code) {
   case FaultCode::EncoderLost: return "encoder_lost";
   case FaultCode::Strobe: return "strobe";
   case FaultCode::Interrupted: return "interrupted";
+  case FaultCode::FramesLost: return "frames_lost";
   }
   return "unknown";
 }
@@ -1060,6 +1061,15 @@ void Pipeline::outputLoop() {
       continue;
     }
     if (m.kind == MsgKind::End || m.kind == MsgKind::Abort) {
+      const uint64_t acquired = scan->framesAcquired.load(), dropped = scan->framesDropped.load();
+      if (m.kind == MsgKind::End && !scan->failed() && acquired + dropped > 0 &&
+          static_cast<double>(dropped) > config_.scan.maxDroppedFraction * static_cast<double>(acquired + dropped)) {
+        scan->fail(FaultCode::FramesLost,
+                   fmt::format("{} of {} frames were lost (more than scan.max_dropped_fraction {:g}): a result made "
+                               "of the rest is not published as good",
+                               dropped, acquired + dropped, config_.scan.maxDroppedFraction));
+        reportFailure(scan);
+      }
       if (m.kind == MsgKind::End && !scan->failed() && scan->rows.load() == 0) {
         scan->fail(FaultCode::Reconstruction,
                    fmt::format("no height was measured: {} frames are too few for the smallest baseline ({} "

@@ -33,6 +33,7 @@ enum class FaultCode : uint16_t {
   EncoderLost = 10,      // transport.source encoder: no position for a frame (stale, disconnected)
   Strobe = 11,           // the strobe lines could not be driven for the scan
   Interrupted = 12,      // the daemon stopped during the scan (killed, crashed); set at the next start-up
+  FramesLost = 13,       // more of the scan's frames were lost than scan.max_dropped_fraction allows
 };
 
 const char *faultName(FaultCode code);

@@ -376,7 +376,10 @@ PY
     port=$(( 15711 + pct ))
     pre=(--config "$src/config/examples/fake-gv.yaml")
     fake_gv "$permille"
-    run_icid log "${gv[@]}" --set record.dir="$dir/rec" --set scan.max_frames=0 --set scan.frame_timeout_s=5
+    # scan.max_dropped_fraction 0.9: this case is about counting what the link loses; at 1 % about 40 % of
+    # the frames die, near the default share (0.5) that fails a scan as frames_lost (tested in test_daemon).
+    run_icid log "${gv[@]}" --set record.dir="$dir/rec" --set scan.max_frames=0 --set scan.frame_timeout_s=5 \
+      --set scan.max_dropped_fraction=0.9
     for part in 5 6; do
       t0=$(now)
       ctl start --part $part

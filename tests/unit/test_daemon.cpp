@@ -239,4 +239,21 @@ TEST(Daemon, DroppedFramesAreCountedAndTheRecordingReadsBack) {
   }
   EXPECT_EQ(cv::norm(recorded.readFrame(recorded.frames()[7]), reader.readFrame(frames[7]), cv::NORM_INF), 0.0);
   daemon.shutdown();
+
+  // The same scan where fewer losses are tolerated than it has: failed with frames_lost, never ok.
+  const double share = static_cast<double>(gaps) / static_cast<double>(gaps + frames.size());
+  const ici::DaemonConfig strict =
+      replayConfig(scan, tmp.path() / "out2", {"scan.max_dropped_fraction=" + std::to_string(share / 2)});
+  ici::Daemon daemon2(strict, ici::makeCamera(strict.camera));
+  daemon2.startPipeline();
+  waitConnected(daemon2);
+  ASSERT_TRUE(daemon2.start(10).ok);
+  ASSERT_TRUE(daemon2.waitIdle(120s));
+  const auto lost = daemon2.lastScan();
+  ASSERT_TRUE(lost);
+  EXPECT_EQ(lost->status, "failed");
+  EXPECT_EQ(lost->dropped, gaps);
+  EXPECT_EQ(daemon2.counters().faultCode, ici::FaultCode::FramesLost);
+  EXPECT_EQ(lost->verdict.result, ici::VerdictResult::Fail);
+  daemon2.shutdown();
 }
