@@ -26,9 +26,13 @@ target_compile_options(icid_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
   -Wno-missing-field-initializers $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict> $<$<BOOL:${ICID_WERROR}>:-Werror>)
 
 if(ICID_SANITIZE)
+  # Debug information comes from the build type (the asan and tsan presets: -O1 -g1, docs/sanitizers.md).
   string(REPLACE ";" "," _san "${ICID_SANITIZE}")
-  add_compile_options(-fsanitize=${_san} -fno-omit-frame-pointer -g)
+  add_compile_options(-fsanitize=${_san} -fno-omit-frame-pointer)
   add_link_options(-fsanitize=${_san})
+  # The test presets write every sanitizer report here (log_path), also those of processes whose exit
+  # status a test expects to be non-zero; scripts/sanitize.sh fails when any is left.
+  file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/sanitizer-logs)
 endif()
 
 find_package(PkgConfig REQUIRED)

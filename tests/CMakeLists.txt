@@ -2,8 +2,13 @@ include(GoogleTest)
 
 add_subdirectory(support) # helpers shared by unit and integration tests (tests/support)
 
+# The tests ThreadSanitizer runs (label sanitize-tsan; the tsan test preset, scripts/sanitize.sh tsan,
+# docs/sanitizers.md): this target builds exactly what they need, so the tsan build skips the rest.
+add_custom_target(ici_sanitize_tsan)
+
 # ici_add_unit_test(NAME SOURCES... LIBS ... [LABELS ...] [PROPERTIES prop value ...]): one gtest executable,
 # discovered into ctest with label "unit"; PROPERTIES go to every discovered test (e.g. RESOURCE_LOCK).
+# LABELS sanitize-tsan also makes ici_sanitize_tsan build it.
 function(ici_add_unit_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS;PROPERTIES" ${ARGN})
   add_executable(${name} ${T_SOURCES})
@@ -11,6 +16,9 @@ function(ici_add_unit_test name)
   target_compile_definitions(${name} PRIVATE ICI_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                              ICI_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120)
+  if("sanitize-tsan" IN_LIST T_LABELS)
+    add_dependencies(ici_sanitize_tsan ${name})
+  endif()
   # Labels and properties are set at ctest time on the discovered test list (${name}_TESTS):
   # gtest_discover_tests' own PROPERTIES flattens list values, so a second label would become a
   # property name.

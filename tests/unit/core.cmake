@@ -5,6 +5,6 @@ ici_add_unit_test(test_photometric SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_photom
 ici_add_unit_test(test_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_config.cpp LIBS ici_config)
 ici_add_unit_test(test_reconstructor SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_reconstructor.cpp LIBS ici_core ici_sim)
 ici_add_unit_test(test_steady_state SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_steady_state.cpp
-                  LIBS ici_core ici_sim ici_test_alloc)
+                  LIBS ici_core ici_sim ici_test_alloc LABELS sanitize-tsan)
 ici_add_unit_test(test_box_filter SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_box_filter.cpp LIBS ici_core)
 ici_add_unit_test(test_verdict SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_verdict.cpp LIBS ici_core)

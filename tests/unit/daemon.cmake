@@ -1,6 +1,8 @@
-ici_add_unit_test(test_daemon SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon.cpp LIBS icid_daemon ici_sim)
+ici_add_unit_test(test_daemon SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon.cpp
+                  LIBS icid_daemon ici_sim LABELS sanitize-tsan)
 ici_add_unit_test(test_daemon_gv SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon_gv.cpp
-                  LIBS icid_daemon ici_sim ici_test_gv_fake LABELS camera aravis PROPERTIES RESOURCE_LOCK gvcamera)
+                  LIBS icid_daemon ici_sim ici_test_gv_fake LABELS camera aravis sanitize-tsan
+                  PROPERTIES RESOURCE_LOCK gvcamera)
 ici_add_unit_test(test_daemon_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon_config.cpp LIBS icid_daemon)
 ici_add_unit_test(test_daemon_line SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon_line.cpp
-                  LIBS icid_daemon ici_sim LABELS strobe encoder)
+                  LIBS icid_daemon ici_sim LABELS strobe encoder sanitize-tsan)
