@@ -62,9 +62,10 @@ void StrobeDriver::disarm() {
 void StrobeDriver::onFrame(int64_t counter, int64_t exposureNs) {
   const uint64_t v = anchorVersion_.load(std::memory_order_relaxed);
   anchorVersion_.store(v + 1, std::memory_order_relaxed); // odd: being written
-  std::atomic_thread_fence(std::memory_order_release);
-  anchorCounter_.store(counter, std::memory_order_relaxed);
-  anchorNs_.store(exposureNs, std::memory_order_relaxed);
+  // Release stores, not a release fence (which ThreadSanitizer cannot model): a reader that sees a new
+  // field also sees the odd version above.
+  anchorCounter_.store(counter, std::memory_order_release);
+  anchorNs_.store(exposureNs, std::memory_order_release);
   anchorVersion_.store(v + 2, std::memory_order_release);
   haveAnchor_.store(true, std::memory_order_release);
 }
@@ -113,9 +114,9 @@ void StrobeDriver::run() {
     if (have) {
       for (;;) { // seqlock read
         const uint64_t v0 = anchorVersion_.load(std::memory_order_acquire);
-        anchorCounter = anchorCounter_.load(std::memory_order_relaxed);
-        anchorNs = anchorNs_.load(std::memory_order_relaxed);
-        std::atomic_thread_fence(std::memory_order_acquire);
+        // Acquire loads, not an acquire fence: the version re-read below cannot move before them.
+        anchorCounter = anchorCounter_.load(std::memory_order_acquire);
+        anchorNs = anchorNs_.load(std::memory_order_acquire);
         if ((v0 & 1) == 0 && anchorVersion_.load(std::memory_order_relaxed) == v0) break;
       }
       // A frame far beyond the last select (a camera counter that did not start where expected): go on

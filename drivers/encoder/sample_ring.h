@@ -38,9 +38,10 @@ public:
     const uint64_t i = count_.load(std::memory_order_relaxed);
     Slot &s = slots_[i & mask_];
     s.seq.store(2 * i + 1, std::memory_order_relaxed);
-    std::atomic_thread_fence(std::memory_order_release);
-    s.monoNs.store(monoNs, std::memory_order_relaxed);
-    s.positionMm.store(positionMm, std::memory_order_relaxed);
+    // Release stores instead of a release fence: a reader that sees either new field also sees the odd
+    // sequence above (ThreadSanitizer cannot model fences, GCC refuses them under -fsanitize=thread).
+    s.monoNs.store(monoNs, std::memory_order_release);
+    s.positionMm.store(positionMm, std::memory_order_release);
     s.seq.store(2 * (i + 1), std::memory_order_release);
     count_.store(i + 1, std::memory_order_release);
   }
@@ -53,8 +54,8 @@ public:
     const Slot &s = slots_[i & mask_];
     const uint64_t expected = 2 * (i + 1);
     if (s.seq.load(std::memory_order_acquire) != expected) return std::nullopt;
-    Sample out{s.monoNs.load(std::memory_order_relaxed), s.positionMm.load(std::memory_order_relaxed)};
-    std::atomic_thread_fence(std::memory_order_acquire);
+    // Acquire loads instead of an acquire fence: the second sequence load cannot move before them.
+    Sample out{s.monoNs.load(std::memory_order_acquire), s.positionMm.load(std::memory_order_acquire)};
     if (s.seq.load(std::memory_order_relaxed) != expected) return std::nullopt;
     return out;
   }
