@@ -28,7 +28,9 @@ target_compile_options(icid_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
 if(ICID_SANITIZE)
   # Debug information comes from the build type (the asan and tsan presets: -O1 -g1, docs/sanitizers.md).
   string(REPLACE ";" "," _san "${ICID_SANITIZE}")
-  add_compile_options(-fsanitize=${_san} -fno-omit-frame-pointer)
+  # -Wno-maybe-uninitialized: GCC 12 reports false positives inside libstdc++'s <regex> (std::function
+  # in regex_automaton.h) once the sanitizers instrument it; the release build keeps the warning.
+  add_compile_options(-fsanitize=${_san} -fno-omit-frame-pointer $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
   add_link_options(-fsanitize=${_san})
   # The test presets write every sanitizer report here (log_path), also those of processes whose exit
   # status a test expects to be non-zero; scripts/sanitize.sh fails when any is left.

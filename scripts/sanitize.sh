@@ -23,9 +23,6 @@ esac
 shift
 build_jobs="${ICID_BUILD_JOBS:-$(nproc)}"
 test_jobs="${ICID_TEST_JOBS:-2}"
-# Sanitized binaries run several times slower: the integration cases stretch their waits by this factor
-# (tests/integration/case_lib.sh); release runs keep 1.
-export ICI_TIMEOUT_SCALE="${ICI_TIMEOUT_SCALE:-3}"
 
 t0=$SECONDS
 cmake --preset "$preset" >/dev/null
