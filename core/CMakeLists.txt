@@ -6,6 +6,8 @@ target_include_directories(ici_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(ici_core PUBLIC opencv_core opencv_imgproc Eigen3::Eigen spdlog::spdlog Threads::Threads
                                PRIVATE icid_warnings)
 target_compile_options(ici_core PRIVATE -march=x86-64-v2)
+# The TGV² row kernels vectorise std::sqrt only without errno (tgv.cpp never reads errno).
+set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
 add_library(ici_io STATIC ${ICI_IO_SOURCES})

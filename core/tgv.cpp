@@ -19,7 +19,6 @@
 
 #include "core/tgv.h"
 
-#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -46,6 +45,16 @@ constexpr float kSigmaQ = 1.0f / (2.0f * 1.41421356f * kBalance); // off-diagona
 constexpr double kFillSigmaPx = 4.0;
 // Confidence above this is a hard constraint already; clamping keeps k, m finite for c = +inf.
 constexpr float kMaxWeight = 1e20f;
+
+// Iterations per pass over memory for a map of this width: the n + 2 rows in flight of the 13 solver
+// planes should stay within a megabyte (the L2 of current x86 cores). On a 1024-wide map (16 rows in
+// flight) 16 iterations per pass cost 10 % less than 8 and a third less than one sweep per iteration
+// (bench_tgv tgvBlock, AMD EPYC Zen 4).
+int autoSweepBlock(int width) {
+  constexpr std::size_t kBudgetBytes = 1024 * 1024;
+  const std::size_t rowBytes = 13 * sizeof(float) * static_cast<std::size_t>(std::max(width, 1));
+  return static_cast<int>(std::clamp<std::size_t>(kBudgetBytes / rowBytes, 3, 18)) - 2;
+}
 
 void validate(const TgvParams &params) {
   const auto bad = [](const std::string &what) { throw std::invalid_argument("tgv: " + what); };
@@ -105,21 +114,24 @@ ascendPixel(int j, int jn, float hasX, float hasY, const float *__restrict ub, c
   normQ[j] = x * x + y * y + z * z;
 }
 
-// n² → 1 / max(1, |n| / α): the factor that projects onto the ball of radius α. Written with OpenCV's
-// universal intrinsics because std::sqrt's errno path keeps the compiler from vectorising it.
-void projectionScale(float *__restrict n2, int width, float invAlpha) {
-  int j = 0;
-#if CV_SIMD
-  const cv::v_float32 one = cv::vx_setall_f32(1.0f);
-  const cv::v_float32 inv = cv::vx_setall_f32(invAlpha);
-  for (; j + cv::v_float32::nlanes <= width; j += cv::v_float32::nlanes)
-    cv::v_store(n2 + j, one / cv::v_max(one, cv::v_sqrt(cv::vx_load(n2 + j)) * inv));
-#endif
-  for (; j < width; ++j)
+// n² → 1 / max(1, |n| / α): the factor that projects onto the ball of radius α. tgv.cpp is compiled with
+// -fno-math-errno (core/CMakeLists.txt), without which std::sqrt's errno path keeps GCC from
+// vectorising this loop.
+inline __attribute__((always_inline)) void projectionScale(float *__restrict n2, int width, float invAlpha) {
+  for (int j = 0; j < width; ++j)
     n2[j] = 1.0f / std::max(1.0f, std::sqrt(n2[j]) * invAlpha);
 }
 
-__attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN,
+// The row kernels are cloned for AVX-512 and AVX2 (GCC function multiversioning, chosen once at load
+// time by the CPU); the default clone is the baseline build. All clones do the same float operations
+// in the same order per pixel, but FMA contraction may differ: results agree within float rounding.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define ICI_TGV_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define ICI_TGV_CLONES
+#endif
+
+ICI_TGV_CLONES __attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN,
                                        const float *__restrict wb1, const float *__restrict wb1N,
                                        const float *__restrict wb2, const float *__restrict wb2N,
                                        float *__restrict p1, float *__restrict p2, float *__restrict q11,
@@ -175,7 +187,7 @@ descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float ro
 }
 
 template <bool kTrack>
-__attribute__((noinline)) float
+ICI_TGV_CLONES __attribute__((noinline)) float
 primalRow(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
           const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
           const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
@@ -418,32 +430,44 @@ void TgvSolver::finishInit() {
     std::fill(dual, dual + plane, 0.0f);
 }
 
-float TgvSolver::iterate(const TgvParams &params, bool trackChange) {
-  const float invAlpha1 = 1.0f / params.alpha1;
-  const float invAlpha0 = 1.0f / params.alpha0;
+// One row of one iteration: the dual ascent of row i, then the primal descent of row i (see the file
+// comment). Returns max |Δu| of the row when kTrack.
+template <bool kTrack> float TgvSolver::sweepRow(int i, float invAlpha1, float invAlpha0) {
   const std::size_t w = static_cast<std::size_t>(width_);
-  float change = 0.0f;
   float *normP = scratch_; // two rows of scratch for the squared dual norms
   float *normQ = scratch_ + w;
-  for (int i = 0; i < height_; ++i) {
-    const std::size_t at = static_cast<std::size_t>(i) * w;
-    const std::size_t atN = i + 1 < height_ ? at + w : at;
-    const std::size_t atP = i > 0 ? at - w : at;
-    const float rowPrev = i > 0 ? 1.0f : 0.0f;
-    const float rowCur = i + 1 < height_ ? 1.0f : 0.0f; // also: row i has a ∂v row in K
-    dualRow(ub_ + at, ub_ + atN, wb1_ + at, wb1_ + atN, wb2_ + at, wb2_ + atN, p1_ + at, p2_ + at, q11_ + at,
-            q22_ + at, q12_ + at, normP, normQ, width_, rowCur, invAlpha1, invAlpha0);
-    if (trackChange)
-      change = std::max(change,
-                        primalRow<true>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP,
-                                        q12_ + at, q12_ + atP, k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at,
-                                        w2_ + at, wb1_ + at, wb2_ + at, width_, rowPrev, rowCur));
-    else
-      primalRow<false>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP, q12_ + at, q12_ + atP,
-                       k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at, w2_ + at, wb1_ + at, wb2_ + at, width_,
-                       rowPrev, rowCur);
-  }
-  return change;
+  const std::size_t at = static_cast<std::size_t>(i) * w;
+  const std::size_t atN = i + 1 < height_ ? at + w : at;
+  const std::size_t atP = i > 0 ? at - w : at;
+  const float rowPrev = i > 0 ? 1.0f : 0.0f;
+  const float rowCur = i + 1 < height_ ? 1.0f : 0.0f; // also: row i has a ∂v row in K
+  dualRow(ub_ + at, ub_ + atN, wb1_ + at, wb1_ + atN, wb2_ + at, wb2_ + atN, p1_ + at, p2_ + at, q11_ + at,
+          q22_ + at, q12_ + at, normP, normQ, width_, rowCur, invAlpha1, invAlpha0);
+  return primalRow<kTrack>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP, q12_ + at,
+                           q12_ + atP, k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at, w2_ + at, wb1_ + at,
+                           wb2_ + at, width_, rowPrev, rowCur);
+}
+
+// n iterations in one pass over the planes (temporal blocking). Iteration t + 1 may sweep row r once
+// iteration t has swept row r + 1: its dual at r reads the extrapolated primal of rows r and r + 1, and
+// overwriting the dual of row r is safe once iteration t's primal of row r + 1 (the last reader of
+// it) is done. So at step s iteration t sweeps row s − t, for t = 0, 1, ... in that order; the rows in
+// flight (n + 2) stay in cache and every plane streams through memory once per n iterations. Each
+// value is computed from exactly the same operands as in n separate sweeps: the result is identical.
+// changes[t]: max |Δu| of iteration t when tracking.
+void TgvSolver::iterate(const TgvParams &params, int n, bool trackChange, float *changes) {
+  const float invAlpha1 = 1.0f / params.alpha1;
+  const float invAlpha0 = 1.0f / params.alpha0;
+  for (int t = 0; t < n; ++t)
+    changes[t] = 0.0f;
+  for (int s = 0; s < height_ + n - 1; ++s)
+    for (int t = std::max(0, s - height_ + 1); t < std::min(n, s + 1); ++t) {
+      const int row = s - t;
+      if (trackChange)
+        changes[t] = std::max(changes[t], sweepRow<true>(row, invAlpha1, invAlpha0));
+      else
+        sweepRow<false>(row, invAlpha1, invAlpha0);
+    }
 }
 
 TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) {
@@ -456,12 +480,15 @@ TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &p
   prepare(f, c, params);
   const bool track = params.tolerance > 0.0f;
   const float stopAt = params.tolerance * (dataRange_ > 0.0f ? dataRange_ : 1.0f);
-  for (int it = 0; it < params.iterations; ++it) {
-    const float change = iterate(params, track);
-    ++stats.iterations;
+  float changes[kMaxSweepBlock];
+  const int block = std::clamp(sweepBlock_ > 0 ? sweepBlock_ : autoSweepBlock(width_), 1, kMaxSweepBlock);
+  while (stats.iterations < params.iterations) {
+    const int n = std::min(block, params.iterations - stats.iterations);
+    iterate(params, n, track, changes);
+    stats.iterations += n;
     if (track) {
-      stats.lastChange = change;
-      if (change <= stopAt)
+      stats.lastChange = changes[n - 1];
+      if (stats.lastChange <= stopAt)
         break;
     }
   }

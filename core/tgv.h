@@ -63,12 +63,22 @@ public:
   TgvStats solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params,
                      cv::Mat &out);
 
+  // Iterations fused into one pass over the working planes (temporal blocking; results do not depend
+  // on it). 0 (default) picks one from the map width so that the rows in flight fit in cache; 1 is one
+  // plain sweep per iteration, the reference the blocked sweep is tested against. Clamped to
+  // [1, kMaxSweepBlock]. With a tolerance, the stop is checked once per block.
+  static constexpr int kMaxSweepBlock = 16;
+  void setSweepBlock(int n) { sweepBlock_ = n; }
+
 private:
   void prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &params);
   void affineFill();
   void initialFill();
   void finishInit();
-  float iterate(const TgvParams &params, bool trackChange);
+  template <bool kTrack> float sweepRow(int i, float invAlpha1, float invAlpha0);
+  void iterate(const TgvParams &params, int n, bool trackChange, float *changes);
+
+  int sweepBlock_ = 0;
 
   int width_ = 0;
   int height_ = 0;

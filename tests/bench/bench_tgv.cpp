@@ -1,6 +1,7 @@
 // TGV² cost per iteration and megapixel, whole-map and tiled, against cv::denoise_TVL1 (OpenCV photo:
 // first-order TV with an L1 data term, also primal–dual) on the same 1-Mpixel map. The
-// TgvVsTvl1 benchmark reports the ratio of the two per-iteration costs as the counter `ratio`.
+// TgvVsTvl1 benchmark reports the ratio of the two per-iteration costs as the counter `ratio`, and as
+// `ratio_ref` that of the one-sweep-per-iteration reference (TgvSolver::setSweepBlock(1)).
 //   build/bin/bench_tgv [--benchmark_filter=...]
 
 #include "core/tgv.h"
@@ -10,6 +11,7 @@
 #include <opencv2/photo.hpp>
 
 #include <chrono>
+#include <ctime>
 #include <limits>
 #include <vector>
 
@@ -56,6 +58,20 @@ double secondsOf(const auto &fn) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+double processCpuSeconds() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+// CPU time of the process (all its threads) spent in fn: on a machine shared with other loads the wall
+// time mostly measures the wait for a core; the ratio is also given from these.
+double cpuSecondsOf(const auto &fn) {
+  const double t0 = processCpuSeconds();
+  fn();
+  return processCpuSeconds() - t0;
+}
+
 // ms per iteration and megapixel, from the wall time of the timed calls alone.
 void setPerIterationCounter(benchmark::State &state, double seconds, int iterations) {
   const double n = static_cast<double>(state.iterations()) * iterations * kSide * kSide / 1e6;
@@ -73,6 +89,36 @@ void tgvWhole(benchmark::State &state) {
     benchmark::DoNotOptimize(out.data);
   }
   setPerIterationCounter(state, seconds, kIterations);
+}
+
+// Whole map with an explicit sweep block (iterations per pass over memory; 0 = automatic), CPU time.
+void tgvBlock(benchmark::State &state) {
+  ici::TgvParams params;
+  params.iterations = kIterations;
+  ici::TgvSolver solver;
+  solver.setSweepBlock(static_cast<int>(state.range(0)));
+  cv::Mat out;
+  double seconds = 0.0;
+  for (auto _ : state) {
+    seconds += cpuSecondsOf([&] { solver.solve(map().f, map().c, params, out); });
+    benchmark::DoNotOptimize(out.data);
+  }
+  setPerIterationCounter(state, seconds, kIterations);
+}
+
+// The set-up alone (initial fill, no iteration), CPU time: what the per-iteration costs above include
+// once per solve, i.e. spread over kIterations.
+void tgvSetup(benchmark::State &state) {
+  ici::TgvParams params;
+  params.iterations = 0;
+  ici::TgvSolver solver;
+  cv::Mat out;
+  double seconds = 0.0;
+  for (auto _ : state) {
+    seconds += cpuSecondsOf([&] { solver.solve(map().f, map().c, params, out); });
+    benchmark::DoNotOptimize(out.data);
+  }
+  state.counters["ms_per_solve_mpx"] = 1e3 * seconds / static_cast<double>(state.iterations());
 }
 
 void tgvTiled(benchmark::State &state) {
@@ -103,23 +149,35 @@ void tvl1(benchmark::State &state) {
 void tgvVsTvl1(benchmark::State &state) {
   ici::TgvParams params;
   params.iterations = kIterations;
-  ici::TgvSolver solver;
+  ici::TgvSolver solver, reference;
+  reference.setSweepBlock(1); // one sweep per iteration: the solver before temporal blocking
   cv::Mat out, result;
   const std::vector<cv::Mat> observations{map().asU8()};
-  double tgvSeconds = 0.0, tvl1Seconds = 0.0;
+  double tgvSeconds = 0.0, refSeconds = 0.0, tvl1Seconds = 0.0;
+  double tgvCpu = 0.0, refCpu = 0.0, tvl1Cpu = 0.0;
   for (auto _ : state) {
-    tgvSeconds += secondsOf([&] { solver.solve(map().f, map().c, params, out); });
-    tvl1Seconds += secondsOf([&] { cv::denoise_TVL1(observations, result, 1.0, kIterations); });
+    tgvCpu += cpuSecondsOf([&] { tgvSeconds += secondsOf([&] { solver.solve(map().f, map().c, params, out); }); });
+    refCpu += cpuSecondsOf(
+        [&] { refSeconds += secondsOf([&] { reference.solve(map().f, map().c, params, out); }); });
+    tvl1Cpu += cpuSecondsOf([&] {
+      tvl1Seconds += secondsOf([&] { cv::denoise_TVL1(observations, result, 1.0, kIterations); });
+    });
   }
+  state.counters["cpu_ratio"] = tgvCpu / tvl1Cpu;
+  state.counters["cpu_ratio_ref"] = refCpu / tvl1Cpu;
   const double n = static_cast<double>(state.iterations()) * kIterations * kSide * kSide / 1e6;
   state.counters["tgv_ms_per_iter_mpx"] = 1e3 * tgvSeconds / n;
+  state.counters["ref_ms_per_iter_mpx"] = 1e3 * refSeconds / n;
   state.counters["tvl1_ms_per_iter_mpx"] = 1e3 * tvl1Seconds / n;
   state.counters["ratio"] = tgvSeconds / tvl1Seconds;
+  state.counters["ratio_ref"] = refSeconds / tvl1Seconds;
 }
 
 } // namespace
 
 BENCHMARK(tgvWhole)->Unit(benchmark::kMillisecond);
+BENCHMARK(tgvBlock)->Arg(1)->Arg(2)->Arg(4)->Arg(8)->Arg(16)->Arg(0)->Unit(benchmark::kMillisecond);
+BENCHMARK(tgvSetup)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvTiled)->Unit(benchmark::kMillisecond);
 BENCHMARK(tvl1)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvVsTvl1)->Unit(benchmark::kMillisecond)->Iterations(3);

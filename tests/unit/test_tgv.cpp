@@ -282,5 +282,39 @@ TEST(Tgv, ToleranceStopsEarlyNearTheFixedResult) {
   EXPECT_LT(maxAbsDiff(a, b), 1e-2 * (hi - lo));
 }
 
+// The blocked sweep (several iterations per pass over memory) against the plain one-sweep-per-iteration
+// reference, on random data with holes, for block sizes that do and do not divide the iteration count
+// and maps shorter than a block.
+TEST(Tgv, BlockedSweepMatchesReference) {
+  cv::RNG rng(23);
+  for (const cv::Size s : {cv::Size(67, 45), cv::Size(40, 5), cv::Size(1, 9)}) {
+    cv::Mat f(s, CV_32FC1), c(s, CV_32FC1);
+    rng.fill(f, cv::RNG::UNIFORM, -3.0, 3.0);
+    rng.fill(c, cv::RNG::UNIFORM, 0.0, 1.0);
+    for (int i = 0; i < s.height; ++i)
+      for (int j = 0; j < s.width; ++j)
+        if (rng.uniform(0.0, 1.0) < 0.15)
+          f.at<float>(i, j) = kNaN;
+    TgvParams params;
+    params.iterations = 37;
+    TgvSolver reference;
+    reference.setSweepBlock(1);
+    cv::Mat want;
+    ASSERT_EQ(reference.solve(f, c, params, want).iterations, 37);
+    for (const int block : {2, 5, 16, 0}) {
+      TgvSolver blocked;
+      blocked.setSweepBlock(block);
+      cv::Mat got;
+      EXPECT_EQ(blocked.solve(f, c, params, got).iterations, 37);
+      EXPECT_LE(maxAbsDiff(got, want), 1e-5 * cv::norm(want, cv::NORM_INF)) << s << " block " << block;
+    }
+    // The solution really moved from the start in 37 iterations (the comparison is not vacuous).
+    params.iterations = 0;
+    cv::Mat start;
+    reference.solve(f, c, params, start);
+    EXPECT_GT(maxAbsDiff(start, want), 1e-3) << s;
+  }
+}
+
 } // namespace
 } // namespace ici
