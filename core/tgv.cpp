@@ -45,6 +45,8 @@ constexpr float kSigmaQ = 1.0f / (2.0f * 1.41421356f * kBalance); // off-diagona
 constexpr double kFillSigmaPx = 4.0;
 // Confidence above this is a hard constraint already; clamping keeps k, m finite for c = +inf.
 constexpr float kMaxWeight = 1e20f;
+// Columns per chunk of a row sweep: its 20 row pieces of 1 KiB fit in a 32 KiB L1 data cache.
+constexpr int kChunk = 256;
 
 // Iterations per pass over memory for a map of this width: the n + 2 rows in flight of the 13 solver
 // planes should stay within a megabyte (the L2 of current x86 cores). On a 1024-wide map (16 rows in
@@ -90,36 +92,30 @@ void validateInput(const cv::Mat &f, const cv::Mat &c) {
 // vectorise. Row pointers for "next" (r+1) point at row r itself on the last row, those for "previous"
 // (r−1) at row r on the first row, where a zero flag cancels them.
 
-// Dual ascent y + σ·K·x̄ of one pixel, before the projection; returns nothing, stores the unprojected
-// dual and its squared norms. jn = j + 1, or j on the last column (forward differences vanish there).
-// hasX / hasY = 0 on the last column / row: no ∇u component across the border exists, so neither is
-// w compared with one (that row of K is absent and its dual stays 0). Comparing w with the zero
-// difference instead would pull w to 0 at the border and bend planes near it.
+// Dual step of one pixel: the ascent y + σ·K·x̄, then the projection onto the balls |p| ≤ α1, |q| ≤ α0
+// (multiplication by 1 / max(1, |y| / α)). jn = j + 1, or j on the last column (forward differences
+// vanish there). hasX / hasY = 0 on the last column / row: no ∇u component across the border exists, so
+// neither is w compared with one (that row of K is absent and its dual stays 0). Comparing w with the
+// zero difference instead would pull w to 0 at the border and bend planes near it. tgv.cpp is compiled
+// with -fno-math-errno (core/CMakeLists.txt), without which std::sqrt's errno path keeps GCC from
+// vectorising the row loop.
 inline __attribute__((always_inline)) void
 ascendPixel(int j, int jn, float hasX, float hasY, const float *__restrict ub, const float *__restrict ubN,
             const float *__restrict wb1, const float *__restrict wb1N, const float *__restrict wb2,
             const float *__restrict wb2N, float *__restrict p1, float *__restrict p2, float *__restrict q11,
-            float *__restrict q22, float *__restrict q12, float *__restrict normP, float *__restrict normQ) {
+            float *__restrict q22, float *__restrict q12, float invAlpha1, float invAlpha0) {
   const float a = hasX * (p1[j] + kSigmaP * (ub[jn] - ub[j] - wb1[j]));
   const float b = hasY * (p2[j] + kSigmaP * (ubN[j] - ub[j] - wb2[j]));
-  p1[j] = a;
-  p2[j] = b;
-  normP[j] = a * a + b * b;
+  const float sp = 1.0f / std::max(1.0f, std::sqrt(a * a + b * b) * invAlpha1);
+  p1[j] = a * sp;
+  p2[j] = b * sp;
   const float x = q11[j] + kSigmaQ * (wb1[jn] - wb1[j]);
   const float y = q22[j] + kSigmaQ * (wb2N[j] - wb2[j]);
   const float z = q12[j] + kSigmaQ * kInvSqrt2 * (wb1N[j] - wb1[j] + wb2[jn] - wb2[j]);
-  q11[j] = x;
-  q22[j] = y;
-  q12[j] = z;
-  normQ[j] = x * x + y * y + z * z;
-}
-
-// n² → 1 / max(1, |n| / α): the factor that projects onto the ball of radius α. tgv.cpp is compiled with
-// -fno-math-errno (core/CMakeLists.txt), without which std::sqrt's errno path keeps GCC from
-// vectorising this loop.
-inline __attribute__((always_inline)) void projectionScale(float *__restrict n2, int width, float invAlpha) {
-  for (int j = 0; j < width; ++j)
-    n2[j] = 1.0f / std::max(1.0f, std::sqrt(n2[j]) * invAlpha);
+  const float sq = 1.0f / std::max(1.0f, std::sqrt(x * x + y * y + z * z) * invAlpha0);
+  q11[j] = x * sq;
+  q22[j] = y * sq;
+  q12[j] = z * sq;
 }
 
 // The row kernels are cloned for AVX-512 and AVX2 (GCC function multiversioning, chosen once at load
@@ -132,25 +128,21 @@ inline __attribute__((always_inline)) void projectionScale(float *__restrict n2,
 #endif
 
 ICI_TGV_CLONES __attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN,
-                                       const float *__restrict wb1, const float *__restrict wb1N,
-                                       const float *__restrict wb2, const float *__restrict wb2N,
-                                       float *__restrict p1, float *__restrict p2, float *__restrict q11,
-                                       float *__restrict q22, float *__restrict q12, float *__restrict normP,
-                                       float *__restrict normQ, int width, float hasY, float invAlpha1,
-                                       float invAlpha0) {
+                                                     const float *__restrict wb1, const float *__restrict wb1N,
+                                                     const float *__restrict wb2, const float *__restrict wb2N,
+                                                     float *__restrict p1, float *__restrict p2,
+                                                     float *__restrict q11, float *__restrict q22,
+                                                     float *__restrict q12, int width, bool last, float hasY,
+                                                     float invAlpha1, float invAlpha0) {
+#define ICI_TGV_ASCEND(j, jn, hasX)                                                                          \
+  ascendPixel(j, jn, hasX, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, invAlpha1, invAlpha0)
   for (int j = 0; j < width - 1; ++j)
-    ascendPixel(j, j + 1, 1.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP, normQ);
-  ascendPixel(width - 1, width - 1, 0.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP,
-              normQ);
-  projectionScale(normP, width, invAlpha1);
-  projectionScale(normQ, width, invAlpha0);
-  for (int j = 0; j < width; ++j) {
-    p1[j] *= normP[j];
-    p2[j] *= normP[j];
-    q11[j] *= normQ[j];
-    q22[j] *= normQ[j];
-    q12[j] *= normQ[j];
-  }
+    ICI_TGV_ASCEND(j, j + 1, 1.0f);
+  if (last)
+    ICI_TGV_ASCEND(width - 1, width - 1, 0.0f);
+  else
+    ICI_TGV_ASCEND(width - 1, width, 1.0f);
+#undef ICI_TGV_ASCEND
 }
 
 // Primal descent x − τ·Kᵀy of one pixel, the data prox, and the extrapolation x̄ = 2x⁺ − x.
@@ -192,18 +184,18 @@ primalRow(const float *__restrict p1, const float *__restrict p2, const float *_
           const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
           const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
           const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
-          float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, float rowPrev,
-          float rowCur) {
+          float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, bool first, bool last,
+          float rowPrev, float rowCur) {
 #define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                              \
   descendPixel<kTrack>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k,   \
                        m, u, ub, w1, w2, wb1, wb2, change)
   float change = 0.0f;
   if (width == 1)
-    return ICI_TGV_DESCEND(0, 0, 0.0f, 0.0f);
-  change = ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f);
+    return ICI_TGV_DESCEND(0, first ? 0 : -1, first ? 0.0f : 1.0f, last ? 0.0f : 1.0f);
+  change = first ? ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f) : ICI_TGV_DESCEND(0, -1, 1.0f, 1.0f);
   for (int j = 1; j < width - 1; ++j)
     change = ICI_TGV_DESCEND(j, j - 1, 1.0f, 1.0f);
-  return ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, 0.0f);
+  return ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, last ? 0.0f : 1.0f);
 #undef ICI_TGV_DESCEND
 }
 
@@ -213,14 +205,14 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
   width_ = f.cols;
   height_ = f.rows;
   const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
-  // 13 solver planes, a scratch plane (+2 rows), then the push–pull pyramid: two planes per level, each
+  // 13 solver planes, a scratch plane, then the push–pull pyramid: two planes per level, each
   // level ≤ ¼ of the one above plus a row and a column of rounding.
   std::size_t pyramid = 0;
   for (cv::Size s(width_, height_); std::max(s.width, s.height) > 2;) {
     s = cv::Size((s.width + 1) / 2, (s.height + 1) / 2);
     pyramid += 2 * static_cast<std::size_t>(s.area());
   }
-  const std::size_t need = 14 * plane + 2 * static_cast<std::size_t>(width_) + pyramid;
+  const std::size_t need = 14 * plane + pyramid;
   if (buffer_.size() < need)
     buffer_.resize(need);
   float *next = buffer_.data();
@@ -229,7 +221,6 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
     *ptr = next;
     next += plane;
   }
-  next += 2 * static_cast<std::size_t>(width_); // scratch_ is a plane plus two rows (iterate's norms)
   float *pyrNext = next;
 
   // Level 0 of the fill: weighted data in u_, known mask in ub_.
@@ -434,18 +425,30 @@ void TgvSolver::finishInit() {
 // comment). Returns max |Δu| of the row when kTrack.
 template <bool kTrack> float TgvSolver::sweepRow(int i, float invAlpha1, float invAlpha0) {
   const std::size_t w = static_cast<std::size_t>(width_);
-  float *normP = scratch_; // two rows of scratch for the squared dual norms
-  float *normQ = scratch_ + w;
   const std::size_t at = static_cast<std::size_t>(i) * w;
   const std::size_t atN = i + 1 < height_ ? at + w : at;
   const std::size_t atP = i > 0 ? at - w : at;
   const float rowPrev = i > 0 ? 1.0f : 0.0f;
   const float rowCur = i + 1 < height_ ? 1.0f : 0.0f; // also: row i has a ∂v row in K
-  dualRow(ub_ + at, ub_ + atN, wb1_ + at, wb1_ + atN, wb2_ + at, wb2_ + atN, p1_ + at, p2_ + at, q11_ + at,
-          q22_ + at, q12_ + at, normP, normQ, width_, rowCur, invAlpha1, invAlpha0);
-  return primalRow<kTrack>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP, q12_ + at,
-                           q12_ + atP, k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at, w2_ + at, wb1_ + at,
-                           wb2_ + at, width_, rowPrev, rowCur);
+  // Column chunks that keep the row's working set in L1. The primal of a chunk reads the dual of the
+  // column before it (already updated, as in the whole-row order) and the dual of a chunk the
+  // extrapolation of the column after it (not yet overwritten): the same result as whole rows.
+  float change = 0.0f;
+  const int chunk = sweepChunk_ > 0 ? sweepChunk_ : kChunk;
+  for (int c0 = 0; c0 < width_; c0 += chunk) {
+    const int n = std::min(chunk, width_ - c0);
+    const bool first = c0 == 0;
+    const bool last = c0 + n == width_;
+    const std::size_t a = at + static_cast<std::size_t>(c0);
+    const std::size_t aN = atN + static_cast<std::size_t>(c0);
+    const std::size_t aP = atP + static_cast<std::size_t>(c0);
+    dualRow(ub_ + a, ub_ + aN, wb1_ + a, wb1_ + aN, wb2_ + a, wb2_ + aN, p1_ + a, p2_ + a, q11_ + a, q22_ + a,
+            q12_ + a, n, last, rowCur, invAlpha1, invAlpha0);
+    change = std::max(change, primalRow<kTrack>(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP,
+                                                q12_ + a, q12_ + aP, k_ + a, m_ + a, u_ + a, ub_ + a, w1_ + a,
+                                                w2_ + a, wb1_ + a, wb2_ + a, n, first, last, rowPrev, rowCur));
+  }
+  return change;
 }
 
 // n iterations in one pass over the planes (temporal blocking). Iteration t + 1 may sweep row r once

@@ -69,6 +69,9 @@ public:
   // [1, kMaxSweepBlock]. With a tolerance, the stop is checked once per block.
   static constexpr int kMaxSweepBlock = 16;
   void setSweepBlock(int n) { sweepBlock_ = n; }
+  // Columns per chunk of a row sweep (results do not depend on it); 0 (default) = 256, which keeps a
+  // chunk's row pieces in L1. A chunk ≥ the width sweeps whole rows, as the solver did before.
+  void setSweepChunk(int columns) { sweepChunk_ = columns; }
 
 private:
   void prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &params);
@@ -79,6 +82,7 @@ private:
   void iterate(const TgvParams &params, int n, bool trackChange, float *changes);
 
   int sweepBlock_ = 0;
+  int sweepChunk_ = 0;
 
   int width_ = 0;
   int height_ = 0;

@@ -282,12 +282,13 @@ TEST(Tgv, ToleranceStopsEarlyNearTheFixedResult) {
   EXPECT_LT(maxAbsDiff(a, b), 1e-2 * (hi - lo));
 }
 
-// The blocked sweep (several iterations per pass over memory) against the plain one-sweep-per-iteration
-// reference, on random data with holes, for block sizes that do and do not divide the iteration count
-// and maps shorter than a block.
+// The blocked, chunked sweep (several iterations per pass over memory, rows in column chunks) against
+// the plain one-whole-row-sweep-per-iteration reference, on random data with holes, for block sizes that
+// do and do not divide the iteration count, maps shorter than a block and chunk boundaries (default
+// chunk 256, and chunks of 1 and 7 columns).
 TEST(Tgv, BlockedSweepMatchesReference) {
   cv::RNG rng(23);
-  for (const cv::Size s : {cv::Size(67, 45), cv::Size(40, 5), cv::Size(1, 9)}) {
+  for (const cv::Size s : {cv::Size(67, 45), cv::Size(40, 5), cv::Size(1, 9), cv::Size(300, 19)}) {
     cv::Mat f(s, CV_32FC1), c(s, CV_32FC1);
     rng.fill(f, cv::RNG::UNIFORM, -3.0, 3.0);
     rng.fill(c, cv::RNG::UNIFORM, 0.0, 1.0);
@@ -299,15 +300,19 @@ TEST(Tgv, BlockedSweepMatchesReference) {
     params.iterations = 37;
     TgvSolver reference;
     reference.setSweepBlock(1);
+    reference.setSweepChunk(s.width);
     cv::Mat want;
     ASSERT_EQ(reference.solve(f, c, params, want).iterations, 37);
-    for (const int block : {2, 5, 16, 0}) {
-      TgvSolver blocked;
-      blocked.setSweepBlock(block);
-      cv::Mat got;
-      EXPECT_EQ(blocked.solve(f, c, params, got).iterations, 37);
-      EXPECT_LE(maxAbsDiff(got, want), 1e-5 * cv::norm(want, cv::NORM_INF)) << s << " block " << block;
-    }
+    for (const int block : {1, 2, 5, 16, 0})
+      for (const int chunk : {0, 1, 7}) {
+        TgvSolver blocked;
+        blocked.setSweepBlock(block);
+        blocked.setSweepChunk(chunk);
+        cv::Mat got;
+        EXPECT_EQ(blocked.solve(f, c, params, got).iterations, 37);
+        EXPECT_LE(maxAbsDiff(got, want), 1e-5 * cv::norm(want, cv::NORM_INF))
+            << s << " block " << block << " chunk " << chunk;
+      }
     // The solution really moved from the start in 37 iterations (the comparison is not vacuous).
     params.iterations = 0;
     cv::Mat start;
