@@ -16,6 +16,8 @@
 // Each iteration is one sweep over rows: the dual update of row r reads the extrapolated primal of rows
 // r and r+1, the primal update of row r reads the dual of rows r and r−1. Doing dual(r) then primal(r)
 // row by row therefore gives exactly the two-pass (Jacobi) result while every row is still in cache.
+// Rows are swept in column chunks that fit in L1, and several iterations share one pass over the planes
+// (temporal blocking, TgvSolver::iterate): both reorder the same operations without changing them.
 
 #include "core/tgv.h"
 
@@ -517,6 +519,12 @@ TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect
   const TgvStats stats = solve(f(region), c.empty() ? c : c(region), params, tileOut_);
   tileOut_(roi - region.tl()).copyTo(out);
   return stats;
+}
+
+std::unique_ptr<TgvBackend> makeTgvBackend(std::string_view name) {
+  if (name == "cpu")
+    return std::make_unique<TgvSolver>();
+  throw std::invalid_argument("tgv: unknown backend '" + std::string(name) + "' (known: cpu)");
 }
 
 cv::Mat tgvSolve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params) {

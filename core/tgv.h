@@ -10,6 +10,8 @@
 #include <opencv2/core.hpp>
 
 #include <cstddef>
+#include <memory>
+#include <string_view>
 #include <vector>
 
 namespace ici {
@@ -22,8 +24,9 @@ struct TgvParams {
   int tileSize = 256;   // core tile side in pixels (tiled solver)
   int halo = 32;        // overlap on each side of a tile (tiled solver)
   // Optional early stop: end once an iteration changes no pixel of u by more than tolerance × the
-  // range of the known data. 0 (default) always runs `iterations`, so results are deterministic
-  // functions of the input alone.
+  // range of the known data, checked on the last iteration of each block of fused iterations
+  // (TgvSolver::setSweepBlock; up to 16), with `iterations` as the cap. 0 (default) always runs
+  // `iterations`, so results are deterministic functions of the input alone.
   float tolerance = 0.0f;
 };
 
@@ -47,21 +50,39 @@ struct TgvStats {
   float lastChange = 0.0f; // max |Δu| of the last iteration, in units of f (0 unless tolerance > 0)
 };
 
+// The seam for other implementations of the same solver (a CUDA one, say): what the tiler needs of a
+// TGV² backend. Implementations must solve the problem of tgvSolve with the semantics of TgvSolver's
+// methods below (within float rounding of it) and are thread-bound like it.
+class TgvBackend {
+public:
+  virtual ~TgvBackend() = default;
+  [[nodiscard]] virtual const char *name() const = 0;
+  virtual TgvStats solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) = 0;
+  virtual TgvStats solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params,
+                             cv::Mat &out) = 0;
+};
+
+// The backend of that name: "cpu" (TgvSolver), the only one built today. Throws std::invalid_argument
+// naming an unknown one.
+std::unique_ptr<TgvBackend> makeTgvBackend(std::string_view name);
+
 // The solver behind the functions above, with its working memory kept between solves: once it has
 // solved a map of a given size, further solves up to that size reuse its buffers (only the internal
 // scratch of the OpenCV filters in the initial fill is still allocated per solve). Thread-bound: one
 // instance per thread; distinct instances are independent.
-class TgvSolver {
+class TgvSolver final : public TgvBackend {
 public:
   TgvSolver() = default;
 
+  [[nodiscard]] const char *name() const override { return "cpu"; }
+
   // Solves the problem of tgvSolve on f, c (ROIs of larger maps are fine) into out, which is
   // (re)allocated to CV_32FC1 of f's size only if it is not already.
-  TgvStats solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out);
+  TgvStats solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) override;
 
   // solve() on roi expanded by params.halo (clipped to f); writes only roi's part into out (roi.size()).
   TgvStats solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params,
-                     cv::Mat &out);
+                     cv::Mat &out) override;
 
   // Iterations fused into one pass over the working planes (temporal blocking; results do not depend
   // on it). 0 (default) picks one from the map width so that the rows in flight fit in cache; 1 is one

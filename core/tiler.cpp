@@ -179,7 +179,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
     for (int x = 0; x < width_; x += tileSide_) {
       const cv::Rect core(x, coreOff, std::min(tileSide_, width_ - x), coreRows);
       cv::Mat dst = solved_(cv::Rect(x, 0, core.width, coreRows));
-      solver_.solveTile(f_, w_, core, params.tgv, dst);
+      tgv_->solveTile(f_, w_, core, params.tgv, dst);
     }
   }
 

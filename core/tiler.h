@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -78,7 +79,7 @@ private:
   int64_t rows_ = 0;
   int64_t nextTileRow_ = 0;
   int64_t tiles_ = 0;
-  TgvSolver solver_;
+  std::unique_ptr<TgvBackend> tgv_ = makeTgvBackend("cpu");
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;
   Tile tile_;

@@ -149,15 +149,25 @@ out("")
 out("## TGV² against OpenCV TV-L1 (`bench_tgv`)")
 out("")
 out("1024x1024 noisy piecewise-affine map with holes, 50 iterations per call; cost in ms per iteration and")
-out("megapixel. `tgvVsTvl1` times both in one loop: `ratio` = TGV² / TV-L1 cost (> 1: TGV² slower).")
+out("megapixel, set-up included (`tgvSetup`: the set-up alone, ms per solve). `tgvBlock/N`: N iterations")
+out("fused per pass over memory (0 = automatic, the default), CPU time. `tgvVsTvl1` times both in one loop:")
+out("`ratio` = TGV² / TV-L1 cost (> 1: TGV² slower) from wall time, `cpu ratio` from process CPU time (on a")
+out("shared machine the wall time mostly measures the wait for a core), `ref` = TGV² with one whole-row")
+out("sweep per iteration (`setSweepBlock(1)`), `marginal` = CPU cost of iterations 11–50 alone, which leaves")
+out("out both methods' set-up.")
 out("")
-out("| benchmark | ms / iteration / Mpx | ratio |")
-out("|---|---:|---:|")
+out("| benchmark | ms / iteration / Mpx | ratio | cpu ratio (ref) | marginal cpu ms TGV² / TV-L1 (ratio) |")
+out("|---|---:|---:|---:|---:|")
 for b in load("bench_tgv"):
     if "ratio" in b:
-        out(f"| {b['name']} | TGV² {b['tgv_ms_per_iter_mpx']:.2f}, TV-L1 {b['tvl1_ms_per_iter_mpx']:.2f} | {b['ratio']:.3f} |")
+        out(f"| {b['name']} | TGV² {b['tgv_ms_per_iter_mpx']:.2f}, ref {b['ref_ms_per_iter_mpx']:.2f}, "
+            f"TV-L1 {b['tvl1_ms_per_iter_mpx']:.2f} | {b['ratio']:.3f} | {b['cpu_ratio']:.3f} ({b['cpu_ratio_ref']:.3f}) | "
+            f"{b['cpu_tgv_marginal_ms_per_iter_mpx']:.2f} / {b['cpu_tvl1_marginal_ms_per_iter_mpx']:.2f} "
+            f"({b['cpu_ratio_marginal']:.3f}) |")
+    elif "ms_per_solve_mpx" in b:
+        out(f"| {b['name']} | {b['ms_per_solve_mpx']:.1f} ms per solve | | | |")
     else:
-        out(f"| {b['name']} | {b['ms_per_iter_mpx']:.2f} | |")
+        out(f"| {b['name']} | {b['ms_per_iter_mpx']:.2f} | | | |")
 out("")
 
 out("## SPSC ring against moodycamel and Boost (`bench_ring`)")

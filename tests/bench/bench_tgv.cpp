@@ -165,6 +165,20 @@ void tgvVsTvl1(benchmark::State &state) {
   }
   state.counters["cpu_ratio"] = tgvCpu / tvl1Cpu;
   state.counters["cpu_ratio_ref"] = refCpu / tvl1Cpu;
+  // Marginal cost of an iteration, without the once-per-solve set-up of either method: the CPU time of
+  // kIterations minus that of kShort iterations, over the difference.
+  constexpr int kShort = 10;
+  ici::TgvParams shortParams = params;
+  shortParams.iterations = kShort;
+  double tgvShort = 0.0, tvl1Short = 0.0;
+  for (int k = 0; k < static_cast<int>(state.iterations()); ++k) {
+    tgvShort += cpuSecondsOf([&] { solver.solve(map().f, map().c, shortParams, out); });
+    tvl1Short += cpuSecondsOf([&] { cv::denoise_TVL1(observations, result, 1.0, kShort); });
+  }
+  const double perIter = static_cast<double>(state.iterations()) * (kIterations - kShort);
+  state.counters["cpu_tgv_marginal_ms_per_iter_mpx"] = 1e3 * (tgvCpu - tgvShort) / perIter / (kSide * kSide / 1e6);
+  state.counters["cpu_tvl1_marginal_ms_per_iter_mpx"] = 1e3 * (tvl1Cpu - tvl1Short) / perIter / (kSide * kSide / 1e6);
+  state.counters["cpu_ratio_marginal"] = (tgvCpu - tgvShort) / (tvl1Cpu - tvl1Short);
   const double n = static_cast<double>(state.iterations()) * kIterations * kSide * kSide / 1e6;
   state.counters["tgv_ms_per_iter_mpx"] = 1e3 * tgvSeconds / n;
   state.counters["ref_ms_per_iter_mpx"] = 1e3 * refSeconds / n;

@@ -8,7 +8,9 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <memory>
 #include <stdexcept>
+#include <string>
 
 namespace ici {
 namespace {
@@ -318,6 +320,23 @@ TEST(Tgv, BlockedSweepMatchesReference) {
     cv::Mat start;
     reference.solve(f, c, params, start);
     EXPECT_GT(maxAbsDiff(start, want), 1e-3) << s;
+  }
+}
+
+TEST(Tgv, BackendByName) {
+  cv::Mat c;
+  const cv::Mat f = realisticMap(40, 30, c);
+  const std::unique_ptr<TgvBackend> cpu = makeTgvBackend("cpu");
+  ASSERT_NE(cpu, nullptr);
+  EXPECT_STREQ(cpu->name(), "cpu");
+  cv::Mat out;
+  cpu->solve(f, c, TgvParams{}, out);
+  EXPECT_EQ(maxAbsDiff(out, tgvSolve(f, c, TgvParams{})), 0.0);
+  try {
+    makeTgvBackend("cuda");
+    ADD_FAILURE() << "an unknown backend must be refused";
+  } catch (const std::invalid_argument &e) {
+    EXPECT_NE(std::string(e.what()).find("cuda"), std::string::npos) << e.what();
   }
 }
 
