@@ -79,6 +79,7 @@ void setPerIterationCounter(benchmark::State &state, double seconds, int iterati
 }
 
 void tgvWhole(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
   ici::TgvParams params;
   params.iterations = kIterations;
   ici::TgvSolver solver;
@@ -93,6 +94,7 @@ void tgvWhole(benchmark::State &state) {
 
 // Whole map with an explicit sweep block (iterations per pass over memory; 0 = automatic), CPU time.
 void tgvBlock(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
   ici::TgvParams params;
   params.iterations = kIterations;
   ici::TgvSolver solver;
@@ -109,6 +111,7 @@ void tgvBlock(benchmark::State &state) {
 // The set-up alone (initial fill, no iteration), CPU time: what the per-iteration costs above include
 // once per solve, i.e. spread over kIterations.
 void tgvSetup(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
   ici::TgvParams params;
   params.iterations = 0;
   ici::TgvSolver solver;
@@ -122,6 +125,7 @@ void tgvSetup(benchmark::State &state) {
 }
 
 void tgvTiled(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
   ici::TgvParams params;
   params.iterations = kIterations;
   double seconds = 0.0;
@@ -134,6 +138,7 @@ void tgvTiled(benchmark::State &state) {
 }
 
 void tvl1(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
   const std::vector<cv::Mat> observations{map().asU8()};
   cv::Mat result;
   double seconds = 0.0;
@@ -147,6 +152,7 @@ void tvl1(benchmark::State &state) {
 // Both per-iteration costs measured in the same run, so the ratio is not skewed by a busy machine
 // between two benchmarks. ratio > 1: a TGV² iteration costs more than a TV-L1 one.
 void tgvVsTvl1(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
   ici::TgvParams params;
   params.iterations = kIterations;
   ici::TgvSolver solver, reference;
