@@ -16,10 +16,11 @@
 // Each iteration is one sweep over rows: the dual update of row r reads the extrapolated primal of rows
 // r and r+1, the primal update of row r reads the dual of rows r and r−1. Doing dual(r) then primal(r)
 // row by row therefore gives exactly the two-pass (Jacobi) result while every row is still in cache.
+// Rows are swept in column chunks that fit in L1, and several iterations share one pass over the planes
+// (temporal blocking, TgvSolver::iterate): both reorder the same operations without changing them.
 
 #include "core/tgv.h"
 
-#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -46,6 +47,18 @@ constexpr float kSigmaQ = 1.0f / (2.0f * 1.41421356f * kBalance); // off-diagona
 constexpr double kFillSigmaPx = 4.0;
 // Confidence above this is a hard constraint already; clamping keeps k, m finite for c = +inf.
 constexpr float kMaxWeight = 1e20f;
+// Columns per chunk of a row sweep: its 20 row pieces of 1 KiB fit in a 32 KiB L1 data cache.
+constexpr int kChunk = 256;
+
+// Iterations per pass over memory for a map of this width: the n + 2 rows in flight of the 13 solver
+// planes should stay within a megabyte (the L2 of current x86 cores). On a 1024-wide map (16 rows in
+// flight) 16 iterations per pass cost 10 % less than 8 and a third less than one sweep per iteration
+// (bench_tgv tgvBlock, AMD EPYC Zen 4).
+int autoSweepBlock(int width) {
+  constexpr std::size_t kBudgetBytes = 1024 * 1024;
+  const std::size_t rowBytes = 13 * sizeof(float) * static_cast<std::size_t>(std::max(width, 1));
+  return static_cast<int>(std::clamp<std::size_t>(kBudgetBytes / rowBytes, 3, 18)) - 2;
+}
 
 void validate(const TgvParams &params) {
   const auto bad = [](const std::string &what) { throw std::invalid_argument("tgv: " + what); };
@@ -81,64 +94,57 @@ void validateInput(const cv::Mat &f, const cv::Mat &c) {
 // vectorise. Row pointers for "next" (r+1) point at row r itself on the last row, those for "previous"
 // (r−1) at row r on the first row, where a zero flag cancels them.
 
-// Dual ascent y + σ·K·x̄ of one pixel, before the projection; returns nothing, stores the unprojected
-// dual and its squared norms. jn = j + 1, or j on the last column (forward differences vanish there).
-// hasX / hasY = 0 on the last column / row: no ∇u component across the border exists, so neither is
-// w compared with one (that row of K is absent and its dual stays 0). Comparing w with the zero
-// difference instead would pull w to 0 at the border and bend planes near it.
+// Dual step of one pixel: the ascent y + σ·K·x̄, then the projection onto the balls |p| ≤ α1, |q| ≤ α0
+// (multiplication by 1 / max(1, |y| / α)). jn = j + 1, or j on the last column (forward differences
+// vanish there). hasX / hasY = 0 on the last column / row: no ∇u component across the border exists, so
+// neither is w compared with one (that row of K is absent and its dual stays 0). Comparing w with the
+// zero difference instead would pull w to 0 at the border and bend planes near it. tgv.cpp is compiled
+// with -fno-math-errno (core/CMakeLists.txt), without which std::sqrt's errno path keeps GCC from
+// vectorising the row loop.
 inline __attribute__((always_inline)) void
 ascendPixel(int j, int jn, float hasX, float hasY, const float *__restrict ub, const float *__restrict ubN,
             const float *__restrict wb1, const float *__restrict wb1N, const float *__restrict wb2,
             const float *__restrict wb2N, float *__restrict p1, float *__restrict p2, float *__restrict q11,
-            float *__restrict q22, float *__restrict q12, float *__restrict normP, float *__restrict normQ) {
+            float *__restrict q22, float *__restrict q12, float invAlpha1, float invAlpha0) {
   const float a = hasX * (p1[j] + kSigmaP * (ub[jn] - ub[j] - wb1[j]));
   const float b = hasY * (p2[j] + kSigmaP * (ubN[j] - ub[j] - wb2[j]));
-  p1[j] = a;
-  p2[j] = b;
-  normP[j] = a * a + b * b;
+  const float sp = 1.0f / std::max(1.0f, std::sqrt(a * a + b * b) * invAlpha1);
+  p1[j] = a * sp;
+  p2[j] = b * sp;
   const float x = q11[j] + kSigmaQ * (wb1[jn] - wb1[j]);
   const float y = q22[j] + kSigmaQ * (wb2N[j] - wb2[j]);
   const float z = q12[j] + kSigmaQ * kInvSqrt2 * (wb1N[j] - wb1[j] + wb2[jn] - wb2[j]);
-  q11[j] = x;
-  q22[j] = y;
-  q12[j] = z;
-  normQ[j] = x * x + y * y + z * z;
+  const float sq = 1.0f / std::max(1.0f, std::sqrt(x * x + y * y + z * z) * invAlpha0);
+  q11[j] = x * sq;
+  q22[j] = y * sq;
+  q12[j] = z * sq;
 }
 
-// n² → 1 / max(1, |n| / α): the factor that projects onto the ball of radius α. Written with OpenCV's
-// universal intrinsics because std::sqrt's errno path keeps the compiler from vectorising it.
-void projectionScale(float *__restrict n2, int width, float invAlpha) {
-  int j = 0;
-#if CV_SIMD
-  const cv::v_float32 one = cv::vx_setall_f32(1.0f);
-  const cv::v_float32 inv = cv::vx_setall_f32(invAlpha);
-  for (; j + cv::v_float32::nlanes <= width; j += cv::v_float32::nlanes)
-    cv::v_store(n2 + j, one / cv::v_max(one, cv::v_sqrt(cv::vx_load(n2 + j)) * inv));
+// The row kernels are cloned for AVX-512 and AVX2 (GCC function multiversioning, chosen once at load
+// time by the CPU); the default clone is the baseline build. All clones do the same float operations
+// in the same order per pixel, but FMA contraction may differ: results agree within float rounding.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define ICI_TGV_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define ICI_TGV_CLONES
 #endif
-  for (; j < width; ++j)
-    n2[j] = 1.0f / std::max(1.0f, std::sqrt(n2[j]) * invAlpha);
-}
 
-__attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN,
-                                       const float *__restrict wb1, const float *__restrict wb1N,
-                                       const float *__restrict wb2, const float *__restrict wb2N,
-                                       float *__restrict p1, float *__restrict p2, float *__restrict q11,
-                                       float *__restrict q22, float *__restrict q12, float *__restrict normP,
-                                       float *__restrict normQ, int width, float hasY, float invAlpha1,
-                                       float invAlpha0) {
+ICI_TGV_CLONES __attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN,
+                                                     const float *__restrict wb1, const float *__restrict wb1N,
+                                                     const float *__restrict wb2, const float *__restrict wb2N,
+                                                     float *__restrict p1, float *__restrict p2,
+                                                     float *__restrict q11, float *__restrict q22,
+                                                     float *__restrict q12, int width, bool last, float hasY,
+                                                     float invAlpha1, float invAlpha0) {
+#define ICI_TGV_ASCEND(j, jn, hasX)                                                                          \
+  ascendPixel(j, jn, hasX, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, invAlpha1, invAlpha0)
   for (int j = 0; j < width - 1; ++j)
-    ascendPixel(j, j + 1, 1.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP, normQ);
-  ascendPixel(width - 1, width - 1, 0.0f, hasY, ub, ubN, wb1, wb1N, wb2, wb2N, p1, p2, q11, q22, q12, normP,
-              normQ);
-  projectionScale(normP, width, invAlpha1);
-  projectionScale(normQ, width, invAlpha0);
-  for (int j = 0; j < width; ++j) {
-    p1[j] *= normP[j];
-    p2[j] *= normP[j];
-    q11[j] *= normQ[j];
-    q22[j] *= normQ[j];
-    q12[j] *= normQ[j];
-  }
+    ICI_TGV_ASCEND(j, j + 1, 1.0f);
+  if (last)
+    ICI_TGV_ASCEND(width - 1, width - 1, 0.0f);
+  else
+    ICI_TGV_ASCEND(width - 1, width, 1.0f);
+#undef ICI_TGV_ASCEND
 }
 
 // Primal descent x − τ·Kᵀy of one pixel, the data prox, and the extrapolation x̄ = 2x⁺ − x.
@@ -175,23 +181,23 @@ descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float ro
 }
 
 template <bool kTrack>
-__attribute__((noinline)) float
+ICI_TGV_CLONES __attribute__((noinline)) float
 primalRow(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
           const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
           const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
           const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
-          float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, float rowPrev,
-          float rowCur) {
+          float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, bool first, bool last,
+          float rowPrev, float rowCur) {
 #define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                              \
   descendPixel<kTrack>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k,   \
                        m, u, ub, w1, w2, wb1, wb2, change)
   float change = 0.0f;
   if (width == 1)
-    return ICI_TGV_DESCEND(0, 0, 0.0f, 0.0f);
-  change = ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f);
+    return ICI_TGV_DESCEND(0, first ? 0 : -1, first ? 0.0f : 1.0f, last ? 0.0f : 1.0f);
+  change = first ? ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f) : ICI_TGV_DESCEND(0, -1, 1.0f, 1.0f);
   for (int j = 1; j < width - 1; ++j)
     change = ICI_TGV_DESCEND(j, j - 1, 1.0f, 1.0f);
-  return ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, 0.0f);
+  return ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, last ? 0.0f : 1.0f);
 #undef ICI_TGV_DESCEND
 }
 
@@ -201,14 +207,14 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
   width_ = f.cols;
   height_ = f.rows;
   const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
-  // 13 solver planes, a scratch plane (+2 rows), then the push–pull pyramid: two planes per level, each
+  // 13 solver planes, a scratch plane, then the push–pull pyramid: two planes per level, each
   // level ≤ ¼ of the one above plus a row and a column of rounding.
   std::size_t pyramid = 0;
   for (cv::Size s(width_, height_); std::max(s.width, s.height) > 2;) {
     s = cv::Size((s.width + 1) / 2, (s.height + 1) / 2);
     pyramid += 2 * static_cast<std::size_t>(s.area());
   }
-  const std::size_t need = 14 * plane + 2 * static_cast<std::size_t>(width_) + pyramid;
+  const std::size_t need = 14 * plane + pyramid;
   if (buffer_.size() < need)
     buffer_.resize(need);
   float *next = buffer_.data();
@@ -217,7 +223,6 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
     *ptr = next;
     next += plane;
   }
-  next += 2 * static_cast<std::size_t>(width_); // scratch_ is a plane plus two rows (iterate's norms)
   float *pyrNext = next;
 
   // Level 0 of the fill: weighted data in u_, known mask in ub_.
@@ -418,32 +423,56 @@ void TgvSolver::finishInit() {
     std::fill(dual, dual + plane, 0.0f);
 }
 
-float TgvSolver::iterate(const TgvParams &params, bool trackChange) {
-  const float invAlpha1 = 1.0f / params.alpha1;
-  const float invAlpha0 = 1.0f / params.alpha0;
+// One row of one iteration: the dual ascent of row i, then the primal descent of row i (see the file
+// comment). Returns max |Δu| of the row when kTrack.
+template <bool kTrack> float TgvSolver::sweepRow(int i, float invAlpha1, float invAlpha0) {
   const std::size_t w = static_cast<std::size_t>(width_);
+  const std::size_t at = static_cast<std::size_t>(i) * w;
+  const std::size_t atN = i + 1 < height_ ? at + w : at;
+  const std::size_t atP = i > 0 ? at - w : at;
+  const float rowPrev = i > 0 ? 1.0f : 0.0f;
+  const float rowCur = i + 1 < height_ ? 1.0f : 0.0f; // also: row i has a ∂v row in K
+  // Column chunks that keep the row's working set in L1. The primal of a chunk reads the dual of the
+  // column before it (already updated, as in the whole-row order) and the dual of a chunk the
+  // extrapolation of the column after it (not yet overwritten): the same result as whole rows.
   float change = 0.0f;
-  float *normP = scratch_; // two rows of scratch for the squared dual norms
-  float *normQ = scratch_ + w;
-  for (int i = 0; i < height_; ++i) {
-    const std::size_t at = static_cast<std::size_t>(i) * w;
-    const std::size_t atN = i + 1 < height_ ? at + w : at;
-    const std::size_t atP = i > 0 ? at - w : at;
-    const float rowPrev = i > 0 ? 1.0f : 0.0f;
-    const float rowCur = i + 1 < height_ ? 1.0f : 0.0f; // also: row i has a ∂v row in K
-    dualRow(ub_ + at, ub_ + atN, wb1_ + at, wb1_ + atN, wb2_ + at, wb2_ + atN, p1_ + at, p2_ + at, q11_ + at,
-            q22_ + at, q12_ + at, normP, normQ, width_, rowCur, invAlpha1, invAlpha0);
-    if (trackChange)
-      change = std::max(change,
-                        primalRow<true>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP,
-                                        q12_ + at, q12_ + atP, k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at,
-                                        w2_ + at, wb1_ + at, wb2_ + at, width_, rowPrev, rowCur));
-    else
-      primalRow<false>(p1_ + at, p2_ + at, p2_ + atP, q11_ + at, q22_ + at, q22_ + atP, q12_ + at, q12_ + atP,
-                       k_ + at, m_ + at, u_ + at, ub_ + at, w1_ + at, w2_ + at, wb1_ + at, wb2_ + at, width_,
-                       rowPrev, rowCur);
+  const int chunk = sweepChunk_ > 0 ? sweepChunk_ : kChunk;
+  for (int c0 = 0; c0 < width_; c0 += chunk) {
+    const int n = std::min(chunk, width_ - c0);
+    const bool first = c0 == 0;
+    const bool last = c0 + n == width_;
+    const std::size_t a = at + static_cast<std::size_t>(c0);
+    const std::size_t aN = atN + static_cast<std::size_t>(c0);
+    const std::size_t aP = atP + static_cast<std::size_t>(c0);
+    dualRow(ub_ + a, ub_ + aN, wb1_ + a, wb1_ + aN, wb2_ + a, wb2_ + aN, p1_ + a, p2_ + a, q11_ + a, q22_ + a,
+            q12_ + a, n, last, rowCur, invAlpha1, invAlpha0);
+    change = std::max(change, primalRow<kTrack>(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP,
+                                                q12_ + a, q12_ + aP, k_ + a, m_ + a, u_ + a, ub_ + a, w1_ + a,
+                                                w2_ + a, wb1_ + a, wb2_ + a, n, first, last, rowPrev, rowCur));
   }
   return change;
+}
+
+// n iterations in one pass over the planes (temporal blocking). Iteration t + 1 may sweep row r once
+// iteration t has swept row r + 1: its dual at r reads the extrapolated primal of rows r and r + 1, and
+// overwriting the dual of row r is safe once iteration t's primal of row r + 1 (the last reader of
+// it) is done. So at step s iteration t sweeps row s − t, for t = 0, 1, ... in that order; the rows in
+// flight (n + 2) stay in cache and every plane streams through memory once per n iterations. Each
+// value is computed from exactly the same operands as in n separate sweeps: the result is identical.
+// changes[t]: max |Δu| of iteration t when tracking.
+void TgvSolver::iterate(const TgvParams &params, int n, bool trackChange, float *changes) {
+  const float invAlpha1 = 1.0f / params.alpha1;
+  const float invAlpha0 = 1.0f / params.alpha0;
+  for (int t = 0; t < n; ++t)
+    changes[t] = 0.0f;
+  for (int s = 0; s < height_ + n - 1; ++s)
+    for (int t = std::max(0, s - height_ + 1); t < std::min(n, s + 1); ++t) {
+      const int row = s - t;
+      if (trackChange)
+        changes[t] = std::max(changes[t], sweepRow<true>(row, invAlpha1, invAlpha0));
+      else
+        sweepRow<false>(row, invAlpha1, invAlpha0);
+    }
 }
 
 TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) {
@@ -456,12 +485,15 @@ TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &p
   prepare(f, c, params);
   const bool track = params.tolerance > 0.0f;
   const float stopAt = params.tolerance * (dataRange_ > 0.0f ? dataRange_ : 1.0f);
-  for (int it = 0; it < params.iterations; ++it) {
-    const float change = iterate(params, track);
-    ++stats.iterations;
+  float changes[kMaxSweepBlock];
+  const int block = std::clamp(sweepBlock_ > 0 ? sweepBlock_ : autoSweepBlock(width_), 1, kMaxSweepBlock);
+  while (stats.iterations < params.iterations) {
+    const int n = std::min(block, params.iterations - stats.iterations);
+    iterate(params, n, track, changes);
+    stats.iterations += n;
     if (track) {
-      stats.lastChange = change;
-      if (change <= stopAt)
+      stats.lastChange = changes[n - 1];
+      if (stats.lastChange <= stopAt)
         break;
     }
   }
@@ -487,6 +519,12 @@ TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect
   const TgvStats stats = solve(f(region), c.empty() ? c : c(region), params, tileOut_);
   tileOut_(roi - region.tl()).copyTo(out);
   return stats;
+}
+
+std::unique_ptr<TgvBackend> makeTgvBackend(std::string_view name) {
+  if (name == "cpu")
+    return std::make_unique<TgvSolver>();
+  throw std::invalid_argument("tgv: unknown backend '" + std::string(name) + "' (known: cpu)");
 }
 
 cv::Mat tgvSolve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params) {
