@@ -21,11 +21,10 @@
 #include <fmt/format.h>
 
 #include "drivers/dds/dds_entities.h"
-#include "drivers/dds/sample_check.h"
 #include "icid/v1/health.h"
 #include "icid/v1/scan_event.h"
 #include "icid/v1/tile.h"
-#include "tools/sub/scan_assembler.h"
+#include "tools/sub/sample_handler.h"
 
 namespace {
 
@@ -76,22 +75,6 @@ struct Options {
   bool events = false, stats = false, write = true;
   int delayMs = 0;
 };
-
-// Complains about a peer's bad sample once per distinct message, then counts silently.
-class Complaints {
-public:
-  void operator()(const std::string &what) {
-    ++total_;
-    if (seen_.size() < 64 && seen_.emplace(what, 0).second) std::cerr << "ici-sub: rejected " << what << "\n";
-  }
-  [[nodiscard]] uint64_t total() const { return total_; }
-
-private:
-  std::map<std::string, int> seen_;
-  uint64_t total_ = 0;
-};
-
-std::string text(const char *s, size_t cap) { return {s, strnlen(s, cap)}; }
 
 } // namespace
 
@@ -182,125 +165,53 @@ int main(int argc, char **argv) {
                            o.source.empty() ? "" : ", source " + o.source)
             << std::flush;
 
-  ici::ScanAssembler assembler(o.out.empty() ? "." : o.out, o.graceS, o.write);
-  Complaints complain;
-  std::map<std::string, std::string> lastHealth; // per source: what was printed last
-  std::vector<double> latencyMs;
-  uint64_t tilesIn = 0, bytesIn = 0;
-  int written = 0;
-  bool incomplete = false;
+  ici::SubOptions so;
+  so.out = o.out.empty() ? "." : o.out;
+  so.source = o.source;
+  so.graceS = o.graceS;
+  so.events = o.events;
+  so.write = o.write;
+  ici::SubSampleHandler handler(so, std::cout, std::cerr);
   const int64_t t0 = monoNs();
   int64_t firstTileNs = 0, lastTileNs = 0;
   constexpr int kBatch = 16;
   void *samples[kBatch];
   dds_sample_info_t infos[kBatch];
 
-  auto report = [&](std::vector<ici::AssembledScan> done) {
-    for (const auto &a : done) {
-      std::cout << a.line << "\n" << std::flush;
-      ++written;
-      if (!a.complete) incomplete = true;
-    }
-  };
-  auto wanted = [&](const std::string &source) { return o.source.empty() || source == o.source; };
-
   while (!stopRequested.load()) {
-    if (o.count > 0 && written >= o.count) break;
+    if (o.count > 0 && handler.written() >= o.count) break;
     if (o.timeoutS > 0 && static_cast<double>(monoNs() - t0) / 1e9 >= o.timeoutS) break;
     dds_waitset_wait(waitset.get(), nullptr, 0, DDS_MSECS(50));
 
     // Events first: a start creates the scan its tiles then join.
     std::fill(std::begin(samples), std::end(samples), nullptr);
     int n = dds_take(eventReader.get(), samples, infos, kBatch, kBatch);
-    for (int i = 0; i < n; ++i) {
-      if (!infos[i].valid_data) continue;
-      const auto &s = *static_cast<const icid_v1_ScanEvent *>(samples[i]);
-      const std::string source = text(s.source, sizeof s.source);
-      if (!wanted(source)) continue;
-      if (const std::string bad = dds::checkScanEvent(s); !bad.empty()) {
-        complain(fmt::format("scan event from '{}': {}", source, bad));
-        continue;
-      }
-      const ici::ScanEventInfo e = dds::scanEventOf(s);
-      if (o.events)
-        std::cout << fmt::format("event {} {}: scan {} part {} {}{}\n", source,
-                                 e.kind == ici::ScanEventKind::Started ? "started"
-                                 : e.kind == ici::ScanEventKind::Ended ? "ended"
-                                                                       : "failed",
-                                 e.scanId, e.partId, e.status,
-                                 e.kind == ici::ScanEventKind::Started
-                                     ? ""
-                                     : fmt::format(", {} tiles written, {} published, {} dropped", e.tilesWritten,
-                                                   e.tilesPublished, e.tilesDropped))
-                  << std::flush;
-      const std::string line = e.kind == ici::ScanEventKind::Started ? assembler.onStarted(source, e, monoNs())
-                                                                     : assembler.onEnded(source, e, monoNs());
-      if (!line.empty()) std::cout << line << "\n" << std::flush;
-    }
+    for (int i = 0; i < n; ++i)
+      if (infos[i].valid_data) handler.onScanEvent(*static_cast<const icid_v1_ScanEvent *>(samples[i]), monoNs());
     if (n > 0) dds_return_loan(eventReader.get(), samples, n);
 
     std::fill(std::begin(samples), std::end(samples), nullptr);
     n = dds_take(tileReader.get(), samples, infos, kBatch, kBatch);
     for (int i = 0; i < n; ++i) {
       if (!infos[i].valid_data) continue;
-      const auto &s = *static_cast<const icid_v1_Tile *>(samples[i]);
-      const int64_t now = realNs();
-      const std::string source = text(s.source, sizeof s.source);
-      if (!wanted(source)) continue;
-      if (const std::string bad = dds::checkTile(s); !bad.empty()) {
-        complain(fmt::format("tile from '{}': {}", source, bad));
-        continue;
-      }
-      ++tilesIn;
-      latencyMs.push_back(static_cast<double>(now - s.publish_time_ns) / 1e6);
-      bytesIn += (s.height._length + s.confidence._length + s.normals._length) * sizeof(float) + s.texture._length;
-      for (uint32_t l = 0; l < s.lights._length; ++l)
-        bytesIn += (s.lights._buffer[l].height._length + s.lights._buffer[l].confidence._length) * sizeof(float);
+      if (!handler.onTile(*static_cast<const icid_v1_Tile *>(samples[i]), realNs(), monoNs())) continue;
       if (!firstTileNs) firstTileNs = monoNs();
       lastTileNs = monoNs();
-      try {
-        const std::string line = assembler.onTile(source, text(s.scan_id, sizeof s.scan_id), s.part_id,
-                                                  static_cast<int>(s.tile_side), dds::tileView(s), dds::lightNames(s),
-                                                  monoNs());
-        if (!line.empty()) std::cout << line << "\n" << std::flush;
-      } catch (const std::exception &e) {
-        complain(fmt::format("tile from '{}': {}", source, e.what()));
-      }
       if (o.delayMs > 0) std::this_thread::sleep_for(std::chrono::milliseconds(o.delayMs));
     }
     if (n > 0) dds_return_loan(tileReader.get(), samples, n);
 
     std::fill(std::begin(samples), std::end(samples), nullptr);
     n = dds_take(healthReader.get(), samples, infos, kBatch, kBatch);
-    for (int i = 0; i < n; ++i) {
-      if (!infos[i].valid_data) continue;
-      const auto &h = *static_cast<const icid_v1_Health *>(samples[i]);
-      const std::string source = text(h.source, sizeof h.source);
-      if (!wanted(source) || !o.events) continue;
-      const std::string line = fmt::format("health {}: state {}, scans {}, last scan {}, tiles published {}, dropped {}, "
-                                           "readers {}",
-                                           source, text(h.state, sizeof h.state), h.scans_completed,
-                                           text(h.scan_id, sizeof h.scan_id), h.dds_tiles_published,
-                                           h.dds_tiles_dropped, h.dds_tile_readers);
-      if (lastHealth[source] != line) {
-        std::cout << line << "\n" << std::flush;
-        lastHealth[source] = line;
-      }
-    }
+    for (int i = 0; i < n; ++i)
+      if (infos[i].valid_data) handler.onHealth(*static_cast<const icid_v1_Health *>(samples[i]));
     if (n > 0) dds_return_loan(healthReader.get(), samples, n);
 
-    try {
-      report(assembler.poll(monoNs()));
-    } catch (const std::exception &e) {
-      std::cerr << "ici-sub: cannot write a scan: " << e.what() << "\n";
-      incomplete = true;
-    }
+    handler.poll(monoNs());
   }
-  try {
-    if (stopRequested.load()) report(assembler.flush());
-  } catch (const std::exception &e) {
-    std::cerr << "ici-sub: cannot write a scan: " << e.what() << "\n";
-  }
+  if (stopRequested.load()) handler.flush();
+  std::vector<double> latencyMs = handler.latencyMs();
+  const uint64_t tilesIn = handler.tilesIn(), bytesIn = handler.bytesIn();
   if (o.stats) {
     std::sort(latencyMs.begin(), latencyMs.end());
     auto q = [&](double p) {
@@ -311,12 +222,12 @@ int main(int argc, char **argv) {
                              "{:.1f} MB/s, {} rejected, {} duplicates\n",
                              tilesIn, static_cast<double>(bytesIn) / 1e6, q(0.5), q(0.99),
                              spanS > 0 ? static_cast<double>(tilesIn - 1) / spanS : 0.0,
-                             spanS > 0 ? static_cast<double>(bytesIn) / 1e6 / spanS : 0.0, complain.total(),
-                             assembler.duplicateTiles());
+                             spanS > 0 ? static_cast<double>(bytesIn) / 1e6 / spanS : 0.0, handler.rejected(),
+                             handler.assembler().duplicateTiles());
   }
-  if (o.count > 0 && written < o.count) {
-    std::cerr << fmt::format("ici-sub: timeout: {} of {} scans written\n", written, o.count);
+  if (o.count > 0 && handler.written() < o.count) {
+    std::cerr << fmt::format("ici-sub: timeout: {} of {} scans written\n", handler.written(), o.count);
     return 3;
   }
-  return incomplete ? 1 : 0;
+  return handler.incomplete() ? 1 : 0;
 }

@@ -1,0 +1,120 @@
+#include "tools/sub/sample_handler.h"
+
+#include <cstring>
+#include <exception>
+
+#include <fmt/format.h>
+
+#include "drivers/dds/sample_check.h"
+
+namespace ici {
+
+namespace {
+
+std::string text(const char *s, size_t cap) { return {s, strnlen(s, cap)}; }
+
+// The latency list is for --stats; a subscriber running for days keeps the first this many.
+constexpr size_t kMaxLatencies = 1 << 20;
+
+} // namespace
+
+SubSampleHandler::SubSampleHandler(SubOptions o, std::ostream &out, std::ostream &err)
+    : o_(std::move(o)), out_(out), err_(err), assembler_(o_.out, o_.graceS, o_.write) {}
+
+void SubSampleHandler::complain(const std::string &what) {
+  ++rejected_;
+  if (complaints_.size() < 64 && complaints_.emplace(what, 0).second) err_ << "ici-sub: rejected " << what << "\n";
+}
+
+void SubSampleHandler::report(const std::vector<AssembledScan> &done) {
+  for (const auto &a : done) {
+    out_ << a.line << "\n" << std::flush;
+    ++written_;
+    if (!a.complete) incomplete_ = true;
+  }
+}
+
+void SubSampleHandler::onScanEvent(const icid_v1_ScanEvent &s, int64_t monoNs) {
+  const std::string source = text(s.source, sizeof s.source);
+  if (!wanted(source)) return;
+  if (const std::string bad = dds::checkScanEvent(s); !bad.empty()) {
+    complain(fmt::format("scan event from '{}': {}", source, bad));
+    return;
+  }
+  const ScanEventInfo e = dds::scanEventOf(s);
+  if (o_.events)
+    out_ << fmt::format("event {} {}: scan {} part {} {}{}\n", source,
+                        e.kind == ScanEventKind::Started ? "started"
+                        : e.kind == ScanEventKind::Ended ? "ended"
+                                                         : "failed",
+                        e.scanId, e.partId, e.status,
+                        e.kind == ScanEventKind::Started
+                            ? ""
+                            : fmt::format(", {} tiles written, {} published, {} dropped", e.tilesWritten,
+                                          e.tilesPublished, e.tilesDropped))
+         << std::flush;
+  const std::string line = e.kind == ScanEventKind::Started ? assembler_.onStarted(source, e, monoNs)
+                                                            : assembler_.onEnded(source, e, monoNs);
+  if (!line.empty()) out_ << line << "\n" << std::flush;
+}
+
+bool SubSampleHandler::onTile(const icid_v1_Tile &s, int64_t realNs, int64_t monoNs) {
+  const std::string source = text(s.source, sizeof s.source);
+  if (!wanted(source)) return false;
+  if (const std::string bad = dds::checkTile(s); !bad.empty()) {
+    complain(fmt::format("tile from '{}': {}", source, bad));
+    return false;
+  }
+  ++tilesIn_;
+  if (latencyMs_.size() < kMaxLatencies) latencyMs_.push_back(static_cast<double>(realNs - s.publish_time_ns) / 1e6);
+  bytesIn_ += (static_cast<uint64_t>(s.height._length) + s.confidence._length + s.normals._length) * sizeof(float) +
+              s.texture._length;
+  for (uint32_t l = 0; l < s.lights._length; ++l)
+    bytesIn_ += (static_cast<uint64_t>(s.lights._buffer[l].height._length) + s.lights._buffer[l].confidence._length) *
+                sizeof(float);
+  try {
+    const std::string line = assembler_.onTile(source, text(s.scan_id, sizeof s.scan_id), s.part_id,
+                                               static_cast<int>(s.tile_side), dds::tileView(s), dds::lightNames(s),
+                                               monoNs);
+    if (!line.empty()) out_ << line << "\n" << std::flush;
+  } catch (const std::exception &e) {
+    complain(fmt::format("tile from '{}': {}", source, e.what()));
+  }
+  return true;
+}
+
+void SubSampleHandler::onHealth(const icid_v1_Health &h) {
+  const std::string source = text(h.source, sizeof h.source);
+  if (!wanted(source) || !o_.events) return;
+  const std::string line = fmt::format("health {}: state {}, scans {}, last scan {}, tiles published {}, dropped {}, "
+                                       "readers {}",
+                                       source, text(h.state, sizeof h.state), h.scans_completed,
+                                       text(h.scan_id, sizeof h.scan_id), h.dds_tiles_published, h.dds_tiles_dropped,
+                                       h.dds_tile_readers);
+  if (lastHealth_.size() < 1024 || lastHealth_.count(source)) {
+    std::string &last = lastHealth_[source];
+    if (last != line) {
+      out_ << line << "\n" << std::flush;
+      last = line;
+    }
+  }
+}
+
+void SubSampleHandler::poll(int64_t monoNs) {
+  try {
+    report(assembler_.poll(monoNs));
+  } catch (const std::exception &e) {
+    err_ << "ici-sub: cannot write a scan: " << e.what() << "\n";
+    incomplete_ = true;
+  }
+}
+
+void SubSampleHandler::flush() {
+  try {
+    report(assembler_.flush());
+  } catch (const std::exception &e) {
+    err_ << "ici-sub: cannot write a scan: " << e.what() << "\n";
+  }
+}
+
+} // namespace ici

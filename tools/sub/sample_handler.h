@@ -1,0 +1,67 @@
+#pragma once
+// ici-sub's per-sample half (docs/dds.md): what it does with each sample a reader took, without the
+// reader. A sample is checked (drivers/dds/sample_check.h; a bad one is complained about once per
+// distinct reason and counted), filtered by source, and handed to the ScanAssembler; the lines worth
+// printing go to `out`, complaints to `err`. main.cpp feeds it from its DDS readers, the fuzz target
+// tests/fuzz/fuzz_sub.cpp from bytes decoded by Cyclone's deserializer. Thread-bound.
+
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "icid/v1/health.h"
+#include "icid/v1/scan_event.h"
+#include "icid/v1/tile.h"
+#include "tools/sub/scan_assembler.h"
+
+namespace ici {
+
+struct SubOptions {
+  std::filesystem::path out = ".";
+  std::string source; // only this daemon; "" every daemon
+  double graceS = 2.0;
+  bool events = false; // print every scan event and each change of a daemon's health
+  bool write = true;   // write result directories
+};
+
+class SubSampleHandler {
+public:
+  SubSampleHandler(SubOptions o, std::ostream &out, std::ostream &err);
+
+  // realNs: CLOCK_REALTIME at receipt (latency); monoNs: CLOCK_MONOTONIC (grace periods).
+  void onScanEvent(const icid_v1_ScanEvent &s, int64_t monoNs);
+  // Returns whether the tile was accepted (checked and not filtered out).
+  bool onTile(const icid_v1_Tile &s, int64_t realNs, int64_t monoNs);
+  void onHealth(const icid_v1_Health &h);
+  // Writes the scans that are complete or out of grace; flush() every ended scan (at exit).
+  void poll(int64_t monoNs);
+  void flush();
+
+  [[nodiscard]] int written() const { return written_; }
+  [[nodiscard]] bool incomplete() const { return incomplete_; }
+  [[nodiscard]] uint64_t rejected() const { return rejected_; }
+  [[nodiscard]] uint64_t tilesIn() const { return tilesIn_; }
+  [[nodiscard]] uint64_t bytesIn() const { return bytesIn_; }
+  [[nodiscard]] const std::vector<double> &latencyMs() const { return latencyMs_; }
+  [[nodiscard]] const ScanAssembler &assembler() const { return assembler_; }
+
+private:
+  void complain(const std::string &what);
+  void report(const std::vector<AssembledScan> &done);
+  [[nodiscard]] bool wanted(const std::string &source) const { return o_.source.empty() || source == o_.source; }
+
+  SubOptions o_;
+  std::ostream &out_, &err_;
+  ScanAssembler assembler_;
+  std::map<std::string, int> complaints_;          // distinct complaints printed (at most 64)
+  std::map<std::string, std::string> lastHealth_;  // per source: what was printed last
+  std::vector<double> latencyMs_;
+  uint64_t rejected_ = 0, tilesIn_ = 0, bytesIn_ = 0;
+  int written_ = 0;
+  bool incomplete_ = false;
+};
+
+} // namespace ici
