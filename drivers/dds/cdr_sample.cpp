@@ -29,6 +29,103 @@ Format formatOf(const uint32_t *ops) {
   }
 }
 
+
+// Cyclone DDS 0.10.2 accepts an @appendable sample that ends early (a writer with an older, shorter
+// version of the type: XTypes allows it) and gives the missing members their default values when it
+// reads the sample; but defaulting a missing member whose type is itself an @appendable struct
+// (Tile.grid, Tile.first_frame, ScanEvent.grid: GridSpec, FrameRef) reaches abort() in
+// dds_stream_skip_default (found by fuzz_sub, docs/fuzzing.md). So before reading, walk the top-level
+// members of the normalized XCDR2 data and refuse a sample whose delimiter ends before such a member.
+// Returns "" or the reason. Members of the types idlc emits for icid's IDL: primitives, enums, bounded
+// and unbounded strings, sequences of those or of structs, nested structs.
+std::string checkNestedMembersPresent(const uint8_t *d, uint32_t size, const uint32_t *ops) {
+  if ((ops[0] & DDS_OP_MASK) != DDS_OP_DLC || size < 4) return "";
+  auto u32 = [&](uint32_t at) {
+    uint32_t v;
+    std::memcpy(&v, d + at, 4);
+    return v;
+  };
+  const uint64_t end = 4 + static_cast<uint64_t>(u32(0));
+  uint64_t pos = 4;
+  auto align = [&](uint64_t a) { pos = (pos + a - 1) / a * a; };
+  int member = 0;
+  for (const uint32_t *op = ops + 1; (*op & DDS_OP_MASK) == DDS_OP_ADR; ++member) {
+    const uint32_t insn = *op;
+    const auto type = DDS_OP_TYPE(insn), sub = DDS_OP_SUBTYPE(insn);
+    if (pos >= end) {
+      if (type == DDS_OP_VAL_EXT && (op[DDS_OP_ADR_JSR(op[2])] & DDS_OP_MASK) != DDS_OP_RTS &&
+          (op[DDS_OP_ADR_JSR(op[2])] & DDS_OP_MASK) == DDS_OP_DLC)
+        return fmt::format("CDR: the sample ends before member {}, a nested @appendable struct (a shorter version "
+                           "of the type; Cyclone DDS 0.10 cannot default it)",
+                           member);
+      // Absent, defaulted safely; so is every later member unless it is a nested struct: keep looking.
+    }
+    auto prim = [](int t) -> uint64_t {
+      switch (t) {
+      case DDS_OP_VAL_1BY: case DDS_OP_VAL_BLN: return 1;
+      case DDS_OP_VAL_2BY: return 2;
+      case DDS_OP_VAL_4BY: case DDS_OP_VAL_ENU: return 4;
+      case DDS_OP_VAL_8BY: return 8;
+      default: return 0;
+      }
+    };
+    const bool present = pos < end && pos + 4 <= size;
+    switch (type) {
+    case DDS_OP_VAL_1BY: case DDS_OP_VAL_BLN: case DDS_OP_VAL_2BY: case DDS_OP_VAL_4BY: case DDS_OP_VAL_8BY:
+      if (present) {
+        const uint64_t n = prim(type);
+        align(std::min<uint64_t>(n, 4));
+        pos += n;
+      }
+      op += 2;
+      break;
+    case DDS_OP_VAL_ENU:
+      if (present) {
+        const uint64_t n = DDS_OP_TYPE_SZ(insn);
+        align(n);
+        pos += n;
+      }
+      op += 3;
+      break;
+    case DDS_OP_VAL_STR: case DDS_OP_VAL_BST:
+      if (present) {
+        align(4);
+        pos += 4 + (pos + 4 <= size ? u32(static_cast<uint32_t>(pos)) : 0);
+      }
+      op += type == DDS_OP_VAL_STR ? 2 : 3;
+      break;
+    case DDS_OP_VAL_SEQ: case DDS_OP_VAL_BSQ: {
+      const uint64_t n = prim(sub);
+      if (present) {
+        align(4);
+        const uint64_t count = pos + 4 <= size ? u32(static_cast<uint32_t>(pos)) : 0;
+        pos += 4;
+        if (n) { // primitives: count, then the elements
+          align(std::min<uint64_t>(n, 4));
+          pos += count * n;
+        } else { // anything else: DHEADER, count, elements; the DHEADER says how long
+          pos += count; // the first word read was the DHEADER: the byte length after it
+        }
+      }
+      const int words = n ? 2 : (sub == DDS_OP_VAL_BST || sub == DDS_OP_VAL_ENU) ? 3 : 4;
+      op += words + (type == DDS_OP_VAL_BSQ ? 1 : 0);
+      break;
+    }
+    case DDS_OP_VAL_EXT:
+      if (present) {
+        if ((op[DDS_OP_ADR_JSR(op[2])] & DDS_OP_MASK) != DDS_OP_DLC) return ""; // a final struct: stop here
+        align(4);
+        pos += 4 + (pos + 4 <= size ? u32(static_cast<uint32_t>(pos)) : 0);
+      }
+      op += 3;
+      break;
+    default:
+      return ""; // a member kind icid's types do not use: not judged
+    }
+  }
+  return "";
+}
+
 } // namespace
 
 struct CdrType::Impl {
@@ -94,6 +191,11 @@ std::string CdrType::decode(const uint8_t *data, size_t size, void *sample) cons
   if (!dds_stream_normalize(copy.data(), body - padding, swap, xcdr, &impl_->type, false, &actual))
     return fmt::format("CDR: {} bytes of XCDR{} rejected by dds_stream_normalize (malformed for {})", body - padding,
                        xcdr, "the topic type");
+  if (xcdr == 2 && impl_->format == Format::Delimited)
+    if (auto bad = checkNestedMembersPresent(reinterpret_cast<const uint8_t *>(copy.data()), actual,
+                                             impl_->type.type.ops.ops);
+        !bad.empty())
+      return bad;
   dds_istream_t is;
   dds_istream_init(&is, actual, copy.data(), xcdr);
   dds_stream_read_sample(&is, sample, &impl_->type);

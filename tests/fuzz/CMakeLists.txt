@@ -45,3 +45,34 @@ target_link_libraries(fuzz_scan PRIVATE ici_fuzz_flags yaml-cpp spdlog::spdlog E
 # The Modbus request handler (the server without its sockets).
 add_executable(fuzz_modbus fuzz_modbus.cpp)
 target_link_libraries(fuzz_modbus PRIVATE ici_fuzz_common)
+
+# ici-sub's sample decoding: idlc's C for the three topic types (as drivers/dds/CMakeLists.txt generates
+# it; descriptors only, compiled without instrumentation), Cyclone's deserializer from the installed
+# libddsc, then ici-sub's handler, checks and assembler, instrumented.
+find_package(CycloneDDS REQUIRED)
+find_program(ICI_IDLC idlc REQUIRED)
+set(_idl_dir ${_src}/drivers/dds/idl)
+set(_gen_dir ${CMAKE_CURRENT_BINARY_DIR}/generated)
+set(_gen_sources)
+foreach(_idl icid/v1/common icid/v1/tile icid/v1/scan_event icid/v1/health)
+  get_filename_component(_sub ${_idl} DIRECTORY)
+  add_custom_command(
+    OUTPUT ${_gen_dir}/${_idl}.c ${_gen_dir}/${_idl}.h
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${_gen_dir}/${_sub}
+    COMMAND ${ICI_IDLC} -I ${_idl_dir} -b ${_idl_dir} -o ${_gen_dir} ${_idl_dir}/${_idl}.idl
+    DEPENDS ${_idl_dir}/${_idl}.idl ${_idl_dir}/icid/v1/common.idl
+    COMMENT "idlc ${_idl}.idl"
+    VERBATIM)
+  list(APPEND _gen_sources ${_gen_dir}/${_idl}.c)
+endforeach()
+add_library(ici_fuzz_dds_types STATIC ${_gen_sources})
+set_target_properties(ici_fuzz_dds_types PROPERTIES LINKER_LANGUAGE C)
+target_include_directories(ici_fuzz_dds_types PUBLIC ${_gen_dir})
+target_link_libraries(ici_fuzz_dds_types PUBLIC CycloneDDS::ddsc)
+
+add_executable(fuzz_sub fuzz_sub.cpp ${_src}/tools/sub/sample_handler.cpp ${_src}/tools/sub/scan_assembler.cpp
+  ${_src}/drivers/dds/sample_check.cpp ${_src}/drivers/dds/cdr_sample.cpp ${_src}/core/io/result_io.cpp
+  ${_src}/core/io/tile_dirs.cpp ${_src}/core/io/scan_io.cpp ${_src}/core/tiler.cpp ${_src}/core/tgv.cpp
+  ${_src}/core/photometric.cpp)
+target_link_libraries(fuzz_sub PRIVATE ici_fuzz_flags ici_fuzz_dds_types yaml-cpp spdlog::spdlog Eigen3::Eigen
+                      opencv_core opencv_imgproc opencv_imgcodecs)

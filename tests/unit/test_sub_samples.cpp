@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <sstream>
 #include <string>
@@ -85,6 +87,48 @@ TEST(CdrSample, MalformedPayloadsAreRefusedWithTheReason) {
   EXPECT_NE(d.decode(huge).find("rejected"), std::string::npos);
 }
 
+// The payload a writer of a shorter version of the @appendable type sends: the first `members` bytes
+// of the body after the DHEADER (XCDR2 allows it; the reader defaults what is missing).
+std::vector<uint8_t> shortened(const std::vector<uint8_t> &full, uint32_t members) {
+  std::vector<uint8_t> b(full.begin(), full.begin() + 8 + members);
+  b[3] = 0; // no padding
+  for (int i = 0; i < 4; ++i) b[4 + i] = static_cast<uint8_t>(members >> (8 * i));
+  return b;
+}
+
+// fuzz_sub's first finding: Cyclone DDS 0.10.2 aborts in dds_stream_read_sample when a sample of an
+// @appendable type ends before a member that is itself an @appendable struct (it cannot default it).
+// Such a sample is a legal XCDR2 sample from a writer with an older, shorter Tile; CdrType refuses it
+// with the reason instead of passing it on to the abort.
+TEST(CdrSample, ShortAppendableSampleMissingANestedStructIsRefusedNotAborted) {
+  const Types t;
+  TileSample ts = makeTile("cam1", "S1", 0, 0, 4, 4, 4, 0, false, false);
+  const std::vector<uint8_t> full = t.tile.encode(&ts.s);
+  uint32_t dheader = 0;
+  std::memcpy(&dheader, full.data() + 4, 4);
+  ASSERT_EQ(dheader + 8, full.size());
+  // Members before grid: source (4 + 5, pad 3), scan_id (4 + 3, pad 1), part_id, tile_row (8),
+  // tile_col, tile_side = 40 bytes.
+  Decoded<icid_v1_Tile> d(t.tile);
+  for (uint32_t members : {0u, 9u, 40u}) {
+    const std::string why = d.decode(shortened(full, members));
+    EXPECT_NE(why.find("a nested @appendable struct"), std::string::npos) << members << ": " << why;
+  }
+  // Missing only the last member (publish_time_ns, 8 bytes): a primitive, defaulted to 0.
+  ts.s.publish_time_ns = 42;
+  const std::vector<uint8_t> full2 = t.tile.encode(&ts.s);
+  ASSERT_EQ(d.decode(shortened(full2, dheader - 8)), "");
+  EXPECT_EQ(d.sample.publish_time_ns, 0);
+  EXPECT_EQ(d.sample.last_frame.index, 20);
+  ASSERT_EQ(d.decode(full2), "");
+  EXPECT_EQ(d.sample.publish_time_ns, 42);
+  // The same for a scan event cut before its grid.
+  EventSample e = makeEvent(icid_v1_SCAN_ENDED, "cam1", "S1", 4, 8, 8, 0);
+  Decoded<icid_v1_ScanEvent> de(t.event);
+  const std::string why = de.decode(shortened(t.event.encode(&e.s), 16));
+  EXPECT_NE(why.find("a nested @appendable struct"), std::string::npos) << why;
+}
+
 TEST(SubSampleHandler, AssemblesAScanFromDecodedSamplesAndRefusesBadOnes) {
   ici::test::TempDir tmp("icid_subsamples");
   const Types t;
@@ -102,7 +146,7 @@ TEST(SubSampleHandler, AssemblesAScanFromDecodedSamplesAndRefusesBadOnes) {
   auto feedTile = [&](const TileSample &ts) {
     Decoded<icid_v1_Tile> d(t.tile);
     EXPECT_EQ(d.decode(t.tile.encode(&ts.s)), "");
-    return h.onTile(d.sample, 0, 0);
+    return h.onTile(d.sample, 1'700'000'000'000'000'000, 0);
   };
   feedEvent(makeEvent(icid_v1_SCAN_STARTED, "cam1", id, 4, 6, 5, 1));
   for (int r = 0; r < 2; ++r)
@@ -116,6 +160,13 @@ TEST(SubSampleHandler, AssemblesAScanFromDecodedSamplesAndRefusesBadOnes) {
   EXPECT_EQ(h.rejected(), 1u);
   EXPECT_NE(err.str().find("scan_id: '../x'"), std::string::npos) << err.str();
   EXPECT_NE(out.str().find("ok, 4/4 tiles"), std::string::npos) << out.str();
+  // fuzz_sub's second finding: a publish time far from the receiver's clock overflowed the latency
+  // difference in int64 (UB; in practice a wrapped, negative latency).
+  TileSample late = makeTile("cam1", "20260101T000000Z-0002", 0, 0, 4, 4, 4, 0, false, false);
+  late.s.publish_time_ns = INT64_MIN;
+  EXPECT_TRUE(feedTile(late));
+  ASSERT_FALSE(h.latencyMs().empty());
+  EXPECT_GT(h.latencyMs().back(), 9e12) << "ms since INT64_MIN ns, not a wrapped difference";
   const ici::Result r = ici::readResult(tmp.path() / id);
   EXPECT_EQ(r.status, "ok");
   EXPECT_EQ(r.height.cols, 6);

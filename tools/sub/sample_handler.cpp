@@ -66,7 +66,9 @@ bool SubSampleHandler::onTile(const icid_v1_Tile &s, int64_t realNs, int64_t mon
     return false;
   }
   ++tilesIn_;
-  if (latencyMs_.size() < kMaxLatencies) latencyMs_.push_back(static_cast<double>(realNs - s.publish_time_ns) / 1e6);
+  // In double: a peer's publish_time_ns is any int64, and the difference in int64 can overflow (fuzz_sub).
+  if (latencyMs_.size() < kMaxLatencies)
+    latencyMs_.push_back((static_cast<double>(realNs) - static_cast<double>(s.publish_time_ns)) / 1e6);
   bytesIn_ += (static_cast<uint64_t>(s.height._length) + s.confidence._length + s.normals._length) * sizeof(float) +
               s.texture._length;
   for (uint32_t l = 0; l < s.lights._length; ++l)
