@@ -106,6 +106,7 @@ case "$case" in
     grep -q "matched readers: 0" wrong.out
     "$bin/dds_malformed_peer" "$domain" | tee bad.out
     grep -q "sent 9 malformed samples to 1 reader" bad.out
+    grep -q "sent 1 raw samples to 1 reader" bad.out
     start_icid
     wait_readers 1
     scan 41
@@ -118,6 +119,13 @@ case "$case" in
                "normals: 5 values" "lights\[0\].name: '../x'"; do
       grep -q "rejected tile from 'impostor': $why" sub.err || { echo "no complaint: $why"; exit 1; }
     done
+    # The older, shorter Tile (no grid) that Cyclone 0.10's dds_take would abort() on, sent over the wire
+    # (docs/dds.md): ici-sub lived on to assemble the scan above. Cyclone 0.10.2's receive path drops it
+    # before any reader (no complaint); should a Cyclone deliver it, ici-sub's own decoder must refuse it.
+    if grep -q "rejected Tile sample of" sub.err; then
+      grep -q "rejected Tile sample of [0-9]* bytes: CDR: the sample ends before member 6, a nested @appendable" \
+        sub.err || { echo "the shorter Tile was refused for another reason"; exit 1; }
+    fi
     compare "results/$id" "sub/$id"
     ;;
   *) echo "unknown case $case"; exit 2 ;;

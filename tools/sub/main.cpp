@@ -20,6 +20,8 @@
 
 #include <fmt/format.h>
 
+#include <dds/ddsi/ddsi_serdata.h>
+
 #include "drivers/dds/dds_entities.h"
 #include "icid/v1/health.h"
 #include "icid/v1/scan_event.h"
@@ -175,8 +177,25 @@ int main(int argc, char **argv) {
   const int64_t t0 = monoNs();
   int64_t firstTileNs = 0, lastTileNs = 0;
   constexpr int kBatch = 16;
-  void *samples[kBatch];
+  ddsi_serdata *samples[kBatch];
   dds_sample_info_t infos[kBatch];
+  std::vector<uint8_t> bytes;
+  // Samples are taken serialized (dds_takecdr) and decoded by the handler, not by dds_take: Cyclone
+  // DDS 0.10's deserializer abort()s on some legal samples from a peer (drivers/dds/cdr_sample.h).
+  // Calls fn(bytes, size) for each sample with data; returns how many were taken.
+  auto take = [&](const dds::Entity &reader, auto &&fn) {
+    const int n = dds_takecdr(reader.get(), samples, kBatch, infos, 0);
+    for (int i = 0; i < n; ++i) {
+      if (infos[i].valid_data) {
+        const uint32_t size = ddsi_serdata_size(samples[i]);
+        bytes.resize(size);
+        if (size) ddsi_serdata_to_ser(samples[i], 0, size, bytes.data());
+        fn(bytes.data(), static_cast<size_t>(size));
+      }
+      ddsi_serdata_unref(samples[i]);
+    }
+    return n;
+  };
 
   while (!stopRequested.load()) {
     if (o.count > 0 && handler.written() >= o.count) break;
@@ -184,28 +203,14 @@ int main(int argc, char **argv) {
     dds_waitset_wait(waitset.get(), nullptr, 0, DDS_MSECS(50));
 
     // Events first: a start creates the scan its tiles then join.
-    std::fill(std::begin(samples), std::end(samples), nullptr);
-    int n = dds_take(eventReader.get(), samples, infos, kBatch, kBatch);
-    for (int i = 0; i < n; ++i)
-      if (infos[i].valid_data) handler.onScanEvent(*static_cast<const icid_v1_ScanEvent *>(samples[i]), monoNs());
-    if (n > 0) dds_return_loan(eventReader.get(), samples, n);
-
-    std::fill(std::begin(samples), std::end(samples), nullptr);
-    n = dds_take(tileReader.get(), samples, infos, kBatch, kBatch);
-    for (int i = 0; i < n; ++i) {
-      if (!infos[i].valid_data) continue;
-      if (!handler.onTile(*static_cast<const icid_v1_Tile *>(samples[i]), realNs(), monoNs())) continue;
+    take(eventReader, [&](const uint8_t *d, size_t n) { handler.onScanEventPayload(d, n, monoNs()); });
+    take(tileReader, [&](const uint8_t *d, size_t n) {
+      if (!handler.onTilePayload(d, n, realNs(), monoNs())) return;
       if (!firstTileNs) firstTileNs = monoNs();
       lastTileNs = monoNs();
       if (o.delayMs > 0) std::this_thread::sleep_for(std::chrono::milliseconds(o.delayMs));
-    }
-    if (n > 0) dds_return_loan(tileReader.get(), samples, n);
-
-    std::fill(std::begin(samples), std::end(samples), nullptr);
-    n = dds_take(healthReader.get(), samples, infos, kBatch, kBatch);
-    for (int i = 0; i < n; ++i)
-      if (infos[i].valid_data) handler.onHealth(*static_cast<const icid_v1_Health *>(samples[i]));
-    if (n > 0) dds_return_loan(healthReader.get(), samples, n);
+    });
+    take(healthReader, [&](const uint8_t *d, size_t n) { handler.onHealthPayload(d, n); });
 
     handler.poll(monoNs());
   }
@@ -219,10 +224,10 @@ int main(int argc, char **argv) {
     };
     const double spanS = lastTileNs > firstTileNs ? static_cast<double>(lastTileNs - firstTileNs) / 1e9 : 0.0;
     std::cout << fmt::format("ici-sub: {} tiles, {:.1f} MB, latency p50 {:.3f} ms p99 {:.3f} ms, {:.1f} tiles/s, "
-                             "{:.1f} MB/s, {} rejected, {} duplicates\n",
+                             "{:.1f} MB/s, {} rejected ({} undecodable), {} duplicates\n",
                              tilesIn, static_cast<double>(bytesIn) / 1e6, q(0.5), q(0.99),
                              spanS > 0 ? static_cast<double>(tilesIn - 1) / spanS : 0.0,
-                             spanS > 0 ? static_cast<double>(bytesIn) / 1e6 / spanS : 0.0, handler.rejected(),
+                             spanS > 0 ? static_cast<double>(bytesIn) / 1e6 / spanS : 0.0, handler.rejected(), handler.undecodable(),
                              handler.assembler().duplicateTiles());
   }
   if (o.count > 0 && handler.written() < o.count) {

@@ -19,7 +19,32 @@ constexpr size_t kMaxLatencies = 1 << 20;
 } // namespace
 
 SubSampleHandler::SubSampleHandler(SubOptions o, std::ostream &out, std::ostream &err)
-    : o_(std::move(o)), out_(out), err_(err), assembler_(o_.out, o_.graceS, o_.write) {}
+    : o_(std::move(o)), out_(out), err_(err), assembler_(o_.out, o_.graceS, o_.write), tileDec_(icid_v1_Tile_desc),
+      eventDec_(icid_v1_ScanEvent_desc), healthDec_(icid_v1_Health_desc) {}
+
+bool SubSampleHandler::decode(Decoder &d, const char *topic, const uint8_t *data, size_t size) {
+  const std::string bad = d.type.decode(data, size, d.storage.data());
+  if (bad.empty()) return true;
+  ++undecodable_;
+  // Before checks and the source filter: the source is in the bytes that did not decode.
+  complain(fmt::format("{} sample of {} bytes: {}", topic, size, bad));
+  return false;
+}
+
+void SubSampleHandler::onScanEventPayload(const uint8_t *data, size_t size, int64_t monoNs) {
+  if (decode(eventDec_, "ScanEvent", data, size))
+    onScanEvent(*reinterpret_cast<const icid_v1_ScanEvent *>(eventDec_.storage.data()), monoNs);
+}
+
+bool SubSampleHandler::onTilePayload(const uint8_t *data, size_t size, int64_t realNs, int64_t monoNs) {
+  return decode(tileDec_, "Tile", data, size) &&
+         onTile(*reinterpret_cast<const icid_v1_Tile *>(tileDec_.storage.data()), realNs, monoNs);
+}
+
+void SubSampleHandler::onHealthPayload(const uint8_t *data, size_t size) {
+  if (decode(healthDec_, "Health", data, size))
+    onHealth(*reinterpret_cast<const icid_v1_Health *>(healthDec_.storage.data()));
+}
 
 void SubSampleHandler::complain(const std::string &what) {
   ++rejected_;

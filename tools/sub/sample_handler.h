@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "drivers/dds/cdr_sample.h"
 #include "icid/v1/health.h"
 #include "icid/v1/scan_event.h"
 #include "icid/v1/tile.h"
@@ -36,6 +37,13 @@ public:
   // Returns whether the tile was accepted (checked and not filtered out).
   bool onTile(const icid_v1_Tile &s, int64_t realNs, int64_t monoNs);
   void onHealth(const icid_v1_Health &h);
+  // The same for a serialized sample as it came off the wire (dds_takecdr: encapsulation header and
+  // CDR), decoded with dds::CdrType instead of Cyclone's dds_take, whose deserializer abort()s on some
+  // legal samples (drivers/dds/cdr_sample.h). A payload that does not decode is complained about with
+  // the reason and counted (undecodable(), also in rejected()), never passed on.
+  void onScanEventPayload(const uint8_t *data, size_t size, int64_t monoNs);
+  bool onTilePayload(const uint8_t *data, size_t size, int64_t realNs, int64_t monoNs);
+  void onHealthPayload(const uint8_t *data, size_t size);
   // Writes the scans that are complete or out of grace; flush() every ended scan (at exit).
   void poll(int64_t monoNs);
   void flush();
@@ -43,6 +51,7 @@ public:
   [[nodiscard]] int written() const { return written_; }
   [[nodiscard]] bool incomplete() const { return incomplete_; }
   [[nodiscard]] uint64_t rejected() const { return rejected_; }
+  [[nodiscard]] uint64_t undecodable() const { return undecodable_; }
   [[nodiscard]] uint64_t tilesIn() const { return tilesIn_; }
   [[nodiscard]] uint64_t bytesIn() const { return bytesIn_; }
   [[nodiscard]] const std::vector<double> &latencyMs() const { return latencyMs_; }
@@ -53,13 +62,26 @@ private:
   void report(const std::vector<AssembledScan> &done);
   [[nodiscard]] bool wanted(const std::string &source) const { return o_.source.empty() || source == o_.source; }
 
+  // One decoded sample of a topic type in zeroed, 8-byte aligned storage, reused from payload to payload.
+  struct Decoder {
+    explicit Decoder(const dds_topic_descriptor_t &d) : type(d), storage(type.sampleSize() / 8 + 1, 0) {}
+    ~Decoder() { type.release(storage.data()); }
+    Decoder(const Decoder &) = delete;
+    Decoder &operator=(const Decoder &) = delete;
+    dds::CdrType type;
+    std::vector<uint64_t> storage;
+  };
+  // Decodes into d's storage; "" or the complaint already made.
+  bool decode(Decoder &d, const char *topic, const uint8_t *data, size_t size);
+
   SubOptions o_;
   std::ostream &out_, &err_;
   ScanAssembler assembler_;
   std::map<std::string, int> complaints_;          // distinct complaints printed (at most 64)
   std::map<std::string, std::string> lastHealth_;  // per source: what was printed last
   std::vector<double> latencyMs_;
-  uint64_t rejected_ = 0, tilesIn_ = 0, bytesIn_ = 0;
+  Decoder tileDec_, eventDec_, healthDec_;
+  uint64_t undecodable_ = 0, rejected_ = 0, tilesIn_ = 0, bytesIn_ = 0;
   int written_ = 0;
   bool incomplete_ = false;
 };
