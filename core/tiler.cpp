@@ -258,7 +258,7 @@ void placeTile(Result &result, const Tile &tile) {
     throw std::logic_error(fmt::format("tile {},{} lies outside the result grid", tile.tileRow, tile.tileCol));
   tile.height.copyTo(result.height(r));
   tile.confidence.copyTo(result.confidence(r));
-  tile.texture.copyTo(result.texture(r));
+  if (!tile.texture.empty()) tile.texture.copyTo(result.texture(r)); // optional over DDS: zeros where absent
   if (!tile.normals.empty() && !result.normals.empty()) tile.normals.copyTo(result.normals(r));
   for (size_t s = 0; s < result.lights.size() && s < tile.lightHeight.size(); ++s) {
     tile.lightHeight[s].copyTo(result.lights[s].height(r));

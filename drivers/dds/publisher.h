@@ -38,6 +38,11 @@ struct TileMeta {
 
 enum class ScanEventKind : uint8_t { Started, Ended, Failed };
 
+// Tiles of one scan: an end event whose grid cut by its tile_side gives more is refused (ici-sub would
+// enumerate them to name the missing ones), and the assembler takes no more tiles than this per scan.
+// 512x512 tiles: a 65536-cell-side grid in tiles of 128.
+inline constexpr uint64_t kMaxScanTiles = 1 << 18;
+
 struct ScanEventInfo {
   ScanEventKind kind = ScanEventKind::Started;
   std::string scanId;

@@ -79,6 +79,12 @@ std::string checkScanEvent(const icid_v1_ScanEvent &s) {
   if (auto e = checkGrid(s.grid, "grid", true); !e.empty()) return e;
   if (s.kind == icid_v1_SCAN_ENDED && (s.tile_side < 1 || s.tile_side > kMaxTileSide))
     return fmt::format("tile_side: {} (expected 1..{})", s.tile_side, kMaxTileSide);
+  if (s.kind == icid_v1_SCAN_ENDED) {
+    const uint64_t side = s.tile_side, rows = (s.grid.height + side - 1) / side, cols = (s.grid.width + side - 1) / side;
+    if (rows * cols > kMaxScanTiles)
+      return fmt::format("grid: {}x{} cells in tiles of {}: {} tiles (expected at most {})", s.grid.width,
+                         s.grid.height, s.tile_side, rows * cols, kMaxScanTiles);
+  }
   if (s.lights._length > 8) return fmt::format("lights: {} names (expected at most 8)", s.lights._length);
   for (uint32_t l = 0; l < s.lights._length; ++l) {
     const auto name = text(s.lights._buffer[l], 65);

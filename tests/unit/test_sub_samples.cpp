@@ -16,6 +16,7 @@
 #include "drivers/dds/sample_check.h"
 #include "tests/fuzz/sub_samples.h"
 #include "tests/unit/temp_dir.h"
+#include "tools/sub/scan_assembler.h"
 #include "tools/sub/sample_handler.h"
 
 namespace {
@@ -172,6 +173,106 @@ TEST(SubSampleHandler, AssemblesAScanFromDecodedSamplesAndRefusesBadOnes) {
   EXPECT_EQ(r.height.cols, 6);
   EXPECT_EQ(r.height.rows, 5);
   EXPECT_FALSE(std::filesystem::exists(tmp.path().parent_path() / "x"));
+}
+
+// ici-sub's live path (main.cpp takes samples serialized, dds_takecdr): payloads in, decoded by the
+// handler's own CdrType. The shorter Tile that makes Cyclone 0.10's dds_take abort() is refused with
+// the reason and counted; the scan around it is assembled.
+TEST(SubSampleHandler, PayloadsAreDecodedByTheHandlerAndUndecodableOnesCounted) {
+  ici::test::TempDir tmp("icid_subpayloads");
+  const Types t;
+  std::ostringstream out, err;
+  ici::SubOptions o;
+  o.out = tmp.path();
+  o.graceS = 0.0;
+  ici::SubSampleHandler h(o, out, err);
+  const std::string id = "S3"; // as short as the scan id the 40-byte cut below is measured for
+  EventSample start = makeEvent(icid_v1_SCAN_STARTED, "cam1", id, 4, 4, 4, 0);
+  const std::vector<uint8_t> sb = t.event.encode(&start.s);
+  h.onScanEventPayload(sb.data(), sb.size(), 0);
+  // No texture (optional): assembling such a scan used to throw in placeTile (cv::Mat::copyTo of an
+  // empty texture into a fixed-size ROI), "cannot write a scan".
+  TileSample ts = makeTile("cam1", id, 0, 0, 4, 4, 4, 0, false, false);
+  const std::vector<uint8_t> older = shortened(t.tile.encode(&ts.s), 40), good = t.tile.encode(&ts.s);
+  EXPECT_FALSE(h.onTilePayload(older.data(), older.size(), 0, 0));
+  const std::vector<uint8_t> junk = {0x00, 0x09, 0x00, 0x00, 0xff, 0xff, 0xff, 0x7f};
+  EXPECT_FALSE(h.onTilePayload(junk.data(), junk.size(), 0, 0));
+  h.onHealthPayload(junk.data(), 3);
+  EXPECT_EQ(h.undecodable(), 3u);
+  EXPECT_EQ(h.rejected(), 3u);
+  EXPECT_NE(err.str().find("rejected Tile sample of 48 bytes: CDR: the sample ends before member 6, a nested "
+                           "@appendable struct"),
+            std::string::npos)
+      << err.str();
+  EXPECT_NE(err.str().find("rejected Tile sample of 8 bytes: CDR: 4 bytes of XCDR2 rejected by dds_stream_normalize"),
+            std::string::npos)
+      << err.str();
+  EXPECT_NE(err.str().find("rejected Health sample of 3 bytes: payload: 3 bytes"), std::string::npos) << err.str();
+  EXPECT_TRUE(h.onTilePayload(good.data(), good.size(), 0, 0));
+  EventSample end = makeEvent(icid_v1_SCAN_ENDED, "cam1", id, 4, 4, 4, 0);
+  const std::vector<uint8_t> eb = t.event.encode(&end.s);
+  h.onScanEventPayload(eb.data(), eb.size(), 0);
+  h.poll(1);
+  EXPECT_EQ(h.written(), 1);
+  EXPECT_FALSE(h.incomplete()) << out.str() << err.str();
+  EXPECT_NE(out.str().find("ok, 1/1 tiles"), std::string::npos) << out.str();
+}
+
+// Issue 7: every size from the network is bounded before ici-sub allocates or loops on it. An end event
+// of a 65536x65536 grid in tiles of 1 would have the assembler name ~4.3e9 missing tiles.
+TEST(SubSampleHandler, AnEndEventWithTooManyTilesIsRefusedBeforeAnyEnumeration) {
+  ici::test::TempDir tmp("icid_subhuge");
+  const Types t;
+  std::ostringstream out, err;
+  ici::SubOptions o;
+  o.out = tmp.path();
+  o.graceS = 0.0;
+  ici::SubSampleHandler h(o, out, err);
+  const std::string id = "20260101T000000Z-0004";
+  EventSample start = makeEvent(icid_v1_SCAN_STARTED, "cam1", id, 1, 65536, 65536, 0);
+  EventSample end = makeEvent(icid_v1_SCAN_ENDED, "cam1", id, 1, 65536, 65536, 0);
+  EXPECT_EQ(ici::dds::checkScanEvent(end.s),
+            "grid: 65536x65536 cells in tiles of 1: 4294967296 tiles (expected at most 262144)");
+  const std::vector<uint8_t> sb = t.event.encode(&start.s), eb = t.event.encode(&end.s);
+  h.onScanEventPayload(sb.data(), sb.size(), 0);
+  h.onScanEventPayload(eb.data(), eb.size(), 0);
+  h.poll(1);
+  h.flush();
+  EXPECT_EQ(h.written(), 0) << "no end accepted: nothing to write";
+  EXPECT_EQ(h.rejected(), 1u);
+  EXPECT_NE(err.str().find("4294967296 tiles (expected at most 262144)"), std::string::npos) << err.str();
+  // The largest accepted: 512x512 tiles of 128 on a 65536-side grid.
+  EventSample edge = makeEvent(icid_v1_SCAN_ENDED, "cam1", id, 128, 65536, 65536, 0);
+  EXPECT_EQ(ici::dds::checkScanEvent(edge.s), "");
+  edge.s.grid.width = 65536 - 127 + 128; // one more column of tiles: refused
+  EXPECT_NE(ici::dds::checkScanEvent(edge.s), "");
+}
+
+// The assembler's own bounds, whoever calls it: the end event's tile count, scans open at once.
+TEST(ScanAssemblerBounds, RefusesWhatWouldGrowWithoutBound) {
+  ici::ScanAssembler a("/nonexistent-never-written", 0.0, false);
+  ici::ScanEventInfo e;
+  e.kind = ici::ScanEventKind::Started;
+  e.scanId = "S0";
+  a.onStarted("cam1", e, 0);
+  e.kind = ici::ScanEventKind::Ended;
+  e.grid.width = e.grid.height = 65536;
+  e.grid.pitchMm = 1.0;
+  e.tileSide = 1;
+  try {
+    a.onEnded("cam1", e, 0);
+    ADD_FAILURE() << "an end event of 4294967296 tiles was taken";
+  } catch (const std::length_error &x) {
+    EXPECT_NE(std::string(x.what()).find("4294967296 tiles (at most 262144)"), std::string::npos) << x.what();
+  }
+  EXPECT_TRUE(a.poll(1).empty());
+  for (size_t i = 1; i < ici::ScanAssembler::kMaxOpenScans; ++i) {
+    e.kind = ici::ScanEventKind::Started;
+    e.scanId = "S" + std::to_string(i);
+    EXPECT_NE(a.onStarted("cam1", e, 0), "");
+  }
+  e.scanId = "one-too-many";
+  EXPECT_THROW(a.onStarted("cam1", e, 0), std::length_error);
 }
 
 } // namespace

@@ -78,9 +78,13 @@ void SubSampleHandler::onScanEvent(const icid_v1_ScanEvent &s, int64_t monoNs) {
                             : fmt::format(", {} tiles written, {} published, {} dropped", e.tilesWritten,
                                           e.tilesPublished, e.tilesDropped))
          << std::flush;
-  const std::string line = e.kind == ScanEventKind::Started ? assembler_.onStarted(source, e, monoNs)
-                                                            : assembler_.onEnded(source, e, monoNs);
-  if (!line.empty()) out_ << line << "\n" << std::flush;
+  try {
+    const std::string line = e.kind == ScanEventKind::Started ? assembler_.onStarted(source, e, monoNs)
+                                                              : assembler_.onEnded(source, e, monoNs);
+    if (!line.empty()) out_ << line << "\n" << std::flush;
+  } catch (const std::exception &ex) { // a bound of the assembler (tools/sub/scan_assembler.h)
+    complain(fmt::format("scan event from '{}': {}", source, ex.what()));
+  }
 }
 
 bool SubSampleHandler::onTile(const icid_v1_Tile &s, int64_t realNs, int64_t monoNs) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 #include <fmt/format.h>
 
@@ -35,12 +36,42 @@ std::string summaryText(const std::map<std::string, std::string> &summary) {
 ScanAssembler::ScanAssembler(std::filesystem::path root, double graceS, bool writeFiles)
     : root_(std::move(root)), graceNs_(static_cast<int64_t>(graceS * 1e9)), writeFiles_(writeFiles) {}
 
+namespace {
+
+// Tiles the end event's grid is cut into (rows x cols), in 64 bits: any grid, any side >= 1.
+uint64_t expectedTiles(const ScanEventInfo &e, int64_t *rows = nullptr, int64_t *cols = nullptr) {
+  const int64_t side = std::max(1, e.tileSide);
+  const int64_t r = (std::max(0, e.grid.height) + side - 1) / side, c = (std::max(0, e.grid.width) + side - 1) / side;
+  if (rows) *rows = r;
+  if (cols) *cols = c;
+  return static_cast<uint64_t>(r) * static_cast<uint64_t>(c);
+}
+
+} // namespace
+
+ScanAssembler::State &ScanAssembler::open(const Key &key, const std::string &source, const std::string &scanId) {
+  if (scans_.size() >= kMaxOpenScans)
+    throw std::length_error(fmt::format("scan {} from {}: {} scans already open (at most {}): ignored", scanId,
+                                        source, scans_.size(), kMaxOpenScans));
+  State &s = scans_[key];
+  s.source = source;
+  s.scanId = scanId;
+  return s;
+}
+
+void ScanAssembler::finish(const Key &key) {
+  if (!finished_.insert(key).second) return;
+  finishedOrder_.push_back(key);
+  if (finishedOrder_.size() > kMaxFinishedScans) {
+    finished_.erase(finishedOrder_.front());
+    finishedOrder_.pop_front();
+  }
+}
+
 std::string ScanAssembler::onStarted(const std::string &source, const ScanEventInfo &e, int64_t) {
   const Key key{source, e.scanId};
   if (finished_.count(key) || scans_.count(key)) return "";
-  State &s = scans_[key];
-  s.source = source;
-  s.scanId = e.scanId;
+  State &s = open(key, source, e.scanId);
   s.partId = e.partId;
   s.tileSide = e.tileSide;
   return fmt::format("scan {} part {} from {}: started", e.scanId, e.partId, source);
@@ -57,15 +88,17 @@ std::string ScanAssembler::onTile(const std::string &source, const std::string &
   std::string line;
   auto it = scans_.find(key);
   if (it == scans_.end()) { // joined mid-scan: the start event went by before this subscriber
-    it = scans_.emplace(key, State{}).first;
-    it->second.source = source;
-    it->second.scanId = scanId;
+    open(key, source, scanId);
+    it = scans_.find(key);
     line = fmt::format("scan {} part {} from {}: joined while running (tiles before now are missing)", scanId,
                        partId, source);
   }
   State &s = it->second;
   s.partId = partId;
   s.tileSide = tileSide;
+  if (s.tiles.size() >= kMaxScanTiles && !s.tiles.count({tile.tileRow, tile.tileCol}))
+    throw std::length_error(fmt::format("scan {}: tile {}: {} tiles received already (at most {}): ignored", scanId,
+                                        tileName(tile.tileRow, tile.tileCol), s.tiles.size(), kMaxScanTiles));
   if (!s.tiles.insert({tile.tileRow, tile.tileCol}).second) {
     ++duplicates_;
     return "";
@@ -81,6 +114,10 @@ std::string ScanAssembler::onTile(const std::string &source, const std::string &
 std::string ScanAssembler::onEnded(const std::string &source, const ScanEventInfo &e, int64_t nowNs) {
   const Key key{source, e.scanId};
   if (finished_.count(key)) return "";
+  if (e.kind == ScanEventKind::Ended && expectedTiles(e) > kMaxScanTiles)
+    throw std::length_error(fmt::format("scan {}: end event: {}x{} cells in tiles of {}: {} tiles (at most {})",
+                                        e.scanId, e.grid.width, e.grid.height, e.tileSide, expectedTiles(e),
+                                        kMaxScanTiles));
   auto it = scans_.find(key);
   if (it == scans_.end()) // the last event before this subscriber joined (transient-local): history only
     return fmt::format("last scan from {} before this subscriber: {} part {} {}, {} tiles", source, e.scanId,
@@ -98,18 +135,14 @@ std::vector<AssembledScan> ScanAssembler::poll(int64_t nowNs) {
     bool ready = false;
     if (s.end) {
       const ScanEventInfo &e = *s.end;
-      const int64_t side = std::max(1, e.tileSide);
       // Tiles and events travel on different topics: tiles may still be on their way after the end.
       // Wait for every expected tile (ended) or every published one (failed), or the grace period.
-      const uint64_t wanted = e.kind == ScanEventKind::Ended
-                                  ? static_cast<uint64_t>((e.grid.height + side - 1) / side) *
-                                        static_cast<uint64_t>((e.grid.width + side - 1) / side)
-                                  : e.tilesPublished;
+      const uint64_t wanted = e.kind == ScanEventKind::Ended ? expectedTiles(e) : e.tilesPublished;
       ready = s.tiles.size() >= wanted || nowNs - s.endNs >= graceNs_;
     }
     if (ready) {
       out.push_back(write(s));
-      finished_.insert(it->first);
+      finish(it->first);
       it = scans_.erase(it);
     } else {
       ++it;
@@ -123,7 +156,7 @@ std::vector<AssembledScan> ScanAssembler::flush() {
   for (auto it = scans_.begin(); it != scans_.end();) {
     if (it->second.end) {
       out.push_back(write(it->second));
-      finished_.insert(it->first);
+      finish(it->first);
       it = scans_.erase(it);
     } else {
       ++it;
@@ -142,11 +175,10 @@ AssembledScan ScanAssembler::write(State &s) {
   const auto dir = root_ / s.scanId;
   Result result;
   if (e.kind == ScanEventKind::Ended) {
-    const int side = std::max(1, e.tileSide);
-    const int rows = (e.grid.height + side - 1) / side, cols = (e.grid.width + side - 1) / side;
-    a.tilesExpected = static_cast<size_t>(rows) * static_cast<size_t>(cols);
-    for (int r = 0; r < rows; ++r)
-      for (int c = 0; c < cols; ++c)
+    int64_t rows = 0, cols = 0;
+    a.tilesExpected = expectedTiles(e, &rows, &cols); // at most kMaxScanTiles (onEnded)
+    for (int64_t r = 0; r < rows; ++r)
+      for (int c = 0; c < static_cast<int>(cols); ++c)
         if (!s.tiles.count({r, c})) a.missing.push_back(tileName(r, c));
     // Tiles outside the grid the end event announced (a peer's mistake) are never placed.
     std::vector<std::filesystem::path> inside;

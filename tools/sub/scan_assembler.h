@@ -5,8 +5,12 @@
 // every expected tile is there, or the grace period after the end has passed, the result is assembled
 // from the tiles (core/io/tile_dirs.h, as the daemon does) and scan.json is written. A scan that ends
 // without all its tiles is written as failed, naming the missing tiles. Thread-bound.
+// What a peer can make it hold is bounded: kMaxOpenScans scans at once, kMaxScanTiles (drivers/dds/publisher.h) tiles a scan
+// (expected from an end event or received), kMaxFinishedScans written scans remembered; beyond, onStarted,
+// onTile and onEnded throw std::length_error naming the bound, and nothing is kept.
 
 #include <cstdint>
+#include <deque>
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -32,6 +36,9 @@ struct AssembledScan {
 
 class ScanAssembler {
 public:
+  static constexpr size_t kMaxOpenScans = 64;       // started or joined, not yet written
+  static constexpr size_t kMaxFinishedScans = 4096; // remembered to ignore their late tiles
+
   ScanAssembler(std::filesystem::path root, double graceS, bool writeFiles = true);
 
   // Each returns a line worth printing, or "".
@@ -64,7 +71,11 @@ private:
   int64_t graceNs_;
   bool writeFiles_;
   std::map<Key, State> scans_;
+  void finish(const Key &key);
+  State &open(const Key &key, const std::string &source, const std::string &scanId);
+
   std::set<Key> finished_;
+  std::deque<Key> finishedOrder_; // oldest first
   uint64_t duplicates_ = 0, late_ = 0;
 };
 
