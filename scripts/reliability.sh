@@ -105,6 +105,11 @@ lines += [
     "Regenerate: `scripts/build.sh && sudo scripts/reliability.sh` (root: the disk cases mount tmpfs in a",
     "private mount namespace).",
     "",
+    "The rest of the robustness record lives beside this table: the soak (hours of scans with a PLC",
+    "polling and a DDS subscriber: RSS, descriptors, threads, counters) in docs/soak.md (`scripts/soak.sh`);",
+    "fuzzing (executions and crashes per target) in docs/fuzzing.md (`scripts/fuzz.sh`); the sanitizer",
+    "runs of `.ci/run` in docs/sanitizers.md (`scripts/sanitize.sh`).",
+    "",
 ]
 open(out, "w").write("\n".join(lines))
 print(f"wrote {out}")

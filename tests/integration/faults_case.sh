@@ -376,10 +376,12 @@ PY
     port=$(( 15711 + pct ))
     pre=(--config "$src/config/examples/fake-gv.yaml")
     fake_gv "$permille"
-    # scan.max_dropped_fraction 0.9: this case is about counting what the link loses; at 1 % about 40 % of
-    # the frames die, near the default share (0.5) that fails a scan as frames_lost (tested in test_daemon).
+    # At 1 % about 40 % of the frames die, near the default share (scan.max_dropped_fraction 0.5) that
+    # fails a scan as frames_lost: that case allows 0.9, since it is about counting what the link loses.
+    # 5 % and 20 % run with the default: a scan left with a few frames fails, never ok.
+    share=(); [ "$pct" = 1 ] && share=(--set scan.max_dropped_fraction=0.9)
     run_icid log "${gv[@]}" --set record.dir="$dir/rec" --set scan.max_frames=0 --set scan.frame_timeout_s=5 \
-      --set scan.max_dropped_fraction=0.9
+      "${share[@]}"
     for part in 5 6; do
       t0=$(now)
       ctl start --part $part
