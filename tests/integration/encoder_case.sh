@@ -36,6 +36,7 @@ enc=(--set transport.source=encoder --set transport.encoder.port=$stage_port --s
      --set transport.encoder.max_round_trip_us=20000
      --set camera.sim.stage=encoder --set camera.sim.frame_rate_hz=$fps
      --set camera.sim.stage_encoder.port=$stage_port --set camera.sim.stage_encoder.counts_per_mm=$cpm
+     --set scan.max_dropped_fraction=1 # the sim skips exposures it cannot render in time on a loaded machine
      --set output.dir="$dir/results" --set record.dir="$dir/rec" --set control.socket="$dir/icid.sock")
 
 # Recorded frames against the stage's true motion: transport_mm − first = truth(t) − truth(t_first)

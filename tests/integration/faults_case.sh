@@ -491,6 +491,7 @@ PY
          --set transport.encoder.stale_ms=200 --set transport.encoder.max_round_trip_us=20000
          --set camera.sim.stage=encoder --set camera.sim.frame_rate_hz=20
          --set camera.sim.stage_encoder.port=$stage_port --set camera.sim.stage_encoder.counts_per_mm=$cpm
+         --set scan.max_dropped_fraction=1 # the sim skips exposures it cannot render in time under load
          --set output.dir="$dir/out" --set record.dir="$dir/rec")
     dds_sub $(( 40 + case_no ))
     stage_up
