@@ -3,5 +3,7 @@
 # no test can reach or disturb a real network (the network rule in README.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-jobs="${ICID_TEST_JOBS:-2}"
+# 3 jobs on 2 cores: most integration cases wait on sockets, timeouts and paced cameras, not the CPU;
+# the CPU-heavy accuracy cases take 2 slots each (PROCESSORS 2).
+jobs="${ICID_TEST_JOBS:-3}"
 exec unshare --net -- bash -c "ip link set lo up && ctest --preset release -j$jobs $*"
