@@ -108,7 +108,7 @@ lines += [
     "The rest of the robustness record lives beside this table: the soak (hours of scans with a PLC",
     "polling and a DDS subscriber: RSS, descriptors, threads, counters) in docs/soak.md (`scripts/soak.sh`);",
     "fuzzing (executions and crashes per target) in docs/fuzzing.md (`scripts/fuzz.sh`); the sanitizer",
-    "runs of `.ci/run` in docs/sanitizers.md (`scripts/sanitize.sh`).",
+    "runs in docs/sanitizers.md (`scripts/sanitize.sh`).",
     "",
 ]
 open(out, "w").write("\n".join(lines))
