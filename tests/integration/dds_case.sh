@@ -71,7 +71,9 @@ case "$case" in
     sub --out "$dir/slow" --depth 1 --delay-ms 1000 --grace 1 --count 1 --timeout 120 >slow.out 2>&1 &
     slow=$!
     pids+=($slow)
-    sub --out "$dir/killed" >killed.out 2>&1 &
+    # Not through sub(): in the background a shell function runs in a subshell, and kill -9 would hit
+    # that subshell and leave ici-sub running.
+    "$bin/ici-sub" --domain "$domain" --out "$dir/killed" >killed.out 2>&1 &
     killed=$!
     pids+=($killed)
     wait_readers 2
