@@ -13,6 +13,9 @@ namespace ici {
 
 namespace {
 constexpr double kStagePollHz = 100.0;
+// Stage mode: exposures the camera holds until they are fetched, as a GigE Vision camera's buffer pool
+// does (2 s at 4 frames/s). An exposure older than that is lost.
+constexpr int64_t kStageBufferedFrames = 8;
 } // namespace
 
 // Splits each frame's rows over the calling thread and `threads − 1` workers that live as long as the
@@ -161,9 +164,10 @@ GrabStatus SimCamera::grab(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseco
   return GrabStatus::Frame;
 }
 
-// Stage mode. The camera exposes on its own clock (start + k / rate) whether or not anyone grabs: an
-// exposure whose frame was not fetched within one period is lost (a gap in the counter), as on a line
-// camera whose buffers are full. The object position is the stage's at the exposure; when the stage's
+// Stage mode. The camera exposes on its own clock (start + k / rate) whether or not anyone grabs and
+// holds its last kStageBufferedFrames exposures: an older exposure not fetched yet is lost (a gap in the
+// counter), as on a line camera whose buffers are full. A frame fetched late is still rendered at the
+// stage's position at its exposure (the encoder client keeps seconds of history). The object position is the stage's at the exposure; when the stage's
 // encoder stops answering the stage is assumed to keep its last speed (the motion does not stop because
 // its reader did).
 GrabStatus SimCamera::grabOnStage(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseconds timeout) {
@@ -171,8 +175,8 @@ GrabStatus SimCamera::grabOnStage(cv::Mat &dst, FrameMeta &meta, std::chrono::mi
   const int64_t first = schedule_.frames.front().index;
   auto dueOf = [&](int64_t k) { return startNs_ + std::llround(static_cast<double>(k - first) * periodNs); };
   const int64_t now = monotonicNs();
-  if (now - dueOf(stageIndex_) > static_cast<int64_t>(periodNs))
-    stageIndex_ = first + static_cast<int64_t>(std::floor(static_cast<double>(now - startNs_) / periodNs));
+  const int64_t exposed = now < startNs_ ? first - 1 : first + static_cast<int64_t>(std::floor(static_cast<double>(now - startNs_) / periodNs));
+  stageIndex_ = std::max(stageIndex_, exposed - kStageBufferedFrames + 1);
   const int64_t dueNs = dueOf(stageIndex_);
   if (dueNs > now + std::chrono::nanoseconds(timeout).count()) {
     sleepForNs(std::chrono::nanoseconds(timeout).count());

@@ -5,12 +5,16 @@
 set -euo pipefail
 bin="$1" work="$2" preset="$3" maxratio="$4"
 mkdir -p "$work"
-for run in a b; do
-  seed=1; [[ $run == b ]] && seed=2
-  rm -rf "$work/$preset.$run.scan" "$work/$preset.$run.result"
-  "$bin/ici-sim" "$preset" "$work/$preset.$run.scan" --quiet --set noise_seed=$seed
-  "$bin/ici-recon" "$work/$preset.$run.scan" "$work/$preset.$run.result" --quiet
-done
+scan_and_reconstruct() { # RUN SEED
+  rm -rf "$work/$preset.$1.scan" "$work/$preset.$1.result"
+  "$bin/ici-sim" "$preset" "$work/$preset.$1.scan" --quiet --threads 1 --set noise_seed="$2"
+  "$bin/ici-recon" "$work/$preset.$1.scan" "$work/$preset.$1.result" --quiet
+}
+# The two runs side by side (ici-recon is single-threaded; the case holds 2 of ctest's slots).
+scan_and_reconstruct a 1 & pid_a=$!
+scan_and_reconstruct b 2 & pid_b=$!
+wait $pid_a
+wait $pid_b
 "$bin/ici-eval" --repeat "$work/$preset.a.scan" "$work/$preset.a.result" "$work/$preset.b.scan" \
   "$work/$preset.b.result" --json "$work/$preset.repeat.json"
 /usr/bin/python3 "$(dirname "$0")/check_eval.py" "$work/$preset.repeat.json" \

@@ -16,6 +16,7 @@
 
 #include <gtest/gtest.h>
 
+#include "drivers/camera/sim_camera.h"
 #include "drivers/encoder/encoder_config.h"
 #include "drivers/encoder/modbus_encoder.h"
 #include "core/clock.h"
@@ -382,6 +383,49 @@ TEST(ModbusEncoder, NoServerSaysSo) {
   EXPECT_FALSE(e.health().connected);
   EXPECT_NE(e.status().find("encoder 127.0.0.1:15027: not connected"), std::string::npos) << e.status();
   EXPECT_NE(e.status().find("refused"), std::string::npos) << e.status();
+}
+
+// The sim camera riding the stage (camera.sim.stage encoder) holds its last 8 exposures like a camera's
+// buffer pool: a grabber that falls behind for a few periods loses nothing, one that falls behind for
+// longer loses the older exposures, and a frame fetched late is placed where the stage was at its exposure.
+TEST(SimCameraOnStage, HoldsEightExposuresAndPlacesLateFramesAtTheirExposure) {
+  test::TempDir dir("encoder");
+  const int port = 15028;
+  const double speed = 0.5; // mm/s
+  StageServer server(port, "holding", "const:0.5", (dir.path() / "trace.txt").string());
+  SimCameraConfig c{"ei-pyramid", {"sensor.width=64", "sensor.height=48", "transport.frames=400"}, 20.0, 1};
+  c.stage = "encoder";
+  c.stageEncoder = stageConfig(port, "holding");
+  SimCamera cam(c);
+  cam.open();
+  cam.start();
+  cv::Mat frame;
+  FrameMeta meta;
+  auto grab = [&] {
+    GrabStatus st = GrabStatus::Timeout;
+    for (int i = 0; i < 100 && st == GrabStatus::Timeout; ++i) st = cam.grab(frame, meta, 100ms);
+    EXPECT_EQ(st, GrabStatus::Frame) << cam.lastError();
+    EXPECT_TRUE(meta.transportMm);
+    return std::pair{meta.frameId, meta.transportMm.value_or(0.0)};
+  };
+  const auto [id0, mm0] = grab();
+  std::this_thread::sleep_for(200ms); // 4 periods behind: all held
+  const auto [id1, mm1] = grab();
+  EXPECT_EQ(id1, id0 + 1);
+  std::this_thread::sleep_for(1500ms); // 30 periods behind: the older exposures are lost
+  const auto [id2, mm2] = grab();
+  EXPECT_GE(id2 - id1, 20) << "exposures older than the 8 held were not dropped";
+  std::vector<int64_t> ids{id2};
+  for (int i = 0; i < 6; ++i) ids.push_back(grab().first);
+  for (size_t i = 1; i < ids.size(); ++i) EXPECT_EQ(ids[i], ids[i - 1] + 1) << "a held exposure was lost";
+  // Positions follow the stage at the exposures, late or not (10 µm: the encoder's error at 0.5 mm/s
+  // is far below that; a frame rendered at its fetch time would be off by up to 0.2 mm).
+  std::printf("[ sim cam  ] frames %lld, %lld, %lld: %.4f, %.4f, %.4f mm\n", static_cast<long long>(id0),
+              static_cast<long long>(id1), static_cast<long long>(id2), mm0, mm1, mm2);
+  EXPECT_NEAR(mm1 - mm0, speed * static_cast<double>(id1 - id0) / 20.0, 0.01);
+  EXPECT_NEAR(mm2 - mm0, speed * static_cast<double>(id2 - id0) / 20.0, 0.01);
+  cam.close();
+  server.stop();
 }
 
 } // namespace

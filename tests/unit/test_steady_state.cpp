@@ -28,7 +28,9 @@ struct Estimate {
 } // namespace
 
 TEST(SteadyState, PerFramePathAllocatesNothing) {
-  const ici::sim::SimSpec spec = ici::sim::buildSpec("ei-pyramid", {}, {"transport.frames=120"});
+  // Half the preset's resolution: the same per-frame path, a quarter of the matching time.
+  const ici::sim::SimSpec spec =
+      ici::sim::buildSpec("ei-pyramid", {}, {"sensor.width=160", "sensor.height=120", "transport.frames=120"});
   const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
   const ici::sim::Renderer renderer(spec, schedule.transportMinMm, schedule.transportMaxMm);
   const ici::ScanInfo info = spec.scanInfo();
