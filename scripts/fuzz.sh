@@ -8,10 +8,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds="${1:-30}"
-# fuzz_sub is built but left out of the default run while its open finding (an input that makes ici-sub's
-# assembly allocate past the 2 GB limit: tests/fuzz/open/, docs/fuzzing.md) is unfixed: it finds it within
-# 20 s. FUZZ_TARGETS="config scan modbus sub" scripts/fuzz.sh 60 runs it too.
-read -r -a targets <<<"${FUZZ_TARGETS:-config scan modbus}"
+# FUZZ_TARGETS="sub" scripts/fuzz.sh 600 runs one target only.
+read -r -a targets <<<"${FUZZ_TARGETS:-config scan modbus sub}"
 
 cmake --preset fuzz >/dev/null
 cmake --build --preset fuzz -j"$(nproc)"

@@ -32,98 +32,145 @@ Format formatOf(const uint32_t *ops) {
 
 // Cyclone DDS 0.10.2 accepts an @appendable sample that ends early (a writer with an older, shorter
 // version of the type: XTypes allows it) and gives the missing members their default values when it
-// reads the sample; but defaulting a missing member whose type is itself an @appendable struct
-// (Tile.grid, Tile.first_frame, ScanEvent.grid: GridSpec, FrameRef) reaches abort() in
-// dds_stream_skip_default (found by fuzz_sub, docs/fuzzing.md). So before reading, walk the top-level
-// members of the normalized XCDR2 data and refuse a sample whose delimiter ends before such a member.
-// Returns "" or the reason. Members of the types idlc emits for icid's IDL: primitives, enums, bounded
-// and unbounded strings, sequences of those or of structs, nested structs.
-std::string checkNestedMembersPresent(const uint8_t *d, uint32_t size, const uint32_t *ops) {
-  if ((ops[0] & DDS_OP_MASK) != DDS_OP_DLC || size < 4) return "";
-  auto u32 = [&](uint32_t at) {
-    uint32_t v;
-    std::memcpy(&v, d + at, 4);
-    return v;
-  };
-  const uint64_t end = 4 + static_cast<uint64_t>(u32(0));
-  uint64_t pos = 4;
-  auto align = [&](uint64_t a) { pos = (pos + a - 1) / a * a; };
-  int member = 0;
-  for (const uint32_t *op = ops + 1; (*op & DDS_OP_MASK) == DDS_OP_ADR; ++member) {
-    const uint32_t insn = *op;
-    const auto type = DDS_OP_TYPE(insn), sub = DDS_OP_SUBTYPE(insn);
-    if (pos >= end) {
-      if (type == DDS_OP_VAL_EXT && (op[DDS_OP_ADR_JSR(op[2])] & DDS_OP_MASK) != DDS_OP_RTS &&
-          (op[DDS_OP_ADR_JSR(op[2])] & DDS_OP_MASK) == DDS_OP_DLC)
-        return fmt::format("CDR: the sample ends before member {}, a nested @appendable struct (a shorter version "
-                           "of the type; Cyclone DDS 0.10 cannot default it)",
+// reads the sample; but two cases go wrong (both found by fuzz_sub, docs/fuzzing.md):
+// - defaulting a missing member whose type is itself an @appendable struct (Tile.grid, Tile.first_frame,
+//   ScanEvent.grid: GridSpec, FrameRef) reaches abort() in dds_stream_skip_default;
+// - a nested @appendable struct (a member, or an element of a sequence) whose own delimiter ends before
+//   its members do passes dds_stream_normalize, but dds_stream_read_sample then reads on from the wrong
+//   place: a float of the next member taken as a sequence length made it allocate 4 GB.
+// So before reading, walk the members of the normalized XCDR2 data and refuse a sample with a nested
+// struct missing or cut short. Members of the types idlc emits for icid's IDL: primitives, enums,
+// bounded and unbounded strings, sequences of those or of structs, nested structs.
+class MemberWalk {
+public:
+  MemberWalk(const uint8_t *d, uint32_t size) : d_(d), size_(size) {}
+
+  // The struct whose ops start at `ops` (its DLC), its members from pos_ up to `end`. Nested (depth > 0):
+  // every member must be there. Returns "" or the reason.
+  std::string walk(const uint32_t *ops, uint64_t end, int depth) {
+    int member = 0;
+    for (const uint32_t *op = ops + 1; (*op & DDS_OP_MASK) == DDS_OP_ADR; ++member) {
+      const uint32_t insn = *op;
+      const auto type = DDS_OP_TYPE(insn), sub = DDS_OP_SUBTYPE(insn);
+      const bool present = pos_ < end && pos_ + 4 <= size_;
+      if (!present && depth > 0)
+        return fmt::format("CDR: a nested @appendable struct ends before its member {} (a shorter version of the "
+                           "type; Cyclone DDS 0.10 misreads it)",
                            member);
-      // Absent, defaulted safely; so is every later member unless it is a nested struct: keep looking.
-    }
-    auto prim = [](int t) -> uint64_t {
-      switch (t) {
-      case DDS_OP_VAL_1BY: case DDS_OP_VAL_BLN: return 1;
-      case DDS_OP_VAL_2BY: return 2;
-      case DDS_OP_VAL_4BY: case DDS_OP_VAL_ENU: return 4;
-      case DDS_OP_VAL_8BY: return 8;
-      default: return 0;
-      }
-    };
-    const bool present = pos < end && pos + 4 <= size;
-    switch (type) {
-    case DDS_OP_VAL_1BY: case DDS_OP_VAL_BLN: case DDS_OP_VAL_2BY: case DDS_OP_VAL_4BY: case DDS_OP_VAL_8BY:
-      if (present) {
-        const uint64_t n = prim(type);
-        align(std::min<uint64_t>(n, 4));
-        pos += n;
-      }
-      op += 2;
-      break;
-    case DDS_OP_VAL_ENU:
-      if (present) {
-        const uint64_t n = DDS_OP_TYPE_SZ(insn);
-        align(n);
-        pos += n;
-      }
-      op += 3;
-      break;
-    case DDS_OP_VAL_STR: case DDS_OP_VAL_BST:
-      if (present) {
-        align(4);
-        pos += 4 + (pos + 4 <= size ? u32(static_cast<uint32_t>(pos)) : 0);
-      }
-      op += type == DDS_OP_VAL_STR ? 2 : 3;
-      break;
-    case DDS_OP_VAL_SEQ: case DDS_OP_VAL_BSQ: {
-      const uint64_t n = prim(sub);
-      if (present) {
-        align(4);
-        const uint64_t count = pos + 4 <= size ? u32(static_cast<uint32_t>(pos)) : 0;
-        pos += 4;
-        if (n) { // primitives: count, then the elements
+      switch (type) {
+      case DDS_OP_VAL_1BY: case DDS_OP_VAL_BLN: case DDS_OP_VAL_2BY: case DDS_OP_VAL_4BY: case DDS_OP_VAL_8BY:
+        if (present) {
+          const uint64_t n = prim(type);
           align(std::min<uint64_t>(n, 4));
-          pos += count * n;
-        } else { // anything else: DHEADER, count, elements; the DHEADER says how long
-          pos += count; // the first word read was the DHEADER: the byte length after it
+          pos_ += n;
         }
+        op += 2;
+        break;
+      case DDS_OP_VAL_ENU:
+        if (present) {
+          const uint64_t n = DDS_OP_TYPE_SZ(insn);
+          align(n);
+          pos_ += n;
+        }
+        op += 3;
+        break;
+      case DDS_OP_VAL_STR: case DDS_OP_VAL_BST:
+        if (present) {
+          align(4);
+          pos_ += 4 + word();
+        }
+        op += type == DDS_OP_VAL_STR ? 2 : 3;
+        break;
+      case DDS_OP_VAL_SEQ: case DDS_OP_VAL_BSQ: {
+        const uint64_t n = prim(sub);
+        const int words = n ? 2 : (sub == DDS_OP_VAL_BST || sub == DDS_OP_VAL_ENU) ? 3 : 4;
+        const int jsrWord = words + (type == DDS_OP_VAL_BSQ ? 1 : 0) - 1;
+        if (present) {
+          align(4);
+          if (n) { // primitives: count, then the elements
+            const uint64_t count = word();
+            pos_ += 4;
+            align(std::min<uint64_t>(n, 4));
+            pos_ += count * n;
+          } else if (sub == DDS_OP_VAL_STU || sub == DDS_OP_VAL_EXT) { // DHEADER, count, delimited elements
+            const uint64_t seqEnd = pos_ + 4 + word();
+            pos_ += 4;
+            const uint64_t count = word();
+            pos_ += 4;
+            const uint32_t *elem = op + DDS_OP_ADR_JSR(op[jsrWord]);
+            if ((*elem & DDS_OP_MASK) != DDS_OP_DLC) return ""; // final elements: not judged
+            for (uint64_t i = 0; i < count && pos_ < seqEnd; ++i)
+              if (auto bad = nested(elem, seqEnd, depth); !bad.empty()) return bad;
+            pos_ = seqEnd;
+          } else { // strings or enums: the DHEADER says how long
+            pos_ += 4 + word();
+          }
+        }
+        op += words + (type == DDS_OP_VAL_BSQ ? 1 : 0);
+        break;
       }
-      const int words = n ? 2 : (sub == DDS_OP_VAL_BST || sub == DDS_OP_VAL_ENU) ? 3 : 4;
-      op += words + (type == DDS_OP_VAL_BSQ ? 1 : 0);
-      break;
+      case DDS_OP_VAL_EXT: {
+        const uint32_t *target = op + DDS_OP_ADR_JSR(op[2]);
+        const bool delimited = (*target & DDS_OP_MASK) == DDS_OP_DLC;
+        if (!present && delimited)
+          return fmt::format("CDR: the sample ends before member {}, a nested @appendable struct (a shorter version "
+                             "of the type; Cyclone DDS 0.10 cannot default it)",
+                             member);
+        if (present) {
+          if (!delimited) return ""; // a final struct: stop here
+          if (auto bad = nested(target, end, depth); !bad.empty()) return bad;
+        }
+        op += 3;
+        break;
+      }
+      default:
+        return ""; // a member kind icid's types do not use: not judged
+      }
+      // Absent members of the top level are defaulted safely; later ones are still looked at.
     }
-    case DDS_OP_VAL_EXT:
-      if (present) {
-        if ((op[DDS_OP_ADR_JSR(op[2])] & DDS_OP_MASK) != DDS_OP_DLC) return ""; // a final struct: stop here
-        align(4);
-        pos += 4 + (pos + 4 <= size ? u32(static_cast<uint32_t>(pos)) : 0);
-      }
-      op += 3;
-      break;
-    default:
-      return ""; // a member kind icid's types do not use: not judged
+    return "";
+  }
+
+private:
+  // One delimited struct at pos_: its DHEADER, then its members, which must end within it.
+  std::string nested(const uint32_t *ops, uint64_t outerEnd, int depth) {
+    align(4);
+    if (pos_ + 4 > size_) return "CDR: a nested struct's delimiter is past the end of the sample";
+    const uint64_t end = pos_ + 4 + word();
+    if (end > outerEnd) return "CDR: a nested struct's delimiter reaches past the struct around it";
+    pos_ += 4;
+    if (auto bad = walk(ops, end, depth + 1); !bad.empty()) return bad;
+    pos_ = end;
+    return "";
+  }
+  static uint64_t prim(uint32_t t) {
+    switch (t) {
+    case DDS_OP_VAL_1BY: case DDS_OP_VAL_BLN: return 1;
+    case DDS_OP_VAL_2BY: return 2;
+    case DDS_OP_VAL_4BY: case DDS_OP_VAL_ENU: return 4;
+    case DDS_OP_VAL_8BY: return 8;
+    default: return 0;
     }
   }
-  return "";
+  // The 32-bit word at pos_ (0 past the end).
+  [[nodiscard]] uint64_t word() const {
+    if (pos_ + 4 > size_) return 0;
+    uint32_t v;
+    std::memcpy(&v, d_ + pos_, 4);
+    return v;
+  }
+  void align(uint64_t a) { pos_ = (pos_ + a - 1) / a * a; }
+
+  const uint8_t *d_;
+  uint32_t size_;
+  uint64_t pos_ = 4;
+};
+
+std::string checkNestedMembersPresent(const uint8_t *d, uint32_t size, const uint32_t *ops) {
+  if ((ops[0] & DDS_OP_MASK) != DDS_OP_DLC || size < 4) return "";
+  uint32_t len;
+  std::memcpy(&len, d, 4);
+  return MemberWalk(d, size).walk(ops, 4 + static_cast<uint64_t>(len), 0);
 }
 
 } // namespace

@@ -63,6 +63,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   o.graceS = 1.0;
   o.events = true;
   o.write = false;
+  o.maxScanBytes = uint64_t{256} << 20; // within libFuzzer's -rss_limit_mb (2048)
   ici::SubSampleHandler handler(o, out, err);
   int64_t now = 1'000'000'000;
   size_t pos = 0;

@@ -404,4 +404,66 @@ TEST(ScanAssembler, WritesACompleteScanAndNamesTheTilesAMissingOne) {
   EXPECT_FALSE(std::filesystem::exists(tmp.path() / "S0"));
 }
 
+// A scan whose result rasters would not fit the assembler's memory bound is written as failed, naming
+// its size; its tiles stay in tiles/. The peer's case (fuzz_sub's out-of-memory finding): 1x1 tiles
+// in a 65536² grid of 4096-cell tiles, 256 tiles in all, announce 68 GiB of rasters.
+TEST(ScanAssembler, AScanTooLargeToAssembleIsFailedWithItsTilesKept) {
+  ici::test::TempDir tmp("icid_sub");
+  ici::ScanAssembler a(tmp.path(), 0.0, true, 400); // bytes: a 6x4 grid of one light needs 24 * 17 = 408
+  ici::ScanEventInfo start;
+  start.scanId = "S1";
+  start.tileSide = 4;
+  a.onStarted("d", start, 0);
+  for (int col = 0; col < 2; ++col) {
+    ici::Tile t = testTile(col == 0 ? 4 : 2, 4, 1);
+    t.tileRow = 0;
+    t.tileCol = col;
+    t.grid.x0Mm = col * 4 * t.grid.pitchMm;
+    t.grid.y0Mm = 0;
+    t.normals.release();
+    a.onTile("d", "S1", 3, 4, t, {"C1"}, 0);
+  }
+  ici::ScanEventInfo end = start;
+  end.kind = ici::ScanEventKind::Ended;
+  end.status = "ok";
+  end.grid.pitchMm = 0.022;
+  end.grid.width = 6;
+  end.grid.height = 4;
+  end.lights = {"C1"};
+  EXPECT_EQ(ici::ScanAssembler::resultBytes(end), 24u * 17u);
+  a.onEnded("d", end, 0);
+  auto done = a.poll(1);
+  ASSERT_EQ(done.size(), 1u);
+  EXPECT_TRUE(done[0].complete);
+  EXPECT_TRUE(done[0].tooLarge);
+  EXPECT_EQ(done[0].status, "failed");
+  EXPECT_NE(done[0].line.find("too large to assemble: 6x4 cells, 1 per-light planes"), std::string::npos) << done[0].line;
+  const ici::Result r = ici::readResult(tmp.path() / "S1");
+  EXPECT_EQ(r.status, "failed");
+  EXPECT_NE(r.failure.find("--max-scan-mib"), std::string::npos) << r.failure;
+  EXPECT_TRUE(std::filesystem::exists(tmp.path() / "S1" / "tiles"));
+
+  ici::ScanAssembler big(tmp.path(), 0.0, false); // the default bound, nothing written
+  start.scanId = "S2";
+  start.tileSide = 4096;
+  big.onStarted("d", start, 0);
+  for (int row = 0; row < 16; ++row)
+    for (int col = 0; col < 16; ++col) {
+      ici::Tile t = testTile(1, 1, 1);
+      t.tileRow = row;
+      t.tileCol = col;
+      t.normals.release();
+      big.onTile("d", "S2", 3, 4096, t, {"C1"}, 0);
+    }
+  end.scanId = "S2";
+  end.tileSide = 4096;
+  end.grid.width = end.grid.height = 65536;
+  EXPECT_GT(ici::ScanAssembler::resultBytes(end), ici::ScanAssembler::kDefaultMaxScanBytes);
+  big.onEnded("d", end, 0);
+  done = big.poll(1);
+  ASSERT_EQ(done.size(), 1u);
+  EXPECT_TRUE(done[0].tooLarge) << done[0].line;
+  EXPECT_NE(done[0].line.find("69632 MiB"), std::string::npos) << done[0].line;
+}
+
 } // namespace

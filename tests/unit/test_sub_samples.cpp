@@ -130,6 +130,54 @@ TEST(CdrSample, ShortAppendableSampleMissingANestedStructIsRefusedNotAborted) {
   EXPECT_NE(why.find("a nested @appendable struct"), std::string::npos) << why;
 }
 
+// fuzz_sub's out-of-memory finding (corpus/sub/regression_tile_nested_grid_cut_short): a nested
+// @appendable struct whose own delimiter ends before its members passes dds_stream_normalize, but
+// dds_stream_read_sample reads on from the wrong place (a float taken as a sequence length: a 4 GB
+// allocation). CdrType refuses it; a struct element of a sequence cut the same way is refused too.
+TEST(CdrSample, NestedStructCutShortByItsOwnDelimiterIsRefused) {
+  const Types t;
+  TileSample ts = makeTile("cam1", "S1", 0, 0, 4, 4, 4, 2, false, false);
+  const std::vector<uint8_t> full = t.tile.encode(&ts.s);
+  Decoded<icid_v1_Tile> d(t.tile);
+  ASSERT_EQ(d.decode(full), "");
+  // Encapsulation (4), DHEADER (4), 40 bytes of members, then grid's DHEADER: 32 bytes of members.
+  auto u32 = [](const std::vector<uint8_t> &b, size_t at) {
+    uint32_t v;
+    std::memcpy(&v, b.data() + at, 4);
+    return v;
+  };
+  auto put = [](std::vector<uint8_t> &b, size_t at, uint32_t v) { std::memcpy(b.data() + at, &v, 4); };
+  constexpr size_t kGrid = 8 + 40;
+  ASSERT_EQ(u32(full, kGrid), 32u);
+  // Grid with origin_x_mm only: its DHEADER says 8, the other 24 bytes are gone.
+  std::vector<uint8_t> cut(full);
+  cut.erase(cut.begin() + kGrid + 4 + 8, cut.begin() + kGrid + 4 + 32);
+  put(cut, kGrid, 8);
+  put(cut, 4, u32(full, 4) - 24);
+  const std::string why = d.decode(cut);
+  EXPECT_NE(why.find("a nested @appendable struct ends before its member 1"), std::string::npos) << why;
+
+  // The first light's planes with their name only (the element's DHEADER cut to the name).
+  const std::vector<uint8_t> one = [&] {
+    TileSample l = makeTile("cam1", "S1", 0, 0, 1, 1, 1, 1, false, false);
+    return t.tile.encode(&l.s);
+  }();
+  ASSERT_EQ(d.decode(one), "");
+  // One light: the sequence's DHEADER and count, then the element: DHEADER, name (4 + 3 "L0\0", pad 1),
+  // height (4 + 4), confidence (4 + 4): the element is 24 bytes, the sequence 32, after first_frame.
+  size_t seq = 0;
+  for (size_t at = 8; at + 12 <= one.size(); at += 4)
+    if (u32(one, at) == 32 && u32(one, at + 4) == 1 && u32(one, at + 8) == 24) seq = at;
+  ASSERT_NE(seq, 0u) << "the lights sequence was not found";
+  std::vector<uint8_t> cutLight(one);
+  cutLight.erase(cutLight.begin() + seq + 12 + 8, cutLight.begin() + seq + 12 + 24);
+  put(cutLight, seq + 8, 8);
+  put(cutLight, seq, 32 - 16);
+  put(cutLight, 4, u32(one, 4) - 16);
+  // (dds_stream_normalize itself refuses this one; CdrType's walk would too.)
+  EXPECT_NE(d.decode(cutLight), "");
+}
+
 TEST(SubSampleHandler, AssemblesAScanFromDecodedSamplesAndRefusesBadOnes) {
   ici::test::TempDir tmp("icid_subsamples");
   const Types t;

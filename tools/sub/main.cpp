@@ -43,6 +43,8 @@ constexpr const char *kUsage = R"(usage: ici-sub --out DIR [--count N] [--timeou
   --events             also print every scan event and each change of a daemon's health
   --stats              at exit, print tiles received and the publish-to-receipt latency (p50/p99)
   --no-write           receive and check only, write nothing (benchmarks)
+  --max-scan-mib N     memory for one scan's assembled result rasters: a larger scan is written as
+                       failed, its tiles kept (default 4096; a cell of 4 lights with normals is 53 bytes)
   --delay-ms MS        sleep this long after each tile (to play a slow subscriber in tests)
   --help
 
@@ -76,6 +78,7 @@ struct Options {
   int depth = 64;
   bool events = false, stats = false, write = true;
   int delayMs = 0;
+  double maxScanMib = 4096;
 };
 
 } // namespace
@@ -120,6 +123,9 @@ int main(int argc, char **argv) {
         o.events = true;
       } else if (a == "--stats") {
         o.stats = true;
+      } else if (a == "--max-scan-mib") {
+        o.maxScanMib = number(i, "--max-scan-mib");
+        if (o.maxScanMib < 1 || o.maxScanMib > 1 << 24) throw std::invalid_argument("--max-scan-mib: expected 1..16777216");
       } else if (a == "--no-write") {
         o.write = false;
       } else {
@@ -173,6 +179,7 @@ int main(int argc, char **argv) {
   so.graceS = o.graceS;
   so.events = o.events;
   so.write = o.write;
+  so.maxScanBytes = static_cast<uint64_t>(o.maxScanMib * 1048576.0);
   ici::SubSampleHandler handler(so, std::cout, std::cerr);
   const int64_t t0 = monoNs();
   int64_t firstTileNs = 0, lastTileNs = 0;

@@ -19,7 +19,7 @@ constexpr size_t kMaxLatencies = 1 << 20;
 } // namespace
 
 SubSampleHandler::SubSampleHandler(SubOptions o, std::ostream &out, std::ostream &err)
-    : o_(std::move(o)), out_(out), err_(err), assembler_(o_.out, o_.graceS, o_.write), tileDec_(icid_v1_Tile_desc),
+    : o_(std::move(o)), out_(out), err_(err), assembler_(o_.out, o_.graceS, o_.write, o_.maxScanBytes), tileDec_(icid_v1_Tile_desc),
       eventDec_(icid_v1_ScanEvent_desc), healthDec_(icid_v1_Health_desc) {}
 
 bool SubSampleHandler::decode(Decoder &d, const char *topic, const uint8_t *data, size_t size) {
@@ -55,7 +55,7 @@ void SubSampleHandler::report(const std::vector<AssembledScan> &done) {
   for (const auto &a : done) {
     out_ << a.line << "\n" << std::flush;
     ++written_;
-    if (!a.complete) incomplete_ = true;
+    if (!a.complete || a.tooLarge) incomplete_ = true;
   }
 }
 

@@ -26,6 +26,7 @@ struct SubOptions {
   double graceS = 2.0;
   bool events = false; // print every scan event and each change of a daemon's health
   bool write = true;   // write result directories
+  uint64_t maxScanBytes = ScanAssembler::kDefaultMaxScanBytes; // one scan's result rasters in memory
 };
 
 class SubSampleHandler {

@@ -33,8 +33,15 @@ std::string summaryText(const std::map<std::string, std::string> &summary) {
 
 } // namespace
 
-ScanAssembler::ScanAssembler(std::filesystem::path root, double graceS, bool writeFiles)
-    : root_(std::move(root)), graceNs_(static_cast<int64_t>(graceS * 1e9)), writeFiles_(writeFiles) {}
+ScanAssembler::ScanAssembler(std::filesystem::path root, double graceS, bool writeFiles, uint64_t maxScanBytes)
+    : root_(std::move(root)), graceNs_(static_cast<int64_t>(graceS * 1e9)), writeFiles_(writeFiles),
+      maxScanBytes_(maxScanBytes) {}
+
+uint64_t ScanAssembler::resultBytes(const ScanEventInfo &e) {
+  const uint64_t cells = static_cast<uint64_t>(std::max(0, e.grid.width)) * static_cast<uint64_t>(std::max(0, e.grid.height));
+  const uint64_t perCell = 4 + 4 + 1 + (e.normals ? 12 : 0) + 8 * static_cast<uint64_t>(e.lights.size());
+  return cells * perCell;
+}
 
 namespace {
 
@@ -185,7 +192,19 @@ AssembledScan ScanAssembler::write(State &s) {
     for (const auto &[index, path] : s.dirs)
       if (index.first < rows && index.second < cols) inside.push_back(path);
     a.complete = a.missing.empty();
-    if (a.complete) {
+    const uint64_t bytes = resultBytes(e);
+    if (a.complete && bytes > maxScanBytes_) {
+      // Every tile is here (in tiles/), but the whole rasters would not fit the memory this process may use.
+      result.grid = e.grid;
+      result.status = "failed";
+      result.failure = fmt::format("too large to assemble: {}x{} cells, {} per-light planes{}: {} MiB of rasters, "
+                                   "more than ici-sub's --max-scan-mib {}{}",
+                                   e.grid.width, e.grid.height, e.lights.size(), e.normals ? ", normals" : "",
+                                   (bytes + (1 << 20) - 1) >> 20, maxScanBytes_ >> 20,
+                                   writeFiles_ ? fmt::format("; the {} tiles are in tiles/", a.tilesReceived) : "");
+      a.status = "failed";
+      a.tooLarge = true;
+    } else if (a.complete) {
       std::vector<Light> lights;
       for (const auto &n : e.lights) lights.push_back({n, {0.0, 0.0, 1.0}});
       result = emptyResult(e.grid, lights, e.normals);
@@ -214,7 +233,9 @@ AssembledScan ScanAssembler::write(State &s) {
     writeResult(dir, result);
     if (!e.scanJson.empty()) writeFileAtomic(dir / "scan.json", e.scanJson);
   }
-  if (e.kind == ScanEventKind::Ended && a.complete) {
+  if (a.tooLarge) {
+    a.line = fmt::format("scan {} part {} from {}: FAILED, {}", s.scanId, e.partId, s.source, result.failure);
+  } else if (e.kind == ScanEventKind::Ended && a.complete) {
     a.line = fmt::format("scan {} part {} from {}: ok, {}/{} tiles{} -> {}", s.scanId, e.partId, s.source,
                          a.tilesReceived, a.tilesExpected, summaryText(e.summary), dir.string());
   } else if (e.kind == ScanEventKind::Ended) {

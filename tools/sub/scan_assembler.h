@@ -7,7 +7,9 @@
 // without all its tiles is written as failed, naming the missing tiles. Thread-bound.
 // What a peer can make it hold is bounded: kMaxOpenScans scans at once, kMaxScanTiles (drivers/dds/publisher.h) tiles a scan
 // (expected from an end event or received), kMaxFinishedScans written scans remembered; beyond, onStarted,
-// onTile and onEnded throw std::length_error naming the bound, and nothing is kept.
+// onTile and onEnded throw std::length_error naming the bound, and nothing is kept. The result rasters
+// of one scan are assembled in memory: a scan whose rasters (resultBytes) exceed maxScanBytes is written
+// as failed, naming its size and the bound, with its tiles kept in tiles/.
 
 #include <cstdint>
 #include <deque>
@@ -29,6 +31,7 @@ struct AssembledScan {
   uint32_t partId = 0;
   std::string status;   // as written to result.yaml/scan.json: ok | failed | aborted
   bool complete = true; // every expected tile arrived
+  bool tooLarge = false; // complete, but its rasters exceed the assembler's memory bound (status failed)
   size_t tilesReceived = 0, tilesExpected = 0;
   std::vector<std::string> missing; // rRRRRR_cCCC
   std::string line;                 // the one line ici-sub prints
@@ -38,8 +41,14 @@ class ScanAssembler {
 public:
   static constexpr size_t kMaxOpenScans = 64;       // started or joined, not yet written
   static constexpr size_t kMaxFinishedScans = 4096; // remembered to ignore their late tiles
+  static constexpr uint64_t kDefaultMaxScanBytes = uint64_t{4} << 30; // ici-sub --max-scan-mib 4096
 
-  ScanAssembler(std::filesystem::path root, double graceS, bool writeFiles = true);
+  ScanAssembler(std::filesystem::path root, double graceS, bool writeFiles = true,
+                uint64_t maxScanBytes = kDefaultMaxScanBytes);
+
+  // Bytes of the result rasters of a scan ended with `e` (height, confidence, texture, normals when it
+  // has them, height and confidence per light).
+  static uint64_t resultBytes(const ScanEventInfo &e);
 
   // Each returns a line worth printing, or "".
   std::string onStarted(const std::string &source, const ScanEventInfo &e, int64_t nowNs);
@@ -70,6 +79,7 @@ private:
   std::filesystem::path root_;
   int64_t graceNs_;
   bool writeFiles_;
+  uint64_t maxScanBytes_;
   std::map<Key, State> scans_;
   void finish(const Key &key);
   State &open(const Key &key, const std::string &source, const std::string &scanId);
