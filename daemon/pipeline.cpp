@@ -309,6 +309,7 @@ void Pipeline::acquisitionLoop() {
   const auto reconnect = std::chrono::duration<double>(config_.scan.reconnectIntervalS);
   const auto frameTimeout = std::chrono::duration<double>(config_.scan.frameTimeoutS);
   auto lastOpenTry = Clock::now() - std::chrono::hours(1);
+  auto lastIdleCheck = Clock::now();
   ScanContext *scan = nullptr;
   bool streaming = false;
   int64_t firstIndex = 0, lastIndex = 0, firstTsNs = 0;
@@ -521,6 +522,17 @@ void Pipeline::acquisitionLoop() {
       continue;
     }
     if (!scan || !streaming) {
+      // Idle: no grab() notices a camera that went away, its own health does (Aravis: the control
+      // channel's heartbeat). Then the reconnect loop above takes over, and start is refused meanwhile.
+      if (Clock::now() - lastIdleCheck >= std::chrono::milliseconds(100)) {
+        lastIdleCheck = Clock::now();
+        if (const CameraHealth ch = camera_->health(); !ch.connected) {
+          spdlog::error("camera lost while idle: {}", ch.lastError.empty() ? "not connected" : ch.lastError);
+          publishCameraState(false, ch.lastError.empty() ? "camera lost while idle" : ch.lastError);
+          lastOpenTry = Clock::now(); // first reconnect attempt after scan.reconnect_interval_s
+          continue;
+        }
+      }
       std::this_thread::sleep_for(std::chrono::milliseconds(5));
       continue;
     }

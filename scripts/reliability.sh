@@ -20,12 +20,13 @@ for line in open(log, errors="replace"):
     kv = dict(re.findall(r"(\w+)=(\S+)", head))
     kv["note"] = note.strip()
     rows[kv["case"]] = kv
-order = ["camera-restart", "camera-silent", "camera-loss-1", "camera-loss-5", "camera-loss-20", "camera-counter-jump",
+order = ["camera-restart", "camera-lost-idle", "camera-silent", "camera-loss-1", "camera-loss-5", "camera-loss-20", "camera-counter-jump",
          "encoder-stopped", "encoder-frozen", "encoder-backwards",
          "plc-flood", "plc-misbehave", "plc-start-storm", "dds-killed", "dds-slow",
          "disk-output", "disk-record", "sigkill"]
 what = {
     "camera-restart": "Camera killed mid-scan (SIGKILL of the fake GigE camera), then restarted",
+    "camera-lost-idle": "Camera killed while the daemon is idle (no scan running), then restarted",
     "camera-silent": "Camera that never answers (fake camera SIGSTOPped): before a scan, and mid-scan",
     "camera-loss-1": "Packet loss 1 % on the GigE link (`arv-fake-gv-camera-0.8 -r 10`, no resends)",
     "camera-loss-5": "Packet loss 5 % (`-r 50`)",

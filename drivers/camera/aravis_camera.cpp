@@ -419,7 +419,15 @@ GrabStatus AravisCamera::grab(cv::Mat &dst, FrameMeta &meta, std::chrono::millis
 
 std::string AravisCamera::lastError() const { return impl_->health.error(); }
 
-CameraHealth AravisCamera::health() const { return impl_->health.snapshot(); }
+CameraHealth AravisCamera::health() const {
+  CameraHealth h = impl_->health.snapshot();
+  // The heartbeat runs while the device is open, scanning or not: a camera lost while idle shows here.
+  if (h.connected && impl_->controlLost.load(std::memory_order_relaxed)) {
+    h.connected = false;
+    h.lastError = impl_->name + ": control channel lost: the camera stopped answering (gone, powered off or unplugged?)";
+  }
+  return h;
+}
 
 const std::string &AravisCamera::name() const { return impl_->name; }
 

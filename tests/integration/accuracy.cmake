@@ -9,10 +9,9 @@ set(_honest "ours.high_conf_bad_pct <= 0.5 * ours.mid_conf_bad_pct or ours.high_
 function(ici_accuracy_case name preset simargs)
   add_test(NAME accuracy.${name}
            COMMAND ${_acc_dir}/accuracy_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ${preset} "${simargs}" ${ARGN})
-  # COST: start these first. Each needs 2 of ctest's slots; started last they would run one at a time
-  # with nothing beside them, while started first the waiting-bound integration cases fill the third slot.
-  set_tests_properties(accuracy.${name} PROPERTIES LABELS "integration;accuracy;slow" TIMEOUT 900 PROCESSORS 2
-                       COST 1000)
+  # COST: start these first, the longest tests of the suite; started last they would run with nothing
+  # beside them. One slot each: ici-recon is single-threaded (ici-sim's 2 render threads take seconds).
+  set_tests_properties(accuracy.${name} PROPERTIES LABELS "integration;accuracy;slow" TIMEOUT 900 COST 1000)
 endfunction()
 
 ici_accuracy_case(ei_pyramid ei-pyramid ""
@@ -31,6 +30,7 @@ ici_accuracy_case(ei_steps ei-steps "" "${_honest}" "ours.rmse_mm < sgbm.rmse_mm
 
 add_test(NAME accuracy.ei_flat_repeat
          COMMAND ${_acc_dir}/repeat_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ei-flat 0.2)
+# Two slots: its two scans are reconstructed side by side.
 set_tests_properties(accuracy.ei_flat_repeat PROPERTIES LABELS "integration;accuracy;slow" TIMEOUT 900 PROCESSORS 2
                      COST 1000)
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Fault injection against a running icid (DESIGN §7): a camera that dies, falls silent, loses packets or
+# Fault injection against a running icid (DESIGN §7): a camera that dies (mid-scan or idle), falls silent, loses packets or
 # skips frame counters; a stage encoder that stops, freezes or runs backwards; misbehaving PLCs; a full disk
 # under output.dir and record.dir; SIGKILL mid-scan. (The DDS subscriber cases are dds_case.sh slow-killed.) Each case asserts what the line sees (Modbus, ici-ctl status, the log) and
 # what is kept (results of earlier scans byte for byte), and prints one line for docs/reliability.md:
@@ -313,6 +313,37 @@ PY
     name=$(json "d['fault']['name'] if d['fault'] else '-'" <s)
     report "detected=yes detected_s=$det channels=modbus_input_0_3,status,log,scan.json,dds_event,dds_health" \
            "lost=none recovered=yes recovered_s=$rec note=fault $code ($([ "$code" = 1 ] && echo camera_lost || echo camera_timeout), scan.frame_timeout_s 2); recovered = camera restarted to reconnected (scan.reconnect_interval_s 0.5), reset and start accepted; next scan ok"
+    ;;
+  camera-lost-idle)
+    # The camera dies while the daemon is idle (no scan, so no grab to time out): Aravis' heartbeat on the
+    # control channel notices, the daemon reports the camera not connected on every channel and refuses
+    # start as unavailable; when the camera is back it reconnects by itself and the next scan is ok.
+    port=15712
+    pre=(--config "$src/config/examples/fake-gv.yaml")
+    fake_gv
+    run_icid log "${gv[@]}"
+    scan_ok 1
+    sums out >before
+    test "$(reg 15)" = 1                                            # camera connected
+    kill -9 "$fake"; wait "$fake" 2>/dev/null || true
+    t0=$(now)
+    for _ in $(seq 150); do ctl status | grep -q '"camera_connected":false' && break; sleep 0.2; done
+    det=$(since "$t0")
+    ctl status | tee s; json "d['state'], d['camera_connected']" <s | grep -qx "('idle', False)"
+    test "$(reg 15)" = 0
+    if mb -t 4 -r 0 127.0.0.1 1 >err 2>&1; then echo "start without a camera accepted"; exit 1; fi
+    test "$(reg 20)" = 4                                            # unavailable
+    grep -q "camera lost while idle" log
+    fake_gv
+    t1=$(now)
+    connected 30
+    rec=$(since "$t1")
+    scan_ok 2
+    ctl health | tee h; json "d['camera']['reconnects'] >= 1" <h | grep -qx True
+    sums out | grep -F -f <(awk '{print $2}' before) >after
+    diff before after
+    report "detected=yes detected_s=$det channels=modbus_input_15_20,status,health,log" \
+           "lost=none recovered=yes recovered_s=$rec note=no scan running: the control channel's heartbeat (Aravis control-lost) marks the camera not connected and start is refused as unavailable; recovered = camera restarted to reconnected (scan.reconnect_interval_s 0.5); next scan ok"
     ;;
   camera-silent)
     # A camera that never answers (the fake camera SIGSTOPped: its sockets open, nothing comes back).
