@@ -12,3 +12,11 @@ set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
 add_library(ici_io STATIC ${ICI_IO_SOURCES})
 target_link_libraries(ici_io PUBLIC ici_core opencv_imgcodecs yaml-cpp PRIVATE icid_warnings)
+
+# Under ThreadSanitizer the per-pixel kernels are left uninstrumented (docs/sanitizers.md): each call
+# works on buffers that its own pipeline stage holds, and instrumented they made a daemon test's scan take
+# minutes; the hand-over between threads (rings, pools, the pipeline's stages) stays instrumented.
+if("thread" IN_LIST ICID_SANITIZE)
+  set_property(SOURCE matcher.cpp box_filter.cpp tgv.cpp integrator.cpp photometric.cpp
+               APPEND PROPERTY COMPILE_OPTIONS -fno-sanitize=thread)
+endif()

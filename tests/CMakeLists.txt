@@ -66,3 +66,10 @@ if(ICID_BUILD_BENCH)
     endforeach()
   endif()
 endif()
+
+# Integration cases that also run under the asan preset (CMakePresets.json; docs/sanitizers.md says why
+# these): each binary's main paths with its real peers and the error paths of bad input. (The fault
+# cases wait for scans with fixed time-outs that the sanitized daemon does not meet.)
+set_property(TEST daemon.check daemon.once daemon.ctl daemon.modbus control.ici_ctl recon.cli.telecentric
+                  recon.cli.bad-light recon.cli.bad-config dds.identical dds.bad-peers
+             APPEND PROPERTY LABELS sanitize-asan)

@@ -73,8 +73,13 @@ std::string checkTile(const icid_v1_Tile &s) {
 std::string checkScanEvent(const icid_v1_ScanEvent &s) {
   const auto scan = text(s.scan_id, sizeof s.scan_id);
   if (!plainName(scan)) return fmt::format("scan_id: '{}' (expected a plain name)", scan);
-  if (s.kind != icid_v1_SCAN_STARTED && s.kind != icid_v1_SCAN_ENDED && s.kind != icid_v1_SCAN_FAILED)
-    return fmt::format("kind: {} (expected 0..2)", static_cast<int>(s.kind));
+  // The raw value: loading an enum outside its enumerators' range is undefined (Cyclone's normalize
+  // refuses such a value on the wire, but a sample need not come from the wire).
+  static_assert(sizeof s.kind == sizeof(int32_t));
+  int32_t kind = 0;
+  std::memcpy(&kind, &s.kind, sizeof kind);
+  if (kind != icid_v1_SCAN_STARTED && kind != icid_v1_SCAN_ENDED && kind != icid_v1_SCAN_FAILED)
+    return fmt::format("kind: {} (expected 0..2)", kind);
   if (s.kind == icid_v1_SCAN_STARTED) return "";
   if (auto e = checkGrid(s.grid, "grid", true); !e.empty()) return e;
   if (s.kind == icid_v1_SCAN_ENDED && (s.tile_side < 1 || s.tile_side > kMaxTileSide))

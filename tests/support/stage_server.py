@@ -6,8 +6,8 @@ at --trace-hz, independently of the requests, so the client's interpolation is c
 at times of neither side's choosing.
 
 Profiles: const:SPEED (mm/s), varying (50 + 40 sin(2 pi 2 t) mm/s), vary:SPEED:AMPL:HZ
-(SPEED (1 + AMPL sin(2 pi HZ t)) mm/s), wrap:SPEED (starts 100 ms of travel
-below the int32 limit, so the counter overflows during the run). The profile's t = 0 is --t0-ns, or with
+(SPEED (1 + AMPL sin(2 pi HZ t)) mm/s), wrap:SPEED[:SECONDS] (starts
+SECONDS of travel, default 0.1, below the int32 limit, so the counter overflows during the run). The profile's t = 0 is --t0-ns, or with
 --t0-ns -1 the first request (so a wrap happens after the client has seen the counter below the limit,
 however long Python took to start); the trace starts there too. SIGUSR1 freezes the register (the same
 counts keep being answered while the truth moves on); SIGUSR2 unfreezes. SIGHUP reverses the stage: from
@@ -51,9 +51,11 @@ def make_profile(spec, counts_per_mm):
         v, amp, hz = (float(x) for x in arg.split(":"))
         w = 2.0 * math.pi * hz
         return lambda t: v * t + v * amp / w * (1.0 - math.cos(w * t))
-    if kind == "wrap":
-        v = float(arg)
-        start = (2**31 - 1) / counts_per_mm - v * 0.100
+    if kind == "wrap":  # wrap:SPEED[:SECONDS]  the int32 limit SECONDS (default 0.1) after t = 0
+        parts = arg.split(":")
+        v = float(parts[0])
+        lead = float(parts[1]) if len(parts) > 1 else 0.100
+        start = (2**31 - 1) / counts_per_mm - v * lead
         return lambda t: start + v * t
     raise SystemExit("unknown profile " + spec)
 

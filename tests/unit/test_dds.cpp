@@ -88,7 +88,8 @@ TEST(DdsSampleCheck, ScanEvents) {
   EXPECT_NE(ici::dds::checkScanEvent(e).find("tile_side: 0"), std::string::npos);
   e.tile_side = 256;
   EXPECT_EQ(ici::dds::checkScanEvent(e), "");
-  e.kind = static_cast<icid_v1_ScanEventKind>(7);
+  const int32_t seven = 7; // a peer's value outside the enum, written as the bytes it would arrive as
+  std::memcpy(&e.kind, &seven, sizeof seven);
   EXPECT_NE(ici::dds::checkScanEvent(e).find("kind: 7"), std::string::npos);
 }
 

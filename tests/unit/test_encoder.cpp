@@ -297,10 +297,12 @@ TEST(ModbusEncoder, TracksVaryingSpeed) {
 
 TEST(ModbusEncoder, CounterWrapAroundStaysContinuous) {
   std::vector<double> positions;
-  const ErrorStats s = runProfile(15024, "input", "wrap:100", 300, &positions, -1);
+  // The limit 0.5 s after the first request: the client's first 20 samples may take a while under a
+  // sanitizer on a loaded machine, and the compared window starts after them.
+  const ErrorStats s = runProfile(15024, "input", "wrap:100:0.5", 800, &positions, -1);
   EXPECT_LT(s.meanUm, 100.0);
   ASSERT_GT(positions.size(), 100u);
-  // The run crosses the int32 limit (2147483.647 mm at 1000 counts/mm) 100 ms after the first request.
+  // The run crosses the int32 limit (2147483.647 mm at 1000 counts/mm) 500 ms after the first request.
   EXPECT_LT(positions.front(), 2147483.647);
   EXPECT_GT(positions.back(), 2147483.647);
   for (size_t i = 1; i < positions.size(); ++i) ASSERT_GT(positions[i], positions[i - 1] - 0.01) << i;

@@ -22,6 +22,7 @@
 
 #include <gtest/gtest.h>
 #include <modbus.h>
+#include <spdlog/spdlog.h>
 
 #include "config/schema.h"
 #include "drivers/plc/modbus_server.h"
@@ -247,6 +248,10 @@ template <class Pred> bool eventually(Pred pred, std::chrono::milliseconds timeo
 class ModbusServerTest : public ::testing::Test {
 protected:
   void startServer(ModbusConfig c = testConfig()) {
+    // spdlog's registry before the server thread logs, as icid's main sets up logging before any thread:
+    // built lazily by whichever thread logs first, its guard is checked in uninstrumented libspdlog, so
+    // ThreadSanitizer would see no order between its construction and the other thread's reads.
+    spdlog::default_logger();
     server_ = std::make_unique<ModbusServer>(plc_, std::move(c));
     server_->start();
     port_ = server_->port();
