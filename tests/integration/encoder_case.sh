@@ -14,10 +14,11 @@ source "$(dirname "${BASH_SOURCE[0]}")/case_lib.sh"
 
 stage_port=15620
 cpm=100000 # counts per mm: 10 nm counts
-# The scene (ei-pyramid, 160 frames 0.0507 mm apart) at 4 frames/s: the stage's nominal speed is one
-# frame step per frame period.
-fps=4
-speed=0.2028
+# The scene (ei-pyramid, 160 frames 0.0507 mm apart) at 2 frames/s: the stage's nominal speed is one
+# frame step per frame period. (At 4 frames/s the daemon's pipeline, sharing the 2 cores with ctest's
+# other jobs, sustained about 2.4 frames/s of this scene and the camera lost 40 % of its exposures.)
+fps=2
+speed=0.1014
 stage() { # PROFILE
   /usr/bin/python3 "$src/tests/support/stage_server.py" --port $stage_port --counts-per-mm $cpm \
     --start-mm 1234.5 --profile "$1" --trace "$dir/trace.txt" >stage.log 2>&1 &

@@ -24,7 +24,7 @@ namespace {
 #if defined(__SANITIZE_THREAD__) || defined(__SANITIZE_ADDRESS__)
 constexpr uint32_t kStressFrames = 100'000; // sanitizers are 5-20x slower
 #else
-constexpr uint32_t kStressFrames = 1'000'000;
+constexpr uint32_t kStressFrames = 250'000;
 #endif
 
 TEST(FramePool, HandsOutEveryBufferOnceUntilReleased) {

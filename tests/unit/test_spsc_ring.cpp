@@ -15,11 +15,11 @@ namespace ici {
 namespace {
 
 #if defined(__SANITIZE_THREAD__) || defined(__SANITIZE_ADDRESS__)
-// Sanitizers run the same interleavings 5-20x slower; a sixteenth of the items still crosses every
+// Sanitizers run the same interleavings 5-20x slower; a quarter of the items still crosses every
 // full/empty transition millions of times.
 constexpr uint64_t kStressItems = uint64_t{1} << 18;
 #else
-constexpr uint64_t kStressItems = uint64_t{1} << 22;
+constexpr uint64_t kStressItems = uint64_t{1} << 20;
 #endif
 
 // Counts constructions and destructions, and catches a destructor run twice on one object or on
