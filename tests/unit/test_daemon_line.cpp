@@ -93,9 +93,11 @@ TEST(DaemonLine, SimStrobePulsesOncePerFrameCounterInSequenceOver1000FramesWithD
   }
   // Every counter of the scan, dropped frames included, exactly once.
   for (int64_t n = first; n <= lastCounter; ++n) EXPECT_EQ(pulsed[n], 1) << "counter " << n;
-  // After the last frame the strobe may already have selected the next exposure's light (it cannot know
-  // that the camera stops); never more than the one or two a late stop allows.
-  EXPECT_LE(beyond, 2u);
+  // After the last frame the strobe goes on selecting the next exposures' lights on the camera's clock
+  // (it cannot know that the camera stops) until the scan's end stops it: one or two periods on a quiet
+  // machine, 3 seen under ctest's load (CI). A strobe that never stopped would pulse on to shutdown;
+  // 12 periods (0.5 s at 25 frames/s) tells the two apart.
+  EXPECT_LE(beyond, 12u);
   std::cout << pulses.size() << " pulses for counters " << first << ".." << lastCounter << " ("
             << schedule.dropped.size() << " dropped frames), " << beyond << " after the last frame, "
             << daemon.pipeline().strobeLate() << " late\n";
