@@ -30,9 +30,9 @@ ici_accuracy_case(ei_steps ei-steps "" "${_honest}" "ours.rmse_mm < sgbm.rmse_mm
 
 add_test(NAME accuracy.ei_flat_repeat
          COMMAND ${_acc_dir}/repeat_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ei-flat 0.2)
-# Two slots: its two scans are reconstructed side by side.
-set_tests_properties(accuracy.ei_flat_repeat PROPERTIES LABELS "integration;accuracy;slow" TIMEOUT 900 PROCESSORS 2
-                     COST 1000)
+# Its two scans are reconstructed side by side, yet it asks for one slot: asking for two, ctest started it
+# last (when two slots were free at once), and it ran its 135 s nearly alone at the end of the suite.
+set_tests_properties(accuracy.ei_flat_repeat PROPERTIES LABELS "integration;accuracy;slow" TIMEOUT 900 COST 1000)
 
 # Bad input on the command line: refused with a message naming what is wrong.
 foreach(_case telecentric bad-light bad-config)
