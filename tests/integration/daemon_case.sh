@@ -46,8 +46,10 @@ case "$case" in
     grep -q "('ok', 77, 48)" s
     ;;
   ctl)
-    # Paced camera (20 frames/s) so commands arrive during the scan.
-    "$bin/icid" "${small[@]}" --set camera.sim.frame_rate_hz=20 >log 2>&1 &
+    # Paced camera (20 frames/s, 160 frames: 8 s) so commands arrive during the scan, also on a loaded
+    # machine (48 frames, 2.4 s, were acquired before the stop once under ctest's load).
+    "$bin/icid" "${small[@]}" --set 'camera.sim.overrides=["transport.frames=160"]' --set camera.sim.frame_rate_hz=20 \
+      >log 2>&1 &
     pids+=($!)
     ctl wait-state idle --timeout 30
     for _ in $(seq 150); do ctl status 2>/dev/null | grep -q '"camera_connected":true' && break; sleep 0.2; done
