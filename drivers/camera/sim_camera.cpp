@@ -166,16 +166,17 @@ GrabStatus SimCamera::grab(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseco
 
 // Stage mode. The camera exposes on its own clock (start + k / rate) whether or not anyone grabs and
 // holds its last kStageBufferedFrames exposures: an older exposure not fetched yet is lost (a gap in the
-// counter), as on a line camera whose buffers are full. A frame fetched late is still rendered at the
-// stage's position at its exposure (the encoder client keeps seconds of history). The object position is the stage's at the exposure; when the stage's
-// encoder stops answering the stage is assumed to keep its last speed (the motion does not stop because
-// its reader did).
+// counter), as on a line camera whose buffers are full. The object position is the stage's at the
+// exposure, also for a frame fetched late (the encoder client keeps seconds of history); when the
+// stage's encoder stops answering the stage is assumed to keep its last speed (the motion does not stop
+// because its reader did).
 GrabStatus SimCamera::grabOnStage(cv::Mat &dst, FrameMeta &meta, std::chrono::milliseconds timeout) {
   const double periodNs = 1e9 / config_.frameRateHz;
   const int64_t first = schedule_.frames.front().index;
   auto dueOf = [&](int64_t k) { return startNs_ + std::llround(static_cast<double>(k - first) * periodNs); };
   const int64_t now = monotonicNs();
-  const int64_t exposed = now < startNs_ ? first - 1 : first + static_cast<int64_t>(std::floor(static_cast<double>(now - startNs_) / periodNs));
+  const int64_t exposed = // the newest exposure so far
+      now < startNs_ ? first - 1 : first + static_cast<int64_t>(std::floor(static_cast<double>(now - startNs_) / periodNs));
   stageIndex_ = std::max(stageIndex_, exposed - kStageBufferedFrames + 1);
   const int64_t dueNs = dueOf(stageIndex_);
   if (dueNs > now + std::chrono::nanoseconds(timeout).count()) {
