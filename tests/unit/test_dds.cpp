@@ -339,15 +339,9 @@ TEST(DdsRos2, ImageTypeTopicAndLayoutFollowTheRos2Definition) {
   EXPECT_EQ(body, expect);
 }
 
-TEST(ScanAssembler, WritesACompleteScanAndNamesTheTilesAMissingOne) {
-  ici::test::TempDir tmp("icid_sub");
-  ici::ScanAssembler a(tmp.path(), 0.0);
-  ici::ScanEventInfo start;
-  start.scanId = "S1";
-  start.partId = 3;
-  start.tileSide = 4;
-  EXPECT_NE(a.onStarted("d", start, 0).find("started"), std::string::npos);
-  // A 6x4 grid in 4x4 tiles: tile (0,0) 4 wide, (0,1) 2 wide.
+// Scan S1 of one light, a 6x4 grid in 4x4 tiles: tile (0,0) 4 wide, (0,1) 2 wide, both sent to `a`.
+// Returns its end event (status ok).
+ici::ScanEventInfo sendSixByFourScan(ici::ScanAssembler &a, const ici::ScanEventInfo &start) {
   for (int col = 0; col < 2; ++col) {
     ici::Tile t = testTile(col == 0 ? 4 : 2, 4, 1);
     t.tileRow = 0;
@@ -364,6 +358,18 @@ TEST(ScanAssembler, WritesACompleteScanAndNamesTheTilesAMissingOne) {
   end.grid.width = 6;
   end.grid.height = 4;
   end.lights = {"C1"};
+  return end;
+}
+
+TEST(ScanAssembler, WritesACompleteScanAndNamesTheTilesAMissingOne) {
+  ici::test::TempDir tmp("icid_sub");
+  ici::ScanAssembler a(tmp.path(), 0.0);
+  ici::ScanEventInfo start;
+  start.scanId = "S1";
+  start.partId = 3;
+  start.tileSide = 4;
+  EXPECT_NE(a.onStarted("d", start, 0).find("started"), std::string::npos);
+  ici::ScanEventInfo end = sendSixByFourScan(a, start);
   end.summary = {{"coverage", "1"}};
   end.scanJson = "{}\n";
   a.onEnded("d", end, 0);
@@ -415,22 +421,7 @@ TEST(ScanAssembler, AScanTooLargeToAssembleIsFailedWithItsTilesKept) {
   start.scanId = "S1";
   start.tileSide = 4;
   a.onStarted("d", start, 0);
-  for (int col = 0; col < 2; ++col) {
-    ici::Tile t = testTile(col == 0 ? 4 : 2, 4, 1);
-    t.tileRow = 0;
-    t.tileCol = col;
-    t.grid.x0Mm = col * 4 * t.grid.pitchMm;
-    t.grid.y0Mm = 0;
-    t.normals.release();
-    a.onTile("d", "S1", 3, 4, t, {"C1"}, 0);
-  }
-  ici::ScanEventInfo end = start;
-  end.kind = ici::ScanEventKind::Ended;
-  end.status = "ok";
-  end.grid.pitchMm = 0.022;
-  end.grid.width = 6;
-  end.grid.height = 4;
-  end.lights = {"C1"};
+  ici::ScanEventInfo end = sendSixByFourScan(a, start);
   EXPECT_EQ(ici::ScanAssembler::resultBytes(end), 24u * 17u);
   a.onEnded("d", end, 0);
   auto done = a.poll(1);
