@@ -292,6 +292,7 @@ def main():
     scans = []    # per scan: dict
     stop_sampling = threading.Event()
     t0 = now()
+    load_start = os.getloadavg()[0]
 
     def sampler():
         while True:
@@ -407,6 +408,7 @@ def main():
             shutil.rmtree(os.path.join(work, "sub", old), ignore_errors=True)
 
     t_end = now() - t0
+    load_end = os.getloadavg()[0]
     time.sleep(1.0)  # a last poll after the last scan
     stop_sampling.set()
     st.join()
@@ -544,7 +546,8 @@ def main():
           f"sampling instant, only raises the peak). With fewer than {MIN_JUDGED_SAMPLES} samples after the warm-up flatness is "
           "reported as not judged.", "",
           f"Last run: {datetime.datetime.utcnow().strftime('%Y-%m-%d %H:%M')} UTC, `{cmd}`, on {platform.node()} "
-          f"({os.cpu_count()} CPUs, shared with other work; `nice -n 10`), embedded config/icid.yaml "
+          f"({os.cpu_count()} CPUs; the soak at nice {os.nice(0)}; 1-minute load average {load_start:.2f} at the first "
+          f"scan, {load_end:.2f} after the last, icid's own threads included), embedded config/icid.yaml "
           f"(sim camera, scene ei-pyramid, TGV on, DDS on loopback){', with ' + ', '.join(a.set) if a.set else ''}.",
           "", "| quantity | value |", "| --- | --- |",
           f"| duration (scanning) | {t_end:.0f} s ({t_end / 60:.1f} min) |",
@@ -578,8 +581,7 @@ def main():
           f"({poller.timeouts} timeouts, {poller.restarts} reconnects); {poller.answers} complete answers read, "
           f"{poller.errors} missed, "
           f"{rate:.1f} answers/s; longest gap between two answers as read by the soak {poller.max_gap:.2f} s "
-          "(client side: mbpoll and the soak run at nice 10 on a shared machine; a late server reply would be an "
-          "mbpoll timeout error) |",
+          "(client side, at the soak's nice level; a late server reply would be an mbpoll timeout error) |",
           f"| /proc samples | {len(samples)}, every {a.sample_s:.0f} s; warm-up {warm_t:.0f} s |",
           f"| violations | {len(violations)} |", ""]
     if violations:
