@@ -18,6 +18,7 @@
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
 #include "drivers/camera/camera_config.h"
+#include "tests/unit/scan_wait.h"
 #include "tests/unit/temp_dir.h"
 #include "tools/sim/sim_spec.h"
 #include "tools/sim/simulate.h"
@@ -186,7 +187,7 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
   daemon.startPipeline();
   waitConnected(daemon);
   ASSERT_TRUE(daemon.start(5).ok);
-  ASSERT_TRUE(daemon.waitIdle(120s));
+  ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   EXPECT_EQ(daemon.state(), ici::DaemonState::Fault);
   const std::string status = daemon.statusJson();
   EXPECT_NE(status.find(victim.filename().string()), std::string::npos) << status;
@@ -201,7 +202,7 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
   ASSERT_TRUE(daemon.reset().ok);
   waitConnected(daemon); // the camera is reopened after its failure
   ASSERT_TRUE(daemon.start(6).ok);
-  ASSERT_TRUE(daemon.waitIdle(120s));
+  ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   EXPECT_EQ(daemon.state(), ici::DaemonState::Idle);
   EXPECT_EQ(daemon.lastScan()->status, "ok");
   EXPECT_EQ(daemon.lastScan()->verdict.result, ici::VerdictResult::None); // no tolerances: not judged
@@ -223,7 +224,7 @@ TEST(Daemon, DroppedFramesAreCountedAndTheRecordingReadsBack) {
   daemon.startPipeline();
   waitConnected(daemon);
   ASSERT_TRUE(daemon.start(9).ok);
-  ASSERT_TRUE(daemon.waitIdle(120s));
+  ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   const auto last = daemon.lastScan();
   ASSERT_TRUE(last);
   EXPECT_EQ(last->status, "ok");
@@ -248,7 +249,7 @@ TEST(Daemon, DroppedFramesAreCountedAndTheRecordingReadsBack) {
   daemon2.startPipeline();
   waitConnected(daemon2);
   ASSERT_TRUE(daemon2.start(10).ok);
-  ASSERT_TRUE(daemon2.waitIdle(120s));
+  ASSERT_TRUE(daemon2.waitIdle(ici::test::kScanHangGuard));
   const auto lost = daemon2.lastScan();
   ASSERT_TRUE(lost);
   EXPECT_EQ(lost->status, "failed");

@@ -18,6 +18,7 @@
 #include "daemon/daemon_config.h"
 #include "drivers/camera/camera_config.h"
 #include "tests/support/gv_fake_camera.h"
+#include "tests/unit/scan_wait.h"
 #include "tests/unit/temp_dir.h"
 #include "tools/sim/renderer.h"
 #include "tools/sim/schedule.h"
@@ -67,7 +68,7 @@ TEST(DaemonGigE, ReconstructsSimulatedFramesServedOverGigEVision) {
   for (int i = 0; i < 500 && !daemon.cameraConnected(); ++i) std::this_thread::sleep_for(10ms);
   ASSERT_TRUE(daemon.cameraConnected()) << daemon.statusJson();
   ASSERT_TRUE(daemon.start(3).ok);
-  ASSERT_TRUE(daemon.waitIdle(120s));
+  ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   const auto last = daemon.lastScan();
   ASSERT_TRUE(last);
   ASSERT_EQ(last->status, "ok") << daemon.statusJson();
