@@ -8,10 +8,7 @@ import platform
 import re
 import sys
 
-ORDER = ["camera-restart", "camera-lost-idle", "camera-silent", "camera-loss-1", "camera-loss-5", "camera-loss-20",
-         "camera-counter-jump", "encoder-stopped", "encoder-frozen", "encoder-backwards",
-         "plc-flood", "plc-misbehave", "plc-start-storm", "dds-killed", "dds-slow",
-         "disk-output", "disk-record", "sigkill"]
+# The rows in table order (dicts keep insertion order): case name -> what the row is.
 WHAT = {
     "camera-restart": "Camera killed mid-scan (SIGKILL of the fake GigE camera), then restarted",
     "camera-lost-idle": "Camera killed while the daemon is idle (no scan running), then restarted",
@@ -78,7 +75,7 @@ def fault_rows(log):
         kv = dict(re.findall(r"(\w+)=(\S+)", head))
         kv["note"] = note.strip()
         rows[kv["case"]] = kv
-    missing = [c for c in ORDER if c not in rows]
+    missing = [c for c in WHAT if c not in rows]
     if missing:
         sys.exit(f"reliability: no RELIABILITY line from {missing} in {log}")
     return rows
@@ -165,7 +162,7 @@ def main():
         "| fault case | detected | in | reported on | data lost | recovered | in | notes |",
         "| --- | --- | ---: | --- | --- | --- | ---: | --- |",
     ]
-    for c in ORDER:
+    for c in WHAT:
         r = rows[c]
         lines.append(f"| {WHAT[c]} | {r['detected']} | {s(r.get('detected_s'))} | {chans(r.get('channels'))} | "
                      f"{r['lost']} | {r['recovered']} | {s(r.get('recovered_s'))} | {r['note']} |")
