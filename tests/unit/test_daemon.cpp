@@ -43,11 +43,6 @@ ici::DaemonConfig replayConfig(const fs::path &scan, const fs::path &out, std::v
   return ici::loadDaemonConfig(std::nullopt, sets);
 }
 
-void waitConnected(const ici::Daemon &d) {
-  for (int i = 0; i < 500 && !d.cameraConnected(); ++i) std::this_thread::sleep_for(10ms);
-  ASSERT_TRUE(d.cameraConnected());
-}
-
 std::string slurp(const fs::path &p) {
   std::ifstream in(p);
   std::stringstream s;
@@ -84,7 +79,7 @@ TEST(Daemon, ReplayedScanEqualsOfflineReconstruction) {
   const ici::DaemonConfig cfg = replayConfig(scan, tmp.path() / "out");
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
   daemon.startPipeline();
-  waitConnected(daemon);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   ASSERT_TRUE(daemon.start(42).ok);
   ASSERT_TRUE(daemon.waitIdle(180s));
   const auto last = daemon.lastScan();
@@ -136,7 +131,7 @@ TEST(Daemon, CommandsInTheWrongStateAreRejectedAndChangeNothing) {
   const ici::DaemonConfig cfg = replayConfig(scan, tmp.path() / "out", {"camera.replay.realtime=true"});
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
   daemon.startPipeline();
-  waitConnected(daemon);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   EXPECT_FALSE(daemon.stop().ok);
   EXPECT_FALSE(daemon.reset().ok);
   EXPECT_FALSE(daemon.abort().ok);
@@ -185,7 +180,7 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
   const ici::DaemonConfig cfg = replayConfig(scan, tmp.path() / "out");
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
   daemon.startPipeline();
-  waitConnected(daemon);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   ASSERT_TRUE(daemon.start(5).ok);
   ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   EXPECT_EQ(daemon.state(), ici::DaemonState::Fault);
@@ -200,7 +195,7 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
 
   fs::rename(kept, victim);
   ASSERT_TRUE(daemon.reset().ok);
-  waitConnected(daemon); // the camera is reopened after its failure
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson(); // the camera is reopened after its failure
   ASSERT_TRUE(daemon.start(6).ok);
   ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   EXPECT_EQ(daemon.state(), ici::DaemonState::Idle);
@@ -222,7 +217,7 @@ TEST(Daemon, DroppedFramesAreCountedAndTheRecordingReadsBack) {
       replayConfig(scan, tmp.path() / "out", {"record.dir=" + (tmp.path() / "rec").string()});
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
   daemon.startPipeline();
-  waitConnected(daemon);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   ASSERT_TRUE(daemon.start(9).ok);
   ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   const auto last = daemon.lastScan();
@@ -247,7 +242,7 @@ TEST(Daemon, DroppedFramesAreCountedAndTheRecordingReadsBack) {
       replayConfig(scan, tmp.path() / "out2", {"scan.max_dropped_fraction=" + std::to_string(share / 2)});
   ici::Daemon daemon2(strict, ici::makeCamera(strict.camera));
   daemon2.startPipeline();
-  waitConnected(daemon2);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon2)) << daemon2.statusJson();
   ASSERT_TRUE(daemon2.start(10).ok);
   ASSERT_TRUE(daemon2.waitIdle(ici::test::kScanHangGuard));
   const auto lost = daemon2.lastScan();

@@ -65,8 +65,7 @@ TEST(DaemonGigE, ReconstructsSimulatedFramesServedOverGigEVision) {
        "output.dir=" + (tmp.path() / "out").string()});
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
   daemon.startPipeline();
-  for (int i = 0; i < 500 && !daemon.cameraConnected(); ++i) std::this_thread::sleep_for(10ms);
-  ASSERT_TRUE(daemon.cameraConnected()) << daemon.statusJson();
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   ASSERT_TRUE(daemon.start(3).ok);
   ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   const auto last = daemon.lastScan();

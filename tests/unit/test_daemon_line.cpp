@@ -22,21 +22,13 @@
 #include "drivers/camera/camera_config.h"
 #include "drivers/encoder/sim_encoder.h"
 #include "drivers/strobe/sim_strobe.h"
+#include "tests/unit/scan_wait.h"
 #include "tests/unit/temp_dir.h"
 #include "tools/sim/schedule.h"
 #include "tools/sim/sim_spec.h"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
-
-namespace {
-
-void waitConnected(const ici::Daemon &d) {
-  for (int i = 0; i < 1000 && !d.cameraConnected(); ++i) std::this_thread::sleep_for(10ms);
-  ASSERT_TRUE(d.cameraConnected());
-}
-
-} // namespace
 
 TEST(DaemonLine, SimStrobePulsesOncePerFrameCounterInSequenceOver1000FramesWithDrops) {
   ici::test::TempDir tmp("icid_line");
@@ -58,7 +50,7 @@ TEST(DaemonLine, SimStrobePulsesOncePerFrameCounterInSequenceOver1000FramesWithD
   devices.strobe = std::move(strobe);
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
   daemon.startPipeline();
-  waitConnected(daemon);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   ASSERT_TRUE(daemon.start(3).ok);
   ASSERT_TRUE(daemon.waitIdle(600s));
   const auto last = daemon.lastScan();
@@ -112,7 +104,8 @@ struct EncoderRun {
   ici::FaultCode fault = ici::FaultCode::None;
 };
 
-EncoderRun runWithEncoder(const fs::path &tmp, const std::string &fallback, uint64_t answerFrames) {
+// void, with the result in *out, so that its ASSERTs stop it (callers wrap it in ASSERT_NO_FATAL_FAILURE).
+void runWithEncoder(const fs::path &tmp, const std::string &fallback, uint64_t answerFrames, EncoderRun *out) {
   // 20 frames/s and the scene's 0.0507 mm step: 1.014 mm/s.
   std::vector<std::string> sets{"camera.sim.scene=ei-flat",
                                 "camera.sim.overrides=[\"transport.frames=48\"]",
@@ -130,13 +123,14 @@ EncoderRun runWithEncoder(const fs::path &tmp, const std::string &fallback, uint
   devices.encoder = std::move(encoder);
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
   daemon.startPipeline();
-  waitConnected(daemon);
-  for (int i = 0; i < 200 && !enc->fresh(); ++i) std::this_thread::sleep_for(10ms);
-  EncoderRun run;
-  EXPECT_TRUE(daemon.start(1).ok);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
+  for (int i = 0; i < 3000 && !enc->fresh(); ++i) std::this_thread::sleep_for(10ms);
+  EncoderRun &run = *out;
+  ASSERT_TRUE(daemon.start(1).ok);
   for (int i = 0; i < 3000 && daemon.counters().framesAcquired < answerFrames; ++i) std::this_thread::sleep_for(5ms);
   enc->setAnswering(false);
-  EXPECT_TRUE(daemon.waitIdle(300s));
+  ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
+  ASSERT_TRUE(daemon.lastScan());
   run.report = *daemon.lastScan();
   run.fault = daemon.counters().faultCode;
   daemon.shutdown();
@@ -147,14 +141,14 @@ EncoderRun runWithEncoder(const fs::path &tmp, const std::string &fallback, uint
   const size_t at = doc.find(key);
   EXPECT_NE(at, std::string::npos) << "scan.json without encoder_fallback_frames";
   if (at != std::string::npos) run.fallbackFrames = std::stoull(doc.substr(at + key.size()));
-  return run;
 }
 
 } // namespace
 
 TEST(DaemonLine, AnEncoderThatStopsAnsweringFailsTheScan) {
   ici::test::TempDir tmp("icid_line");
-  const EncoderRun run = runWithEncoder(tmp.path(), "fault", 10);
+  EncoderRun run;
+  ASSERT_NO_FATAL_FAILURE(runWithEncoder(tmp.path(), "fault", 10, &run));
   EXPECT_EQ(run.report.status, "failed");
   EXPECT_EQ(run.fault, ici::FaultCode::EncoderLost);
   EXPECT_GE(run.report.frames, 10u);
@@ -164,7 +158,8 @@ TEST(DaemonLine, AnEncoderThatStopsAnsweringFailsTheScan) {
 
 TEST(DaemonLine, AnEncoderThatStopsAnsweringIsBridgedAtNominalSpeedWhenConfigured) {
   ici::test::TempDir tmp("icid_line");
-  const EncoderRun run = runWithEncoder(tmp.path(), "nominal", 10);
+  EncoderRun run;
+  ASSERT_NO_FATAL_FAILURE(runWithEncoder(tmp.path(), "nominal", 10, &run));
   EXPECT_EQ(run.report.status, "ok");
   EXPECT_EQ(run.fault, ici::FaultCode::None);
   EXPECT_EQ(run.report.frames, 48u);
@@ -184,7 +179,7 @@ TEST(DaemonLine, AStartWithAStaleEncoderIsRefusedWithTheReason) {
   devices.encoder = std::move(encoder);
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
   daemon.startPipeline();
-  waitConnected(daemon);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   const ici::CommandOutcome o = daemon.start(1);
   EXPECT_FALSE(o.ok);
   EXPECT_EQ(o.refusal, ici::Refusal::Unavailable);
@@ -198,8 +193,9 @@ namespace {
 
 // A paced 48-frame sim scan (the part moves at 1.014 mm/s, 20 frames/s) placed by a SimEncoder that
 // follows the part until the scan has 10 frames, then stands still (frozen counter) or runs back.
-std::string runWithMotionFault(const fs::path &tmp, bool backwards, ici::ScanReport *report,
-                               ici::FaultCode *fault) {
+// void, with the results in the out-parameters, so that its ASSERTs stop it.
+void runWithMotionFault(const fs::path &tmp, bool backwards, ici::ScanReport *report, ici::FaultCode *fault,
+                        std::string *status) {
   std::vector<std::string> sets{"camera.sim.scene=ei-flat",
                                 "camera.sim.overrides=[\"transport.frames=48\"]",
                                 "camera.sim.frame_rate_hz=20",
@@ -221,17 +217,17 @@ std::string runWithMotionFault(const fs::path &tmp, bool backwards, ici::ScanRep
   devices.encoder = std::move(encoder);
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera), std::move(devices));
   daemon.startPipeline();
-  waitConnected(daemon);
-  for (int i = 0; i < 200 && !enc->fresh(); ++i) std::this_thread::sleep_for(10ms);
-  EXPECT_TRUE(daemon.start(1).ok);
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
+  for (int i = 0; i < 3000 && !enc->fresh(); ++i) std::this_thread::sleep_for(10ms);
+  ASSERT_TRUE(daemon.start(1).ok);
   for (int i = 0; i < 3000 && daemon.counters().framesAcquired < 10; ++i) std::this_thread::sleep_for(5ms);
   switchAt->store(static_cast<double>(ici::monotonicNs() - enc->startNs()) * 1e-9);
-  EXPECT_TRUE(daemon.waitIdle(300s));
+  ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
+  ASSERT_TRUE(daemon.lastScan());
   *report = *daemon.lastScan();
   *fault = daemon.counters().faultCode;
-  const std::string status = daemon.statusJson();
+  *status = daemon.statusJson();
   daemon.shutdown();
-  return status;
 }
 
 } // namespace
@@ -240,7 +236,8 @@ TEST(DaemonLine, AFrozenEncoderUnderAMovingPartFailsTheScan) {
   ici::test::TempDir tmp("icid_line");
   ici::ScanReport report;
   ici::FaultCode fault = ici::FaultCode::None;
-  const std::string status = runWithMotionFault(tmp.path(), false, &report, &fault);
+  std::string status;
+  ASSERT_NO_FATAL_FAILURE(runWithMotionFault(tmp.path(), false, &report, &fault, &status));
   EXPECT_EQ(report.status, "failed");
   EXPECT_EQ(fault, ici::FaultCode::EncoderLost);
   EXPECT_LT(report.frames, 48u);
@@ -251,7 +248,8 @@ TEST(DaemonLine, AnEncoderRunningBackwardsFailsTheScan) {
   ici::test::TempDir tmp("icid_line");
   ici::ScanReport report;
   ici::FaultCode fault = ici::FaultCode::None;
-  const std::string status = runWithMotionFault(tmp.path(), true, &report, &fault);
+  std::string status;
+  ASSERT_NO_FATAL_FAILURE(runWithMotionFault(tmp.path(), true, &report, &fault, &status));
   EXPECT_EQ(report.status, "failed");
   EXPECT_EQ(fault, ici::FaultCode::EncoderLost);
   EXPECT_LT(report.frames, 48u);

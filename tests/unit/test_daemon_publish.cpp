@@ -15,6 +15,7 @@
 #include "daemon/daemon_config.h"
 #include "drivers/camera/camera_config.h"
 #include "drivers/dds/memory_publisher.h"
+#include "tests/unit/scan_wait.h"
 #include "tests/unit/temp_dir.h"
 #include "tools/sim/sim_spec.h"
 #include "tools/sim/simulate.h"
@@ -35,10 +36,9 @@ ici::DaemonConfig replayConfig(const fs::path &scan, const fs::path &out, std::v
 // Runs one scan; returns its id.
 std::string runScan(ici::Daemon &daemon) {
   daemon.startPipeline();
-  for (int i = 0; i < 500 && !daemon.cameraConnected(); ++i) std::this_thread::sleep_for(10ms);
-  EXPECT_TRUE(daemon.cameraConnected());
+  EXPECT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
   EXPECT_TRUE(daemon.start(5).ok);
-  EXPECT_TRUE(daemon.waitIdle(180s));
+  EXPECT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
   const auto last = daemon.lastScan();
   EXPECT_TRUE(last);
   return last ? last->id : "";
