@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "core/simd_clones.h"
+
 namespace ici {
 
 namespace {
@@ -15,7 +17,7 @@ int reflectIndex(int i, int n) {
 
 } // namespace
 
-void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
+ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
   CV_Assert(src.type() == CV_32FC1 && side >= 1 && side % 2 == 1 && src.data != dst.data);
   const int rows = src.rows, cols = src.cols, r = side / 2;
   horiz_.create(rows, cols, CV_32F);
@@ -27,17 +29,37 @@ void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
   };
   auto at = [&](int i) { return reflect_[static_cast<size_t>(i + r + 1)]; };
 
-  // Horizontal running sums (double: no drift over long rows).
+  // Horizontal running sums (double: no drift over long rows). Each row's sum is one chain of dependent
+  // additions; kLanes rows advance side by side so that their chains overlap in the pipeline. Every
+  // row still adds the same terms in the same order, so the result does not depend on the grouping.
   table(cols);
-  for (int v = 0; v < rows; ++v) {
-    const float *s = src.ptr<float>(v);
-    float *h = horiz_.ptr<float>(v);
-    double sum = 0.0;
-    for (int i = -r; i <= r; ++i) sum += s[at(i)];
-    h[0] = static_cast<float>(sum);
+  constexpr int kLanes = 4;
+  for (int v0 = 0; v0 < rows; v0 += kLanes) {
+    const int lanes = std::min(kLanes, rows - v0);
+    const float *s[kLanes];
+    float *h[kLanes];
+    double sum[kLanes] = {};
+    for (int j = 0; j < lanes; ++j) {
+      s[j] = src.ptr<float>(v0 + j);
+      h[j] = horiz_.ptr<float>(v0 + j);
+      for (int i = -r; i <= r; ++i) sum[j] += s[j][at(i)];
+      h[j][0] = static_cast<float>(sum[j]);
+    }
+    if (lanes < kLanes) {
+      for (int j = 0; j < lanes; ++j) {
+        for (int u = 1; u < cols; ++u) {
+          sum[j] += s[j][at(u + r)] - s[j][at(u - r - 1)];
+          h[j][u] = static_cast<float>(sum[j]);
+        }
+      }
+      continue;
+    }
     for (int u = 1; u < cols; ++u) {
-      sum += s[at(u + r)] - s[at(u - r - 1)];
-      h[u] = static_cast<float>(sum);
+      const int add = at(u + r), sub = at(u - r - 1);
+      for (int j = 0; j < kLanes; ++j) {
+        sum[j] += s[j][add] - s[j][sub];
+        h[j][u] = static_cast<float>(sum[j]);
+      }
     }
   }
   // Vertical running sums per column.
@@ -59,20 +81,47 @@ void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
   }
 }
 
-void WindowFilter::minFilter(cv::Mat &img, int k) {
+void WindowFilter::rowMaskMean(const std::vector<uint8_t> &rowOn, int side, std::vector<float> &mean) {
+  CV_Assert(side >= 1 && side % 2 == 1);
+  const int rows = static_cast<int>(rowOn.size()), r = side / 2;
+  mean.resize(rowOn.size());
+  const double norm = 1.0 / (static_cast<double>(side) * side); // as boxMean
+  // A row of ones sums to `side` across the window (reflected columns are ones too).
+  auto on = [&](int i) { return rowOn[static_cast<size_t>(reflectIndex(i, rows))] ? side : 0; };
+  int64_t sum = 0;
+  for (int i = -r; i <= r; ++i) sum += on(i);
+  for (int v = 0; v < rows; ++v) {
+    if (v > 0) sum += on(v + r) - on(v - r - 1);
+    mean[static_cast<size_t>(v)] = static_cast<float>(static_cast<double>(sum) * norm);
+  }
+}
+
+ICI_SIMD_CLONES void WindowFilter::minFilter(cv::Mat &img, int k) {
   CV_Assert(img.type() == CV_32FC1 && k >= 1);
   if (k == 1) return;
   const int rows = img.rows, cols = img.cols, a = k / 2; // window [x − a, x − a + k − 1]
   horiz_.create(rows, cols, CV_32F);
+  // Columns whose window lies inside the row, [a, cols − k + a], take the window's minimum tap by tap
+  // over the whole row (the comparisons vectorise, each column in the same order as the border ones).
+  const int uLo = std::min(a, cols), uHi = std::max(uLo, cols - k + a + 1);
   for (int v = 0; v < rows; ++v) {
     const float *s = img.ptr<float>(v);
     float *h = horiz_.ptr<float>(v);
-    for (int u = 0; u < cols; ++u) {
+    auto border = [&](int u) {
       const int lo = std::max(0, u - a), hi = std::min(cols - 1, u - a + k - 1);
       float m = s[lo];
       for (int i = lo + 1; i <= hi; ++i) m = std::min(m, s[i]);
       h[u] = m;
+    };
+    for (int u = 0; u < uLo; ++u) border(u);
+    if (uHi > uLo) {
+      std::copy(s + uLo - a, s + uHi - a, h + uLo);
+      for (int i = 1; i < k; ++i) {
+        const float *t = s + uLo - a + i;
+        for (int u = 0; u < uHi - uLo; ++u) h[uLo + u] = std::min(h[uLo + u], t[u]);
+      }
     }
+    for (int u = uHi; u < cols; ++u) border(u);
   }
   line_.resize(static_cast<size_t>(cols));
   for (int v = 0; v < rows; ++v) {

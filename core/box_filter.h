@@ -3,6 +3,7 @@
 // filter engine (and its buffers) on every call, thousands of times per frame. Both are separable and
 // computed with running sums/minima over reused rows. Thread-bound: one instance per matcher.
 
+#include <cstdint>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -18,6 +19,10 @@ public:
   // In place: each pixel becomes the minimum over a k × k window whose anchor is at (k/2, k/2)
   // (cv::erode with a rectangle, pixels outside the image ignored).
   void minFilter(cv::Mat &img, int k);
+  // mean[v] = what boxMean gives in row v of an image whose row v is all ones where rowOn[v] and all
+  // zeros elsewhere (the same in every column), bit for bit: its sums are small integers, exact in any
+  // order.
+  void rowMaskMean(const std::vector<uint8_t> &rowOn, int side, std::vector<float> &mean);
 
 private:
   cv::Mat horiz_;             // horizontal pass

@@ -1,10 +1,14 @@
 #include "core/matcher.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 #include <opencv2/imgproc.hpp>
+
+#include "core/simd_clones.h"
 
 namespace ici {
 namespace {
@@ -102,6 +106,100 @@ void warpV(const cv::Mat &src, cv::Mat &dst, float shift, float offset, DispRow 
   }
 }
 
+// Branch-free selection, bit for bit the same as `m ? a : b` for a mask m of all ones or all zeros: GCC
+// vectorises the loops written with it, where it leaves a ternary of floats as a branch.
+inline int32_t bitsOf(float x) { return std::bit_cast<int32_t>(x); }
+inline float pick(int32_t m, float a, float b) { return std::bit_cast<float>((bitsOf(a) & m) | (bitsOf(b) & ~m)); }
+inline int32_t maskOf(bool c) { return -static_cast<int32_t>(c); }
+// std::isfinite(x) as a mask (a comparison, which vectorises; std::isfinite does not).
+inline int32_t finiteMask(float x) { return maskOf(std::abs(x) <= std::numeric_limits<float>::max()); }
+
+// One step of a running minimum over a row, remembering where it was found: best[u] = x[u] and at[u] =
+// code where x[u] < best[u] (the first of equal values wins). Written as a bit blend, which GCC
+// vectorises (a conditional store it does not).
+inline void argminStep(float *__restrict best, int *__restrict at, const float *__restrict x, int n, int code) {
+  for (int u = 0; u < n; ++u) {
+    const float b = best[u], xv = x[u];
+    const int a = at[u];
+    const int lower = -static_cast<int>(xv < b);
+    best[u] = std::min(b, xv);
+    at[u] = (code & lower) | (a & ~lower);
+  }
+}
+
+// second[u] = min(second[u], x[u]) over the offsets o more than one away from best[u].
+inline void secondStep(float *__restrict second, const int *__restrict best, const float *__restrict x, int n,
+                       int o) {
+  for (int u = 0; u < n; ++u) {
+    const int d = best[u] - o;
+    const float c = second[u], xv = x[u];
+    second[u] = ((d > 1) | (d < -1)) & (xv < c) ? xv : c;
+  }
+}
+
+// The integer search's cost image in one pass over the frames: diff(v, u) = |ref(v, u) − tgt(y)| with
+// y = v + shift + (pred(v, u) + r) linearly interpolated along v (pred = 0 without a prediction), and
+// ok(v, u) = 1 where y falls inside the target frame (diff = 0 and ok = 0 elsewhere). Returns whether any
+// pixel fell outside, and how. The same arithmetic, in the same order, as warpV<false> followed by
+// the difference, without the warped image in between.
+enum class Outside { None, WholeRows, Pixels }; // WholeRows: each row of `ok` is all 0 or all 1
+template <class PredRow>
+Outside absDiffV(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, PredRow pred, cv::Mat &diff,
+              cv::Mat &ok) {
+  const int rows = ref.rows;
+  const int cols = ref.cols;
+  const float maxY = static_cast<float>(rows - 1);
+  bool rowsOut = false, pixelsOut = false;
+  for (int v = 0; v < rows; ++v) {
+    const float *a = ref.ptr<float>(v);
+    const float *pr = pred(v);
+    float *d = diff.ptr<float>(v);
+    float *k = ok.ptr<float>(v);
+    const float base = static_cast<float>(v) + shift;
+    if (pr == nullptr) { // one y for the whole row
+      const float y = base + r;
+      if (!(y >= 0.0f && y <= maxY)) {
+        std::fill_n(d, cols, 0.0f);
+        std::fill_n(k, cols, 0.0f);
+        rowsOut = true;
+        continue;
+      }
+      const int y0 = static_cast<int>(y);
+      const float t = y - static_cast<float>(y0);
+      const float *__restrict s0 = tgt.ptr<float>(y0);
+      const float *__restrict s1 = tgt.ptr<float>(std::min(y0 + 1, rows - 1));
+      const float *__restrict ar = a;
+      float *__restrict dr = d;
+      float *__restrict kr = k;
+      int32_t outside = 0;
+      for (int u = 0; u < cols; ++u) {
+        const float b = (1.0f - t) * s0[u] + t * s1[u];
+        const int32_t in = finiteMask(b);
+        dr[u] = pick(in, std::abs(ar[u] - b), 0.0f);
+        kr[u] = pick(in, 1.0f, 0.0f);
+        outside |= ~in;
+      }
+      pixelsOut |= outside != 0; // a non-finite target pixel
+      continue;
+    }
+    for (int u = 0; u < cols; ++u) {
+      const float y = base + (pr[u] + r);
+      float b = NAN;
+      if (y >= 0.0f && y <= maxY) {
+        const int y0 = static_cast<int>(y);
+        const float t = y - static_cast<float>(y0);
+        const int y1 = std::min(y0 + 1, rows - 1);
+        b = (1.0f - t) * tgt.ptr<float>(y0)[u] + t * tgt.ptr<float>(y1)[u];
+      }
+      const bool in = std::isfinite(b);
+      d[u] = in ? std::abs(a[u] - b) : 0.0f;
+      k[u] = in ? 1.0f : 0.0f;
+      pixelsOut |= !in;
+    }
+  }
+  return pixelsOut ? Outside::Pixels : rowsOut ? Outside::WholeRows : Outside::None;
+}
+
 } // namespace
 
 void gradientV(const cv::Mat &image, cv::Mat &grad) {
@@ -120,7 +218,7 @@ void gradientV(const cv::Mat &image, cv::Mat &grad) {
 
 PairMatcher::PairMatcher(const MatchParams &params) : params_(params) {}
 
-void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
+ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
                         const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
   CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
   CV_Assert(hi >= lo);
@@ -136,46 +234,48 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
   for (auto &c : costs_) { // grow only: the cascade root searches more offsets than the rest
     if (c.size() < static_cast<size_t>(nOff)) c.resize(static_cast<size_t>(nOff));
   }
+  absDiff_.create(ref.size(), CV_32F);
+  valid_.create(ref.size(), CV_32F);
   for (int o = 0; o < nOff; ++o) {
     const float r = static_cast<float>(lo + o);
-    if (havePred) {
-      // Offsets are relative to the per-pixel prediction.
-      predShift_.create(prediction.size(), CV_32F); // not cv::add: it allocates per call
-      for (int v = 0; v < prediction.rows; ++v) {
-        const float *p = prediction.ptr<float>(v);
-        float *q = predShift_.ptr<float>(v);
-        for (int u = 0; u < prediction.cols; ++u) q[u] = p[u] + r;
-      }
-      warpV<false>(tgt, warped_, shift, 0.0f, [&](int v) { return predShift_.ptr<float>(v); });
-    } else {
-      warpV<false>(tgt, warped_, shift, r, [](int) { return static_cast<const float *>(nullptr); });
-    }
-    absDiff_.create(ref.size(), CV_32F);
-    valid_.create(ref.size(), CV_32F);
-    bool anyInvalid = false;
-    for (int v = 0; v < rows; ++v) {
-      const float *a = ref.ptr<float>(v);
-      const float *b = warped_.ptr<float>(v);
-      float *d = absDiff_.ptr<float>(v);
-      float *ok = valid_.ptr<float>(v);
-      for (int u = 0; u < cols; ++u) {
-        const bool in = std::isfinite(b[u]);
-        d[u] = in ? std::abs(a[u] - b[u]) : 0.0f;
-        ok[u] = in ? 1.0f : 0.0f;
-        anyInvalid |= !in;
-      }
+    // Offsets are relative to the per-pixel prediction, when there is one.
+    const Outside outside =
+        havePred ? absDiffV(ref, tgt, shift, r, [&](int v) { return prediction.ptr<float>(v); }, absDiff_, valid_)
+                 : absDiffV(ref, tgt, shift, r, [](int) { return static_cast<const float *>(nullptr); }, absDiff_,
+                            valid_);
+    if (outside == Outside::WholeRows) {
+      rowOn_.resize(static_cast<size_t>(rows));
+      for (int v = 0; v < rows; ++v) rowOn_[static_cast<size_t>(v)] = valid_.ptr<float>(v)[0] > 0;
     }
     // Mean absolute difference over the valid part of each window: a window that reaches past the
     // target's border must not prefer the offsets that push fewer of its pixels outside.
     for (int c = 0; c < nCh; ++c) {
       filter_.boxMean(absDiff_, costs_[c][o], params_.windows[c]);
-      if (!anyInvalid) continue;
+      if (outside == Outside::None) continue;
+      if (outside == Outside::WholeRows) {
+        // Whole rows outside (no prediction: the offset pushes the frame's first or last rows past the
+        // target): the valid fraction is one number per row, the same boxMean of the row mask gives.
+        // Rows whose window is all valid divide by exactly 1 and are left as they are.
+        filter_.rowMaskMean(rowOn_, params_.windows[c], rowMean_);
+        for (int v = 0; v < rows; ++v) {
+          float *cp = costs_[c][o].ptr<float>(v);
+          const float n = rowMean_[static_cast<size_t>(v)];
+          if (!rowOn_[static_cast<size_t>(v)] || !(n > 0.25f)) {
+            std::fill_n(cp, cols, kInvalidCost);
+          } else if (n != 1.0f) {
+            for (int u = 0; u < cols; ++u) cp[u] = cp[u] / n;
+          }
+        }
+        continue;
+      }
       filter_.boxMean(valid_, box_, params_.windows[c]);
       for (int v = 0; v < rows; ++v) {
-        float *cp = costs_[c][o].ptr<float>(v);
-        const float *n = box_.ptr<float>(v);
-        const float *ok = valid_.ptr<float>(v);
-        for (int u = 0; u < cols; ++u) cp[u] = (ok[u] > 0 && n[u] > 0.25f) ? cp[u] / n[u] : kInvalidCost;
+        float *__restrict cp = costs_[c][o].ptr<float>(v);
+        const float *__restrict n = box_.ptr<float>(v);
+        const float *__restrict ok = valid_.ptr<float>(v);
+        for (int u = 0; u < cols; ++u) { // n > 0.25 where it is used: the std::max changes nothing there
+          cp[u] = pick(maskOf((ok[u] > 0) & (n[u] > 0.25f)), cp[u] / std::max(n[u], 0.25f), kInvalidCost);
+        }
       }
     }
     // Shiftable windows: each pixel takes the best of the windows that contain it, not only the one
@@ -203,24 +303,28 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
     q.create(ref.size(), CV_32F);
     std::vector<const float *> &cp = costRows_;
     cp.resize(static_cast<size_t>(nOff)); // capacity kept between calls
+    rowBest_.resize(static_cast<size_t>(cols));
+    rowMin_.resize(static_cast<size_t>(cols));
+    rowSecond_.resize(static_cast<size_t>(cols));
+    int *bestOf = rowBest_.data();
+    float *c1Of = rowMin_.data();
+    float *c2Of = rowSecond_.data();
     for (int v = 0; v < rows; ++v) {
       for (int o = 0; o < nOff; ++o) cp[o] = costs_[c][o].ptr<float>(v);
       float *dp = d.ptr<float>(v);
       float *qp = q.ptr<float>(v);
       const float *pp = havePred ? prediction.ptr<float>(v) : nullptr;
+      // The lowest cost and its offset (the first, on ties), then the lowest cost more than one offset
+      // away from it: offset by offset over the whole row, so that the comparisons vectorise.
+      std::copy_n(cp[0], cols, c1Of);
+      std::fill_n(bestOf, cols, 0);
+      for (int o = 1; o < nOff; ++o) argminStep(c1Of, bestOf, cp[o], cols, o);
+      std::fill_n(c2Of, cols, std::numeric_limits<float>::infinity());
+      for (int o = 0; o < nOff; ++o) secondStep(c2Of, bestOf, cp[o], cols, o);
       for (int u = 0; u < cols; ++u) {
-        int best = 0;
-        float c1 = cp[0][u];
-        for (int o = 1; o < nOff; ++o) {
-          if (cp[o][u] < c1) {
-            c1 = cp[o][u];
-            best = o;
-          }
-        }
-        float c2 = std::numeric_limits<float>::infinity();
-        for (int o = 0; o < nOff; ++o) {
-          if (std::abs(o - best) > 1) c2 = std::min(c2, cp[o][u]);
-        }
+        const int best = bestOf[u];
+        const float c1 = c1Of[u];
+        const float c2 = c2Of[u];
         float sub = 0.0f;
         float edge = 1.0f;
         if (best > 0 && best < nOff - 1) {
@@ -280,24 +384,24 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
   for (int it = 0; it < std::max(1, params_.refineIterations); ++it) {
     warpV<true>(tgt, warped_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
     for (int v = 0; v < rows; ++v) {
-      const float *a = ref.ptr<float>(v);
-      const float *b = warped_.ptr<float>(v);
-      const float *g = refGradV.ptr<float>(v);
-      float *e = err_.ptr<float>(v);
-      float *pr = prod_.ptr<float>(v);
-      float *gg = g2_.ptr<float>(v);
-      float *ee = e2_.ptr<float>(v);
-      const float *fr = fused_.ptr<float>(v);
+      const float *__restrict a = ref.ptr<float>(v);
+      const float *__restrict b = warped_.ptr<float>(v);
+      const float *__restrict g = refGradV.ptr<float>(v);
+      float *__restrict e = err_.ptr<float>(v);
+      float *__restrict pr = prod_.ptr<float>(v);
+      float *__restrict gg = g2_.ptr<float>(v);
+      float *__restrict ee = e2_.ptr<float>(v);
+      const float *__restrict fr = fused_.ptr<float>(v);
       for (int u = 0; u < cols; ++u) {
-        const bool ok = std::isfinite(b[u]);
-        const float ev = ok ? a[u] - b[u] : 0.0f;
-        e[u] = ok ? ev : NAN;
+        const int32_t ok = finiteMask(b[u]);
+        const float ev = pick(ok, a[u] - b[u], 0.0f);
+        e[u] = pick(ok, ev, NAN);
         // Gauss–Newton for one disparity per window, each pixel linearised at its own current estimate
         // f: δ = Σ g²·f + Σ g·e over Σ g². (The plain update f + Σ g·e / Σ g² would keep each pixel's
         // deviation from its window mean forever, and with it the noise of the cascade prediction.)
-        pr[u] = ok ? g[u] * ev + g[u] * g[u] * fr[u] : 0.0f;
-        gg[u] = ok ? g[u] * g[u] : 0.0f;
-        ee[u] = ok ? ev * ev : kInvalidCost;
+        pr[u] = pick(ok, g[u] * ev + g[u] * g[u] * fr[u], 0.0f);
+        gg[u] = pick(ok, g[u] * g[u], 0.0f);
+        ee[u] = pick(ok, ev * ev, kInvalidCost);
       }
     }
     const bool last = it + 1 >= params_.refineIterations;
@@ -309,17 +413,43 @@ void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::M
       filter_.boxMean(prod_, box_, side);
       filter_.boxMean(g2_, hess_[c], side);
       if (last || reach > 0) filter_.boxMean(e2_, resid_[c], side);
+      const int span = 2 * reach + 1;
+      rowMin_.resize(static_cast<size_t>(cols));
+      rowBest_.resize(static_cast<size_t>(cols));
+      float *bestRes = rowMin_.data();
+      int *bestAt = rowBest_.data(); // 0: the pixel's own window; k > 0: neighbour k − 1 in scan order
+      // Interior columns, whose neighbourhood lies inside the row: neighbour by neighbour over the
+      // whole row, in the same scan order as the border columns below, so that the comparisons vectorise.
+      const int uLo = std::min(reach, cols), uHi = std::max(uLo, cols - reach);
       for (int v = 0; v < rows; ++v) {
         const float *f = fused_.ptr<float>(v);
         const float *e = err_.ptr<float>(v);
         float *dp = disp_[c].ptr<float>(v);
+        if (reach > 0) {
+          std::copy_n(resid_[c].ptr<float>(v), cols, bestRes);
+          std::fill_n(bestAt, cols, 0);
+          for (int dv = -reach; dv <= reach; ++dv) {
+            const int vv = v + dv;
+            if (vv < 0 || vv >= rows) continue;
+            const float *rr = resid_[c].ptr<float>(vv);
+            for (int du = -reach; du <= reach; ++du) {
+              const int code = (dv + reach) * span + (du + reach) + 1;
+              argminStep(bestRes + uLo, bestAt + uLo, rr + du + uLo, uHi - uLo, code);
+            }
+          }
+        }
         for (int u = 0; u < cols; ++u) {
           if (!std::isfinite(e[u])) { // the pixel's own partner lies outside the target frame
             dp[u] = NAN;
             continue;
           }
           int bv = v, bu = u;
-          if (reach > 0) {
+          if (reach > 0 && u >= uLo && u < uHi) {
+            if (const int k = bestAt[u]; k > 0) {
+              bv = v + (k - 1) / span - reach;
+              bu = u + (k - 1) % span - reach;
+            }
+          } else if (reach > 0) { // border columns: the neighbourhood is cut at the row's ends
             float best = resid_[c].ptr<float>(v)[u];
             for (int dv = -reach; dv <= reach; ++dv) {
               const int vv = v + dv;

@@ -2,6 +2,7 @@
 // Two-view matching along v between frames of one light (DESIGN §4.2). Thread-bound: one PairMatcher per
 // worker; it keeps scratch buffers sized at the first call so later calls of the same size do not allocate.
 
+#include <cstdint>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -36,12 +37,16 @@ private:
   MatchParams params_;
   double noiseSigma_ = 0.0;
   // Scratch, reused between calls.
-  cv::Mat predShift_, warped_, absDiff_, valid_, err_, prod_, box_, g2_, e2_, fused_;
+  cv::Mat warped_, absDiff_, valid_, err_, prod_, box_, g2_, e2_, fused_;
   std::vector<cv::Mat> hess_, resid_;
   std::vector<float> sample_;
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
   std::vector<const float *> costRows_;
+  std::vector<int> rowBest_;                  // integer search, per column of one row: best offset,
+  std::vector<float> rowMin_, rowSecond_;     // its cost, and the best cost away from it
+  std::vector<uint8_t> rowOn_;                // integer search: rows of the target inside the frame
+  std::vector<float> rowMean_;                // and their windowed fraction
   WindowFilter filter_;
 };
 

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <random>
 #include <cstdlib>
+#include <cstring>
+#include <utility>
 
 #include "core/matcher.h"
 
@@ -110,4 +112,31 @@ TEST(Matcher, PredictionCentresTheSearch) {
   cv::Mat pred(rows, cols, CV_32F, cv::Scalar(6.0));
   matcher.match(ref, grad, tgt, shift, pred, -2, 2, est);
   EXPECT_NEAR(est.disparity.at<float>(40, 32), d, 0.03);
+}
+
+TEST(Matcher, AZeroPredictionGivesTheSameResultBitForBit) {
+  // Without a prediction the integer search treats target rows outside the frame as whole rows (one
+  // valid fraction per row); with a prediction of 0 it takes the per-pixel path. Both must agree to
+  // the bit, at every pixel, near the borders included.
+  Texture tex(5);
+  const int rows = 90, cols = 70;
+  const double shift = 7.6;
+  const cv::Mat ref = render(tex, rows, cols, 0.0, 0.003, 1);
+  const cv::Mat tgt = render(tex, rows, cols, shift + 1.3, 0.003, 2);
+  cv::Mat grad;
+  ici::gradientV(ref, grad);
+  ici::PairMatcher plain(ici::MatchParams{}), predicted(ici::MatchParams{});
+  ici::PairEstimate a, b;
+  plain.match(ref, grad, tgt, shift, cv::Mat(), -8, 7, a);
+  predicted.match(ref, grad, tgt, shift, cv::Mat(rows, cols, CV_32F, cv::Scalar(0.0)), -8, 7, b);
+  for (const auto &[x, y] : {std::pair{&a.disparity, &b.disparity}, std::pair{&a.confidence, &b.confidence},
+                             std::pair{&a.sigmaPx, &b.sigmaPx}}) {
+    ASSERT_EQ(x->size(), y->size());
+    EXPECT_EQ(std::memcmp(x->data, y->data, x->total() * x->elemSize()), 0);
+  }
+  EXPECT_EQ(plain.lastNoiseSigma(), predicted.lastNoiseSigma());
+  // And the borders were really in play: rows near the bottom have no partner for some offsets.
+  int invalid = 0;
+  for (int v = 0; v < rows; ++v) invalid += std::isnan(a.disparity.at<float>(v, 35)) ? 1 : 0;
+  EXPECT_GT(invalid, 0);
 }
