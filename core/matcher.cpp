@@ -413,6 +413,13 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
       filter_.boxMean(prod_, box_, side);
       filter_.boxMean(g2_, hess_[c], side);
       if (last || reach > 0) filter_.boxMean(e2_, resid_[c], side);
+      // Every window's solution Σ(g·e + g²·f) / Σg², divided here in one vectorised pass; the pass below
+      // only looks up the chosen window's (and uses it where that window's Σg² > 1e-12).
+      for (int v = 0; v < rows; ++v) {
+        float *__restrict q = box_.ptr<float>(v);
+        const float *__restrict h = hess_[c].ptr<float>(v);
+        for (int u = 0; u < cols; ++u) q[u] = q[u] / h[u];
+      }
       const int span = 2 * reach + 1;
       rowMin_.resize(static_cast<size_t>(cols));
       rowBest_.resize(static_cast<size_t>(cols));
@@ -464,9 +471,8 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
               }
             }
           }
-          const float num = box_.ptr<float>(bv)[bu];
           const float den = hess_[c].ptr<float>(bv)[bu];
-          const float solved = den > 1e-12f ? num / den : f[u];
+          const float solved = den > 1e-12f ? box_.ptr<float>(bv)[bu] : f[u];
           dp[u] = std::clamp(solved, f[u] - 0.5f, f[u] + 0.5f);
         }
       }
