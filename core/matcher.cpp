@@ -64,9 +64,10 @@ const LanczosTable &lanczos() {
   return table;
 }
 
-// dst(v, u) = src(v + shift + d(v, u), u); NaN where the sample falls outside the frame.
-// `disp(v)` returns a pointer to the row of per-pixel offsets d, or nullptr for a constant `offset`.
-template <bool kLanczos, class DispRow>
+// dst(v, u) = src(v + shift + d(v, u), u), Lanczos-4 interpolated; NaN where the sample falls outside
+// the frame. `disp(v)` returns a pointer to the row of per-pixel offsets d, or nullptr for a constant
+// `offset`. (The integer search interpolates linearly, fused with its difference: absDiffV.)
+template <class DispRow>
 void warpV(const cv::Mat &src, cv::Mat &dst, float shift, float offset, DispRow disp) {
   const int rows = src.rows;
   const int cols = src.cols;
@@ -85,23 +86,18 @@ void warpV(const cv::Mat &src, cv::Mat &dst, float shift, float offset, DispRow 
       }
       const int y0 = static_cast<int>(y);
       const float t = y - static_cast<float>(y0);
-      if constexpr (kLanczos) {
-        const float *w = lt.w[static_cast<int>(t * kFrac + 0.5f)];
-        float acc = 0.0f;
-        if (y0 >= 3 && y0 + 4 < rows) {
-          const float *col = src.ptr<float>(y0 - 3) + u;
-          for (int k = 0; k < kTaps; ++k) acc += w[k] * col[k * stride];
-        } else {
-          for (int k = 0; k < kTaps; ++k) {
-            const int yy = std::clamp(y0 + k - 3, 0, rows - 1);
-            acc += w[k] * src.ptr<float>(yy)[u];
-          }
-        }
-        out[u] = acc;
+      const float *w = lt.w[static_cast<int>(t * kFrac + 0.5f)];
+      float acc = 0.0f;
+      if (y0 >= 3 && y0 + 4 < rows) {
+        const float *col = src.ptr<float>(y0 - 3) + u;
+        for (int k = 0; k < kTaps; ++k) acc += w[k] * col[k * stride];
       } else {
-        const int y1 = std::min(y0 + 1, rows - 1);
-        out[u] = (1.0f - t) * src.ptr<float>(y0)[u] + t * src.ptr<float>(y1)[u];
+        for (int k = 0; k < kTaps; ++k) {
+          const int yy = std::clamp(y0 + k - 3, 0, rows - 1);
+          acc += w[k] * src.ptr<float>(yy)[u];
+        }
       }
+      out[u] = acc;
     }
   }
 }
@@ -140,12 +136,12 @@ inline void secondStep(float *__restrict second, const int *__restrict best, con
 // The integer search's cost image in one pass over the frames: diff(v, u) = |ref(v, u) − tgt(y)| with
 // y = v + shift + (pred(v, u) + r) linearly interpolated along v (pred = 0 without a prediction), and
 // ok(v, u) = 1 where y falls inside the target frame (diff = 0 and ok = 0 elsewhere). Returns whether any
-// pixel fell outside, and how. The same arithmetic, in the same order, as warpV<false> followed by
-// the difference, without the warped image in between.
+// pixel fell outside, and how. The same arithmetic, in the same order, as a linear warp of the whole
+// target followed by the difference, without the warped image in between.
 enum class Outside { None, WholeRows, Pixels }; // WholeRows: each row of `ok` is all 0 or all 1
 template <class PredRow>
 Outside absDiffV(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, PredRow pred, cv::Mat &diff,
-              cv::Mat &ok) {
+                 cv::Mat &ok) {
   const int rows = ref.rows;
   const int cols = ref.cols;
   const float maxY = static_cast<float>(rows - 1);
@@ -382,7 +378,7 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   g2_.create(ref.size(), CV_32F);
   e2_.create(ref.size(), CV_32F);
   for (int it = 0; it < std::max(1, params_.refineIterations); ++it) {
-    warpV<true>(tgt, warped_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
+    warpV(tgt, warped_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
     for (int v = 0; v < rows; ++v) {
       const float *__restrict a = ref.ptr<float>(v);
       const float *__restrict b = warped_.ptr<float>(v);
