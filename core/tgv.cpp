@@ -29,6 +29,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "core/simd_clones.h"
+
 namespace ici {
 namespace {
 
@@ -120,17 +122,7 @@ ascendPixel(int j, int jn, float hasX, float hasY, const float *__restrict ub, c
   q12[j] = z * sq;
 }
 
-// The row kernels are cloned for AVX-512 and AVX2 (GCC function multiversioning, chosen once at load
-// time by the CPU); the default clone is the baseline build. All clones do the same float operations
-// in the same order per pixel, but FMA contraction may differ: results agree within float rounding.
-// Not under ThreadSanitizer: the clones' ifunc resolvers run while the dynamic loader relocates, before
-// the TSan runtime is up, and their instrumented code crashes the program at load.
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_THREAD__)
-#define ICI_TGV_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
-#else
-#define ICI_TGV_CLONES
-#endif
-
+// The row kernels are cloned for AVX-512 and AVX2 (ICI_TGV_CLONES, core/simd_clones.h).
 ICI_TGV_CLONES __attribute__((noinline)) void dualRow(const float *__restrict ub, const float *__restrict ubN,
                                                      const float *__restrict wb1, const float *__restrict wb1N,
                                                      const float *__restrict wb2, const float *__restrict wb2N,
