@@ -76,8 +76,12 @@ TEST_F(AravisCameraProcess, StreamsThenReportsTheKilledCameraAndReconnects) {
   fake->kill(SIGKILL);
   GrabStatus st = GrabStatus::Frame;
   int grabs = 0;
+  uint64_t late = 0; // frames the fake sent before it died, still queued: delivered and counted
   // Frames already queued may still come; then the silence is noticed (no_frame_timeout_ms = 1 s).
-  while (st != GrabStatus::Error && grabs++ < 40) st = cam.grab(frame, meta, 250ms);
+  while (st != GrabStatus::Error && grabs++ < 40) {
+    st = cam.grab(frame, meta, 250ms);
+    late += st == GrabStatus::Frame ? 1 : 0;
+  }
   ASSERT_EQ(st, GrabStatus::Error);
   EXPECT_NE(cam.lastError().find("127.0.0.1: "), std::string::npos) << cam.lastError();
   EXPECT_FALSE(cam.health().connected);
@@ -93,7 +97,7 @@ TEST_F(AravisCameraProcess, StreamsThenReportsTheKilledCameraAndReconnects) {
   const ici::CameraHealth h = cam.health();
   EXPECT_EQ(h.reconnects, 1u);
   EXPECT_TRUE(h.connected);
-  EXPECT_EQ(h.framesCompleted, 40u);
+  EXPECT_EQ(h.framesCompleted, 30u + late + 10u); // every frame grab() delivered, no other
   EXPECT_TRUE(h.lastError.empty()) << h.lastError;
 }
 
