@@ -62,7 +62,7 @@ case "$case" in
     ctl status | tee s && json "d['state'], d['part_id']" <s | grep -q "('scanning', 12)"
     sleep 1
     ctl stop
-    ctl wait-state idle --timeout 60
+    ctl wait-state idle --timeout "$scan_wait"
     ctl status | tee s
     json "d['last_scan']['status'], d['last_scan']['part_id']" <s | grep -q "('ok', 12)"
     ctl health | tee h

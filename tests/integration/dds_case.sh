@@ -27,13 +27,13 @@ wait_readers() {
   done
   echo "ici-sub was not discovered"; ctl health; exit 1
 }
-scan() { ctl start --part "$1" && ctl wait-state idle --timeout 120; }
+scan() { ctl start --part "$1" && ctl wait-state idle --timeout "$scan_wait"; }
 last_id() { ctl status | json "d['last_scan']['scan_id']"; }
 
 case "$case" in
   identical)
     # ici-sub in its own process receives every tile of a scan and writes exactly the daemon's files.
-    sub --out "$dir/sub" --count 1 --timeout 120 --events >sub.out 2>sub.err &
+    sub --out "$dir/sub" --count 1 --timeout "$scan_wait" --events >sub.out 2>sub.err &
     subpid=$!
     pids+=($subpid)
     start_icid
@@ -68,7 +68,7 @@ case "$case" in
     start_icid --set camera.sim.frame_rate_hz=20
     scan 31
     a=$(last_id)
-    sub --out "$dir/slow" --depth 1 --delay-ms 1000 --grace 1 --count 1 --timeout 120 >slow.out 2>&1 &
+    sub --out "$dir/slow" --depth 1 --delay-ms 1000 --grace 1 --count 1 --timeout "$scan_wait" >slow.out 2>&1 &
     slow=$!
     pids+=($slow)
     # Not through sub(): in the background a shell function runs in a subshell, and kill -9 would hit
@@ -80,7 +80,7 @@ case "$case" in
     ctl start --part 32
     for _ in $(seq 300); do [ "$(ctl status | json "d['tiles']")" -ge 1 ] && break; sleep 0.1; done
     kill -9 "$killed"
-    ctl wait-state idle --timeout 120
+    ctl wait-state idle --timeout "$scan_wait"
     b=$(last_id)
     for id in "$a" "$b"; do
       json "d['status'], d['counters']['frames_acquired'], d['counters']['frames_dropped']" <"results/$id/scan.json" | tee s
@@ -110,7 +110,7 @@ case "$case" in
   bad-peers)
     # A writer of icid/v1/Tile with a different type never matches; malformed samples are refused with the
     # reason; ici-sub then assembles a real scan as if nothing happened.
-    sub --out "$dir/sub" --count 1 --timeout 120 >sub.out 2>sub.err &
+    sub --out "$dir/sub" --count 1 --timeout "$scan_wait" >sub.out 2>sub.err &
     subpid=$!
     pids+=($subpid)
     "$bin/dds_wrong_type_peer" "$domain" | tee wrong.out
