@@ -6,8 +6,11 @@ target_include_directories(ici_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(ici_core PUBLIC opencv_core opencv_imgproc Eigen3::Eigen spdlog::spdlog Threads::Threads
                                PRIVATE icid_warnings)
 target_compile_options(ici_core PRIVATE -march=x86-64-v2)
-# The TGV² row kernels vectorise std::sqrt only without errno (tgv.cpp never reads errno).
-set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS -fno-math-errno)
+# The TGV² row kernels vectorise only without errno (std::sqrt) and without trapping math: with traps
+# on, GCC will not if-convert the projections' compare (an ordered compare may raise FE_INVALID), and
+# the AVX2 and baseline clones of the dual sweep stay scalar. tgv.cpp reads neither errno nor the
+# floating-point exception flags.
+set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
 add_library(ici_io STATIC ${ICI_IO_SOURCES})

@@ -25,6 +25,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -51,6 +52,11 @@ constexpr double kFillSigmaPx = 4.0;
 constexpr float kMaxWeight = 1e20f;
 // Columns per chunk of a row sweep: its 20 row pieces of 1 KiB fit in a 32 KiB L1 data cache.
 constexpr int kChunk = 256;
+// Layout of the working planes (TgvSolver::prepare).
+constexpr std::size_t kLineBytes = 64;
+constexpr std::size_t kLineFloats = kLineBytes / sizeof(float);
+constexpr std::size_t kPageFloats = 4096 / sizeof(float);
+constexpr std::size_t kStaggerFloats = 5 * kLineFloats;
 
 // Iterations per pass over memory for a map of this width: the n + 2 rows in flight of the 13 solver
 // planes should stay within a megabyte (the L2 of current x86 cores). On a 1024-wide map (16 rows in
@@ -208,14 +214,21 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
     s = cv::Size((s.width + 1) / 2, (s.height + 1) / 2);
     pyramid += 2 * static_cast<std::size_t>(s.area());
   }
-  const std::size_t need = 14 * plane + pyramid;
+  // The planes start 5 cache lines apart modulo 4 KiB. The sweeps stream ~20 of them at the same index
+  // j; with starts 4 KiB apart (every map whose area is a multiple of 1024, such as the 320² tiles and
+  // 1024² maps) those streams fall into one set of the L1 cache and their loads wait on the stores
+  // to other planes (4K aliasing): a 1024² map cost 11 ns per pixel and iteration, a 1000² map 3.
+  const std::size_t stride = (plane + kPageFloats - 1) / kPageFloats * kPageFloats + kStaggerFloats;
+  const std::size_t need = 14 * stride + pyramid + kLineFloats;
   if (buffer_.size() < need)
     buffer_.resize(need);
-  float *next = buffer_.data();
+  // Cache-line aligned, so a stagger of whole lines keeps every plane aligned too.
+  const std::size_t misalign = reinterpret_cast<std::uintptr_t>(buffer_.data()) % kLineBytes / sizeof(float);
+  float *next = buffer_.data() + (misalign > 0 ? kLineFloats - misalign : 0);
   for (float **ptr :
        {&u_, &ub_, &w1_, &w2_, &wb1_, &wb2_, &p1_, &p2_, &q11_, &q22_, &q12_, &k_, &m_, &scratch_}) {
     *ptr = next;
-    next += plane;
+    next += stride;
   }
   float *pyrNext = next;
 
