@@ -106,6 +106,8 @@ def load(name):
     with open(f"{work}/{name}.json") as f:
         return [b for b in json.load(f)["benchmarks"] if b.get("run_type", "iteration") == "iteration"]
 
+benchRuns = load  # `load` is reused as a variable below
+
 def mega(x):
     return f"{x / 1e6:.1f}"
 
@@ -122,7 +124,9 @@ out(f"- date: {started}; commit {commit}")
 out(f"- machine: {cores} cores (nproc), {cpu}; shared with other work while it ran")
 out("- Google Benchmark is Debian's libbenchmark 1.7, which warns that it was built as DEBUG: that concerns")
 out("  the harness's own bookkeeping, not the code it times (built with the release preset).")
+out("- where the time goes and why: docs/profiling.md (written by hand)")
 out("")
+targetsAt = len(lines)  # the issue 6 targets table goes here, once every number below is known
 
 out("## Matcher against OpenCV StereoBM (`bench_matcher`)")
 out("")
@@ -266,6 +270,38 @@ out("|---|---:|---:|---:|---:|---:|---:|")
 for st in sj["stages"]:
     out(f"| {st['name']} | {st['in']} | {st['out']} | {st['drops']} | {st['ring_high_water']} | "
         f"{st['latency_p50_ms']:.2f} | {st['latency_p99_ms']:.2f} |")
+
+# Issue 6's numbers to reach, each from a ratio measured above, in one table at the top.
+def bench(name, prefix):
+    return next((b for b in benchRuns(name) if b["name"].startswith(prefix)), None)
+t = []
+t.append("## Targets (issue 6)")
+t.append("")
+t.append("Each line is computed from the sections below. `met` compares the measured ratio with the target.")
+t.append("")
+t.append("| target | measured | met |")
+t.append("|---|---|---|")
+for threads in (1, 2):
+    b = bench("bench_matcher", f"matcherVsStereoBm/windows:1/threads:{threads}/refine:3")
+    if b:
+        t.append(f"| matcher ≥ 2× StereoBM pixel·disparities/s, 9×9, 16 disparities, {threads} thread(s) | "
+                 f"{b['ratio']:.3f}× (default 3 windows: "
+                 f"{bench('bench_matcher', f'matcherVsStereoBm/windows:3/threads:{threads}/refine:3')['ratio']:.3f}×) | "
+                 f"{'yes' if b['ratio'] >= 2 else 'no'} |")
+b = bench("bench_tgv", "tgvVsTvl1")
+if b:
+    t.append(f"| TGV² time per iteration and Mpx ≤ ½ of cv::denoise_TVL1's | {b['cpu_ratio']:.3f}× with set-up, "
+             f"{b['cpu_ratio_marginal']:.3f}× per iteration alone | {'yes' if b['cpu_ratio'] <= 0.5 else 'no'} |")
+bm = bench("bench_matcher", "matcherVsStereoBm/windows:1/threads:2/refine:3")
+if bm:
+    # Two StereoBM calls per frame of the full-resolution preset, scaled from the 640x480 pair's throughput
+    # (StereoBM's cost is linear in pixels): the OpenCV equivalent of the pipeline's matching alone.
+    bmFps = bm["bm_pxdisp_per_s"] / (2 * 2320 * 1728 * 16)
+    t.append(f"| whole pipeline (icid, {preset}, 2320x1728, default config) ≥ 2× the frames/s of two StereoBM "
+             f"calls per frame (16 disparities, 9×9, 2 threads; {bmFps:.2f} frames/s, scaled from the 640x480 pair) | "
+             f"{dFps:.3f} frames/s = {dFps / bmFps:.4f}× | {'yes' if dFps >= 2 * bmFps else 'no'} |")
+t.append("")
+lines[targetsAt:targetsAt] = t
 
 text = "\n".join(lines) + "\n"
 # Sections other scripts own (scripts/bench-modbus.sh) are kept as they are, after ours.
