@@ -347,26 +347,36 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   // one warp per iteration (at their fused disparity) and differ only in the window of their normal
   // equations, so m channels cost one warp, not m.
   fused_.create(ref.size(), CV_32F);
+  // The per-channel planes by element index (all continuous, of ref's size), so that the per-pixel loops
+  // over channels below read plain arrays.
+  const size_t pixels = static_cast<size_t>(rows) * static_cast<size_t>(cols);
+  dispAt_.resize(static_cast<size_t>(nCh));
+  confAt_.resize(static_cast<size_t>(nCh));
+  for (int c = 0; c < nCh; ++c) {
+    CV_Assert(disp_[c].isContinuous() && conf_[c].isContinuous());
+    dispAt_[static_cast<size_t>(c)] = disp_[c].ptr<float>();
+    confAt_[static_cast<size_t>(c)] = conf_[c].ptr<float>();
+  }
+  float *const *dispAt = dispAt_.data();
+  const float *const *confAt = confAt_.data();
   auto fuseChannels = [&] {
-    for (int v = 0; v < rows; ++v) {
-      float *f = fused_.ptr<float>(v);
-      for (int u = 0; u < cols; ++u) {
-        float sw = 0, swd = 0;
-        for (int c = 0; c < nCh; ++c) {
-          const float q = conf_[c].ptr<float>(v)[u];
-          const float dv = disp_[c].ptr<float>(v)[u];
-          if (q > 0 && std::isfinite(dv)) {
-            sw += q;
-            swd += q * dv;
-          }
+    float *f = fused_.ptr<float>();
+    for (size_t n = 0; n < pixels; ++n) {
+      float sw = 0, swd = 0;
+      for (int c = 0; c < nCh; ++c) {
+        const float q = confAt[c][n];
+        const float dv = dispAt[c][n];
+        if (q > 0 && std::isfinite(dv)) {
+          sw += q;
+          swd += q * dv;
         }
-        if (sw > 0) {
-          f[u] = swd / sw;
-        } else { // no channel is confident: keep the unweighted mean so refinement still runs
-          float s = 0;
-          for (int c = 0; c < nCh; ++c) s += disp_[c].ptr<float>(v)[u];
-          f[u] = s / static_cast<float>(nCh);
-        }
+      }
+      if (sw > 0) {
+        f[n] = swd / sw;
+      } else { // no channel is confident: keep the unweighted mean so refinement still runs
+        float s = 0;
+        for (int c = 0; c < nCh; ++c) s += dispAt[c][n];
+        f[n] = s / static_cast<float>(nCh);
       }
     }
   };
@@ -421,6 +431,16 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
       rowBest_.resize(static_cast<size_t>(cols));
       float *bestRes = rowMin_.data();
       int *bestAt = rowBest_.data(); // 0: the pixel's own window; k > 0: neighbour k − 1 in scan order
+      // The planes read at the chosen window's centre, by element index (all are continuous, ref's size).
+      const float *hessAt = hess_[c].ptr<float>();
+      const float *solAt = box_.ptr<float>();
+      const float *resAt = resid_[c].ptr<float>();
+      CV_Assert(hess_[c].isContinuous() && box_.isContinuous() && (resid_[c].empty() || resid_[c].isContinuous()));
+      const auto stride = static_cast<std::ptrdiff_t>(cols);
+      // Index step from a pixel to neighbour k − 1 (row-major scan of the span × span neighbourhood).
+      neighbourStep_.assign(1, 0);
+      for (int k = 1; k <= span * span; ++k)
+        neighbourStep_.push_back(((k - 1) / span - reach) * stride + ((k - 1) % span - reach));
       // Interior columns, whose neighbourhood lies inside the row: neighbour by neighbour over the
       // whole row, in the same scan order as the border columns below, so that the comparisons vectorise.
       const int uLo = std::min(reach, cols), uHi = std::max(uLo, cols - reach);
@@ -428,13 +448,14 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
         const float *f = fused_.ptr<float>(v);
         const float *e = err_.ptr<float>(v);
         float *dp = disp_[c].ptr<float>(v);
+        const std::ptrdiff_t rowAt = static_cast<std::ptrdiff_t>(v) * stride;
         if (reach > 0) {
-          std::copy_n(resid_[c].ptr<float>(v), cols, bestRes);
+          std::copy_n(resAt + rowAt, cols, bestRes);
           std::fill_n(bestAt, cols, 0);
           for (int dv = -reach; dv <= reach; ++dv) {
             const int vv = v + dv;
             if (vv < 0 || vv >= rows) continue;
-            const float *rr = resid_[c].ptr<float>(vv);
+            const float *rr = resAt + static_cast<std::ptrdiff_t>(vv) * stride;
             for (int du = -reach; du <= reach; ++du) {
               const int code = (dv + reach) * span + (du + reach) + 1;
               argminStep(bestRes + uLo, bestAt + uLo, rr + du + uLo, uHi - uLo, code);
@@ -446,18 +467,16 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
             dp[u] = NAN;
             continue;
           }
-          int bv = v, bu = u;
+          std::ptrdiff_t at = rowAt + u;
           if (reach > 0 && u >= uLo && u < uHi) {
-            if (const int k = bestAt[u]; k > 0) {
-              bv = v + (k - 1) / span - reach;
-              bu = u + (k - 1) % span - reach;
-            }
+            at += neighbourStep_[static_cast<size_t>(bestAt[u])];
           } else if (reach > 0) { // border columns: the neighbourhood is cut at the row's ends
-            float best = resid_[c].ptr<float>(v)[u];
+            float best = resAt[at];
+            int bv = v, bu = u;
             for (int dv = -reach; dv <= reach; ++dv) {
               const int vv = v + dv;
               if (vv < 0 || vv >= rows) continue;
-              const float *rr = resid_[c].ptr<float>(vv);
+              const float *rr = resAt + static_cast<std::ptrdiff_t>(vv) * stride;
               for (int du = -reach; du <= reach; ++du) {
                 const int uu = u + du;
                 if (uu < 0 || uu >= cols || !(rr[uu] < best)) continue;
@@ -466,9 +485,10 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
                 bu = uu;
               }
             }
+            at = static_cast<std::ptrdiff_t>(bv) * stride + bu;
           }
-          const float den = hess_[c].ptr<float>(bv)[bu];
-          const float solved = den > 1e-12f ? box_.ptr<float>(bv)[bu] : f[u];
+          const float den = hessAt[at];
+          const float solved = den > 1e-12f ? solAt[at] : f[u];
           dp[u] = std::clamp(solved, f[u] - 0.5f, f[u] + 0.5f);
         }
       }
@@ -484,20 +504,35 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   out.sigmaPx.create(ref.size(), CV_32F);
   const auto agreePx = static_cast<float>(params_.agreePx);
   constexpr float kModelFloorPx = 0.02f; // interpolation and model error no window averages away
+  hessAt_.resize(static_cast<size_t>(nCh));
+  residAt_.resize(static_cast<size_t>(nCh));
+  areaOf_.resize(static_cast<size_t>(nCh));
+  for (int c = 0; c < nCh; ++c) {
+    CV_Assert(hess_[c].isContinuous() && resid_[c].isContinuous() && hess_[c].size() == ref.size() &&
+              resid_[c].size() == ref.size());
+    hessAt_[static_cast<size_t>(c)] = hess_[c].ptr<float>();
+    residAt_[static_cast<size_t>(c)] = resid_[c].ptr<float>();
+    areaOf_[static_cast<size_t>(c)] = static_cast<float>(params_.windows[c] * params_.windows[c]);
+  }
+  const float *const *hessAt = hessAt_.data();
+  const float *const *residAt = residAt_.data();
+  const float *areaOf = areaOf_.data();
   for (int v = 0; v < rows; ++v) {
     float *od = out.disparity.ptr<float>(v);
     float *oc = out.confidence.ptr<float>(v);
     float *os = out.sigmaPx.ptr<float>(v);
+    const size_t rowAt = static_cast<size_t>(v) * static_cast<size_t>(cols);
     for (int u = 0; u < cols; ++u) {
+      const size_t at = rowAt + static_cast<size_t>(u);
       float sw = 0, swd = 0, swd2 = 0, sc = 0, sws = 0;
       for (int c = 0; c < nCh; ++c) {
-        const float dv = disp_[c].ptr<float>(v)[u];
+        const float dv = dispAt[c][at];
         if (!std::isfinite(dv)) continue;
-        float q = conf_[c].ptr<float>(v)[u];
-        const float n = static_cast<float>(params_.windows[c] * params_.windows[c]);
-        const float h = hess_[c].ptr<float>(v)[u];
+        float q = confAt[c][at];
+        const float n = areaOf[c];
+        const float h = hessAt[c][at];
         const float sigma = std::sqrt(var2 / std::max(n * h, 1e-12f) + kModelFloorPx * kModelFloorPx);
-        const float rho = resid_[c].ptr<float>(v)[u] / var2; // ≈ 1 for a correct match
+        const float rho = residAt[c][at] / var2; // ≈ 1 for a correct match
         q *= std::exp(-std::max(0.0f, rho - 1.5f));
         sc += q;
         if (q <= 0) continue;

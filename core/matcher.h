@@ -47,6 +47,10 @@ private:
   std::vector<float> rowMin_, rowSecond_;     // its cost, and the best cost away from it
   std::vector<uint8_t> rowOn_;                // integer search: rows of the target inside the frame
   std::vector<float> rowMean_;                // and their windowed fraction
+  std::vector<std::ptrdiff_t> neighbourStep_; // refinement: index step to each shiftable-window neighbour
+  std::vector<float *> dispAt_;               // per channel: the planes above by element index
+  std::vector<const float *> confAt_, hessAt_, residAt_;
+  std::vector<float> areaOf_;                 // per channel: window area (pixels)
   WindowFilter filter_;
 };
 
