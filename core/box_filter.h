@@ -24,10 +24,22 @@ public:
   // order.
   void rowMaskMean(const std::vector<uint8_t> &rowOn, int side, std::vector<float> &mean);
 
+  // The row kernels of the two filters, for callers that stream an image row by row (the matcher's
+  // integer search). boxMean and minFilter are built from them, so a streamed result equals theirs bit
+  // for bit.
+  // Horizontal pass of boxMean on n rows (up to 4 advance side by side): dst[j][u] = Σ src[j][u + i] over
+  // |i| ≤ r, borders reflected, as one running sum in double per row, rounded to float.
+  void rowSums(const float *const *src, float *const *dst, int n, int cols, int r);
+  // Horizontal pass of minFilter: dst[u] = min of src over [u − k/2, u − k/2 + k − 1] ∩ [0, cols), folded
+  // in increasing index order. dst may not alias src.
+  static void rowMin(const float *src, float *dst, int cols, int k);
+
 private:
   cv::Mat horiz_;             // horizontal pass
   std::vector<double> colSum_; // vertical running sums
   std::vector<int> reflect_;  // reflected index table
+  std::vector<int> rowReflect_; // rowSums' reflected column table, for rowReflectCols_ and rowReflectR_
+  int rowReflectCols_ = -1, rowReflectR_ = -1;
   std::vector<float> line_;
 };
 

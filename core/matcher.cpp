@@ -139,61 +139,89 @@ inline void secondStep(float *__restrict second, const int *__restrict best, con
 // pixel fell outside, and how. The same arithmetic, in the same order, as a linear warp of the whole
 // target followed by the difference, without the warped image in between.
 enum class Outside { None, WholeRows, Pixels }; // WholeRows: each row of `ok` is all 0 or all 1
-template <class PredRow>
-Outside absDiffV(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, PredRow pred, cv::Mat &diff,
-                 cv::Mat &ok) {
+// One row v of it: returns None (every pixel has a partner), WholeRows (none has: the row's partner row
+// lies outside the target) or Pixels (some have not).
+inline Outside absDiffRow(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, const float *pr, int v,
+                          float *d, float *k) {
   const int rows = ref.rows;
   const int cols = ref.cols;
   const float maxY = static_cast<float>(rows - 1);
-  bool rowsOut = false, pixelsOut = false;
-  for (int v = 0; v < rows; ++v) {
-    const float *a = ref.ptr<float>(v);
-    const float *pr = pred(v);
-    float *d = diff.ptr<float>(v);
-    float *k = ok.ptr<float>(v);
-    const float base = static_cast<float>(v) + shift;
-    if (pr == nullptr) { // one y for the whole row
-      const float y = base + r;
-      if (!(y >= 0.0f && y <= maxY)) {
-        std::fill_n(d, cols, 0.0f);
-        std::fill_n(k, cols, 0.0f);
-        rowsOut = true;
-        continue;
-      }
+  const float *a = ref.ptr<float>(v);
+  const float base = static_cast<float>(v) + shift;
+  if (pr == nullptr) { // one y for the whole row
+    const float y = base + r;
+    if (!(y >= 0.0f && y <= maxY)) {
+      std::fill_n(d, cols, 0.0f);
+      std::fill_n(k, cols, 0.0f);
+      return Outside::WholeRows;
+    }
+    const int y0 = static_cast<int>(y);
+    const float t = y - static_cast<float>(y0);
+    const float *__restrict s0 = tgt.ptr<float>(y0);
+    const float *__restrict s1 = tgt.ptr<float>(std::min(y0 + 1, rows - 1));
+    const float *__restrict ar = a;
+    float *__restrict dr = d;
+    float *__restrict kr = k;
+    int32_t outside = 0;
+    for (int u = 0; u < cols; ++u) {
+      const float b = (1.0f - t) * s0[u] + t * s1[u];
+      const int32_t in = finiteMask(b);
+      dr[u] = pick(in, std::abs(ar[u] - b), 0.0f);
+      kr[u] = pick(in, 1.0f, 0.0f);
+      outside |= ~in;
+    }
+    return outside != 0 ? Outside::Pixels : Outside::None; // a non-finite target pixel
+  }
+  bool pixelsOut = false;
+  for (int u = 0; u < cols; ++u) {
+    const float y = base + (pr[u] + r);
+    float b = NAN;
+    if (y >= 0.0f && y <= maxY) {
       const int y0 = static_cast<int>(y);
       const float t = y - static_cast<float>(y0);
-      const float *__restrict s0 = tgt.ptr<float>(y0);
-      const float *__restrict s1 = tgt.ptr<float>(std::min(y0 + 1, rows - 1));
-      const float *__restrict ar = a;
-      float *__restrict dr = d;
-      float *__restrict kr = k;
-      int32_t outside = 0;
-      for (int u = 0; u < cols; ++u) {
-        const float b = (1.0f - t) * s0[u] + t * s1[u];
-        const int32_t in = finiteMask(b);
-        dr[u] = pick(in, std::abs(ar[u] - b), 0.0f);
-        kr[u] = pick(in, 1.0f, 0.0f);
-        outside |= ~in;
-      }
-      pixelsOut |= outside != 0; // a non-finite target pixel
-      continue;
+      const int y1 = std::min(y0 + 1, rows - 1);
+      b = (1.0f - t) * tgt.ptr<float>(y0)[u] + t * tgt.ptr<float>(y1)[u];
     }
-    for (int u = 0; u < cols; ++u) {
-      const float y = base + (pr[u] + r);
-      float b = NAN;
-      if (y >= 0.0f && y <= maxY) {
-        const int y0 = static_cast<int>(y);
-        const float t = y - static_cast<float>(y0);
-        const int y1 = std::min(y0 + 1, rows - 1);
-        b = (1.0f - t) * tgt.ptr<float>(y0)[u] + t * tgt.ptr<float>(y1)[u];
-      }
-      const bool in = std::isfinite(b);
-      d[u] = in ? std::abs(a[u] - b) : 0.0f;
-      k[u] = in ? 1.0f : 0.0f;
-      pixelsOut |= !in;
-    }
+    const bool in = std::isfinite(b);
+    d[u] = in ? std::abs(a[u] - b) : 0.0f;
+    k[u] = in ? 1.0f : 0.0f;
+    pixelsOut |= !in;
+  }
+  return pixelsOut ? Outside::Pixels : Outside::None;
+}
+
+// The whole image: Pixels if any row has such pixels, else WholeRows if any row is out, else None.
+template <class PredRow>
+Outside absDiffV(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, PredRow pred, cv::Mat &diff,
+                 cv::Mat &ok) {
+  bool rowsOut = false, pixelsOut = false;
+  for (int v = 0; v < ref.rows; ++v) {
+    const Outside row = absDiffRow(ref, tgt, shift, r, pred(v), v, diff.ptr<float>(v), ok.ptr<float>(v));
+    rowsOut |= row == Outside::WholeRows;
+    pixelsOut |= row == Outside::Pixels;
   }
   return pixelsOut ? Outside::Pixels : rowsOut ? Outside::WholeRows : Outside::None;
+}
+
+// BORDER_REFLECT index of i in [0, n) (as the window filters).
+int reflectIndex(int i, int n) {
+  if (n == 1) return 0;
+  while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
+  return i;
+}
+
+// Row kernels of the streamed integer search (searchStreamed), cloned like it: its lambdas are not.
+// boxMean's vertical step, colSum += add − sub in double, and the window mean rounded to float.
+ICI_SIMD_CLONES void sumStep(double *__restrict colSum, const float *__restrict add, const float *__restrict sub,
+                             float *__restrict mean, int n, double norm) {
+  for (int u = 0; u < n; ++u) {
+    colSum[u] += static_cast<double>(add[u]) - sub[u];
+    mean[u] = static_cast<float>(colSum[u] * norm);
+  }
+}
+// minFilter's vertical step: out = min(out, h), in that argument order.
+ICI_SIMD_CLONES void minStep(float *__restrict out, const float *__restrict h, int n) {
+  for (int u = 0; u < n; ++u) out[u] = std::min(out[u], h[u]);
 }
 
 } // namespace
@@ -214,18 +242,55 @@ void gradientV(const cv::Mat &image, cv::Mat &grad) {
 
 PairMatcher::PairMatcher(const MatchParams &params) : params_(params) {}
 
-ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
-                        const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
-  CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
-  CV_Assert(hi >= lo);
+// The integer search's decision for one row of channel c, from the final cost rows cp[o] of its nOff
+// offsets: the lowest cost and its offset (the first, on ties), the lowest cost more than one offset
+// away from it, the parabola through the best and its neighbours; disparity and distinctiveness.
+ICI_SIMD_CLONES void PairMatcher::searchRow(int c, int v, const float *const *cp, int nOff, int cols, int lo,
+                            const cv::Mat &prediction) {
+  const auto minDistinct = static_cast<float>(params_.minDistinctiveness);
+  const auto distinctRange = static_cast<float>(params_.distinctivenessRange);
+  rowBest_.resize(static_cast<size_t>(cols));
+  rowMin_.resize(static_cast<size_t>(cols));
+  rowSecond_.resize(static_cast<size_t>(cols));
+  int *bestOf = rowBest_.data();
+  float *c1Of = rowMin_.data();
+  float *c2Of = rowSecond_.data();
+  float *dp = disp_[c].ptr<float>(v);
+  float *qp = conf_[c].ptr<float>(v);
+  const float *pp = prediction.empty() ? nullptr : prediction.ptr<float>(v);
+  // Offset by offset over the whole row, so that the comparisons vectorise.
+  std::copy_n(cp[0], cols, c1Of);
+  std::fill_n(bestOf, cols, 0);
+  for (int o = 1; o < nOff; ++o) argminStep(c1Of, bestOf, cp[o], cols, o);
+  std::fill_n(c2Of, cols, std::numeric_limits<float>::infinity());
+  for (int o = 0; o < nOff; ++o) secondStep(c2Of, bestOf, cp[o], cols, o);
+  for (int u = 0; u < cols; ++u) {
+    const int best = bestOf[u];
+    const float c1 = c1Of[u];
+    const float c2 = c2Of[u];
+    float sub = 0.0f;
+    float edge = 1.0f;
+    if (best > 0 && best < nOff - 1) {
+      const float cm = cp[best - 1][u];
+      const float cq = cp[best + 1][u];
+      const float den = cm - 2.0f * c1 + cq;
+      if (den > 1e-12f) sub = std::clamp(0.5f * (cm - cq) / den, -0.5f, 0.5f);
+    } else {
+      edge = 0.0f; // the minimum sits on the border of the search range: the truth may lie outside
+    }
+    const float distinct = std::isfinite(c2) ? (c2 - c1) / std::max(c2, 1e-9f) : 0.5f;
+    dp[u] = (pp ? pp[u] : 0.0f) + static_cast<float>(lo + best) + sub;
+    qp[u] = edge * std::clamp((distinct - minDistinct) / distinctRange, 0.0f, 1.0f);
+  }
+}
+
+// The reference integer search: every offset's cost image of every channel is kept (nCh · nOff images).
+ICI_SIMD_CLONES void PairMatcher::searchVolume(const cv::Mat &ref, const cv::Mat &tgt, float shift,
+                                               const cv::Mat &prediction, int lo, int nOff) {
   const int rows = ref.rows;
   const int cols = ref.cols;
-  const int nOff = hi - lo + 1;
   const int nCh = static_cast<int>(params_.windows.size());
   const bool havePred = !prediction.empty();
-  const float shift = static_cast<float>(shiftPx);
-
-  // 1. Integer search: one absolute-difference image per offset, box-filtered per channel.
   costs_.resize(nCh);
   for (auto &c : costs_) { // grow only: the cascade root searches more offsets than the rest
     if (c.size() < static_cast<size_t>(nOff)) c.resize(static_cast<size_t>(nOff));
@@ -288,56 +353,221 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
     }
   }
 
+  for (int c = 0; c < nCh; ++c) {
+    costRows_.resize(static_cast<size_t>(nOff)); // capacity kept between calls
+    for (int v = 0; v < rows; ++v) {
+      for (int o = 0; o < nOff; ++o) costRows_[static_cast<size_t>(o)] = costs_[c][o].ptr<float>(v);
+      searchRow(c, v, costRows_.data(), nOff, cols, lo, prediction);
+    }
+  }
+}
+
+// The streamed integer search: the same arithmetic as searchVolume, in the same order per value, so the
+// result is the same bit for bit (test Matcher.TheStreamedSearchEqualsTheCostVolume), with row rings in
+// place of the cost images. Per offset, a ring of difference and validity rows; per channel and offset
+// (a CostStream), the window filters' state: a ring of horizontal sums, the vertical running sums, and
+// a ring of cost rows after the horizontal pass of the shiftable-window minimum. Blocks of kBlock
+// output rows go through every stream in turn, so each stream's rings stay in cache while it works.
+//   - boxMean's vertical running sum is carried from row to row, exactly as over the whole image;
+//   - the valid fraction of a window is a count of whole pixels, exact in any order, so it is counted
+//     only for rows whose window holds a pixel without a partner (elsewhere it is exactly 1, and the
+//     division by it changes nothing, as in searchVolume's shortcuts).
+ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::Mat &tgt, float shift,
+                                                 const cv::Mat &prediction, int lo, int nOff) {
+  constexpr int kBlock = 8;
+  const int rows = ref.rows;
+  const int cols = ref.cols;
+  const int nCh = static_cast<int>(params_.windows.size());
+  const bool havePred = !prediction.empty();
+  int rMax = 0, kMax = 1;
+  for (const int side : params_.windows) {
+    rMax = std::max(rMax, side / 2);
+    kMax = std::max(kMax, side / 2 + 1);
+  }
+  // Ring sizes: a stream looks ahead by at most its window's half plus the minimum's span (and a batch of
+  // four rows of horizontal sums) and looks back as far; the rings cover both with room to spare. Every
+  // read checks that its row is still in its ring.
+  const int ringA = 2 * (rMax + kMax) + 2 * kBlock + 16;
+  diffRing_.create(nOff * ringA, cols, CV_32F);
+  okRing_.create(nOff * ringA, cols, CV_32F);
+  rowBad_.assign(static_cast<size_t>(nOff * ringA), 0);
+  diffNext_.assign(static_cast<size_t>(nOff), 0);
+  colReflect_.resize(static_cast<size_t>(cols + 2 * rMax + 2));
+  for (int i = -rMax - 1; i <= cols + rMax; ++i)
+    colReflect_[static_cast<size_t>(i + rMax + 1)] = reflectIndex(i, cols);
+  const int *colAt = colReflect_.data() + rMax + 1;
+  streams_.resize(static_cast<size_t>(nCh * nOff));
+  for (int c = 0; c < nCh; ++c) {
+    const int side = params_.windows[c];
+    const int k = params_.shiftableWindows && side >= 5 ? side / 2 + 1 : 1;
+    for (int o = 0; o < nOff; ++o) {
+      CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
+      st.r = side / 2;
+      st.k = k;
+      st.ringH = 2 * st.r + 8;
+      st.ringK = k + kBlock + 2;
+      st.colSum.resize(static_cast<size_t>(cols));
+      st.h.create(st.ringH, cols, CV_32F);
+      st.cost.create(st.ringK, cols, CV_32F);
+      st.hNext = st.cNext = 0;
+    }
+  }
+  rowCost_.resize(static_cast<size_t>(cols));
+  count_.resize(static_cast<size_t>(cols));
+  finalRows_.create(nCh * nOff * kBlock, cols, CV_32F);
+  finalAt_.resize(static_cast<size_t>(nCh * nOff * kBlock));
+
+  auto ringRow = [](int next, int ring, int t) {
+    CV_Assert(t < next && t >= next - ring); // the row was made and is still in its ring
+    return t % ring;
+  };
+  auto diffRow = [&](int o, int t) { return diffRing_.ptr<float>(o * ringA + ringRow(diffNext_[o], ringA, t)); };
+  auto okRow = [&](int o, int t) { return okRing_.ptr<float>(o * ringA + ringRow(diffNext_[o], ringA, t)); };
+  auto bad = [&](int o, int t) { return rowBad_[static_cast<size_t>(o * ringA + ringRow(diffNext_[o], ringA, t))]; };
+  // Difference and validity rows of offset o up to row t.
+  auto ensureDiff = [&](int o, int t) {
+    const float r = static_cast<float>(lo + o);
+    for (int &next = diffNext_[static_cast<size_t>(o)]; next <= t; ++next) {
+      const int at = o * ringA + next % ringA;
+      const Outside out = absDiffRow(ref, tgt, shift, r, havePred ? prediction.ptr<float>(next) : nullptr, next,
+                                     diffRing_.ptr<float>(at), okRing_.ptr<float>(at));
+      rowBad_[static_cast<size_t>(at)] = out != Outside::None;
+    }
+  };
+  // Horizontal sums of stream (c, o) up to row t, four rows at a time (WindowFilter::rowSums).
+  auto ensureH = [&](CostStream &st, int o, int t) {
+    while (st.hNext <= t) {
+      const int n = std::min(4, rows - st.hNext);
+      ensureDiff(o, st.hNext + n - 1);
+      const float *src[4];
+      float *dst[4];
+      for (int j = 0; j < n; ++j) {
+        src[j] = diffRow(o, st.hNext + j);
+        dst[j] = st.h.ptr<float>((st.hNext + j) % st.ringH);
+      }
+      filter_.rowSums(src, dst, n, cols, st.r);
+      st.hNext += n;
+    }
+  };
+  auto hRow = [](const CostStream &st, int t) { return st.h.ptr<float>(t % st.ringH); };
+  // Cost rows of stream (c, o) up to row t: boxMean's vertical pass, the valid-fraction normalisation,
+  // then the horizontal pass of the shiftable-window minimum.
+  auto ensureCost = [&](CostStream &st, int o, int t) {
+    const int r = st.r;
+    const int side = 2 * r + 1;
+    const double norm = 1.0 / (static_cast<double>(side) * side); // as boxMean
+    double *colSum = st.colSum.data();
+    float *cr = rowCost_.data();
+    while (st.cNext <= t) {
+      const int v = st.cNext;
+      ensureH(st, o, std::min(v + r, rows - 1));
+      if (v == 0) {
+        std::fill_n(colSum, cols, 0.0);
+        for (int i = -r; i <= r; ++i) {
+          const int row = reflectIndex(i, rows);
+          ringRow(st.hNext, st.ringH, row);
+          const float *h = hRow(st, row);
+          for (int u = 0; u < cols; ++u) colSum[u] += h[u];
+        }
+        for (int u = 0; u < cols; ++u) cr[u] = static_cast<float>(colSum[u] * norm);
+      } else {
+        const int addAt = reflectIndex(v + r, rows), subAt = reflectIndex(v - r - 1, rows);
+        ringRow(st.hNext, st.ringH, addAt);
+        ringRow(st.hNext, st.ringH, subAt);
+        sumStep(colSum, hRow(st, addAt), hRow(st, subAt), cr, cols, norm);
+      }
+      // Mean over the valid part of the window (see searchVolume).
+      bool anyBad = false;
+      for (int i = -r; i <= r && !anyBad; ++i) anyBad = bad(o, reflectIndex(v + i, rows)) != 0;
+      if (anyBad) {
+        int *cnt = count_.data();
+        std::fill_n(cnt, cols, 0);
+        for (int i = -r; i <= r; ++i) {
+          const int row = reflectIndex(v + i, rows);
+          if (!bad(o, row)) {
+            for (int u = 0; u < cols; ++u) cnt[u] += side;
+            continue;
+          }
+          const float *ok = okRow(o, row);
+          int sum = 0;
+          for (int j = -r; j <= r; ++j) sum += ok[colAt[j]] > 0 ? 1 : 0;
+          cnt[0] += sum;
+          for (int u = 1; u < cols; ++u) {
+            sum += (ok[colAt[u + r]] > 0 ? 1 : 0) - (ok[colAt[u - r - 1]] > 0 ? 1 : 0);
+            cnt[u] += sum;
+          }
+        }
+        const float *ok = okRow(o, v);
+        for (int u = 0; u < cols; ++u) {
+          const float n = static_cast<float>(static_cast<double>(cnt[u]) * norm);
+          cr[u] = pick(maskOf((ok[u] > 0) & (n > 0.25f)), cr[u] / std::max(n, 0.25f), kInvalidCost);
+        }
+      }
+      float *dst = st.cost.ptr<float>(v % st.ringK);
+      if (st.k > 1)
+        WindowFilter::rowMin(cr, dst, cols, st.k);
+      else
+        std::copy_n(cr, cols, dst);
+      ++st.cNext;
+    }
+  };
+  // Final cost row v of stream (c, o): the vertical pass of the minimum (minFilter), or the cost row.
+  auto finalRow = [&](CostStream &st, int o, int v, float *out) -> const float * {
+    const int a = st.k / 2;
+    const int first = std::max(0, v - a), last = std::min(rows - 1, v - a + st.k - 1);
+    ensureCost(st, o, last);
+    auto costRow = [&](int t) { return st.cost.ptr<float>(ringRow(st.cNext, st.ringK, t)); };
+    if (st.k == 1) return costRow(v);
+    std::copy_n(costRow(first), cols, out);
+    for (int i = first + 1; i <= last; ++i) minStep(out, costRow(i), cols);
+    return out;
+  };
+
+  for (int v0 = 0; v0 < rows; v0 += kBlock) {
+    const int nb = std::min(kBlock, rows - v0);
+    for (int c = 0; c < nCh; ++c)
+      for (int o = 0; o < nOff; ++o) {
+        CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
+        for (int b = 0; b < nb; ++b) {
+          const size_t at = static_cast<size_t>((c * nOff + o) * kBlock + b);
+          finalAt_[at] = finalRow(st, o, v0 + b, finalRows_.ptr<float>(static_cast<int>(at)));
+        }
+      }
+    costRows_.resize(static_cast<size_t>(nOff));
+    for (int c = 0; c < nCh; ++c)
+      for (int b = 0; b < nb; ++b) {
+        for (int o = 0; o < nOff; ++o)
+          costRows_[static_cast<size_t>(o)] = finalAt_[static_cast<size_t>((c * nOff + o) * kBlock + b)];
+        searchRow(c, v0 + b, costRows_.data(), nOff, cols, lo, prediction);
+      }
+  }
+}
+
+ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
+                        const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
+  CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
+  CV_Assert(hi >= lo);
+  const int rows = ref.rows;
+  const int cols = ref.cols;
+  const int nOff = hi - lo + 1;
+  const int nCh = static_cast<int>(params_.windows.size());
+  const float shift = static_cast<float>(shiftPx);
+
+  // 1. Integer search: per channel and offset, the window mean of the absolute difference, then per pixel
+  // the best offset and a parabola through its neighbours. Streamed row by row (no cost volume in
+  // memory) unless the image is too small for that or the reference is asked for (useCostVolume).
   disp_.resize(nCh);
   conf_.resize(nCh);
-  const auto minDistinct = static_cast<float>(params_.minDistinctiveness);
-  const auto distinctRange = static_cast<float>(params_.distinctivenessRange);
   for (int c = 0; c < nCh; ++c) {
-    cv::Mat &d = disp_[c];
-    cv::Mat &q = conf_[c];
-    d.create(ref.size(), CV_32F);
-    q.create(ref.size(), CV_32F);
-    std::vector<const float *> &cp = costRows_;
-    cp.resize(static_cast<size_t>(nOff)); // capacity kept between calls
-    rowBest_.resize(static_cast<size_t>(cols));
-    rowMin_.resize(static_cast<size_t>(cols));
-    rowSecond_.resize(static_cast<size_t>(cols));
-    int *bestOf = rowBest_.data();
-    float *c1Of = rowMin_.data();
-    float *c2Of = rowSecond_.data();
-    for (int v = 0; v < rows; ++v) {
-      for (int o = 0; o < nOff; ++o) cp[o] = costs_[c][o].ptr<float>(v);
-      float *dp = d.ptr<float>(v);
-      float *qp = q.ptr<float>(v);
-      const float *pp = havePred ? prediction.ptr<float>(v) : nullptr;
-      // The lowest cost and its offset (the first, on ties), then the lowest cost more than one offset
-      // away from it: offset by offset over the whole row, so that the comparisons vectorise.
-      std::copy_n(cp[0], cols, c1Of);
-      std::fill_n(bestOf, cols, 0);
-      for (int o = 1; o < nOff; ++o) argminStep(c1Of, bestOf, cp[o], cols, o);
-      std::fill_n(c2Of, cols, std::numeric_limits<float>::infinity());
-      for (int o = 0; o < nOff; ++o) secondStep(c2Of, bestOf, cp[o], cols, o);
-      for (int u = 0; u < cols; ++u) {
-        const int best = bestOf[u];
-        const float c1 = c1Of[u];
-        const float c2 = c2Of[u];
-        float sub = 0.0f;
-        float edge = 1.0f;
-        if (best > 0 && best < nOff - 1) {
-          const float cm = cp[best - 1][u];
-          const float cq = cp[best + 1][u];
-          const float den = cm - 2.0f * c1 + cq;
-          if (den > 1e-12f) sub = std::clamp(0.5f * (cm - cq) / den, -0.5f, 0.5f);
-        } else {
-          edge = 0.0f; // the minimum sits on the border of the search range: the truth may lie outside
-        }
-        const float distinct = std::isfinite(c2) ? (c2 - c1) / std::max(c2, 1e-9f) : 0.5f;
-        dp[u] = (pp ? pp[u] : 0.0f) + static_cast<float>(lo + best) + sub;
-        qp[u] = edge * std::clamp((distinct - minDistinct) / distinctRange, 0.0f, 1.0f);
-      }
-    }
-
+    disp_[c].create(ref.size(), CV_32F);
+    conf_[c].create(ref.size(), CV_32F);
   }
+  int rMax = 0;
+  for (const int side : params_.windows) rMax = std::max(rMax, side / 2);
+  if (costVolume_ || rows <= 2 * rMax + 2)
+    searchVolume(ref, tgt, shift, prediction, lo, nOff);
+  else
+    searchStreamed(ref, tgt, shift, prediction, lo, nOff);
 
   // 2. Lucas–Kanade refinement along v on the Lanczos-interpolated target: removes the pixel-locking
   // bias of the parabola fit and brings the estimate to about a hundredth of a pixel. The gradient is

@@ -33,7 +33,38 @@ public:
   // Noise standard deviation (image units) estimated from the residuals of the last match.
   [[nodiscard]] double lastNoiseSigma() const { return noiseSigma_; }
 
+  // The integer search streams rows through the window filters and keeps no cost image (the default).
+  // On: it keeps every offset's cost image of every channel instead, the plain reference that the
+  // streamed search equals bit for bit. Images too small to stream use that path anyway.
+  void useCostVolume(bool on) { costVolume_ = on; }
+
 private:
+  // One channel and offset of the streamed integer search: its window filters' state.
+  struct CostStream {
+    int r = 0, k = 1;          // window half side; span of the shiftable-window minimum (1 = none)
+    int ringH = 0, ringK = 0;  // rows in the two rings
+    std::vector<double> colSum; // boxMean's vertical running sums
+    cv::Mat h;                 // ring of horizontal sums (row t at t % ringH)
+    cv::Mat cost;              // ring of cost rows after the minimum's horizontal pass (t % ringK)
+    int hNext = 0, cNext = 0;  // next row of each
+  };
+  void searchVolume(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction, int lo,
+                    int nOff);
+  void searchStreamed(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction, int lo,
+                      int nOff);
+  void searchRow(int c, int v, const float *const *cp, int nOff, int cols, int lo, const cv::Mat &prediction);
+
+  bool costVolume_ = false;
+  std::vector<CostStream> streams_;           // [channel · nOff + offset]
+  cv::Mat diffRing_, okRing_;                 // per offset, a ring of difference and validity rows
+  std::vector<uint8_t> rowBad_;               // ... and whether the row has pixels without a partner
+  std::vector<int> diffNext_;                 // ... next row of each offset's ring
+  std::vector<int> colReflect_;               // reflected column indices
+  std::vector<float> rowCost_;                // one cost row before the minimum
+  std::vector<int> count_;                    // valid pixels per window, one row
+  cv::Mat finalRows_;                         // final cost rows of one block, every channel and offset
+  std::vector<const float *> finalAt_;        // ... and where each is (a ring row or finalRows_)
+
   MatchParams params_;
   double noiseSigma_ = 0.0;
   // Scratch, reused between calls.

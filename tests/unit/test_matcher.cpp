@@ -140,3 +140,61 @@ TEST(Matcher, AZeroPredictionGivesTheSameResultBitForBit) {
   for (int v = 0; v < rows; ++v) invalid += std::isnan(a.disparity.at<float>(v, 35)) ? 1 : 0;
   EXPECT_GT(invalid, 0);
 }
+
+TEST(Matcher, TheStreamedSearchEqualsTheCostVolume) {
+  // The integer search streams rows through rings (the default) or keeps every cost image (the
+  // reference); both must give the same result to the bit. Cases: rows of the target outside the frame
+  // (large shifts, both signs), a per-pixel prediction that pushes some pixels out, non-finite target
+  // pixels, even and odd shiftable spans, no shiftable windows, and an image barely tall enough to stream (the
+  // fallback to the reference below 2·(largest half window) + 3 rows).
+  struct Case {
+    int rows, cols;
+    double shift;
+    int lo, hi;
+    std::vector<int> windows;
+    bool shiftable;
+    int prediction; // 0: none, 1: zero, 2: a ramp of ±4 px
+    bool nanTarget;
+  };
+  const std::vector<Case> cases = {
+      {90, 70, 7.6, -8, 7, {3, 5, 9}, true, 0, false},   {120, 53, -5.2, -3, 3, {3, 5, 9}, true, 0, false},
+      {64, 48, 0.4, -3, 3, {7}, true, 2, false},         {64, 48, 2.1, -2, 2, {3, 5, 9}, true, 2, true},
+      {40, 33, 3.3, -4, 4, {11, 5}, true, 1, false},     {80, 61, 1.7, -3, 3, {3, 5, 9}, false, 0, true},
+      {21, 30, 1.2, -2, 2, {3, 5, 9}, true, 0, false},   {300, 40, 12.5, -6, 6, {3, 5, 9}, true, 2, false},
+  };
+  for (size_t n = 0; n < cases.size(); ++n) {
+    const Case &k = cases[n];
+    Texture tex(11 + static_cast<unsigned>(n));
+    const cv::Mat ref = render(tex, k.rows, k.cols, 0.0, 0.003, 1);
+    cv::Mat tgt = render(tex, k.rows, k.cols, k.shift + 0.8, 0.003, 2);
+    if (k.nanTarget) {
+      for (int i = 0; i < 12; ++i) tgt.at<float>((i * 37) % k.rows, (i * 19) % k.cols) = NAN;
+    }
+    cv::Mat pred;
+    if (k.prediction == 1) pred = cv::Mat(k.rows, k.cols, CV_32F, cv::Scalar(0.0));
+    if (k.prediction == 2) {
+      pred.create(k.rows, k.cols, CV_32F);
+      for (int v = 0; v < k.rows; ++v)
+        for (int u = 0; u < k.cols; ++u) pred.at<float>(v, u) = -4.0f + 8.0f * static_cast<float>(u) / k.cols;
+    }
+    cv::Mat grad;
+    ici::gradientV(ref, grad);
+    ici::MatchParams params;
+    params.windows = k.windows;
+    params.shiftableWindows = k.shiftable;
+    ici::PairMatcher streamed(params), volume(params);
+    volume.useCostVolume(true);
+    ici::PairEstimate a, b;
+    // Twice each, so that reused rings and buffers are covered too.
+    for (int repeat = 0; repeat < 2; ++repeat) {
+      streamed.match(ref, grad, tgt, k.shift, pred, k.lo, k.hi, a);
+      volume.match(ref, grad, tgt, k.shift, pred, k.lo, k.hi, b);
+      for (const auto &[x, y] : {std::pair{&a.disparity, &b.disparity}, std::pair{&a.confidence, &b.confidence},
+                                 std::pair{&a.sigmaPx, &b.sigmaPx}}) {
+        ASSERT_EQ(x->size(), y->size()) << "case " << n;
+        EXPECT_EQ(std::memcmp(x->data, y->data, x->total() * x->elemSize()), 0) << "case " << n;
+      }
+      EXPECT_EQ(streamed.lastNoiseSigma(), volume.lastNoiseSigma()) << "case " << n;
+    }
+  }
+}
