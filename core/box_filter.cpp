@@ -6,16 +6,11 @@
 
 namespace ici {
 
-namespace {
-
-// BORDER_REFLECT index of i in [0, n).
 int reflectIndex(int i, int n) {
   if (n == 1) return 0;
   while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
   return i;
 }
-
-} // namespace
 
 ICI_SIMD_CLONES void WindowFilter::rowSums(const float *const *src, float *const *dst, int n, int cols, int r) {
   if (cols != rowReflectCols_ || r != rowReflectR_) {

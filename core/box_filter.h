@@ -10,6 +10,9 @@
 
 namespace ici {
 
+// cv::BORDER_REFLECT index of position i in [0, n) (fedcba|abcdefgh|hgfedcb), reflected as often as needed.
+int reflectIndex(int i, int n);
+
 class WindowFilter {
 public:
   // dst = mean of src over a side × side window centred on each pixel, borders reflected

@@ -203,13 +203,6 @@ Outside absDiffV(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, P
   return pixelsOut ? Outside::Pixels : rowsOut ? Outside::WholeRows : Outside::None;
 }
 
-// BORDER_REFLECT index of i in [0, n) (as the window filters).
-int reflectIndex(int i, int n) {
-  if (n == 1) return 0;
-  while (i < 0 || i >= n) i = i < 0 ? -i - 1 : 2 * n - i - 1;
-  return i;
-}
-
 // Row kernels of the streamed integer search (searchStreamed), cloned like it: its lambdas are not.
 // boxMean's vertical step, colSum += add − sub in double, and the window mean rounded to float.
 ICI_SIMD_CLONES void sumStep(double *__restrict colSum, const float *__restrict add, const float *__restrict sub,
