@@ -380,16 +380,20 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
   // Ring sizes: a stream looks ahead by at most its window's half plus the minimum's span (and a batch of
   // four rows of horizontal sums) and looks back as far; the rings cover both with room to spare. Every
   // read checks that its row is still in its ring.
+  // Buffers only grow: the cascade root searches more offsets than the rest, and the per-frame path must
+  // not allocate once warm (test SteadyState.PerFramePathAllocatesNothing).
   const int ringA = 2 * (rMax + kMax) + 2 * kBlock + 16;
-  diffRing_.create(nOff * ringA, cols, CV_32F);
-  okRing_.create(nOff * ringA, cols, CV_32F);
+  if (diffRing_.rows < nOff * ringA || diffRing_.cols != cols) {
+    diffRing_.create(nOff * ringA, cols, CV_32F);
+    okRing_.create(nOff * ringA, cols, CV_32F);
+  }
   rowBad_.assign(static_cast<size_t>(nOff * ringA), 0);
   diffNext_.assign(static_cast<size_t>(nOff), 0);
   colReflect_.resize(static_cast<size_t>(cols + 2 * rMax + 2));
   for (int i = -rMax - 1; i <= cols + rMax; ++i)
     colReflect_[static_cast<size_t>(i + rMax + 1)] = reflectIndex(i, cols);
   const int *colAt = colReflect_.data() + rMax + 1;
-  streams_.resize(static_cast<size_t>(nCh * nOff));
+  if (streams_.size() < static_cast<size_t>(nCh * nOff)) streams_.resize(static_cast<size_t>(nCh * nOff));
   for (int c = 0; c < nCh; ++c) {
     const int side = params_.windows[c];
     const int k = params_.shiftableWindows && side >= 5 ? side / 2 + 1 : 1;
@@ -397,8 +401,9 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
       CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
       st.r = side / 2;
       st.k = k;
-      st.ringH = 2 * st.r + 8;
-      st.ringK = k + kBlock + 2;
+      // The same ring sizes for every stream, so a stream's rings fit whichever channel it serves next.
+      st.ringH = 2 * rMax + 8;
+      st.ringK = kMax + kBlock + 2;
       st.colSum.resize(static_cast<size_t>(cols));
       st.h.create(st.ringH, cols, CV_32F);
       st.cost.create(st.ringK, cols, CV_32F);
@@ -407,7 +412,8 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
   }
   rowCost_.resize(static_cast<size_t>(cols));
   count_.resize(static_cast<size_t>(cols));
-  finalRows_.create(nCh * nOff * kBlock, cols, CV_32F);
+  if (finalRows_.rows < nCh * nOff * kBlock || finalRows_.cols != cols)
+    finalRows_.create(nCh * nOff * kBlock, cols, CV_32F);
   finalAt_.resize(static_cast<size_t>(nCh * nOff * kBlock));
 
   auto ringRow = [](int next, int ring, int t) {
