@@ -60,7 +60,13 @@ case "$case" in
     if ctl start --part 13 2>err; then echo "second start accepted"; exit 1; fi
     grep -q "not idle" err
     ctl status | tee s && json "d['state'], d['part_id']" <s | grep -q "('scanning', 12)"
-    sleep 1
+    # Stop once the scan has enough frames for a result, not after a fixed time: under asan beside
+    # another test only 4 frames (too few for the smallest baseline) arrived in the first second.
+    for _ in $(seq $((scan_wait * 5))); do
+      ctl status >s && [[ "$(json "d['frames'] >= 24" <s)" == True ]] && break
+      sleep 0.2
+    done
+    json "d['state'], d['frames'] >= 24" <s | grep -q "('scanning', True)"
     ctl stop
     ctl wait-state idle --timeout "$scan_wait"
     ctl status | tee s
