@@ -215,8 +215,8 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
     pyramid += 2 * static_cast<std::size_t>(s.area());
   }
   // The planes start 5 cache lines apart modulo 4 KiB. The sweeps stream ~20 of them at the same index
-  // j; with starts 4 KiB apart (every map whose area is a multiple of 1024, such as the 320² tiles and
-  // 1024² maps) those streams fall into one set of the L1 cache and their loads wait on the stores
+  // j; with starts a multiple of 4 KiB apart (every map whose area is a multiple of 1024, such as the
+  // 320² tiles and 1024² maps) those streams fall into one set of the L1 cache and their loads wait on the stores
   // to other planes (4K aliasing): a 1024² map cost 11 ns per pixel and iteration, a 1000² map 3.
   const std::size_t stride = (plane + kPageFloats - 1) / kPageFloats * kPageFloats + kStaggerFloats;
   const std::size_t need = 14 * stride + pyramid + kLineFloats;
