@@ -73,6 +73,23 @@ ICI_SIMD_CLONES void WindowFilter::rowMin(const float *s, float *h, int cols, in
   for (int u = uHi; u < cols; ++u) border(u);
 }
 
+ICI_SIMD_CLONES void WindowFilter::columnMean(double *__restrict colSum, const float *__restrict add,
+                                              const float *__restrict sub, float *__restrict mean, int cols,
+                                              double norm) {
+  if (add != nullptr) {
+    for (int u = 0; u < cols; ++u) {
+      colSum[u] += static_cast<double>(add[u]) - sub[u];
+      mean[u] = static_cast<float>(colSum[u] * norm);
+    }
+    return;
+  }
+  for (int u = 0; u < cols; ++u) mean[u] = static_cast<float>(colSum[u] * norm);
+}
+
+ICI_SIMD_CLONES void WindowFilter::columnMin(float *__restrict out, const float *__restrict h, int cols) {
+  for (int u = 0; u < cols; ++u) out[u] = std::min(out[u], h[u]);
+}
+
 ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
   CV_Assert(src.type() == CV_32FC1 && side >= 1 && side % 2 == 1 && src.data != dst.data);
   const int rows = src.rows, cols = src.cols, r = side / 2;
@@ -102,13 +119,9 @@ ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int
   }
   const double norm = 1.0 / (static_cast<double>(side) * side);
   for (int v = 0; v < rows; ++v) {
-    if (v > 0) {
-      const float *add = horiz_.ptr<float>(at(v + r));
-      const float *sub = horiz_.ptr<float>(at(v - r - 1));
-      for (int u = 0; u < cols; ++u) colSum_[static_cast<size_t>(u)] += static_cast<double>(add[u]) - sub[u];
-    }
-    float *d = dst.ptr<float>(v);
-    for (int u = 0; u < cols; ++u) d[u] = static_cast<float>(colSum_[static_cast<size_t>(u)] * norm);
+    const float *add = v > 0 ? horiz_.ptr<float>(at(v + r)) : nullptr;
+    const float *sub = v > 0 ? horiz_.ptr<float>(at(v - r - 1)) : nullptr;
+    columnMean(colSum_.data(), add, sub, dst.ptr<float>(v), cols, norm);
   }
 }
 
@@ -137,10 +150,7 @@ ICI_SIMD_CLONES void WindowFilter::minFilter(cv::Mat &img, int k) {
   for (int v = 0; v < rows; ++v) {
     const int lo = std::max(0, v - a), hi = std::min(rows - 1, v - a + k - 1);
     std::copy_n(horiz_.ptr<float>(lo), cols, line_.data());
-    for (int i = lo + 1; i <= hi; ++i) {
-      const float *h = horiz_.ptr<float>(i);
-      for (int u = 0; u < cols; ++u) line_[static_cast<size_t>(u)] = std::min(line_[static_cast<size_t>(u)], h[u]);
-    }
+    for (int i = lo + 1; i <= hi; ++i) columnMin(line_.data(), horiz_.ptr<float>(i), cols);
     std::copy_n(line_.data(), cols, img.ptr<float>(v));
   }
 }

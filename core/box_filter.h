@@ -36,6 +36,11 @@ public:
   // Horizontal pass of minFilter: dst[u] = min of src over [u − k/2, u − k/2 + k − 1] ∩ [0, cols), folded
   // in increasing index order. dst may not alias src.
   static void rowMin(const float *src, float *dst, int cols, int k);
+  // Vertical pass of boxMean, one row: colSum[u] += add[u] − sub[u] in double (no step when add is null:
+  // the first row, whose sums the caller starts), then mean[u] = colSum[u] · norm rounded to float.
+  static void columnMean(double *colSum, const float *add, const float *sub, float *mean, int cols, double norm);
+  // Vertical pass of minFilter, one row: out[u] = std::min(out[u], h[u]).
+  static void columnMin(float *out, const float *h, int cols);
 
 private:
   cv::Mat horiz_;             // horizontal pass

@@ -203,20 +203,6 @@ Outside absDiffV(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, P
   return pixelsOut ? Outside::Pixels : rowsOut ? Outside::WholeRows : Outside::None;
 }
 
-// Row kernels of the streamed integer search (searchStreamed), cloned like it: its lambdas are not.
-// boxMean's vertical step, colSum += add − sub in double, and the window mean rounded to float.
-ICI_SIMD_CLONES void sumStep(double *__restrict colSum, const float *__restrict add, const float *__restrict sub,
-                             float *__restrict mean, int n, double norm) {
-  for (int u = 0; u < n; ++u) {
-    colSum[u] += static_cast<double>(add[u]) - sub[u];
-    mean[u] = static_cast<float>(colSum[u] * norm);
-  }
-}
-// minFilter's vertical step: out = min(out, h), in that argument order.
-ICI_SIMD_CLONES void minStep(float *__restrict out, const float *__restrict h, int n) {
-  for (int u = 0; u < n; ++u) out[u] = std::min(out[u], h[u]);
-}
-
 } // namespace
 
 void gradientV(const cv::Mat &image, cv::Mat &grad) {
@@ -468,12 +454,12 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
           const float *h = hRow(st, row);
           for (int u = 0; u < cols; ++u) colSum[u] += h[u];
         }
-        for (int u = 0; u < cols; ++u) cr[u] = static_cast<float>(colSum[u] * norm);
+        WindowFilter::columnMean(colSum, nullptr, nullptr, cr, cols, norm);
       } else {
         const int addAt = reflectIndex(v + r, rows), subAt = reflectIndex(v - r - 1, rows);
         ringRow(st.hNext, st.ringH, addAt);
         ringRow(st.hNext, st.ringH, subAt);
-        sumStep(colSum, hRow(st, addAt), hRow(st, subAt), cr, cols, norm);
+        WindowFilter::columnMean(colSum, hRow(st, addAt), hRow(st, subAt), cr, cols, norm);
       }
       // Mean over the valid part of the window (see searchVolume).
       bool anyBad = false;
@@ -518,7 +504,7 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
     auto costRow = [&](int t) { return st.cost.ptr<float>(ringRow(st.cNext, st.ringK, t)); };
     if (st.k == 1) return costRow(v);
     std::copy_n(costRow(first), cols, out);
-    for (int i = first + 1; i <= last; ++i) minStep(out, costRow(i), cols);
+    for (int i = first + 1; i <= last; ++i) WindowFilter::columnMin(out, costRow(i), cols);
     return out;
   };
 
