@@ -6,7 +6,7 @@
 namespace ici {
 
 LightStack::LightStack(const StackGeometry &geometry, const ReconParams &params)
-    : geometry_(geometry), params_(params), matcher_(params.match),
+    : geometry_(geometry), params_(params), forward_(params.match),
       // The window spans ordinals [newest − largest baseline, newest]: one slot more than the baseline.
       ring_(static_cast<size_t>(geometry.baselines.back()) + 1) {}
 
@@ -43,15 +43,26 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
   }
 
   // Pairs ending at this frame, smallest baseline first: each larger baseline is predicted from the
-  // estimates that the smaller ones already left in the accumulators (the cascade).
+  // estimates that the smaller ones already left in the accumulators (the cascade). The two directions
+  // of a pair are independent: each reads and adds to its own reference frame's accumulators only.
   bool first = true;
   for (int b : geometry_.baselines) {
     Slot *older = find(ordinal - b);
     if (!older) continue;
-    const bool rootF = !older->any;
-    matchPair(*older, cur, rootF || first);
-    const bool rootB = !cur.any;
-    matchPair(cur, *older, rootB || first);
+    const bool rootF = !older->any || first;
+    const bool rootB = !cur.any || first;
+    if (fork_) {
+      if (!backward_) backward_ = std::make_unique<PairJob>(params_.match);
+      PairJob &back = *backward_;
+      fork_->run([&] { matchInto(forward_, *older, cur, rootF); }, [&] { matchInto(back, cur, *older, rootB); });
+      accumulate(*older, forward_);
+      accumulate(cur, back);
+    } else {
+      matchInto(forward_, *older, cur, rootF);
+      accumulate(*older, forward_);
+      matchInto(forward_, cur, *older, rootB);
+      accumulate(cur, forward_);
+    }
     first = false;
   }
 }
@@ -60,11 +71,10 @@ void LightStack::flush(const Sink &sink) {
   while (count_ > 0) retireFront(sink);
 }
 
-void LightStack::prediction(const Slot &slot, double shiftPx, cv::Mat &pred) {
+void LightStack::prediction(const Slot &slot, double shiftPx, std::vector<float> &sample, cv::Mat &pred) const {
   const cv::Size size = slot.image.size();
   pred.create(size, CV_32F);
   // Holes in the running estimate are predicted from the frame's median height.
-  std::vector<float> &sample = sample_;
   sample.clear();
   for (int v = 0; v < size.height; v += 3) {
     const float *w = slot.sw.ptr<float>(v);
@@ -90,25 +100,33 @@ void LightStack::prediction(const Slot &slot, double shiftPx, cv::Mat &pred) {
   }
 }
 
-void LightStack::matchPair(Slot &ref, const Slot &tgt, bool cascadeRoot) {
+void LightStack::matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool cascadeRoot) const {
   const Optics &optics = geometry_.optics;
-  const double shiftPx = (tgt.record.transportMm - ref.record.transportMm) / optics.pixelPitchMm;
-  if (std::abs(shiftPx) < 0.5) return; // no baseline: the stage did not move
+  job.shiftPx = (tgt.record.transportMm - ref.record.transportMm) / optics.pixelPitchMm;
+  job.matched = std::abs(job.shiftPx) >= 0.5; // else no baseline: the stage did not move
+  if (!job.matched) return;
   int lo, hi;
   const cv::Mat *pred = nullptr;
   if (cascadeRoot) {
-    const double d0 = optics.disparityFromHeight(geometry_.hMinMm, shiftPx);
-    const double d1 = optics.disparityFromHeight(geometry_.hMaxMm, shiftPx);
+    const double d0 = optics.disparityFromHeight(geometry_.hMinMm, job.shiftPx);
+    const double d1 = optics.disparityFromHeight(geometry_.hMaxMm, job.shiftPx);
     lo = static_cast<int>(std::floor(std::min(d0, d1))) - 1;
     hi = static_cast<int>(std::ceil(std::max(d0, d1))) + 1;
   } else {
-    prediction(ref, shiftPx, pred_);
-    pred = &pred_;
+    prediction(ref, job.shiftPx, job.sample, job.pred);
+    pred = &job.pred;
     lo = -params_.match.cascadeRadiusPx;
     hi = params_.match.cascadeRadiusPx;
   }
-  matcher_.match(ref.image, ref.gradV, tgt.image, shiftPx, pred ? *pred : cv::Mat(), lo, hi, est_);
+  job.matcher.match(ref.image, ref.gradV, tgt.image, job.shiftPx, pred ? *pred : cv::Mat(), lo, hi, job.est);
+}
+
+void LightStack::accumulate(Slot &ref, const PairJob &job) {
+  if (!job.matched) return;
   ++pairs_;
+  const Optics &optics = geometry_.optics;
+  const double shiftPx = job.shiftPx;
+  const PairEstimate &est = job.est;
 
   // Aggregate in height space (DESIGN §4.3) with weight confidence · precision, where precision is
   // (σ_ref / σ_h)², σ_h the disparity σ propagated through h = Zc·d / (ΔT/p + d).
@@ -117,9 +135,9 @@ void LightStack::matchPair(Slot &ref, const Slot &tgt, bool cascadeRoot) {
   const int rows = ref.image.rows;
   const int cols = ref.image.cols;
   for (int v = 0; v < rows; ++v) {
-    const float *d = est_.disparity.ptr<float>(v);
-    const float *c = est_.confidence.ptr<float>(v);
-    const float *s = est_.sigmaPx.ptr<float>(v);
+    const float *d = est.disparity.ptr<float>(v);
+    const float *c = est.confidence.ptr<float>(v);
+    const float *s = est.sigmaPx.ptr<float>(v);
     float *sw = ref.sw.ptr<float>(v);
     float *swh = ref.swh.ptr<float>(v);
     float *swh2 = ref.swh2.ptr<float>(v);

@@ -3,7 +3,8 @@
 // time in ordinal order; the stack keeps only the frames that a later pair can still use (the largest
 // baseline plus one) and hands each frame on as soon as every pair it belongs to has been matched.
 // Slot buffers are recycled, so once the window is full a frame allocates nothing new.
-// Thread-bound: one LightStack per matching worker.
+// Thread-bound: one LightStack per matching worker. With a ForkJoin (setForkJoin) the two directions of
+// each pair run on two threads; the results are the same bits either way.
 
 #include <cstdint>
 #include <functional>
@@ -12,6 +13,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/fork_join.h"
 #include "core/function_ref.h"
 #include "core/geometry.h"
 #include "core/matcher.h"
@@ -53,6 +55,10 @@ public:
 
   [[nodiscard]] uint64_t pairsMatched() const { return pairs_; }
 
+  // Matches the reverse direction of each pair through `fork` (a helper thread may run it), or both on
+  // the calling thread (nullptr, the default). The ForkJoin must outlive its use here.
+  void setForkJoin(ForkJoin *fork) { fork_ = fork; }
+
 private:
   struct Slot {
     int64_t ordinal = 0;
@@ -62,16 +68,30 @@ private:
     bool any = false;
   };
 
-  void matchPair(Slot &ref, const Slot &tgt, bool cascadeRoot);
-  void prediction(const Slot &slot, double shiftPx, cv::Mat &pred);
+  // One direction of a pair: the matcher and the buffers it fills (two, so both directions can run at once).
+  struct PairJob {
+    explicit PairJob(const MatchParams &params) : matcher(params) {}
+    PairMatcher matcher;
+    PairEstimate est;
+    cv::Mat pred;
+    std::vector<float> sample;
+    double shiftPx = 0.0;
+    bool matched = false;
+  };
+
+  // Matches ref against tgt into job (reads the slots only); then accumulate() adds it to ref.
+  void matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool cascadeRoot) const;
+  void accumulate(Slot &ref, const PairJob &job);
+  void prediction(const Slot &slot, double shiftPx, std::vector<float> &sample, cv::Mat &pred) const;
   void complete(Slot &slot, const Sink &sink);
   void retireFront(const Sink &sink); // completes the oldest slot and keeps its buffers for reuse
   Slot *find(int64_t ordinal);
 
   StackGeometry geometry_;
   ReconParams params_;
-  PairMatcher matcher_;
-  PairEstimate est_;
+  PairJob forward_;                   // older → newer, and both directions without a ForkJoin
+  std::unique_ptr<PairJob> backward_; // newer → older when a ForkJoin may run it (made on first use)
+  ForkJoin *fork_ = nullptr;
   Slot &slotAt(size_t i); // i-th oldest frame of the window
 
   // The window, oldest first, in a ring of slots whose buffers the next frames reuse.
@@ -79,8 +99,6 @@ private:
   size_t head_ = 0;
   size_t count_ = 0;
   FrameEstimate estimate_;  // planes reused for every completed frame
-  std::vector<float> sample_;
-  cv::Mat pred_;
   uint64_t pairs_ = 0;
 };
 

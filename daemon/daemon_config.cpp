@@ -173,7 +173,7 @@ void declareDaemon(Schema &s, DaemonConfig *c) {
   config::declareRecon(s, &c->recon, "recon");
 
   auto &p = c->pipeline;
-  s.integer("pipeline.matchers", &p.matchers, 1, 8, "matching worker threads; light s runs on worker s mod matchers");
+  s.integer("pipeline.matchers", &p.matchers, 1, 8, "matching worker threads; light s runs on worker s mod matchers (a worker with no light in the scan helps another: docs/daemon.md)");
   s.integer("pipeline.frame_pool", &p.framePool, 4, 4096, "camera frame buffers allocated at start");
   s.integer("pipeline.estimate_pool", &p.estimatePool, 2, 1024,
             "per-frame estimate buffers between matching and integration");

@@ -91,7 +91,7 @@ struct DaemonConfig {
   ReconParams recon;
 
   struct Pipeline {
-    int matchers = 2;         // matching workers; light s runs on worker s mod matchers
+    int matchers = 2;         // matching workers; light s runs on worker s mod matchers (idle ones help)
     int framePool = 48;       // camera frame buffers
     int estimatePool = 8;     // per-frame estimate buffers per matcher (between matching and integration)
     int rowPool = 512;        // final grid rows (between integration and TGV)

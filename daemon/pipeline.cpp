@@ -96,6 +96,7 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
     estimatePools_.push_back(std::make_unique<SlotPool<EstimateSlot>>(
         static_cast<uint32_t>(config.pipeline.estimatePool), [](PoolHandle) { return EstimateSlot{}; }));
     matcherStats_.push_back(std::make_unique<StageStats>(fmt::format("matcher{}", k)));
+    matcherForks_.push_back(std::make_unique<ForkJoin>());
   }
   if (!encoder_ && config.transport.source == "encoder")
     encoder_ = std::make_unique<ModbusEncoder>(config.transport.encoder);
@@ -754,8 +755,14 @@ void Pipeline::matcherLoop(int worker) {
     };
   };
 
+  // The matcher this one is lent to while its own lights are not in the scan (none: -1).
+  int lentTo = -1;
   while (running_.load(std::memory_order_relaxed)) {
     if (!popMerged(inputs, cursor, m)) {
+      if (lentTo >= 0 && matcherForks_[static_cast<size_t>(lentTo)]->serve()) {
+        spins = 0;
+        continue;
+      }
       idleWait(spins);
       continue;
     }
@@ -767,10 +774,15 @@ void Pipeline::matcherLoop(int worker) {
       scan = m.scan;
       discard = false;
       const int lights = static_cast<int>(scan->setup.info.lights.size());
+      // Fewer lights than matchers: matcher k ≥ S has nothing of its own and helps matcher k − S.
+      lentTo = worker >= lights && worker - lights < lights ? worker - lights : -1;
+      ForkJoin *fork = worker < lights && worker + lights < workers ? matcherForks_[static_cast<size_t>(worker)].get()
+                                                                    : nullptr;
       for (size_t i = 0; i < lightsOf.size(); ++i) {
         const int l = lightsOf[i];
         stacks[static_cast<size_t>(l)] =
             l < lights ? std::make_unique<LightStack>(scan->setup.geometry, scan->setup.params) : nullptr;
+        if (stacks[static_cast<size_t>(l)]) stacks[static_cast<size_t>(l)]->setForkJoin(fork);
       }
       pushBlocking(outRing, m);
       continue;

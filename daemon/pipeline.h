@@ -6,6 +6,9 @@
 //            │                                    fuse+integrate ─[rows]─► TGV+tile ─[tiles]─► output
 //            └─[record]─► recorder (when record.dir is set)                            └─[publish]─► DDS publisher
 //
+// A scan with fewer lights S than matchers M lends the idle matchers k ≥ S to matcher k − S: they match
+// the reverse direction of its pairs (core/fork_join.h), so one light still keeps two cores busy.
+//
 // Scans travel as Begin … frames … End (or Abort) messages carrying their ScanContext. A stage with several
 // input rings hands a control message on only once it heads all of them, so every stage sees the whole
 // scan before its end. Steady state allocates, locks and throws nothing: the acquisition thread reads
@@ -23,6 +26,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/fork_join.h"
 #include "core/slot_pool.h"
 #include "core/spsc_ring.h"
 #include "daemon/daemon_config.h"
@@ -195,6 +199,7 @@ private:
   StageStats acqStats_{"acquisition"}, demuxStats_{"demux"}, integrateStats_{"integrate"}, tgvStats_{"tgv"},
       outputStats_{"output"}, recordStats_{"recorder"}, publishStats_{"publish"};
   std::vector<std::unique_ptr<StageStats>> matcherStats_;
+  std::vector<std::unique_ptr<ForkJoin>> matcherForks_; // matcher k's jobs for a lent matcher (k + S)
   LatencyHistogram tileLatency_;
 
   std::atomic<bool> running_{false};

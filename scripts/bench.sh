@@ -1,19 +1,22 @@
 #!/usr/bin/env bash
 # Performance report: the Google Benchmark targets (bench_tgv, bench_matcher, bench_ring) and whole-scan ici-recon
-# throughput on the full-resolution EI preset. Prints a summary table and regenerates docs/performance.md,
-# except the Modbus section, which scripts/bench-modbus.sh writes and this script keeps.
-# Work files go to out/bench/ (git-ignored). About 5–8 minutes on 2 cores (24 frames), most of it in
-# rendering and the two ici-recon runs (default config, then without TGV).
+# throughput on the full-resolution EI preset, then the cost growth (scripts/cost_growth.py: frames/s against
+# frame size and number of lights, icid's peak RSS after 1 000 and 10 000 frames). Prints a summary table and
+# regenerates docs/performance.md, except the Modbus section, which scripts/bench-modbus.sh writes and this
+# script keeps. Work files go to out/bench/ (git-ignored). About 20 minutes on 2 cores (24 frames): rendering,
+# the two ici-recon runs (default config, then without TGV), the daemon's runs and 10 000 frames of scans.
 #
 #   scripts/bench.sh
 #   BENCH_FULL_FRAMES=48 scripts/bench.sh      frames rendered for the ici-recon run (default 24)
 #   BENCH_MIN_TIME=0.5 scripts/bench.sh        --benchmark_min_time in seconds (default 0.3)
+#   BENCH_RSS_FRAMES=2000 scripts/bench.sh     frames of the RSS run (default 10000)
 #   BENCH_NO_BUILD=1 scripts/bench.sh          use build/bin as it is
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 frames="${BENCH_FULL_FRAMES:-24}"
 minTime="${BENCH_MIN_TIME:-0.3}"
+rssFrames="${BENCH_RSS_FRAMES:-10000}"
 preset="ei-pyramid-full"
 work="out/bench"
 doc="docs/performance.md"
@@ -22,17 +25,18 @@ bin="build/bin"
 if [[ -z "${BENCH_NO_BUILD:-}" ]]; then
   # Only the binaries this report runs: the rest of the tree may be mid-edit.
   [[ -f build/build.ninja ]] || cmake --preset release >/dev/null
-  cmake --build --preset release -j"$(nproc)" --target bench_tgv bench_matcher bench_ring ici-sim ici-recon icid
+  cmake --build --preset release -j"$(nproc)" --target bench_tgv bench_matcher bench_ring ici-sim ici-recon icid \
+    ici-ctl
 fi
 mkdir -p "$work/bin"
 # Run private copies, so a rebuild of build/ during the run cannot hand the later steps another binary.
-for b in bench_tgv bench_matcher bench_ring ici-sim ici-recon icid; do
+for b in bench_tgv bench_matcher bench_ring ici-sim ici-recon icid ici-ctl; do
   [[ -x "$bin/$b" ]] || { echo "bench.sh: $bin/$b missing (Google Benchmark or OpenCV photo/calib3d not found?)" >&2; exit 1; }
   cp "$bin/$b" "$work/bin/$b"
 done
 bin="$work/bin"
-rm -f "$work"/recon_* "$work"/*.json
-cmd="scripts/bench.sh (BENCH_FULL_FRAMES=$frames BENCH_MIN_TIME=$minTime)"
+rm -f "$work"/recon_* "$work"/*.json "$work"/growth.md
+cmd="scripts/bench.sh (BENCH_FULL_FRAMES=$frames BENCH_MIN_TIME=$minTime BENCH_RSS_FRAMES=$rssFrames)"
 started="$(date -u '+%Y-%m-%d %H:%M UTC')"
 cores="$(nproc)"
 cpu="$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ *//')"
@@ -95,6 +99,10 @@ else
 fi
 cut -d' ' -f1 /proc/loadavg >>"$work/icid.load"
 cp "$(ls -d "$work"/icid/*/ | head -1)scan.json" "$work/icid_scan.json"
+
+# Frames/s against frame size and lights (the full-size row is the run above), and RSS over 10 000 frames.
+python3 scripts/cost_growth.py "$bin" "$work" --frames "$frames" --full-scan-json "$work/icid_scan.json" \
+  --rss-frames "$rssFrames"
 
 # The table, from the benchmark JSON and ici-recon's own report; also written to docs/performance.md.
 python3 - "$work" "$doc" "$cmd" "$started" "$cores" "$cpu" "$commit" "$preset" "$frames" "$renderSeconds" \
@@ -270,6 +278,9 @@ out("|---|---:|---:|---:|---:|---:|---:|")
 for st in sj["stages"]:
     out(f"| {st['name']} | {st['in']} | {st['out']} | {st['drops']} | {st['ring_high_water']} | "
         f"{st['latency_p50_ms']:.2f} | {st['latency_p99_ms']:.2f} |")
+out("")
+lines.extend(open(f"{work}/growth.md").read().rstrip("\n").split("\n"))
+growth = json.load(open(f"{work}/growth.json"))
 
 # Issue 6's numbers to reach, each from a ratio measured above, in one table at the top.
 def bench(name, prefix):
@@ -300,6 +311,16 @@ if bm:
     t.append(f"| whole pipeline (icid, {preset}, 2320x1728, default config) ≥ 2× the frames/s of two StereoBM "
              f"calls per frame (16 disparities, 9×9, 2 threads; {bmFps:.2f} frames/s, scaled from the 640x480 pair) | "
              f"{dFps:.3f} frames/s = {dFps / bmFps:.4f}× | {'yes' if dFps >= 2 * bmFps else 'no'} |")
+sizeRel = [r["rel"] for r in growth["rows"] if r["lights"] == 4]
+lightRel = ", ".join(f"{r['lights']} light(s) {r['rel']:.2f}" for r in growth["rows"] if r["lights"] != 4)
+t.append(f"| cost growth: frames/s linear in pixels, 0.5–4 Mpixel (pixel rate ÷ median, 1 = linear) | "
+         f"{min(sizeRel):.2f} – {max(sizeRel):.2f} | {'yes' if growth['sizes_ok'] else 'no'} |")
+t.append(f"| cost growth: frames/s independent of the number of lights (÷ 4 lights, 1 Mpixel) | {lightRel} | "
+         f"{'yes' if growth['lights_ok'] else 'no'} |")
+e, l = growth["rss_early"], growth["rss_late"]
+t.append(f"| cost growth: peak RSS after 10 000 frames = after 1 000 (icid, back-to-back scans) | "
+         f"{l['hwm_kb'] / 1024:.1f} MiB after {l['frames']}, {e['hwm_kb'] / 1024:.1f} MiB after {e['frames']} "
+         f"({growth['rss_growth_mib']:+.1f} MiB) | {'yes' if growth['rss_ok'] else 'no'} |")
 t.append("")
 lines[targetsAt:targetsAt] = t
 

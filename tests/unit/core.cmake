@@ -8,3 +8,5 @@ ici_add_unit_test(test_steady_state SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_stead
                   LIBS ici_core ici_sim ici_test_alloc LABELS sanitize-tsan)
 ici_add_unit_test(test_box_filter SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_box_filter.cpp LIBS ici_core)
 ici_add_unit_test(test_verdict SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_verdict.cpp LIBS ici_core)
+ici_add_unit_test(test_light_stack SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_light_stack.cpp LIBS ici_core ici_sim
+                  LABELS sanitize-tsan)

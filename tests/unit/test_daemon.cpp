@@ -72,11 +72,11 @@ double maxDiff(const cv::Mat &a, const cv::Mat &b, int &nanMismatch) {
 
 } // namespace
 
-TEST(Daemon, ReplayedScanEqualsOfflineReconstruction) {
-  ici::test::TempDir tmp("icid_daemon");
-  const fs::path scan = tmp.path() / "scan";
-  simulate("ei-pyramid", {"transport.frames=48"}, scan);
-  const ici::DaemonConfig cfg = replayConfig(scan, tmp.path() / "out");
+namespace {
+
+// Replays `scan` through the daemon (two matchers) and checks its result against ici-recon's path.
+void expectReplayEqualsOffline(const fs::path &scan, const fs::path &out, size_t frames) {
+  const ici::DaemonConfig cfg = replayConfig(scan, out);
   ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
   daemon.startPipeline();
   ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
@@ -86,11 +86,11 @@ TEST(Daemon, ReplayedScanEqualsOfflineReconstruction) {
   ASSERT_TRUE(last);
   EXPECT_EQ(last->status, "ok") << daemon.statusJson();
   EXPECT_EQ(last->partId, 42u);
-  EXPECT_EQ(last->frames, 48u);
+  EXPECT_EQ(last->frames, frames);
   EXPECT_EQ(last->dropped, 0u);
   EXPECT_GT(last->tiles, 0u);
 
-  const fs::path dir = tmp.path() / "out" / last->id;
+  const fs::path dir = out / last->id;
   const ici::Result streamed = ici::readResult(dir);
   const std::string json = slurp(dir / "scan.json");
   EXPECT_NE(json.find("\"status\":\"ok\""), std::string::npos) << json;
@@ -121,6 +121,24 @@ TEST(Daemon, ReplayedScanEqualsOfflineReconstruction) {
   EXPECT_EQ(nan, 0);
   EXPECT_EQ(cv::norm(streamed.texture, offline.texture, cv::NORM_INF), 0.0);
   daemon.shutdown();
+}
+
+} // namespace
+
+TEST(Daemon, ReplayedScanEqualsOfflineReconstruction) {
+  ici::test::TempDir tmp("icid_daemon");
+  const fs::path scan = tmp.path() / "scan";
+  simulate("ei-pyramid", {"transport.frames=48"}, scan);
+  expectReplayEqualsOffline(scan, tmp.path() / "out", 48);
+}
+
+// One light on two matchers: the second matcher has no light of its own and matches the reverse
+// direction of the first one's pairs (docs/daemon.md); the result must not change by a bit.
+TEST(Daemon, AOneLightScanOnTwoMatchersEqualsOfflineReconstruction) {
+  ici::test::TempDir tmp("icid_daemon");
+  const fs::path scan = tmp.path() / "scan";
+  simulate("ei-pyramid", {"transport.frames=40", "lights.count=1"}, scan);
+  expectReplayEqualsOffline(scan, tmp.path() / "out", 40);
 }
 
 TEST(Daemon, CommandsInTheWrongStateAreRejectedAndChangeNothing) {
