@@ -29,10 +29,7 @@ Integrator::Integrator(const Optics &optics, const StreamGrid &grid, int bandRow
                        const FusionParams &params, double sigmaRefMm)
     : optics_(optics), grid_(grid), bandRows_(bandRows), params_(params), sigmaRefMm_(sigmaRefMm) {
   acc_.resize(static_cast<size_t>(lightCount));
-  for (auto &a : acc_) {
-    for (cv::Mat *m : {&a.w, &a.wh, &a.wh2, &a.w2, &a.wc, &a.mass, &a.tex, &a.texW})
-      *m = cv::Mat::zeros(bandRows, grid.width, CV_32F);
-  }
+  for (auto &a : acc_) a.cells.assign(static_cast<size_t>(bandRows) * static_cast<size_t>(grid.width), Cell{});
   rowMass_.resize(static_cast<size_t>(lightCount) * static_cast<size_t>(grid.width));
 }
 
@@ -43,6 +40,7 @@ void Integrator::add(int light, const FrameEstimate &e) {
   const int cols = e.height.cols;
   const double precisionCap = 1e3; // one frame must not outvote all others
   const int64_t bandEnd = firstOpen_ + bandRows_;
+  const int width = grid_.width;
   for (int v = 0; v < rows; ++v) {
     const float *hp = e.height.ptr<float>(v);
     const float *cp = e.confidence.ptr<float>(v);
@@ -75,19 +73,21 @@ void Integrator::add(int light, const FrameEstimate &e) {
       const float conf = cp[u];
       const bool use = conf >= params_.minConfidence;
       const float omega = use ? conf * static_cast<float>(std::min<double>(wp[u], precisionCap)) : 0.0f;
+      const int slot0 = static_cast<int>(r0 % bandRows_);
+      const int slot1 = slot0 + 1 == bandRows_ ? 0 : slot0 + 1;
+      Cell *const corner[2] = {a.row(slot0, width) + c0, a.row(slot1, width) + c0};
       for (int k = 0; k < 4; ++k) {
-        const int rr = static_cast<int>((r0 + (k >> 1)) % bandRows_);
-        const int cc = c0 + (k & 1);
-        a.tex.ptr<float>(rr)[cc] += g[k] * ip[u];
-        a.texW.ptr<float>(rr)[cc] += g[k];
+        Cell &cell = corner[k >> 1][k & 1];
+        cell.tex += g[k] * ip[u];
+        cell.texW += g[k];
         if (!use) continue;
         const float w = g[k] * omega;
-        a.w.ptr<float>(rr)[cc] += w;
-        a.wh.ptr<float>(rr)[cc] += w * h;
-        a.wh2.ptr<float>(rr)[cc] += w * h * h;
-        a.w2.ptr<float>(rr)[cc] += w * w;
-        a.wc.ptr<float>(rr)[cc] += w * conf;
-        a.mass.ptr<float>(rr)[cc] += g[k] * conf;
+        cell.w += w;
+        cell.wh += w * h;
+        cell.wh2 += w * h * h;
+        cell.w2 += w * w;
+        cell.wc += w * conf;
+        cell.mass += g[k] * conf;
       }
     }
   }
@@ -106,39 +106,29 @@ void Integrator::closeRow(GridRow &out) {
     float *co = out.lightConf[s].ptr<float>(0);
     float *to = out.lightTex[s].ptr<float>(0);
     float *mo = rowMass_.data() + s * static_cast<size_t>(width);
-    const float *w = a.w.ptr<float>(slot);
-    const float *wh = a.wh.ptr<float>(slot);
-    const float *wh2 = a.wh2.ptr<float>(slot);
-    const float *w2 = a.w2.ptr<float>(slot);
-    const float *wc = a.wc.ptr<float>(slot);
-    const float *mass = a.mass.ptr<float>(slot);
-    const float *tex = a.tex.ptr<float>(slot);
-    const float *texW = a.texW.ptr<float>(slot);
+    Cell *cells = a.row(slot, width);
     for (int c = 0; c < width; ++c) {
-      to[c] = texW[c] > 0.05f ? tex[c] / texW[c] : NAN;
-      mo[c] = mass[c];
-      if (!(w[c] > 0)) {
+      const Cell &k = cells[c];
+      to[c] = k.texW > 0.05f ? k.tex / k.texW : NAN;
+      mo[c] = k.mass;
+      if (!(k.w > 0)) {
         ho[c] = NAN;
         co[c] = 0.0f;
         continue;
       }
-      const double mean = wh[c] / w[c];
-      const double spread2 = std::max(0.0, wh2[c] / w[c] - mean * mean);
-      const double nEff = std::max(1.0, static_cast<double>(w[c]) * w[c] / std::max(w2[c], 1e-20f));
+      const double mean = k.wh / k.w;
+      const double spread2 = std::max(0.0, k.wh2 / k.w - mean * mean);
+      const double nEff = std::max(1.0, static_cast<double>(k.w) * k.w / std::max(k.w2, 1e-20f));
       const double se2 = spread2 / nEff;
-      const double quality = wc[c] / w[c];
-      const double coverage = 1.0 - std::exp(-mass[c] / params_.weightSaturation);
+      const double quality = k.wc / k.w;
+      const double coverage = 1.0 - std::exp(-k.mass / params_.weightSaturation);
       // Observations that scatter widely (occlusion edges, mismatches) are doubtful even when many.
       const double conf =
           quality * coverage * std::exp(-0.5 * se2 / sref2) * std::exp(-0.5 * spread2 / (9.0 * sref2));
       ho[c] = static_cast<float>(mean);
       co[c] = static_cast<float>(std::clamp(conf, 0.0, 1.0));
     }
-    // Assignment, not setTo(): OpenCV 4.6's setTo allocates on every call.
-    for (cv::Mat *m : {&a.w, &a.wh, &a.wh2, &a.w2, &a.wc, &a.mass, &a.tex, &a.texW}) {
-      cv::Mat r = m->row(slot);
-      r = cv::Scalar(0);
-    }
+    std::fill(cells, cells + width, Cell{});
   }
 
   // Light fusion: disagreement between lights (shadow, occlusion) lowers confidence.

@@ -62,8 +62,14 @@ public:
   [[nodiscard]] const IntegratorCounters &counters() const { return counters_; }
 
 private:
+  // One grid cell's sums, interleaved: a sample's four bilinear corners touch two pairs of adjacent
+  // cells (two cache lines when c0 is even), not four cells in each of eight separate planes.
+  struct alignas(32) Cell {
+    float w, wh, wh2, w2, wc, mass, tex, texW;
+  };
   struct Acc {
-    cv::Mat w, wh, wh2, w2, wc, mass, tex, texW; // bandRows × width, row j at j mod bandRows
+    std::vector<Cell> cells; // bandRows × width, row j at j mod bandRows
+    [[nodiscard]] Cell *row(int slot, int width) { return cells.data() + static_cast<size_t>(slot) * width; }
   };
   Optics optics_;
   StreamGrid grid_;
