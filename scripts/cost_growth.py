@@ -78,7 +78,7 @@ def pipeline_rows(binary, work, frames, full_scan_json):
         if (w, h) == FULL and lights == 4 and full_scan_json:
             # bench.sh has just replayed the full preset itself (same frames, same command): reuse that run.
             sj = json.load(open(full_scan_json))
-            peak, load, source = None, "see the pipeline section", "the pipeline section's run"
+            peak, load = None, "see the pipeline section"
         else:
             scan_dir = os.path.join(work, f"scan_{name}")
             shutil.rmtree(scan_dir, ignore_errors=True)
@@ -87,14 +87,13 @@ def pipeline_rows(binary, work, frames, full_scan_json):
                  f"sensor.width={w}", "--set", f"sensor.height={h}", "--set", f"lights.count={lights}"])
             sj, peak, load = replay(binary, work, name, scan_dir)
             shutil.rmtree(scan_dir, ignore_errors=True)
-            source = "own run"
         c = sj["counters"]
         fps = c["frames_acquired"] / sj["duration_s"] if sj["duration_s"] > 0 else float("nan")
         baselines = str(sj.get("summary", {}).get("baselines_frames", "?"))
         rows.append({"width": w, "height": h, "mpx": w * h / 1e6, "lights": lights, "status": sj["status"],
                      "frames": c["frames_acquired"], "dropped": c["frames_dropped"], "seconds": sj["duration_s"],
                      "fps": fps, "mpx_per_s": fps * w * h / 1e6, "peak_rss_mib": peak / 1024 if peak else None,
-                     "load": load, "source": source, "baselines": baselines})
+                     "load": load, "baselines": baselines})
     sizes = [r for r in rows if r["lights"] == 4]
     ref = statistics.median(r["mpx_per_s"] for r in sizes)
     for r in sizes:
@@ -210,8 +209,8 @@ def main():
       "pipeline section (default config, replay not paced, nothing dropped). frames/s = frames ÷ scan duration "
       "(start → result written); pixel rate = frames/s × Mpixel. `relative`: for the 4-light rows the pixel "
       f"rate ÷ the median of the 4-light rows ({ref:.3f} Mpixel/s): linear in pixels is 1; for the 1- and "
-      "6-light rows frames/s ÷ that of 4 lights at the same size (the work per frame does not depend on the "
-      f"number of lights: 1 is the target). `linear` allows ±{LINEAR_TOLERANCE:.0%}. `baselines`: the same-light "
+      "6-light rows frames/s ÷ that of 4 lights at the same size (the target is 1: frames/s independent of the "
+      f"number of lights). `linear` allows ±{LINEAR_TOLERANCE:.0%}. `baselines`: the same-light "
       "frame distances matched (result summary `baselines_frames`): the configured fractions of the field of "
       "view (`match.baselines_fov`) give more distinct baselines when fewer lights put same-light frames closer, "
       "and each baseline is two matches per frame. With 1 light the second matcher has no light of its own "
