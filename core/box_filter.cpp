@@ -51,6 +51,29 @@ ICI_SIMD_CLONES void WindowFilter::rowSums(const float *const *src, float *const
   }
 }
 
+namespace {
+// out[u] = min over the n rows (n known at compile time: one pass, the taps unrolled).
+template <int N>
+inline __attribute__((always_inline)) void minOfRows(float *__restrict out, const float *const *in, int cols) {
+  const float *__restrict r[N];
+  for (int i = 0; i < N; ++i) r[i] = in[i];
+  for (int u = 0; u < cols; ++u) {
+    float m = r[0][u];
+    for (int i = 1; i < N; ++i) m = std::min(m, r[i][u]);
+    out[u] = m;
+  }
+}
+// out[u] = min of s[u .. u + N − 1].
+template <int N>
+inline __attribute__((always_inline)) void minOfTaps(float *__restrict out, const float *__restrict s, int cols) {
+  for (int u = 0; u < cols; ++u) {
+    float m = s[u];
+    for (int i = 1; i < N; ++i) m = std::min(m, s[u + i]);
+    out[u] = m;
+  }
+}
+} // namespace
+
 ICI_SIMD_CLONES void WindowFilter::rowMin(const float *s, float *h, int cols, int k) {
   const int a = k / 2; // window [x − a, x − a + k − 1]
   // Columns whose window lies inside the row, [a, cols − k + a], take the window's minimum tap by tap
@@ -63,12 +86,20 @@ ICI_SIMD_CLONES void WindowFilter::rowMin(const float *s, float *h, int cols, in
     h[u] = m;
   };
   for (int u = 0; u < uLo; ++u) border(u);
-  if (uHi > uLo) {
-    std::copy(s + uLo - a, s + uHi - a, h + uLo);
-    for (int i = 1; i < k; ++i) {
-      const float *t = s + uLo - a + i;
-      for (int u = 0; u < uHi - uLo; ++u) h[uLo + u] = std::min(h[uLo + u], t[u]);
-    }
+  const int n = uHi - uLo;
+  const float *t = s + uLo - a;
+  switch (uHi > uLo ? k : 0) {
+  case 0: break;
+  case 1: std::copy_n(t, n, h + uLo); break;
+  case 2: minOfTaps<2>(h + uLo, t, n); break;
+  case 3: minOfTaps<3>(h + uLo, t, n); break;
+  case 4: minOfTaps<4>(h + uLo, t, n); break;
+  case 5: minOfTaps<5>(h + uLo, t, n); break;
+  case 6: minOfTaps<6>(h + uLo, t, n); break;
+  case 7: minOfTaps<7>(h + uLo, t, n); break;
+  default:
+    std::copy_n(t, n, h + uLo);
+    for (int i = 1; i < k; ++i) columnMin(h + uLo, t + i, n);
   }
   for (int u = uHi; u < cols; ++u) border(u);
 }
@@ -88,6 +119,22 @@ ICI_SIMD_CLONES void WindowFilter::columnMean(double *__restrict colSum, const f
 
 ICI_SIMD_CLONES void WindowFilter::columnMin(float *__restrict out, const float *__restrict h, int cols) {
   for (int u = 0; u < cols; ++u) out[u] = std::min(out[u], h[u]);
+}
+
+
+ICI_SIMD_CLONES void WindowFilter::columnMinOf(float *out, const float *const *in, int n, int cols) {
+  switch (n) {
+  case 1: std::copy_n(in[0], cols, out); return;
+  case 2: return minOfRows<2>(out, in, cols);
+  case 3: return minOfRows<3>(out, in, cols);
+  case 4: return minOfRows<4>(out, in, cols);
+  case 5: return minOfRows<5>(out, in, cols);
+  case 6: return minOfRows<6>(out, in, cols);
+  case 7: return minOfRows<7>(out, in, cols);
+  default: break;
+  }
+  std::copy_n(in[0], cols, out);
+  for (int i = 1; i < n; ++i) columnMin(out, in[i], cols);
 }
 
 ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
@@ -125,33 +172,17 @@ ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int
   }
 }
 
-void WindowFilter::rowMaskMean(const std::vector<uint8_t> &rowOn, int side, std::vector<float> &mean) {
-  CV_Assert(side >= 1 && side % 2 == 1);
-  const int rows = static_cast<int>(rowOn.size()), r = side / 2;
-  mean.resize(rowOn.size());
-  const double norm = 1.0 / (static_cast<double>(side) * side); // as boxMean
-  // A row of ones sums to `side` across the window (reflected columns are ones too).
-  auto on = [&](int i) { return rowOn[static_cast<size_t>(reflectIndex(i, rows))] ? side : 0; };
-  int64_t sum = 0;
-  for (int i = -r; i <= r; ++i) sum += on(i);
-  for (int v = 0; v < rows; ++v) {
-    if (v > 0) sum += on(v + r) - on(v - r - 1);
-    mean[static_cast<size_t>(v)] = static_cast<float>(static_cast<double>(sum) * norm);
-  }
-}
-
 ICI_SIMD_CLONES void WindowFilter::minFilter(cv::Mat &img, int k) {
   CV_Assert(img.type() == CV_32FC1 && k >= 1);
   if (k == 1) return;
   const int rows = img.rows, cols = img.cols, a = k / 2; // window [x − a, x − a + k − 1]
   horiz_.create(rows, cols, CV_32F);
   for (int v = 0; v < rows; ++v) rowMin(img.ptr<float>(v), horiz_.ptr<float>(v), cols, k);
-  line_.resize(static_cast<size_t>(cols));
   for (int v = 0; v < rows; ++v) {
     const int lo = std::max(0, v - a), hi = std::min(rows - 1, v - a + k - 1);
-    std::copy_n(horiz_.ptr<float>(lo), cols, line_.data());
-    for (int i = lo + 1; i <= hi; ++i) columnMin(line_.data(), horiz_.ptr<float>(i), cols);
-    std::copy_n(line_.data(), cols, img.ptr<float>(v));
+    rowsIn_.clear();
+    for (int i = lo; i <= hi; ++i) rowsIn_.push_back(horiz_.ptr<float>(i));
+    columnMinOf(img.ptr<float>(v), rowsIn_.data(), hi - lo + 1, cols); // row v's own input is in horiz_
   }
 }
 

@@ -22,14 +22,10 @@ public:
   // In place: each pixel becomes the minimum over a k × k window whose anchor is at (k/2, k/2)
   // (cv::erode with a rectangle, pixels outside the image ignored).
   void minFilter(cv::Mat &img, int k);
-  // mean[v] = what boxMean gives in row v of an image whose row v is all ones where rowOn[v] and all
-  // zeros elsewhere (the same in every column), bit for bit: its sums are small integers, exact in any
-  // order.
-  void rowMaskMean(const std::vector<uint8_t> &rowOn, int side, std::vector<float> &mean);
 
   // The row kernels of the two filters, for callers that stream an image row by row (the matcher's
-  // integer search). boxMean and minFilter are built from them, so a streamed result equals theirs bit
-  // for bit.
+  // integer search streams the minimum). boxMean and minFilter are built from them, so a streamed result
+  // equals theirs bit for bit.
   // Horizontal pass of boxMean on n rows (up to 4 advance side by side): dst[j][u] = Σ src[j][u + i] over
   // |i| ≤ r, borders reflected, as one running sum in double per row, rounded to float.
   void rowSums(const float *const *src, float *const *dst, int n, int cols, int r);
@@ -41,6 +37,8 @@ public:
   static void columnMean(double *colSum, const float *add, const float *sub, float *mean, int cols, double norm);
   // Vertical pass of minFilter, one row: out[u] = std::min(out[u], h[u]).
   static void columnMin(float *out, const float *h, int cols);
+  // The whole vertical pass in one: out[u] = the minimum over in[0..n)[u], folded in order.
+  static void columnMinOf(float *out, const float *const *in, int n, int cols);
 
 private:
   cv::Mat horiz_;             // horizontal pass
@@ -48,7 +46,7 @@ private:
   std::vector<int> reflect_;  // reflected index table
   std::vector<int> rowReflect_; // rowSums' reflected column table, for rowReflectCols_ and rowReflectR_
   int rowReflectCols_ = -1, rowReflectR_ = -1;
-  std::vector<float> line_;
+  std::vector<const float *> rowsIn_; // minFilter: the rows of one vertical pass
 };
 
 } // namespace ici

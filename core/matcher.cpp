@@ -4,6 +4,7 @@
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 
 #include <opencv2/imgproc.hpp>
@@ -66,7 +67,7 @@ const LanczosTable &lanczos() {
 
 // dst(v, u) = src(v + shift + d(v, u), u), Lanczos-4 interpolated; NaN where the sample falls outside
 // the frame. `disp(v)` returns a pointer to the row of per-pixel offsets d, or nullptr for a constant
-// `offset`. (The integer search interpolates linearly, fused with its difference: absDiffV.)
+// `offset`. (The integer search interpolates linearly, once per pair: PairMatcher::quantize.)
 template <class DispRow>
 void warpV(const cv::Mat &src, cv::Mat &dst, float shift, float offset, DispRow disp) {
   const int rows = src.rows;
@@ -123,84 +124,160 @@ inline void argminStep(float *__restrict best, int *__restrict at, const float *
   }
 }
 
-// second[u] = min(second[u], x[u]) over the offsets o more than one away from best[u].
-inline void secondStep(float *__restrict second, const int *__restrict best, const float *__restrict x, int n,
-                       int o) {
-  for (int u = 0; u < n; ++u) {
-    const int d = best[u] - o;
-    const float c = second[u], xv = x[u];
-    second[u] = ((d > 1) | (d < -1)) & (xv < c) ? xv : c;
-  }
+// The integer search in fixed point (DESIGN §4.2's window cost, issue 6's kernel). Normalised
+// intensities become integers (· qScale), the absolute differences 16-bit, and the window sums exact
+// integers: 16-bit where the largest window cannot overflow them, else 32-bit. Being exact, the sums
+// do not depend on the order they are formed in, so the streamed search (incremental sums over rows
+// and columns) and the reference (every window summed afresh) agree to the bit by construction.
+constexpr int kMaxScale = 4096;  // finer than any camera's grey levels after normalisation
+constexpr int kMinScale16 = 512; // below this, use 32-bit sums with kMaxScale instead
+constexpr int kMaxSpan = 32;     // shiftable-window span: windows up to 41 (config) give 21
+// A rounded prediction meaning "no prediction here" (it was not finite): no offset has a partner.
+constexpr int32_t kNoPartner = std::numeric_limits<int32_t>::min() / 4;
+
+inline int16_t toFixed(float x, float scale) {
+  const float y = std::min(std::max(x * scale, -32768.0f), 32767.0f);
+  return static_cast<int16_t>(std::floor(y + 0.5f));
 }
 
-// The integer search's cost image in one pass over the frames: diff(v, u) = |ref(v, u) − tgt(y)| with
-// y = v + shift + (pred(v, u) + r) linearly interpolated along v (pred = 0 without a prediction), and
-// ok(v, u) = 1 where y falls inside the target frame (diff = 0 and ok = 0 elsewhere). Returns whether any
-// pixel fell outside, and how. The same arithmetic, in the same order, as a linear warp of the whole
-// target followed by the difference, without the warped image in between.
-enum class Outside { None, WholeRows, Pixels }; // WholeRows: each row of `ok` is all 0 or all 1
-// One row v of it: returns None (every pixel has a partner), WholeRows (none has: the row's partner row
-// lies outside the target) or Pixels (some have not).
-inline Outside absDiffRow(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, const float *pr, int v,
-                          float *d, float *k) {
-  const int rows = ref.rows;
-  const int cols = ref.cols;
-  const float maxY = static_cast<float>(rows - 1);
-  const float *a = ref.ptr<float>(v);
-  const float base = static_cast<float>(v) + shift;
-  if (pr == nullptr) { // one y for the whole row
-    const float y = base + r;
-    if (!(y >= 0.0f && y <= maxY)) {
-      std::fill_n(d, cols, 0.0f);
-      std::fill_n(k, cols, 0.0f);
-      return Outside::WholeRows;
-    }
-    const int y0 = static_cast<int>(y);
-    const float t = y - static_cast<float>(y0);
-    const float *__restrict s0 = tgt.ptr<float>(y0);
-    const float *__restrict s1 = tgt.ptr<float>(std::min(y0 + 1, rows - 1));
-    const float *__restrict ar = a;
-    float *__restrict dr = d;
-    float *__restrict kr = k;
-    int32_t outside = 0;
-    for (int u = 0; u < cols; ++u) {
-      const float b = (1.0f - t) * s0[u] + t * s1[u];
-      const int32_t in = finiteMask(b);
-      dr[u] = pick(in, std::abs(ar[u] - b), 0.0f);
-      kr[u] = pick(in, 1.0f, 0.0f);
-      outside |= ~in;
-    }
-    return outside != 0 ? Outside::Pixels : Outside::None; // a non-finite target pixel
-  }
-  bool pixelsOut = false;
+// One row of PairMatcher::quantize: aq = a · scale and bq = (b0 interpolated towards b1 by t) · scale,
+// rounded, with ak, bk = 1 where finite (and 0 in aq, bq elsewhere). Returns bit 0: all of a finite,
+// bit 1: all of b.
+ICI_SIMD_CLONES int quantizeRow(const float *__restrict a, const float *__restrict b0, const float *__restrict b1,
+                                float t, float scale, int16_t *__restrict aq, int16_t *__restrict bq,
+                                uint8_t *__restrict ak, uint8_t *__restrict bk, int cols) {
+  int32_t aAll = -1, bAll = -1;
   for (int u = 0; u < cols; ++u) {
-    const float y = base + (pr[u] + r);
-    float b = NAN;
-    if (y >= 0.0f && y <= maxY) {
-      const int y0 = static_cast<int>(y);
-      const float t = y - static_cast<float>(y0);
-      const int y1 = std::min(y0 + 1, rows - 1);
-      b = (1.0f - t) * tgt.ptr<float>(y0)[u] + t * tgt.ptr<float>(y1)[u];
-    }
-    const bool in = std::isfinite(b);
-    d[u] = in ? std::abs(a[u] - b) : 0.0f;
-    k[u] = in ? 1.0f : 0.0f;
-    pixelsOut |= !in;
+    const float b = t > 0.0f ? (1.0f - t) * b0[u] + t * b1[u] : b0[u];
+    const int32_t ma = finiteMask(a[u]), mb = finiteMask(b);
+    aq[u] = toFixed(pick(ma, a[u], 0.0f), scale);
+    bq[u] = toFixed(pick(mb, b, 0.0f), scale);
+    ak[u] = static_cast<uint8_t>(ma & 1);
+    bk[u] = static_cast<uint8_t>(mb & 1);
+    aAll &= ma;
+    bAll &= mb;
   }
-  return pixelsOut ? Outside::Pixels : Outside::None;
+  return (aAll & 1) | ((bAll & 1) << 1);
 }
 
-// The whole image: Pixels if any row has such pixels, else WholeRows if any row is out, else None.
-template <class PredRow>
-Outside absDiffV(const cv::Mat &ref, const cv::Mat &tgt, float shift, float r, PredRow pred, cv::Mat &diff,
-                 cv::Mat &ok) {
-  bool rowsOut = false, pixelsOut = false;
-  for (int v = 0; v < ref.rows; ++v) {
-    const Outside row = absDiffRow(ref, tgt, shift, r, pred(v), v, diff.ptr<float>(v), ok.ptr<float>(v));
-    rowsOut |= row == Outside::WholeRows;
-    pixelsOut |= row == Outside::Pixels;
+// d[u] = min(|a[u] − b[u]|, cap): every pixel has a partner.
+ICI_SIMD_CLONES void diffRowFull(const int16_t *__restrict a, const int16_t *__restrict b, uint16_t *__restrict d,
+                                 int cols, int cap) {
+  for (int u = 0; u < cols; ++u) {
+    const int x = std::abs(static_cast<int>(a[u]) - static_cast<int>(b[u]));
+    d[u] = static_cast<uint16_t>(std::min(x, cap));
   }
-  return pixelsOut ? Outside::Pixels : rowsOut ? Outside::WholeRows : Outside::None;
+}
+
+// How many pixels of a difference row lack a partner.
+enum RowMissing : uint8_t { kNoneMissing = 0, kSomeMissing = 1, kAllMissing = 2 };
+
+// Per-pixel partner rows: row base + pq[u] of the target (valid when in [0, last] and both pixels are
+// finite). d = 0 and ok = 0 where there is no partner; returns how many pixels have none.
+ICI_SIMD_CLONES RowMissing diffRowGather(const int16_t *__restrict a, const uint8_t *__restrict aok,
+                                   const int16_t *__restrict tq, const uint8_t *__restrict tok, size_t stride,
+                                   const int32_t *__restrict pq, int base, int last, uint16_t *__restrict d,
+                                   uint8_t *__restrict ok, int cols, int cap) {
+  int found = 0;
+  for (int u = 0; u < cols; ++u) {
+    const int j = base + pq[u];
+    const int in = static_cast<int>(j >= 0) & static_cast<int>(j <= last);
+    const size_t at = static_cast<size_t>(in ? j : 0) * stride + static_cast<size_t>(u);
+    const int valid = in & aok[u] & tok[at];
+    const int x = std::min(std::abs(static_cast<int>(a[u]) - static_cast<int>(tq[at])), cap);
+    d[u] = static_cast<uint16_t>(valid ? x : 0);
+    ok[u] = static_cast<uint8_t>(valid);
+    found += valid;
+  }
+  return found == cols ? kNoneMissing : found == 0 ? kAllMissing : kSomeMissing;
+}
+
+// Vertical running sum: col[u] += add[u] − sub[u] (modulo 2^bits; exact where the true sum fits).
+template <class Sum>
+inline __attribute__((always_inline)) void columnStep(Sum *__restrict col, const uint16_t *__restrict add,
+                                                      const uint16_t *__restrict sub, int cols) {
+  for (int u = 0; u < cols; ++u) col[u] = static_cast<Sum>(col[u] + add[u] - sub[u]);
+}
+template <class Sum>
+inline __attribute__((always_inline)) void columnAdd(Sum *__restrict col, const uint16_t *__restrict add, int cols) {
+  for (int u = 0; u < cols; ++u) col[u] = static_cast<Sum>(col[u] + add[u]);
+}
+ICI_SIMD_CLONES void columnStep16(uint16_t *col, const uint16_t *add, const uint16_t *sub, int cols) {
+  columnStep(col, add, sub, cols);
+}
+ICI_SIMD_CLONES void columnStep32(uint32_t *col, const uint16_t *add, const uint16_t *sub, int cols) {
+  columnStep(col, add, sub, cols);
+}
+ICI_SIMD_CLONES void columnAdd16(uint16_t *col, const uint16_t *add, int cols) { columnAdd(col, add, cols); }
+ICI_SIMD_CLONES void columnAdd32(uint32_t *col, const uint16_t *add, int cols) { columnAdd(col, add, cols); }
+inline void columnStepOf(uint16_t *c, const uint16_t *a, const uint16_t *s, int n) { columnStep16(c, a, s, n); }
+inline void columnStepOf(uint32_t *c, const uint16_t *a, const uint16_t *s, int n) { columnStep32(c, a, s, n); }
+inline void columnAddOf(uint16_t *c, const uint16_t *a, int n) { columnAdd16(c, a, n); }
+inline void columnAddOf(uint32_t *c, const uint16_t *a, int n) { columnAdd32(c, a, n); }
+
+// Horizontal window sums of a row of vertical sums (col[u] valid for u in [−r, cols + r), the border
+// reflected): sum[u] = Σ_{|j| ≤ r} col[u + j]. Then, when `scale` > 0, the cost of the whole window
+// cost[u] = sum[u] · scale; otherwise the sums themselves, in `sums`.
+template <class Sum, int R>
+inline __attribute__((always_inline)) void windowRowFixed(const Sum *__restrict col, float *__restrict cost,
+                                                          uint32_t *__restrict sums, int cols, float scale) {
+  if (scale > 0.0f) {
+    for (int u = 0; u < cols; ++u) {
+      Sum s = col[u - R];
+      for (int j = -R + 1; j <= R; ++j) s = static_cast<Sum>(s + col[u + j]);
+      cost[u] = static_cast<float>(s) * scale;
+    }
+  } else {
+    for (int u = 0; u < cols; ++u) {
+      Sum s = col[u - R];
+      for (int j = -R + 1; j <= R; ++j) s = static_cast<Sum>(s + col[u + j]);
+      sums[u] = s;
+    }
+  }
+}
+template <class Sum>
+inline __attribute__((always_inline)) void windowRowAny(const Sum *__restrict col, float *__restrict cost,
+                                                        uint32_t *__restrict sums, int cols, int r, float scale) {
+  switch (r) {
+  case 0: return windowRowFixed<Sum, 0>(col, cost, sums, cols, scale);
+  case 1: return windowRowFixed<Sum, 1>(col, cost, sums, cols, scale);
+  case 2: return windowRowFixed<Sum, 2>(col, cost, sums, cols, scale);
+  case 3: return windowRowFixed<Sum, 3>(col, cost, sums, cols, scale);
+  case 4: return windowRowFixed<Sum, 4>(col, cost, sums, cols, scale);
+  case 5: return windowRowFixed<Sum, 5>(col, cost, sums, cols, scale);
+  case 6: return windowRowFixed<Sum, 6>(col, cost, sums, cols, scale);
+  case 7: return windowRowFixed<Sum, 7>(col, cost, sums, cols, scale);
+  default: break;
+  }
+  // Larger windows: tap by tap over the row.
+  for (int u = 0; u < cols; ++u) sums[u] = col[u - r];
+  for (int j = -r + 1; j <= r; ++j)
+    for (int u = 0; u < cols; ++u) sums[u] = static_cast<Sum>(sums[u] + col[u + j]);
+  if (scale > 0.0f)
+    for (int u = 0; u < cols; ++u) cost[u] = static_cast<float>(sums[u]) * scale;
+}
+ICI_SIMD_CLONES void windowRow16(const uint16_t *col, float *cost, uint32_t *sums, int cols, int r, float scale) {
+  windowRowAny(col, cost, sums, cols, r, scale);
+}
+ICI_SIMD_CLONES void windowRow32(const uint32_t *col, float *cost, uint32_t *sums, int cols, int r, float scale) {
+  windowRowAny(col, cost, sums, cols, r, scale);
+}
+inline void windowRowOf(const uint16_t *c, float *k, uint32_t *s, int n, int r, float f) { windowRow16(c, k, s, n, r, f); }
+inline void windowRowOf(const uint32_t *c, float *k, uint32_t *s, int n, int r, float f) { windowRow32(c, k, s, n, r, f); }
+
+// Cost of windows with pixels lacking a partner: the mean over the valid part, sum / (qScale · count),
+// where the centre pixel has a partner and more than a quarter of the window does; kInvalidCost
+// elsewhere. A window whose pixels all have partners gets the whole-window cost bit for bit (count =
+// area: the same reciprocal, formed the same way).
+ICI_SIMD_CLONES void partialCost(const uint32_t *__restrict sums, const int *__restrict count,
+                                 const uint8_t *__restrict centreOk, float *__restrict cost, int cols, int area,
+                                 int qScale) {
+  for (int u = 0; u < cols; ++u) {
+    const int n = count[u];
+    const float inv = 1.0f / static_cast<float>(qScale * std::max(n, 1));
+    const bool use = centreOk[u] != 0 && 4 * n > area;
+    cost[u] = use ? static_cast<float>(sums[u]) * inv : kInvalidCost;
+  }
 }
 
 } // namespace
@@ -224,154 +301,274 @@ PairMatcher::PairMatcher(const MatchParams &params) : params_(params) {}
 // The integer search's decision for one row of channel c, from the final cost rows cp[o] of its nOff
 // offsets: the lowest cost and its offset (the first, on ties), the lowest cost more than one offset
 // away from it, the parabola through the best and its neighbours; disparity and distinctiveness.
+// Eight pixels at a time in vector registers, every offset's cost read once for the minimum (the
+// parabola's neighbours are caught on the way) and once for the second minimum; the last columns one by
+// one with the same operations.
 ICI_SIMD_CLONES void PairMatcher::searchRow(int c, int v, const float *const *cp, int nOff, int cols, int lo,
-                            const cv::Mat &prediction) {
+                                            bool havePred) {
+  using F = float __attribute__((vector_size(32)));
+  using I = int32_t __attribute__((vector_size(32)));
+  constexpr int kLanes = 8;
+  // (By reference: a 32-byte vector returned by value would change the baseline clone's ABI.)
+  auto load = [](F &x, const float *p) { std::memcpy(&x, p, sizeof x); };
   const auto minDistinct = static_cast<float>(params_.minDistinctiveness);
   const auto distinctRange = static_cast<float>(params_.distinctivenessRange);
-  rowBest_.resize(static_cast<size_t>(cols));
-  rowMin_.resize(static_cast<size_t>(cols));
-  rowSecond_.resize(static_cast<size_t>(cols));
-  int *bestOf = rowBest_.data();
-  float *c1Of = rowMin_.data();
-  float *c2Of = rowSecond_.data();
   float *dp = disp_[c].ptr<float>(v);
   float *qp = conf_[c].ptr<float>(v);
-  const float *pp = prediction.empty() ? nullptr : prediction.ptr<float>(v);
-  // Offset by offset over the whole row, so that the comparisons vectorise.
-  std::copy_n(cp[0], cols, c1Of);
-  std::fill_n(bestOf, cols, 0);
-  for (int o = 1; o < nOff; ++o) argminStep(c1Of, bestOf, cp[o], cols, o);
-  std::fill_n(c2Of, cols, std::numeric_limits<float>::infinity());
-  for (int o = 0; o < nOff; ++o) secondStep(c2Of, bestOf, cp[o], cols, o);
-  for (int u = 0; u < cols; ++u) {
-    const int best = bestOf[u];
-    const float c1 = c1Of[u];
-    const float c2 = c2Of[u];
-    float sub = 0.0f;
-    float edge = 1.0f;
-    if (best > 0 && best < nOff - 1) {
-      const float cm = cp[best - 1][u];
-      const float cq = cp[best + 1][u];
-      const float den = cm - 2.0f * c1 + cq;
-      if (den > 1e-12f) sub = std::clamp(0.5f * (cm - cq) / den, -0.5f, 0.5f);
-    } else {
-      edge = 0.0f; // the minimum sits on the border of the search range: the truth may lie outside
+  const int32_t *pp = havePred ? predQ_.ptr<int32_t>(v) : zeroRow_.data();
+  const float inf = std::numeric_limits<float>::infinity();
+  // kGroup vectors side by side: each offset's step depends on the one before, and independent groups
+  // hide that latency.
+  constexpr int kGroup = 2;
+  int u = 0;
+  for (; u + kGroup * kLanes <= cols; u += kGroup * kLanes) {
+    F best[kGroup], prev[kGroup], cm[kGroup], cq[kGroup], second[kGroup];
+    I at[kGroup];
+    for (int g = 0; g < kGroup; ++g) {
+      load(best[g], cp[0] + u + g * kLanes);
+      prev[g] = cm[g] = cq[g] = best[g];
+      at[g] = I{} + 0;
+      second[g] = F{} + inf;
     }
-    const float distinct = std::isfinite(c2) ? (c2 - c1) / std::max(c2, 1e-9f) : 0.5f;
-    dp[u] = (pp ? pp[u] : 0.0f) + static_cast<float>(lo + best) + sub;
-    qp[u] = edge * std::clamp((distinct - minDistinct) / distinctRange, 0.0f, 1.0f);
+    for (int o = 1; o < nOff; ++o) {
+      for (int g = 0; g < kGroup; ++g) {
+        F x;
+        load(x, cp[o] + u + g * kLanes);
+        cq[g] = at[g] == o - 1 ? x : cq[g]; // the right neighbour of the best so far
+        const I lower = x < best[g];
+        cm[g] = lower ? prev[g] : cm[g];
+        best[g] = lower ? x : best[g];
+        at[g] = lower ? I{} + o : at[g];
+        prev[g] = x;
+      }
+    }
+    for (int o = 0; o < nOff; ++o) {
+      for (int g = 0; g < kGroup; ++g) {
+        F x;
+        load(x, cp[o] + u + g * kLanes);
+        const I d = at[g] - o;
+        second[g] = ((d > 1) | (d < -1)) & (x < second[g]) ? x : second[g];
+      }
+    }
+    for (int g = 0; g < kGroup; ++g) {
+      const I interior = (at[g] > 0) & (at[g] < nOff - 1);
+      const F den = cm[g] - 2.0f * best[g] + cq[g];
+      F sub = 0.5f * (cm[g] - cq[g]) / den;
+      sub = sub < -0.5f ? F{} - 0.5f : sub;
+      sub = sub > 0.5f ? F{} + 0.5f : sub;
+      sub = interior & (den > 1e-12f) ? sub : F{} + 0.0f;
+      const F edge = interior ? F{} + 1.0f : F{} + 0.0f;
+      const F floor2 = second[g] > 1e-9f ? second[g] : F{} + 1e-9f;
+      const F distinct =
+          second[g] <= std::numeric_limits<float>::max() ? (second[g] - best[g]) / floor2 : F{} + 0.5f;
+      F q = (distinct - minDistinct) / distinctRange;
+      q = q < 0.0f ? F{} + 0.0f : q;
+      q = q > 1.0f ? F{} + 1.0f : q;
+      q = edge * q;
+      I centre;
+      std::memcpy(&centre, pp + u + g * kLanes, sizeof centre);
+      F d = __builtin_convertvector(centre + lo + at[g], F) + sub;
+      d = centre == kNoPartner ? F{} + NAN : d;
+      std::memcpy(dp + u + g * kLanes, &d, sizeof d);
+      std::memcpy(qp + u + g * kLanes, &q, sizeof q);
+    }
+  }
+  for (; u < cols; ++u) {
+    float best = cp[0][u], prev = best, cm = best, cq = best;
+    int at = 0;
+    for (int o = 1; o < nOff; ++o) {
+      const float x = cp[o][u];
+      cq = at == o - 1 ? x : cq;
+      const bool lower = x < best;
+      cm = lower ? prev : cm;
+      best = lower ? x : best;
+      at = lower ? o : at;
+      prev = x;
+    }
+    float second = inf;
+    for (int o = 0; o < nOff; ++o) {
+      const float x = cp[o][u];
+      const int d = at - o;
+      second = (d > 1 || d < -1) && x < second ? x : second;
+    }
+    const bool interior = at > 0 && at < nOff - 1;
+    const float den = cm - 2.0f * best + cq;
+    float sub = 0.5f * (cm - cq) / den;
+    sub = sub < -0.5f ? -0.5f : sub;
+    sub = sub > 0.5f ? 0.5f : sub;
+    sub = interior && den > 1e-12f ? sub : 0.0f;
+    const float edge = interior ? 1.0f : 0.0f; // a minimum on the border of the range: the truth may lie outside
+    const float floor2 = second > 1e-9f ? second : 1e-9f;
+    const float distinct = second <= std::numeric_limits<float>::max() ? (second - best) / floor2 : 0.5f;
+    float q = (distinct - minDistinct) / distinctRange;
+    q = q < 0.0f ? 0.0f : q;
+    q = q > 1.0f ? 1.0f : q;
+    q = edge * q;
+    const int32_t centre = pp[u];
+    dp[u] = centre == kNoPartner ? NAN : static_cast<float>(centre + lo + at) + sub;
+    qp[u] = q;
   }
 }
 
-// The reference integer search: every offset's cost image of every channel is kept (nCh · nOff images).
-ICI_SIMD_CLONES void PairMatcher::searchVolume(const cv::Mat &ref, const cv::Mat &tgt, float shift,
-                                               const cv::Mat &prediction, int lo, int nOff) {
+// The fixed-point inputs: refQ = ref · qScale, tgtQ(j) = the target at row j + the shift's fraction t
+// (linear interpolation along v), so that the partner of row v at integer offset r is the whole row
+// v + floor(shift) + r of tgtQ. With a prediction p, offsets are relative to round(p), per pixel.
+// qScale is as fine as the 16-bit window sums allow for the largest window (809 for 9×9: about 3
+// steps per 8-bit grey level), or 4096 with 32-bit sums for windows larger than 11×11.
+void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction) {
   const int rows = ref.rows;
   const int cols = ref.cols;
+  int maxArea = 1;
+  for (const int side : params_.windows) maxArea = std::max(maxArea, side * side);
+  qWide_ = 65535 / maxArea < kMinScale16;
+  qScale_ = qWide_ ? kMaxScale : std::min(kMaxScale, 65535 / maxArea);
+  const auto scale = static_cast<float>(qScale_);
+  const float whole = std::floor(shift);
+  qShift_ = static_cast<int>(whole);
+  const float t = shift - whole;
+  qLast_ = t > 0.0f ? rows - 2 : rows - 1; // the last row has no row below it to interpolate with
+  refQ_.create(rows, cols, CV_16S);
+  tgtQ_.create(rows, cols, CV_16S);
+  refOk_.create(rows, cols, CV_8U);
+  tgtOk_.create(rows, cols, CV_8U);
+  refRowOk_.assign(static_cast<size_t>(rows), 1);
+  tgtRowOk_.assign(static_cast<size_t>(rows), 1);
+  for (int v = 0; v < rows; ++v) {
+    const float *a = ref.ptr<float>(v);
+    const float *b0 = tgt.ptr<float>(v);
+    const float *b1 = tgt.ptr<float>(std::min(v + 1, rows - 1));
+    int16_t *aq = refQ_.ptr<int16_t>(v);
+    int16_t *bq = tgtQ_.ptr<int16_t>(v);
+    uint8_t *ak = refOk_.ptr<uint8_t>(v);
+    uint8_t *bk = tgtOk_.ptr<uint8_t>(v);
+    const int all = quantizeRow(a, b0, b1, t, scale, aq, bq, ak, bk, cols);
+    refRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all & 1);
+    tgtRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all >> 1);
+  }
+  zeroRow_.assign(static_cast<size_t>(cols), 0);
+  if (prediction.empty()) return;
+  CV_Assert(prediction.type() == CV_32F && prediction.size() == ref.size());
+  predQ_.create(rows, cols, CV_32S);
+  for (int v = 0; v < rows; ++v) {
+    const float *p = prediction.ptr<float>(v);
+    int32_t *q = predQ_.ptr<int32_t>(v);
+    for (int u = 0; u < cols; ++u)
+      q[u] = std::abs(p[u]) < 1e6f ? static_cast<int32_t>(std::lround(p[u])) : kNoPartner;
+  }
+}
+
+uint8_t PairMatcher::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const {
+  const int cols = refQ_.cols;
+  const int base = v + qShift_ + r;
+  const int16_t *a = refQ_.ptr<int16_t>(v);
+  if (!havePred) {
+    if (base < 0 || base > qLast_) { // the whole partner row lies outside the target
+      std::fill_n(d, cols, uint16_t{0});
+      std::fill_n(ok, cols, uint8_t{0});
+      return kAllMissing;
+    }
+    if (refRowOk_[static_cast<size_t>(v)] && tgtRowOk_[static_cast<size_t>(base)]) {
+      diffRowFull(a, tgtQ_.ptr<int16_t>(base), d, cols, qScale_);
+      return kNoneMissing;
+    }
+  }
+  const int32_t *pq = havePred ? predQ_.ptr<int32_t>(v) : zeroRow_.data();
+  return diffRowGather(a, refOk_.ptr<uint8_t>(v), tgtQ_.ptr<int16_t>(), tgtOk_.ptr<uint8_t>(), tgtQ_.step1(), pq,
+                       base, qLast_, d, ok, cols, qScale_);
+}
+
+// The reference integer search: every offset's cost image of every channel, each window summed afresh
+// over its reflected pixels (no running sums), kept whole (nCh · nOff images).
+template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool havePred) {
+  const int rows = refQ_.rows;
+  const int cols = refQ_.cols;
   const int nCh = static_cast<int>(params_.windows.size());
-  const bool havePred = !prediction.empty();
-  costs_.resize(nCh);
+  costs_.resize(static_cast<size_t>(nCh));
   for (auto &c : costs_) { // grow only: the cascade root searches more offsets than the rest
     if (c.size() < static_cast<size_t>(nOff)) c.resize(static_cast<size_t>(nOff));
   }
-  absDiff_.create(ref.size(), CV_32F);
-  valid_.create(ref.size(), CV_32F);
+  diffImg_.create(rows, cols, CV_16U);
+  okImg_.create(rows, cols, CV_8U);
+  std::vector<uint8_t> bad(static_cast<size_t>(rows));
   for (int o = 0; o < nOff; ++o) {
-    const float r = static_cast<float>(lo + o);
-    // Offsets are relative to the per-pixel prediction, when there is one.
-    const Outside outside =
-        havePred ? absDiffV(ref, tgt, shift, r, [&](int v) { return prediction.ptr<float>(v); }, absDiff_, valid_)
-                 : absDiffV(ref, tgt, shift, r, [](int) { return static_cast<const float *>(nullptr); }, absDiff_,
-                            valid_);
-    if (outside == Outside::WholeRows) {
-      rowOn_.resize(static_cast<size_t>(rows));
-      for (int v = 0; v < rows; ++v) rowOn_[static_cast<size_t>(v)] = valid_.ptr<float>(v)[0] > 0;
+    for (int v = 0; v < rows; ++v) {
+      const uint8_t b = diffRow(v, lo + o, havePred, diffImg_.ptr<uint16_t>(v), okImg_.ptr<uint8_t>(v));
+      if (b == kNoneMissing) std::fill_n(okImg_.ptr<uint8_t>(v), cols, uint8_t{1});
+      bad[static_cast<size_t>(v)] = b;
     }
-    // Mean absolute difference over the valid part of each window: a window that reaches past the
-    // target's border must not prefer the offsets that push fewer of its pixels outside.
     for (int c = 0; c < nCh; ++c) {
-      filter_.boxMean(absDiff_, costs_[c][o], params_.windows[c]);
-      if (outside == Outside::None) continue;
-      if (outside == Outside::WholeRows) {
-        // Whole rows outside (no prediction: the offset pushes the frame's first or last rows past the
-        // target): the valid fraction is one number per row, the same boxMean of the row mask gives.
-        // Rows whose window is all valid divide by exactly 1 and are left as they are.
-        filter_.rowMaskMean(rowOn_, params_.windows[c], rowMean_);
-        for (int v = 0; v < rows; ++v) {
-          float *cp = costs_[c][o].ptr<float>(v);
-          const float n = rowMean_[static_cast<size_t>(v)];
-          if (!rowOn_[static_cast<size_t>(v)] || !(n > 0.25f)) {
-            std::fill_n(cp, cols, kInvalidCost);
-          } else if (n != 1.0f) {
-            for (int u = 0; u < cols; ++u) cp[u] = cp[u] / n;
+      const int side = params_.windows[static_cast<size_t>(c)];
+      const int r = side / 2;
+      const int area = side * side;
+      cv::Mat &cost = costs_[static_cast<size_t>(c)][static_cast<size_t>(o)];
+      cost.create(rows, cols, CV_32F);
+      for (int v = 0; v < rows; ++v) {
+        bool anyBad = false;
+        for (int i = -r; i <= r; ++i) anyBad |= bad[static_cast<size_t>(reflectIndex(v + i, rows))] != 0;
+        float *cp = cost.ptr<float>(v);
+        for (int u = 0; u < cols; ++u) {
+          uint64_t sum = 0;
+          int n = 0;
+          for (int i = -r; i <= r; ++i) {
+            const int vv = reflectIndex(v + i, rows);
+            for (int j = -r; j <= r; ++j) {
+              const int uu = reflectIndex(u + j, cols);
+              sum += diffImg_.ptr<uint16_t>(vv)[uu];
+              n += okImg_.ptr<uint8_t>(vv)[uu];
+            }
+          }
+          CV_Assert(sum <= std::numeric_limits<Sum>::max());
+          const auto s = static_cast<uint32_t>(sum);
+          if (!anyBad) {
+            cp[u] = static_cast<float>(s) * (1.0f / static_cast<float>(qScale_ * area));
+          } else {
+            const uint8_t centre = okImg_.ptr<uint8_t>(v)[u];
+            partialCost(&s, &n, &centre, cp + u, 1, area, qScale_);
           }
         }
-        continue;
       }
-      filter_.boxMean(valid_, box_, params_.windows[c]);
-      for (int v = 0; v < rows; ++v) {
-        float *__restrict cp = costs_[c][o].ptr<float>(v);
-        const float *__restrict n = box_.ptr<float>(v);
-        const float *__restrict ok = valid_.ptr<float>(v);
-        for (int u = 0; u < cols; ++u) { // n > 0.25 where it is used: the std::max changes nothing there
-          cp[u] = pick(maskOf((ok[u] > 0) & (n[u] > 0.25f)), cp[u] / std::max(n[u], 0.25f), kInvalidCost);
-        }
-      }
-    }
-    // Shiftable windows: each pixel takes the best of the windows that contain it, not only the one
-    // centred on it, so a window straddling a height discontinuity does not drag the pixels on the
-    // far side to the near side's disparity ("foreground fattening"). A min filter over the window
-    // of the centred costs is exactly that.
-    if (params_.shiftableWindows) {
-      for (int c = 0; c < nCh; ++c) {
-        const int side = params_.windows[c];
-        if (side < 5) continue;
-        const int reach = side / 2 + 1; // odd kernel of window centres around the pixel (half the window)
-        filter_.minFilter(costs_[c][o], reach);
-      }
+      // Shiftable windows: each pixel takes the best of the windows that contain it, not only the one
+      // centred on it, so a window straddling a height discontinuity does not drag the pixels on the
+      // far side to the near side's disparity ("foreground fattening"). A min filter over the window
+      // of the centred costs is exactly that.
+      if (params_.shiftableWindows && side >= 5) filter_.minFilter(cost, side / 2 + 1);
     }
   }
-
+  costRows_.resize(static_cast<size_t>(nOff)); // capacity kept between calls
   for (int c = 0; c < nCh; ++c) {
-    costRows_.resize(static_cast<size_t>(nOff)); // capacity kept between calls
     for (int v = 0; v < rows; ++v) {
-      for (int o = 0; o < nOff; ++o) costRows_[static_cast<size_t>(o)] = costs_[c][o].ptr<float>(v);
-      searchRow(c, v, costRows_.data(), nOff, cols, lo, prediction);
+      for (int o = 0; o < nOff; ++o)
+        costRows_[static_cast<size_t>(o)] = costs_[static_cast<size_t>(c)][static_cast<size_t>(o)].ptr<float>(v);
+      searchRow(c, v, costRows_.data(), nOff, cols, lo, havePred);
     }
   }
 }
 
-// The streamed integer search: the same arithmetic as searchVolume, in the same order per value, so the
-// result is the same bit for bit (test Matcher.TheStreamedSearchEqualsTheCostVolume), with row rings in
-// place of the cost images. Per offset, a ring of difference and validity rows; per channel and offset
-// (a CostStream), the window filters' state: a ring of horizontal sums, the vertical running sums, and
-// a ring of cost rows after the horizontal pass of the shiftable-window minimum. Blocks of kBlock
-// output rows go through every stream in turn, so each stream's rings stay in cache while it works.
-//   - boxMean's vertical running sum is carried from row to row, exactly as over the whole image;
-//   - the valid fraction of a window is a count of whole pixels, exact in any order, so it is counted
-//     only for rows whose window holds a pixel without a partner (elsewhere it is exactly 1, and the
-//     division by it changes nothing, as in searchVolume's shortcuts).
-ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::Mat &tgt, float shift,
-                                                 const cv::Mat &prediction, int lo, int nOff) {
+// The streamed integer search: the same values as searchDirect (test Matcher.TheStreamedSearchEqualsTheCostVolume)
+// with row rings in place of the cost images. Per offset, a ring of difference and validity rows, shared
+// by every window channel; per channel and offset (a CostStream), one row of vertical window sums carried
+// from row to row, and a ring of cost rows after the horizontal pass of the shiftable-window minimum.
+// Blocks of kBlock output rows go through every stream in turn, so each stream's rings stay in cache.
+// The valid fraction of a window is counted only for rows whose window holds a pixel without a partner
+// (elsewhere the count is the area, and the cost the whole window's).
+template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool havePred) {
   constexpr int kBlock = 8;
-  const int rows = ref.rows;
-  const int cols = ref.cols;
+  const int rows = refQ_.rows;
+  const int cols = refQ_.cols;
   const int nCh = static_cast<int>(params_.windows.size());
-  const bool havePred = !prediction.empty();
   int rMax = 0, kMax = 1;
   for (const int side : params_.windows) {
     rMax = std::max(rMax, side / 2);
     kMax = std::max(kMax, side / 2 + 1);
   }
-  // Ring sizes: a stream looks ahead by at most its window's half plus the minimum's span (and a batch of
-  // four rows of horizontal sums) and looks back as far; the rings cover both with room to spare. Every
-  // read checks that its row is still in its ring.
+  // Ring sizes: a stream looks ahead by at most its window's half plus the minimum's span and looks back
+  // as far; the ring covers both with room to spare. Every read checks that its row is still in its ring.
   // Buffers only grow: the cascade root searches more offsets than the rest, and the per-frame path must
   // not allocate once warm (test SteadyState.PerFramePathAllocatesNothing).
   const int ringA = 2 * (rMax + kMax) + 2 * kBlock + 16;
   if (diffRing_.rows < nOff * ringA || diffRing_.cols != cols) {
-    diffRing_.create(nOff * ringA, cols, CV_32F);
-    okRing_.create(nOff * ringA, cols, CV_32F);
+    diffRing_.create(nOff * ringA, cols, CV_16U);
+    okRing_.create(nOff * ringA, cols, CV_8U);
   }
   rowBad_.assign(static_cast<size_t>(nOff * ringA), 0);
   diffNext_.assign(static_cast<size_t>(nOff), 0);
@@ -381,22 +578,24 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
   const int *colAt = colReflect_.data() + rMax + 1;
   if (streams_.size() < static_cast<size_t>(nCh * nOff)) streams_.resize(static_cast<size_t>(nCh * nOff));
   for (int c = 0; c < nCh; ++c) {
-    const int side = params_.windows[c];
+    const int side = params_.windows[static_cast<size_t>(c)];
     const int k = params_.shiftableWindows && side >= 5 ? side / 2 + 1 : 1;
     for (int o = 0; o < nOff; ++o) {
       CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
       st.r = side / 2;
       st.k = k;
-      // The same ring sizes for every stream, so a stream's rings fit whichever channel it serves next.
-      st.ringH = 2 * rMax + 8;
+      // The same ring size for every stream, so a stream's ring fits whichever channel it serves next.
       st.ringK = kMax + kBlock + 2;
-      st.colSum.resize(static_cast<size_t>(cols));
-      st.h.create(st.ringH, cols, CV_32F);
+      if constexpr (sizeof(Sum) == 2)
+        st.col16.resize(static_cast<size_t>(cols + 2 * rMax));
+      else
+        st.col32.resize(static_cast<size_t>(cols + 2 * rMax));
       st.cost.create(st.ringK, cols, CV_32F);
-      st.hNext = st.cNext = 0;
+      st.cNext = 0;
     }
   }
   rowCost_.resize(static_cast<size_t>(cols));
+  rowSum_.resize(static_cast<size_t>(cols));
   count_.resize(static_cast<size_t>(cols));
   if (finalRows_.rows < nCh * nOff * kBlock || finalRows_.cols != cols)
     finalRows_.create(nCh * nOff * kBlock, cols, CV_32F);
@@ -406,87 +605,74 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
     CV_Assert(t < next && t >= next - ring); // the row was made and is still in its ring
     return t % ring;
   };
-  auto diffRow = [&](int o, int t) { return diffRing_.ptr<float>(o * ringA + ringRow(diffNext_[o], ringA, t)); };
-  auto okRow = [&](int o, int t) { return okRing_.ptr<float>(o * ringA + ringRow(diffNext_[o], ringA, t)); };
-  auto bad = [&](int o, int t) { return rowBad_[static_cast<size_t>(o * ringA + ringRow(diffNext_[o], ringA, t))]; };
+  auto at = [&](int o, int t) { return o * ringA + ringRow(diffNext_[static_cast<size_t>(o)], ringA, t); };
+  auto diffOf = [&](int o, int t) { return diffRing_.ptr<uint16_t>(at(o, t)); };
+  auto okOf = [&](int o, int t) { return okRing_.ptr<uint8_t>(at(o, t)); };
+  auto missing = [&](int o, int t) { return rowBad_[static_cast<size_t>(at(o, t))]; };
+  auto bad = [&](int o, int t) { return missing(o, t) != kNoneMissing; };
   // Difference and validity rows of offset o up to row t.
   auto ensureDiff = [&](int o, int t) {
-    const float r = static_cast<float>(lo + o);
     for (int &next = diffNext_[static_cast<size_t>(o)]; next <= t; ++next) {
-      const int at = o * ringA + next % ringA;
-      const Outside out = absDiffRow(ref, tgt, shift, r, havePred ? prediction.ptr<float>(next) : nullptr, next,
-                                     diffRing_.ptr<float>(at), okRing_.ptr<float>(at));
-      rowBad_[static_cast<size_t>(at)] = out != Outside::None;
+      const int row = o * ringA + next % ringA;
+      rowBad_[static_cast<size_t>(row)] =
+          diffRow(next, lo + o, havePred, diffRing_.ptr<uint16_t>(row), okRing_.ptr<uint8_t>(row));
     }
   };
-  // Horizontal sums of stream (c, o) up to row t, four rows at a time (WindowFilter::rowSums).
-  auto ensureH = [&](CostStream &st, int o, int t) {
-    while (st.hNext <= t) {
-      const int n = std::min(4, rows - st.hNext);
-      ensureDiff(o, st.hNext + n - 1);
-      const float *src[4];
-      float *dst[4];
-      for (int j = 0; j < n; ++j) {
-        src[j] = diffRow(o, st.hNext + j);
-        dst[j] = st.h.ptr<float>((st.hNext + j) % st.ringH);
-      }
-      filter_.rowSums(src, dst, n, cols, st.r);
-      st.hNext += n;
-    }
-  };
-  auto hRow = [](const CostStream &st, int t) { return st.h.ptr<float>(t % st.ringH); };
-  // Cost rows of stream (c, o) up to row t: boxMean's vertical pass, the valid-fraction normalisation,
-  // then the horizontal pass of the shiftable-window minimum.
+  // Cost rows of stream (c, o) up to row t: the vertical window sums, the horizontal ones with the
+  // valid-fraction normalisation, then the horizontal pass of the shiftable-window minimum.
   auto ensureCost = [&](CostStream &st, int o, int t) {
     const int r = st.r;
     const int side = 2 * r + 1;
-    const double norm = 1.0 / (static_cast<double>(side) * side); // as boxMean
-    double *colSum = st.colSum.data();
+    const int area = side * side;
+    const float whole = 1.0f / static_cast<float>(qScale_ * area);
+    Sum *col = nullptr;
+    if constexpr (sizeof(Sum) == 2)
+      col = st.col16.data() + rMax;
+    else
+      col = st.col32.data() + rMax;
     float *cr = rowCost_.data();
     while (st.cNext <= t) {
       const int v = st.cNext;
-      ensureH(st, o, std::min(v + r, rows - 1));
+      ensureDiff(o, std::min(v + r, rows - 1));
       if (v == 0) {
-        std::fill_n(colSum, cols, 0.0);
-        for (int i = -r; i <= r; ++i) {
-          const int row = reflectIndex(i, rows);
-          ringRow(st.hNext, st.ringH, row);
-          const float *h = hRow(st, row);
-          for (int u = 0; u < cols; ++u) colSum[u] += h[u];
-        }
-        WindowFilter::columnMean(colSum, nullptr, nullptr, cr, cols, norm);
+        std::fill_n(col, cols, Sum{0});
+        for (int i = -r; i <= r; ++i) columnAddOf(col, diffOf(o, reflectIndex(i, rows)), cols);
       } else {
-        const int addAt = reflectIndex(v + r, rows), subAt = reflectIndex(v - r - 1, rows);
-        ringRow(st.hNext, st.ringH, addAt);
-        ringRow(st.hNext, st.ringH, subAt);
-        WindowFilter::columnMean(colSum, hRow(st, addAt), hRow(st, subAt), cr, cols, norm);
+        columnStepOf(col, diffOf(o, reflectIndex(v + r, rows)), diffOf(o, reflectIndex(v - r - 1, rows)), cols);
       }
-      // Mean over the valid part of the window (see searchVolume).
+      for (int j = 1; j <= r; ++j) { // the reflected border columns
+        col[-j] = col[colAt[-j]];
+        col[cols - 1 + j] = col[colAt[cols - 1 + j]];
+      }
       bool anyBad = false;
-      for (int i = -r; i <= r && !anyBad; ++i) anyBad = bad(o, reflectIndex(v + i, rows)) != 0;
-      if (anyBad) {
+      for (int i = -r; i <= r && !anyBad; ++i) anyBad = bad(o, reflectIndex(v + i, rows));
+      if (!anyBad) {
+        windowRowOf(col, cr, rowSum_.data(), cols, r, whole);
+      } else { // mean over the valid part of the window (see partialCost)
+        windowRowOf(col, cr, rowSum_.data(), cols, r, 0.0f);
         int *cnt = count_.data();
         std::fill_n(cnt, cols, 0);
         for (int i = -r; i <= r; ++i) {
           const int row = reflectIndex(v + i, rows);
-          if (!bad(o, row)) {
+          const uint8_t m = missing(o, row);
+          if (m == kAllMissing) continue;
+          if (m == kNoneMissing) {
             for (int u = 0; u < cols; ++u) cnt[u] += side;
             continue;
           }
-          const float *ok = okRow(o, row);
+          const uint8_t *ok = okOf(o, row);
           int sum = 0;
-          for (int j = -r; j <= r; ++j) sum += ok[colAt[j]] > 0 ? 1 : 0;
+          for (int j = -r; j <= r; ++j) sum += ok[colAt[j]];
           cnt[0] += sum;
           for (int u = 1; u < cols; ++u) {
-            sum += (ok[colAt[u + r]] > 0 ? 1 : 0) - (ok[colAt[u - r - 1]] > 0 ? 1 : 0);
+            sum += ok[colAt[u + r]] - ok[colAt[u - r - 1]];
             cnt[u] += sum;
           }
         }
-        const float *ok = okRow(o, v);
-        for (int u = 0; u < cols; ++u) {
-          const float n = static_cast<float>(static_cast<double>(cnt[u]) * norm);
-          cr[u] = pick(maskOf((ok[u] > 0) & (n > 0.25f)), cr[u] / std::max(n, 0.25f), kInvalidCost);
-        }
+        const uint8_t *centre = okOf(o, v);
+        if (!bad(o, v)) // the centre row has all its partners (its ok row was not written)
+          std::fill_n(okRing_.ptr<uint8_t>(at(o, v)), cols, uint8_t{1});
+        partialCost(rowSum_.data(), cnt, centre, cr, cols, area, qScale_);
       }
       float *dst = st.cost.ptr<float>(v % st.ringK);
       if (st.k > 1)
@@ -502,9 +688,11 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
     const int first = std::max(0, v - a), last = std::min(rows - 1, v - a + st.k - 1);
     ensureCost(st, o, last);
     auto costRow = [&](int t) { return st.cost.ptr<float>(ringRow(st.cNext, st.ringK, t)); };
-    if (st.k == 1) return costRow(v);
-    std::copy_n(costRow(first), cols, out);
-    for (int i = first + 1; i <= last; ++i) WindowFilter::columnMin(out, costRow(i), cols);
+    if (st.k == 1 || first == last) return costRow(first);
+    const float *in[kMaxSpan];
+    CV_Assert(last - first < kMaxSpan);
+    for (int i = first; i <= last; ++i) in[i - first] = costRow(i);
+    WindowFilter::columnMinOf(out, in, last - first + 1, cols);
     return out;
   };
 
@@ -514,8 +702,8 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
       for (int o = 0; o < nOff; ++o) {
         CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
         for (int b = 0; b < nb; ++b) {
-          const size_t at = static_cast<size_t>((c * nOff + o) * kBlock + b);
-          finalAt_[at] = finalRow(st, o, v0 + b, finalRows_.ptr<float>(static_cast<int>(at)));
+          const size_t slot = static_cast<size_t>((c * nOff + o) * kBlock + b);
+          finalAt_[slot] = finalRow(st, o, v0 + b, finalRows_.ptr<float>(static_cast<int>(slot)));
         }
       }
     costRows_.resize(static_cast<size_t>(nOff));
@@ -523,8 +711,38 @@ ICI_SIMD_CLONES void PairMatcher::searchStreamed(const cv::Mat &ref, const cv::M
       for (int b = 0; b < nb; ++b) {
         for (int o = 0; o < nOff; ++o)
           costRows_[static_cast<size_t>(o)] = finalAt_[static_cast<size_t>((c * nOff + o) * kBlock + b)];
-        searchRow(c, v0 + b, costRows_.data(), nOff, cols, lo, prediction);
+        searchRow(c, v0 + b, costRows_.data(), nOff, cols, lo, havePred);
       }
+  }
+}
+
+void PairMatcher::search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction, int lo,
+                         int hi) {
+  CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
+  CV_Assert(hi >= lo);
+  const int nOff = hi - lo + 1;
+  const int nCh = static_cast<int>(params_.windows.size());
+  disp_.resize(static_cast<size_t>(nCh));
+  conf_.resize(static_cast<size_t>(nCh));
+  for (int c = 0; c < nCh; ++c) {
+    disp_[static_cast<size_t>(c)].create(ref.size(), CV_32F);
+    conf_[static_cast<size_t>(c)].create(ref.size(), CV_32F);
+  }
+  quantize(ref, tgt, static_cast<float>(shiftPx), prediction);
+  const bool havePred = !prediction.empty();
+  int rMax = 0;
+  for (const int side : params_.windows) rMax = std::max(rMax, side / 2);
+  const bool direct = costVolume_ || ref.rows <= 2 * rMax + 2;
+  if (qWide_) {
+    if (direct)
+      searchDirect<uint32_t>(lo, nOff, havePred);
+    else
+      searchStreamed<uint32_t>(lo, nOff, havePred);
+  } else {
+    if (direct)
+      searchDirect<uint16_t>(lo, nOff, havePred);
+    else
+      searchStreamed<uint16_t>(lo, nOff, havePred);
   }
 }
 
@@ -534,25 +752,13 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   CV_Assert(hi >= lo);
   const int rows = ref.rows;
   const int cols = ref.cols;
-  const int nOff = hi - lo + 1;
   const int nCh = static_cast<int>(params_.windows.size());
   const float shift = static_cast<float>(shiftPx);
 
-  // 1. Integer search: per channel and offset, the window mean of the absolute difference, then per pixel
-  // the best offset and a parabola through its neighbours. Streamed row by row (no cost volume in
-  // memory) unless the image is too small for that or the reference is asked for (useCostVolume).
-  disp_.resize(nCh);
-  conf_.resize(nCh);
-  for (int c = 0; c < nCh; ++c) {
-    disp_[c].create(ref.size(), CV_32F);
-    conf_[c].create(ref.size(), CV_32F);
-  }
-  int rMax = 0;
-  for (const int side : params_.windows) rMax = std::max(rMax, side / 2);
-  if (costVolume_ || rows <= 2 * rMax + 2)
-    searchVolume(ref, tgt, shift, prediction, lo, nOff);
-  else
-    searchStreamed(ref, tgt, shift, prediction, lo, nOff);
+  // 1. Integer search (search): per channel and offset, the window mean of the absolute difference, then
+  // per pixel the best offset and a parabola through its neighbours. Streamed row by row (no cost volume
+  // in memory) unless the image is too small for that or the reference is asked for (useCostVolume).
+  search(ref, tgt, shiftPx, prediction, lo, hi);
 
   // 2. Lucas–Kanade refinement along v on the Lanczos-interpolated target: removes the pixel-locking
   // bias of the parabola fit and brings the estimate to about a hundredth of a pixel. The gradient is

@@ -30,45 +30,68 @@ public:
   void match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
              const cv::Mat &prediction, int lo, int hi, PairEstimate &out);
 
+  // Step 1 of match alone, the part that cv::StereoBM also does: per window channel, the integer search
+  // (window mean of the absolute difference, the best offset, a parabola through it and its neighbours)
+  // and its distinctiveness; searchDisparity(c) is then channel c's disparity (px, as PairEstimate's).
+  // With a prediction the offsets are relative to it rounded to whole pixels.
+  void search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction, int lo, int hi);
+  [[nodiscard]] const cv::Mat &searchDisparity(int c) const { return disp_[static_cast<size_t>(c)]; }
+
   // Noise standard deviation (image units) estimated from the residuals of the last match.
   [[nodiscard]] double lastNoiseSigma() const { return noiseSigma_; }
 
   // The integer search streams rows through the window filters and keeps no cost image (the default).
-  // On: it keeps every offset's cost image of every channel instead, the plain reference that the
-  // streamed search equals bit for bit. Images too small to stream use that path anyway.
+  // On: it keeps every offset's cost image of every channel, summed window by window, instead: the plain
+  // reference that the streamed search equals bit for bit. Images too small to stream use that path anyway.
   void useCostVolume(bool on) { costVolume_ = on; }
 
 private:
   // One channel and offset of the streamed integer search: its window filters' state.
   struct CostStream {
-    int r = 0, k = 1;          // window half side; span of the shiftable-window minimum (1 = none)
-    int ringH = 0, ringK = 0;  // rows in the two rings
-    std::vector<double> colSum; // boxMean's vertical running sums
-    cv::Mat h;                 // ring of horizontal sums (row t at t % ringH)
-    cv::Mat cost;              // ring of cost rows after the minimum's horizontal pass (t % ringK)
-    int hNext = 0, cNext = 0;  // next row of each
+    int r = 0, k = 1;               // window half side; span of the shiftable-window minimum (1 = none)
+    int ringK = 0;                  // rows in the ring of cost rows
+    std::vector<uint16_t> col16;    // vertical window sums of the difference, one row, r columns of
+    std::vector<uint32_t> col32;    // reflected border each side (16 bits where they cannot overflow)
+    cv::Mat cost;                   // ring of cost rows after the minimum's horizontal pass (t % ringK)
+    int cNext = 0;                  // next cost row
   };
-  void searchVolume(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction, int lo,
-                    int nOff);
-  void searchStreamed(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction, int lo,
-                      int nOff);
-  void searchRow(int c, int v, const float *const *cp, int nOff, int cols, int lo, const cv::Mat &prediction);
+  // The integer search's inputs in fixed point (quantize): the reference and the target already
+  // interpolated at the shift's fraction, so that every integer offset is a whole-row shift of it.
+  void quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction);
+  // One row of quantized absolute differences of the reference row v against the target at offset r
+  // (relative to the rounded prediction, if any), with its validity; returns how many pixels lack a
+  // partner: none, some or all of them (RowMissing in matcher.cpp).
+  uint8_t diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const;
+  template <class Sum> void searchDirect(int lo, int nOff, bool havePred);
+  template <class Sum> void searchStreamed(int lo, int nOff, bool havePred);
+  void searchRow(int c, int v, const float *const *cp, int nOff, int cols, int lo, bool havePred);
 
   bool costVolume_ = false;
+  // Fixed point: normalised intensity · qScale_ (see quantize).
+  int qScale_ = 0;
+  bool qWide_ = false;                        // window sums need 32 bits
+  int qShift_ = 0, qLast_ = 0;                // floor(shift); last target row with a partner row below it
+  cv::Mat refQ_, tgtQ_;                       // CV_16S
+  cv::Mat refOk_, tgtOk_;                     // CV_8U: finite
+  std::vector<uint8_t> refRowOk_, tgtRowOk_;  // ... in the whole row
+  cv::Mat predQ_;                             // CV_32S: the prediction rounded to whole pixels
+  std::vector<int32_t> zeroRow_;
   std::vector<CostStream> streams_;           // [channel · nOff + offset]
   cv::Mat diffRing_, okRing_;                 // per offset, a ring of difference and validity rows
   std::vector<uint8_t> rowBad_;               // ... and whether the row has pixels without a partner
   std::vector<int> diffNext_;                 // ... next row of each offset's ring
   std::vector<int> colReflect_;               // reflected column indices
+  std::vector<uint32_t> rowSum_;              // one row of window sums
   std::vector<float> rowCost_;                // one cost row before the minimum
   std::vector<int> count_;                    // valid pixels per window, one row
   cv::Mat finalRows_;                         // final cost rows of one block, every channel and offset
   std::vector<const float *> finalAt_;        // ... and where each is (a ring row or finalRows_)
+  cv::Mat diffImg_, okImg_;                   // the reference search: one offset's differences
 
   MatchParams params_;
   double noiseSigma_ = 0.0;
   // Scratch, reused between calls.
-  cv::Mat warped_, absDiff_, valid_, err_, prod_, box_, g2_, e2_, fused_;
+  cv::Mat warped_, err_, prod_, box_, g2_, e2_, fused_;
   std::vector<cv::Mat> hess_, resid_;
   std::vector<float> sample_;
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
@@ -76,8 +99,6 @@ private:
   std::vector<const float *> costRows_;
   std::vector<int> rowBest_;                  // integer search, per column of one row: best offset,
   std::vector<float> rowMin_, rowSecond_;     // its cost, and the best cost away from it
-  std::vector<uint8_t> rowOn_;                // integer search: rows of the target inside the frame
-  std::vector<float> rowMean_;                // and their windowed fraction
   std::vector<std::ptrdiff_t> neighbourStep_; // refinement: index step to each shiftable-window neighbour
   std::vector<float *> dispAt_;               // per channel: the planes above by element index
   std::vector<const float *> confAt_, hessAt_, residAt_;

@@ -139,12 +139,15 @@ targetsAt = len(lines)  # the issue 6 targets table goes here, once every number
 out("## Matcher against OpenCV StereoBM (`bench_matcher`)")
 out("")
 out("One 640x480 pair: band-limited random texture (Gaussian-blurred white noise, σ = 1.5 px) and the same")
-out("moved by 5.3 px along v. Ours: `ici::PairMatcher::match` on CV_32F, offsets −8..7 around a known")
-out("shift of 8 px (16 disparities), no prediction, `refineIterations` as stated. StereoBM: `numDisparities`")
+out("moved by 5.3 px along v. Ours: `ici::PairMatcher` on CV_32F, offsets −8..7 around a known shift of")
+out("8 px (16 disparities), no prediction. `searchVsStereoBm` times `PairMatcher::search`, the integer")
+out("search alone (fixed-point window SAD of every offset, shiftable windows, best offset, parabola,")
+out("distinctiveness): what StereoBM computes. `matcherVsStereoBm` times the whole `PairMatcher::match`,")
+out("which adds `refineIterations` Lucas–Kanade sub-pixel iterations and the confidence and σ model;")
+out("that cost is per pixel, not per disparity, and StereoBM has none of it. StereoBM: `numDisparities`")
 out("16, `blockSize` 9, other settings default, on the same frames as CV_8U, transposed so that our v is its")
 out("x. Throughput = 640·480·16 pixel·disparities per call ÷ time. `ratio` = ours / StereoBM throughput")
-out("(> 1: ours faster). Ours also refines to sub-pixel and computes confidence and σ, which StereoBM does")
-out("not; the ratio charges ours for that. `threads` is `cv::setNumThreads` for both sides; at this size")
+out("(> 1: ours faster). `threads` is `cv::setNumThreads` for both sides; at this size")
 out("StereoBM runs its block matching as a single stripe (OpenCV sizes stripes to ~8 M pixel·disparities),")
 out("so only its prefilter uses a second thread. Median |error| over the interior is a sanity check that")
 out("both solved the pair.")
@@ -152,7 +155,7 @@ out("")
 out("| variant | ours Mpx·disp/s | StereoBM Mpx·disp/s | ratio | ours ms | StereoBM ms | ours err px | StereoBM err px |")
 out("|---|---:|---:|---:|---:|---:|---:|---:|")
 for b in load("bench_matcher"):
-    name = b["name"].removeprefix("matcherVsStereoBm/")
+    name = b["name"]
     label = b.get("label", "")
     out(f"| {name} ({label}) | {mega(b['ours_pxdisp_per_s'])} | {mega(b['bm_pxdisp_per_s'])} | {b['ratio']:.3f} | "
         f"{b['ours_ms']:.1f} | {b['bm_ms']:.1f} | {b['ours_err_px']:.3f} | {b['bm_err_px']:.3f} |")
@@ -293,9 +296,17 @@ t.append("")
 t.append("| target | measured | met |")
 t.append("|---|---|---|")
 for threads in (1, 2):
+    b = bench("bench_matcher", f"searchVsStereoBm/windows:1/threads:{threads}")
+    if b:
+        t.append(f"| matcher's integer search (what StereoBM computes) ≥ 2× StereoBM pixel·disparities/s, 9×9, "
+                 f"16 disparities, {threads} thread(s) | {b['ratio']:.3f}× (default 3 windows: "
+                 f"{bench('bench_matcher', f'searchVsStereoBm/windows:3/threads:{threads}')['ratio']:.3f}×) | "
+                 f"{'yes' if b['ratio'] >= 2 else 'no'} |")
+for threads in (1, 2):
     b = bench("bench_matcher", f"matcherVsStereoBm/windows:1/threads:{threads}/refine:3")
     if b:
-        t.append(f"| matcher ≥ 2× StereoBM pixel·disparities/s, 9×9, 16 disparities, {threads} thread(s) | "
+        t.append(f"| whole matcher (search, refinement, confidence) ≥ 2× StereoBM pixel·disparities/s, 9×9, "
+                 f"16 disparities, {threads} thread(s) | "
                  f"{b['ratio']:.3f}× (default 3 windows: "
                  f"{bench('bench_matcher', f'matcherVsStereoBm/windows:3/threads:{threads}/refine:3')['ratio']:.3f}×) | "
                  f"{'yes' if b['ratio'] >= 2 else 'no'} |")

@@ -140,6 +140,50 @@ void matcherVsStereoBm(benchmark::State &state) {
   state.SetLabel(windows == 1 ? "ours: 1 window 9x9" : "ours: default windows 3,5,9");
 }
 
+// The integer search alone (PairMatcher::search: window SAD costs, best offset, parabola, distinctiveness),
+// which is what StereoBM computes; match() adds the Lucas–Kanade refinement and the confidence model,
+// whose cost is per pixel, not per disparity. Args: {windows, threads} as above. The error is that of
+// the 9×9 channel (the last of the defaults).
+void searchVsStereoBm(benchmark::State &state) {
+  const int windows = static_cast<int>(state.range(0));
+  const int threads = static_cast<int>(state.range(1));
+  const int threadsBefore = cv::getNumThreads();
+  cv::setNumThreads(threads);
+
+  ici::MatchParams params;
+  if (windows == 1) params.windows = {kBlockSide};
+  ici::PairMatcher matcher(params);
+  const cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(kDisparities, kBlockSide);
+  cv::Mat bmDisp;
+
+  const Pair &p = pair();
+  matcher.search(p.ref, p.tgt, kShiftPx, cv::Mat(), kLo, kHi);
+  bm->compute(p.bmLeft, p.bmRight, bmDisp);
+
+  double oursSeconds = 0.0, bmSeconds = 0.0;
+  for (auto _ : state) {
+    oursSeconds += secondsOf([&] { matcher.search(p.ref, p.tgt, kShiftPx, cv::Mat(), kLo, kHi); });
+    bmSeconds += secondsOf([&] { bm->compute(p.bmLeft, p.bmRight, bmDisp); });
+    benchmark::DoNotOptimize(matcher.searchDisparity(0).data);
+    benchmark::DoNotOptimize(bmDisp.data);
+  }
+  cv::setNumThreads(threadsBefore);
+
+  const double pxDisp = static_cast<double>(state.iterations()) * kRows * kCols * kDisparities;
+  state.counters["ours_pxdisp_per_s"] = pxDisp / oursSeconds;
+  state.counters["bm_pxdisp_per_s"] = pxDisp / bmSeconds;
+  state.counters["ratio"] = bmSeconds / oursSeconds;
+  state.counters["ours_ms"] = 1e3 * oursSeconds / static_cast<double>(state.iterations());
+  state.counters["bm_ms"] = 1e3 * bmSeconds / static_cast<double>(state.iterations());
+  cv::Mat bmFloat;
+  bmDisp.convertTo(bmFloat, CV_32F, 1.0 / 16.0);
+  bmFloat.setTo(std::numeric_limits<float>::quiet_NaN(), bmDisp < 0);
+  const int last = static_cast<int>(params.windows.size()) - 1;
+  state.counters["ours_err_px"] = medianErrorPx(matcher.searchDisparity(last), kTrueShiftPx - kShiftPx);
+  state.counters["bm_err_px"] = medianErrorPx(bmFloat, kTrueShiftPx);
+  state.SetLabel(windows == 1 ? "ours: search only, 1 window 9x9" : "ours: search only, default windows 3,5,9");
+}
+
 const int kDefaultRefine = ici::MatchParams{}.refineIterations;
 
 } // namespace
@@ -151,5 +195,12 @@ BENCHMARK(matcherVsStereoBm)
     ->Args({3, 1, kDefaultRefine})
     ->Args({3, 2, kDefaultRefine})
     ->Args({1, 1, 1}) // what the sub-pixel iterations beyond the first cost
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(searchVsStereoBm)
+    ->ArgNames({"windows", "threads"})
+    ->Args({1, 1})
+    ->Args({1, 2})
+    ->Args({3, 1})
+    ->Args({3, 2})
     ->Unit(benchmark::kMillisecond);
 BENCHMARK_MAIN();

@@ -48,29 +48,3 @@ TEST(WindowFilter, MinFilterMatchesErode) {
   }
 }
 
-TEST(WindowFilter, RowMaskMeanIsBoxMeanOfTheRowMaskBitForBit) {
-  // The matcher divides its costs by rowMaskMean where whole target rows fall outside the frame, and
-  // must get exactly what boxMean of the 0/1 image would give (its results do not change with it).
-  ici::WindowFilter f;
-  for (const cv::Size size : {cv::Size(37, 23), cv::Size(4, 2), cv::Size(8, 1), cv::Size(16, 40)}) {
-    for (int side : {1, 3, 5, 9, 15}) {
-      std::vector<uint8_t> on(static_cast<size_t>(size.height));
-      cv::Mat mask(size, CV_32F);
-      for (int v = 0; v < size.height; ++v) {
-        on[static_cast<size_t>(v)] = (v * 7 + side) % 5 < 3 || v < 3;
-        mask.row(v).setTo(on[static_cast<size_t>(v)] ? 1.0f : 0.0f);
-      }
-      cv::Mat box;
-      f.boxMean(mask, box, side);
-      std::vector<float> mean;
-      f.rowMaskMean(on, side, mean);
-      ASSERT_EQ(mean.size(), static_cast<size_t>(size.height));
-      for (int v = 0; v < size.height; ++v) {
-        for (int u = 0; u < size.width; ++u) {
-          ASSERT_EQ(std::bit_cast<uint32_t>(box.at<float>(v, u)), std::bit_cast<uint32_t>(mean[static_cast<size_t>(v)]))
-              << size << " side " << side << " at " << v << "," << u;
-        }
-      }
-    }
-  }
-}

@@ -145,8 +145,8 @@ TEST(Matcher, TheStreamedSearchEqualsTheCostVolume) {
   // The integer search streams rows through rings (the default) or keeps every cost image (the
   // reference); both must give the same result to the bit. Cases: rows of the target outside the frame
   // (large shifts, both signs), a per-pixel prediction that pushes some pixels out, non-finite target
-  // pixels, even and odd shiftable spans, no shiftable windows, and an image barely tall enough to stream (the
-  // fallback to the reference below 2·(largest half window) + 3 rows).
+  // pixels, even and odd shiftable spans, no shiftable windows, an image barely tall enough to stream (the
+  // fallback to the reference below 2·(largest half window) + 3 rows), and a window too large for 16-bit sums.
   struct Case {
     int rows, cols;
     double shift;
@@ -161,6 +161,7 @@ TEST(Matcher, TheStreamedSearchEqualsTheCostVolume) {
       {64, 48, 0.4, -3, 3, {7}, true, 2, false},         {64, 48, 2.1, -2, 2, {3, 5, 9}, true, 2, true},
       {40, 33, 3.3, -4, 4, {11, 5}, true, 1, false},     {80, 61, 1.7, -3, 3, {3, 5, 9}, false, 0, true},
       {21, 30, 1.2, -2, 2, {3, 5, 9}, true, 0, false},   {300, 40, 12.5, -6, 6, {3, 5, 9}, true, 2, false},
+      {70, 45, -3.0, -3, 3, {15, 3}, true, 2, true}, // 32-bit window sums; a whole-pixel shift
   };
   for (size_t n = 0; n < cases.size(); ++n) {
     const Case &k = cases[n];
