@@ -11,8 +11,9 @@ target_compile_options(ici_core PRIVATE -march=x86-64-v2)
 # the AVX2 and baseline clones of the dual sweep stay scalar. tgv.cpp reads neither errno nor the
 # floating-point exception flags.
 set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
-# The matcher's fixed-point search clamps and selects floats in its row loops (quantize): the same reason.
-set_source_files_properties(matcher.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
+# The matcher's row loops clamp and select floats and take square roots: the same reasons (matcher.cpp
+# reads neither either).
+set_source_files_properties(matcher.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
 add_library(ici_io STATIC ${ICI_IO_SOURCES})

@@ -12,6 +12,19 @@ int reflectIndex(int i, int n) {
   return i;
 }
 
+namespace {
+// dst[u] = Σ_{|j| ≤ R} s[u + j] over a padded row (s valid on [−R, cols + R)), in float: each window
+// summed afresh, so nothing accumulates along the row, and the taps unrolled so the loop vectorises.
+template <int R>
+inline __attribute__((always_inline)) void tapSums(const float *__restrict s, float *__restrict dst, int cols) {
+  for (int u = 0; u < cols; ++u) {
+    float acc = s[u - R];
+    for (int j = -R + 1; j <= R; ++j) acc += s[u + j];
+    dst[u] = acc;
+  }
+}
+} // namespace
+
 ICI_SIMD_CLONES void WindowFilter::rowSums(const float *const *src, float *const *dst, int n, int cols, int r) {
   if (cols != rowReflectCols_ || r != rowReflectR_) {
     // Reflected column indices for positions -r - 1 .. cols + r.
@@ -21,87 +34,31 @@ ICI_SIMD_CLONES void WindowFilter::rowSums(const float *const *src, float *const
     rowReflectR_ = r;
   }
   const int *table = rowReflect_.data() + r + 1;
-  // Running sums in double: no drift over long rows. Each row's sum is one chain of dependent additions;
-  // kLanes rows advance side by side so that their chains overlap in the pipeline. Every row still adds
-  // the same terms in the same order, so the result does not depend on the grouping.
-  constexpr int kLanes = 4;
-  CV_Assert(n >= 0 && n <= kLanes);
-  double sum[kLanes] = {};
+  padded_.resize(static_cast<size_t>(cols + 2 * r));
+  float *pad = padded_.data() + r;
   for (int j = 0; j < n; ++j) {
-    for (int i = -r; i <= r; ++i) sum[j] += src[j][table[i]];
-    dst[j][0] = static_cast<float>(sum[j]);
-  }
-  if (n < kLanes) {
-    for (int j = 0; j < n; ++j) {
-      for (int u = 1; u < cols; ++u) {
-        sum[j] += src[j][table[u + r]] - src[j][table[u - r - 1]];
-        dst[j][u] = static_cast<float>(sum[j]);
-      }
+    // The row with its reflected borders, then every window's sum.
+    std::copy_n(src[j], cols, pad);
+    for (int i = 1; i <= r; ++i) {
+      pad[-i] = src[j][table[-i]];
+      pad[cols - 1 + i] = src[j][table[cols - 1 + i]];
     }
-    return;
-  }
-  const float *s[kLanes] = {src[0], src[1], src[2], src[3]};
-  float *h[kLanes] = {dst[0], dst[1], dst[2], dst[3]};
-  for (int u = 1; u < cols; ++u) {
-    const int add = table[u + r], sub = table[u - r - 1];
-    for (int j = 0; j < kLanes; ++j) {
-      sum[j] += s[j][add] - s[j][sub];
-      h[j][u] = static_cast<float>(sum[j]);
+    float *h = dst[j];
+    switch (r) {
+    case 0: std::copy_n(pad, cols, h); break;
+    case 1: tapSums<1>(pad, h, cols); break;
+    case 2: tapSums<2>(pad, h, cols); break;
+    case 3: tapSums<3>(pad, h, cols); break;
+    case 4: tapSums<4>(pad, h, cols); break;
+    case 5: tapSums<5>(pad, h, cols); break;
+    case 6: tapSums<6>(pad, h, cols); break;
+    case 7: tapSums<7>(pad, h, cols); break;
+    default:
+      std::copy_n(pad - r, cols, h);
+      for (int i = -r + 1; i <= r; ++i)
+        for (int u = 0; u < cols; ++u) h[u] += pad[u + i];
     }
   }
-}
-
-namespace {
-// out[u] = min over the n rows (n known at compile time: one pass, the taps unrolled).
-template <int N>
-inline __attribute__((always_inline)) void minOfRows(float *__restrict out, const float *const *in, int cols) {
-  const float *__restrict r[N];
-  for (int i = 0; i < N; ++i) r[i] = in[i];
-  for (int u = 0; u < cols; ++u) {
-    float m = r[0][u];
-    for (int i = 1; i < N; ++i) m = std::min(m, r[i][u]);
-    out[u] = m;
-  }
-}
-// out[u] = min of s[u .. u + N − 1].
-template <int N>
-inline __attribute__((always_inline)) void minOfTaps(float *__restrict out, const float *__restrict s, int cols) {
-  for (int u = 0; u < cols; ++u) {
-    float m = s[u];
-    for (int i = 1; i < N; ++i) m = std::min(m, s[u + i]);
-    out[u] = m;
-  }
-}
-} // namespace
-
-ICI_SIMD_CLONES void WindowFilter::rowMin(const float *s, float *h, int cols, int k) {
-  const int a = k / 2; // window [x − a, x − a + k − 1]
-  // Columns whose window lies inside the row, [a, cols − k + a], take the window's minimum tap by tap
-  // over the whole row (the comparisons vectorise, each column in the same order as the border ones).
-  const int uLo = std::min(a, cols), uHi = std::max(uLo, cols - k + a + 1);
-  auto border = [&](int u) {
-    const int lo = std::max(0, u - a), hi = std::min(cols - 1, u - a + k - 1);
-    float m = s[lo];
-    for (int i = lo + 1; i <= hi; ++i) m = std::min(m, s[i]);
-    h[u] = m;
-  };
-  for (int u = 0; u < uLo; ++u) border(u);
-  const int n = uHi - uLo;
-  const float *t = s + uLo - a;
-  switch (uHi > uLo ? k : 0) {
-  case 0: break;
-  case 1: std::copy_n(t, n, h + uLo); break;
-  case 2: minOfTaps<2>(h + uLo, t, n); break;
-  case 3: minOfTaps<3>(h + uLo, t, n); break;
-  case 4: minOfTaps<4>(h + uLo, t, n); break;
-  case 5: minOfTaps<5>(h + uLo, t, n); break;
-  case 6: minOfTaps<6>(h + uLo, t, n); break;
-  case 7: minOfTaps<7>(h + uLo, t, n); break;
-  default:
-    std::copy_n(t, n, h + uLo);
-    for (int i = 1; i < k; ++i) columnMin(h + uLo, t + i, n);
-  }
-  for (int u = uHi; u < cols; ++u) border(u);
 }
 
 ICI_SIMD_CLONES void WindowFilter::columnMean(double *__restrict colSum, const float *__restrict add,
@@ -115,26 +72,6 @@ ICI_SIMD_CLONES void WindowFilter::columnMean(double *__restrict colSum, const f
     return;
   }
   for (int u = 0; u < cols; ++u) mean[u] = static_cast<float>(colSum[u] * norm);
-}
-
-ICI_SIMD_CLONES void WindowFilter::columnMin(float *__restrict out, const float *__restrict h, int cols) {
-  for (int u = 0; u < cols; ++u) out[u] = std::min(out[u], h[u]);
-}
-
-
-ICI_SIMD_CLONES void WindowFilter::columnMinOf(float *out, const float *const *in, int n, int cols) {
-  switch (n) {
-  case 1: std::copy_n(in[0], cols, out); return;
-  case 2: return minOfRows<2>(out, in, cols);
-  case 3: return minOfRows<3>(out, in, cols);
-  case 4: return minOfRows<4>(out, in, cols);
-  case 5: return minOfRows<5>(out, in, cols);
-  case 6: return minOfRows<6>(out, in, cols);
-  case 7: return minOfRows<7>(out, in, cols);
-  default: break;
-  }
-  std::copy_n(in[0], cols, out);
-  for (int i = 1; i < n; ++i) columnMin(out, in[i], cols);
 }
 
 ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
@@ -172,18 +109,100 @@ ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int
   }
 }
 
-ICI_SIMD_CLONES void WindowFilter::minFilter(cv::Mat &img, int k) {
-  CV_Assert(img.type() == CV_32FC1 && k >= 1);
-  if (k == 1) return;
-  const int rows = img.rows, cols = img.cols, a = k / 2; // window [x − a, x − a + k − 1]
-  horiz_.create(rows, cols, CV_32F);
-  for (int v = 0; v < rows; ++v) rowMin(img.ptr<float>(v), horiz_.ptr<float>(v), cols, k);
+namespace {
+// The k × k minimum's passes on unsigned integers (a minimum is exact in any order: any grouping gives
+// the same result). Interior columns tap by tap over the row, the taps unrolled where k is small, so the
+// loops vectorise; border columns one by one.
+template <class T, int K>
+inline __attribute__((always_inline)) void minTaps(T *__restrict dst, const T *__restrict s, int n) {
+  for (int u = 0; u < n; ++u) {
+    T m = s[u];
+    for (int i = 1; i < K; ++i) m = std::min(m, s[u + i]);
+    dst[u] = m;
+  }
+}
+template <class T> inline __attribute__((always_inline)) void rowMinAny(const T *s, T *h, int cols, int k) {
+  const int a = k / 2; // window [x − a, x − a + k − 1]
+  const int uLo = std::min(a, cols), uHi = std::max(uLo, cols - k + a + 1);
+  auto border = [&](int u) {
+    const int lo = std::max(0, u - a), hi = std::min(cols - 1, u - a + k - 1);
+    T m = s[lo];
+    for (int i = lo + 1; i <= hi; ++i) m = std::min(m, s[i]);
+    h[u] = m;
+  };
+  for (int u = 0; u < uLo; ++u) border(u);
+  const int n = uHi - uLo;
+  const T *t = s + uLo - a;
+  switch (n > 0 ? k : 0) {
+  case 0: break;
+  case 1: std::copy_n(t, n, h + uLo); break;
+  case 2: minTaps<T, 2>(h + uLo, t, n); break;
+  case 3: minTaps<T, 3>(h + uLo, t, n); break;
+  case 4: minTaps<T, 4>(h + uLo, t, n); break;
+  case 5: minTaps<T, 5>(h + uLo, t, n); break;
+  case 6: minTaps<T, 6>(h + uLo, t, n); break;
+  case 7: minTaps<T, 7>(h + uLo, t, n); break;
+  default:
+    std::copy_n(t, n, h + uLo);
+    for (int i = 1; i < k; ++i)
+      for (int u = 0; u < n; ++u) h[uLo + u] = std::min(h[uLo + u], t[u + i]);
+  }
+  for (int u = uHi; u < cols; ++u) border(u);
+}
+template <class T, int N>
+inline __attribute__((always_inline)) void minRows(T *__restrict out, const T *const *in, int cols) {
+  const T *__restrict r[N];
+  for (int i = 0; i < N; ++i) r[i] = in[i];
+  for (int u = 0; u < cols; ++u) {
+    T m = r[0][u];
+    for (int i = 1; i < N; ++i) m = std::min(m, r[i][u]);
+    out[u] = m;
+  }
+}
+template <class T> inline __attribute__((always_inline)) void columnMinAny(T *out, const T *const *in, int n, int cols) {
+  switch (n) {
+  case 1: std::copy_n(in[0], cols, out); return;
+  case 2: return minRows<T, 2>(out, in, cols);
+  case 3: return minRows<T, 3>(out, in, cols);
+  case 4: return minRows<T, 4>(out, in, cols);
+  case 5: return minRows<T, 5>(out, in, cols);
+  case 6: return minRows<T, 6>(out, in, cols);
+  case 7: return minRows<T, 7>(out, in, cols);
+  default: break;
+  }
+  std::copy_n(in[0], cols, out);
+  for (int i = 1; i < n; ++i)
+    for (int u = 0; u < cols; ++u) out[u] = std::min(out[u], in[i][u]);
+}
+template <class T> void minFilterOf(cv::Mat &img, int k, cv::Mat &horiz, std::vector<const T *> &rowsIn) {
+  const int rows = img.rows, cols = img.cols, a = k / 2;
+  horiz.create(rows, cols, img.type());
+  for (int v = 0; v < rows; ++v) WindowFilter::rowMin(img.ptr<T>(v), horiz.ptr<T>(v), cols, k);
   for (int v = 0; v < rows; ++v) {
     const int lo = std::max(0, v - a), hi = std::min(rows - 1, v - a + k - 1);
-    rowsIn_.clear();
-    for (int i = lo; i <= hi; ++i) rowsIn_.push_back(horiz_.ptr<float>(i));
-    columnMinOf(img.ptr<float>(v), rowsIn_.data(), hi - lo + 1, cols); // row v's own input is in horiz_
+    rowsIn.clear();
+    for (int i = lo; i <= hi; ++i) rowsIn.push_back(horiz.ptr<T>(i));
+    WindowFilter::columnMin(img.ptr<T>(v), rowsIn.data(), hi - lo + 1, cols);
   }
+}
+} // namespace
+
+ICI_SIMD_CLONES void WindowFilter::rowMin(const uint16_t *s, uint16_t *h, int cols, int k) { rowMinAny(s, h, cols, k); }
+ICI_SIMD_CLONES void WindowFilter::rowMin(const uint32_t *s, uint32_t *h, int cols, int k) { rowMinAny(s, h, cols, k); }
+ICI_SIMD_CLONES void WindowFilter::columnMin(uint16_t *out, const uint16_t *const *in, int n, int cols) {
+  columnMinAny(out, in, n, cols);
+}
+ICI_SIMD_CLONES void WindowFilter::columnMin(uint32_t *out, const uint32_t *const *in, int n, int cols) {
+  columnMinAny(out, in, n, cols);
+}
+
+void WindowFilter::minFilter(cv::Mat &img, int k) {
+  CV_Assert((img.type() == CV_16UC1 || img.type() == CV_32SC1) && k >= 1);
+  if (k == 1) return;
+  if (img.type() == CV_16UC1)
+    minFilterOf<uint16_t>(img, k, horiz_, rows16_);
+  else
+    minFilterOf<uint32_t>(img, k, horiz_, rows32_);
 }
 
 } // namespace ici

@@ -1,7 +1,7 @@
 #pragma once
 // Window filters for the matcher that allocate nothing once warm: cv::boxFilter and cv::erode build a
 // filter engine (and its buffers) on every call, thousands of times per frame. Both are separable and
-// computed with running sums/minima over reused rows. Thread-bound: one instance per matcher.
+// computed pass by pass over reused rows. Thread-bound: one instance per matcher.
 
 #include <cstdint>
 #include <vector>
@@ -20,33 +20,34 @@ public:
   // its size differs; dst may not alias src.
   void boxMean(const cv::Mat &src, cv::Mat &dst, int side);
   // In place: each pixel becomes the minimum over a k × k window whose anchor is at (k/2, k/2)
-  // (cv::erode with a rectangle, pixels outside the image ignored).
+  // (cv::erode with a rectangle, pixels outside the image ignored). img: CV_16UC1, or CV_32SC1 read as
+  // unsigned (the matcher's window keys).
   void minFilter(cv::Mat &img, int k);
 
-  // The row kernels of the two filters, for callers that stream an image row by row (the matcher's
-  // integer search streams the minimum). boxMean and minFilter are built from them, so a streamed result
-  // equals theirs bit for bit.
-  // Horizontal pass of boxMean on n rows (up to 4 advance side by side): dst[j][u] = Σ src[j][u + i] over
-  // |i| ≤ r, borders reflected, as one running sum in double per row, rounded to float.
-  void rowSums(const float *const *src, float *const *dst, int n, int cols, int r);
-  // Horizontal pass of minFilter: dst[u] = min of src over [u − k/2, u − k/2 + k − 1] ∩ [0, cols), folded
-  // in increasing index order. dst may not alias src.
-  static void rowMin(const float *src, float *dst, int cols, int k);
-  // Vertical pass of boxMean, one row: colSum[u] += add[u] − sub[u] in double (no step when add is null:
-  // the first row, whose sums the caller starts), then mean[u] = colSum[u] · norm rounded to float.
-  static void columnMean(double *colSum, const float *add, const float *sub, float *mean, int cols, double norm);
-  // Vertical pass of minFilter, one row: out[u] = std::min(out[u], h[u]).
-  static void columnMin(float *out, const float *h, int cols);
-  // The whole vertical pass in one: out[u] = the minimum over in[0..n)[u], folded in order.
-  static void columnMinOf(float *out, const float *const *in, int n, int cols);
+  // Its two passes, for callers that stream an image row by row (the matcher's integer search): minFilter
+  // is built from them. Horizontal: dst[u] = min of src over [u − k/2, u − k/2 + k − 1] ∩ [0, cols); dst
+  // may not alias src. Vertical: out[u] = min over in[0..n)[u].
+  static void rowMin(const uint16_t *src, uint16_t *dst, int cols, int k);
+  static void rowMin(const uint32_t *src, uint32_t *dst, int cols, int k);
+  static void columnMin(uint16_t *out, const uint16_t *const *in, int n, int cols);
+  static void columnMin(uint32_t *out, const uint32_t *const *in, int n, int cols);
 
 private:
+  // boxMean's passes. Horizontal, on n rows: dst[j][u] = Σ src[j][u + i] over |i| ≤ r, borders
+  // reflected, each window summed afresh in float (no running sum, so no drift along the row).
+  void rowSums(const float *const *src, float *const *dst, int n, int cols, int r);
+  // Vertical, one row: colSum[u] += add[u] − sub[u] in double (no step when add is null: the first row,
+  // whose sums the caller starts), then mean[u] = colSum[u] · norm rounded to float.
+  static void columnMean(double *colSum, const float *add, const float *sub, float *mean, int cols, double norm);
+
   cv::Mat horiz_;             // horizontal pass
   std::vector<double> colSum_; // vertical running sums
   std::vector<int> reflect_;  // reflected index table
   std::vector<int> rowReflect_; // rowSums' reflected column table, for rowReflectCols_ and rowReflectR_
+  std::vector<float> padded_;   // rowSums: one row with its reflected borders
   int rowReflectCols_ = -1, rowReflectR_ = -1;
-  std::vector<const float *> rowsIn_; // minFilter: the rows of one vertical pass
+  std::vector<const uint16_t *> rows16_; // minFilter: the rows of one vertical pass
+  std::vector<const uint32_t *> rows32_;
 };
 
 } // namespace ici

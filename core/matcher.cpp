@@ -111,19 +111,6 @@ inline int32_t maskOf(bool c) { return -static_cast<int32_t>(c); }
 // std::isfinite(x) as a mask (a comparison, which vectorises; std::isfinite does not).
 inline int32_t finiteMask(float x) { return maskOf(std::abs(x) <= std::numeric_limits<float>::max()); }
 
-// One step of a running minimum over a row, remembering where it was found: best[u] = x[u] and at[u] =
-// code where x[u] < best[u] (the first of equal values wins). Written as a bit blend, which GCC
-// vectorises (a conditional store it does not).
-inline void argminStep(float *__restrict best, int *__restrict at, const float *__restrict x, int n, int code) {
-  for (int u = 0; u < n; ++u) {
-    const float b = best[u], xv = x[u];
-    const int a = at[u];
-    const int lower = -static_cast<int>(xv < b);
-    best[u] = std::min(b, xv);
-    at[u] = (code & lower) | (a & ~lower);
-  }
-}
-
 // The integer search in fixed point (DESIGN §4.2's window cost, issue 6's kernel). Normalised
 // intensities become integers (· qScale), the absolute differences 16-bit, and the window sums exact
 // integers: 16-bit where the largest window cannot overflow them, else 32-bit. Being exact, the sums
@@ -135,20 +122,19 @@ constexpr int kMaxSpan = 32;     // shiftable-window span: windows up to 41 (con
 // A rounded prediction meaning "no prediction here" (it was not finite): no offset has a partner.
 constexpr int32_t kNoPartner = std::numeric_limits<int32_t>::min() / 4;
 
-inline int16_t toFixed(float x, float scale) {
-  const float y = std::min(std::max(x * scale, -32768.0f), 32767.0f);
-  return static_cast<int16_t>(std::floor(y + 0.5f));
+inline uint16_t toFixed(float x, float scale) {
+  const float y = std::min(std::max(x * scale, 0.0f), 65535.0f);
+  return static_cast<uint16_t>(std::floor(y + 0.5f));
 }
 
 // One row of PairMatcher::quantize: aq = a · scale and bq = (b0 interpolated towards b1 by t) · scale,
 // rounded, with ak, bk = 1 where finite (and 0 in aq, bq elsewhere). Returns bit 0: all of a finite,
 // bit 1: all of b.
 ICI_SIMD_CLONES int quantizeRow(const float *__restrict a, const float *__restrict b0, const float *__restrict b1,
-                                float t, float scale, int16_t *__restrict aq, int16_t *__restrict bq,
+                                float t, float scale, uint16_t *__restrict aq, uint16_t *__restrict bq,
                                 uint8_t *__restrict ak, uint8_t *__restrict bk, int cols) {
   int32_t aAll = -1, bAll = -1;
-  for (int u = 0; u < cols; ++u) {
-    const float b = t > 0.0f ? (1.0f - t) * b0[u] + t * b1[u] : b0[u];
+  auto one = [&](int u, float b) {
     const int32_t ma = finiteMask(a[u]), mb = finiteMask(b);
     aq[u] = toFixed(pick(ma, a[u], 0.0f), scale);
     bq[u] = toFixed(pick(mb, b, 0.0f), scale);
@@ -156,16 +142,21 @@ ICI_SIMD_CLONES int quantizeRow(const float *__restrict a, const float *__restri
     bk[u] = static_cast<uint8_t>(mb & 1);
     aAll &= ma;
     bAll &= mb;
-  }
+  };
+  if (t > 0.0f) // (two loops: under one condition GCC masks every load of b1)
+    for (int u = 0; u < cols; ++u) one(u, (1.0f - t) * b0[u] + t * b1[u]);
+  else
+    for (int u = 0; u < cols; ++u) one(u, b0[u]);
   return (aAll & 1) | ((bAll & 1) << 1);
 }
 
 // d[u] = min(|a[u] − b[u]|, cap): every pixel has a partner.
-ICI_SIMD_CLONES void diffRowFull(const int16_t *__restrict a, const int16_t *__restrict b, uint16_t *__restrict d,
+ICI_SIMD_CLONES void diffRowFull(const uint16_t *__restrict a, const uint16_t *__restrict b, uint16_t *__restrict d,
                                  int cols, int cap) {
+  const auto c = static_cast<uint16_t>(cap);
   for (int u = 0; u < cols; ++u) {
-    const int x = std::abs(static_cast<int>(a[u]) - static_cast<int>(b[u]));
-    d[u] = static_cast<uint16_t>(std::min(x, cap));
+    const uint16_t x = static_cast<uint16_t>(std::max(a[u], b[u]) - std::min(a[u], b[u]));
+    d[u] = std::min(x, c);
   }
 }
 
@@ -174,8 +165,8 @@ enum RowMissing : uint8_t { kNoneMissing = 0, kSomeMissing = 1, kAllMissing = 2 
 
 // Per-pixel partner rows: row base + pq[u] of the target (valid when in [0, last] and both pixels are
 // finite). d = 0 and ok = 0 where there is no partner; returns how many pixels have none.
-ICI_SIMD_CLONES RowMissing diffRowGather(const int16_t *__restrict a, const uint8_t *__restrict aok,
-                                   const int16_t *__restrict tq, const uint8_t *__restrict tok, size_t stride,
+ICI_SIMD_CLONES RowMissing diffRowGather(const uint16_t *__restrict a, const uint8_t *__restrict aok,
+                                   const uint16_t *__restrict tq, const uint8_t *__restrict tok, size_t stride,
                                    const int32_t *__restrict pq, int base, int last, uint16_t *__restrict d,
                                    uint8_t *__restrict ok, int cols, int cap) {
   int found = 0;
@@ -202,81 +193,438 @@ template <class Sum>
 inline __attribute__((always_inline)) void columnAdd(Sum *__restrict col, const uint16_t *__restrict add, int cols) {
   for (int u = 0; u < cols; ++u) col[u] = static_cast<Sum>(col[u] + add[u]);
 }
-ICI_SIMD_CLONES void columnStep16(uint16_t *col, const uint16_t *add, const uint16_t *sub, int cols) {
-  columnStep(col, add, sub, cols);
-}
-ICI_SIMD_CLONES void columnStep32(uint32_t *col, const uint16_t *add, const uint16_t *sub, int cols) {
-  columnStep(col, add, sub, cols);
-}
 ICI_SIMD_CLONES void columnAdd16(uint16_t *col, const uint16_t *add, int cols) { columnAdd(col, add, cols); }
 ICI_SIMD_CLONES void columnAdd32(uint32_t *col, const uint16_t *add, int cols) { columnAdd(col, add, cols); }
-inline void columnStepOf(uint16_t *c, const uint16_t *a, const uint16_t *s, int n) { columnStep16(c, a, s, n); }
-inline void columnStepOf(uint32_t *c, const uint16_t *a, const uint16_t *s, int n) { columnStep32(c, a, s, n); }
 inline void columnAddOf(uint16_t *c, const uint16_t *a, int n) { columnAdd16(c, a, n); }
 inline void columnAddOf(uint32_t *c, const uint16_t *a, int n) { columnAdd32(c, a, n); }
 
+// Eight floats (or ints) in one vector register (GCC vector extensions: AVX in the AVX2 clone, two SSE
+// halves in the baseline). Every lane does the same IEEE operations as the scalar code would, so both
+// clones give the same bits. Vectors pass by reference: by value they would change the baseline's ABI.
+using F8 = float __attribute__((vector_size(32)));
+using I8 = int32_t __attribute__((vector_size(32)));
+constexpr int kLanes = 8;
+
+// Window costs as integer keys: the sum of the window's absolute differences, or for a window with pixels
+// lacking a partner the sum scaled to the whole window, sum · area / count rounded (so the key is always
+// the window's mean difference × area · qScale, comparable across offsets and rows), and the largest
+// possible key, area · qScale (a mean difference of 1.0), where the centre pixel has no partner or
+// a quarter of the window or less has one. A key fits the window sums' type. Everything after the sums
+// (the shiftable-window minimum, the best offset, the parabola, the distinctiveness) works on keys.
+
 // Horizontal window sums of a row of vertical sums (col[u] valid for u in [−r, cols + r), the border
-// reflected): sum[u] = Σ_{|j| ≤ r} col[u + j]. Then, when `scale` > 0, the cost of the whole window
-// cost[u] = sum[u] · scale; otherwise the sums themselves, in `sums`.
+// reflected): key[u] = Σ_{|j| ≤ r} col[u + j].
 template <class Sum, int R>
-inline __attribute__((always_inline)) void windowRowFixed(const Sum *__restrict col, float *__restrict cost,
-                                                          uint32_t *__restrict sums, int cols, float scale) {
-  if (scale > 0.0f) {
-    for (int u = 0; u < cols; ++u) {
-      Sum s = col[u - R];
-      for (int j = -R + 1; j <= R; ++j) s = static_cast<Sum>(s + col[u + j]);
-      cost[u] = static_cast<float>(s) * scale;
-    }
-  } else {
-    for (int u = 0; u < cols; ++u) {
-      Sum s = col[u - R];
-      for (int j = -R + 1; j <= R; ++j) s = static_cast<Sum>(s + col[u + j]);
-      sums[u] = s;
-    }
+inline __attribute__((always_inline)) void windowRowFixed(const Sum *__restrict col, Sum *__restrict key, int cols) {
+  for (int u = 0; u < cols; ++u) {
+    Sum s = col[u - R];
+    for (int j = -R + 1; j <= R; ++j) s = static_cast<Sum>(s + col[u + j]);
+    key[u] = s;
   }
 }
 template <class Sum>
-inline __attribute__((always_inline)) void windowRowAny(const Sum *__restrict col, float *__restrict cost,
-                                                        uint32_t *__restrict sums, int cols, int r, float scale) {
+inline __attribute__((always_inline)) void windowRowAny(const Sum *__restrict col, Sum *__restrict key, int cols,
+                                                        int r) {
   switch (r) {
-  case 0: return windowRowFixed<Sum, 0>(col, cost, sums, cols, scale);
-  case 1: return windowRowFixed<Sum, 1>(col, cost, sums, cols, scale);
-  case 2: return windowRowFixed<Sum, 2>(col, cost, sums, cols, scale);
-  case 3: return windowRowFixed<Sum, 3>(col, cost, sums, cols, scale);
-  case 4: return windowRowFixed<Sum, 4>(col, cost, sums, cols, scale);
-  case 5: return windowRowFixed<Sum, 5>(col, cost, sums, cols, scale);
-  case 6: return windowRowFixed<Sum, 6>(col, cost, sums, cols, scale);
-  case 7: return windowRowFixed<Sum, 7>(col, cost, sums, cols, scale);
+  case 0: return windowRowFixed<Sum, 0>(col, key, cols);
+  case 1: return windowRowFixed<Sum, 1>(col, key, cols);
+  case 2: return windowRowFixed<Sum, 2>(col, key, cols);
+  case 3: return windowRowFixed<Sum, 3>(col, key, cols);
+  case 4: return windowRowFixed<Sum, 4>(col, key, cols);
+  case 5: return windowRowFixed<Sum, 5>(col, key, cols);
+  case 6: return windowRowFixed<Sum, 6>(col, key, cols);
+  case 7: return windowRowFixed<Sum, 7>(col, key, cols);
   default: break;
   }
   // Larger windows: tap by tap over the row.
-  for (int u = 0; u < cols; ++u) sums[u] = col[u - r];
+  for (int u = 0; u < cols; ++u) key[u] = col[u - r];
   for (int j = -r + 1; j <= r; ++j)
-    for (int u = 0; u < cols; ++u) sums[u] = static_cast<Sum>(sums[u] + col[u + j]);
-  if (scale > 0.0f)
-    for (int u = 0; u < cols; ++u) cost[u] = static_cast<float>(sums[u]) * scale;
+    for (int u = 0; u < cols; ++u) key[u] = static_cast<Sum>(key[u] + col[u + j]);
 }
-ICI_SIMD_CLONES void windowRow16(const uint16_t *col, float *cost, uint32_t *sums, int cols, int r, float scale) {
-  windowRowAny(col, cost, sums, cols, r, scale);
-}
-ICI_SIMD_CLONES void windowRow32(const uint32_t *col, float *cost, uint32_t *sums, int cols, int r, float scale) {
-  windowRowAny(col, cost, sums, cols, r, scale);
-}
-inline void windowRowOf(const uint16_t *c, float *k, uint32_t *s, int n, int r, float f) { windowRow16(c, k, s, n, r, f); }
-inline void windowRowOf(const uint32_t *c, float *k, uint32_t *s, int n, int r, float f) { windowRow32(c, k, s, n, r, f); }
 
-// Cost of windows with pixels lacking a partner: the mean over the valid part, sum / (qScale · count),
-// where the centre pixel has a partner and more than a quarter of the window does; kInvalidCost
-// elsewhere. A window whose pixels all have partners gets the whole-window cost bit for bit (count =
-// area: the same reciprocal, formed the same way).
-ICI_SIMD_CLONES void partialCost(const uint32_t *__restrict sums, const int *__restrict count,
-                                 const uint8_t *__restrict centreOk, float *__restrict cost, int cols, int area,
-                                 int qScale) {
-  for (int u = 0; u < cols; ++u) {
-    const int n = count[u];
-    const float inv = 1.0f / static_cast<float>(qScale * std::max(n, 1));
-    const bool use = centreOk[u] != 0 && 4 * n > area;
-    cost[u] = use ? static_cast<float>(sums[u]) * inv : kInvalidCost;
+// The key of a window from its sum and its count of pixels with a partner (see above):
+// floor((sum · area + ⌊count/2⌋) / count), which is the sum itself when count = area. In double, where the
+// operands are exact integers (< 2^53) and the quotient's rounding error is far below 1/count, so the floor
+// is the integer division's; the division vectorises, an integer one does not.
+template <class Sum> inline Sum partialKey(Sum sum, int count, bool centreOk, int area, Sum invalid) {
+  const double p = static_cast<double>(sum) * area + static_cast<double>(count / 2);
+  const double scaled = std::floor(p / static_cast<double>(std::max(count, 1)));
+  const bool use = centreOk && 4 * count > area;
+  return use ? static_cast<Sum>(std::min(scaled, static_cast<double>(invalid))) : invalid;
+}
+// ... over a row: keys[u] from the window sums in keys[u] and their counts; centre[u] = 0 where the
+// centre pixel has no partner (nullptr: all have).
+template <class Sum>
+inline __attribute__((always_inline)) void partialKeysAny(Sum *__restrict keys, const int *__restrict count,
+                                                          const uint8_t *__restrict centre, int cols, int area,
+                                                          Sum invalid) {
+  if (centre == nullptr)
+    for (int u = 0; u < cols; ++u) keys[u] = partialKey<Sum>(keys[u], count[u], true, area, invalid);
+  else
+    for (int u = 0; u < cols; ++u) keys[u] = partialKey<Sum>(keys[u], count[u], centre[u] != 0, area, invalid);
+}
+ICI_SIMD_CLONES void partialKeys16(uint16_t *k, const int *n, const uint8_t *c, int cols, int area, uint16_t inv) {
+  partialKeysAny(k, n, c, cols, area, inv);
+}
+ICI_SIMD_CLONES void partialKeys32(uint32_t *k, const int *n, const uint8_t *c, int cols, int area, uint32_t inv) {
+  partialKeysAny(k, n, c, cols, area, inv);
+}
+inline void partialKeysOf(uint16_t *k, const int *n, const uint8_t *c, int cols, int area, uint16_t inv) {
+  partialKeys16(k, n, c, cols, area, inv);
+}
+inline void partialKeysOf(uint32_t *k, const int *n, const uint8_t *c, int cols, int area, uint32_t inv) {
+  partialKeys32(k, n, c, cols, area, inv);
+}
+
+
+// One key row of a stream, in one call: the vertical step of the window sums (col += add − sub; none when
+// add is null: the caller started col), their reflected border columns, the horizontal window sums into
+// keys, then — unless `partial` (the caller scales the sums of windows lacking partners first and takes
+// the minimum itself) — the horizontal pass of the shiftable-window minimum from keys into dst.
+template <class Sum>
+inline __attribute__((always_inline)) void streamRowAny(Sum *col, const uint16_t *add, const uint16_t *sub,
+                                                        const int *colAt, int cols, int r, int k, bool partial,
+                                                        Sum *keys, Sum *dst) {
+  if (add != nullptr) columnStep(col, add, sub, cols);
+  for (int j = 1; j <= r; ++j) {
+    col[-j] = col[colAt[-j]];
+    col[cols - 1 + j] = col[colAt[cols - 1 + j]];
+  }
+  windowRowAny(col, keys, cols, r);
+  if (!partial && k > 1) WindowFilter::rowMin(keys, dst, cols, k);
+}
+ICI_SIMD_CLONES void streamRow16(uint16_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols,
+                                 int r, int k, bool partial, uint16_t *keys, uint16_t *dst) {
+  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+}
+ICI_SIMD_CLONES void streamRow32(uint32_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols,
+                                 int r, int k, bool partial, uint32_t *keys, uint32_t *dst) {
+  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+}
+inline void streamRowOf(uint16_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols, int r,
+                        int k, bool partial, uint16_t *keys, uint16_t *dst) {
+  streamRow16(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+}
+inline void streamRowOf(uint32_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols, int r,
+                        int k, bool partial, uint32_t *keys, uint32_t *dst) {
+  streamRow32(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+}
+
+// The integer search's decision for one pixel from its final keys cp[o][u] over the nOff offsets: the
+// lowest key and its offset (the first, on ties), the parabola through it and its neighbours, and the
+// lowest key more than one offset away (distinctiveness). The vector version below does the same
+// operations lane by lane.
+struct Decision {
+  int lo;               // offset of cp[0]
+  float minDistinct;    // (c2 − c1)/c2 below this → confidence 0
+  float distinctRange;  // ... and full confidence this far above it
+};
+template <class Key>
+inline void decideColumn(const Key *const *cp, int nOff, int u, int32_t centre, const Decision &k, float &dOut,
+                         float &qOut) {
+  Key best = cp[0][u], prev = best, cm = best, cq = best;
+  int at = 0;
+  for (int o = 1; o < nOff; ++o) {
+    const Key x = cp[o][u];
+    cq = at == o - 1 ? x : cq; // the right neighbour of the best so far
+    const bool lower = x < best;
+    cm = lower ? prev : cm;
+    best = lower ? x : best;
+    at = lower ? o : at;
+    prev = x;
+  }
+  Key second = std::numeric_limits<Key>::max();
+  bool found = false;
+  for (int o = 0; o < nOff; ++o) {
+    const int d = at - o;
+    const bool far = d > 1 || d < -1;
+    found |= far;
+    second = far && cp[o][u] < second ? cp[o][u] : second;
+  }
+  const bool interior = at > 0 && at < nOff - 1;
+  const float c1 = static_cast<float>(best), c2 = static_cast<float>(second);
+  const float den = static_cast<float>(cm) - 2.0f * c1 + static_cast<float>(cq);
+  float sub = 0.5f * (static_cast<float>(cm) - static_cast<float>(cq)) / den;
+  sub = std::min(std::max(sub, -0.5f), 0.5f);
+  sub = interior && den > 0.0f ? sub : 0.0f;
+  const float edge = interior ? 1.0f : 0.0f; // a minimum on the border of the range: the truth may lie outside
+  const float distinct = found ? (c2 - c1) / std::max(c2, 1e-9f) : 0.5f;
+  const float q = std::min(std::max((distinct - k.minDistinct) / k.distinctRange, 0.0f), 1.0f);
+  dOut = centre == kNoPartner ? NAN : static_cast<float>(centre + k.lo + at) + sub;
+  qOut = edge * q;
+}
+template <class Key>
+void decideRowScalar(const Key *const *cp, int nOff, int from, int cols, const int32_t *pq, const Decision &k,
+                     float *dp, float *qp) {
+  for (int u = from; u < cols; ++u) decideColumn(cp, nOff, u, pq[u], k, dp[u], qp[u]);
+}
+// 16-bit keys, sixteen pixels per vector, two vectors side by side (each offset's step depends on the
+// one before; independent vectors hide that latency). Returns the first column left to the scalar code.
+ICI_SIMD_CLONES int decideRow16(const uint16_t *const *cp, int nOff, int cols, const int32_t *pq, const Decision &k,
+                                float *dp, float *qp) {
+  using U = uint16_t __attribute__((vector_size(32)));
+  using S = int16_t __attribute__((vector_size(32)));
+  constexpr int kN = 16, kGroup = 2;
+  // With four offsets or more some offset always lies more than one away from the best (`found`).
+  if (nOff < 4) return 0;
+  int u = 0;
+  for (; u + kGroup * kN <= cols; u += kGroup * kN) {
+    U best[kGroup], cm[kGroup], cq[kGroup], second[kGroup];
+    S at[kGroup];
+    const S found[kGroup] = {S{} - 1, S{} - 1};
+    // Pass 1: the lowest key and its offset (x < best ⇔ min(x, best) ≠ best; the first of equal keys stays).
+#pragma GCC unroll 2
+    for (int g = 0; g < kGroup; ++g) {
+      std::memcpy(&best[g], cp[0] + u + g * kN, sizeof(U));
+      at[g] = S{} + 0;
+    }
+    for (int o = 1; o < nOff; ++o) {
+      const S ou = S{} + static_cast<int16_t>(o);
+#pragma GCC unroll 2
+      for (int g = 0; g < kGroup; ++g) {
+        U x;
+        std::memcpy(&x, cp[o] + u + g * kN, sizeof x);
+        const U m = x < best[g] ? x : best[g]; // (an unsigned minimum)
+        at[g] = m == best[g] ? at[g] : ou;
+        best[g] = m;
+      }
+    }
+    // Pass 2: the best's neighbours (for the parabola) and the lowest key more than one offset away.
+#pragma GCC unroll 2
+    for (int g = 0; g < kGroup; ++g) second[g] = cm[g] = cq[g] = U{} + std::numeric_limits<uint16_t>::max();
+    for (int o = 0; o < nOff; ++o) {
+      const auto os = static_cast<int16_t>(o);
+#pragma GCC unroll 2
+      for (int g = 0; g < kGroup; ++g) {
+        U x;
+        std::memcpy(&x, cp[o] + u + g * kN, sizeof x);
+        const S d = at[g] - os;
+        const S far = (d > 1) | (d < -1);
+        const U lower = x < second[g] ? x : second[g];
+        second[g] = far ? lower : second[g];
+        cm[g] = d == 1 ? x : cm[g];
+        cq[g] = d == -1 ? x : cq[g];
+      }
+    }
+    for (int g = 0; g < kGroup; ++g) {
+      const S interiorS = (at[g] > 0) & (at[g] < static_cast<int16_t>(nOff - 1));
+      for (int h = 0; h < 2; ++h) { // each half as eight 32-bit lanes
+        using U8 = uint16_t __attribute__((vector_size(16)));
+        using S8 = int16_t __attribute__((vector_size(16)));
+        auto half = [h](const auto &x) {
+          return h == 0 ? __builtin_shufflevector(x, x, 0, 1, 2, 3, 4, 5, 6, 7)
+                        : __builtin_shufflevector(x, x, 8, 9, 10, 11, 12, 13, 14, 15);
+        };
+        const U8 b8 = half(best[g]), s8 = half(second[g]), m8 = half(cm[g]), q8 = half(cq[g]);
+        const S8 in8 = half(interiorS), f8 = half(found[g]), a8 = half(at[g]);
+        const I8 interior = __builtin_convertvector(in8, I8);
+        const I8 foundI = __builtin_convertvector(f8, I8);
+        const F8 c1 = __builtin_convertvector(b8, F8), c2 = __builtin_convertvector(s8, F8);
+        const F8 fm = __builtin_convertvector(m8, F8), fq = __builtin_convertvector(q8, F8);
+        const F8 den = fm - 2.0f * c1 + fq;
+        F8 sub = 0.5f * (fm - fq) / den;
+        sub = sub < -0.5f ? F8{} - 0.5f : sub;
+        sub = sub > 0.5f ? F8{} + 0.5f : sub;
+        sub = interior & (den > 0.0f) ? sub : F8{} + 0.0f;
+        const F8 edge = interior ? F8{} + 1.0f : F8{} + 0.0f;
+        const F8 floor2 = c2 < 1e-9f ? F8{} + 1e-9f : c2;
+        const F8 distinct = foundI ? (c2 - c1) / floor2 : F8{} + 0.5f;
+        F8 q = (distinct - k.minDistinct) / k.distinctRange;
+        q = q < 0.0f ? F8{} + 0.0f : q;
+        q = q > 1.0f ? F8{} + 1.0f : q;
+        q = edge * q;
+        const int at0 = u + g * kN + h * kLanes;
+        I8 centre;
+        std::memcpy(&centre, pq + at0, sizeof centre);
+        F8 d = __builtin_convertvector(centre + k.lo + __builtin_convertvector(a8, I8), F8) + sub;
+        d = centre == kNoPartner ? F8{} + NAN : d;
+        std::memcpy(dp + at0, &d, sizeof d);
+        std::memcpy(qp + at0, &q, sizeof q);
+      }
+    }
+  }
+  return u;
+}
+
+// n ≤ 8 lanes from p, the rest `fill` (a row's last columns go through the same vector code).
+inline void loadN(F8 &x, const float *p, int n, float fill = 0.0f) {
+  if (n == kLanes) {
+    std::memcpy(&x, p, sizeof x);
+    return;
+  }
+  x = F8{} + fill;
+  std::memcpy(&x, p, sizeof(float) * static_cast<size_t>(n));
+}
+inline void storeN(float *p, const F8 &x, int n) { std::memcpy(p, &x, sizeof(float) * static_cast<size_t>(n)); }
+
+// The refinement's update of one pixel from the solution q of its chosen window (kNoSolution: that
+// window's Σg² ≤ 1e-12) and its own current estimate f: q, else f, clamped to f ± 0.5; NaN where the
+// pixel's own partner lies outside the target (e not finite).
+constexpr float kNoSolution = std::numeric_limits<float>::infinity();
+inline float refined(float q, float f, float e) {
+  const float solved = q == kNoSolution ? f : q;
+  const float clamped = std::min(std::max(solved, f - 0.5f), f + 0.5f); // std::clamp
+  return pick(finiteMask(e), clamped, NAN);
+}
+
+// The refinement's shiftable-window choice and update for the columns [uLo, uHi) of one row: each pixel
+// takes the solution q of the window, among those containing it, whose residual is lowest: its own
+// (resCentre, qCentre) or a neighbour's (res[i][u + du], sol[i][u + du], scanned row by row, du
+// ascending; the first of equal residuals wins); then refined(). kGroup vectors side by side hide the
+// latency of each step's compare and blends.
+ICI_SIMD_CLONES void neighbourUpdate(const float *resCentre, const float *qCentre, const float *const *res,
+                                     const float *const *sol, int nRows, int reach, int uLo, int uHi,
+                                     const float *f, const float *e, float *dp) {
+  constexpr int kGroup = 4;
+  int u = uLo;
+  auto finish = [&](int at, const F8 &q) {
+    F8 fv, ev;
+    std::memcpy(&fv, f + at, sizeof fv);
+    std::memcpy(&ev, e + at, sizeof ev);
+    const F8 solved = q == kNoSolution ? fv : q;
+    F8 clamped = solved < fv - 0.5f ? fv - 0.5f : solved;
+    clamped = fv + 0.5f < clamped ? fv + 0.5f : clamped;
+    const I8 finite = (ev >= -std::numeric_limits<float>::max()) & (ev <= std::numeric_limits<float>::max());
+    const F8 d = finite ? clamped : F8{} + NAN;
+    std::memcpy(dp + at, &d, sizeof d);
+  };
+  for (; u + kGroup * kLanes <= uHi; u += kGroup * kLanes) {
+    F8 best[kGroup], q[kGroup];
+#pragma GCC unroll 4
+    for (int g = 0; g < kGroup; ++g) {
+      std::memcpy(&best[g], resCentre + u + g * kLanes, sizeof(F8));
+      std::memcpy(&q[g], qCentre + u + g * kLanes, sizeof(F8));
+    }
+    for (int i = 0; i < nRows; ++i)
+      for (int du = -reach; du <= reach; ++du) {
+        const float *pr = res[i] + u + du, *ps = sol[i] + u + du;
+#pragma GCC unroll 4
+        for (int g = 0; g < kGroup; ++g) {
+          F8 x, y;
+          std::memcpy(&x, pr + g * kLanes, sizeof x);
+          std::memcpy(&y, ps + g * kLanes, sizeof y);
+          const I8 lower = x < best[g];
+          best[g] = lower ? x : best[g];
+          q[g] = lower ? y : q[g];
+        }
+      }
+#pragma GCC unroll 4
+    for (int g = 0; g < kGroup; ++g) finish(u + g * kLanes, q[g]);
+  }
+  for (; u + kLanes <= uHi; u += kLanes) { // the same, one vector at a time
+    F8 best, q;
+    std::memcpy(&best, resCentre + u, sizeof best);
+    std::memcpy(&q, qCentre + u, sizeof q);
+    for (int i = 0; i < nRows; ++i)
+      for (int du = -reach; du <= reach; ++du) {
+        F8 x, y;
+        std::memcpy(&x, res[i] + u + du, sizeof x);
+        std::memcpy(&y, sol[i] + u + du, sizeof y);
+        const I8 lower = x < best;
+        best = lower ? x : best;
+        q = lower ? y : q;
+      }
+    finish(u, q);
+  }
+  for (; u < uHi; ++u) { // ... and one column at a time
+    float best = resCentre[u], q = qCentre[u];
+    for (int i = 0; i < nRows; ++i)
+      for (int du = -reach; du <= reach; ++du) {
+        const float x = res[i][u + du];
+        q = x < best ? sol[i][u + du] : q;
+        best = x < best ? x : best;
+      }
+    dp[u] = refined(q, f[u], e[u]);
+  }
+}
+
+// e^x for x ≤ 0 (0 below −87): Cody–Waite reduction by ln 2 and Cephes' degree-6 polynomial, within
+// 2 ulp of expf. Plain arithmetic and bit operations, so the loops that call it vectorise (expf does not).
+inline float expNonPositive(float xIn) {
+  const float x = std::max(xIn, -87.0f);
+  const int32_t k = -static_cast<int32_t>(0.5f - x * 1.44269504088896341f); // round(x / ln 2), x ≤ 0
+  const auto kf = static_cast<float>(k);
+  const float r = (x - kf * 0.693359375f) - kf * -2.12194440e-4f;
+  float p = 1.9875691500e-4f * r + 1.3981999507e-3f;
+  p = p * r + 8.3334519073e-3f;
+  p = p * r + 4.1665795894e-2f;
+  p = p * r + 1.6666665459e-1f;
+  p = p * r + 5.0000001201e-1f;
+  p = p * (r * r) + r + 1.0f;
+  const float y = p * std::bit_cast<float>((k + 127) << 23);
+  return pick(maskOf(xIn >= -87.0f), y, 0.0f);
+}
+
+// Channel fusion of the refinement, over n pixels: fused = Σ q·d / Σ q over the channels with q > 0 and
+// d finite; the plain mean of d where there are none (so that refinement still runs).
+ICI_SIMD_CLONES void fuseChannelsOf(const float *const *disp, const float *const *conf, int nCh, size_t n,
+                                    float *__restrict fused) {
+  const auto channels = static_cast<float>(nCh);
+  for (size_t i = 0; i < n; i += kLanes) {
+    const int m = static_cast<int>(std::min<size_t>(kLanes, n - i));
+    F8 sw = F8{} + 0.0f, swd = sw, sum = sw;
+    for (int c = 0; c < nCh; ++c) {
+      F8 q, d;
+      loadN(q, conf[c] + i, m);
+      loadN(d, disp[c] + i, m);
+      const I8 ok = (q > 0.0f) & (d >= -std::numeric_limits<float>::max()) & (d <= std::numeric_limits<float>::max());
+      sw += ok ? q : F8{} + 0.0f;
+      swd += ok ? q * d : F8{} + 0.0f;
+      sum += d;
+    }
+    const F8 f = sw > 0.0f ? swd / sw : sum / channels;
+    storeN(fused + i, f, m);
+  }
+}
+
+// Step 3 of match over n pixels: per channel the confidence q times the residual plausibility
+// exp(−max(0, ρ − 1.5)) (ρ = residual energy / 2σ²) and σ of d from the Hessian; then the fusion over the
+// channels (DESIGN §4.3): confidence-weighted mean and spread, σ, and the mean confidence lowered by
+// the channels' disagreement.
+struct FusionInputs {
+  const float *const *disp, *const *conf, *const *hess, *const *resid;
+  const float *area; // per channel, window pixels
+  int nCh;
+  float var2, agreePx;
+};
+ICI_SIMD_CLONES void fuseEstimate(const FusionInputs &in, size_t n, float *__restrict od, float *__restrict oc,
+                                  float *__restrict os) {
+  constexpr float kModelFloorPx = 0.02f; // interpolation and model error no window averages away
+  constexpr size_t kChunk = 256;
+  float sw[kChunk], swd[kChunk], swd2[kChunk], sc[kChunk], sws[kChunk];
+  const float var2 = in.var2;
+  for (size_t i0 = 0; i0 < n; i0 += kChunk) {
+    const size_t m = std::min(kChunk, n - i0);
+    for (float *a : {sw, swd, swd2, sc, sws}) std::fill_n(a, m, 0.0f);
+    for (int c = 0; c < in.nCh; ++c) {
+      const float *__restrict dv = in.disp[c] + i0;
+      const float *__restrict qv = in.conf[c] + i0;
+      const float *__restrict hv = in.hess[c] + i0;
+      const float *__restrict rv = in.resid[c] + i0;
+      const float area = in.area[c];
+      for (size_t j = 0; j < m; ++j) {
+        const float sigma = std::sqrt(var2 / std::max(area * hv[j], 1e-12f) + kModelFloorPx * kModelFloorPx);
+        const float rho = rv[j] / var2; // ≈ 1 for a correct match
+        const float q = pick(finiteMask(dv[j]), qv[j] * expNonPositive(-std::max(0.0f, rho - 1.5f)), 0.0f);
+        sc[j] += q;
+        const int32_t use = maskOf(q > 0);
+        sw[j] += pick(use, q, 0.0f);
+        swd[j] += pick(use, q * dv[j], 0.0f);
+        swd2[j] += pick(use, q * dv[j] * dv[j], 0.0f);
+        sws[j] += pick(use, q * sigma, 0.0f);
+      }
+    }
+    const auto channels = static_cast<float>(in.nCh);
+    const float agree2 = in.agreePx * in.agreePx;
+    for (size_t j = 0; j < m; ++j) {
+      const float mean = swd[j] / sw[j];
+      const float var = std::max(0.0f, swd2[j] / sw[j] - mean * mean);
+      const float conf = sc[j] / channels * expNonPositive(-0.5f * var / agree2);
+      const int32_t some = maskOf(sw[j] > 0);
+      od[i0 + j] = pick(some, mean, NAN);
+      oc[i0 + j] = pick(some, std::min(std::max(conf, 0.0f), 1.0f), 0.0f);
+      os[i0 + j] = pick(some, sws[j] / sw[j], INFINITY);
+    }
   }
 }
 
@@ -298,116 +646,20 @@ void gradientV(const cv::Mat &image, cv::Mat &grad) {
 
 PairMatcher::PairMatcher(const MatchParams &params) : params_(params) {}
 
-// The integer search's decision for one row of channel c, from the final cost rows cp[o] of its nOff
-// offsets: the lowest cost and its offset (the first, on ties), the lowest cost more than one offset
-// away from it, the parabola through the best and its neighbours; disparity and distinctiveness.
-// Eight pixels at a time in vector registers, every offset's cost read once for the minimum (the
-// parabola's neighbours are caught on the way) and once for the second minimum; the last columns one by
-// one with the same operations.
-ICI_SIMD_CLONES void PairMatcher::searchRow(int c, int v, const float *const *cp, int nOff, int cols, int lo,
-                                            bool havePred) {
-  using F = float __attribute__((vector_size(32)));
-  using I = int32_t __attribute__((vector_size(32)));
-  constexpr int kLanes = 8;
-  // (By reference: a 32-byte vector returned by value would change the baseline clone's ABI.)
-  auto load = [](F &x, const float *p) { std::memcpy(&x, p, sizeof x); };
-  const auto minDistinct = static_cast<float>(params_.minDistinctiveness);
-  const auto distinctRange = static_cast<float>(params_.distinctivenessRange);
-  float *dp = disp_[c].ptr<float>(v);
-  float *qp = conf_[c].ptr<float>(v);
-  const int32_t *pp = havePred ? predQ_.ptr<int32_t>(v) : zeroRow_.data();
-  const float inf = std::numeric_limits<float>::infinity();
-  // kGroup vectors side by side: each offset's step depends on the one before, and independent groups
-  // hide that latency.
-  constexpr int kGroup = 2;
-  int u = 0;
-  for (; u + kGroup * kLanes <= cols; u += kGroup * kLanes) {
-    F best[kGroup], prev[kGroup], cm[kGroup], cq[kGroup], second[kGroup];
-    I at[kGroup];
-    for (int g = 0; g < kGroup; ++g) {
-      load(best[g], cp[0] + u + g * kLanes);
-      prev[g] = cm[g] = cq[g] = best[g];
-      at[g] = I{} + 0;
-      second[g] = F{} + inf;
-    }
-    for (int o = 1; o < nOff; ++o) {
-      for (int g = 0; g < kGroup; ++g) {
-        F x;
-        load(x, cp[o] + u + g * kLanes);
-        cq[g] = at[g] == o - 1 ? x : cq[g]; // the right neighbour of the best so far
-        const I lower = x < best[g];
-        cm[g] = lower ? prev[g] : cm[g];
-        best[g] = lower ? x : best[g];
-        at[g] = lower ? I{} + o : at[g];
-        prev[g] = x;
-      }
-    }
-    for (int o = 0; o < nOff; ++o) {
-      for (int g = 0; g < kGroup; ++g) {
-        F x;
-        load(x, cp[o] + u + g * kLanes);
-        const I d = at[g] - o;
-        second[g] = ((d > 1) | (d < -1)) & (x < second[g]) ? x : second[g];
-      }
-    }
-    for (int g = 0; g < kGroup; ++g) {
-      const I interior = (at[g] > 0) & (at[g] < nOff - 1);
-      const F den = cm[g] - 2.0f * best[g] + cq[g];
-      F sub = 0.5f * (cm[g] - cq[g]) / den;
-      sub = sub < -0.5f ? F{} - 0.5f : sub;
-      sub = sub > 0.5f ? F{} + 0.5f : sub;
-      sub = interior & (den > 1e-12f) ? sub : F{} + 0.0f;
-      const F edge = interior ? F{} + 1.0f : F{} + 0.0f;
-      const F floor2 = second[g] > 1e-9f ? second[g] : F{} + 1e-9f;
-      const F distinct =
-          second[g] <= std::numeric_limits<float>::max() ? (second[g] - best[g]) / floor2 : F{} + 0.5f;
-      F q = (distinct - minDistinct) / distinctRange;
-      q = q < 0.0f ? F{} + 0.0f : q;
-      q = q > 1.0f ? F{} + 1.0f : q;
-      q = edge * q;
-      I centre;
-      std::memcpy(&centre, pp + u + g * kLanes, sizeof centre);
-      F d = __builtin_convertvector(centre + lo + at[g], F) + sub;
-      d = centre == kNoPartner ? F{} + NAN : d;
-      std::memcpy(dp + u + g * kLanes, &d, sizeof d);
-      std::memcpy(qp + u + g * kLanes, &q, sizeof q);
-    }
-  }
-  for (; u < cols; ++u) {
-    float best = cp[0][u], prev = best, cm = best, cq = best;
-    int at = 0;
-    for (int o = 1; o < nOff; ++o) {
-      const float x = cp[o][u];
-      cq = at == o - 1 ? x : cq;
-      const bool lower = x < best;
-      cm = lower ? prev : cm;
-      best = lower ? x : best;
-      at = lower ? o : at;
-      prev = x;
-    }
-    float second = inf;
-    for (int o = 0; o < nOff; ++o) {
-      const float x = cp[o][u];
-      const int d = at - o;
-      second = (d > 1 || d < -1) && x < second ? x : second;
-    }
-    const bool interior = at > 0 && at < nOff - 1;
-    const float den = cm - 2.0f * best + cq;
-    float sub = 0.5f * (cm - cq) / den;
-    sub = sub < -0.5f ? -0.5f : sub;
-    sub = sub > 0.5f ? 0.5f : sub;
-    sub = interior && den > 1e-12f ? sub : 0.0f;
-    const float edge = interior ? 1.0f : 0.0f; // a minimum on the border of the range: the truth may lie outside
-    const float floor2 = second > 1e-9f ? second : 1e-9f;
-    const float distinct = second <= std::numeric_limits<float>::max() ? (second - best) / floor2 : 0.5f;
-    float q = (distinct - minDistinct) / distinctRange;
-    q = q < 0.0f ? 0.0f : q;
-    q = q > 1.0f ? 1.0f : q;
-    q = edge * q;
-    const int32_t centre = pp[u];
-    dp[u] = centre == kNoPartner ? NAN : static_cast<float>(centre + lo + at) + sub;
-    qp[u] = q;
-  }
+// The integer search's decision for one row of channel c, from the final keys cp[o] of its nOff offsets
+// (decideColumn).
+template <class Key>
+void PairMatcher::searchRow(int c, int v, const Key *const *cp, int nOff, int cols, int lo, bool havePred,
+                            bool scalar) {
+  const Decision k{.lo = lo,
+                   .minDistinct = static_cast<float>(params_.minDistinctiveness),
+                   .distinctRange = static_cast<float>(params_.distinctivenessRange)};
+  float *dp = disp_[static_cast<size_t>(c)].ptr<float>(v);
+  float *qp = conf_[static_cast<size_t>(c)].ptr<float>(v);
+  const int32_t *pq = havePred ? predQ_.ptr<int32_t>(v) : zeroRow_.data();
+  int from = 0;
+  if constexpr (sizeof(Key) == 2) from = scalar ? 0 : decideRow16(cp, nOff, cols, pq, k, dp, qp);
+  decideRowScalar(cp, nOff, from, cols, pq, k, dp, qp);
 }
 
 // The fixed-point inputs: refQ = ref · qScale, tgtQ(j) = the target at row j + the shift's fraction t
@@ -427,8 +679,8 @@ void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, 
   qShift_ = static_cast<int>(whole);
   const float t = shift - whole;
   qLast_ = t > 0.0f ? rows - 2 : rows - 1; // the last row has no row below it to interpolate with
-  refQ_.create(rows, cols, CV_16S);
-  tgtQ_.create(rows, cols, CV_16S);
+  refQ_.create(rows, cols, CV_16U);
+  tgtQ_.create(rows, cols, CV_16U);
   refOk_.create(rows, cols, CV_8U);
   tgtOk_.create(rows, cols, CV_8U);
   refRowOk_.assign(static_cast<size_t>(rows), 1);
@@ -437,8 +689,8 @@ void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, 
     const float *a = ref.ptr<float>(v);
     const float *b0 = tgt.ptr<float>(v);
     const float *b1 = tgt.ptr<float>(std::min(v + 1, rows - 1));
-    int16_t *aq = refQ_.ptr<int16_t>(v);
-    int16_t *bq = tgtQ_.ptr<int16_t>(v);
+    uint16_t *aq = refQ_.ptr<uint16_t>(v);
+    uint16_t *bq = tgtQ_.ptr<uint16_t>(v);
     uint8_t *ak = refOk_.ptr<uint8_t>(v);
     uint8_t *bk = tgtOk_.ptr<uint8_t>(v);
     const int all = quantizeRow(a, b0, b1, t, scale, aq, bq, ak, bk, cols);
@@ -460,7 +712,7 @@ void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, 
 uint8_t PairMatcher::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const {
   const int cols = refQ_.cols;
   const int base = v + qShift_ + r;
-  const int16_t *a = refQ_.ptr<int16_t>(v);
+  const uint16_t *a = refQ_.ptr<uint16_t>(v);
   if (!havePred) {
     if (base < 0 || base > qLast_) { // the whole partner row lies outside the target
       std::fill_n(d, cols, uint16_t{0});
@@ -468,27 +720,30 @@ uint8_t PairMatcher::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *
       return kAllMissing;
     }
     if (refRowOk_[static_cast<size_t>(v)] && tgtRowOk_[static_cast<size_t>(base)]) {
-      diffRowFull(a, tgtQ_.ptr<int16_t>(base), d, cols, qScale_);
+      diffRowFull(a, tgtQ_.ptr<uint16_t>(base), d, cols, qScale_);
       return kNoneMissing;
     }
   }
   const int32_t *pq = havePred ? predQ_.ptr<int32_t>(v) : zeroRow_.data();
-  return diffRowGather(a, refOk_.ptr<uint8_t>(v), tgtQ_.ptr<int16_t>(), tgtOk_.ptr<uint8_t>(), tgtQ_.step1(), pq,
+  return diffRowGather(a, refOk_.ptr<uint8_t>(v), tgtQ_.ptr<uint16_t>(), tgtOk_.ptr<uint8_t>(), tgtQ_.step1(), pq,
                        base, qLast_, d, ok, cols, qScale_);
 }
 
-// The reference integer search: every offset's cost image of every channel, each window summed afresh
-// over its reflected pixels (no running sums), kept whole (nCh · nOff images).
+// The reference integer search: every offset's key image of every channel, each window summed afresh
+// over its reflected pixels and each shiftable-window minimum taken over its whole window (no running
+// sums, no separable passes), kept whole (nCh · nOff images), and every column decided by the scalar code.
 template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool havePred) {
   const int rows = refQ_.rows;
   const int cols = refQ_.cols;
   const int nCh = static_cast<int>(params_.windows.size());
+  const int type = sizeof(Sum) == 2 ? CV_16U : CV_32S; // (32-bit keys stored as their bits)
   costs_.resize(static_cast<size_t>(nCh));
   for (auto &c : costs_) { // grow only: the cascade root searches more offsets than the rest
     if (c.size() < static_cast<size_t>(nOff)) c.resize(static_cast<size_t>(nOff));
   }
   diffImg_.create(rows, cols, CV_16U);
   okImg_.create(rows, cols, CV_8U);
+  cv::Mat keys(rows, cols, type);
   std::vector<uint8_t> bad(static_cast<size_t>(rows));
   for (int o = 0; o < nOff; ++o) {
     for (int v = 0; v < rows; ++v) {
@@ -500,12 +755,11 @@ template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool haveP
       const int side = params_.windows[static_cast<size_t>(c)];
       const int r = side / 2;
       const int area = side * side;
-      cv::Mat &cost = costs_[static_cast<size_t>(c)][static_cast<size_t>(o)];
-      cost.create(rows, cols, CV_32F);
+      const auto invalid = static_cast<Sum>(area * qScale_);
       for (int v = 0; v < rows; ++v) {
         bool anyBad = false;
         for (int i = -r; i <= r; ++i) anyBad |= bad[static_cast<size_t>(reflectIndex(v + i, rows))] != 0;
-        float *cp = cost.ptr<float>(v);
+        Sum *kp = keys.ptr<Sum>(v);
         for (int u = 0; u < cols; ++u) {
           uint64_t sum = 0;
           int n = 0;
@@ -518,28 +772,34 @@ template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool haveP
             }
           }
           CV_Assert(sum <= std::numeric_limits<Sum>::max());
-          const auto s = static_cast<uint32_t>(sum);
-          if (!anyBad) {
-            cp[u] = static_cast<float>(s) * (1.0f / static_cast<float>(qScale_ * area));
-          } else {
-            const uint8_t centre = okImg_.ptr<uint8_t>(v)[u];
-            partialCost(&s, &n, &centre, cp + u, 1, area, qScale_);
-          }
+          const auto s = static_cast<Sum>(sum);
+          kp[u] = anyBad ? partialKey<Sum>(s, n, okImg_.ptr<uint8_t>(v)[u] != 0, area, invalid) : s;
         }
       }
       // Shiftable windows: each pixel takes the best of the windows that contain it, not only the one
       // centred on it, so a window straddling a height discontinuity does not drag the pixels on the
-      // far side to the near side's disparity ("foreground fattening"). A min filter over the window
-      // of the centred costs is exactly that.
-      if (params_.shiftableWindows && side >= 5) filter_.minFilter(cost, side / 2 + 1);
+      // far side to the near side's disparity ("foreground fattening"). A minimum over the k × k window
+      // centres around the pixel (anchored at k/2, cut at the image's border) is exactly that.
+      cv::Mat &cost = costs_[static_cast<size_t>(c)][static_cast<size_t>(o)];
+      cost.create(rows, cols, type);
+      const int k = params_.shiftableWindows && side >= 5 ? side / 2 + 1 : 1;
+      const int a = k / 2;
+      for (int v = 0; v < rows; ++v)
+        for (int u = 0; u < cols; ++u) {
+          Sum m = std::numeric_limits<Sum>::max();
+          for (int vv = std::max(0, v - a); vv <= std::min(rows - 1, v - a + k - 1); ++vv)
+            for (int uu = std::max(0, u - a); uu <= std::min(cols - 1, u - a + k - 1); ++uu)
+              m = std::min(m, keys.ptr<Sum>(vv)[uu]);
+          cost.ptr<Sum>(v)[u] = m;
+        }
     }
   }
-  costRows_.resize(static_cast<size_t>(nOff)); // capacity kept between calls
+  std::vector<const Sum *> rowsOf(static_cast<size_t>(nOff));
   for (int c = 0; c < nCh; ++c) {
     for (int v = 0; v < rows; ++v) {
       for (int o = 0; o < nOff; ++o)
-        costRows_[static_cast<size_t>(o)] = costs_[static_cast<size_t>(c)][static_cast<size_t>(o)].ptr<float>(v);
-      searchRow(c, v, costRows_.data(), nOff, cols, lo, havePred);
+        rowsOf[static_cast<size_t>(o)] = costs_[static_cast<size_t>(c)][static_cast<size_t>(o)].ptr<Sum>(v);
+      searchRow(c, v, rowsOf.data(), nOff, cols, lo, havePred, true); // every column one by one
     }
   }
 }
@@ -547,15 +807,16 @@ template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool haveP
 // The streamed integer search: the same values as searchDirect (test Matcher.TheStreamedSearchEqualsTheCostVolume)
 // with row rings in place of the cost images. Per offset, a ring of difference and validity rows, shared
 // by every window channel; per channel and offset (a CostStream), one row of vertical window sums carried
-// from row to row, and a ring of cost rows after the horizontal pass of the shiftable-window minimum.
+// from row to row, and a ring of key rows after the horizontal pass of the shiftable-window minimum.
 // Blocks of kBlock output rows go through every stream in turn, so each stream's rings stay in cache.
-// The valid fraction of a window is counted only for rows whose window holds a pixel without a partner
-// (elsewhere the count is the area, and the cost the whole window's).
+// The valid part of a window is counted only for rows whose window holds a pixel without a partner
+// (elsewhere the count is the area, and the key the window's sum).
 template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool havePred) {
   constexpr int kBlock = 8;
   const int rows = refQ_.rows;
   const int cols = refQ_.cols;
   const int nCh = static_cast<int>(params_.windows.size());
+  const int type = sizeof(Sum) == 2 ? CV_16U : CV_32S; // (32-bit keys stored as their bits)
   int rMax = 0, kMax = 1;
   for (const int side : params_.windows) {
     rMax = std::max(rMax, side / 2);
@@ -570,7 +831,7 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
     diffRing_.create(nOff * ringA, cols, CV_16U);
     okRing_.create(nOff * ringA, cols, CV_8U);
   }
-  rowBad_.assign(static_cast<size_t>(nOff * ringA), 0);
+  rowMissing_.assign(static_cast<size_t>(nOff) * static_cast<size_t>(rows), 0);
   diffNext_.assign(static_cast<size_t>(nOff), 0);
   colReflect_.resize(static_cast<size_t>(cols + 2 * rMax + 2));
   for (int i = -rMax - 1; i <= cols + rMax; ++i)
@@ -590,16 +851,17 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
         st.col16.resize(static_cast<size_t>(cols + 2 * rMax));
       else
         st.col32.resize(static_cast<size_t>(cols + 2 * rMax));
-      st.cost.create(st.ringK, cols, CV_32F);
+      st.cost.create(st.ringK, cols, type);
       st.cNext = 0;
     }
   }
-  rowCost_.resize(static_cast<size_t>(cols));
-  rowSum_.resize(static_cast<size_t>(cols));
+  rowKey_.create(1, cols, type);
   count_.resize(static_cast<size_t>(cols));
-  if (finalRows_.rows < nCh * nOff * kBlock || finalRows_.cols != cols)
-    finalRows_.create(nCh * nOff * kBlock, cols, CV_32F);
-  finalAt_.resize(static_cast<size_t>(nCh * nOff * kBlock));
+  if (finalRows_.rows < nCh * nOff * kBlock || finalRows_.cols != cols || finalRows_.type() != type)
+    finalRows_.create(nCh * nOff * kBlock, cols, type);
+  std::vector<const Sum *> &finalAt = rowPointers<Sum>(finalAt16_, finalAt32_);
+  std::vector<const Sum *> &costRows = rowPointers<Sum>(costRows16_, costRows32_);
+  finalAt.resize(static_cast<size_t>(nCh * nOff * kBlock));
 
   auto ringRow = [](int next, int ring, int t) {
     CV_Assert(t < next && t >= next - ring); // the row was made and is still in its ring
@@ -608,56 +870,58 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
   auto at = [&](int o, int t) { return o * ringA + ringRow(diffNext_[static_cast<size_t>(o)], ringA, t); };
   auto diffOf = [&](int o, int t) { return diffRing_.ptr<uint16_t>(at(o, t)); };
   auto okOf = [&](int o, int t) { return okRing_.ptr<uint8_t>(at(o, t)); };
-  auto missing = [&](int o, int t) { return rowBad_[static_cast<size_t>(at(o, t))]; };
+  auto missing = [&](int o, int t) { // (kept for every row: no ring arithmetic on this frequent test)
+    CV_DbgAssert(t < diffNext_[static_cast<size_t>(o)]);
+    return rowMissing_[static_cast<size_t>(o) * static_cast<size_t>(rows) + static_cast<size_t>(t)];
+  };
   auto bad = [&](int o, int t) { return missing(o, t) != kNoneMissing; };
   // Difference and validity rows of offset o up to row t.
   auto ensureDiff = [&](int o, int t) {
     for (int &next = diffNext_[static_cast<size_t>(o)]; next <= t; ++next) {
       const int row = o * ringA + next % ringA;
-      rowBad_[static_cast<size_t>(row)] =
+      rowMissing_[static_cast<size_t>(o) * static_cast<size_t>(rows) + static_cast<size_t>(next)] =
           diffRow(next, lo + o, havePred, diffRing_.ptr<uint16_t>(row), okRing_.ptr<uint8_t>(row));
     }
   };
-  // Cost rows of stream (c, o) up to row t: the vertical window sums, the horizontal ones with the
-  // valid-fraction normalisation, then the horizontal pass of the shiftable-window minimum.
+  // Key rows of stream (c, o) up to row t: the vertical window sums, the horizontal ones (with the
+  // valid part's count where a row of the window lacks partners), then the horizontal pass of the
+  // shiftable-window minimum.
   auto ensureCost = [&](CostStream &st, int o, int t) {
     const int r = st.r;
     const int side = 2 * r + 1;
     const int area = side * side;
-    const float whole = 1.0f / static_cast<float>(qScale_ * area);
+    const auto invalid = static_cast<Sum>(area * qScale_);
     Sum *col = nullptr;
     if constexpr (sizeof(Sum) == 2)
       col = st.col16.data() + rMax;
     else
       col = st.col32.data() + rMax;
-    float *cr = rowCost_.data();
+    Sum *kr = rowKey_.ptr<Sum>();
     while (st.cNext <= t) {
       const int v = st.cNext;
       ensureDiff(o, std::min(v + r, rows - 1));
+      const uint16_t *add = nullptr, *sub = nullptr;
       if (v == 0) {
         std::fill_n(col, cols, Sum{0});
         for (int i = -r; i <= r; ++i) columnAddOf(col, diffOf(o, reflectIndex(i, rows)), cols);
       } else {
-        columnStepOf(col, diffOf(o, reflectIndex(v + r, rows)), diffOf(o, reflectIndex(v - r - 1, rows)), cols);
-      }
-      for (int j = 1; j <= r; ++j) { // the reflected border columns
-        col[-j] = col[colAt[-j]];
-        col[cols - 1 + j] = col[colAt[cols - 1 + j]];
+        add = diffOf(o, reflectIndex(v + r, rows));
+        sub = diffOf(o, reflectIndex(v - r - 1, rows));
       }
       bool anyBad = false;
       for (int i = -r; i <= r && !anyBad; ++i) anyBad = bad(o, reflectIndex(v + i, rows));
-      if (!anyBad) {
-        windowRowOf(col, cr, rowSum_.data(), cols, r, whole);
-      } else { // mean over the valid part of the window (see partialCost)
-        windowRowOf(col, cr, rowSum_.data(), cols, r, 0.0f);
+      Sum *dst = st.cost.ptr<Sum>(v % st.ringK);
+      Sum *keys = st.k > 1 ? kr : dst; // before the minimum's horizontal pass
+      streamRowOf(col, add, sub, colAt, cols, r, st.k, anyBad, keys, dst);
+      if (anyBad) { // scale the sums of windows with pixels lacking a partner (partialKey)
         int *cnt = count_.data();
         std::fill_n(cnt, cols, 0);
         for (int i = -r; i <= r; ++i) {
           const int row = reflectIndex(v + i, rows);
           const uint8_t m = missing(o, row);
           if (m == kAllMissing) continue;
-          if (m == kNoneMissing) {
-            for (int u = 0; u < cols; ++u) cnt[u] += side;
+          if (m == kNoneMissing) { // (n: a local, which GCC vectorises over; through the capture it would not)
+            for (int u = 0, n = cols; u < n; ++u) cnt[u] += side;
             continue;
           }
           const uint8_t *ok = okOf(o, row);
@@ -669,30 +933,24 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
             cnt[u] += sum;
           }
         }
-        const uint8_t *centre = okOf(o, v);
-        if (!bad(o, v)) // the centre row has all its partners (its ok row was not written)
-          std::fill_n(okRing_.ptr<uint8_t>(at(o, v)), cols, uint8_t{1});
-        partialCost(rowSum_.data(), cnt, centre, cr, cols, area, qScale_);
+        // (The centre row's ok row is written only where some of its pixels lack a partner.)
+        partialKeysOf(keys, cnt, bad(o, v) ? okOf(o, v) : nullptr, cols, area, invalid);
+        if (st.k > 1) WindowFilter::rowMin(kr, dst, cols, st.k);
       }
-      float *dst = st.cost.ptr<float>(v % st.ringK);
-      if (st.k > 1)
-        WindowFilter::rowMin(cr, dst, cols, st.k);
-      else
-        std::copy_n(cr, cols, dst);
       ++st.cNext;
     }
   };
-  // Final cost row v of stream (c, o): the vertical pass of the minimum (minFilter), or the cost row.
-  auto finalRow = [&](CostStream &st, int o, int v, float *out) -> const float * {
+  // Final key row v of stream (c, o): the vertical pass of the minimum, or the key row.
+  auto finalRow = [&](CostStream &st, int o, int v, Sum *out) -> const Sum * {
     const int a = st.k / 2;
     const int first = std::max(0, v - a), last = std::min(rows - 1, v - a + st.k - 1);
     ensureCost(st, o, last);
-    auto costRow = [&](int t) { return st.cost.ptr<float>(ringRow(st.cNext, st.ringK, t)); };
+    auto costRow = [&](int t) { return st.cost.ptr<Sum>(ringRow(st.cNext, st.ringK, t)); };
     if (st.k == 1 || first == last) return costRow(first);
-    const float *in[kMaxSpan];
+    const Sum *in[kMaxSpan];
     CV_Assert(last - first < kMaxSpan);
     for (int i = first; i <= last; ++i) in[i - first] = costRow(i);
-    WindowFilter::columnMinOf(out, in, last - first + 1, cols);
+    WindowFilter::columnMin(out, in, last - first + 1, cols);
     return out;
   };
 
@@ -703,15 +961,15 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
         CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
         for (int b = 0; b < nb; ++b) {
           const size_t slot = static_cast<size_t>((c * nOff + o) * kBlock + b);
-          finalAt_[slot] = finalRow(st, o, v0 + b, finalRows_.ptr<float>(static_cast<int>(slot)));
+          finalAt[slot] = finalRow(st, o, v0 + b, finalRows_.ptr<Sum>(static_cast<int>(slot)));
         }
       }
-    costRows_.resize(static_cast<size_t>(nOff));
+    costRows.resize(static_cast<size_t>(nOff));
     for (int c = 0; c < nCh; ++c)
       for (int b = 0; b < nb; ++b) {
         for (int o = 0; o < nOff; ++o)
-          costRows_[static_cast<size_t>(o)] = finalAt_[static_cast<size_t>((c * nOff + o) * kBlock + b)];
-        searchRow(c, v0 + b, costRows_.data(), nOff, cols, lo, havePred);
+          costRows[static_cast<size_t>(o)] = finalAt[static_cast<size_t>((c * nOff + o) * kBlock + b)];
+        searchRow(c, v0 + b, costRows.data(), nOff, cols, lo, havePred, false);
       }
   }
 }
@@ -780,27 +1038,8 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   }
   float *const *dispAt = dispAt_.data();
   const float *const *confAt = confAt_.data();
-  auto fuseChannels = [&] {
-    float *f = fused_.ptr<float>();
-    for (size_t n = 0; n < pixels; ++n) {
-      float sw = 0, swd = 0;
-      for (int c = 0; c < nCh; ++c) {
-        const float q = confAt[c][n];
-        const float dv = dispAt[c][n];
-        if (q > 0 && std::isfinite(dv)) {
-          sw += q;
-          swd += q * dv;
-        }
-      }
-      if (sw > 0) {
-        f[n] = swd / sw;
-      } else { // no channel is confident: keep the unweighted mean so refinement still runs
-        float s = 0;
-        for (int c = 0; c < nCh; ++c) s += dispAt[c][n];
-        f[n] = s / static_cast<float>(nCh);
-      }
-    }
-  };
+  auto fuseChannels = [&] { fuseChannelsOf(dispAt, confAt, nCh, pixels, fused_.ptr<float>()); };
+
   hess_.resize(nCh);
   resid_.resize(nCh);
   fuseChannels();
@@ -840,77 +1079,53 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
       filter_.boxMean(prod_, box_, side);
       filter_.boxMean(g2_, hess_[c], side);
       if (last || reach > 0) filter_.boxMean(e2_, resid_[c], side);
-      // Every window's solution Σ(g·e + g²·f) / Σg², divided here in one vectorised pass; the pass below
-      // only looks up the chosen window's (and uses it where that window's Σg² > 1e-12).
+      // Every window's solution Σ(g·e + g²·f) / Σg² where Σg² > 1e-12 (kNoSolution elsewhere), divided
+      // here in one vectorised pass; the pass below only picks the chosen window's.
       for (int v = 0; v < rows; ++v) {
         float *__restrict q = box_.ptr<float>(v);
         const float *__restrict h = hess_[c].ptr<float>(v);
-        for (int u = 0; u < cols; ++u) q[u] = q[u] / h[u];
+        for (int u = 0; u < cols; ++u) q[u] = h[u] > 1e-12f ? q[u] / h[u] : kNoSolution;
       }
-      const int span = 2 * reach + 1;
-      rowMin_.resize(static_cast<size_t>(cols));
-      rowBest_.resize(static_cast<size_t>(cols));
-      float *bestRes = rowMin_.data();
-      int *bestAt = rowBest_.data(); // 0: the pixel's own window; k > 0: neighbour k − 1 in scan order
       // The planes read at the chosen window's centre, by element index (all are continuous, ref's size).
-      const float *hessAt = hess_[c].ptr<float>();
       const float *solAt = box_.ptr<float>();
-      const float *resAt = resid_[c].ptr<float>();
-      CV_Assert(hess_[c].isContinuous() && box_.isContinuous() && (resid_[c].empty() || resid_[c].isContinuous()));
+      const float *resAt = reach > 0 ? resid_[c].ptr<float>() : nullptr;
+      CV_Assert(box_.isContinuous() && (reach == 0 || resid_[c].isContinuous()));
       const auto stride = static_cast<std::ptrdiff_t>(cols);
-      // Index step from a pixel to neighbour k − 1 (row-major scan of the span × span neighbourhood).
-      neighbourStep_.assign(1, 0);
-      for (int k = 1; k <= span * span; ++k)
-        neighbourStep_.push_back(((k - 1) / span - reach) * stride + ((k - 1) % span - reach));
-      // Interior columns, whose neighbourhood lies inside the row: neighbour by neighbour over the
-      // whole row, in the same scan order as the border columns below, so that the comparisons vectorise.
+      // Interior columns, whose neighbourhood lies inside the row, in vector registers (neighbourUpdate);
+      // the border columns, where it is cut at the row's ends, one by one in the same scan order.
       const int uLo = std::min(reach, cols), uHi = std::max(uLo, cols - reach);
+      const float *resRows[kMaxSpan], *solRows[kMaxSpan];
+      CV_Assert(2 * reach + 1 <= kMaxSpan);
       for (int v = 0; v < rows; ++v) {
         const float *f = fused_.ptr<float>(v);
         const float *e = err_.ptr<float>(v);
         float *dp = disp_[c].ptr<float>(v);
         const std::ptrdiff_t rowAt = static_cast<std::ptrdiff_t>(v) * stride;
-        if (reach > 0) {
-          std::copy_n(resAt + rowAt, cols, bestRes);
-          std::fill_n(bestAt, cols, 0);
-          for (int dv = -reach; dv <= reach; ++dv) {
-            const int vv = v + dv;
-            if (vv < 0 || vv >= rows) continue;
-            const float *rr = resAt + static_cast<std::ptrdiff_t>(vv) * stride;
-            for (int du = -reach; du <= reach; ++du) {
-              const int code = (dv + reach) * span + (du + reach) + 1;
-              argminStep(bestRes + uLo, bestAt + uLo, rr + du + uLo, uHi - uLo, code);
-            }
-          }
+        int nRows = 0;
+        for (int dv = -reach; dv <= reach && reach > 0; ++dv) {
+          const int vv = v + dv;
+          if (vv < 0 || vv >= rows) continue;
+          resRows[nRows] = resAt + static_cast<std::ptrdiff_t>(vv) * stride;
+          solRows[nRows++] = solAt + static_cast<std::ptrdiff_t>(vv) * stride;
         }
+        if (reach == 0) { // every pixel keeps its own window (and resid_ may not be computed)
+          const float *q = solAt + rowAt;
+          for (int u = 0; u < cols; ++u) dp[u] = refined(q[u], f[u], e[u]);
+          continue;
+        }
+        neighbourUpdate(resAt + rowAt, solAt + rowAt, resRows, solRows, nRows, reach, uLo, uHi, f, e, dp);
         for (int u = 0; u < cols; ++u) {
-          if (!std::isfinite(e[u])) { // the pixel's own partner lies outside the target frame
-            dp[u] = NAN;
-            continue;
-          }
-          std::ptrdiff_t at = rowAt + u;
-          if (reach > 0 && u >= uLo && u < uHi) {
-            at += neighbourStep_[static_cast<size_t>(bestAt[u])];
-          } else if (reach > 0) { // border columns: the neighbourhood is cut at the row's ends
-            float best = resAt[at];
-            int bv = v, bu = u;
-            for (int dv = -reach; dv <= reach; ++dv) {
-              const int vv = v + dv;
-              if (vv < 0 || vv >= rows) continue;
-              const float *rr = resAt + static_cast<std::ptrdiff_t>(vv) * stride;
-              for (int du = -reach; du <= reach; ++du) {
-                const int uu = u + du;
-                if (uu < 0 || uu >= cols || !(rr[uu] < best)) continue;
-                best = rr[uu];
-                bv = vv;
-                bu = uu;
-              }
+          if (u == uLo) u = uHi;
+          if (u >= cols) break;
+          float best = resAt[rowAt + u], q = solAt[rowAt + u];
+          for (int i = 0; i < nRows; ++i)
+            for (int du = -reach; du <= reach; ++du) {
+              const int uu = u + du;
+              if (uu < 0 || uu >= cols || !(resRows[i][uu] < best)) continue;
+              best = resRows[i][uu];
+              q = solRows[i][uu];
             }
-            at = static_cast<std::ptrdiff_t>(bv) * stride + bu;
-          }
-          const float den = hessAt[at];
-          const float solved = den > 1e-12f ? solAt[at] : f[u];
-          dp[u] = std::clamp(solved, f[u] - 0.5f, f[u] + 0.5f);
+          dp[u] = refined(q, f[u], e[u]);
         }
       }
     }
@@ -923,8 +1138,6 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   out.disparity.create(ref.size(), CV_32F);
   out.confidence.create(ref.size(), CV_32F);
   out.sigmaPx.create(ref.size(), CV_32F);
-  const auto agreePx = static_cast<float>(params_.agreePx);
-  constexpr float kModelFloorPx = 0.02f; // interpolation and model error no window averages away
   hessAt_.resize(static_cast<size_t>(nCh));
   residAt_.resize(static_cast<size_t>(nCh));
   areaOf_.resize(static_cast<size_t>(nCh));
@@ -935,46 +1148,16 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
     residAt_[static_cast<size_t>(c)] = resid_[c].ptr<float>();
     areaOf_[static_cast<size_t>(c)] = static_cast<float>(params_.windows[c] * params_.windows[c]);
   }
-  const float *const *hessAt = hessAt_.data();
-  const float *const *residAt = residAt_.data();
-  const float *areaOf = areaOf_.data();
-  for (int v = 0; v < rows; ++v) {
-    float *od = out.disparity.ptr<float>(v);
-    float *oc = out.confidence.ptr<float>(v);
-    float *os = out.sigmaPx.ptr<float>(v);
-    const size_t rowAt = static_cast<size_t>(v) * static_cast<size_t>(cols);
-    for (int u = 0; u < cols; ++u) {
-      const size_t at = rowAt + static_cast<size_t>(u);
-      float sw = 0, swd = 0, swd2 = 0, sc = 0, sws = 0;
-      for (int c = 0; c < nCh; ++c) {
-        const float dv = dispAt[c][at];
-        if (!std::isfinite(dv)) continue;
-        float q = confAt[c][at];
-        const float n = areaOf[c];
-        const float h = hessAt[c][at];
-        const float sigma = std::sqrt(var2 / std::max(n * h, 1e-12f) + kModelFloorPx * kModelFloorPx);
-        const float rho = residAt[c][at] / var2; // ≈ 1 for a correct match
-        q *= std::exp(-std::max(0.0f, rho - 1.5f));
-        sc += q;
-        if (q <= 0) continue;
-        sw += q;
-        swd += q * dv;
-        swd2 += q * dv * dv;
-        sws += q * sigma;
-      }
-      if (sw <= 0) {
-        od[u] = NAN;
-        oc[u] = 0.0f;
-        os[u] = INFINITY;
-        continue;
-      }
-      const float mean = swd / sw;
-      const float var = std::max(0.0f, swd2 / sw - mean * mean);
-      od[u] = mean;
-      oc[u] = std::clamp(sc / static_cast<float>(nCh) * std::exp(-0.5f * var / (agreePx * agreePx)), 0.0f, 1.0f);
-      os[u] = sws / sw;
-    }
-  }
+  CV_Assert(out.disparity.isContinuous() && out.confidence.isContinuous() && out.sigmaPx.isContinuous());
+  const FusionInputs in{.disp = dispAt,
+                        .conf = confAt,
+                        .hess = hessAt_.data(),
+                        .resid = residAt_.data(),
+                        .area = areaOf_.data(),
+                        .nCh = nCh,
+                        .var2 = var2,
+                        .agreePx = static_cast<float>(params_.agreePx)};
+  fuseEstimate(in, pixels, out.disparity.ptr<float>(), out.confidence.ptr<float>(), out.sigmaPx.ptr<float>());
 }
 
 } // namespace ici

@@ -52,7 +52,7 @@ private:
     int ringK = 0;                  // rows in the ring of cost rows
     std::vector<uint16_t> col16;    // vertical window sums of the difference, one row, r columns of
     std::vector<uint32_t> col32;    // reflected border each side (16 bits where they cannot overflow)
-    cv::Mat cost;                   // ring of cost rows after the minimum's horizontal pass (t % ringK)
+    cv::Mat cost;                   // ring of key rows after the minimum's horizontal pass (t % ringK)
     int cNext = 0;                  // next cost row
   };
   // The integer search's inputs in fixed point (quantize): the reference and the target already
@@ -64,28 +64,39 @@ private:
   uint8_t diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const;
   template <class Sum> void searchDirect(int lo, int nOff, bool havePred);
   template <class Sum> void searchStreamed(int lo, int nOff, bool havePred);
-  void searchRow(int c, int v, const float *const *cp, int nOff, int cols, int lo, bool havePred);
+  // scalar: every column by the one-pixel code (the reference), else most of them in vector registers.
+  template <class Key>
+  void searchRow(int c, int v, const Key *const *cp, int nOff, int cols, int lo, bool havePred, bool scalar);
+  template <class Key>
+  static std::vector<const Key *> &rowPointers(std::vector<const uint16_t *> &a, std::vector<const uint32_t *> &b) {
+    if constexpr (sizeof(Key) == 2)
+      return a;
+    else
+      return b;
+  }
 
   bool costVolume_ = false;
   // Fixed point: normalised intensity · qScale_ (see quantize).
   int qScale_ = 0;
   bool qWide_ = false;                        // window sums need 32 bits
   int qShift_ = 0, qLast_ = 0;                // floor(shift); last target row with a partner row below it
-  cv::Mat refQ_, tgtQ_;                       // CV_16S
+  cv::Mat refQ_, tgtQ_;                       // CV_16U
   cv::Mat refOk_, tgtOk_;                     // CV_8U: finite
   std::vector<uint8_t> refRowOk_, tgtRowOk_;  // ... in the whole row
   cv::Mat predQ_;                             // CV_32S: the prediction rounded to whole pixels
   std::vector<int32_t> zeroRow_;
   std::vector<CostStream> streams_;           // [channel · nOff + offset]
   cv::Mat diffRing_, okRing_;                 // per offset, a ring of difference and validity rows
-  std::vector<uint8_t> rowBad_;               // ... and whether the row has pixels without a partner
+  std::vector<uint8_t> rowMissing_;           // per offset and row: how many pixels lack a partner
   std::vector<int> diffNext_;                 // ... next row of each offset's ring
   std::vector<int> colReflect_;               // reflected column indices
-  std::vector<uint32_t> rowSum_;              // one row of window sums
-  std::vector<float> rowCost_;                // one cost row before the minimum
+  cv::Mat rowKey_;                            // one key row before the minimum
   std::vector<int> count_;                    // valid pixels per window, one row
-  cv::Mat finalRows_;                         // final cost rows of one block, every channel and offset
-  std::vector<const float *> finalAt_;        // ... and where each is (a ring row or finalRows_)
+  cv::Mat finalRows_;                         // final key rows of one block, every channel and offset
+  std::vector<const uint16_t *> finalAt16_;   // ... and where each is (a ring row or finalRows_)
+  std::vector<const uint32_t *> finalAt32_;
+  std::vector<const uint16_t *> costRows16_;  // the final key rows of one row, per offset
+  std::vector<const uint32_t *> costRows32_;
   cv::Mat diffImg_, okImg_;                   // the reference search: one offset's differences
 
   MatchParams params_;
@@ -96,10 +107,6 @@ private:
   std::vector<float> sample_;
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
-  std::vector<const float *> costRows_;
-  std::vector<int> rowBest_;                  // integer search, per column of one row: best offset,
-  std::vector<float> rowMin_, rowSecond_;     // its cost, and the best cost away from it
-  std::vector<std::ptrdiff_t> neighbourStep_; // refinement: index step to each shiftable-window neighbour
   std::vector<float *> dispAt_;               // per channel: the planes above by element index
   std::vector<const float *> confAt_, hessAt_, residAt_;
   std::vector<float> areaOf_;                 // per channel: window area (pixels)

@@ -3,7 +3,6 @@
 
 #include <gtest/gtest.h>
 
-#include <bit>
 #include <cstdint>
 #include <vector>
 
@@ -36,14 +35,23 @@ TEST(WindowFilter, BoxMeanMatchesOpenCvReflect) {
 }
 
 TEST(WindowFilter, MinFilterMatchesErode) {
+  // On 16-bit keys (the matcher's window sums) and on 32-bit ones compared through their 16-bit low half
+  // (cv::erode has no unsigned 32-bit type; the values here fit 16 bits), with spans up to past the
+  // unrolled ones (k = 9) and sizes smaller than the window.
   ici::WindowFilter f;
-  for (const cv::Size size : {cv::Size(41, 29), cv::Size(3, 2), cv::Size(1, 7)}) {
-    for (int k : {2, 3, 4, 5}) {
-      const cv::Mat src = noise(size.height, size.width, 10 + k);
+  for (const cv::Size size : {cv::Size(41, 29), cv::Size(3, 2), cv::Size(1, 7), cv::Size(70, 12)}) {
+    for (int k : {2, 3, 4, 5, 9}) {
+      cv::Mat src;
+      noise(size.height, size.width, 10 + k).convertTo(src, CV_16U, 60000.0);
       cv::Mat ours = src.clone(), theirs;
       f.minFilter(ours, k);
       cv::erode(src, theirs, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(k, k)));
       EXPECT_EQ(cv::norm(ours, theirs, cv::NORM_INF), 0.0) << size << " k " << k;
+      cv::Mat wide, back;
+      src.convertTo(wide, CV_32S);
+      f.minFilter(wide, k);
+      wide.convertTo(back, CV_16U);
+      EXPECT_EQ(cv::norm(back, theirs, cv::NORM_INF), 0.0) << size << " k " << k << " (32-bit)";
     }
   }
 }
