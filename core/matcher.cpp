@@ -826,7 +826,8 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
   // as far; the ring covers both with room to spare. Every read checks that its row is still in its ring.
   // Buffers only grow: the cascade root searches more offsets than the rest, and the per-frame path must
   // not allocate once warm (test SteadyState.PerFramePathAllocatesNothing).
-  const int ringA = 2 * (rMax + kMax) + 2 * kBlock + 16;
+  // Powers of two, so that a row's place in its ring is a mask, not a division (several per row).
+  const int ringA = static_cast<int>(std::bit_ceil(static_cast<unsigned>(2 * (rMax + kMax) + 2 * kBlock + 16)));
   if (diffRing_.rows < nOff * ringA || diffRing_.cols != cols) {
     diffRing_.create(nOff * ringA, cols, CV_16U);
     okRing_.create(nOff * ringA, cols, CV_8U);
@@ -846,7 +847,7 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
       st.r = side / 2;
       st.k = k;
       // The same ring size for every stream, so a stream's ring fits whichever channel it serves next.
-      st.ringK = kMax + kBlock + 2;
+      st.ringK = static_cast<int>(std::bit_ceil(static_cast<unsigned>(kMax + kBlock + 2)));
       if constexpr (sizeof(Sum) == 2)
         st.col16.resize(static_cast<size_t>(cols + 2 * rMax));
       else
@@ -865,7 +866,7 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
 
   auto ringRow = [](int next, int ring, int t) {
     CV_Assert(t < next && t >= next - ring); // the row was made and is still in its ring
-    return t % ring;
+    return t & (ring - 1); // (rings are powers of two; t ≥ 0)
   };
   auto at = [&](int o, int t) { return o * ringA + ringRow(diffNext_[static_cast<size_t>(o)], ringA, t); };
   auto diffOf = [&](int o, int t) { return diffRing_.ptr<uint16_t>(at(o, t)); };
@@ -878,7 +879,7 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
   // Difference and validity rows of offset o up to row t.
   auto ensureDiff = [&](int o, int t) {
     for (int &next = diffNext_[static_cast<size_t>(o)]; next <= t; ++next) {
-      const int row = o * ringA + next % ringA;
+      const int row = o * ringA + (next & (ringA - 1));
       rowMissing_[static_cast<size_t>(o) * static_cast<size_t>(rows) + static_cast<size_t>(next)] =
           diffRow(next, lo + o, havePred, diffRing_.ptr<uint16_t>(row), okRing_.ptr<uint8_t>(row));
     }
@@ -910,7 +911,7 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
       }
       bool anyBad = false;
       for (int i = -r; i <= r && !anyBad; ++i) anyBad = bad(o, reflectIndex(v + i, rows));
-      Sum *dst = st.cost.ptr<Sum>(v % st.ringK);
+      Sum *dst = st.cost.ptr<Sum>(v & (st.ringK - 1));
       Sum *keys = st.k > 1 ? kr : dst; // before the minimum's horizontal pass
       streamRowOf(col, add, sub, colAt, cols, r, st.k, anyBad, keys, dst);
       if (anyBad) { // scale the sums of windows with pixels lacking a partner (partialKey)
