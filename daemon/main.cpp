@@ -2,6 +2,7 @@
 // The inline computational imaging daemon (DESIGN §5–7): builds the camera and the pipeline from the
 // config, serves the control socket, tells systemd how it is doing, and runs until SIGTERM.
 
+#include <malloc.h>
 #include <signal.h>
 #include <unistd.h>
 
@@ -159,6 +160,10 @@ int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uin
 } // namespace
 
 int main(int argc, char **argv) {
+  // Large buffers (per scan and per tile) always mapped, and unmapped when freed: fixing the threshold
+  // turns off glibc's dynamic one, which rose with every large buffer freed and let the peak RSS creep
+  // up over the first scans (docs/daemon.md). The per-frame path allocates nothing either way.
+  mallopt(M_MMAP_THRESHOLD, 128 * 1024);
   std::optional<std::string> configPath;
   std::vector<std::string> sets;
   bool check = false, once = false;
