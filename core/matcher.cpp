@@ -14,8 +14,9 @@
 namespace ici {
 namespace {
 
-// Cost of a pixel whose partner falls outside the target frame: as bad as the largest possible
-// difference of normalised intensities, so windows touching the border lose against real matches.
+// The refinement's residual energy of a pixel whose partner falls outside the target frame: as bad as
+// the largest possible difference of normalised intensities, so windows touching the border lose the
+// shiftable-window choice against real matches. (The integer search's equivalent is its largest key.)
 constexpr float kInvalidCost = 1.0f;
 // Noise floor (normalised intensity): below half an 8-bit grey level the residual is dominated by
 // interpolation error, and a smaller sigma would call every sub-pixel residual implausible.
@@ -114,14 +115,15 @@ inline int32_t finiteMask(float x) { return maskOf(std::abs(x) <= std::numeric_l
 // The integer search in fixed point (DESIGN §4.2's window cost, issue 6's kernel). Normalised
 // intensities become integers (· qScale), the absolute differences 16-bit, and the window sums exact
 // integers: 16-bit where the largest window cannot overflow them, else 32-bit. Being exact, the sums
-// do not depend on the order they are formed in, so the streamed search (incremental sums over rows
-// and columns) and the reference (every window summed afresh) agree to the bit by construction.
+// do not depend on the order they are formed in, so the streamed search (running sums down the rows)
+// and the reference (every window summed afresh) agree to the bit by construction.
 constexpr int kMaxScale = 4096;  // finer than any camera's grey levels after normalisation
 constexpr int kMinScale16 = 512; // below this, use 32-bit sums with kMaxScale instead
 constexpr int kMaxSpan = 32;     // shiftable-window span: windows up to 41 (config) give 21
 // A rounded prediction meaning "no prediction here" (it was not finite): no offset has a partner.
 constexpr int32_t kNoPartner = std::numeric_limits<int32_t>::min() / 4;
 
+// x · scale rounded, clamped to [0, 65535]: a negative intensity (dark noise) is black to the search.
 inline uint16_t toFixed(float x, float scale) {
   const float y = std::min(std::max(x * scale, 0.0f), 65535.0f);
   return static_cast<uint16_t>(std::floor(y + 0.5f));

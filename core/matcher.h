@@ -41,19 +41,20 @@ public:
   [[nodiscard]] double lastNoiseSigma() const { return noiseSigma_; }
 
   // The integer search streams rows through the window filters and keeps no cost image (the default).
-  // On: it keeps every offset's cost image of every channel, summed window by window, instead: the plain
-  // reference that the streamed search equals bit for bit. Images too small to stream use that path anyway.
+  // On: it keeps every offset's key image of every channel instead, each window summed and each minimum
+  // taken pixel by pixel, every column decided by the scalar code: the plain reference that the streamed
+  // search equals bit for bit (it is slow). Images too small to stream use it anyway.
   void useCostVolume(bool on) { costVolume_ = on; }
 
 private:
   // One channel and offset of the streamed integer search: its window filters' state.
   struct CostStream {
     int r = 0, k = 1;               // window half side; span of the shiftable-window minimum (1 = none)
-    int ringK = 0;                  // rows in the ring of cost rows
+    int ringK = 0;                  // rows in the ring of key rows (a power of two)
     std::vector<uint16_t> col16;    // vertical window sums of the difference, one row, r columns of
     std::vector<uint32_t> col32;    // reflected border each side (16 bits where they cannot overflow)
-    cv::Mat cost;                   // ring of key rows after the minimum's horizontal pass (t % ringK)
-    int cNext = 0;                  // next cost row
+    cv::Mat cost;                   // ring of key rows after the minimum's horizontal pass (t & (ringK − 1))
+    int cNext = 0;                  // next key row
   };
   // The integer search's inputs in fixed point (quantize): the reference and the target already
   // interpolated at the shift's fraction, so that every integer offset is a whole-row shift of it.
