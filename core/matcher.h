@@ -80,7 +80,8 @@ private:
   // Fixed point: normalised intensity · qScale_ (see quantize).
   int qScale_ = 0;
   bool qWide_ = false;                        // window sums need 32 bits
-  int qShift_ = 0, qLast_ = 0;                // floor(shift); last target row with a partner row below it
+  int qShift_ = 0, qLast_ = 0;                // floor(shift); last target row a partner can be (the row below
+                                              // it is interpolated with when the fraction is > 0)
   cv::Mat refQ_, tgtQ_;                       // CV_16U
   cv::Mat refOk_, tgtOk_;                     // CV_8U: finite
   std::vector<uint8_t> refRowOk_, tgtRowOk_;  // ... in the whole row
