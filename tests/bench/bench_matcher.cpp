@@ -91,34 +91,26 @@ double medianErrorPx(const cv::Mat &disparity, double truthPx) {
   return *mid;
 }
 
-// Args: {windows, threads, refine}. windows = 1: one 9x9 window (the like-for-like case); windows = 3:
-// our default MatchParams{}.windows (3, 5, 9: three cost channels, each refined). threads:
-// cv::setNumThreads for the whole run; StereoBM parallelises over horizontal stripes, our matcher only
-// inside OpenCV primitives. refine: MatchParams::refineIterations (the default unless stated).
-void matcherVsStereoBm(benchmark::State &state) {
-  const int windows = static_cast<int>(state.range(0));
-  const int threads = static_cast<int>(state.range(1));
+// Times `ours` (one call on the pair) against StereoBM on the same frames, alternately in one loop, with
+// cv::setNumThreads(threads) for both, and sets the counters; `disparity` gives ours' residual d after
+// the last call (target row = v + shift + d).
+template <class Ours, class Disparity>
+void againstStereoBm(benchmark::State &state, int threads, Ours &&ours, Disparity &&disparity) {
   const int threadsBefore = cv::getNumThreads();
   cv::setNumThreads(threads);
-
-  ici::MatchParams params;
-  if (windows == 1) params.windows = {kBlockSide};
-  params.refineIterations = static_cast<int>(state.range(2));
-  ici::PairMatcher matcher(params);
-  ici::PairEstimate est;
   const cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(kDisparities, kBlockSide);
   cv::Mat bmDisp; // CV_16S, disparity · 16
 
   const Pair &p = pair();
   // One untimed call each, so scratch allocation is not charged to either side.
-  matcher.match(p.ref, p.refGradV, p.tgt, kShiftPx, cv::Mat(), kLo, kHi, est);
+  ours();
   bm->compute(p.bmLeft, p.bmRight, bmDisp);
 
   double oursSeconds = 0.0, bmSeconds = 0.0;
   for (auto _ : state) {
-    oursSeconds += secondsOf([&] { matcher.match(p.ref, p.refGradV, p.tgt, kShiftPx, cv::Mat(), kLo, kHi, est); });
+    oursSeconds += secondsOf(ours);
     bmSeconds += secondsOf([&] { bm->compute(p.bmLeft, p.bmRight, bmDisp); });
-    benchmark::DoNotOptimize(est.disparity.data);
+    benchmark::DoNotOptimize(disparity().data);
     benchmark::DoNotOptimize(bmDisp.data);
   }
   cv::setNumThreads(threadsBefore);
@@ -130,13 +122,30 @@ void matcherVsStereoBm(benchmark::State &state) {
   state.counters["ours_ms"] = 1e3 * oursSeconds / static_cast<double>(state.iterations());
   state.counters["bm_ms"] = 1e3 * bmSeconds / static_cast<double>(state.iterations());
 
-  // Ours reports the residual d (target row = v + shift + d); StereoBM the whole disparity, ×16, and a
-  // negative value where invalid.
+  // Ours reports the residual d; StereoBM the whole disparity, ×16, and a negative value where invalid.
   cv::Mat bmFloat;
   bmDisp.convertTo(bmFloat, CV_32F, 1.0 / 16.0);
   bmFloat.setTo(std::numeric_limits<float>::quiet_NaN(), bmDisp < 0);
-  state.counters["ours_err_px"] = medianErrorPx(est.disparity, kTrueShiftPx - kShiftPx);
+  state.counters["ours_err_px"] = medianErrorPx(disparity(), kTrueShiftPx - kShiftPx);
   state.counters["bm_err_px"] = medianErrorPx(bmFloat, kTrueShiftPx);
+}
+
+// Args: {windows, threads, refine}. windows = 1: one 9x9 window (the like-for-like case); windows = 3:
+// our default MatchParams{}.windows (3, 5, 9: three cost channels, each refined). threads:
+// cv::setNumThreads for the whole run; StereoBM parallelises over horizontal stripes, our matcher only
+// inside OpenCV primitives. refine: MatchParams::refineIterations (the default unless stated).
+void matcherVsStereoBm(benchmark::State &state) {
+  const int windows = static_cast<int>(state.range(0));
+  ici::MatchParams params;
+  if (windows == 1) params.windows = {kBlockSide};
+  params.refineIterations = static_cast<int>(state.range(2));
+  ici::PairMatcher matcher(params);
+  ici::PairEstimate est;
+  const Pair &p = pair();
+  againstStereoBm(
+      state, static_cast<int>(state.range(1)),
+      [&] { matcher.match(p.ref, p.refGradV, p.tgt, kShiftPx, cv::Mat(), kLo, kHi, est); },
+      [&]() -> const cv::Mat & { return est.disparity; });
   state.SetLabel(windows == 1 ? "ours: 1 window 9x9" : "ours: default windows 3,5,9");
 }
 
@@ -146,41 +155,14 @@ void matcherVsStereoBm(benchmark::State &state) {
 // the 9×9 channel (the last of the defaults).
 void searchVsStereoBm(benchmark::State &state) {
   const int windows = static_cast<int>(state.range(0));
-  const int threads = static_cast<int>(state.range(1));
-  const int threadsBefore = cv::getNumThreads();
-  cv::setNumThreads(threads);
-
   ici::MatchParams params;
   if (windows == 1) params.windows = {kBlockSide};
   ici::PairMatcher matcher(params);
-  const cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(kDisparities, kBlockSide);
-  cv::Mat bmDisp;
-
-  const Pair &p = pair();
-  matcher.search(p.ref, p.tgt, kShiftPx, cv::Mat(), kLo, kHi);
-  bm->compute(p.bmLeft, p.bmRight, bmDisp);
-
-  double oursSeconds = 0.0, bmSeconds = 0.0;
-  for (auto _ : state) {
-    oursSeconds += secondsOf([&] { matcher.search(p.ref, p.tgt, kShiftPx, cv::Mat(), kLo, kHi); });
-    bmSeconds += secondsOf([&] { bm->compute(p.bmLeft, p.bmRight, bmDisp); });
-    benchmark::DoNotOptimize(matcher.searchDisparity(0).data);
-    benchmark::DoNotOptimize(bmDisp.data);
-  }
-  cv::setNumThreads(threadsBefore);
-
-  const double pxDisp = static_cast<double>(state.iterations()) * kRows * kCols * kDisparities;
-  state.counters["ours_pxdisp_per_s"] = pxDisp / oursSeconds;
-  state.counters["bm_pxdisp_per_s"] = pxDisp / bmSeconds;
-  state.counters["ratio"] = bmSeconds / oursSeconds;
-  state.counters["ours_ms"] = 1e3 * oursSeconds / static_cast<double>(state.iterations());
-  state.counters["bm_ms"] = 1e3 * bmSeconds / static_cast<double>(state.iterations());
-  cv::Mat bmFloat;
-  bmDisp.convertTo(bmFloat, CV_32F, 1.0 / 16.0);
-  bmFloat.setTo(std::numeric_limits<float>::quiet_NaN(), bmDisp < 0);
   const int last = static_cast<int>(params.windows.size()) - 1;
-  state.counters["ours_err_px"] = medianErrorPx(matcher.searchDisparity(last), kTrueShiftPx - kShiftPx);
-  state.counters["bm_err_px"] = medianErrorPx(bmFloat, kTrueShiftPx);
+  const Pair &p = pair();
+  againstStereoBm(
+      state, static_cast<int>(state.range(1)), [&] { matcher.search(p.ref, p.tgt, kShiftPx, cv::Mat(), kLo, kHi); },
+      [&]() -> const cv::Mat & { return matcher.searchDisparity(last); });
   state.SetLabel(windows == 1 ? "ours: search only, 1 window 9x9" : "ours: search only, default windows 3,5,9");
 }
 
