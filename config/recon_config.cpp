@@ -42,7 +42,10 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   s.number(k + "tgv.alpha1", &p->tgv.alpha1, 0, 1e6, "weight of the first-order term |grad u - w|");
   s.number(k + "tgv.lambda", &p->tgv.lambda, 0, 1e9,
            "data weight multiplying the per-cell confidence (heights in height units)");
-  s.integer(k + "tgv.iterations", &p->tgv.iterations, 0, 100000, "primal-dual iterations per tile");
+  s.integer(k + "tgv.iterations", &p->tgv.iterations, 0, 100000,
+            "primal-dual iterations per tile: the cap, or the count when gap_tolerance is 0");
+  s.number(k + "tgv.gap_tolerance", &p->tgv.tolerance, 0, 1000,
+           "end a tile's iterations once its relative primal-dual gap is at most this; 0 = always run iterations");
   s.integer(k + "tgv.tile_px", &p->tgv.tileSize, 16, 4096, "tile side in grid cells");
   s.integer(k + "tgv.halo_px", &p->tgv.halo, 0, 512, "overlap on each side of a tile");
   s.boolean(k + "photometric.enabled", &p->photometric.enabled, "compute albedo and normals (needs >= 3 lights)");

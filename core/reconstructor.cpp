@@ -187,6 +187,10 @@ void addReconSummary(Result &result, const ReconSetup &setup, const ReconStats &
   result.summary["frames"] = std::to_string(stats.framesIn);
   result.summary["pairs_matched"] = std::to_string(stats.pairsMatched);
   result.summary["tiles"] = std::to_string(stats.tiles);
+  if (stats.tgvSolves > 0)
+    result.summary["tgv_iterations_mean"] =
+        num(static_cast<double>(stats.tgvIterations) / static_cast<double>(stats.tgvSolves));
+  if (std::isfinite(stats.tgvGapMedian)) result.summary["tgv_gap_median"] = num(stats.tgvGapMedian);
   result.summary["baselines_frames"] = fmt::format("[{}]", fmt::join(setup.geometry.baselines, ", "));
   result.summary["search_height_range_mm"] =
       "[" + num(setup.geometry.hMinMm) + ", " + num(setup.geometry.hMaxMm) + "]";
@@ -248,6 +252,9 @@ Result Reconstructor::finish() {
   }
   integrator_->finish(rowSink);
   finisher_->finish(tileSink);
+  stats_.tgvSolves = static_cast<uint64_t>(finisher_->tgvSolves());
+  stats_.tgvIterations = static_cast<uint64_t>(finisher_->tgvIterations());
+  stats_.tgvGapMedian = finisher_->tgvGapMedian();
   Result result = assembler_.assemble(setup_.grid.resultGrid(finisher_->rowsReceived()));
   summarize(result, setup_.heightUnitMm);
   addReconSummary(result, setup_, stats_);

@@ -11,6 +11,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -107,6 +108,8 @@ struct ReconStats {
   uint64_t framesIntegrated = 0;
   uint64_t pairsMatched = 0;
   uint64_t tiles = 0;
+  uint64_t tgvSolves = 0, tgvIterations = 0; // TGV tile solves and their iterations in all
+  double tgvGapMedian = std::numeric_limits<double>::quiet_NaN(); // with a gap tolerance only
   std::vector<int> baselines; // same-light frames
   double hMinMm = 0.0, hMaxMm = 0.0;
 };

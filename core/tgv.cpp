@@ -149,15 +149,14 @@ ICI_TGV_CLONES __attribute__((noinline)) void dualRow(const float *__restrict ub
 
 // Primal descent x − τ·Kᵀy of one pixel, the data prox, and the extrapolation x̄ = 2x⁺ − x.
 // Dᵀa at j along u is colPrev·a[jp] − colCur·a[j] (jp = j − 1, or j on the first column), along v
-// rowPrev·a[r−1] − rowCur·a[r]. Returns max(change, |Δu|) when tracking.
-template <bool kTrack>
-inline __attribute__((always_inline)) float
+// rowPrev·a[r−1] − rowCur·a[r].
+inline __attribute__((always_inline)) void
 descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float rowCur,
              const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
              const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
              const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
              const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
-             float *__restrict w2, float *__restrict wb1, float *__restrict wb2, float change) {
+             float *__restrict w2, float *__restrict wb1, float *__restrict wb2) {
   // u ← prox_G(u − τ ∇ᵀp), ∇ᵀp = Dxᵀp1 + Dyᵀp2.
   const float gradT = colPrev * p1[jp] - colCur * p1[j] + rowPrev * p2P[j] - rowCur * p2[j];
   const float u0 = u[j];
@@ -175,13 +174,9 @@ descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float ro
   wb2[j] = 2.0f * w21 - w20;
   w1[j] = w11;
   w2[j] = w21;
-  if constexpr (kTrack)
-    return std::max(change, std::fabs(u1 - u0));
-  return change;
 }
 
-template <bool kTrack>
-ICI_TGV_CLONES __attribute__((noinline)) float
+ICI_TGV_CLONES __attribute__((noinline)) void
 primalRow(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
           const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
           const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
@@ -189,16 +184,81 @@ primalRow(const float *__restrict p1, const float *__restrict p2, const float *_
           float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, bool first, bool last,
           float rowPrev, float rowCur) {
 #define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                              \
-  descendPixel<kTrack>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k,   \
-                       m, u, ub, w1, w2, wb1, wb2, change)
-  float change = 0.0f;
-  if (width == 1)
-    return ICI_TGV_DESCEND(0, first ? 0 : -1, first ? 0.0f : 1.0f, last ? 0.0f : 1.0f);
-  change = first ? ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f) : ICI_TGV_DESCEND(0, -1, 1.0f, 1.0f);
+  descendPixel(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub,  \
+               w1, w2, wb1, wb2)
+  if (width == 1) {
+    ICI_TGV_DESCEND(0, first ? 0 : -1, first ? 0.0f : 1.0f, last ? 0.0f : 1.0f);
+    return;
+  }
+  if (first)
+    ICI_TGV_DESCEND(0, 0, 0.0f, 1.0f);
+  else
+    ICI_TGV_DESCEND(0, -1, 1.0f, 1.0f);
   for (int j = 1; j < width - 1; ++j)
-    change = ICI_TGV_DESCEND(j, j - 1, 1.0f, 1.0f);
-  return ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, last ? 0.0f : 1.0f);
+    ICI_TGV_DESCEND(j, j - 1, 1.0f, 1.0f);
+  ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, last ? 0.0f : 1.0f);
 #undef ICI_TGV_DESCEND
+}
+
+// One row of the primal–dual gap's terms (TgvSolver::gap): the primal energy of each pixel, from K(u, w)
+// as the dual step forms it, and the box-restricted conjugate terms, from Kᵀ(p, q) as the primal step
+// forms it. Same boundary flags as the sweeps (jn, jp, colPrev, colCur, rowPrev, rowCur).
+struct GapBox {
+  float lo, hi; // u ∈ [lo, hi]
+  float w;      // |w1|, |w2| ≤ w
+};
+inline __attribute__((always_inline)) void
+gapPixel(int j, int jn, int jp, float colPrev, float colCur, float rowPrev, float rowCur, const float *__restrict u,
+         const float *__restrict uN, const float *__restrict w1, const float *__restrict w1N,
+         const float *__restrict w2, const float *__restrict w2N, const float *__restrict p1,
+         const float *__restrict p2, const float *__restrict p2P, const float *__restrict q11,
+         const float *__restrict q22, const float *__restrict q22P, const float *__restrict q12,
+         const float *__restrict q12P, const float *__restrict f, const float *__restrict ell,
+         float *__restrict energy, float *__restrict conj, float alpha1, float alpha0, float boxLo, float boxHi,
+         float boxW) {
+  const float a = colCur * (u[jn] - u[j] - w1[j]);
+  const float b = rowCur * (uN[j] - u[j] - w2[j]);
+  const float e11 = w1[jn] - w1[j], e22 = w2N[j] - w2[j];
+  const float e12 = kInvSqrt2 * (w1N[j] - w1[j] + w2[jn] - w2[j]);
+  const float l = ell[j];
+  const float fj = f[j];
+  const bool known = l > 0.0f;
+  const float fv = known ? fj : 0.0f;
+  const float du = u[j] - fv;
+  energy[j] = alpha1 * std::sqrt(a * a + b * b) + alpha0 * std::sqrt(e11 * e11 + e22 * e22 + e12 * e12) +
+              0.5f * l * du * du;
+  const float gradT = colPrev * p1[jp] - colCur * p1[j] + rowPrev * p2P[j] - rowCur * p2[j];
+  const float et1 = colPrev * q11[jp] - colCur * q11[j] + (rowPrev * q12P[j] - rowCur * q12[j]) * kInvSqrt2;
+  const float et2 = rowPrev * q22P[j] - rowCur * q22[j] + (colPrev * q12[jp] - colCur * q12[j]) * kInvSqrt2;
+  // g*(z) = sup over u in the box of z·u − ℓ/2 (u − f)², at z = −∇ᵀp.
+  const float z = -gradT;
+  const float x = std::min(std::max(fv + z / (known ? l : 1.0f), boxLo), boxHi);
+  const float inBox = z * x - 0.5f * l * (x - fv) * (x - fv);
+  const float g = known ? inBox : std::max(z * boxLo, z * boxHi);
+  conj[j] = g + boxW * (std::fabs(et1 - p1[j]) + std::fabs(et2 - p2[j]));
+}
+
+ICI_TGV_CLONES __attribute__((noinline)) void
+gapRow(const float *__restrict u, const float *__restrict uN, const float *__restrict w1,
+       const float *__restrict w1N, const float *__restrict w2, const float *__restrict w2N,
+       const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
+       const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
+       const float *__restrict q12, const float *__restrict q12P, const float *__restrict f,
+       const float *__restrict ell, float *__restrict energy, float *__restrict conj, int width, float rowPrev,
+       float rowCur, float alpha1, float alpha0, const GapBox &box) {
+  const float boxLo = box.lo, boxHi = box.hi, boxW = box.w;
+#define ICI_TGV_GAP(j, jn, jp, colPrev, colCur)                                                                \
+  gapPixel(j, jn, jp, colPrev, colCur, rowPrev, rowCur, u, uN, w1, w1N, w2, w2N, p1, p2, p2P, q11, q22, q22P,   \
+           q12, q12P, f, ell, energy, conj, alpha1, alpha0, boxLo, boxHi, boxW)
+  if (width == 1) {
+    ICI_TGV_GAP(0, 0, 0, 0.0f, 0.0f);
+    return;
+  }
+  ICI_TGV_GAP(0, 1, 0, 0.0f, 1.0f);
+  for (int j = 1; j < width - 1; ++j)
+    ICI_TGV_GAP(j, j + 1, j - 1, 1.0f, 1.0f);
+  ICI_TGV_GAP(width - 1, width - 1, width - 2, 1.0f, 0.0f);
+#undef ICI_TGV_GAP
 }
 
 } // namespace
@@ -263,6 +323,8 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
     }
   }
   dataRange_ = hi >= lo ? hi - lo : 0.0f;
+  dataLo_ = hi >= lo ? lo : 0.0f;
+  anyKnown_ = hi >= lo;
 
   // Headers onto the buffer: cv::pyrDown / pyrUp keep a destination whose size and type already match,
   // so the pyramid itself lives in buffer_.
@@ -431,8 +493,8 @@ void TgvSolver::finishInit() {
 }
 
 // One row of one iteration: the dual ascent of row i, then the primal descent of row i (see the file
-// comment). Returns max |Δu| of the row when kTrack.
-template <bool kTrack> float TgvSolver::sweepRow(int i, float invAlpha1, float invAlpha0) {
+// comment).
+void TgvSolver::sweepRow(int i, float invAlpha1, float invAlpha0) {
   const std::size_t w = static_cast<std::size_t>(width_);
   const std::size_t at = static_cast<std::size_t>(i) * w;
   const std::size_t atN = i + 1 < height_ ? at + w : at;
@@ -442,7 +504,6 @@ template <bool kTrack> float TgvSolver::sweepRow(int i, float invAlpha1, float i
   // Column chunks that keep the row's working set in L1. The primal of a chunk reads the dual of the
   // column before it (already updated, as in the whole-row order) and the dual of a chunk the
   // extrapolation of the column after it (not yet overwritten): the same result as whole rows.
-  float change = 0.0f;
   const int chunk = sweepChunk_ > 0 ? sweepChunk_ : kChunk;
   for (int c0 = 0; c0 < width_; c0 += chunk) {
     const int n = std::min(chunk, width_ - c0);
@@ -453,11 +514,9 @@ template <bool kTrack> float TgvSolver::sweepRow(int i, float invAlpha1, float i
     const std::size_t aP = atP + static_cast<std::size_t>(c0);
     dualRow(ub_ + a, ub_ + aN, wb1_ + a, wb1_ + aN, wb2_ + a, wb2_ + aN, p1_ + a, p2_ + a, q11_ + a, q22_ + a,
             q12_ + a, n, last, rowCur, invAlpha1, invAlpha0);
-    change = std::max(change, primalRow<kTrack>(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP,
-                                                q12_ + a, q12_ + aP, k_ + a, m_ + a, u_ + a, ub_ + a, w1_ + a,
-                                                w2_ + a, wb1_ + a, wb2_ + a, n, first, last, rowPrev, rowCur));
+    primalRow(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a, m_ + a,
+              u_ + a, ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, n, first, last, rowPrev, rowCur);
   }
-  return change;
 }
 
 // n iterations in one pass over the planes (temporal blocking). Iteration t + 1 may sweep row r once
@@ -466,21 +525,57 @@ template <bool kTrack> float TgvSolver::sweepRow(int i, float invAlpha1, float i
 // it) is done. So at step s iteration t sweeps row s − t, for t = 0, 1, ... in that order; the rows in
 // flight (n + 2) stay in cache and every plane streams through memory once per n iterations. Each
 // value is computed from exactly the same operands as in n separate sweeps: the result is identical.
-// changes[t]: max |Δu| of iteration t when tracking.
-void TgvSolver::iterate(const TgvParams &params, int n, bool trackChange, float *changes) {
+void TgvSolver::iterate(const TgvParams &params, int n) {
   const float invAlpha1 = 1.0f / params.alpha1;
   const float invAlpha0 = 1.0f / params.alpha0;
-  for (int t = 0; t < n; ++t)
-    changes[t] = 0.0f;
   for (int s = 0; s < height_ + n - 1; ++s)
-    for (int t = std::max(0, s - height_ + 1); t < std::min(n, s + 1); ++t) {
-      const int row = s - t;
-      if (trackChange)
-        changes[t] = std::max(changes[t], sweepRow<true>(row, invAlpha1, invAlpha0));
-      else
-        sweepRow<false>(row, invAlpha1, invAlpha0);
-    }
+    for (int t = std::max(0, s - height_ + 1); t < std::min(n, s + 1); ++t)
+      sweepRow(s - t, invAlpha1, invAlpha0);
 }
+
+// The primal–dual gap of the current iterate (the stopping rule, TgvParams::tolerance). The conjugate of
+// the data term is −∞ wherever the dual is not yet feasible (a pixel without data needs ∇ᵀp = 0 there,
+// every pixel −p + Eᵀq = 0), so the gap of the problem as posed is infinite for every iterate short of
+// the solution. As Chambolle & Pock (2011, §6) do for such problems, the gap is taken for the problem
+// restricted to a box that holds the solution: u within the known data's range widened by that range
+// on both sides, each component of w within ±(that widened range). On the box the conjugates are finite,
+// the gap is ≥ 0 and it vanishes exactly at the saddle point; the box only weights how far the dual is
+// from feasible. Returns the gap and (through primal) the primal energy, both in double.
+//
+//   P = α1 Σ|∇u − w| + α0 Σ|E(w)| + Σ ℓ/2 (u − f)²,          ℓ = λ·c
+//   gap = P + Σ g*(−∇ᵀp) + W Σ (|Eᵀq − p|₁),                  g*(z) = sup_{u∈[L,H]} z·u − ℓ/2 (u − f)²
+double TgvSolver::gap(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, double *primal) {
+  const float span = dataRange_ > 0.0f ? dataRange_ : 1.0f;
+  const GapBox box{dataLo_ - span, dataLo_ + 2.0f * span, 3.0f * span};
+  const std::size_t w = static_cast<std::size_t>(width_);
+  gapRows_.resize(3 * w);
+  float *ell = gapRows_.data(), *energyRow = ell + w, *conjRow = energyRow + w;
+  double energy = 0.0, conj = 0.0;
+  for (int i = 0; i < height_; ++i) {
+    const std::size_t at = static_cast<std::size_t>(i) * w;
+    const std::size_t atN = i + 1 < height_ ? at + w : at;
+    const std::size_t atP = i > 0 ? at - w : at;
+    const float *fr = f.ptr<float>(i);
+    const float *cr = c.empty() ? nullptr : c.ptr<float>(i);
+    for (int j = 0; j < width_; ++j) { // ℓ = λ·c as prepare() clamps it, 0 where unknown
+      float weight = cr ? cr[j] : 1.0f;
+      if (!std::isfinite(fr[j]) || !(weight > 0.0f))
+        weight = 0.0f;
+      ell[j] = params.lambda * std::min(weight, kMaxWeight);
+    }
+    gapRow(u_ + at, u_ + atN, w1_ + at, w1_ + atN, w2_ + at, w2_ + atN, p1_ + at, p2_ + at, p2_ + atP, q11_ + at,
+           q22_ + at, q22_ + atP, q12_ + at, q12_ + atP, fr, ell, energyRow, conjRow, width_, i > 0 ? 1.0f : 0.0f,
+           i + 1 < height_ ? 1.0f : 0.0f, params.alpha1, params.alpha0, box);
+    for (int j = 0; j < width_; ++j) {
+      energy += energyRow[j];
+      conj += conjRow[j];
+    }
+  }
+  if (primal != nullptr)
+    *primal = energy;
+  return energy + conj;
+}
+
 
 TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) {
   validate(params);
@@ -490,17 +585,23 @@ TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &p
   if (f.empty())
     return stats;
   prepare(f, c, params);
-  const bool track = params.tolerance > 0.0f;
-  const float stopAt = params.tolerance * (dataRange_ > 0.0f ? dataRange_ : 1.0f);
-  float changes[kMaxSweepBlock];
   const int block = std::clamp(sweepBlock_ > 0 ? sweepBlock_ : autoSweepBlock(width_), 1, kMaxSweepBlock);
-  while (stats.iterations < params.iterations) {
+  // Without a known pixel the start (u = 0, w = 0, duals 0) is the solution and every iteration would
+  // leave it as it is, bit for bit: none are run. Empty tiles beside the part are common.
+  // The gap costs about 3 iterations to evaluate (bench_tgv tgvGapCheck), so it is checked once every
+  // kGapEvery iterations or more (at the end of a block), which keeps the rule's cost near 5 %.
+  constexpr int kGapEvery = 64;
+  int nextCheck = kGapEvery;
+  while (anyKnown_ && stats.iterations < params.iterations) {
     const int n = std::min(block, params.iterations - stats.iterations);
-    iterate(params, n, track, changes);
+    iterate(params, n);
     stats.iterations += n;
-    if (track) {
-      stats.lastChange = changes[n - 1];
-      if (stats.lastChange <= stopAt)
+    if (params.tolerance > 0.0f && (stats.iterations >= nextCheck || stats.iterations == params.iterations)) {
+      nextCheck = stats.iterations + kGapEvery;
+      double energy = 0.0;
+      const double g = gap(f, c, params, &energy);
+      stats.gap = static_cast<float>(g / std::max(energy, 1e-30));
+      if (stats.gap <= params.tolerance)
         break;
     }
   }

@@ -23,10 +23,11 @@ struct TgvParams {
   int iterations = 300; // primal–dual iterations
   int tileSize = 256;   // core tile side in pixels (tiled solver)
   int halo = 32;        // overlap on each side of a tile (tiled solver)
-  // Optional early stop: end once an iteration changes no pixel of u by more than tolerance × the
-  // range of the known data, checked on the last iteration of each block of fused iterations
-  // (TgvSolver::setSweepBlock; up to 16), with `iterations` as the cap. 0 (default) always runs
-  // `iterations`, so results are deterministic functions of the input alone.
+  // Optional early stop on the primal–dual gap: end once gap ÷ primal energy ≤ tolerance, checked
+  // at the end of the first block of fused iterations (TgvSolver::setSweepBlock; up to 16) at or past
+  // every 64 iterations and after the last, with `iterations` as the cap. The gap is the one of the problem restricted to a box that holds the solution (tgv.cpp,
+  // TgvSolver::gap); it starts at 1 (duals at 0) and vanishes at the solution. 0 always runs
+  // `iterations`. Either way the result is a deterministic function of the input.
   float tolerance = 0.0f;
 };
 
@@ -46,8 +47,8 @@ cv::Mat tgvSolveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, co
 
 // What one solve did.
 struct TgvStats {
-  int iterations = 0;      // iterations run (< params.iterations only with a tolerance)
-  float lastChange = 0.0f; // max |Δu| of the last iteration, in units of f (0 unless tolerance > 0)
+  int iterations = 0; // iterations run (< params.iterations only with a tolerance)
+  float gap = 0.0f;   // relative primal–dual gap after the last of them (0 unless tolerance > 0)
 };
 
 // The seam for other implementations of the same solver (a CUDA one, say): what the tiler needs of a
@@ -99,8 +100,9 @@ private:
   void affineFill();
   void initialFill();
   void finishInit();
-  template <bool kTrack> float sweepRow(int i, float invAlpha1, float invAlpha0);
-  void iterate(const TgvParams &params, int n, bool trackChange, float *changes);
+  void sweepRow(int i, float invAlpha1, float invAlpha0);
+  void iterate(const TgvParams &params, int n);
+  [[nodiscard]] double gap(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, double *primal);
 
   int sweepBlock_ = 0;
   int sweepChunk_ = 0;
@@ -108,6 +110,8 @@ private:
   int width_ = 0;
   int height_ = 0;
   float dataRange_ = 0.0f;    // max − min of the known data (units of f)
+  float dataLo_ = 0.0f;       // min of the known data
+  bool anyKnown_ = false;     // some pixel has data (c > 0 and f finite)
   std::vector<float> buffer_; // all planes below, width_ × height_ each, row stride width_
   // Primal u, w = (w1, w2) with their extrapolations ub, wb; dual p (for ∇u − w), q (for E(w));
   // k, m encode the data prox u = k·ũ + m, i.e. k = 1/(1 + τλc), m = τλc·f·k.
@@ -117,6 +121,7 @@ private:
   // Push–pull pyramid of the initial fill: weighted data and weight per level, reused between solves.
   std::vector<cv::Mat> pyrData_, pyrWeight_;
   cv::Mat tileOut_; // solveTile's solution on the whole region
+  std::vector<float> gapRows_; // gap(): ℓ, energy and conjugate terms of one row
 };
 
 } // namespace ici

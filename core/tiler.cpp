@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include <fmt/format.h>
 
@@ -154,6 +155,14 @@ void TileFinisher::addRow(const GridRow &row, const Sink &sink) {
   while ((nextTileRow_ + 1) * tileSide_ + reach_ <= rows_) solveTileRow(nextTileRow_++, rows_, sink);
 }
 
+double TileFinisher::tgvGapMedian() const {
+  if (tgvGaps_.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::vector<float> g = tgvGaps_;
+  const auto mid = g.begin() + static_cast<std::ptrdiff_t>(g.size() / 2);
+  std::nth_element(g.begin(), mid, g.end());
+  return *mid;
+}
+
 void TileFinisher::finish(const Sink &sink) {
   while (nextTileRow_ * tileSide_ < rows_) solveTileRow(nextTileRow_++, rows_, sink);
 }
@@ -179,7 +188,10 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
     for (int x = 0; x < width_; x += tileSide_) {
       const cv::Rect core(x, coreOff, std::min(tileSide_, width_ - x), coreRows);
       cv::Mat dst = solved_(cv::Rect(x, 0, core.width, coreRows));
-      tgv_->solveTile(f_, w_, core, params.tgv, dst);
+      const TgvStats st = tgv_->solveTile(f_, w_, core, params.tgv, dst);
+      tgvIterations_ += st.iterations;
+      ++tgvSolves_;
+      if (params.tgv.tolerance > 0.0f && st.iterations > 0) tgvGaps_.push_back(st.gap);
     }
   }
 

@@ -60,6 +60,12 @@ public:
 
   [[nodiscard]] int64_t rowsReceived() const { return rows_; }
   [[nodiscard]] int64_t tilesEmitted() const { return tiles_; }
+  // TGV solves run and their iterations in all (the gap rule, TgvParams::tolerance, ends some early).
+  [[nodiscard]] int64_t tgvSolves() const { return tgvSolves_; }
+  [[nodiscard]] int64_t tgvIterations() const { return tgvIterations_; }
+  // Median relative primal–dual gap at the end of the solves that ran (a tile without data runs none);
+  // NaN without a gap tolerance.
+  [[nodiscard]] double tgvGapMedian() const;
   [[nodiscard]] int tileSide() const { return tileSide_; }
   // Rows after a tile row's last row that must be final before it can be solved.
   [[nodiscard]] int lookaheadRows() const { return reach_; }
@@ -79,6 +85,8 @@ private:
   int64_t rows_ = 0;
   int64_t nextTileRow_ = 0;
   int64_t tiles_ = 0;
+  int64_t tgvSolves_ = 0, tgvIterations_ = 0;
+  std::vector<float> tgvGaps_;
   std::unique_ptr<TgvBackend> tgv_ = makeTgvBackend("cpu");
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;

@@ -1031,7 +1031,12 @@ void Pipeline::tgvLoop() {
           reportFailure(scan);
         }
       }
-      if (finisher) scan->rows.store(finisher->rowsReceived());
+      if (finisher) {
+        scan->rows.store(finisher->rowsReceived());
+        scan->tgvSolves.store(static_cast<uint64_t>(finisher->tgvSolves()));
+        scan->tgvIterations.store(static_cast<uint64_t>(finisher->tgvIterations()));
+        scan->tgvGapMedian.store(finisher->tgvGapMedian());
+      }
       finisher.reset();
       pushBlocking(tilesRing_, m);
       scan = nullptr;

@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <string>
@@ -68,6 +69,8 @@ struct ScanContext {
   std::atomic<uint64_t> estimatesIntegrated{0};
   std::atomic<uint64_t> rowsClosed{0};
   std::atomic<uint64_t> tilesWritten{0};
+  std::atomic<uint64_t> tgvSolves{0}, tgvIterations{0}; // TGV tile solves and their iterations in all
+  std::atomic<double> tgvGapMedian{std::numeric_limits<double>::quiet_NaN()}; // with a gap tolerance only
   std::atomic<uint64_t> framesRecorded{0};
   std::atomic<uint64_t> recordDropped{0};
   std::atomic<uint64_t> lightMismatches{0}; // frames whose reported light differs from the sequence

@@ -211,6 +211,9 @@ void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vecto
     ReconStats stats;
     stats.framesIn = scan.framesMatched.load();
     stats.tiles = scan.tilesWritten.load();
+    stats.tgvSolves = scan.tgvSolves.load();
+    stats.tgvIterations = scan.tgvIterations.load();
+    stats.tgvGapMedian = scan.tgvGapMedian.load();
     addReconSummary(result, scan.setup, stats);
     result.summary.erase("pairs_matched");
   } else {

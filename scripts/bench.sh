@@ -164,7 +164,9 @@ out("")
 out("## TGV² against OpenCV TV-L1 (`bench_tgv`)")
 out("")
 out("1024x1024 noisy piecewise-affine map with holes, 50 iterations per call; cost in ms per iteration and")
-out("megapixel, set-up included (`tgvSetup`: the set-up alone, ms per solve). `tgvBlock/N`: N iterations")
+out("megapixel, set-up included (`tgvSetup`: the set-up alone, ms per solve). `tgvGapCheck`: 128 iterations")
+out("that compute the primal–dual gap after iterations 64 and 128 (the `tgv.gap_tolerance` rule), CPU time, and")
+out("what one gap evaluation costs in iterations (against the same solve without it). `tgvBlock/N`: N iterations")
 out("fused per pass over memory (0 = automatic, the default), CPU time. `tgvVsTvl1` times both in one loop:")
 out("`ratio` = TGV² / TV-L1 cost (> 1: TGV² slower) from wall time, `cpu ratio` from process CPU time (on a")
 out("shared machine the wall time mostly measures the wait for a core), `ref` = TGV² with one whole-row")
@@ -181,6 +183,9 @@ for b in load("bench_tgv"):
             f"({b['cpu_ratio_marginal']:.3f}) |")
     elif "ms_per_solve_mpx" in b:
         out(f"| {b['name']} | {b['ms_per_solve_mpx']:.1f} ms per solve | | | |")
+    elif "check_in_iterations" in b:
+        out(f"| {b['name']} | {b['ms_per_iter_mpx']:.2f}; one gap check costs "
+            f"{b['check_in_iterations']:.2f} iterations | | | |")
     else:
         out(f"| {b['name']} | {b['ms_per_iter_mpx']:.2f} | | | |")
 out("")

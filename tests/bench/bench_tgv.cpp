@@ -124,6 +124,34 @@ void tgvSetup(benchmark::State &state) {
   state.counters["ms_per_solve_mpx"] = 1e3 * seconds / static_cast<double>(state.iterations());
 }
 
+// What the gap rule (TgvParams::tolerance) costs: one solve of 128 iterations in blocks of 16 computes the
+// primal–dual gap twice, after iterations 64 and 128 (a tolerance that is never reached), against the
+// same solve without it and the set-up alone, alternated in one loop, CPU time.
+// `check_in_iterations`: one gap evaluation in units of one iteration's cost.
+void tgvGapCheck(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
+  constexpr int kBlock = 16, kChecks = 2;
+  ici::TgvParams plain;
+  plain.iterations = 64 * kChecks;
+  ici::TgvParams checked = plain;
+  checked.tolerance = 1e-12f;
+  ici::TgvParams setup = plain;
+  setup.iterations = 0;
+  ici::TgvSolver solver;
+  solver.setSweepBlock(kBlock);
+  cv::Mat out;
+  double tPlain = 0.0, tChecked = 0.0, tSetup = 0.0;
+  for (auto _ : state) {
+    tPlain += cpuSecondsOf([&] { solver.solve(map().f, map().c, plain, out); });
+    tChecked += cpuSecondsOf([&] { solver.solve(map().f, map().c, checked, out); });
+    tSetup += cpuSecondsOf([&] { solver.solve(map().f, map().c, setup, out); });
+    benchmark::DoNotOptimize(out.data);
+  }
+  setPerIterationCounter(state, tChecked, plain.iterations);
+  const double perIteration = (tPlain - tSetup) / plain.iterations;
+  state.counters["check_in_iterations"] = (tChecked - tPlain) / kChecks / perIteration;
+}
+
 void tgvTiled(benchmark::State &state) {
   (void)map(); // built before the first timed call, not inside it
   ici::TgvParams params;
@@ -198,6 +226,7 @@ void tgvVsTvl1(benchmark::State &state) {
 BENCHMARK(tgvWhole)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvBlock)->Arg(1)->Arg(2)->Arg(4)->Arg(8)->Arg(16)->Arg(0)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvSetup)->Unit(benchmark::kMillisecond);
+BENCHMARK(tgvGapCheck)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvTiled)->Unit(benchmark::kMillisecond);
 BENCHMARK(tvl1)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvVsTvl1)->Unit(benchmark::kMillisecond)->Iterations(3);

@@ -68,6 +68,13 @@ TEST(Reconstructor, PyramidWithinMicrometres) {
   EXPECT_GT(run.meanConf, 0.4);
   EXPECT_EQ(run.result.lights.size(), 4u);
   EXPECT_FALSE(run.result.normals.empty());
+  // TGV: every tile with data runs the 60 iterations (no gap tolerance), one without runs none.
+  EXPECT_GT(run.stats.tgvSolves, 0u);
+  EXPECT_GT(run.stats.tgvIterations, 0u);
+  EXPECT_LE(run.stats.tgvIterations, 60u * run.stats.tgvSolves);
+  EXPECT_EQ(run.stats.tgvIterations % 60u, 0u);
+  EXPECT_EQ(run.result.summary.count("tgv_iterations_mean"), 1u);
+  EXPECT_EQ(run.result.summary.count("tgv_gap_median"), 0u);
 }
 
 TEST(Reconstructor, HypercentricTrenchesHaveTheRightSign) {

@@ -181,6 +181,10 @@ TEST(Tgv, AllUnknownGivesFiniteOutput) {
   EXPECT_TRUE(allFinite(u));
   EXPECT_EQ(cv::norm(u, cv::NORM_INF), 0.0);
   EXPECT_TRUE(allFinite(tgvSolveTiled(f, c, TgvParams{})));
+  // That start is the solution, so no iteration is run (and the result is what 300 would give).
+  TgvSolver solver;
+  cv::Mat out;
+  EXPECT_EQ(solver.solve(f, c, TgvParams{}, out).iterations, 0);
   // Zero confidence everywhere with finite data is unknown as well.
   EXPECT_EQ(cv::norm(tgvSolve(cv::Mat(8, 8, CV_32FC1, cv::Scalar(3.0)), cv::Mat::zeros(8, 8, CV_32FC1), {}),
                      cv::NORM_INF),
@@ -264,24 +268,44 @@ TEST(Tgv, DeterministicAndReusable) {
             0.0);
 }
 
-TEST(Tgv, ToleranceStopsEarlyNearTheFixedResult) {
+// The gap rule: the relative primal–dual gap is never negative, falls as the iterate converges and is
+// near 0 at convergence; a tolerance ends the solve early, near the converged result.
+TEST(Tgv, GapFallsToZeroAndStopsEarly) {
   cv::Mat c;
   const cv::Mat f = realisticMap(96, 80, c);
-  TgvParams fixed;
-  fixed.iterations = 2000;
-  TgvParams early = fixed;
-  early.tolerance = 1e-5f;
-  TgvSolver solver;
-  cv::Mat a, b;
-  const TgvStats sa = solver.solve(f, c, fixed, a);
-  const TgvStats sb = solver.solve(f, c, early, b);
-  EXPECT_EQ(sa.iterations, 2000);
-  EXPECT_LT(sb.iterations, 2000);
-  EXPECT_GT(sb.iterations, 0);
   double lo = 0.0, hi = 0.0;
   cv::minMaxLoc(f, &lo, &hi, nullptr, nullptr, f == f);
-  EXPECT_LE(sb.lastChange, 1e-5 * (hi - lo));
-  EXPECT_LT(maxAbsDiff(a, b), 1e-2 * (hi - lo));
+  TgvSolver solver;
+  solver.setSweepBlock(4);
+  float last = std::numeric_limits<float>::infinity();
+  cv::Mat converged;
+  for (const int n : {100, 400, 1000, 4000}) {
+    TgvParams p;
+    p.iterations = n;
+    p.tolerance = 1e-12f; // never reached: the gap after the last block is reported
+    const TgvStats st = solver.solve(f, c, p, converged);
+    EXPECT_EQ(st.iterations, n);
+    EXPECT_GE(st.gap, 0.0f) << n;
+    EXPECT_LT(st.gap, last) << n;
+    last = st.gap;
+  }
+  EXPECT_LT(last, 0.01f);
+
+  TgvParams early;
+  early.iterations = 4000;
+  early.tolerance = 0.05f;
+  cv::Mat got;
+  const TgvStats st = solver.solve(f, c, early, got);
+  EXPECT_GT(st.iterations, 100);
+  EXPECT_LT(st.iterations, 1000);
+  EXPECT_LE(st.gap, 0.05f);
+  EXPECT_LT(maxAbsDiff(got, converged), 0.02 * (hi - lo));
+  TgvParams fixed = early;
+  fixed.tolerance = 0.0f;
+  fixed.iterations = st.iterations;
+  cv::Mat same;
+  EXPECT_EQ(solver.solve(f, c, fixed, same).gap, 0.0f); // not computed without a tolerance
+  EXPECT_EQ(maxAbsDiff(same, got), 0.0);                 // the check does not change the iterate
 }
 
 // The blocked, chunked sweep (several iterations per pass over memory, rows in column chunks) against
