@@ -25,9 +25,11 @@ struct TgvParams {
   int halo = 32;        // overlap on each side of a tile (tiled solver)
   // Optional early stop on the primal–dual gap: end once gap ÷ primal energy ≤ tolerance, checked
   // at the end of the first block of fused iterations (TgvSolver::setSweepBlock; up to 16) at or past
-  // every 64 iterations and after the last, with `iterations` as the cap. The gap is the one of the problem restricted to a box that holds the solution (tgv.cpp,
-  // TgvSolver::gap); it starts at 1 (duals at 0) and vanishes at the solution. 0 always runs
-  // `iterations`. Either way the result is a deterministic function of the input.
+  // every 64 iterations and after the last, with `iterations` as the cap. The gap is the one of the
+  // problem restricted to a box that holds the solution (tgv.cpp, TgvSolver::gap); it starts at 1
+  // (duals at 0) and vanishes at the solution. 0 always runs `iterations`, except on a map without
+  // known pixels, whose start is the solution. Either way the result is a deterministic function of
+  // the input.
   float tolerance = 0.0f;
 };
 
