@@ -97,6 +97,12 @@ void validateInput(const cv::Mat &f, const cv::Mat &c) {
     throw std::invalid_argument("tgv: c and f differ in size");
 }
 
+// The data weight of a pixel: its confidence, 0 where f or the confidence is not usable (NaN included),
+// clamped to kMaxWeight.
+inline float dataWeight(float f, float c) {
+  return std::isfinite(f) && c > 0.0f ? std::min(c, kMaxWeight) : 0.0f;
+}
+
 // The kernels take raw row pointers as __restrict parameters (not struct members: GCC does not carry
 // restrict through members, and a float member could alias the float stores); both row loops then
 // vectorise. Row pointers for "next" (r+1) point at row r itself on the last row, those for "previous"
@@ -305,10 +311,7 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
     float *mr = m_ + static_cast<std::size_t>(i) * width_;
     for (int j = 0; j < width_; ++j) {
       const float fv = fr[j];
-      float weight = cr ? cr[j] : 1.0f;
-      if (!std::isfinite(fv) || !(weight > 0.0f))
-        weight = 0.0f; // also catches NaN weights
-      weight = std::min(weight, kMaxWeight);
+      const float weight = dataWeight(fv, cr ? cr[j] : 1.0f);
       const bool known = weight > 0.0f;
       data[j] = known ? fv : 0.0f;
       mask[j] = known ? 1.0f : 0.0f;
@@ -557,12 +560,8 @@ double TgvSolver::gap(const cv::Mat &f, const cv::Mat &c, const TgvParams &param
     const std::size_t atP = i > 0 ? at - w : at;
     const float *fr = f.ptr<float>(i);
     const float *cr = c.empty() ? nullptr : c.ptr<float>(i);
-    for (int j = 0; j < width_; ++j) { // ℓ = λ·c as prepare() clamps it, 0 where unknown
-      float weight = cr ? cr[j] : 1.0f;
-      if (!std::isfinite(fr[j]) || !(weight > 0.0f))
-        weight = 0.0f;
-      ell[j] = params.lambda * std::min(weight, kMaxWeight);
-    }
+    for (int j = 0; j < width_; ++j) // ℓ = λ·c, 0 where unknown
+      ell[j] = params.lambda * dataWeight(fr[j], cr ? cr[j] : 1.0f);
     gapRow(u_ + at, u_ + atN, w1_ + at, w1_ + atN, w2_ + at, w2_ + atN, p1_ + at, p2_ + at, p2_ + atP, q11_ + at,
            q22_ + at, q22_ + atP, q12_ + at, q12_ + atP, fr, ell, energyRow, conjRow, width_, i > 0 ? 1.0f : 0.0f,
            i + 1 < height_ ? 1.0f : 0.0f, params.alpha1, params.alpha0, box);
@@ -588,9 +587,6 @@ TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &p
   const int block = std::clamp(sweepBlock_ > 0 ? sweepBlock_ : autoSweepBlock(width_), 1, kMaxSweepBlock);
   // Without a known pixel the start (u = 0, w = 0, duals 0) is the solution and every iteration would
   // leave it as it is, bit for bit: none are run. Empty tiles beside the part are common.
-  // The gap costs about 3 iterations to evaluate (bench_tgv tgvGapCheck), so it is checked once every
-  // kGapEvery iterations or more (at the end of a block), which keeps the rule's cost near 5 %.
-  constexpr int kGapEvery = 64;
   int nextCheck = kGapEvery;
   while (anyKnown_ && stats.iterations < params.iterations) {
     const int n = std::min(block, params.iterations - stats.iterations);

@@ -92,6 +92,9 @@ public:
   // plain sweep per iteration, the reference the blocked sweep is tested against. Clamped to
   // [1, kMaxSweepBlock]. With a tolerance, the stop is checked once per block.
   static constexpr int kMaxSweepBlock = 16;
+  // With a tolerance the gap is checked at the end of the first block at or past every kGapEvery
+  // iterations: one check costs about 3 iterations (bench_tgv tgvGapCheck), so the rule costs ~4 %.
+  static constexpr int kGapEvery = 64;
   void setSweepBlock(int n) { sweepBlock_ = n; }
   // Columns per chunk of a row sweep (results do not depend on it); 0 (default) = 256, which keeps a
   // chunk's row pieces in L1. A chunk ≥ the width sweeps whole rows, as the solver did before.

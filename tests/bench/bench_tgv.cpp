@@ -132,7 +132,7 @@ void tgvGapCheck(benchmark::State &state) {
   (void)map(); // built before the first timed call, not inside it
   constexpr int kBlock = 16, kChecks = 2;
   ici::TgvParams plain;
-  plain.iterations = 64 * kChecks;
+  plain.iterations = ici::TgvSolver::kGapEvery * kChecks;
   ici::TgvParams checked = plain;
   checked.tolerance = 1e-12f;
   ici::TgvParams setup = plain;
