@@ -123,6 +123,15 @@ constexpr int kMaxSpan = 32;     // shiftable-window span: windows up to 41 (con
 // A rounded prediction meaning "no prediction here" (it was not finite): no offset has a partner.
 constexpr int32_t kNoPartner = std::numeric_limits<int32_t>::min() / 4;
 
+// A row buffer with kPad elements of border on each side whose first column starts a cache line, so the
+// row loops' vector loads and stores do not straddle two lines (a 512-bit access always would, unaligned).
+constexpr int kPad = 64;
+template <class T> size_t paddedSize(int cols) { return static_cast<size_t>(cols + 2 * kPad) + 64 / sizeof(T); }
+template <class T> T *paddedRow(std::vector<T> &buf) {
+  const auto at = reinterpret_cast<uintptr_t>(buf.data());
+  return reinterpret_cast<T *>((at + 63) & ~uintptr_t{63}) + kPad;
+}
+
 // x · scale rounded, clamped to [0, 65535]: a negative intensity (dark noise) is black to the search.
 inline uint16_t toFixed(float x, float scale) {
   const float y = std::min(std::max(x * scale, 0.0f), 65535.0f);
@@ -152,11 +161,25 @@ ICI_SIMD_CLONES int quantizeRow(const float *__restrict a, const float *__restri
   return (aAll & 1) | ((bAll & 1) << 1);
 }
 
-// d[u] = min(|a[u] − b[u]|, cap): every pixel has a partner.
+// d[u] = min(|a[u] − b[u]|, cap): every pixel has a partner. In 16-bit vector registers, |a − b| as
+// max − min: written on scalars, GCC promotes to int and turns the difference into blends (~5× the
+// instructions); the last columns go through the scalar form.
 ICI_SIMD_CLONES void diffRowFull(const uint16_t *__restrict a, const uint16_t *__restrict b, uint16_t *__restrict d,
                                  int cols, int cap) {
+  using U = uint16_t __attribute__((vector_size(32)));
+  constexpr int kN = 16;
   const auto c = static_cast<uint16_t>(cap);
-  for (int u = 0; u < cols; ++u) {
+  const U cv = U{} + c;
+  int u = 0;
+  for (; u + kN <= cols; u += kN) {
+    U x, y;
+    std::memcpy(&x, a + u, sizeof x);
+    std::memcpy(&y, b + u, sizeof y);
+    U e = (x > y ? x : y) - (x < y ? x : y);
+    e = e < cv ? e : cv;
+    std::memcpy(d + u, &e, sizeof e);
+  }
+  for (; u < cols; ++u) {
     const uint16_t x = static_cast<uint16_t>(std::max(a[u], b[u]) - std::min(a[u], b[u]));
     d[u] = std::min(x, c);
   }
@@ -224,6 +247,18 @@ inline __attribute__((always_inline)) void windowRowFixed(const Sum *__restrict 
     key[u] = s;
   }
 }
+// 9 × 9 (r = 4) in two passes of three taps, part[u] = col[u − 1] + col[u] + col[u + 1] and then
+// key[u] = part[u − 3] + part[u] + part[u + 3]: 6 loads and 4 additions a vector instead of 9 and 8.
+// part needs [−3, cols + 3); it is made from the aligned column below −3 so that its stores are aligned
+// (col and part: padded rows, paddedRow).
+template <class Sum>
+inline __attribute__((always_inline)) void windowRow9(const Sum *__restrict col, Sum *__restrict part,
+                                                      Sum *__restrict key, int cols) {
+  constexpr int kFrom = -64 / static_cast<int>(sizeof(Sum)); // a cache line below 0
+  static_assert(-kFrom + 1 <= kPad);
+  for (int u = kFrom; u < cols + 3; ++u) part[u] = static_cast<Sum>(col[u - 1] + col[u] + col[u + 1]);
+  for (int u = 0; u < cols; ++u) key[u] = static_cast<Sum>(part[u - 3] + part[u] + part[u + 3]);
+}
 template <class Sum>
 inline __attribute__((always_inline)) void windowRowAny(const Sum *__restrict col, Sum *__restrict key, int cols,
                                                         int r) {
@@ -279,6 +314,39 @@ inline void partialKeysOf(uint32_t *k, const int *n, const uint8_t *c, int cols,
 }
 
 
+// The horizontal pass of the shiftable-window minimum on a padded key row (paddedRow) whose k/2 columns
+// before 0 and k − 1 − k/2 after cols − 1 hold the largest key: dst[u] = min of keys over [u − k/2,
+// u − k/2 + k − 1], which is WindowFilter::rowMin's (the window clipped to the row) with every store
+// aligned.
+template <class Sum, int K>
+inline __attribute__((always_inline)) void rowMinTaps(const Sum *__restrict s, Sum *__restrict dst, int cols) {
+  for (int u = 0; u < cols; ++u) {
+    Sum m = s[u - K / 2];
+    for (int i = 1; i < K; ++i) m = std::min(m, s[u - K / 2 + i]);
+    dst[u] = m;
+  }
+}
+template <class Sum>
+inline __attribute__((always_inline)) void rowMinPadded(const Sum *s, Sum *dst, int cols, int k) {
+  switch (k) {
+  case 2: return rowMinTaps<Sum, 2>(s, dst, cols);
+  case 3: return rowMinTaps<Sum, 3>(s, dst, cols);
+  case 4: return rowMinTaps<Sum, 4>(s, dst, cols);
+  case 5: return rowMinTaps<Sum, 5>(s, dst, cols);
+  case 6: return rowMinTaps<Sum, 6>(s, dst, cols);
+  case 7: return rowMinTaps<Sum, 7>(s, dst, cols);
+  default: break;
+  }
+  const int a = k / 2;
+  for (int u = 0; u < cols; ++u) dst[u] = s[u - a];
+  for (int i = 1; i < k; ++i)
+    for (int u = 0; u < cols; ++u) dst[u] = std::min(dst[u], s[u - a + i]);
+}
+ICI_SIMD_CLONES void rowMinPadded16(const uint16_t *s, uint16_t *d, int cols, int k) { rowMinPadded(s, d, cols, k); }
+ICI_SIMD_CLONES void rowMinPadded32(const uint32_t *s, uint32_t *d, int cols, int k) { rowMinPadded(s, d, cols, k); }
+inline void rowMinPaddedOf(const uint16_t *s, uint16_t *d, int cols, int k) { rowMinPadded16(s, d, cols, k); }
+inline void rowMinPaddedOf(const uint32_t *s, uint32_t *d, int cols, int k) { rowMinPadded32(s, d, cols, k); }
+
 // One key row of a stream, in one call: the vertical step of the window sums (col += add − sub; none when
 // add is null: the caller started col), their reflected border columns, the horizontal window sums into
 // keys, then — unless `partial` (the caller scales the sums of windows lacking partners first and takes
@@ -286,30 +354,33 @@ inline void partialKeysOf(uint32_t *k, const int *n, const uint8_t *c, int cols,
 template <class Sum>
 inline __attribute__((always_inline)) void streamRowAny(Sum *col, const uint16_t *add, const uint16_t *sub,
                                                         const int *colAt, int cols, int r, int k, bool partial,
-                                                        Sum *keys, Sum *dst) {
+                                                        Sum *keys, Sum *dst, Sum *part) {
   if (add != nullptr) columnStep(col, add, sub, cols);
   for (int j = 1; j <= r; ++j) {
     col[-j] = col[colAt[-j]];
     col[cols - 1 + j] = col[colAt[cols - 1 + j]];
   }
-  windowRowAny(col, keys, cols, r);
-  if (!partial && k > 1) WindowFilter::rowMin(keys, dst, cols, k);
+  if (r == 4)
+    windowRow9(col, part, keys, cols);
+  else
+    windowRowAny(col, keys, cols, r);
+  if (!partial && k > 1) rowMinPadded(keys, dst, cols, k);
 }
 ICI_SIMD_CLONES void streamRow16(uint16_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols,
-                                 int r, int k, bool partial, uint16_t *keys, uint16_t *dst) {
-  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+                                 int r, int k, bool partial, uint16_t *keys, uint16_t *dst, uint16_t *part) {
+  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
 }
 ICI_SIMD_CLONES void streamRow32(uint32_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols,
-                                 int r, int k, bool partial, uint32_t *keys, uint32_t *dst) {
-  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+                                 int r, int k, bool partial, uint32_t *keys, uint32_t *dst, uint32_t *part) {
+  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
 }
 inline void streamRowOf(uint16_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols, int r,
-                        int k, bool partial, uint16_t *keys, uint16_t *dst) {
-  streamRow16(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+                        int k, bool partial, uint16_t *keys, uint16_t *dst, uint16_t *part) {
+  streamRow16(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
 }
 inline void streamRowOf(uint32_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols, int r,
-                        int k, bool partial, uint32_t *keys, uint32_t *dst) {
-  streamRow32(col, add, sub, colAt, cols, r, k, partial, keys, dst);
+                        int k, bool partial, uint32_t *keys, uint32_t *dst, uint32_t *part) {
+  streamRow32(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
 }
 
 // The integer search's decision for one pixel from its final keys cp[o][u] over the nOff offsets: the
@@ -374,38 +445,43 @@ ICI_SIMD_CLONES int decideRow16(const uint16_t *const *cp, int nOff, int cols, c
     U best[kGroup], cm[kGroup], cq[kGroup], second[kGroup];
     S at[kGroup];
     const S found[kGroup] = {S{} - 1, S{} - 1};
-    // Pass 1: the lowest key and its offset (x < best ⇔ min(x, best) ≠ best; the first of equal keys stays).
+    // Pass 1: the lowest key, its offset and its neighbours, as decideColumn finds them (x < best ⇔
+    // min(x, best) ≠ best; the first of equal keys stays).
+    U prev[kGroup];
 #pragma GCC unroll 2
     for (int g = 0; g < kGroup; ++g) {
       std::memcpy(&best[g], cp[0] + u + g * kN, sizeof(U));
+      prev[g] = cm[g] = cq[g] = best[g];
       at[g] = S{} + 0;
     }
     for (int o = 1; o < nOff; ++o) {
-      const S ou = S{} + static_cast<int16_t>(o);
+      const S ou = S{} + static_cast<int16_t>(o), before = S{} + static_cast<int16_t>(o - 1);
 #pragma GCC unroll 2
       for (int g = 0; g < kGroup; ++g) {
         U x;
         std::memcpy(&x, cp[o] + u + g * kN, sizeof x);
+        cq[g] = at[g] == before ? x : cq[g]; // the right neighbour of the best so far
         const U m = x < best[g] ? x : best[g]; // (an unsigned minimum)
-        at[g] = m == best[g] ? at[g] : ou;
+        const S stays = m == best[g];
+        cm[g] = stays ? cm[g] : prev[g];
+        at[g] = stays ? at[g] : ou;
         best[g] = m;
+        prev[g] = x;
       }
     }
-    // Pass 2: the best's neighbours (for the parabola) and the lowest key more than one offset away.
+    // Pass 2: the lowest key more than one offset away.
 #pragma GCC unroll 2
-    for (int g = 0; g < kGroup; ++g) second[g] = cm[g] = cq[g] = U{} + std::numeric_limits<uint16_t>::max();
+    for (int g = 0; g < kGroup; ++g) second[g] = U{} + std::numeric_limits<uint16_t>::max();
     for (int o = 0; o < nOff; ++o) {
       const auto os = static_cast<int16_t>(o);
 #pragma GCC unroll 2
       for (int g = 0; g < kGroup; ++g) {
         U x;
         std::memcpy(&x, cp[o] + u + g * kN, sizeof x);
-        const S d = at[g] - os;
-        const S far = (d > 1) | (d < -1);
+        S d = at[g] - os;
+        d = d < 0 ? -d : d;
         const U lower = x < second[g] ? x : second[g];
-        second[g] = far ? lower : second[g];
-        cm[g] = d == 1 ? x : cm[g];
-        cq[g] = d == -1 ? x : cq[g];
+        second[g] = d > 1 ? lower : second[g];
       }
     }
     for (int g = 0; g < kGroup; ++g) {
@@ -687,28 +763,37 @@ void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, 
   tgtOk_.create(rows, cols, CV_8U);
   refRowOk_.assign(static_cast<size_t>(rows), 1);
   tgtRowOk_.assign(static_cast<size_t>(rows), 1);
-  for (int v = 0; v < rows; ++v) {
-    const float *a = ref.ptr<float>(v);
-    const float *b0 = tgt.ptr<float>(v);
-    const float *b1 = tgt.ptr<float>(std::min(v + 1, rows - 1));
-    uint16_t *aq = refQ_.ptr<uint16_t>(v);
-    uint16_t *bq = tgtQ_.ptr<uint16_t>(v);
-    uint8_t *ak = refOk_.ptr<uint8_t>(v);
-    uint8_t *bk = tgtOk_.ptr<uint8_t>(v);
-    const int all = quantizeRow(a, b0, b1, t, scale, aq, bq, ak, bk, cols);
-    refRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all & 1);
-    tgtRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all >> 1);
-  }
   zeroRow_.assign(static_cast<size_t>(cols), 0);
-  if (prediction.empty()) return;
-  CV_Assert(prediction.type() == CV_32F && prediction.size() == ref.size());
-  predQ_.create(rows, cols, CV_32S);
-  for (int v = 0; v < rows; ++v) {
-    const float *p = prediction.ptr<float>(v);
-    int32_t *q = predQ_.ptr<int32_t>(v);
-    for (int u = 0; u < cols; ++u)
-      q[u] = std::abs(p[u]) < 1e6f ? static_cast<int32_t>(std::lround(p[u])) : kNoPartner;
+  const bool havePred = !prediction.empty();
+  if (havePred) {
+    CV_Assert(prediction.type() == CV_32F && prediction.size() == ref.size());
+    predQ_.create(rows, cols, CV_32S);
   }
+  auto quantizeRows = [&](int vBegin, int vEnd) {
+    for (int v = vBegin; v < vEnd; ++v) {
+      const float *a = ref.ptr<float>(v);
+      const float *b0 = tgt.ptr<float>(v);
+      const float *b1 = tgt.ptr<float>(std::min(v + 1, rows - 1));
+      uint16_t *aq = refQ_.ptr<uint16_t>(v);
+      uint16_t *bq = tgtQ_.ptr<uint16_t>(v);
+      uint8_t *ak = refOk_.ptr<uint8_t>(v);
+      uint8_t *bk = tgtOk_.ptr<uint8_t>(v);
+      const int all = quantizeRow(a, b0, b1, t, scale, aq, bq, ak, bk, cols);
+      refRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all & 1);
+      tgtRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all >> 1);
+      if (!havePred) continue;
+      const float *p = prediction.ptr<float>(v);
+      int32_t *q = predQ_.ptr<int32_t>(v);
+      for (int u = 0; u < cols; ++u)
+        q[u] = std::abs(p[u]) < 1e6f ? static_cast<int32_t>(std::lround(p[u])) : kNoPartner;
+    }
+  };
+  if (searchBands_ == 1) {
+    quantizeRows(0, rows);
+    return;
+  }
+  cv::parallel_for_(
+      cv::Range(0, rows), [&](const cv::Range &range) { quantizeRows(range.start, range.end); }, searchBands_);
 }
 
 uint8_t PairMatcher::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const {
@@ -806,14 +891,45 @@ template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool haveP
   }
 }
 
+// The streamed search, in row bands searched side by side (setSearchBands; one band: in this thread).
+// Each band starts its window sums afresh at its first rows, and sums are exact, so the bands' rows are
+// those of one band bit for bit.
+template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool havePred) {
+  const int rows = refQ_.rows;
+  const int cols = refQ_.cols;
+  int rMax = 0;
+  for (const int side : params_.windows) rMax = std::max(rMax, side / 2);
+  colReflect_.resize(static_cast<size_t>(cols + 2 * rMax + 2));
+  for (int i = -rMax - 1; i <= cols + rMax; ++i)
+    colReflect_[static_cast<size_t>(i + rMax + 1)] = reflectIndex(i, cols);
+  // Bands of at least kMinBandRows rows: a band re-sums about a window's height of rows above it.
+  constexpr int kMinBandRows = 32;
+  const int n = std::clamp(rows / kMinBandRows, 1, searchBands_);
+  if (bands_.size() < static_cast<size_t>(n)) bands_.resize(static_cast<size_t>(n));
+  auto bandRows = [&](int b) { return rows * b / n; };
+  if (n == 1) {
+    searchBand<Sum>(bands_[0], lo, nOff, havePred, 0, rows);
+    return;
+  }
+  cv::parallel_for_(
+      cv::Range(0, n),
+      [&](const cv::Range &range) {
+        for (int b = range.start; b < range.end; ++b)
+          searchBand<Sum>(bands_[static_cast<size_t>(b)], lo, nOff, havePred, bandRows(b), bandRows(b + 1));
+      },
+      n);
+}
+
 // The streamed integer search: the same values as searchDirect (test Matcher.TheStreamedSearchEqualsTheCostVolume)
 // with row rings in place of the cost images. Per offset, a ring of difference and validity rows, shared
 // by every window channel; per channel and offset (a CostStream), one row of vertical window sums carried
 // from row to row, and a ring of key rows after the horizontal pass of the shiftable-window minimum.
 // Blocks of kBlock output rows go through every stream in turn, so each stream's rings stay in cache.
 // The valid part of a window is counted only for rows whose window holds a pixel without a partner
-// (elsewhere the count is the area, and the key the window's sum).
-template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool havePred) {
+// (elsewhere the count is the area, and the key the window's sum). Output rows [vBegin, vEnd) only: the
+// streams start at the first rows those need.
+template <class Sum>
+void PairMatcher::searchBand(SearchBand &B, int lo, int nOff, bool havePred, int vBegin, int vEnd) {
   constexpr int kBlock = 8;
   const int rows = refQ_.rows;
   const int cols = refQ_.cols;
@@ -830,60 +946,65 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
   // not allocate once warm (test SteadyState.PerFramePathAllocatesNothing).
   // Powers of two, so that a row's place in its ring is a mask, not a division (several per row).
   const int ringA = static_cast<int>(std::bit_ceil(static_cast<unsigned>(2 * (rMax + kMax) + 2 * kBlock + 16)));
-  if (diffRing_.rows < nOff * ringA || diffRing_.cols != cols) {
-    diffRing_.create(nOff * ringA, cols, CV_16U);
-    okRing_.create(nOff * ringA, cols, CV_8U);
+  if (B.diffRing.rows < nOff * ringA || B.diffRing.cols != cols) {
+    B.diffRing.create(nOff * ringA, cols, CV_16U);
+    B.okRing.create(nOff * ringA, cols, CV_8U);
   }
-  rowMissing_.assign(static_cast<size_t>(nOff) * static_cast<size_t>(rows), 0);
-  diffNext_.assign(static_cast<size_t>(nOff), 0);
-  colReflect_.resize(static_cast<size_t>(cols + 2 * rMax + 2));
-  for (int i = -rMax - 1; i <= cols + rMax; ++i)
-    colReflect_[static_cast<size_t>(i + rMax + 1)] = reflectIndex(i, cols);
-  const int *colAt = colReflect_.data() + rMax + 1;
-  if (streams_.size() < static_cast<size_t>(nCh * nOff)) streams_.resize(static_cast<size_t>(nCh * nOff));
+  B.rowMissing.assign(static_cast<size_t>(nOff) * static_cast<size_t>(rows), 0);
+  // The band's first rows: the first key row its first final row needs (per stream: vBegin − k/2), and
+  // the first difference row that one needs; rows above are not made.
+  const int dFirst = std::max(0, vBegin - kMax / 2 - rMax);
+  B.diffNext.assign(static_cast<size_t>(nOff), dFirst);
+  const int *colAt = colReflect_.data() + rMax + 1; // (made by searchStreamed)
+  if (B.streams.size() < static_cast<size_t>(nCh * nOff)) B.streams.resize(static_cast<size_t>(nCh * nOff));
   for (int c = 0; c < nCh; ++c) {
     const int side = params_.windows[static_cast<size_t>(c)];
     const int k = params_.shiftableWindows && side >= 5 ? side / 2 + 1 : 1;
     for (int o = 0; o < nOff; ++o) {
-      CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
+      CostStream &st = B.streams[static_cast<size_t>(c * nOff + o)];
       st.r = side / 2;
       st.k = k;
       // The same ring size for every stream, so a stream's ring fits whichever channel it serves next.
       st.ringK = static_cast<int>(std::bit_ceil(static_cast<unsigned>(kMax + kBlock + 2)));
       if constexpr (sizeof(Sum) == 2)
-        st.col16.resize(static_cast<size_t>(cols + 2 * rMax));
+        st.col16.resize(paddedSize<uint16_t>(cols));
       else
-        st.col32.resize(static_cast<size_t>(cols + 2 * rMax));
+        st.col32.resize(paddedSize<uint32_t>(cols));
       st.cost.create(st.ringK, cols, type);
-      st.cNext = 0;
+      st.cFirst = st.cNext = std::max(0, vBegin - k / 2);
     }
   }
-  rowKey_.create(1, cols, type);
-  count_.resize(static_cast<size_t>(cols));
-  if (finalRows_.rows < nCh * nOff * kBlock || finalRows_.cols != cols || finalRows_.type() != type)
-    finalRows_.create(nCh * nOff * kBlock, cols, type);
-  std::vector<const Sum *> &finalAt = rowPointers<Sum>(finalAt16_, finalAt32_);
-  std::vector<const Sum *> &costRows = rowPointers<Sum>(costRows16_, costRows32_);
+  // One key row before the minimum, padded with the largest key (rowMinPadded); keys go there, never
+  // onto the border, whenever the span k > 1.
+  B.rowKey.create(1, cols + 2 * kPad, type);
+  B.rowKey.setTo(cv::Scalar::all(sizeof(Sum) == 2 ? 65535.0 : -1.0)); // (CV_32S: −1 is 2^32 − 1 unsigned)
+  B.part16.resize(paddedSize<uint16_t>(cols));
+  B.part32.resize(paddedSize<uint32_t>(cols));
+  B.count.resize(static_cast<size_t>(cols));
+  if (B.finalRows.rows < nCh * nOff * kBlock || B.finalRows.cols != cols || B.finalRows.type() != type)
+    B.finalRows.create(nCh * nOff * kBlock, cols, type);
+  std::vector<const Sum *> &finalAt = rowPointers<Sum>(B.finalAt16, B.finalAt32);
+  std::vector<const Sum *> &costRows = rowPointers<Sum>(B.costRows16, B.costRows32);
   finalAt.resize(static_cast<size_t>(nCh * nOff * kBlock));
 
   auto ringRow = [](int next, int ring, int t) {
     CV_Assert(t < next && t >= next - ring); // the row was made and is still in its ring
     return t & (ring - 1); // (rings are powers of two; t ≥ 0)
   };
-  auto at = [&](int o, int t) { return o * ringA + ringRow(diffNext_[static_cast<size_t>(o)], ringA, t); };
-  auto diffOf = [&](int o, int t) { return diffRing_.ptr<uint16_t>(at(o, t)); };
-  auto okOf = [&](int o, int t) { return okRing_.ptr<uint8_t>(at(o, t)); };
+  auto at = [&](int o, int t) { return o * ringA + ringRow(B.diffNext[static_cast<size_t>(o)], ringA, t); };
+  auto diffOf = [&](int o, int t) { return B.diffRing.ptr<uint16_t>(at(o, t)); };
+  auto okOf = [&](int o, int t) { return B.okRing.ptr<uint8_t>(at(o, t)); };
   auto missing = [&](int o, int t) { // (kept for every row: no ring arithmetic on this frequent test)
-    CV_DbgAssert(t < diffNext_[static_cast<size_t>(o)]);
-    return rowMissing_[static_cast<size_t>(o) * static_cast<size_t>(rows) + static_cast<size_t>(t)];
+    CV_DbgAssert(t < B.diffNext[static_cast<size_t>(o)]);
+    return B.rowMissing[static_cast<size_t>(o) * static_cast<size_t>(rows) + static_cast<size_t>(t)];
   };
   auto bad = [&](int o, int t) { return missing(o, t) != kNoneMissing; };
   // Difference and validity rows of offset o up to row t.
   auto ensureDiff = [&](int o, int t) {
-    for (int &next = diffNext_[static_cast<size_t>(o)]; next <= t; ++next) {
+    for (int &next = B.diffNext[static_cast<size_t>(o)]; next <= t; ++next) {
       const int row = o * ringA + (next & (ringA - 1));
-      rowMissing_[static_cast<size_t>(o) * static_cast<size_t>(rows) + static_cast<size_t>(next)] =
-          diffRow(next, lo + o, havePred, diffRing_.ptr<uint16_t>(row), okRing_.ptr<uint8_t>(row));
+      B.rowMissing[static_cast<size_t>(o) * static_cast<size_t>(rows) + static_cast<size_t>(next)] =
+          diffRow(next, lo + o, havePred, B.diffRing.ptr<uint16_t>(row), B.okRing.ptr<uint8_t>(row));
     }
   };
   // Key rows of stream (c, o) up to row t: the vertical window sums, the horizontal ones (with the
@@ -896,17 +1017,22 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
     const auto invalid = static_cast<Sum>(area * qScale_);
     Sum *col = nullptr;
     if constexpr (sizeof(Sum) == 2)
-      col = st.col16.data() + rMax;
+      col = paddedRow(st.col16);
     else
-      col = st.col32.data() + rMax;
-    Sum *kr = rowKey_.ptr<Sum>();
+      col = paddedRow(st.col32);
+    Sum *kr = B.rowKey.ptr<Sum>() + kPad; // (padded: the minimum's horizontal pass reads its border)
+    Sum *part = nullptr;
+    if constexpr (sizeof(Sum) == 2)
+      part = paddedRow(B.part16);
+    else
+      part = paddedRow(B.part32);
     while (st.cNext <= t) {
       const int v = st.cNext;
       ensureDiff(o, std::min(v + r, rows - 1));
       const uint16_t *add = nullptr, *sub = nullptr;
-      if (v == 0) {
+      if (v == st.cFirst) { // the band's first key row: its window's rows summed afresh
         std::fill_n(col, cols, Sum{0});
-        for (int i = -r; i <= r; ++i) columnAddOf(col, diffOf(o, reflectIndex(i, rows)), cols);
+        for (int i = -r; i <= r; ++i) columnAddOf(col, diffOf(o, reflectIndex(v + i, rows)), cols);
       } else {
         add = diffOf(o, reflectIndex(v + r, rows));
         sub = diffOf(o, reflectIndex(v - r - 1, rows));
@@ -915,9 +1041,9 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
       for (int i = -r; i <= r && !anyBad; ++i) anyBad = bad(o, reflectIndex(v + i, rows));
       Sum *dst = st.cost.ptr<Sum>(v & (st.ringK - 1));
       Sum *keys = st.k > 1 ? kr : dst; // before the minimum's horizontal pass
-      streamRowOf(col, add, sub, colAt, cols, r, st.k, anyBad, keys, dst);
+      streamRowOf(col, add, sub, colAt, cols, r, st.k, anyBad, keys, dst, part);
       if (anyBad) { // scale the sums of windows with pixels lacking a partner (partialKey)
-        int *cnt = count_.data();
+        int *cnt = B.count.data();
         std::fill_n(cnt, cols, 0);
         for (int i = -r; i <= r; ++i) {
           const int row = reflectIndex(v + i, rows);
@@ -938,7 +1064,7 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
         }
         // (The centre row's ok row is written only where some of its pixels lack a partner.)
         partialKeysOf(keys, cnt, bad(o, v) ? okOf(o, v) : nullptr, cols, area, invalid);
-        if (st.k > 1) WindowFilter::rowMin(kr, dst, cols, st.k);
+        if (st.k > 1) rowMinPaddedOf(kr, dst, cols, st.k);
       }
       ++st.cNext;
     }
@@ -957,14 +1083,14 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
     return out;
   };
 
-  for (int v0 = 0; v0 < rows; v0 += kBlock) {
-    const int nb = std::min(kBlock, rows - v0);
+  for (int v0 = vBegin; v0 < vEnd; v0 += kBlock) {
+    const int nb = std::min(kBlock, vEnd - v0);
     for (int c = 0; c < nCh; ++c)
       for (int o = 0; o < nOff; ++o) {
-        CostStream &st = streams_[static_cast<size_t>(c * nOff + o)];
+        CostStream &st = B.streams[static_cast<size_t>(c * nOff + o)];
         for (int b = 0; b < nb; ++b) {
           const size_t slot = static_cast<size_t>((c * nOff + o) * kBlock + b);
-          finalAt[slot] = finalRow(st, o, v0 + b, finalRows_.ptr<Sum>(static_cast<int>(slot)));
+          finalAt[slot] = finalRow(st, o, v0 + b, B.finalRows.ptr<Sum>(static_cast<int>(slot)));
         }
       }
     costRows.resize(static_cast<size_t>(nOff));

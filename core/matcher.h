@@ -46,6 +46,12 @@ public:
   // search equals bit for bit (it is slow). Images too small to stream use it anyway.
   void useCostVolume(bool on) { costVolume_ = on; }
 
+  // The streamed search in n row bands side by side (cv::parallel_for_, so at most cv::getNumThreads()
+  // at once; each band at least 32 rows), for a caller with cores to spare: the daemon's matcher threads
+  // already keep every core busy and leave it at 1, the default (in the calling thread). The result does
+  // not depend on n, bit for bit.
+  void setSearchBands(int n) { searchBands_ = std::max(1, n); }
+
 private:
   // One channel and offset of the streamed integer search: its window filters' state.
   struct CostStream {
@@ -54,7 +60,23 @@ private:
     std::vector<uint16_t> col16;    // vertical window sums of the difference, one row, r columns of
     std::vector<uint32_t> col32;    // reflected border each side (16 bits where they cannot overflow)
     cv::Mat cost;                   // ring of key rows after the minimum's horizontal pass (t & (ringK − 1))
-    int cNext = 0;                  // next key row
+    int cFirst = 0, cNext = 0;      // first key row of the band; next key row
+  };
+  // One row band's state of the streamed search (its streams, rings and row buffers).
+  struct SearchBand {
+    std::vector<CostStream> streams;          // [channel · nOff + offset]
+    cv::Mat diffRing, okRing;                 // per offset, a ring of difference and validity rows
+    std::vector<uint8_t> rowMissing;          // per offset and row: how many pixels lack a partner
+    std::vector<int> diffNext;                // ... next row of each offset's ring
+    cv::Mat rowKey;                           // one key row before the minimum (padded)
+    std::vector<uint16_t> part16;             // partial horizontal sums of one row (windowRow9)
+    std::vector<uint32_t> part32;
+    std::vector<int> count;                   // valid pixels per window, one row
+    cv::Mat finalRows;                        // final key rows of one block, every channel and offset
+    std::vector<const uint16_t *> finalAt16;  // ... and where each is (a ring row or finalRows)
+    std::vector<const uint32_t *> finalAt32;
+    std::vector<const uint16_t *> costRows16; // the final key rows of one row, per offset
+    std::vector<const uint32_t *> costRows32;
   };
   // The integer search's inputs in fixed point (quantize): the reference and the target already
   // interpolated at the shift's fraction, so that every integer offset is a whole-row shift of it.
@@ -65,6 +87,8 @@ private:
   uint8_t diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const;
   template <class Sum> void searchDirect(int lo, int nOff, bool havePred);
   template <class Sum> void searchStreamed(int lo, int nOff, bool havePred);
+  // Output rows [vBegin, vEnd) of the streamed search, with one band's state.
+  template <class Sum> void searchBand(SearchBand &band, int lo, int nOff, bool havePred, int vBegin, int vEnd);
   // scalar: every column by the one-pixel code (the reference), else most of them in vector registers.
   template <class Key>
   void searchRow(int c, int v, const Key *const *cp, int nOff, int cols, int lo, bool havePred, bool scalar);
@@ -87,18 +111,9 @@ private:
   std::vector<uint8_t> refRowOk_, tgtRowOk_;  // ... in the whole row
   cv::Mat predQ_;                             // CV_32S: the prediction rounded to whole pixels
   std::vector<int32_t> zeroRow_;
-  std::vector<CostStream> streams_;           // [channel · nOff + offset]
-  cv::Mat diffRing_, okRing_;                 // per offset, a ring of difference and validity rows
-  std::vector<uint8_t> rowMissing_;           // per offset and row: how many pixels lack a partner
-  std::vector<int> diffNext_;                 // ... next row of each offset's ring
   std::vector<int> colReflect_;               // reflected column indices
-  cv::Mat rowKey_;                            // one key row before the minimum
-  std::vector<int> count_;                    // valid pixels per window, one row
-  cv::Mat finalRows_;                         // final key rows of one block, every channel and offset
-  std::vector<const uint16_t *> finalAt16_;   // ... and where each is (a ring row or finalRows_)
-  std::vector<const uint32_t *> finalAt32_;
-  std::vector<const uint16_t *> costRows16_;  // the final key rows of one row, per offset
-  std::vector<const uint32_t *> costRows32_;
+  std::vector<SearchBand> bands_;             // the streamed search's state, per row band
+  int searchBands_ = 1;
   cv::Mat diffImg_, okImg_;                   // the reference search: one offset's differences
 
   MatchParams params_;

@@ -5,6 +5,7 @@
 #include <random>
 #include <cstdlib>
 #include <cstring>
+#include <tuple>
 #include <utility>
 
 #include "core/matcher.h"
@@ -147,6 +148,8 @@ TEST(Matcher, TheStreamedSearchEqualsTheCostVolume) {
   // (large shifts, both signs), a per-pixel prediction that pushes some pixels out, non-finite target
   // pixels, even and odd shiftable spans, no shiftable windows, an image barely tall enough to stream (the
   // fallback to the reference below 2·(largest half window) + 3 rows), and a window too large for 16-bit sums.
+  // The streamed search in row bands (setSearchBands) gives the same bits too: 2 or 3 bands where the
+  // image has the rows for them, their seams inside the window sums' and the minimum's reach.
   struct Case {
     int rows, cols;
     double shift;
@@ -183,19 +186,25 @@ TEST(Matcher, TheStreamedSearchEqualsTheCostVolume) {
     ici::MatchParams params;
     params.windows = k.windows;
     params.shiftableWindows = k.shiftable;
-    ici::PairMatcher streamed(params), volume(params);
+    ici::PairMatcher streamed(params), volume(params), banded(params);
     volume.useCostVolume(true);
-    ici::PairEstimate a, b;
+    banded.setSearchBands(3);
+    ici::PairEstimate a, b, c;
     // Twice each, so that reused rings and buffers are covered too.
     for (int repeat = 0; repeat < 2; ++repeat) {
       streamed.match(ref, grad, tgt, k.shift, pred, k.lo, k.hi, a);
       volume.match(ref, grad, tgt, k.shift, pred, k.lo, k.hi, b);
-      for (const auto &[x, y] : {std::pair{&a.disparity, &b.disparity}, std::pair{&a.confidence, &b.confidence},
-                                 std::pair{&a.sigmaPx, &b.sigmaPx}}) {
+      banded.match(ref, grad, tgt, k.shift, pred, k.lo, k.hi, c);
+      for (const auto &[x, y, z] : {std::tuple{&a.disparity, &b.disparity, &c.disparity},
+                                    std::tuple{&a.confidence, &b.confidence, &c.confidence},
+                                    std::tuple{&a.sigmaPx, &b.sigmaPx, &c.sigmaPx}}) {
         ASSERT_EQ(x->size(), y->size()) << "case " << n;
+        ASSERT_EQ(z->size(), y->size()) << "case " << n;
         EXPECT_EQ(std::memcmp(x->data, y->data, x->total() * x->elemSize()), 0) << "case " << n;
+        EXPECT_EQ(std::memcmp(z->data, y->data, z->total() * z->elemSize()), 0) << "case " << n << " in bands";
       }
       EXPECT_EQ(streamed.lastNoiseSigma(), volume.lastNoiseSigma()) << "case " << n;
+      EXPECT_EQ(banded.lastNoiseSigma(), volume.lastNoiseSigma()) << "case " << n << " in bands";
     }
   }
 }
