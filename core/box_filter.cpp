@@ -121,6 +121,23 @@ inline __attribute__((always_inline)) void minTaps(T *__restrict dst, const T *_
     dst[u] = m;
   }
 }
+// dst[u] = min of s[u .. u + k − 1], u in [0, n).
+template <class T> inline __attribute__((always_inline)) void minTapsAny(T *dst, const T *s, int n, int k) {
+  switch (n > 0 ? k : 0) {
+  case 0: break;
+  case 1: std::copy_n(s, n, dst); break;
+  case 2: minTaps<T, 2>(dst, s, n); break;
+  case 3: minTaps<T, 3>(dst, s, n); break;
+  case 4: minTaps<T, 4>(dst, s, n); break;
+  case 5: minTaps<T, 5>(dst, s, n); break;
+  case 6: minTaps<T, 6>(dst, s, n); break;
+  case 7: minTaps<T, 7>(dst, s, n); break;
+  default:
+    std::copy_n(s, n, dst);
+    for (int i = 1; i < k; ++i)
+      for (int u = 0; u < n; ++u) dst[u] = std::min(dst[u], s[u + i]);
+  }
+}
 template <class T> inline __attribute__((always_inline)) void rowMinAny(const T *s, T *h, int cols, int k) {
   const int a = k / 2; // window [x − a, x − a + k − 1]
   const int uLo = std::min(a, cols), uHi = std::max(uLo, cols - k + a + 1);
@@ -131,22 +148,7 @@ template <class T> inline __attribute__((always_inline)) void rowMinAny(const T 
     h[u] = m;
   };
   for (int u = 0; u < uLo; ++u) border(u);
-  const int n = uHi - uLo;
-  const T *t = s + uLo - a;
-  switch (n > 0 ? k : 0) {
-  case 0: break;
-  case 1: std::copy_n(t, n, h + uLo); break;
-  case 2: minTaps<T, 2>(h + uLo, t, n); break;
-  case 3: minTaps<T, 3>(h + uLo, t, n); break;
-  case 4: minTaps<T, 4>(h + uLo, t, n); break;
-  case 5: minTaps<T, 5>(h + uLo, t, n); break;
-  case 6: minTaps<T, 6>(h + uLo, t, n); break;
-  case 7: minTaps<T, 7>(h + uLo, t, n); break;
-  default:
-    std::copy_n(t, n, h + uLo);
-    for (int i = 1; i < k; ++i)
-      for (int u = 0; u < n; ++u) h[uLo + u] = std::min(h[uLo + u], t[u + i]);
-  }
+  minTapsAny(h + uLo, s + uLo - a, uHi - uLo, k);
   for (int u = uHi; u < cols; ++u) border(u);
 }
 template <class T, int N>
@@ -189,6 +191,12 @@ template <class T> void minFilterOf(cv::Mat &img, int k, cv::Mat &horiz, std::ve
 
 ICI_SIMD_CLONES void WindowFilter::rowMin(const uint16_t *s, uint16_t *h, int cols, int k) { rowMinAny(s, h, cols, k); }
 ICI_SIMD_CLONES void WindowFilter::rowMin(const uint32_t *s, uint32_t *h, int cols, int k) { rowMinAny(s, h, cols, k); }
+ICI_SIMD_CLONES void WindowFilter::rowMinPadded(const uint16_t *s, uint16_t *h, int cols, int k) {
+  minTapsAny(h, s - k / 2, cols, k);
+}
+ICI_SIMD_CLONES void WindowFilter::rowMinPadded(const uint32_t *s, uint32_t *h, int cols, int k) {
+  minTapsAny(h, s - k / 2, cols, k);
+}
 ICI_SIMD_CLONES void WindowFilter::columnMin(uint16_t *out, const uint16_t *const *in, int n, int cols) {
   columnMinAny(out, in, n, cols);
 }

@@ -29,6 +29,11 @@ public:
   // may not alias src. Vertical: out[u] = min over in[0..n)[u].
   static void rowMin(const uint16_t *src, uint16_t *dst, int cols, int k);
   static void rowMin(const uint32_t *src, uint32_t *dst, int cols, int k);
+  // rowMin on a padded row: src[−k/2, 0) and src[cols, cols + k − 1 − k/2) readable and holding the
+  // largest value, so no window is clipped and the loop runs over whole vectors from column 0 (with dst
+  // aligned, every store is).
+  static void rowMinPadded(const uint16_t *src, uint16_t *dst, int cols, int k);
+  static void rowMinPadded(const uint32_t *src, uint32_t *dst, int cols, int k);
   static void columnMin(uint16_t *out, const uint16_t *const *in, int n, int cols);
   static void columnMin(uint32_t *out, const uint32_t *const *in, int n, int cols);
 

@@ -314,39 +314,6 @@ inline void partialKeysOf(uint32_t *k, const int *n, const uint8_t *c, int cols,
 }
 
 
-// The horizontal pass of the shiftable-window minimum on a padded key row (paddedRow) whose k/2 columns
-// before 0 and k − 1 − k/2 after cols − 1 hold the largest key: dst[u] = min of keys over [u − k/2,
-// u − k/2 + k − 1], which is WindowFilter::rowMin's (the window clipped to the row) with every store
-// aligned.
-template <class Sum, int K>
-inline __attribute__((always_inline)) void rowMinTaps(const Sum *__restrict s, Sum *__restrict dst, int cols) {
-  for (int u = 0; u < cols; ++u) {
-    Sum m = s[u - K / 2];
-    for (int i = 1; i < K; ++i) m = std::min(m, s[u - K / 2 + i]);
-    dst[u] = m;
-  }
-}
-template <class Sum>
-inline __attribute__((always_inline)) void rowMinPadded(const Sum *s, Sum *dst, int cols, int k) {
-  switch (k) {
-  case 2: return rowMinTaps<Sum, 2>(s, dst, cols);
-  case 3: return rowMinTaps<Sum, 3>(s, dst, cols);
-  case 4: return rowMinTaps<Sum, 4>(s, dst, cols);
-  case 5: return rowMinTaps<Sum, 5>(s, dst, cols);
-  case 6: return rowMinTaps<Sum, 6>(s, dst, cols);
-  case 7: return rowMinTaps<Sum, 7>(s, dst, cols);
-  default: break;
-  }
-  const int a = k / 2;
-  for (int u = 0; u < cols; ++u) dst[u] = s[u - a];
-  for (int i = 1; i < k; ++i)
-    for (int u = 0; u < cols; ++u) dst[u] = std::min(dst[u], s[u - a + i]);
-}
-ICI_SIMD_CLONES void rowMinPadded16(const uint16_t *s, uint16_t *d, int cols, int k) { rowMinPadded(s, d, cols, k); }
-ICI_SIMD_CLONES void rowMinPadded32(const uint32_t *s, uint32_t *d, int cols, int k) { rowMinPadded(s, d, cols, k); }
-inline void rowMinPaddedOf(const uint16_t *s, uint16_t *d, int cols, int k) { rowMinPadded16(s, d, cols, k); }
-inline void rowMinPaddedOf(const uint32_t *s, uint32_t *d, int cols, int k) { rowMinPadded32(s, d, cols, k); }
-
 // One key row of a stream, in one call: the vertical step of the window sums (col += add − sub; none when
 // add is null: the caller started col), their reflected border columns, the horizontal window sums into
 // keys, then — unless `partial` (the caller scales the sums of windows lacking partners first and takes
@@ -364,7 +331,7 @@ inline __attribute__((always_inline)) void streamRowAny(Sum *col, const uint16_t
     windowRow9(col, part, keys, cols);
   else
     windowRowAny(col, keys, cols, r);
-  if (!partial && k > 1) rowMinPadded(keys, dst, cols, k);
+  if (!partial && k > 1) WindowFilter::rowMinPadded(keys, dst, cols, k);
 }
 ICI_SIMD_CLONES void streamRow16(uint16_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols,
                                  int r, int k, bool partial, uint16_t *keys, uint16_t *dst, uint16_t *part) {
@@ -974,8 +941,8 @@ void PairMatcher::searchBand(SearchBand &B, int lo, int nOff, bool havePred, int
       st.cFirst = st.cNext = std::max(0, vBegin - k / 2);
     }
   }
-  // One key row before the minimum, padded with the largest key (rowMinPadded); keys go there, never
-  // onto the border, whenever the span k > 1.
+  // One key row before the minimum, padded with the largest key (WindowFilter::rowMinPadded); keys go
+  // there, never onto the border, whenever the span k > 1.
   B.rowKey.create(1, cols + 2 * kPad, type);
   B.rowKey.setTo(cv::Scalar::all(sizeof(Sum) == 2 ? 65535.0 : -1.0)); // (CV_32S: −1 is 2^32 − 1 unsigned)
   B.part16.resize(paddedSize<uint16_t>(cols));
@@ -1064,7 +1031,7 @@ void PairMatcher::searchBand(SearchBand &B, int lo, int nOff, bool havePred, int
         }
         // (The centre row's ok row is written only where some of its pixels lack a partner.)
         partialKeysOf(keys, cnt, bad(o, v) ? okOf(o, v) : nullptr, cols, area, invalid);
-        if (st.k > 1) rowMinPaddedOf(kr, dst, cols, st.k);
+        if (st.k > 1) WindowFilter::rowMinPadded(kr, dst, cols, st.k);
       }
       ++st.cNext;
     }

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
@@ -56,3 +57,25 @@ TEST(WindowFilter, MinFilterMatchesErode) {
   }
 }
 
+
+// The padded horizontal minimum (the matcher's integer search) equals the clipped one at every span the
+// config allows and at row lengths around whole vectors, for 16- and 32-bit keys.
+template <class T> void expectPaddedRowMinEqualsRowMin() {
+  constexpr int kPad = 24;
+  cv::RNG rng(3);
+  for (const int cols : {1, 5, 31, 32, 33, 64, 97}) {
+    std::vector<T> padded(static_cast<size_t>(cols + 2 * kPad), std::numeric_limits<T>::max());
+    T *row = padded.data() + kPad;
+    for (int u = 0; u < cols; ++u) row[u] = static_cast<T>(rng.uniform(0, 60000));
+    for (int k = 1; k <= 21; ++k) {
+      std::vector<T> clipped(static_cast<size_t>(cols)), fromPadded(static_cast<size_t>(cols));
+      ici::WindowFilter::rowMin(row, clipped.data(), cols, k);
+      ici::WindowFilter::rowMinPadded(row, fromPadded.data(), cols, k);
+      EXPECT_EQ(clipped, fromPadded) << "cols " << cols << ", k " << k;
+    }
+  }
+}
+TEST(WindowFilter, PaddedRowMinEqualsRowMin) {
+  expectPaddedRowMinEqualsRowMin<uint16_t>();
+  expectPaddedRowMinEqualsRowMin<uint32_t>();
+}
