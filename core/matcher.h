@@ -57,8 +57,9 @@ private:
   struct CostStream {
     int r = 0, k = 1;               // window half side; span of the shiftable-window minimum (1 = none)
     int ringK = 0;                  // rows in the ring of key rows (a power of two)
-    std::vector<uint16_t> col16;    // vertical window sums of the difference, one row, r columns of
-    std::vector<uint32_t> col32;    // reflected border each side (16 bits where they cannot overflow)
+    std::vector<uint16_t> col16;    // vertical window sums of the difference, one padded row (matcher.cpp's
+    std::vector<uint32_t> col32;    // paddedRow; its first r border columns reflected), 16 bits where they
+                                    // cannot overflow
     cv::Mat cost;                   // ring of key rows after the minimum's horizontal pass (t & (ringK − 1))
     int cFirst = 0, cNext = 0;      // first key row of the band; next key row
   };

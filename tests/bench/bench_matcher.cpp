@@ -132,9 +132,10 @@ void againstStereoBm(benchmark::State &state, int threads, Ours &&ours, Disparit
 
 // Args: {windows, threads, refine}. windows = 1: one 9x9 window (the like-for-like case); windows = 3:
 // our default MatchParams{}.windows (3, 5, 9: three cost channels, each refined). threads:
-// cv::setNumThreads for the whole run; StereoBM parallelises over horizontal stripes (at this size only its
-// prefilter: OpenCV sizes its stripes to ~8 M pixel·disparities), ours runs its integer search in that many
-// row bands side by side (PairMatcher::setSearchBands) and the rest inside OpenCV primitives. refine: MatchParams::refineIterations (the default unless stated).
+// cv::setNumThreads for the whole run; StereoBM parallelises over horizontal stripes (at this size only
+// its prefilter: OpenCV sizes its stripes to ~8 M pixel·disparities), ours runs its integer search in
+// that many row bands side by side (PairMatcher::setSearchBands) and the rest inside OpenCV primitives.
+// refine: MatchParams::refineIterations (the default unless stated).
 void matcherVsStereoBm(benchmark::State &state) {
   const int windows = static_cast<int>(state.range(0));
   ici::MatchParams params;
