@@ -415,11 +415,28 @@ TEST(SimCameraOnStage, HoldsEightExposuresAndPlacesLateFramesAtTheirExposure) {
   const auto [id1, mm1] = grab();
   EXPECT_EQ(id1, id0 + 1);
   std::this_thread::sleep_for(1500ms); // 30 periods behind: the older exposures are lost
+  const auto before2 = std::chrono::steady_clock::now();
   const auto [id2, mm2] = grab();
   EXPECT_GE(id2 - id1, 20) << "exposures older than the 8 held were not dropped";
+  // id2 was the oldest of the 8 held. The next held ones follow without a gap as long as the grabber
+  // keeps up: by the i-th grab after id2, fewer than i periods later, at most i new exposures can have
+  // pushed out held ones. A grab that came later than that (a slow, instrumented build on a busy
+  // machine) may rightly find its exposure gone, and is only checked to move forward.
+  const auto period = std::chrono::duration<double>(1.0 / c.frameRateHz);
   std::vector<int64_t> ids{id2};
-  for (int i = 0; i < 6; ++i) ids.push_back(grab().first);
-  for (size_t i = 1; i < ids.size(); ++i) EXPECT_EQ(ids[i], ids[i - 1] + 1) << "a held exposure was lost";
+  int checked = 0;
+  for (int i = 1; i <= 6; ++i) {
+    ids.push_back(grab().first);
+    const bool keptUp = std::chrono::steady_clock::now() - before2 < i * period;
+    if (keptUp) {
+      ++checked;
+      EXPECT_EQ(ids.back(), ids[ids.size() - 2] + 1) << "a held exposure was lost (grab " << i << ")";
+    } else {
+      EXPECT_GT(ids.back(), ids[ids.size() - 2]) << "grab " << i;
+    }
+  }
+  std::printf("[ sim cam  ] %d of 6 grabs after frame %lld came in time to be checked for a gap\n", checked,
+              static_cast<long long>(id2));
   // Positions follow the stage at the exposures, late or not (10 µm: the encoder's error at 0.5 mm/s
   // is far below that; a frame rendered at its fetch time would be off by up to 0.2 mm).
   std::printf("[ sim cam  ] frames %lld, %lld, %lld: %.4f, %.4f, %.4f mm\n", static_cast<long long>(id0),
