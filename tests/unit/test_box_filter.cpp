@@ -57,7 +57,6 @@ TEST(WindowFilter, MinFilterMatchesErode) {
   }
 }
 
-
 // The padded horizontal minimum (the matcher's integer search) equals the clipped one at every span the
 // config allows and at row lengths around whole vectors, for 16- and 32-bit keys.
 template <class T> void expectPaddedRowMinEqualsRowMin() {
