@@ -14,7 +14,7 @@ set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;
 # The matcher's row loops clamp and select floats and take square roots: the same reasons (matcher.cpp
 # reads neither either). No FMA contraction in the matcher and the window filters: their AVX-512 clone
 # has FMA, the others do not, and all must give the same bits (core/simd_clones.h).
-set_source_files_properties(matcher.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math;-ffp-contract=off")
+set_source_files_properties(matcher.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math;-ffp-contract=off;-mtune-ctrl=use_gather")
 set_source_files_properties(box_filter.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)

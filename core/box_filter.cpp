@@ -77,34 +77,44 @@ ICI_SIMD_CLONES void WindowFilter::columnMean(double *__restrict colSum, const f
 ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
   CV_Assert(src.type() == CV_32FC1 && side >= 1 && side % 2 == 1 && src.data != dst.data);
   const int rows = src.rows, cols = src.cols, r = side / 2;
-  horiz_.create(rows, cols, CV_32F);
   dst.create(rows, cols, CV_32F);
   reflect_.resize(static_cast<size_t>(rows + 2 * r + 2));
+  for (int i = -r - 1; i <= rows + r; ++i) reflect_[static_cast<size_t>(i + r + 1)] = reflectIndex(i, rows);
   auto at = [&](int i) { return reflect_[static_cast<size_t>(i + r + 1)]; };
 
-  // Horizontal running sums, four rows at a time (rowSums).
-  constexpr int kLanes = 4;
-  for (int v0 = 0; v0 < rows; v0 += kLanes) {
-    const int lanes = std::min(kLanes, rows - v0);
-    const float *s[kLanes];
-    float *h[kLanes];
-    for (int j = 0; j < lanes; ++j) {
-      s[j] = src.ptr<float>(v0 + j);
-      h[j] = horiz_.ptr<float>(v0 + j);
+  // The horizontal sums (rowSums) of the rows the vertical pass needs, made as it needs them into a ring
+  // of side + 1 rows tagged with their source row, so they are read back from cache. A row the ring no
+  // longer holds (a reflected row near the bottom) is made again. The two rows one step reads never
+  // share a slot: they are 2r + 1 rows apart inside the image and 1 to 2r apart where one is reflected
+  // (checked below).
+  const int ringRows = side + 1;
+  const auto len = static_cast<size_t>(cols);
+  ring_.resize(len * static_cast<size_t>(ringRows));
+  ringTag_.assign(static_cast<size_t>(ringRows), -1);
+  auto horizontal = [&](int row) -> const float * {
+    const auto slot = static_cast<size_t>(row % ringRows);
+    float *h = ring_.data() + slot * len;
+    if (ringTag_[slot] != row) {
+      const float *s = src.ptr<float>(row);
+      rowSums(&s, &h, 1, cols, r);
+      ringTag_[slot] = row;
     }
-    rowSums(s, h, lanes, cols, r);
-  }
-  // Vertical running sums per column. Reflected row indices for positions -r - 1 .. rows + r.
-  for (int i = -r - 1; i <= rows + r; ++i) reflect_[static_cast<size_t>(i + r + 1)] = reflectIndex(i, rows);
-  colSum_.assign(static_cast<size_t>(cols), 0.0);
+    return h;
+  };
+  // Vertical running sums per column, over reflected row indices −r − 1 .. rows + r.
+  colSum_.assign(len, 0.0);
   for (int i = -r; i <= r; ++i) {
-    const float *h = horiz_.ptr<float>(at(i));
+    const float *h = horizontal(at(i));
     for (int u = 0; u < cols; ++u) colSum_[static_cast<size_t>(u)] += h[u];
   }
   const double norm = 1.0 / (static_cast<double>(side) * side);
   for (int v = 0; v < rows; ++v) {
-    const float *add = v > 0 ? horiz_.ptr<float>(at(v + r)) : nullptr;
-    const float *sub = v > 0 ? horiz_.ptr<float>(at(v - r - 1)) : nullptr;
+    const float *sub = nullptr, *add = nullptr;
+    if (v > 0) {
+      sub = horizontal(at(v - r - 1));
+      add = horizontal(at(v + r));
+      CV_Assert(ringTag_[static_cast<size_t>(at(v - r - 1) % ringRows)] == at(v - r - 1));
+    }
     columnMean(colSum_.data(), add, sub, dst.ptr<float>(v), cols, norm);
   }
 }

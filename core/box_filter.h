@@ -45,7 +45,9 @@ private:
   // whose sums the caller starts), then mean[u] = colSum[u] · norm rounded to float.
   static void columnMean(double *colSum, const float *add, const float *sub, float *mean, int cols, double norm);
 
-  cv::Mat horiz_;             // horizontal pass
+  cv::Mat horiz_;             // minFilter: horizontal pass
+  std::vector<float> ring_;    // boxMean: horizontal sums of the last side + 1 rows
+  std::vector<int> ringTag_;   // ... the source row each ring slot holds (−1: none)
   std::vector<double> colSum_; // vertical running sums
   std::vector<int> reflect_;  // reflected index table
   std::vector<int> rowReflect_; // rowSums' reflected column table, for rowReflectCols_ and rowReflectR_

@@ -66,42 +66,61 @@ const LanczosTable &lanczos() {
   return table;
 }
 
-// dst(v, u) = src(v + shift + d(v, u), u), Lanczos-4 interpolated; NaN where the sample falls outside
-// the frame. `disp(v)` returns a pointer to the row of per-pixel offsets d, or nullptr for a constant
-// `offset`. (The integer search interpolates linearly, once per pair: PairMatcher::quantize.)
-template <class DispRow>
-void warpV(const cv::Mat &src, cv::Mat &dst, float shift, float offset, DispRow disp) {
-  const int rows = src.rows;
-  const int cols = src.cols;
-  dst.create(src.size(), CV_32F);
-  const LanczosTable &lt = lanczos();
+// One row of the refinement's warp: out[u] = src(v + shift + d[u], u) (vShift = v + shift), Lanczos-4
+// interpolated along v, with the taps' rows clamped to the frame; NaN where v + shift + d[u] falls
+// outside it. `col` is src's first element. Blocks of kBlock columns whose taps all start on one row
+// (the common case: the disparity changes slowly along u) read the 8 rows as contiguous vectors; other
+// blocks, and the last columns, gather each tap. Only the weights are gathered in the former; both are
+// gathers over computed indices, which the AVX2 and AVX-512 clones vectorise (matcher.cpp is compiled with
+// GCC's gathers enabled). Every path sums the taps in the same order, so all give the same bits.
+ICI_SIMD_CLONES void warpRow(const float *__restrict col, size_t stride, int rows, int cols, float vShift,
+                             const float *__restrict d, float *__restrict out) {
+  constexpr int kBlock = 16;
+  const float *w = lanczos().w[0];
   const float maxY = static_cast<float>(rows - 1);
-  const size_t stride = src.step1();
-  for (int v = 0; v < rows; ++v) {
-    const float *dr = disp(v);
-    float *out = dst.ptr<float>(v);
-    for (int u = 0; u < cols; ++u) {
-      const float y = static_cast<float>(v) + shift + (dr ? dr[u] : offset);
-      if (!(y >= 0.0f && y <= maxY)) {
-        out[u] = NAN;
-        continue;
-      }
-      const int y0 = static_cast<int>(y);
-      const float t = y - static_cast<float>(y0);
-      const float *w = lt.w[static_cast<int>(t * kFrac + 0.5f)];
+  const auto step = static_cast<int32_t>(stride);
+  auto gathered = [&](int u) { // one column, every tap gathered
+    const float y = vShift + d[u];
+    const bool inside = y >= 0.0f && y <= maxY;
+    const float ys = inside ? y : 0.0f;
+    const auto y0 = static_cast<int32_t>(ys);
+    const float t = ys - static_cast<float>(y0);
+    const int32_t wAt = static_cast<int32_t>(t * kFrac + 0.5f) * kTaps;
+    float acc = 0.0f;
+#pragma GCC unroll 8
+    for (int k = 0; k < kTaps; ++k) {
+      const int32_t yy = std::min(std::max(y0 + k - 3, 0), rows - 1);
+      acc += w[wAt + k] * col[yy * step + u];
+    }
+    out[u] = inside ? acc : NAN;
+  };
+  int u = 0;
+  for (; u + kBlock <= cols; u += kBlock) {
+    int32_t y0[kBlock], wAt[kBlock];
+    int32_t lo = std::numeric_limits<int32_t>::max(), hi = std::numeric_limits<int32_t>::min(), outside = 0;
+    for (int l = 0; l < kBlock; ++l) {
+      const float y = vShift + d[u + l];
+      const bool inside = y >= 0.0f && y <= maxY;
+      const float ys = inside ? y : 0.0f;
+      y0[l] = static_cast<int32_t>(ys);
+      wAt[l] = static_cast<int32_t>((ys - static_cast<float>(y0[l])) * kFrac + 0.5f) * kTaps;
+      lo = std::min(lo, y0[l]);
+      hi = std::max(hi, y0[l]);
+      outside |= !inside;
+    }
+    if (lo != hi || outside || lo < 3 || lo + 4 >= rows) {
+      for (int l = 0; l < kBlock; ++l) gathered(u + l);
+      continue;
+    }
+    const float *r0 = col + static_cast<std::ptrdiff_t>(lo - 3) * step + u;
+    for (int l = 0; l < kBlock; ++l) {
       float acc = 0.0f;
-      if (y0 >= 3 && y0 + 4 < rows) {
-        const float *col = src.ptr<float>(y0 - 3) + u;
-        for (int k = 0; k < kTaps; ++k) acc += w[k] * col[k * stride];
-      } else {
-        for (int k = 0; k < kTaps; ++k) {
-          const int yy = std::clamp(y0 + k - 3, 0, rows - 1);
-          acc += w[k] * src.ptr<float>(yy)[u];
-        }
-      }
-      out[u] = acc;
+#pragma GCC unroll 8
+      for (int k = 0; k < kTaps; ++k) acc += w[wAt[l] + k] * r0[static_cast<std::ptrdiff_t>(k) * step + l];
+      out[u + l] = acc;
     }
   }
+  for (; u < cols; ++u) gathered(u);
 }
 
 // Branch-free selection, bit for bit the same as `m ? a : b` for a mask m of all ones or all zeros: GCC
@@ -502,6 +521,25 @@ inline void loadN(F8 &x, const float *p, int n, float fill = 0.0f) {
 }
 inline void storeN(float *p, const F8 &x, int n) { std::memcpy(p, &x, sizeof(float) * static_cast<size_t>(n)); }
 
+// One row of the refinement's linearisation at the current estimate f, from the reference a, the warped
+// target b and the reference's gradient g: the residual e = a − b (NaN where b is), and the terms of the
+// normal equations g·e + g²·f, g² and the residual energy e² (0, 0, kInvalidCost where b is NaN).
+ICI_SIMD_CLONES void linearizeRow(const float *__restrict a, const float *__restrict b, const float *__restrict g,
+                                  const float *__restrict f, int cols, float *__restrict e, float *__restrict pr,
+                                  float *__restrict gg, float *__restrict ee) {
+  for (int u = 0; u < cols; ++u) {
+    const int32_t ok = finiteMask(b[u]);
+    const float ev = pick(ok, a[u] - b[u], 0.0f);
+    e[u] = pick(ok, ev, NAN);
+    // Gauss–Newton for one disparity per window, each pixel linearised at its own current estimate
+    // f: δ = Σ g²·f + Σ g·e over Σ g². (The plain update f + Σ g·e / Σ g² would keep each pixel's
+    // deviation from its window mean forever, and with it the noise of the cascade prediction.)
+    pr[u] = pick(ok, g[u] * ev + g[u] * g[u] * f[u], 0.0f);
+    gg[u] = pick(ok, g[u] * g[u], 0.0f);
+    ee[u] = pick(ok, ev * ev, kInvalidCost);
+  }
+}
+
 // The refinement's update of one pixel from the solution q of its chosen window (kNoSolution: that
 // window's Σg² ≤ 1e-12) and its own current estimate f: q, else f, clamped to f ± 0.5; NaN where the
 // pixel's own partner lies outside the target (e not finite).
@@ -512,74 +550,85 @@ inline float refined(float q, float f, float e) {
   return pick(finiteMask(e), clamped, NAN);
 }
 
-// The refinement's shiftable-window choice and update for the columns [uLo, uHi) of one row: each pixel
-// takes the solution q of the window, among those containing it, whose residual is lowest: its own
-// (resCentre, qCentre) or a neighbour's (res[i][u + du], sol[i][u + du], scanned row by row, du
-// ascending; the first of equal residuals wins); then refined(). kGroup vectors side by side hide the
-// latency of each step's compare and blends.
-ICI_SIMD_CLONES void neighbourUpdate(const float *resCentre, const float *qCentre, const float *const *res,
-                                     const float *const *sol, int nRows, int reach, int uLo, int uHi,
-                                     const float *f, const float *e, float *dp) {
-  constexpr int kGroup = 4;
-  int u = uLo;
-  auto finish = [&](int at, const F8 &q) {
-    F8 fv, ev;
-    std::memcpy(&fv, f + at, sizeof fv);
-    std::memcpy(&ev, e + at, sizeof ev);
+// The refinement's shiftable-window choice: each pixel takes the solution q of the window, among those
+// containing it, whose residual is lowest: its own, else the first of the lowest in scan order (rows
+// ascending, then du ascending) among its neighbours' within ±reach, if that is strictly lower than its
+// own. The choice is separable and done in two passes that give exactly what the 2-D scan gives: the
+// first pass takes each row's lowest over du (the first of equals), the second the lowest of those over
+// the rows (the first of equals, so the first in scan order), then compares with the centre. NaN and +∞
+// residuals are never chosen, as in the scan; a row's ends are padded with +∞. (2·reach + 1 compares per
+// pixel and pass instead of (2·reach + 1)² in one.)
+
+// Pass 1 over one row: hr[u], hs[u] = the lowest of res[u − reach .. u + reach] and its solution. `res`
+// and `sol` are padded rows valid on [−reach, cols + reach), res being +∞ outside the row's columns.
+ICI_SIMD_CLONES void neighbourRowMin(const float *res, const float *sol, int reach, int cols, float *__restrict hr,
+                                     float *__restrict hs) {
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  int u = 0;
+  for (; u + kLanes <= cols; u += kLanes) {
+    F8 best = F8{} + kInf, q = F8{} + 0.0f;
+    for (int du = -reach; du <= reach; ++du) {
+      F8 x, y;
+      std::memcpy(&x, res + u + du, sizeof x);
+      std::memcpy(&y, sol + u + du, sizeof y);
+      const I8 lower = x < best;
+      best = lower ? x : best;
+      q = lower ? y : q;
+    }
+    std::memcpy(hr + u, &best, sizeof best);
+    std::memcpy(hs + u, &q, sizeof q);
+  }
+  for (; u < cols; ++u) {
+    float best = kInf, q = 0.0f;
+    for (int du = -reach; du <= reach; ++du) {
+      const float x = res[u + du];
+      q = x < best ? sol[u + du] : q;
+      best = x < best ? x : best;
+    }
+    hr[u] = best;
+    hs[u] = q;
+  }
+}
+
+// Pass 2 and the update of one row: over the nRows rows of pass 1 that lie in the frame (in order), the
+// lowest and its solution; the centre's own (resCentre, qCentre) unless that is strictly lower; then
+// refined().
+ICI_SIMD_CLONES void neighbourUpdate(const float *resCentre, const float *qCentre, const float *const *hr,
+                                     const float *const *hs, int nRows, int cols, const float *f, const float *e,
+                                     float *dp) {
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  int u = 0;
+  for (; u + kLanes <= cols; u += kLanes) {
+    F8 best = F8{} + kInf, q = F8{} + 0.0f;
+    for (int i = 0; i < nRows; ++i) {
+      F8 x, y;
+      std::memcpy(&x, hr[i] + u, sizeof x);
+      std::memcpy(&y, hs[i] + u, sizeof y);
+      const I8 lower = x < best;
+      best = lower ? x : best;
+      q = lower ? y : q;
+    }
+    F8 rc, qc, fv, ev;
+    std::memcpy(&rc, resCentre + u, sizeof rc);
+    std::memcpy(&qc, qCentre + u, sizeof qc);
+    std::memcpy(&fv, f + u, sizeof fv);
+    std::memcpy(&ev, e + u, sizeof ev);
+    q = best < rc ? q : qc;
     const F8 solved = q == kNoSolution ? fv : q;
     F8 clamped = solved < fv - 0.5f ? fv - 0.5f : solved;
     clamped = fv + 0.5f < clamped ? fv + 0.5f : clamped;
     const I8 finite = (ev >= -std::numeric_limits<float>::max()) & (ev <= std::numeric_limits<float>::max());
     const F8 d = finite ? clamped : F8{} + NAN;
-    std::memcpy(dp + at, &d, sizeof d);
-  };
-  for (; u + kGroup * kLanes <= uHi; u += kGroup * kLanes) {
-    F8 best[kGroup], q[kGroup];
-#pragma GCC unroll 4
-    for (int g = 0; g < kGroup; ++g) {
-      std::memcpy(&best[g], resCentre + u + g * kLanes, sizeof(F8));
-      std::memcpy(&q[g], qCentre + u + g * kLanes, sizeof(F8));
+    std::memcpy(dp + u, &d, sizeof d);
+  }
+  for (; u < cols; ++u) {
+    float best = kInf, q = 0.0f;
+    for (int i = 0; i < nRows; ++i) {
+      const float x = hr[i][u];
+      q = x < best ? hs[i][u] : q;
+      best = x < best ? x : best;
     }
-    for (int i = 0; i < nRows; ++i)
-      for (int du = -reach; du <= reach; ++du) {
-        const float *pr = res[i] + u + du, *ps = sol[i] + u + du;
-#pragma GCC unroll 4
-        for (int g = 0; g < kGroup; ++g) {
-          F8 x, y;
-          std::memcpy(&x, pr + g * kLanes, sizeof x);
-          std::memcpy(&y, ps + g * kLanes, sizeof y);
-          const I8 lower = x < best[g];
-          best[g] = lower ? x : best[g];
-          q[g] = lower ? y : q[g];
-        }
-      }
-#pragma GCC unroll 4
-    for (int g = 0; g < kGroup; ++g) finish(u + g * kLanes, q[g]);
-  }
-  for (; u + kLanes <= uHi; u += kLanes) { // the same, one vector at a time
-    F8 best, q;
-    std::memcpy(&best, resCentre + u, sizeof best);
-    std::memcpy(&q, qCentre + u, sizeof q);
-    for (int i = 0; i < nRows; ++i)
-      for (int du = -reach; du <= reach; ++du) {
-        F8 x, y;
-        std::memcpy(&x, res[i] + u + du, sizeof x);
-        std::memcpy(&y, sol[i] + u + du, sizeof y);
-        const I8 lower = x < best;
-        best = lower ? x : best;
-        q = lower ? y : q;
-      }
-    finish(u, q);
-  }
-  for (; u < uHi; ++u) { // ... and one column at a time
-    float best = resCentre[u], q = qCentre[u];
-    for (int i = 0; i < nRows; ++i)
-      for (int du = -reach; du <= reach; ++du) {
-        const float x = res[i][u + du];
-        q = x < best ? sol[i][u + du] : q;
-        best = x < best ? x : best;
-      }
-    dp[u] = refined(q, f[u], e[u]);
+    dp[u] = refined(best < resCentre[u] ? q : qCentre[u], f[u], e[u]);
   }
 }
 
@@ -1143,28 +1192,16 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   prod_.create(ref.size(), CV_32F);
   g2_.create(ref.size(), CV_32F);
   e2_.create(ref.size(), CV_32F);
+  warped_.resize(static_cast<size_t>(cols));
+  CV_Assert(tgt.step1() * static_cast<size_t>(rows) < static_cast<size_t>(std::numeric_limits<int32_t>::max()));
   for (int it = 0; it < std::max(1, params_.refineIterations); ++it) {
-    warpV(tgt, warped_, shift, 0.0f, [&](int v) { return fused_.ptr<float>(v); });
     for (int v = 0; v < rows; ++v) {
-      const float *__restrict a = ref.ptr<float>(v);
-      const float *__restrict b = warped_.ptr<float>(v);
-      const float *__restrict g = refGradV.ptr<float>(v);
-      float *__restrict e = err_.ptr<float>(v);
-      float *__restrict pr = prod_.ptr<float>(v);
-      float *__restrict gg = g2_.ptr<float>(v);
-      float *__restrict ee = e2_.ptr<float>(v);
-      const float *__restrict fr = fused_.ptr<float>(v);
-      for (int u = 0; u < cols; ++u) {
-        const int32_t ok = finiteMask(b[u]);
-        const float ev = pick(ok, a[u] - b[u], 0.0f);
-        e[u] = pick(ok, ev, NAN);
-        // Gauss–Newton for one disparity per window, each pixel linearised at its own current estimate
-        // f: δ = Σ g²·f + Σ g·e over Σ g². (The plain update f + Σ g·e / Σ g² would keep each pixel's
-        // deviation from its window mean forever, and with it the noise of the cascade prediction.)
-        pr[u] = pick(ok, g[u] * ev + g[u] * g[u] * fr[u], 0.0f);
-        gg[u] = pick(ok, g[u] * g[u], 0.0f);
-        ee[u] = pick(ok, ev * ev, kInvalidCost);
-      }
+      // The target warped to the current estimate, tgt(v + shift + f, u), one row at a time into a
+      // buffer that stays in cache.
+      warpRow(tgt.ptr<float>(), tgt.step1(), rows, cols, static_cast<float>(v) + shift, fused_.ptr<float>(v),
+              warped_.data());
+      linearizeRow(ref.ptr<float>(v), warped_.data(), refGradV.ptr<float>(v), fused_.ptr<float>(v), cols,
+                   err_.ptr<float>(v), prod_.ptr<float>(v), g2_.ptr<float>(v), e2_.ptr<float>(v));
     }
     const bool last = it + 1 >= params_.refineIterations;
     for (int c = 0; c < nCh; ++c) {
@@ -1184,45 +1221,51 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
       }
       // The planes read at the chosen window's centre, by element index (all are continuous, ref's size).
       const float *solAt = box_.ptr<float>();
-      const float *resAt = reach > 0 ? resid_[c].ptr<float>() : nullptr;
       CV_Assert(box_.isContinuous() && (reach == 0 || resid_[c].isContinuous()));
       const auto stride = static_cast<std::ptrdiff_t>(cols);
-      // Interior columns, whose neighbourhood lies inside the row, in vector registers (neighbourUpdate);
-      // the border columns, where it is cut at the row's ends, one by one in the same scan order.
-      const int uLo = std::min(reach, cols), uHi = std::max(uLo, cols - reach);
-      const float *resRows[kMaxSpan], *solRows[kMaxSpan];
-      CV_Assert(2 * reach + 1 <= kMaxSpan);
-      for (int v = 0; v < rows; ++v) {
-        const float *f = fused_.ptr<float>(v);
-        const float *e = err_.ptr<float>(v);
-        float *dp = disp_[c].ptr<float>(v);
-        const std::ptrdiff_t rowAt = static_cast<std::ptrdiff_t>(v) * stride;
-        int nRows = 0;
-        for (int dv = -reach; dv <= reach && reach > 0; ++dv) {
-          const int vv = v + dv;
-          if (vv < 0 || vv >= rows) continue;
-          resRows[nRows] = resAt + static_cast<std::ptrdiff_t>(vv) * stride;
-          solRows[nRows++] = solAt + static_cast<std::ptrdiff_t>(vv) * stride;
-        }
-        if (reach == 0) { // every pixel keeps its own window (and resid_ may not be computed)
-          const float *q = solAt + rowAt;
+      if (reach == 0) { // every pixel keeps its own window (and resid_ may not be computed)
+        for (int v = 0; v < rows; ++v) {
+          const float *f = fused_.ptr<float>(v);
+          const float *e = err_.ptr<float>(v);
+          const float *q = solAt + static_cast<std::ptrdiff_t>(v) * stride;
+          float *dp = disp_[c].ptr<float>(v);
           for (int u = 0; u < cols; ++u) dp[u] = refined(q[u], f[u], e[u]);
-          continue;
         }
-        neighbourUpdate(resAt + rowAt, solAt + rowAt, resRows, solRows, nRows, reach, uLo, uHi, f, e, dp);
-        for (int u = 0; u < cols; ++u) {
-          if (u == uLo) u = uHi;
-          if (u >= cols) break;
-          float best = resAt[rowAt + u], q = solAt[rowAt + u];
-          for (int i = 0; i < nRows; ++i)
-            for (int du = -reach; du <= reach; ++du) {
-              const int uu = u + du;
-              if (uu < 0 || uu >= cols || !(resRows[i][uu] < best)) continue;
-              best = resRows[i][uu];
-              q = solRows[i][uu];
-            }
-          dp[u] = refined(q, f[u], e[u]);
+        continue;
+      }
+      // Pass 1 of the choice (neighbourRowMin) for rows v + reach as row v is updated, in a ring of
+      // 2·reach + 1 rows; each row's residual and solution are first copied into padded rows.
+      const float *resAt = resid_[c].ptr<float>();
+      const int span = 2 * reach + 1;
+      CV_Assert(span <= kMaxSpan);
+      const size_t rowLen = paddedSize<float>(cols);
+      nbPadRes_.resize(rowLen);
+      nbPadSol_.resize(rowLen);
+      nbMin_.resize(rowLen * static_cast<size_t>(span));
+      nbSol_.resize(rowLen * static_cast<size_t>(span));
+      float *padRes = paddedRow(nbPadRes_), *padSol = paddedRow(nbPadSol_);
+      std::fill(padRes - reach, padRes, std::numeric_limits<float>::infinity());
+      std::fill(padRes + cols, padRes + cols + reach, std::numeric_limits<float>::infinity());
+      std::fill(padSol - reach, padSol, 0.0f);
+      std::fill(padSol + cols, padSol + cols + reach, 0.0f);
+      auto slot = [&](std::vector<float> &ring, int vv) { return ring.data() + static_cast<size_t>(vv % span) * rowLen; };
+      int next = 0; // the next row for pass 1
+      const float *hr[kMaxSpan], *hs[kMaxSpan];
+      for (int v = 0; v < rows; ++v) {
+        for (; next <= std::min(rows - 1, v + reach); ++next) {
+          const std::ptrdiff_t at = static_cast<std::ptrdiff_t>(next) * stride;
+          std::copy_n(resAt + at, cols, padRes);
+          std::copy_n(solAt + at, cols, padSol);
+          neighbourRowMin(padRes, padSol, reach, cols, slot(nbMin_, next), slot(nbSol_, next));
         }
+        int nRows = 0;
+        for (int vv = std::max(0, v - reach); vv <= std::min(rows - 1, v + reach); ++vv, ++nRows) {
+          hr[nRows] = slot(nbMin_, vv);
+          hs[nRows] = slot(nbSol_, vv);
+        }
+        const std::ptrdiff_t rowAt = static_cast<std::ptrdiff_t>(v) * stride;
+        neighbourUpdate(resAt + rowAt, solAt + rowAt, hr, hs, nRows, cols, fused_.ptr<float>(v), err_.ptr<float>(v),
+                        disp_[c].ptr<float>(v));
       }
     }
     if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_, sample_) / std::sqrt(2.0));

@@ -120,9 +120,11 @@ private:
   MatchParams params_;
   double noiseSigma_ = 0.0;
   // Scratch, reused between calls.
-  cv::Mat warped_, err_, prod_, box_, g2_, e2_, fused_;
+  std::vector<float> warped_;                 // one row of the warped target
+  cv::Mat err_, prod_, box_, g2_, e2_, fused_;
   std::vector<cv::Mat> hess_, resid_;
   std::vector<float> sample_;
+  std::vector<float> nbPadRes_, nbPadSol_, nbMin_, nbSol_; // the shiftable-window choice's rows
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
   std::vector<float *> dispAt_;               // per channel: the planes above by element index

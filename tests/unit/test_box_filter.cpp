@@ -24,8 +24,11 @@ cv::Mat noise(int rows, int cols, int seed) {
 
 TEST(WindowFilter, BoxMeanMatchesOpenCvReflect) {
   ici::WindowFilter f;
-  for (const cv::Size size : {cv::Size(37, 23), cv::Size(5, 3), cv::Size(1, 9), cv::Size(64, 1)}) {
-    for (int side : {1, 3, 5, 9}) {
+  // Rows fewer than, equal to and a few more than the window's: the vertical pass's ring of horizontal
+  // sums then holds reflected rows, and a row may be needed again after the ring dropped it.
+  for (const cv::Size size : {cv::Size(37, 23), cv::Size(5, 3), cv::Size(1, 9), cv::Size(64, 1), cv::Size(19, 2),
+                              cv::Size(19, 10), cv::Size(19, 12), cv::Size(19, 17)}) {
+    for (int side : {1, 3, 5, 9, 11, 15}) {
       const cv::Mat src = noise(size.height, size.width, side);
       cv::Mat ours, theirs;
       f.boxMean(src, ours, side);
