@@ -1269,7 +1269,7 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
       }
     }
     if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_, sample_) / std::sqrt(2.0));
-    fuseChannels();
+    if (!last) fuseChannels(); // the next iteration's estimate (step 3 fuses the channels itself)
   }
 
   // 3. Per-channel confidence from the noise model, then fusion over channels (DESIGN §4.3).
