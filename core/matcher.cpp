@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 
 #include <opencv2/imgproc.hpp>
 
@@ -158,25 +159,34 @@ inline uint16_t toFixed(float x, float scale) {
 }
 
 // One row of PairMatcher::quantize: aq = a · scale and bq = (b0 interpolated towards b1 by t) · scale,
-// rounded, with ak, bk = 1 where finite (and 0 in aq, bq elsewhere). Returns bit 0: all of a finite,
-// bit 1: all of b.
+// rounded, with ak, bk = 1 where finite (and 0 in aq, bq elsewhere); ak, bk may be null (not written).
+// Returns bit 0: all of a finite, bit 1: all of b.
 ICI_SIMD_CLONES int quantizeRow(const float *__restrict a, const float *__restrict b0, const float *__restrict b1,
                                 float t, float scale, uint16_t *__restrict aq, uint16_t *__restrict bq,
                                 uint8_t *__restrict ak, uint8_t *__restrict bk, int cols) {
   int32_t aAll = -1, bAll = -1;
-  auto one = [&](int u, float b) {
+  auto one = [&](int u, float b, auto masks) {
     const int32_t ma = finiteMask(a[u]), mb = finiteMask(b);
     aq[u] = toFixed(pick(ma, a[u], 0.0f), scale);
     bq[u] = toFixed(pick(mb, b, 0.0f), scale);
-    ak[u] = static_cast<uint8_t>(ma & 1);
-    bk[u] = static_cast<uint8_t>(mb & 1);
+    if constexpr (decltype(masks)::value) {
+      ak[u] = static_cast<uint8_t>(ma & 1);
+      bk[u] = static_cast<uint8_t>(mb & 1);
+    }
     aAll &= ma;
     bAll &= mb;
   };
-  if (t > 0.0f) // (two loops: under one condition GCC masks every load of b1)
-    for (int u = 0; u < cols; ++u) one(u, (1.0f - t) * b0[u] + t * b1[u]);
+  // (Separate loops: under one condition GCC masks every load of b1, and every store of the masks.)
+  auto run = [&](auto masks) {
+    if (t > 0.0f)
+      for (int u = 0; u < cols; ++u) one(u, (1.0f - t) * b0[u] + t * b1[u], masks);
+    else
+      for (int u = 0; u < cols; ++u) one(u, b0[u], masks);
+  };
+  if (ak != nullptr)
+    run(std::true_type{});
   else
-    for (int u = 0; u < cols; ++u) one(u, b0[u]);
+    run(std::false_type{});
   return (aAll & 1) | ((bAll & 1) << 1);
 }
 
@@ -792,8 +802,10 @@ void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, 
       const float *b1 = tgt.ptr<float>(std::min(v + 1, rows - 1));
       uint16_t *aq = refQ_.ptr<uint16_t>(v);
       uint16_t *bq = tgtQ_.ptr<uint16_t>(v);
-      uint8_t *ak = refOk_.ptr<uint8_t>(v);
-      uint8_t *bk = tgtOk_.ptr<uint8_t>(v);
+      // Without a prediction the masks are read only in rows that lack partners (diffRow): they are
+      // written below where some row does.
+      uint8_t *ak = havePred ? refOk_.ptr<uint8_t>(v) : nullptr;
+      uint8_t *bk = havePred ? tgtOk_.ptr<uint8_t>(v) : nullptr;
       const int all = quantizeRow(a, b0, b1, t, scale, aq, bq, ak, bk, cols);
       refRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all & 1);
       tgtRowOk_[static_cast<size_t>(v)] = static_cast<uint8_t>(all >> 1);
@@ -804,12 +816,26 @@ void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, 
         q[u] = std::abs(p[u]) < 1e6f ? static_cast<int32_t>(std::lround(p[u])) : kNoPartner;
     }
   };
-  if (searchBands_ == 1) {
+  if (searchBands_ == 1)
     quantizeRows(0, rows);
-    return;
+  else
+    cv::parallel_for_(
+        cv::Range(0, rows), [&](const cv::Range &range) { quantizeRows(range.start, range.end); }, searchBands_);
+  if (havePred) return;
+  // Some pixel lacks a value: diffRow then reads the masks of that row and of the rows it pairs with, so
+  // all are written (1 throughout in the rows that are whole).
+  const auto allOk = [](const std::vector<uint8_t> &ok) { return std::find(ok.begin(), ok.end(), 0) == ok.end(); };
+  if (allOk(refRowOk_) && allOk(tgtRowOk_)) return;
+  for (int v = 0; v < rows; ++v) {
+    const size_t i = static_cast<size_t>(v);
+    if (refRowOk_[i] && tgtRowOk_[i]) {
+      std::fill_n(refOk_.ptr<uint8_t>(v), cols, uint8_t{1});
+      std::fill_n(tgtOk_.ptr<uint8_t>(v), cols, uint8_t{1});
+      continue;
+    }
+    quantizeRow(ref.ptr<float>(v), tgt.ptr<float>(v), tgt.ptr<float>(std::min(v + 1, rows - 1)), t, scale,
+                refQ_.ptr<uint16_t>(v), tgtQ_.ptr<uint16_t>(v), refOk_.ptr<uint8_t>(v), tgtOk_.ptr<uint8_t>(v), cols);
   }
-  cv::parallel_for_(
-      cv::Range(0, rows), [&](const cv::Range &range) { quantizeRows(range.start, range.end); }, searchBands_);
 }
 
 uint8_t PairMatcher::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const {

@@ -206,5 +206,17 @@ TEST(Matcher, TheStreamedSearchEqualsTheCostVolume) {
       EXPECT_EQ(streamed.lastNoiseSigma(), volume.lastNoiseSigma()) << "case " << n;
       EXPECT_EQ(banded.lastNoiseSigma(), volume.lastNoiseSigma()) << "case " << n << " in bands";
     }
+    // Without a prediction, the search skips the per-pixel masks of values where every row is whole
+    // and writes them only when some row is not. A prediction of 0 everywhere asks for the same search
+    // through the path that always writes them: the bits must agree.
+    if (k.prediction == 0) {
+      ici::PairMatcher zeroPred(params);
+      ici::PairEstimate d;
+      zeroPred.match(ref, grad, tgt, k.shift, cv::Mat(k.rows, k.cols, CV_32F, cv::Scalar(0.0)), k.lo, k.hi, d);
+      for (const auto &[x, y] : {std::pair{&a.disparity, &d.disparity}, std::pair{&a.confidence, &d.confidence}}) {
+        ASSERT_EQ(x->size(), y->size()) << "case " << n;
+        EXPECT_EQ(std::memcmp(x->data, y->data, x->total() * x->elemSize()), 0) << "case " << n << " with prediction 0";
+      }
+    }
   }
 }
