@@ -25,7 +25,7 @@ inline __attribute__((always_inline)) void tapSums(const float *__restrict s, fl
 }
 } // namespace
 
-ICI_SIMD_CLONES void WindowFilter::rowSums(const float *const *src, float *const *dst, int n, int cols, int r) {
+ICI_SIMD_CLONES void WindowFilter::rowSums(const float *src, float *dst, int cols, int r) {
   if (cols != rowReflectCols_ || r != rowReflectR_) {
     // Reflected column indices for positions -r - 1 .. cols + r.
     rowReflect_.resize(static_cast<size_t>(cols + 2 * r + 2));
@@ -36,28 +36,25 @@ ICI_SIMD_CLONES void WindowFilter::rowSums(const float *const *src, float *const
   const int *table = rowReflect_.data() + r + 1;
   padded_.resize(static_cast<size_t>(cols + 2 * r));
   float *pad = padded_.data() + r;
-  for (int j = 0; j < n; ++j) {
-    // The row with its reflected borders, then every window's sum.
-    std::copy_n(src[j], cols, pad);
-    for (int i = 1; i <= r; ++i) {
-      pad[-i] = src[j][table[-i]];
-      pad[cols - 1 + i] = src[j][table[cols - 1 + i]];
-    }
-    float *h = dst[j];
-    switch (r) {
-    case 0: std::copy_n(pad, cols, h); break;
-    case 1: tapSums<1>(pad, h, cols); break;
-    case 2: tapSums<2>(pad, h, cols); break;
-    case 3: tapSums<3>(pad, h, cols); break;
-    case 4: tapSums<4>(pad, h, cols); break;
-    case 5: tapSums<5>(pad, h, cols); break;
-    case 6: tapSums<6>(pad, h, cols); break;
-    case 7: tapSums<7>(pad, h, cols); break;
-    default:
-      std::copy_n(pad - r, cols, h);
-      for (int i = -r + 1; i <= r; ++i)
-        for (int u = 0; u < cols; ++u) h[u] += pad[u + i];
-    }
+  // The row with its reflected borders, then every window's sum.
+  std::copy_n(src, cols, pad);
+  for (int i = 1; i <= r; ++i) {
+    pad[-i] = src[table[-i]];
+    pad[cols - 1 + i] = src[table[cols - 1 + i]];
+  }
+  switch (r) {
+  case 0: std::copy_n(pad, cols, dst); break;
+  case 1: tapSums<1>(pad, dst, cols); break;
+  case 2: tapSums<2>(pad, dst, cols); break;
+  case 3: tapSums<3>(pad, dst, cols); break;
+  case 4: tapSums<4>(pad, dst, cols); break;
+  case 5: tapSums<5>(pad, dst, cols); break;
+  case 6: tapSums<6>(pad, dst, cols); break;
+  case 7: tapSums<7>(pad, dst, cols); break;
+  default:
+    std::copy_n(pad - r, cols, dst);
+    for (int i = -r + 1; i <= r; ++i)
+      for (int u = 0; u < cols; ++u) dst[u] += pad[u + i];
   }
 }
 
@@ -95,8 +92,7 @@ ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int
     const auto slot = static_cast<size_t>(row % ringRows);
     float *h = ring_.data() + slot * len;
     if (ringTag_[slot] != row) {
-      const float *s = src.ptr<float>(row);
-      rowSums(&s, &h, 1, cols, r);
+      rowSums(src.ptr<float>(row), h, cols, r);
       ringTag_[slot] = row;
     }
     return h;

@@ -38,9 +38,9 @@ public:
   static void columnMin(uint32_t *out, const uint32_t *const *in, int n, int cols);
 
 private:
-  // boxMean's passes. Horizontal, on n rows: dst[j][u] = Σ src[j][u + i] over |i| ≤ r, borders
-  // reflected, each window summed afresh in float (no running sum, so no drift along the row).
-  void rowSums(const float *const *src, float *const *dst, int n, int cols, int r);
+  // boxMean's passes. Horizontal, one row: dst[u] = Σ src[u + i] over |i| ≤ r, borders reflected, each
+  // window summed afresh in float (no running sum, so no drift along the row).
+  void rowSums(const float *src, float *dst, int cols, int r);
   // Vertical, one row: colSum[u] += add[u] − sub[u] in double (no step when add is null: the first row,
   // whose sums the caller starts), then mean[u] = colSum[u] · norm rounded to float.
   static void columnMean(double *colSum, const float *add, const float *sub, float *mean, int cols, double norm);

@@ -1274,7 +1274,9 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
       std::fill(padRes + cols, padRes + cols + reach, std::numeric_limits<float>::infinity());
       std::fill(padSol - reach, padSol, 0.0f);
       std::fill(padSol + cols, padSol + cols + reach, 0.0f);
-      auto slot = [&](std::vector<float> &ring, int vv) { return ring.data() + static_cast<size_t>(vv % span) * rowLen; };
+      auto slot = [&](std::vector<float> &ring, int vv) {
+        return ring.data() + static_cast<size_t>(vv % span) * rowLen;
+      };
       int next = 0; // the next row for pass 1
       const float *hr[kMaxSpan], *hs[kMaxSpan];
       for (int v = 0; v < rows; ++v) {

@@ -38,6 +38,20 @@ TEST(WindowFilter, BoxMeanMatchesOpenCvReflect) {
   }
 }
 
+// boxMean's vertical pass reads two rows of horizontal sums a step, at reflected positions v + r and
+// v − r − 1, from a ring of side + 1 = 2r + 2 slots: the two must never share a slot, for any image
+// height and any radius the config allows (windows up to 41) and beyond.
+TEST(WindowFilter, BoxMeanRingNeverEvictsARowItStillReads) {
+  for (int rows = 1; rows < 80; ++rows)
+    for (int r = 0; r < 25; ++r)
+      for (int v = 1; v < rows; ++v) {
+        const int add = ici::reflectIndex(v + r, rows), sub = ici::reflectIndex(v - r - 1, rows);
+        if (add != sub) {
+          ASSERT_NE(add % (2 * r + 2), sub % (2 * r + 2)) << rows << " rows, r " << r << ", v " << v;
+        }
+      }
+}
+
 TEST(WindowFilter, MinFilterMatchesErode) {
   // On 16-bit keys (the matcher's window sums) and on 32-bit ones compared through their 16-bit low half
   // (cv::erode has no unsigned 32-bit type; the values here fit 16 bits), with spans up to past the
