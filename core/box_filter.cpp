@@ -71,48 +71,57 @@ ICI_SIMD_CLONES void WindowFilter::columnMean(double *__restrict colSum, const f
   for (int u = 0; u < cols; ++u) mean[u] = static_cast<float>(colSum[u] * norm);
 }
 
-ICI_SIMD_CLONES void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
-  CV_Assert(src.type() == CV_32FC1 && side >= 1 && side % 2 == 1 && src.data != dst.data);
-  const int rows = src.rows, cols = src.cols, r = side / 2;
-  dst.create(rows, cols, CV_32F);
-  reflect_.resize(static_cast<size_t>(rows + 2 * r + 2));
-  for (int i = -r - 1; i <= rows + r; ++i) reflect_[static_cast<size_t>(i + r + 1)] = reflectIndex(i, rows);
-  auto at = [&](int i) { return reflect_[static_cast<size_t>(i + r + 1)]; };
+void WindowFilter::boxMean(const cv::Mat &src, cv::Mat &dst, int side) {
+  CV_Assert(src.data != dst.data);
+  dst.create(src.rows, src.cols, CV_32F);
+  startBoxMean(src, side);
+  for (int v = 0; v < src.rows; ++v) nextBoxMean(dst.ptr<float>(v));
+}
 
+const float *WindowFilter::horizontal(int row) {
   // The horizontal sums (rowSums) of the rows the vertical pass needs, made as it needs them into a ring
   // of side + 1 rows tagged with their source row, so they are read back from cache. A row the ring no
   // longer holds (a reflected row near the bottom) is made again. The two rows one step reads never
   // share a slot: they are 2r + 1 rows apart inside the image and 1 to 2r apart where one is reflected
-  // (checked below).
-  const int ringRows = side + 1;
+  // (checked in nextBoxMean).
+  const auto ringRows = static_cast<size_t>(2 * box_.r + 2);
+  const auto slot = static_cast<size_t>(row) % ringRows;
+  float *h = ring_.data() + slot * static_cast<size_t>(box_.src.cols);
+  if (ringTag_[slot] != row) {
+    rowSums(box_.src.ptr<float>(row), h, box_.src.cols, box_.r);
+    ringTag_[slot] = row;
+  }
+  return h;
+}
+
+void WindowFilter::startBoxMean(const cv::Mat &src, int side) {
+  CV_Assert(src.type() == CV_32FC1 && side >= 1 && side % 2 == 1);
+  const int rows = src.rows, cols = src.cols, r = side / 2;
+  box_ = BoxStream{.src = src, .r = r, .next = 0, .norm = 1.0 / (static_cast<double>(side) * side)};
+  reflect_.resize(static_cast<size_t>(rows + 2 * r + 2));
+  for (int i = -r - 1; i <= rows + r; ++i) reflect_[static_cast<size_t>(i + r + 1)] = reflectIndex(i, rows);
   const auto len = static_cast<size_t>(cols);
-  ring_.resize(len * static_cast<size_t>(ringRows));
-  ringTag_.assign(static_cast<size_t>(ringRows), -1);
-  auto horizontal = [&](int row) -> const float * {
-    const auto slot = static_cast<size_t>(row % ringRows);
-    float *h = ring_.data() + slot * len;
-    if (ringTag_[slot] != row) {
-      rowSums(src.ptr<float>(row), h, cols, r);
-      ringTag_[slot] = row;
-    }
-    return h;
-  };
+  ring_.resize(len * static_cast<size_t>(side + 1));
+  ringTag_.assign(static_cast<size_t>(side + 1), -1);
   // Vertical running sums per column, over reflected row indices −r − 1 .. rows + r.
   colSum_.assign(len, 0.0);
   for (int i = -r; i <= r; ++i) {
-    const float *h = horizontal(at(i));
-    for (int u = 0; u < cols; ++u) colSum_[static_cast<size_t>(u)] += h[u];
+    const float *h = horizontal(reflectedRow(i));
+    for (size_t u = 0; u < len; ++u) colSum_[u] += h[u];
   }
-  const double norm = 1.0 / (static_cast<double>(side) * side);
-  for (int v = 0; v < rows; ++v) {
-    const float *sub = nullptr, *add = nullptr;
-    if (v > 0) {
-      sub = horizontal(at(v - r - 1));
-      add = horizontal(at(v + r));
-      CV_Assert(ringTag_[static_cast<size_t>(at(v - r - 1) % ringRows)] == at(v - r - 1));
-    }
-    columnMean(colSum_.data(), add, sub, dst.ptr<float>(v), cols, norm);
+}
+
+ICI_SIMD_CLONES void WindowFilter::nextBoxMean(float *mean) {
+  const int v = box_.next++, r = box_.r;
+  CV_Assert(v < box_.src.rows);
+  const float *sub = nullptr, *add = nullptr;
+  if (v > 0) {
+    const int out = reflectedRow(v - r - 1);
+    sub = horizontal(out);
+    add = horizontal(reflectedRow(v + r));
+    CV_Assert(ringTag_[static_cast<size_t>(out) % static_cast<size_t>(2 * r + 2)] == out);
   }
+  columnMean(colSum_.data(), add, sub, mean, box_.src.cols, box_.norm);
 }
 
 namespace {

@@ -19,6 +19,12 @@ public:
   // (cv::BORDER_REFLECT: fedcba|abcdefgh|hgfedcb). src, dst: CV_32FC1; dst (re)allocated only when
   // its size differs; dst may not alias src.
   void boxMean(const cv::Mat &src, cv::Mat &dst, int side);
+  // boxMean one row at a time, for callers that consume the rows as they come (the matcher's
+  // refinement): startBoxMean, then nextBoxMean once per row of src, top to bottom, each writing
+  // src.cols means. The same values as boxMean, bit for bit (boxMean is built from them). src must stay
+  // valid and unchanged until its last row; another startBoxMean (or boxMean) starts over.
+  void startBoxMean(const cv::Mat &src, int side);
+  void nextBoxMean(float *mean);
   // In place: each pixel becomes the minimum over a k × k window whose anchor is at (k/2, k/2)
   // (cv::erode with a rectangle, pixels outside the image ignored). img: CV_16UC1, or CV_32SC1 read as
   // unsigned (the matcher's window keys).
@@ -45,6 +51,19 @@ private:
   // whose sums the caller starts), then mean[u] = colSum[u] · norm rounded to float.
   static void columnMean(double *colSum, const float *add, const float *sub, float *mean, int cols, double norm);
 
+  // The box mean in progress: its source, radius, next row and 1 / side².
+  struct BoxStream {
+    cv::Mat src;
+    int r = 0;
+    int next = 0;
+    double norm = 1.0;
+  };
+  // The row of the box mean's source at reflected position i (−r − 1 ≤ i ≤ rows + r).
+  [[nodiscard]] int reflectedRow(int i) const { return reflect_[static_cast<size_t>(i + box_.r + 1)]; }
+  // The horizontal sums of source row `row`, from the ring (made there if it does not hold them).
+  const float *horizontal(int row);
+
+  BoxStream box_;
   cv::Mat horiz_;             // minFilter: horizontal pass
   std::vector<float> ring_;    // boxMean: horizontal sums of the last side + 1 rows
   std::vector<int> ringTag_;   // ... the source row each ring slot holds (−1: none)

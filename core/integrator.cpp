@@ -3,7 +3,25 @@
 #include <algorithm>
 #include <cmath>
 
+#include "core/simd_clones.h"
+
 namespace ici {
+
+namespace {
+// The grid position (fractional column and row) of each sample of one image row: objectFromPixel (DESIGN
+// §1) followed by StreamGrid::colOf and rowOf, with what is constant along the row or down a column taken
+// out. With k = 1 − h/Zc (1 when telecentric): column = colScale[u]·k − colOffset and row = rowBase −
+// rowScale·k. NaN heights give NaN positions.
+ICI_SIMD_CLONES void gridCoords(const float *__restrict h, const double *__restrict colScale, int cols, double invZc,
+                                double colOffset, double rowBase, double rowScale, double *__restrict fc,
+                                double *__restrict fr) {
+  for (int u = 0; u < cols; ++u) {
+    const double k = 1.0 - static_cast<double>(h[u]) * invZc;
+    fc[u] = colScale[u] * k - colOffset;
+    fr[u] = rowBase - rowScale * k;
+  }
+}
+} // namespace
 
 void GridRow::allocate(int lights, int width) {
   for (auto *planes : {&lightHeight, &lightConf, &lightTex}) {
@@ -41,17 +59,32 @@ void Integrator::add(int light, const FrameEstimate &e) {
   const double precisionCap = 1e3; // one frame must not outvote all others
   const int64_t bandEnd = firstOpen_ + bandRows_;
   const int width = grid_.width;
+  // The projection's per-column factor (u − u0)·p/q, and the per-row and per-sample parts below.
+  const double pOverQ = optics_.pixelPitchMm / grid_.pitchMm;
+  if (colScale_.size() != static_cast<size_t>(cols)) {
+    colScale_.resize(static_cast<size_t>(cols));
+    for (int u = 0; u < cols; ++u) colScale_[static_cast<size_t>(u)] = (u - optics_.u0) * pOverQ;
+    rowCol_.resize(static_cast<size_t>(cols));
+    rowRow_.resize(static_cast<size_t>(cols));
+  }
+  const double invZc = optics_.telecentric() ? 0.0 : 1.0 / optics_.zc();
+  const double dir = grid_.direction;
+  const double rowBase = dir * (grid_.yStartMm + transport) / grid_.pitchMm;
+  const double colOffset = grid_.x0Mm / grid_.pitchMm;
+  int64_t slotRow = -1; // the grid row whose band slot slot0 is
+  int slot0 = 0;
   for (int v = 0; v < rows; ++v) {
     const float *hp = e.height.ptr<float>(v);
     const float *cp = e.confidence.ptr<float>(v);
     const float *wp = e.weight.ptr<float>(v);
     const float *ip = e.image.ptr<float>(v);
+    gridCoords(hp, colScale_.data(), cols, invZc, colOffset, rowBase, dir * (v - optics_.v0) * pOverQ,
+               rowCol_.data(), rowRow_.data());
     for (int u = 0; u < cols; ++u) {
       const float h = hp[u];
       if (!std::isfinite(h)) continue;
-      const Point2 obj = optics_.objectFromPixel(u, v, h, transport);
-      const double fc = grid_.colOf(obj.x);
-      const double fr = grid_.rowOf(obj.y);
+      const double fc = rowCol_[static_cast<size_t>(u)];
+      const double fr = rowRow_[static_cast<size_t>(u)];
       const int c0 = static_cast<int>(std::floor(fc));
       const auto r0 = static_cast<int64_t>(std::floor(fr));
       if (c0 < 0 || r0 < 0 || c0 + 1 >= grid_.width) {
@@ -73,7 +106,10 @@ void Integrator::add(int light, const FrameEstimate &e) {
       const float conf = cp[u];
       const bool use = conf >= params_.minConfidence;
       const float omega = use ? conf * static_cast<float>(std::min<double>(wp[u], precisionCap)) : 0.0f;
-      const int slot0 = static_cast<int>(r0 % bandRows_);
+      if (r0 != slotRow) { // the band slot of grid row r0 (a row's samples mostly share r0)
+        slotRow = r0;
+        slot0 = static_cast<int>(r0 % bandRows_);
+      }
       const int slot1 = slot0 + 1 == bandRows_ ? 0 : slot0 + 1;
       Cell *const corner[2] = {a.row(slot0, width) + c0, a.row(slot1, width) + c0};
       for (int k = 0; k < 4; ++k) {
@@ -122,9 +158,9 @@ void Integrator::closeRow(GridRow &out) {
       const double se2 = spread2 / nEff;
       const double quality = k.wc / k.w;
       const double coverage = 1.0 - std::exp(-k.mass / params_.weightSaturation);
-      // Observations that scatter widely (occlusion edges, mismatches) are doubtful even when many.
-      const double conf =
-          quality * coverage * std::exp(-0.5 * se2 / sref2) * std::exp(-0.5 * spread2 / (9.0 * sref2));
+      // Observations that scatter widely (occlusion edges, mismatches) are doubtful even when many: the
+      // factor exp(−se²/2σ²)·exp(−spread²/(2·9σ²)), as one exponential.
+      const double conf = quality * coverage * std::exp(-0.5 * (se2 + spread2 / 9.0) / sref2);
       ho[c] = static_cast<float>(mean);
       co[c] = static_cast<float>(std::clamp(conf, 0.0, 1.0));
     }

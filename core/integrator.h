@@ -4,7 +4,7 @@
 // Accumulators keep sums, never frames, and only for the rows that a frame can still reach: they form a
 // rolling band of rows of the StreamGrid. A row leaves the band when it is final (closeRow): its per-light
 // maps and the light fusion are computed and handed on, and its accumulators are cleared for reuse.
-// Memory is fixed at construction; nothing grows with scan length. Thread-bound: owned by the
+// Memory is fixed at construction (and one row of scratch at the first frame); nothing grows with scan length. Thread-bound: owned by the
 // fuse+integrate stage.
 
 #include <cstdint>
@@ -82,6 +82,9 @@ private:
   IntegratorCounters counters_;
   // Per-row scratch of closeRow (per light): height, confidence, mass.
   std::vector<float> rowMass_;
+  // add(): (u − u0)·p/q per image column, and one image row's grid columns and rows (sized by the frame
+  // width on the first add).
+  std::vector<double> colScale_, rowCol_, rowRow_;
 };
 
 } // namespace ici

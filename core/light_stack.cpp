@@ -2,8 +2,46 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+
+#include "core/simd_clones.h"
 
 namespace ici {
+
+namespace {
+struct HeightModel {
+  double zc;         // Zc, mm
+  double shiftPx;    // ΔT/p of the pair
+  double hLo, hHi;   // heights outside [hLo, hHi] are mismatches, not added
+  double sigmaFloor; // smallest σ_h, mm
+  double sref2;      // σ_ref², mm²
+};
+
+// One row of LightStack::accumulate: every pixel computed, and added only where it qualifies (a
+// confidence above 0, a finite disparity, a denominator ΔT/p + d away from 0, a height in range), so the
+// loop vectorises. An added pixel gets the same double and float operations as one at a time; one not
+// added gets +0 (its NaNs and infinities are selected away, never summed), which leaves each sum's bits
+// as they are: the sums start at +0 and never become −0.
+ICI_SIMD_CLONES void accumulateRow(const float *__restrict d, const float *__restrict c, const float *__restrict s,
+                                   int cols, const HeightModel &m, float *__restrict sw, float *__restrict swh,
+                                   float *__restrict swh2, float *__restrict swc) {
+  const double zc = m.zc, shiftPx = m.shiftPx, hLo = m.hLo, hHi = m.hHi, floor = m.sigmaFloor, sref2 = m.sref2;
+  for (int u = 0; u < cols; ++u) {
+    const double den = shiftPx + d[u];
+    const double h = zc * d[u] / den;
+    const double dhdd = std::abs(zc * shiftPx / (den * den));
+    const double sigmaH = std::max(dhdd * s[u], floor);
+    const double precision = std::min(sref2 / (sigmaH * sigmaH), 1e4);
+    const float w = static_cast<float>(c[u] * precision);
+    const bool ok = (c[u] > 0.0f) & (std::abs(d[u]) <= std::numeric_limits<float>::max()) &
+                    (std::abs(den) >= 1e-6) & (h >= hLo) & (h <= hHi);
+    sw[u] += ok ? w : 0.0f;
+    swh[u] += ok ? static_cast<float>(w * h) : 0.0f;
+    swh2[u] += ok ? static_cast<float>(w * h * h) : 0.0f;
+    swc[u] += ok ? w * c[u] : 0.0f;
+  }
+}
+} // namespace
 
 LightStack::LightStack(const StackGeometry &geometry, const ReconParams &params)
     : geometry_(geometry), params_(params), forward_(params.match),
@@ -130,36 +168,16 @@ void LightStack::accumulate(Slot &ref, const PairJob &job) {
 
   // Aggregate in height space (DESIGN §4.3) with weight confidence · precision, where precision is
   // (σ_ref / σ_h)², σ_h the disparity σ propagated through h = Zc·d / (ΔT/p + d).
-  const double zc = optics.zc();
-  const double sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm;
-  const int rows = ref.image.rows;
-  const int cols = ref.image.cols;
-  for (int v = 0; v < rows; ++v) {
-    const float *d = est.disparity.ptr<float>(v);
-    const float *c = est.confidence.ptr<float>(v);
-    const float *s = est.sigmaPx.ptr<float>(v);
-    float *sw = ref.sw.ptr<float>(v);
-    float *swh = ref.swh.ptr<float>(v);
-    float *swh2 = ref.swh2.ptr<float>(v);
-    float *swc = ref.swc.ptr<float>(v);
-    for (int u = 0; u < cols; ++u) {
-      if (!(c[u] > 0.0f) || !std::isfinite(d[u])) continue;
-      const double den = shiftPx + d[u];
-      if (std::abs(den) < 1e-6) continue;
-      const double h = zc * d[u] / den;
-      if (h < geometry_.hMinMm - 0.25 * (geometry_.hMaxMm - geometry_.hMinMm) ||
-          h > geometry_.hMaxMm + 0.25 * (geometry_.hMaxMm - geometry_.hMinMm))
-        continue;
-      const double dhdd = std::abs(zc * shiftPx / (den * den));
-      const double sigmaH = std::max(dhdd * s[u], 1e-3 * geometry_.sigmaRefMm);
-      const double precision = std::min(sref2 / (sigmaH * sigmaH), 1e4);
-      const float w = static_cast<float>(c[u] * precision);
-      sw[u] += w;
-      swh[u] += static_cast<float>(w * h);
-      swh2[u] += static_cast<float>(w * h * h);
-      swc[u] += w * c[u];
-    }
-  }
+  const HeightModel model{.zc = optics.zc(),
+                          .shiftPx = shiftPx,
+                          .hLo = geometry_.hMinMm - 0.25 * (geometry_.hMaxMm - geometry_.hMinMm),
+                          .hHi = geometry_.hMaxMm + 0.25 * (geometry_.hMaxMm - geometry_.hMinMm),
+                          .sigmaFloor = 1e-3 * geometry_.sigmaRefMm,
+                          .sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm};
+  for (int v = 0; v < ref.image.rows; ++v)
+    accumulateRow(est.disparity.ptr<float>(v), est.confidence.ptr<float>(v), est.sigmaPx.ptr<float>(v),
+                  ref.image.cols, model, ref.sw.ptr<float>(v), ref.swh.ptr<float>(v), ref.swh2.ptr<float>(v),
+                  ref.swc.ptr<float>(v));
   ref.any = true;
 }
 

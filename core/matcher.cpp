@@ -560,6 +560,12 @@ inline float refined(float q, float f, float e) {
   return pick(finiteMask(e), clamped, NAN);
 }
 
+// Every window's solution Σ(g·e + g²·f) / Σg² over one row, in place in q (which holds Σ(g·e + g²·f)),
+// where Σg² > 1e-12; kNoSolution elsewhere.
+ICI_SIMD_CLONES void solveRow(float *__restrict q, const float *__restrict h, int cols) {
+  for (int u = 0; u < cols; ++u) q[u] = h[u] > 1e-12f ? q[u] / h[u] : kNoSolution;
+}
+
 // The refinement's shiftable-window choice: each pixel takes the solution q of the window, among those
 // containing it, whose residual is lowest: its own, else the first of the lowest in scan order (rows
 // ascending, then du ascending) among its neighbours' within ±reach, if that is strictly lower than its
@@ -1235,65 +1241,82 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
       // Shiftable windows in the refinement too: each pixel takes the solution of the window, among
       // those containing it, whose residual is lowest (the one that does not straddle an edge).
       const int reach = (params_.shiftableWindows && side >= 5) ? (side / 2 + 1) / 2 : 0;
-      filter_.boxMean(prod_, box_, side);
-      filter_.boxMean(g2_, hess_[c], side);
-      if (last || reach > 0) filter_.boxMean(e2_, resid_[c], side);
-      // Every window's solution Σ(g·e + g²·f) / Σg² where Σg² > 1e-12 (kNoSolution elsewhere), divided
-      // here in one vectorised pass; the pass below only picks the chosen window's.
-      for (int v = 0; v < rows; ++v) {
-        float *__restrict q = box_.ptr<float>(v);
-        const float *__restrict h = hess_[c].ptr<float>(v);
-        for (int u = 0; u < cols; ++u) q[u] = h[u] > 1e-12f ? q[u] / h[u] : kNoSolution;
+      // The window sums Σ(g·e + g²·f), Σg² and Σe², streamed row by row (one WindowFilter each), so each
+      // row's solution Σ(g·e + g²·f) / Σg² (solveRow) and the choice's first pass are formed while its
+      // sums are in cache. Only the last iteration keeps Σg² and Σe² as planes: step 3 reads them.
+      const bool needRes = last || reach > 0;
+      boxProd_.startBoxMean(prod_, side);
+      boxHess_.startBoxMean(g2_, side);
+      if (needRes) boxRes_.startBoxMean(e2_, side);
+      if (last) {
+        hess_[c].create(ref.size(), CV_32F);
+        resid_[c].create(ref.size(), CV_32F);
       }
-      // The planes read at the chosen window's centre, by element index (all are continuous, ref's size).
-      const float *solAt = box_.ptr<float>();
-      CV_Assert(box_.isContinuous() && (reach == 0 || resid_[c].isContinuous()));
-      const auto stride = static_cast<std::ptrdiff_t>(cols);
-      if (reach == 0) { // every pixel keeps its own window (and resid_ may not be computed)
+      rowHess_.resize(static_cast<size_t>(cols));
+      // Row w's sums; its solution into q, its residual into res (when needed).
+      auto sums = [&](int w, float *q, float *res) {
+        float *h = last ? hess_[c].ptr<float>(w) : rowHess_.data();
+        boxProd_.nextBoxMean(q);
+        boxHess_.nextBoxMean(h);
+        if (res != nullptr) boxRes_.nextBoxMean(res);
+        solveRow(q, h, cols);
+      };
+      if (reach == 0) { // every pixel keeps its own window (and the residual is needed only at the last)
+        rowSol_.resize(static_cast<size_t>(cols));
         for (int v = 0; v < rows; ++v) {
+          sums(v, rowSol_.data(), last ? resid_[c].ptr<float>(v) : nullptr);
           const float *f = fused_.ptr<float>(v);
           const float *e = err_.ptr<float>(v);
-          const float *q = solAt + static_cast<std::ptrdiff_t>(v) * stride;
+          const float *q = rowSol_.data();
           float *dp = disp_[c].ptr<float>(v);
           for (int u = 0; u < cols; ++u) dp[u] = refined(q[u], f[u], e[u]);
         }
         continue;
       }
-      // Pass 1 of the choice (neighbourRowMin) for rows v + reach as row v is updated, in a ring of
-      // 2·reach + 1 rows; each row's residual and solution are first copied into padded rows.
-      const float *resAt = resid_[c].ptr<float>();
+      // The residual and solution rows in rings of 2·reach + 1 padded rows (+∞ and 0 beyond the row's
+      // ends), and pass 1 of the choice (neighbourRowMin) for rows v + reach as row v is updated, in
+      // rings of as many rows.
       const int span = 2 * reach + 1;
       CV_Assert(span <= kMaxSpan);
       const size_t rowLen = paddedSize<float>(cols);
-      nbPadRes_.resize(rowLen);
-      nbPadSol_.resize(rowLen);
+      nbRes_.resize(rowLen * static_cast<size_t>(span));
+      nbSolRow_.resize(rowLen * static_cast<size_t>(span));
       nbMin_.resize(rowLen * static_cast<size_t>(span));
       nbSol_.resize(rowLen * static_cast<size_t>(span));
-      float *padRes = paddedRow(nbPadRes_), *padSol = paddedRow(nbPadSol_);
-      std::fill(padRes - reach, padRes, std::numeric_limits<float>::infinity());
-      std::fill(padRes + cols, padRes + cols + reach, std::numeric_limits<float>::infinity());
-      std::fill(padSol - reach, padSol, 0.0f);
-      std::fill(padSol + cols, padSol + cols + reach, 0.0f);
       auto slot = [&](std::vector<float> &ring, int vv) {
         return ring.data() + static_cast<size_t>(vv % span) * rowLen;
       };
+      auto padded = [&](std::vector<float> &ring, int vv) { // slot vv's row, 64-byte aligned, kPad border
+        const auto at = reinterpret_cast<uintptr_t>(slot(ring, vv));
+        return reinterpret_cast<float *>((at + 63) & ~uintptr_t{63}) + kPad;
+      };
+      for (int i = 0; i < span; ++i) {
+        float *res = padded(nbRes_, i), *sol = padded(nbSolRow_, i);
+        std::fill(res - reach, res, std::numeric_limits<float>::infinity());
+        std::fill(res + cols, res + cols + reach, std::numeric_limits<float>::infinity());
+        std::fill(sol - reach, sol, 0.0f);
+        std::fill(sol + cols, sol + cols + reach, 0.0f);
+      }
       int next = 0; // the next row for pass 1
       const float *hr[kMaxSpan], *hs[kMaxSpan];
       for (int v = 0; v < rows; ++v) {
         for (; next <= std::min(rows - 1, v + reach); ++next) {
-          const std::ptrdiff_t at = static_cast<std::ptrdiff_t>(next) * stride;
-          std::copy_n(resAt + at, cols, padRes);
-          std::copy_n(solAt + at, cols, padSol);
-          neighbourRowMin(padRes, padSol, reach, cols, slot(nbMin_, next), slot(nbSol_, next));
+          float *res = padded(nbRes_, next), *sol = padded(nbSolRow_, next);
+          if (last) {
+            sums(next, sol, resid_[c].ptr<float>(next));
+            std::copy_n(resid_[c].ptr<float>(next), cols, res);
+          } else {
+            sums(next, sol, res);
+          }
+          neighbourRowMin(res, sol, reach, cols, slot(nbMin_, next), slot(nbSol_, next));
         }
         int nRows = 0;
         for (int vv = std::max(0, v - reach); vv <= std::min(rows - 1, v + reach); ++vv, ++nRows) {
           hr[nRows] = slot(nbMin_, vv);
           hs[nRows] = slot(nbSol_, vv);
         }
-        const std::ptrdiff_t rowAt = static_cast<std::ptrdiff_t>(v) * stride;
-        neighbourUpdate(resAt + rowAt, solAt + rowAt, hr, hs, nRows, cols, fused_.ptr<float>(v), err_.ptr<float>(v),
-                        disp_[c].ptr<float>(v));
+        neighbourUpdate(padded(nbRes_, v), padded(nbSolRow_, v), hr, hs, nRows, cols, fused_.ptr<float>(v),
+                        err_.ptr<float>(v), disp_[c].ptr<float>(v));
       }
     }
     if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_, sample_) / std::sqrt(2.0));

@@ -121,10 +121,12 @@ private:
   double noiseSigma_ = 0.0;
   // Scratch, reused between calls.
   std::vector<float> warped_;                 // one row of the warped target
-  cv::Mat err_, prod_, box_, g2_, e2_, fused_;
-  std::vector<cv::Mat> hess_, resid_;
+  cv::Mat err_, prod_, g2_, e2_, fused_;
+  std::vector<cv::Mat> hess_, resid_;         // per channel, the last iteration's Σg² and Σe² means
   std::vector<float> sample_;
-  std::vector<float> nbPadRes_, nbPadSol_, nbMin_, nbSol_; // the shiftable-window choice's rows
+  WindowFilter boxProd_, boxHess_, boxRes_;   // the refinement's window sums, streamed row by row
+  std::vector<float> rowHess_, rowSol_;       // ... one row of Σg², and of solutions without a choice
+  std::vector<float> nbRes_, nbSolRow_, nbMin_, nbSol_; // the shiftable-window choice's rings of rows
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
   std::vector<float *> dispAt_;               // per channel: the planes above by element index

@@ -10,3 +10,4 @@ ici_add_unit_test(test_box_filter SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_box_fil
 ici_add_unit_test(test_verdict SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_verdict.cpp LIBS ici_core)
 ici_add_unit_test(test_light_stack SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_light_stack.cpp LIBS ici_core ici_sim
                   LABELS sanitize-tsan)
+ici_add_unit_test(test_integrator SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_integrator.cpp LIBS ici_core)
