@@ -4,8 +4,8 @@
 // Accumulators keep sums, never frames, and only for the rows that a frame can still reach: they form a
 // rolling band of rows of the StreamGrid. A row leaves the band when it is final (closeRow): its per-light
 // maps and the light fusion are computed and handed on, and its accumulators are cleared for reuse.
-// Memory is fixed at construction (and one row of scratch at the first frame); nothing grows with scan length. Thread-bound: owned by the
-// fuse+integrate stage.
+// Memory is fixed at construction (and one row of scratch at the first frame); nothing grows with scan
+// length. Thread-bound: owned by the fuse+integrate stage.
 
 #include <cstdint>
 #include <vector>
