@@ -1181,6 +1181,94 @@ void PairMatcher::search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx,
   }
 }
 
+// The window sums Σ(g·e + g²·f), Σg² and Σe² of channel c, streamed row by row (one WindowFilter each), so
+// each row's solution Σ(g·e + g²·f) / Σg² (solveRow) and the choice's first pass are formed while its
+// sums are in cache. Only the last iteration keeps Σg² and Σe² as planes: step 3 reads them.
+void PairMatcher::startChannel(int c, bool last, int cols) {
+  Channel &ch = chan_[static_cast<size_t>(c)];
+  ch.last = last;
+  ch.cols = cols;
+  ch.next = 0;
+  ch.prod.startBoxMean(prod_, ch.side);
+  ch.hess.startBoxMean(g2_, ch.side);
+  ch.needRes = last || ch.reach > 0;
+  if (ch.needRes) ch.res.startBoxMean(e2_, ch.side);
+  if (last) {
+    hess_[c].create(prod_.size(), CV_32F);
+    resid_[c].create(prod_.size(), CV_32F);
+  }
+  ch.rowHess.resize(static_cast<size_t>(cols));
+  ch.rowSol.resize(static_cast<size_t>(cols));
+  if (ch.reach == 0) return;
+  // The residual and solution rows in rings of 2·reach + 1 padded rows (+∞ and 0 beyond the row's ends),
+  // and pass 1 of the choice (neighbourRowMin) for rows v + reach as row v is updated, in rings of as
+  // many rows.
+  const int span = 2 * ch.reach + 1;
+  CV_Assert(span <= kMaxSpan);
+  const size_t rowLen = paddedSize<float>(cols);
+  for (auto *ring : {&ch.resRing, &ch.solRing, &ch.minRing, &ch.minSolRing})
+    ring->resize(rowLen * static_cast<size_t>(span));
+  for (int i = 0; i < span; ++i) {
+    float *res = ch.padded(ch.resRing, i), *sol = ch.padded(ch.solRing, i);
+    std::fill(res - ch.reach, res, std::numeric_limits<float>::infinity());
+    std::fill(res + cols, res + cols + ch.reach, std::numeric_limits<float>::infinity());
+    std::fill(sol - ch.reach, sol, 0.0f);
+    std::fill(sol + cols, sol + cols + ch.reach, 0.0f);
+  }
+}
+
+float *PairMatcher::Channel::slot(std::vector<float> &ring, int v) const {
+  return ring.data() + static_cast<size_t>(v % (2 * reach + 1)) * paddedSize<float>(cols);
+}
+float *PairMatcher::Channel::padded(std::vector<float> &ring, int v) const {
+  const auto at = reinterpret_cast<uintptr_t>(slot(ring, v));
+  return reinterpret_cast<float *>((at + 63) & ~uintptr_t{63}) + kPad;
+}
+
+// Channel c's sums of row w; its solution into q, its residual into res (when not null).
+void PairMatcher::channelSums(int c, int w, float *q, float *res) {
+  Channel &ch = chan_[static_cast<size_t>(c)];
+  float *h = ch.last ? hess_[c].ptr<float>(w) : ch.rowHess.data();
+  ch.prod.nextBoxMean(q);
+  ch.hess.nextBoxMean(h);
+  if (res != nullptr) ch.res.nextBoxMean(res);
+  solveRow(q, h, ch.cols);
+}
+
+// Channel c's refined disparity of row v (rows in order); reads prod_, g2_, e2_ down to row v + the
+// window's radius + the choice's reach.
+void PairMatcher::channelRow(int c, int v, bool last) {
+  Channel &ch = chan_[static_cast<size_t>(c)];
+  const int rows = prod_.rows, cols = ch.cols, reach = ch.reach;
+  const float *f = fused_.ptr<float>(v);
+  const float *e = err_.ptr<float>(v);
+  float *dp = disp_[c].ptr<float>(v);
+  if (reach == 0) { // every pixel keeps its own window (and the residual is needed only at the last)
+    channelSums(c, v, ch.rowSol.data(), last ? resid_[c].ptr<float>(v) : nullptr);
+    const float *q = ch.rowSol.data();
+    for (int u = 0; u < cols; ++u) dp[u] = refined(q[u], f[u], e[u]);
+    return;
+  }
+  for (; ch.next <= std::min(rows - 1, v + reach); ++ch.next) {
+    const int w = ch.next;
+    float *res = ch.padded(ch.resRing, w), *sol = ch.padded(ch.solRing, w);
+    if (last) {
+      channelSums(c, w, sol, resid_[c].ptr<float>(w));
+      std::copy_n(resid_[c].ptr<float>(w), cols, res);
+    } else {
+      channelSums(c, w, sol, res);
+    }
+    neighbourRowMin(res, sol, reach, cols, ch.slot(ch.minRing, w), ch.slot(ch.minSolRing, w));
+  }
+  const float *hr[kMaxSpan], *hs[kMaxSpan];
+  int nRows = 0;
+  for (int vv = std::max(0, v - reach); vv <= std::min(rows - 1, v + reach); ++vv, ++nRows) {
+    hr[nRows] = ch.slot(ch.minRing, vv);
+    hs[nRows] = ch.slot(ch.minSolRing, vv);
+  }
+  neighbourUpdate(ch.padded(ch.resRing, v), ch.padded(ch.solRing, v), hr, hs, nRows, cols, f, e, dp);
+}
+
 ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
                         const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
   CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
@@ -1215,112 +1303,61 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
   }
   float *const *dispAt = dispAt_.data();
   const float *const *confAt = confAt_.data();
-  auto fuseChannels = [&] { fuseChannelsOf(dispAt, confAt, nCh, pixels, fused_.ptr<float>()); };
-
   hess_.resize(nCh);
   resid_.resize(nCh);
-  fuseChannels();
+  rowDisp_.resize(static_cast<size_t>(nCh));
+  rowConf_.resize(static_cast<size_t>(nCh));
+  fuseChannelsOf(dispAt, confAt, nCh, pixels, fused_.ptr<float>());
   err_.create(ref.size(), CV_32F);
   prod_.create(ref.size(), CV_32F);
   g2_.create(ref.size(), CV_32F);
   e2_.create(ref.size(), CV_32F);
   warped_.resize(static_cast<size_t>(cols));
   CV_Assert(tgt.step1() * static_cast<size_t>(rows) < static_cast<size_t>(std::numeric_limits<int32_t>::max()));
+  // One iteration is one pass down the rows: the target row warped and linearised as far ahead as the
+  // largest window (and its choice) will read, every channel's window sums, solutions and choice for row
+  // v, then the next iteration's estimate for row v. The planes err_, prod_, g2_, e2_ are written just
+  // before the channels read them back (from cache). fused_ row v is overwritten only after every channel
+  // has read it and the warp of every row ≥ v has been made.
+  chan_.resize(static_cast<size_t>(nCh));
+  int lookahead = 0; // source rows beyond v that row v needs: the window's radius and the choice's reach
+  for (int c = 0; c < nCh; ++c) {
+    Channel &ch = chan_[static_cast<size_t>(c)];
+    ch.side = params_.windows[c];
+    // Shiftable windows in the refinement too: each pixel takes the solution of the window, among
+    // those containing it, whose residual is lowest (the one that does not straddle an edge).
+    ch.reach = (params_.shiftableWindows && ch.side >= 5) ? (ch.side / 2 + 1) / 2 : 0;
+    lookahead = std::max(lookahead, ch.side / 2 + ch.reach);
+  }
   for (int it = 0; it < std::max(1, params_.refineIterations); ++it) {
-    for (int v = 0; v < rows; ++v) {
-      // The target warped to the current estimate, tgt(v + shift + f, u), one row at a time into a
-      // buffer that stays in cache.
-      warpRow(tgt.ptr<float>(), tgt.step1(), rows, cols, static_cast<float>(v) + shift, fused_.ptr<float>(v),
-              warped_.data());
-      linearizeRow(ref.ptr<float>(v), warped_.data(), refGradV.ptr<float>(v), fused_.ptr<float>(v), cols,
-                   err_.ptr<float>(v), prod_.ptr<float>(v), g2_.ptr<float>(v), e2_.ptr<float>(v));
-    }
     const bool last = it + 1 >= params_.refineIterations;
-    for (int c = 0; c < nCh; ++c) {
-      const int side = params_.windows[c];
-      // Shiftable windows in the refinement too: each pixel takes the solution of the window, among
-      // those containing it, whose residual is lowest (the one that does not straddle an edge).
-      const int reach = (params_.shiftableWindows && side >= 5) ? (side / 2 + 1) / 2 : 0;
-      // The window sums Σ(g·e + g²·f), Σg² and Σe², streamed row by row (one WindowFilter each), so each
-      // row's solution Σ(g·e + g²·f) / Σg² (solveRow) and the choice's first pass are formed while its
-      // sums are in cache. Only the last iteration keeps Σg² and Σe² as planes: step 3 reads them.
-      const bool needRes = last || reach > 0;
-      boxProd_.startBoxMean(prod_, side);
-      boxHess_.startBoxMean(g2_, side);
-      if (needRes) boxRes_.startBoxMean(e2_, side);
-      if (last) {
-        hess_[c].create(ref.size(), CV_32F);
-        resid_[c].create(ref.size(), CV_32F);
+    int made = 0; // the next row to warp and linearise
+    auto makeRows = [&](int upTo) {
+      for (; made <= std::min(rows - 1, upTo); ++made) {
+        const int v = made;
+        // The target warped to the current estimate, tgt(v + shift + f, u), one row at a time into a
+        // buffer that stays in cache.
+        warpRow(tgt.ptr<float>(), tgt.step1(), rows, cols, static_cast<float>(v) + shift, fused_.ptr<float>(v),
+                warped_.data());
+        linearizeRow(ref.ptr<float>(v), warped_.data(), refGradV.ptr<float>(v), fused_.ptr<float>(v), cols,
+                     err_.ptr<float>(v), prod_.ptr<float>(v), g2_.ptr<float>(v), e2_.ptr<float>(v));
       }
-      rowHess_.resize(static_cast<size_t>(cols));
-      // Row w's sums; its solution into q, its residual into res (when needed).
-      auto sums = [&](int w, float *q, float *res) {
-        float *h = last ? hess_[c].ptr<float>(w) : rowHess_.data();
-        boxProd_.nextBoxMean(q);
-        boxHess_.nextBoxMean(h);
-        if (res != nullptr) boxRes_.nextBoxMean(res);
-        solveRow(q, h, cols);
-      };
-      if (reach == 0) { // every pixel keeps its own window (and the residual is needed only at the last)
-        rowSol_.resize(static_cast<size_t>(cols));
-        for (int v = 0; v < rows; ++v) {
-          sums(v, rowSol_.data(), last ? resid_[c].ptr<float>(v) : nullptr);
-          const float *f = fused_.ptr<float>(v);
-          const float *e = err_.ptr<float>(v);
-          const float *q = rowSol_.data();
-          float *dp = disp_[c].ptr<float>(v);
-          for (int u = 0; u < cols; ++u) dp[u] = refined(q[u], f[u], e[u]);
+    };
+    makeRows(lookahead);
+    for (int c = 0; c < nCh; ++c) startChannel(c, last, cols);
+    for (int v = 0; v < rows; ++v) {
+      makeRows(v + lookahead);
+      for (int c = 0; c < nCh; ++c) channelRow(c, v, last);
+      if (!last) { // the next iteration's estimate (step 3 fuses the channels itself)
+        const auto at = static_cast<size_t>(v) * static_cast<size_t>(cols);
+        for (int c = 0; c < nCh; ++c) {
+          rowDisp_[static_cast<size_t>(c)] = dispAt[c] + at;
+          rowConf_[static_cast<size_t>(c)] = confAt[c] + at;
         }
-        continue;
-      }
-      // The residual and solution rows in rings of 2·reach + 1 padded rows (+∞ and 0 beyond the row's
-      // ends), and pass 1 of the choice (neighbourRowMin) for rows v + reach as row v is updated, in
-      // rings of as many rows.
-      const int span = 2 * reach + 1;
-      CV_Assert(span <= kMaxSpan);
-      const size_t rowLen = paddedSize<float>(cols);
-      nbRes_.resize(rowLen * static_cast<size_t>(span));
-      nbSolRow_.resize(rowLen * static_cast<size_t>(span));
-      nbMin_.resize(rowLen * static_cast<size_t>(span));
-      nbSol_.resize(rowLen * static_cast<size_t>(span));
-      auto slot = [&](std::vector<float> &ring, int vv) {
-        return ring.data() + static_cast<size_t>(vv % span) * rowLen;
-      };
-      auto padded = [&](std::vector<float> &ring, int vv) { // slot vv's row, 64-byte aligned, kPad border
-        const auto at = reinterpret_cast<uintptr_t>(slot(ring, vv));
-        return reinterpret_cast<float *>((at + 63) & ~uintptr_t{63}) + kPad;
-      };
-      for (int i = 0; i < span; ++i) {
-        float *res = padded(nbRes_, i), *sol = padded(nbSolRow_, i);
-        std::fill(res - reach, res, std::numeric_limits<float>::infinity());
-        std::fill(res + cols, res + cols + reach, std::numeric_limits<float>::infinity());
-        std::fill(sol - reach, sol, 0.0f);
-        std::fill(sol + cols, sol + cols + reach, 0.0f);
-      }
-      int next = 0; // the next row for pass 1
-      const float *hr[kMaxSpan], *hs[kMaxSpan];
-      for (int v = 0; v < rows; ++v) {
-        for (; next <= std::min(rows - 1, v + reach); ++next) {
-          float *res = padded(nbRes_, next), *sol = padded(nbSolRow_, next);
-          if (last) {
-            sums(next, sol, resid_[c].ptr<float>(next));
-            std::copy_n(resid_[c].ptr<float>(next), cols, res);
-          } else {
-            sums(next, sol, res);
-          }
-          neighbourRowMin(res, sol, reach, cols, slot(nbMin_, next), slot(nbSol_, next));
-        }
-        int nRows = 0;
-        for (int vv = std::max(0, v - reach); vv <= std::min(rows - 1, v + reach); ++vv, ++nRows) {
-          hr[nRows] = slot(nbMin_, vv);
-          hs[nRows] = slot(nbSol_, vv);
-        }
-        neighbourUpdate(padded(nbRes_, v), padded(nbSolRow_, v), hr, hs, nRows, cols, fused_.ptr<float>(v),
-                        err_.ptr<float>(v), disp_[c].ptr<float>(v));
+        fuseChannelsOf(rowDisp_.data(), rowConf_.data(), nCh, static_cast<size_t>(cols), fused_.ptr<float>(v));
       }
     }
     if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_, sample_) / std::sqrt(2.0));
-    if (!last) fuseChannels(); // the next iteration's estimate (step 3 fuses the channels itself)
   }
 
   // 3. Per-channel confidence from the noise model, then fusion over channels (DESIGN §4.3).

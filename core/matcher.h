@@ -124,9 +124,23 @@ private:
   cv::Mat err_, prod_, g2_, e2_, fused_;
   std::vector<cv::Mat> hess_, resid_;         // per channel, the last iteration's Σg² and Σe² means
   std::vector<float> sample_;
-  WindowFilter boxProd_, boxHess_, boxRes_;   // the refinement's window sums, streamed row by row
-  std::vector<float> rowHess_, rowSol_;       // ... one row of Σg², and of solutions without a choice
-  std::vector<float> nbRes_, nbSolRow_, nbMin_, nbSol_; // the shiftable-window choice's rings of rows
+  // One channel of the refinement, streamed row by row (startChannel, then channelRow for each row).
+  struct Channel {
+    int side = 0, reach = 0; // window; the shiftable-window choice's reach (0: none)
+    int cols = 0;
+    bool last = false, needRes = false; // the last iteration; Σe² is needed
+    int next = 0;                       // the next row whose sums are made
+    WindowFilter prod, hess, res;       // Σ(g·e + g²·f), Σg², Σe²
+    std::vector<float> rowHess, rowSol; // one row of Σg² (not the last iteration), of solutions (no choice)
+    std::vector<float> resRing, solRing, minRing, minSolRing; // the choice's rings of 2·reach + 1 rows
+    [[nodiscard]] float *slot(std::vector<float> &ring, int v) const;   // row v's slot
+    [[nodiscard]] float *padded(std::vector<float> &ring, int v) const; // ... aligned, with kPad border
+  };
+  void startChannel(int c, bool last, int cols);
+  void channelSums(int c, int w, float *q, float *res);
+  void channelRow(int c, int v, bool last);
+  std::vector<Channel> chan_;
+  std::vector<const float *> rowDisp_, rowConf_; // one row of every channel's disparity and confidence
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
   std::vector<float *> dispAt_;               // per channel: the planes above by element index
