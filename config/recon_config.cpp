@@ -21,6 +21,9 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
             "search radius around the disparity that smaller baselines predict");
   s.integer(k + "match.refine_iterations", &p->match.refineIterations, 0, 10,
             "Lucas-Kanade sub-pixel refinement iterations per channel");
+  s.boolean(k + "match.match_both_directions", &p->match.matchBothDirections,
+            "match each pair twice, older against newer and newer against older; false matches it once and "
+            "maps the result onto the newer frame: half the matching, slightly less accurate at depth edges");
   s.number(k + "match.min_distinctiveness", &p->match.minDistinctiveness, 0, 1,
            "cost-curve distinctiveness (c2 - c1) / c2 below which a match gets no confidence");
   s.number(k + "match.agree_px", &p->match.agreePx, 0.01, 10,

@@ -81,8 +81,14 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
   }
 
   // Pairs ending at this frame, smallest baseline first: each larger baseline is predicted from the
-  // estimates that the smaller ones already left in the accumulators (the cascade). The two directions
-  // of a pair are independent: each reads and adds to its own reference frame's accumulators only.
+  // estimates that the smaller ones already left in the accumulators (the cascade). The first pair of the
+  // frame is the cascade root and searches the whole height range.
+  if (!params_.match.matchBothDirections) {
+    pushMatchedOnce(cur);
+    return;
+  }
+  // Both directions matched: they are independent, each reads and adds to its own reference frame's
+  // accumulators only.
   bool first = true;
   for (int b : geometry_.baselines) {
     Slot *older = find(ordinal - b);
@@ -103,6 +109,94 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
     }
     first = false;
   }
+}
+
+// Each pair matched once, older against the new frame, and mirrored onto the new frame. The pairs of one
+// new frame are independent of each other: pair b reads only its older frame's accumulators (the
+// prediction) and the new frame's image, which no other pair writes. So with a ForkJoin two pairs are
+// matched at once; the accumulation runs in baseline order either way, so the bits do not depend on it.
+void LightStack::pushMatchedOnce(Slot &cur) {
+  Slot *older[kMaxBaselines];
+  int n = 0;
+  for (int b : geometry_.baselines) {
+    Slot *o = find(cur.ordinal - b);
+    if (o && n < kMaxBaselines) older[n++] = o;
+  }
+  if (!backward_) backward_ = std::make_unique<PairJob>(params_.match);
+  if (!mirrored_) mirrored_ = std::make_unique<PairJob>(params_.match);
+  auto add = [&](Slot &o, const PairJob &job) {
+    accumulate(o, job);
+    mirror(job, *mirrored_);
+    accumulate(cur, *mirrored_);
+  };
+  for (int i = 0; i < n;) {
+    const bool rootA = !older[i]->any || i == 0;
+    if (fork_ && i + 1 < n) {
+      const bool rootB = !older[i + 1]->any;
+      fork_->run([&] { matchInto(forward_, *older[i], cur, rootA); },
+                 [&] { matchInto(*backward_, *older[i + 1], cur, rootB); });
+      add(*older[i], forward_);
+      add(*older[i + 1], *backward_);
+      i += 2;
+    } else {
+      matchInto(forward_, *older[i], cur, rootA);
+      add(*older[i], forward_);
+      i += 1;
+    }
+  }
+}
+
+// A pair matched once serves both directions: reference pixel v, matched at v' = v + s + d(v) in the
+// target, is where the target sees the same surface point, with disparity −d (the target's partner is
+// v' − s − d = v). Per column, each target row between the images of two vertically adjacent reference
+// pixels gets −d, its confidence and σ interpolated linearly between them. Between two pixels whose
+// images are more than kMaxStretch rows apart (a depth edge opens a gap the reference does not see) or
+// fold back (an occlusion), nothing is interpolated; where intervals overlap, the surface nearest the
+// camera (the largest height) wins, as in the target image. Rows no interval reaches stay without an
+// estimate (NaN, confidence 0).
+void mirrorEstimate(const PairEstimate &in, double shiftPx, double zc, PairEstimate &out) {
+  constexpr double kMaxStretch = 2.0;
+  const cv::Size size = in.disparity.size();
+  out.disparity.create(size, CV_32F);
+  out.confidence.create(size, CV_32F);
+  out.sigmaPx.create(size, CV_32F);
+  out.disparity = cv::Scalar(NAN);
+  out.confidence = cv::Scalar(0);
+  out.sigmaPx = cv::Scalar(INFINITY);
+  // Height grows with d·sign(s·Zc) (h = Zc·d / (s + d)): the key that picks the nearest surface.
+  const float nearer = (shiftPx > 0) == (zc > 0) ? 1.0f : -1.0f;
+  const double s = shiftPx;
+  const int rows = size.height, cols = size.width;
+  for (int v = 0; v + 1 < rows; ++v) {
+    const float *d0 = in.disparity.ptr<float>(v), *d1 = in.disparity.ptr<float>(v + 1);
+    const float *c0 = in.confidence.ptr<float>(v), *c1 = in.confidence.ptr<float>(v + 1);
+    const float *s0 = in.sigmaPx.ptr<float>(v), *s1 = in.sigmaPx.ptr<float>(v + 1);
+    for (int u = 0; u < cols; ++u) {
+      if (!std::isfinite(d0[u]) || !std::isfinite(d1[u]) || !(c0[u] > 0.0f) || !(c1[u] > 0.0f)) continue;
+      const double p0 = v + s + d0[u], p1 = v + 1 + s + d1[u]; // target rows of the two pixels
+      const double span = p1 - p0;
+      if (!(span > 0.0) || span > kMaxStretch) continue;
+      // Target rows w in [p0, p1], both ends: a segment's last pixel is kept where the next interval is
+      // a gap or a fold (a row two intervals share gets the same value from both).
+      const int wLo = std::max(0, static_cast<int>(std::ceil(p0)));
+      const int wHi = std::min(rows - 1, static_cast<int>(std::floor(p1)));
+      for (int w = wLo; w <= wHi; ++w) {
+        const auto t = static_cast<float>((w - p0) / span);
+        const float d = (1.0f - t) * d0[u] + t * d1[u];
+        float &od = out.disparity.at<float>(w, u);
+        if (std::isfinite(od) && -od * nearer >= d * nearer) continue; // a nearer surface is already there
+        od = -d;
+        out.confidence.at<float>(w, u) = (1.0f - t) * c0[u] + t * c1[u];
+        out.sigmaPx.at<float>(w, u) = (1.0f - t) * s0[u] + t * s1[u];
+      }
+    }
+  }
+}
+
+void LightStack::mirror(const PairJob &fwd, PairJob &rev) const {
+  rev.shiftPx = -fwd.shiftPx;
+  rev.matched = fwd.matched;
+  if (fwd.matched) mirrorEstimate(fwd.est, fwd.shiftPx, geometry_.optics.zc(), rev.est);
 }
 
 void LightStack::flush(const Sink &sink) {

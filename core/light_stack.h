@@ -3,8 +3,9 @@
 // time in ordinal order; the stack keeps only the frames that a later pair can still use (the largest
 // baseline plus one) and hands each frame on as soon as every pair it belongs to has been matched.
 // Slot buffers are recycled, so once the window is full a frame allocates nothing new.
-// Thread-bound: one LightStack per matching worker. With a ForkJoin (setForkJoin) the two directions of
-// each pair run on two threads; the results are the same bits either way.
+// Thread-bound: one LightStack per matching worker. With a ForkJoin (setForkJoin) two pairs of a frame
+// (or, with match.match_both_directions, the two directions of a pair) run on two threads; the results are
+// the same bits either way.
 
 #include <cstdint>
 #include <functional>
@@ -41,6 +42,11 @@ struct StackGeometry {
   double sigmaRefMm = 0.0;    // height scale of the confidence model
 };
 
+// The reverse direction of a pair matched once (DESIGN §4.2): `in` is the estimate on the reference
+// frame's pixels (target row = v + shiftPx + d), `out` the same surface on the target frame's pixels
+// (reference row = v − shiftPx + d'); zc: the optics' projection centre (which way height grows with d).
+void mirrorEstimate(const PairEstimate &in, double shiftPx, double zc, PairEstimate &out);
+
 class LightStack {
 public:
   using Sink = FunctionRef<void(FrameEstimate &)>;
@@ -55,8 +61,9 @@ public:
 
   [[nodiscard]] uint64_t pairsMatched() const { return pairs_; }
 
-  // Matches the reverse direction of each pair through `fork` (a helper thread may run it), or both on
-  // the calling thread (nullptr, the default). The ForkJoin must outlive its use here.
+  // Matches every second pair of a frame (or the reverse direction of each pair) through `fork` (a helper
+  // thread may run it), or all on the calling thread (nullptr, the default). The ForkJoin must outlive its
+  // use here.
   void setForkJoin(ForkJoin *fork) { fork_ = fork; }
 
 private:
@@ -82,6 +89,11 @@ private:
   // Matches ref against tgt into job (reads the slots only); then accumulate() adds it to ref.
   void matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool cascadeRoot) const;
   void accumulate(Slot &ref, const PairJob &job);
+  // The reverse direction of `fwd` (older → newer) mapped onto the newer frame's pixels, into `rev`.
+  void mirror(const PairJob &fwd, PairJob &rev) const;
+  // push() when each pair is matched once (match.match_both_directions false).
+  void pushMatchedOnce(Slot &cur);
+  static constexpr int kMaxBaselines = 8; // match.baselines_fov holds at most 8
   void prediction(const Slot &slot, double shiftPx, std::vector<float> &sample, cv::Mat &pred) const;
   void complete(Slot &slot, const Sink &sink);
   void retireFront(const Sink &sink); // completes the oldest slot and keeps its buffers for reuse
@@ -90,7 +102,9 @@ private:
   StackGeometry geometry_;
   ReconParams params_;
   PairJob forward_;                   // older → newer, and both directions without a ForkJoin
-  std::unique_ptr<PairJob> backward_; // newer → older when a ForkJoin may run it (made on first use)
+  std::unique_ptr<PairJob> backward_; // newer → older when a ForkJoin may run it, or the second pair matched
+                                      // at once (made on first use)
+  std::unique_ptr<PairJob> mirrored_; // a pair's estimate mapped onto its newer frame
   ForkJoin *fork_ = nullptr;
   Slot &slotAt(size_t i); // i-th oldest frame of the window
 

@@ -21,6 +21,11 @@ struct MatchParams {
   bool shiftableWindows = true;       // integer search takes the best window containing each pixel
   int cascadeRadiusPx = 2;            // search radius around the cascade prediction for larger baselines
   int refineIterations = 3;           // Lucas–Kanade sub-pixel iterations per channel
+  // Match the newer frame of each pair against the older one as well (twice the matching). false: each
+  // pair is matched once, older against newer, and the result mapped onto the newer frame's pixels
+  // (DESIGN §4.2: (k, k+b) and (k+b, k) are one pair): half the matching, RMSE up to 2 % higher at depth
+  // edges (docs/reconstruction.md), so not the default.
+  bool matchBothDirections = true;
   double agreePx = 0.15;              // channels disagreeing by this (px) lose ~40% of their confidence
   double minDistinctiveness = 0.02;   // (c2 − c1)/c2 below this → confidence 0
   double distinctivenessRange = 0.08; // ... and full confidence this far above it

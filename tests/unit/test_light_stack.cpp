@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cmath>
+#include <functional>
 #include <cstring>
 #include <stdexcept>
 #include <thread>
@@ -51,7 +53,11 @@ private:
 
 } // namespace
 
-TEST(LightStack, AHelperThreadGivesTheSameBits) {
+class LightStackHelper : public ::testing::TestWithParam<bool> {};
+
+// match.match_both_directions false (the default): the helper matches every second pair of a frame;
+// true: the reverse direction of each pair.
+TEST_P(LightStackHelper, AHelperThreadGivesTheSameBits) {
   // One light (the case the daemon lends a matcher to), jitter so that pair shifts vary.
   const ici::sim::SimSpec spec = ici::sim::buildSpec(
       "ei-pyramid", {}, {"sensor.width=160", "sensor.height=120", "transport.frames=40", "lights.count=1",
@@ -59,7 +65,9 @@ TEST(LightStack, AHelperThreadGivesTheSameBits) {
   const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
   const ici::sim::Renderer renderer(spec, schedule.transportMinMm, schedule.transportMaxMm);
   const ici::ScanInfo info = spec.scanInfo();
-  const ici::ReconSetup setup = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), ici::ReconParams{});
+  ici::ReconParams params;
+  params.match.matchBothDirections = GetParam();
+  const ici::ReconSetup setup = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), params);
   ASSERT_GE(setup.geometry.baselines.size(), 2u) << "the cascade (predicted pairs) must be exercised";
 
   auto run = [&](ici::ForkJoin *fork, uint64_t &pairs) {
@@ -106,6 +114,11 @@ TEST(LightStack, AHelperThreadGivesTheSameBits) {
   EXPECT_GT(finite, 0) << "no estimates at all: the comparison would be empty";
 }
 
+INSTANTIATE_TEST_SUITE_P(Directions, LightStackHelper, ::testing::Values(false, true),
+                         [](const ::testing::TestParamInfo<bool> &p) {
+                           return p.param ? "MatchedBothWays" : "MatchedOnce";
+                         });
+
 TEST(ForkJoin, RunsBothJobsWithoutAHelper) {
   ici::ForkJoin fork;
   int here = 0, there = 0;
@@ -139,4 +152,74 @@ TEST(ForkJoin, RethrowsEitherJobsException) {
   int n = 0;
   fork.run([&] { ++n; }, [&] { ++n; });
   EXPECT_EQ(n, 2);
+}
+
+namespace {
+
+// A forward estimate from a disparity field f(v, u), with the given confidence and σ everywhere.
+ici::PairEstimate fieldEstimate(int rows, int cols, const std::function<float(int, int)> &f) {
+  ici::PairEstimate e;
+  e.disparity.create(rows, cols, CV_32F);
+  e.confidence = cv::Mat(rows, cols, CV_32F, cv::Scalar(0.8));
+  e.sigmaPx = cv::Mat(rows, cols, CV_32F, cv::Scalar(0.05));
+  for (int v = 0; v < rows; ++v)
+    for (int u = 0; u < cols; ++u) e.disparity.at<float>(v, u) = f(v, u);
+  return e;
+}
+
+} // namespace
+
+// The reverse direction of a pair matched once: target row w gets −f(v*) where v* + s + f(v*) = w.
+TEST(MirrorEstimate, MapsAPlaneOntoTheTargetsRows) {
+  const int rows = 80, cols = 12;
+  const double s = 7.3;
+  auto f = [](double v, int u) { return 0.4 + 0.01 * v + 0.002 * u; };
+  const ici::PairEstimate fwd = fieldEstimate(rows, cols, [&](int v, int u) { return static_cast<float>(f(v, u)); });
+  ici::PairEstimate rev;
+  ici::mirrorEstimate(fwd, s, 100.0, rev);
+  int checked = 0;
+  for (int u = 0; u < cols; ++u) {
+    for (int w = 0; w < rows; ++w) {
+      const double vStar = (w - s - 0.4 - 0.002 * u) / 1.01;
+      const float d = rev.disparity.at<float>(w, u);
+      if (vStar < 0.0 || vStar > rows - 1) { // no reference pixel sees this row
+        EXPECT_TRUE(std::isnan(d)) << "row " << w << " col " << u;
+        EXPECT_EQ(rev.confidence.at<float>(w, u), 0.0f);
+        continue;
+      }
+      ASSERT_FALSE(std::isnan(d)) << "row " << w << " col " << u;
+      EXPECT_NEAR(d, -f(vStar, u), 1e-5) << "row " << w << " col " << u;
+      EXPECT_NEAR(rev.confidence.at<float>(w, u), 0.8f, 1e-6);
+      EXPECT_NEAR(rev.sigmaPx.at<float>(w, u), 0.05f, 1e-6);
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, cols * (rows - 12));
+}
+
+// Where a step down in f folds the reference's image back (an occlusion), the target sees the nearer
+// surface: the larger height, which is the larger d when s·Zc > 0 and the smaller one otherwise. A
+// step up opens a gap (rows the reference does not see): no estimate there.
+TEST(MirrorEstimate, KeepsTheNearerSurfaceAndLeavesGapsOpen) {
+  const int rows = 100, cols = 3;
+  const double s = 5.0;
+  const ici::PairEstimate down = fieldEstimate(rows, cols, [](int v, int) { return v < 50 ? 3.0f : 0.0f; });
+  // Rows 47..49 map to 55..57 (d = 3), rows 50..52 to 55..57 too (d = 0).
+  for (const double zc : {100.0, -100.0}) {
+    ici::PairEstimate rev;
+    ici::mirrorEstimate(down, s, zc, rev);
+    const float nearer = zc > 0 ? -3.0f : 0.0f;
+    for (int w = 55; w <= 57; ++w) EXPECT_EQ(rev.disparity.at<float>(w, 1), nearer) << "Zc " << zc << " row " << w;
+    EXPECT_EQ(rev.disparity.at<float>(54, 1), -3.0f);
+    EXPECT_EQ(rev.disparity.at<float>(58, 1), 0.0f);
+  }
+  const ici::PairEstimate up = fieldEstimate(rows, cols, [](int v, int) { return v < 50 ? 0.0f : 3.0f; });
+  ici::PairEstimate rev;
+  ici::mirrorEstimate(up, s, 100.0, rev); // row 49 maps to 54, row 50 to 58
+  EXPECT_EQ(rev.disparity.at<float>(54, 1), 0.0f);
+  for (int w = 55; w <= 57; ++w) {
+    EXPECT_TRUE(std::isnan(rev.disparity.at<float>(w, 1))) << "row " << w;
+    EXPECT_EQ(rev.confidence.at<float>(w, 1), 0.0f);
+  }
+  EXPECT_EQ(rev.disparity.at<float>(58, 1), -3.0f);
 }
