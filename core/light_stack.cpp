@@ -120,7 +120,9 @@ void LightStack::pushMatchedOnce(Slot &cur) {
   int n = 0;
   for (int b : geometry_.baselines) {
     Slot *o = find(cur.ordinal - b);
-    if (o && n < kMaxBaselines) older[n++] = o;
+    if (!o) continue;
+    CV_Assert(n < kMaxBaselines);
+    older[n++] = o;
   }
   if (!backward_) backward_ = std::make_unique<PairJob>(params_.match);
   if (!mirrored_) mirrored_ = std::make_unique<PairJob>(params_.match);

@@ -1191,8 +1191,7 @@ void PairMatcher::startChannel(int c, bool last, int cols) {
   ch.next = 0;
   ch.prod.startBoxMean(prod_, ch.side);
   ch.hess.startBoxMean(g2_, ch.side);
-  ch.needRes = last || ch.reach > 0;
-  if (ch.needRes) ch.res.startBoxMean(e2_, ch.side);
+  if (last || ch.reach > 0) ch.res.startBoxMean(e2_, ch.side);
   if (last) {
     hess_[c].create(prod_.size(), CV_32F);
     resid_[c].create(prod_.size(), CV_32F);
@@ -1237,9 +1236,10 @@ void PairMatcher::channelSums(int c, int w, float *q, float *res) {
 
 // Channel c's refined disparity of row v (rows in order); reads prod_, g2_, e2_ down to row v + the
 // window's radius + the choice's reach.
-void PairMatcher::channelRow(int c, int v, bool last) {
+void PairMatcher::channelRow(int c, int v) {
   Channel &ch = chan_[static_cast<size_t>(c)];
   const int rows = prod_.rows, cols = ch.cols, reach = ch.reach;
+  const bool last = ch.last;
   const float *f = fused_.ptr<float>(v);
   const float *e = err_.ptr<float>(v);
   float *dp = disp_[c].ptr<float>(v);
@@ -1347,7 +1347,7 @@ ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGr
     for (int c = 0; c < nCh; ++c) startChannel(c, last, cols);
     for (int v = 0; v < rows; ++v) {
       makeRows(v + lookahead);
-      for (int c = 0; c < nCh; ++c) channelRow(c, v, last);
+      for (int c = 0; c < nCh; ++c) channelRow(c, v);
       if (!last) { // the next iteration's estimate (step 3 fuses the channels itself)
         const auto at = static_cast<size_t>(v) * static_cast<size_t>(cols);
         for (int c = 0; c < nCh; ++c) {

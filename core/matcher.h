@@ -128,7 +128,7 @@ private:
   struct Channel {
     int side = 0, reach = 0; // window; the shiftable-window choice's reach (0: none)
     int cols = 0;
-    bool last = false, needRes = false; // the last iteration; Σe² is needed
+    bool last = false;                  // the last iteration (Σg² and Σe² kept as planes)
     int next = 0;                       // the next row whose sums are made
     WindowFilter prod, hess, res;       // Σ(g·e + g²·f), Σg², Σe²
     std::vector<float> rowHess, rowSol; // one row of Σg² (not the last iteration), of solutions (no choice)
@@ -138,7 +138,7 @@ private:
   };
   void startChannel(int c, bool last, int cols);
   void channelSums(int c, int w, float *q, float *res);
-  void channelRow(int c, int v, bool last);
+  void channelRow(int c, int v);
   std::vector<Channel> chan_;
   std::vector<const float *> rowDisp_, rowConf_; // one row of every channel's disparity and confidence
   std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
@@ -146,7 +146,6 @@ private:
   std::vector<float *> dispAt_;               // per channel: the planes above by element index
   std::vector<const float *> confAt_, hessAt_, residAt_;
   std::vector<float> areaOf_;                 // per channel: window area (pixels)
-  WindowFilter filter_;
 };
 
 // ∂I/∂v by central differences (one-sided at the borders), CV_32F.
