@@ -21,8 +21,11 @@ public:
   void boxMean(const cv::Mat &src, cv::Mat &dst, int side);
   // boxMean one row at a time, for callers that consume the rows as they come (the matcher's
   // refinement): startBoxMean, then nextBoxMean once per row of src, top to bottom, each writing
-  // src.cols means. The same values as boxMean, bit for bit (boxMean is built from them). src must stay
-  // valid and unchanged until its last row; another startBoxMean (or boxMean) starts over.
+  // src.cols means. The same values as boxMean, bit for bit (boxMean is built from them). startBoxMean
+  // reads source rows 0 .. side/2 and the call for row v rows up to v + side/2 (every row, near the
+  // bottom), so a caller may fill src as it goes: a row may be written until it is first read and must
+  // not change after. src must stay valid until the last row; another startBoxMean (or boxMean) starts
+  // over.
   void startBoxMean(const cv::Mat &src, int side);
   void nextBoxMean(float *mean);
   // In place: each pixel becomes the minimum over a k × k window whose anchor is at (k/2, k/2)
