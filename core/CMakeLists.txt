@@ -14,16 +14,20 @@ set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;
 # The matcher's row loops clamp and select floats and take square roots: the same reasons (matcher.cpp
 # reads neither either). No FMA contraction in the matcher, the window filters and the integrator's
 # projection: their AVX-512 clone has FMA, the others do not, and all must give the same bits
-# (core/simd_clones.h). GCC's generic tuning emulates AVX2/AVX-512 gathers with scalar loads; the
-# refinement's warp (warpRow) gathers its taps and weights, and with the emulation it ran slower than the
-# scalar loop, so GCC builds enable the real ones.
-set(ICI_MATCHER_OPTIONS -fno-math-errno -fno-trapping-math -ffp-contract=off)
+# (core/simd_clones.h).
+set(ICI_KERNEL_OPTIONS -fno-math-errno -fno-trapping-math -ffp-contract=off)
+# The light stack's accumulation (accumulateRow) selects and divides doubles across a row: the same
+# options, so that it vectorises and its clones agree.
+set_source_files_properties(light_stack.cpp PROPERTIES COMPILE_OPTIONS "${ICI_KERNEL_OPTIONS}")
+# GCC's generic tuning emulates AVX2/AVX-512 gathers with scalar loads; the refinement's warp (warpRow)
+# gathers its taps and weights, and with the emulation it ran slower than the scalar loop, so GCC builds
+# enable the real ones.
+set(ICI_MATCHER_OPTIONS ${ICI_KERNEL_OPTIONS})
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   list(APPEND ICI_MATCHER_OPTIONS -mtune-ctrl=use_gather)
 endif()
 set_source_files_properties(matcher.cpp PROPERTIES COMPILE_OPTIONS "${ICI_MATCHER_OPTIONS}")
 set_source_files_properties(box_filter.cpp integrator.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
-set_source_files_properties(light_stack.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math;-ffp-contract=off")
 
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
 add_library(ici_io STATIC ${ICI_IO_SOURCES})

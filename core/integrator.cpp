@@ -71,8 +71,6 @@ void Integrator::add(int light, const FrameEstimate &e) {
   const double dir = grid_.direction;
   const double rowBase = dir * (grid_.yStartMm + transport) / grid_.pitchMm;
   const double colOffset = grid_.x0Mm / grid_.pitchMm;
-  int64_t slotRow = -1; // the grid row whose band slot slot0 is
-  int slot0 = 0;
   for (int v = 0; v < rows; ++v) {
     const float *hp = e.height.ptr<float>(v);
     const float *cp = e.confidence.ptr<float>(v);
@@ -106,10 +104,7 @@ void Integrator::add(int light, const FrameEstimate &e) {
       const float conf = cp[u];
       const bool use = conf >= params_.minConfidence;
       const float omega = use ? conf * static_cast<float>(std::min<double>(wp[u], precisionCap)) : 0.0f;
-      if (r0 != slotRow) { // the band slot of grid row r0 (a row's samples mostly share r0)
-        slotRow = r0;
-        slot0 = static_cast<int>(r0 % bandRows_);
-      }
+      const int slot0 = static_cast<int>(r0 % bandRows_);
       const int slot1 = slot0 + 1 == bandRows_ ? 0 : slot0 + 1;
       Cell *const corner[2] = {a.row(slot0, width) + c0, a.row(slot1, width) + c0};
       for (int k = 0; k < 4; ++k) {

@@ -124,7 +124,7 @@ void LightStack::pushMatchedOnce(Slot &cur) {
     CV_Assert(n < kMaxBaselines);
     older[n++] = o;
   }
-  if (!backward_) backward_ = std::make_unique<PairJob>(params_.match);
+  if (fork_ && !backward_) backward_ = std::make_unique<PairJob>(params_.match);
   if (!mirrored_) mirrored_ = std::make_unique<PairJob>(params_.match);
   auto add = [&](Slot &o, const PairJob &job) {
     accumulate(o, job);
