@@ -7,8 +7,9 @@ namespace ici::config {
 void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   const std::string k = prefix.empty() ? "" : prefix + ".";
   s.numbers(k + "match.baselines_fov", &p->match.baselinesFov, 0.005, 0.8, 1, 8,
-            "baselines as fractions of the field of view along v, ascending; each becomes a whole number of "
-            "same-light frames at scan start. The first is the cascade root and searches the full height range");
+            "baselines as fractions of the field of view along v, ascending; each becomes a distinct whole number "
+            "of same-light frames at scan start (the nearest, or one more than the previous). The first is the "
+            "cascade root and searches the full height range");
   s.integers(k + "match.windows", &p->match.windows, 3, 41, 1, 5,
              "square window sides (odd), one feature channel each");
   s.number(k + "match.search_px", &p->match.searchPx, 0.5, 32,

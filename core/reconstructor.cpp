@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <set>
 
 #include <fmt/format.h>
 #include <fmt/ranges.h>
@@ -41,6 +40,23 @@ std::pair<double, double> sampleHeights(const StackGeometry &g) {
 
 } // namespace
 
+std::vector<int> baselineOrdinals(const std::vector<double> &fractions, double fovOrdinals) {
+  // Each configured baseline is the nearest whole number of same-light frames, but at least one more than
+  // the one before it (the list is ascending): fractions that round to one ordinal, as they do when many
+  // lights space same-light frames widely, move up instead of merging, so a scan matches as many baselines
+  // (and as many pairs per frame) as configured whatever the number of lights. A baseline must leave
+  // overlap between the two frames (under 0.8 of the field of view); those that do not are dropped.
+  std::vector<int> ords;
+  for (double f : fractions) {
+    int b = std::max(1, static_cast<int>(std::lround(f * fovOrdinals)));
+    if (!ords.empty()) b = std::max(b, ords.back() + 1);
+    if (b >= 0.8 * fovOrdinals) break;
+    ords.push_back(b);
+  }
+  if (ords.empty()) ords.push_back(1);
+  return ords;
+}
+
 ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params) {
   ReconSetup s{info, plan, params, {}, 0.0, {}, 0};
   const Optics &optics = info.optics;
@@ -59,16 +75,9 @@ ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const Reco
     if (plan.sequence.perPeriod(l) > 0) minPerPeriod = std::min(minPerPeriod, plan.sequence.perPeriod(l));
   }
   const double ordinalPx = std::abs(stepPx) * plan.sequence.period() / std::max(minPerPeriod, 1);
-  std::set<int> ords;
-  for (double f : params.match.baselinesFov) {
-    const int b = std::max(1, static_cast<int>(std::lround(f * info.sensor.height / ordinalPx)));
-    // A baseline must leave overlap between the two frames.
-    if (b * ordinalPx < 0.8 * info.sensor.height) ords.insert(b);
-  }
-  if (ords.empty()) ords.insert(1);
   StackGeometry &g = s.geometry;
   g.optics = optics;
-  g.baselines.assign(ords.begin(), ords.end());
+  g.baselines = baselineOrdinals(params.match.baselinesFov, info.sensor.height / ordinalPx);
 
   s.heightUnitMm = heightUnitMm(info);
   g.sigmaRefMm = params.fusion.sigmaUnits * s.heightUnitMm;

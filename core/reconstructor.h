@@ -63,6 +63,10 @@ struct ReconSetup {
   int integratorBandRows = 0;
 };
 
+// The baselines in same-light frames (ascending, distinct) for match.baselines_fov's fractions of a field of
+// view that spans fovOrdinals same-light frame steps.
+std::vector<int> baselineOrdinals(const std::vector<double> &fractions, double fovOrdinals);
+
 // Throws ReconError when the scan cannot measure height (telecentric optics, no transport).
 ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params);
 

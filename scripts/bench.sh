@@ -3,18 +3,21 @@
 # throughput on the full-resolution EI preset, then the cost growth (scripts/cost_growth.py: frames/s against
 # frame size and number of lights, icid's peak RSS after 1 000 and 10 000 frames). Prints a summary table and
 # regenerates docs/performance.md, except the Modbus section, which scripts/bench-modbus.sh writes and this
-# script keeps. Work files go to out/bench/ (git-ignored). About 20 minutes on 2 cores (24 frames): rendering,
+# script keeps. Work files go to out/bench/ (git-ignored). About 30 minutes on 2 cores (64 frames): rendering,
 # the two ici-recon runs (default config, then without TGV), the daemon's runs and 10 000 frames of scans.
+# 64 frames (16 per light) let every baseline of the full-size scan ([1, 2, 4, 8] same-light frames) match
+# most of its frames, so frames/s is near the steady state of a long scan; a short scan flatters it, because
+# its larger baselines find few pairs (24 frames made 3.7 matches a frame instead of the long scan's 8).
 #
 #   scripts/bench.sh
-#   BENCH_FULL_FRAMES=48 scripts/bench.sh      frames rendered for the ici-recon run (default 24)
+#   BENCH_FULL_FRAMES=24 scripts/bench.sh      frames of the full-size scan and the cost-growth scans (default 64)
 #   BENCH_MIN_TIME=0.5 scripts/bench.sh        --benchmark_min_time in seconds (default 0.3)
 #   BENCH_RSS_FRAMES=2000 scripts/bench.sh     frames of the RSS run (default 10000)
 #   BENCH_NO_BUILD=1 scripts/bench.sh          use build/bin as it is
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-frames="${BENCH_FULL_FRAMES:-24}"
+frames="${BENCH_FULL_FRAMES:-64}"
 minTime="${BENCH_MIN_TIME:-0.3}"
 rssFrames="${BENCH_RSS_FRAMES:-10000}"
 preset="ei-pyramid-full"
@@ -266,6 +269,13 @@ out(f"The same scan replayed by `icid --once --set camera.driver=replay --set ca
 out("")
 sj = json.load(open(f"{work}/icid_scan.json"))
 c = sj["counters"]
+fullRow = next((r for r in json.load(open(f"{work}/growth.json"))["rows"]
+                if (r["width"], r["height"]) == (2320, 1728) and r["lights"] == 4), None)
+if fullRow:
+    out(f"Baselines {fullRow['baselines']} same-light frames, {fullRow['matches_per_frame']:.2f} pair matches a "
+        f"frame in this {c['frames_acquired']}-frame scan (a long scan tends to 8: four baselines, both "
+        "directions; docs/performance.md's cost-growth section says how it is counted).")
+    out("")
 t = open(f"{work}/icid.time").read() if os.path.exists(f"{work}/icid.time") else ""
 m = re.search(r"Maximum resident set size \(kbytes\): *(\d+)", t)
 rssD = f"{int(m.group(1)) / 1024:.0f}" if m else "n/a"

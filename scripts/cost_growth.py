@@ -37,6 +37,18 @@ def crop(mpx):
     return (max(8, round(FULL[0] * s / 8) * 8), max(8, round(FULL[1] * s / 8) * 8))
 
 
+def matches_per_frame(baselines, frames, lights):
+    """Pair matches a frame of this scan makes: every light's frames in turn (the sequence is round-robin,
+    nothing dropped), each baseline b pairing n − b of a light's n frames, each pair matched in both
+    directions (the default); a long scan tends to 2 × the number of baselines."""
+    try:
+        bs = [int(x) for x in baselines.strip("[]").split(",")]
+    except ValueError:
+        return float("nan")
+    per_light = [frames // lights + (1 if i < frames % lights else 0) for i in range(lights)]
+    return 2 * sum(max(0, n - b) for n in per_light for b in bs) / frames
+
+
 def loadavg():
     return open("/proc/loadavg").read().split()[0]
 
@@ -90,10 +102,11 @@ def pipeline_rows(binary, work, frames, full_scan_json):
         c = sj["counters"]
         fps = c["frames_acquired"] / sj["duration_s"] if sj["duration_s"] > 0 else float("nan")
         baselines = str(sj.get("summary", {}).get("baselines_frames", "?"))
+        matches = matches_per_frame(baselines, c["frames_acquired"], lights)
         rows.append({"width": w, "height": h, "mpx": w * h / 1e6, "lights": lights, "status": sj["status"],
                      "frames": c["frames_acquired"], "dropped": c["frames_dropped"], "seconds": sj["duration_s"],
                      "fps": fps, "mpx_per_s": fps * w * h / 1e6, "peak_rss_mib": peak / 1024 if peak else None,
-                     "load": load, "baselines": baselines})
+                     "load": load, "baselines": baselines, "matches_per_frame": matches})
     sizes = [r for r in rows if r["lights"] == 4]
     ref = statistics.median(r["mpx_per_s"] for r in sizes)
     for r in sizes:
@@ -178,7 +191,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("bin")
     ap.add_argument("work")
-    ap.add_argument("--frames", type=int, default=24)
+    ap.add_argument("--frames", type=int, default=64)
     ap.add_argument("--full-scan-json", default="")
     ap.add_argument("--rss-frames", type=int, default=10000)
     ap.add_argument("--rss-per-scan", type=int, default=500)
@@ -211,18 +224,24 @@ def main():
       f"rate ÷ the median of the 4-light rows ({ref:.3f} Mpixel/s): linear in pixels is 1; for the 1- and "
       "6-light rows frames/s ÷ that of 4 lights at the same size (the target is 1: frames/s independent of the "
       f"number of lights). `linear` allows ±{LINEAR_TOLERANCE:.0%}. `baselines`: the same-light "
-      "frame distances matched (result summary `baselines_frames`): the configured fractions of the field of "
-      "view (`match.baselines_fov`) give more distinct baselines when fewer lights put same-light frames closer, "
-      "and each baseline is two matches per frame. With 1 light the second matcher has no light of its own "
-      "and matches the reverse directions (docs/daemon.md).")
+      "frame distances matched (result summary `baselines_frames`): each configured fraction of the field of "
+      "view (`match.baselines_fov`) becomes a distinct number of same-light frames, so every row matches four "
+      "baselines (docs/reconstruction.md). `matches/frame`: the pair matches this scan makes per frame "
+      "(every baseline b pairs n − b of a light's n frames, both directions); a long scan tends to 8 whatever "
+      "the size and the number of lights. The rows share one frame count, so that each light has enough "
+      "frames for its largest baseline: with fewer, a row's rate measures how few pairs its short scan "
+      "holds rather than what a frame costs. With 1 light the second matcher has no light of its own and "
+      "matches the reverse directions (docs/daemon.md).")
     o("")
-    o("| W×H | Mpixel | lights | status | frames | dropped | s | frames/s | Mpixel/s | relative | linear | baselines | peak RSS MiB | load avg |")
-    o("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---|---|---:|---|")
+    o("| W×H | Mpixel | lights | status | frames | dropped | s | frames/s | Mpixel/s | relative | linear | "
+      "baselines | matches/frame | peak RSS MiB | load avg |")
+    o("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---|---|---:|---:|---|")
     for r in rows:
         peak = f"{r['peak_rss_mib']:.0f}" if r["peak_rss_mib"] else "see the pipeline section"
         o(f"| {r['width']}×{r['height']} | {r['mpx']:.2f} | {r['lights']} | {r['status']} | {r['frames']} | "
           f"{r['dropped']} | {r['seconds']:.2f} | {r['fps']:.3f} | {r['mpx_per_s']:.3f} | {r['rel']:.2f} | "
-          f"{'yes' if abs(r['rel'] - 1) <= LINEAR_TOLERANCE else 'no'} | {r['baselines']} | {peak} | "
+          f"{'yes' if abs(r['rel'] - 1) <= LINEAR_TOLERANCE else 'no'} | {r['baselines']} | "
+          f"{r['matches_per_frame']:.2f} | {peak} | "
           f"{r['load']} |")
     o("")
     o(f"Frames: `icid` on its embedded config (sim camera rendering each frame on the fly, TGV, DDS on "

@@ -3,7 +3,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <functional>
+#include <string>
+#include <vector>
 
 #include "core/reconstructor.h"
 #include "tools/sim/renderer.h"
@@ -103,5 +107,36 @@ TEST(Reconstructor, RefusesTelecentricOptics) {
     FAIL() << "telecentric scan accepted";
   } catch (const ici::ReconError &e) {
     EXPECT_NE(std::string(e.what()).find("no parallax"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Baselines, FractionsBecomeDistinctOrdinalsInsteadOfMerging) {
+  const std::vector<double> fov{0.04, 0.08, 0.16, 0.32};
+  // A field of view of 25 same-light steps (EI reduced, 4 lights): 1, 2, 4, 8 as before.
+  EXPECT_EQ(ici::baselineOrdinals(fov, 25.0), (std::vector<int>{1, 2, 4, 8}));
+  // 8.3 steps (6 lights on a cropped sensor): 0.33, 0.66, 1.33 and 2.66 round to 1, 1, 1, 3; they move up to
+  // the next free ordinal instead of merging into [1, 3].
+  EXPECT_EQ(ici::baselineOrdinals(fov, 8.3), (std::vector<int>{1, 2, 3, 4}));
+  // Equal fractions are allowed (the config asks only for ascending) and still give distinct pairs.
+  EXPECT_EQ(ici::baselineOrdinals({0.1, 0.1}, 20.0), (std::vector<int>{2, 3}));
+  // A baseline that would leave under 20 % overlap is dropped, and so is every one after it.
+  EXPECT_EQ(ici::baselineOrdinals(fov, 4.0), (std::vector<int>{1, 2, 3}));
+  EXPECT_EQ(ici::baselineOrdinals(fov, 2.0), (std::vector<int>{1}));
+  // A field of view narrower than one step still matches neighbours (the old rule's fallback).
+  EXPECT_EQ(ici::baselineOrdinals(fov, 1.0), (std::vector<int>{1}));
+}
+
+TEST(Baselines, AsManyPairsPerFrameWhateverTheNumberOfLights) {
+  // The cost of a frame is two matches per baseline; the configured four baselines must survive the wide
+  // same-light spacing of many lights (before, 6 lights kept 2 of them).
+  for (const int lights : {1, 4, 6}) {
+    const ici::sim::SimSpec spec =
+        ici::sim::buildSpec("ei-flat", {}, {"transport.frames=48", "lights.count=" + std::to_string(lights)});
+    const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
+    const ici::ScanInfo info = spec.scanInfo();
+    const ici::ReconSetup setup = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), {});
+    const std::vector<int> &b = setup.geometry.baselines;
+    EXPECT_EQ(b.size(), 4u) << lights << " light(s)";
+    EXPECT_TRUE(std::adjacent_find(b.begin(), b.end(), std::greater_equal<>()) == b.end()) << lights;
   }
 }
