@@ -3,7 +3,7 @@
 # throughput on the full-resolution EI preset, then the cost growth (scripts/cost_growth.py: frames/s against
 # frame size and number of lights, icid's peak RSS after 1 000 and 10 000 frames). Prints a summary table and
 # regenerates docs/performance.md, except the Modbus section, which scripts/bench-modbus.sh writes and this
-# script keeps. Work files go to out/bench/ (git-ignored). About 30 minutes on 2 cores (64 frames): rendering,
+# script keeps. Work files go to out/bench/ (git-ignored). About 20 minutes on 2 cores (64 frames): rendering,
 # the two ici-recon runs (default config, then without TGV), the daemon's runs and 10 000 frames of scans.
 # 64 frames (16 per light) let every baseline of the full-size scan ([1, 2, 4, 8] same-light frames) match
 # most of its frames, so frames/s is near the steady state of a long scan; a short scan flatters it, because
