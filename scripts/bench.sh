@@ -274,7 +274,7 @@ fullRow = next((r for r in json.load(open(f"{work}/growth.json"))["rows"]
 if fullRow:
     out(f"Baselines {fullRow['baselines']} same-light frames, {fullRow['matches_per_frame']:.2f} pair matches a "
         f"frame in this {c['frames_acquired']}-frame scan (a long scan tends to 8: four baselines, both "
-        "directions; docs/performance.md's cost-growth section says how it is counted).")
+        "directions; the cost-growth section below says how it is counted).")
     out("")
 t = open(f"{work}/icid.time").read() if os.path.exists(f"{work}/icid.time") else ""
 m = re.search(r"Maximum resident set size \(kbytes\): *(\d+)", t)

@@ -128,7 +128,7 @@ TEST(Baselines, FractionsBecomeDistinctOrdinalsInsteadOfMerging) {
 
 TEST(Baselines, AsManyPairsPerFrameWhateverTheNumberOfLights) {
   // The cost of a frame is two matches per baseline; the configured four baselines must survive the wide
-  // same-light spacing of many lights (before, 6 lights kept 2 of them).
+  // same-light spacing of many lights (before, 6 lights kept 3 of them on this scene).
   for (const int lights : {1, 4, 6}) {
     const ici::sim::SimSpec spec =
         ici::sim::buildSpec("ei-flat", {}, {"transport.frames=48", "lights.count=" + std::to_string(lights)});
