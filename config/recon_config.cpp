@@ -12,6 +12,10 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
             "cascade root and searches the full height range");
   s.integers(k + "match.windows", &p->match.windows, 3, 41, 1, 5,
              "square window sides (odd), one feature channel each");
+  s.integerOr(k + "match.oversampling", &p->match.oversampling, 1, 64, "full", 0,
+              "frames of each light whose band holds each object point as the reference: each frame is matched "
+              "only over the band of rows that carries its share; full matches every row of every frame "
+              "(docs/reconstruction.md, \"The matching band\")");
   s.number(k + "match.search_px", &p->match.searchPx, 0.5, 32,
            "half disparity range searched at the smallest baseline when height_range_mm is null");
   s.optionalRange(k + "match.height_range_mm", &p->match.heightRangeMm,
@@ -38,7 +42,8 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
            "height scale of the confidence model, in height units (1 px disparity at a baseline of 1/3 of the "
            "field of view)");
   s.number(k + "fusion.weight_saturation", &p->fusion.weightSaturation, 0.01, 1000,
-           "accumulated confidence at which a grid cell's coverage confidence reaches 1 - 1/e");
+           "usable evidence per view of a grid cell (its samples' mean confidence, lower where a view covers "
+           "only part of it) at which the cell's coverage factor reaches 1 - 1/e; it does not count views");
   s.optionalNumber(k + "grid.pitch_mm", &p->grid.pitchMm, 1e-6, 10,
                    "object grid pitch in mm; null = the optics' pixel pitch");
   s.boolean(k + "tgv.enabled", &p->tgvEnabled, "regularise the fused height map with TGV2");
@@ -76,6 +81,9 @@ void validateRecon(const ReconParams &p) {
   for (int w : p.match.windows) {
     if (w % 2 == 0) throw ConfigError("match.windows: window side " + std::to_string(w) + " must be odd");
   }
+  if (p.match.oversampling != 0 && !p.match.matchBothDirections)
+    throw ConfigError("match.match_both_directions: false needs match.oversampling: full (a pair matched once is "
+                      "mapped onto the whole newer frame)");
   if (!std::is_sorted(p.match.baselinesFov.begin(), p.match.baselinesFov.end()))
     throw ConfigError("match.baselines_fov: must be ascending (the first is the cascade root)");
 }

@@ -90,6 +90,29 @@ void Schema::integer(const std::string &key, int *target, int min, int max, cons
                      }});
 }
 
+void Schema::integerOr(const std::string &key, int *target, int min, int max, const std::string &word, int wordValue,
+                       const std::string &doc) {
+  const std::string def = *target == wordValue ? "`" + word + "`" : std::to_string(*target);
+  fields_.push_back({key, "integer in [" + std::to_string(min) + ", " + std::to_string(max) + "] or `" + word + "`",
+                     def, doc, [=](const YAML::Node &n, const std::string &at) {
+                       if (n.IsScalar() && n.Scalar() == word) {
+                         *target = wordValue;
+                         return;
+                       }
+                       if (!n.IsScalar()) fail(at, "expected an integer or '" + word + "'");
+                       long long v = 0;
+                       try {
+                         v = n.as<long long>();
+                       } catch (const YAML::Exception &) {
+                         fail(at, "expected an integer or '" + word + "', got '" + n.Scalar() + "'");
+                       }
+                       if (v < min || v > max)
+                         fail(at, "value " + n.Scalar() + " out of range (expected " + std::to_string(min) +
+                                      " .. " + std::to_string(max) + ", or " + word + ")");
+                       *target = static_cast<int>(v);
+                     }});
+}
+
 void Schema::boolean(const std::string &key, bool *target, const std::string &doc) {
   fields_.push_back({key, "boolean", *target ? "true" : "false", doc,
                      [=](const YAML::Node &n, const std::string &at) {

@@ -36,6 +36,9 @@ public:
   void number(const std::string &key, double *target, double min, double max, const std::string &doc);
   void number(const std::string &key, float *target, double min, double max, const std::string &doc);
   void integer(const std::string &key, int *target, int min, int max, const std::string &doc);
+  // An integer in [min, max], or `word` (stored as wordValue, outside the range).
+  void integerOr(const std::string &key, int *target, int min, int max, const std::string &word, int wordValue,
+                 const std::string &doc);
   void boolean(const std::string &key, bool *target, const std::string &doc);
   void text(const std::string &key, std::string *target, const std::vector<std::string> &allowed,
             const std::string &doc);

@@ -45,7 +45,8 @@ void GridRow::copyTo(GridRow &dst) const {
 
 Integrator::Integrator(const Optics &optics, const StreamGrid &grid, int bandRows, int lightCount,
                        const FusionParams &params, double sigmaRefMm)
-    : optics_(optics), grid_(grid), bandRows_(bandRows), params_(params), sigmaRefMm_(sigmaRefMm) {
+    : optics_(optics), grid_(grid), bandRows_(bandRows), params_(params), sigmaRefMm_(sigmaRefMm),
+      viewMass_(grid.pitchMm * grid.pitchMm / (optics.pixelPitchMm * optics.pixelPitchMm)) {
   acc_.resize(static_cast<size_t>(lightCount));
   for (auto &a : acc_) a.cells.assign(static_cast<size_t>(bandRows) * static_cast<size_t>(grid.width), Cell{});
   rowMass_.resize(static_cast<size_t>(lightCount) * static_cast<size_t>(grid.width));
@@ -76,7 +77,7 @@ void Integrator::add(int light, const FrameEstimate &e) {
     const float *cp = e.confidence.ptr<float>(v);
     const float *wp = e.weight.ptr<float>(v);
     const float *ip = e.image.ptr<float>(v);
-    gridCoords(hp, colScale_.data(), cols, invZc, colOffset, rowBase, dir * (v - optics_.v0) * pOverQ,
+    gridCoords(hp, colScale_.data(), cols, invZc, colOffset, rowBase, dir * (e.firstRow + v - optics_.v0) * pOverQ,
                rowCol_.data(), rowRow_.data());
     for (int u = 0; u < cols; ++u) {
       const float h = hp[u];
@@ -152,7 +153,12 @@ void Integrator::closeRow(GridRow &out) {
       const double nEff = std::max(1.0, static_cast<double>(k.w) * k.w / std::max(k.w2, 1e-20f));
       const double se2 = spread2 / nEff;
       const double quality = k.wc / k.w;
-      const double coverage = 1.0 - std::exp(-k.mass / params_.weightSaturation);
+      // Coverage from the evidence per view, not in all: a cell that one frame measured well is measured,
+      // so the confidence does not grow with the number of frames whose band held the cell (the
+      // oversampling). A view of the cell splats about viewMass_ of bilinear weight into it; texW counts
+      // every finite sample's weight, mass only the usable ones', times their confidence.
+      const double perView = k.mass / std::max<double>(k.texW, viewMass_);
+      const double coverage = 1.0 - std::exp(-perView / params_.weightSaturation);
       // Observations that scatter widely (occlusion edges, mismatches) are doubtful even when many: the
       // factor exp(−se²/2σ²)·exp(−spread²/(2·9σ²)), as one exponential.
       const double conf = quality * coverage * std::exp(-0.5 * (se2 + spread2 / 9.0) / sref2);

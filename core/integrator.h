@@ -76,6 +76,7 @@ private:
   int bandRows_;
   FusionParams params_;
   double sigmaRefMm_;
+  double viewMass_; // bilinear weight one frame splats into a cell: (q / p)², its pixels
   std::vector<Acc> acc_;
   int64_t firstOpen_ = 0;
   int64_t rowsReached_ = 0;

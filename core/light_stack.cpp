@@ -44,9 +44,79 @@ ICI_SIMD_CLONES void accumulateRow(const float *__restrict d, const float *__res
 } // namespace
 
 LightStack::LightStack(const StackGeometry &geometry, const ReconParams &params)
-    : geometry_(geometry), params_(params), forward_(params.match),
+    : geometry_(geometry), params_(params),
       // The window spans ordinals [newest − largest baseline, newest]: one slot more than the baseline.
-      ring_(static_cast<size_t>(geometry.baselines.back()) + 1) {}
+      ring_(static_cast<size_t>(geometry.baselines.back()) + 1),
+      hist_(static_cast<size_t>(std::max(geometry.oversampling, 0))) {}
+
+LightStack::PairJob &LightStack::JobCache::get(int rows, const MatchParams &params) {
+  // Chunk heights are multiples of kChunkQuantum (placeBand), so a few entries serve a jittering transport.
+  constexpr size_t kSizes = 6;
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    if (jobs[i].first != rows) continue;
+    if (i > 0) std::rotate(jobs.begin(), jobs.begin() + static_cast<std::ptrdiff_t>(i),
+                           jobs.begin() + static_cast<std::ptrdiff_t>(i) + 1);
+    return *jobs.front().second;
+  }
+  if (jobs.size() == kSizes) jobs.pop_back();
+  jobs.insert(jobs.begin(), {rows, std::make_unique<PairJob>(params)});
+  return *jobs.front().second;
+}
+
+namespace {
+// Chunk heights are rounded up to a multiple of this, so that a band that varies by a few rows with the
+// transport reuses one matcher's buffers.
+constexpr int kChunkQuantum = 8;
+
+// A view of the first `rows` rows of buf, which grows (never shrinks) to hold them.
+cv::Mat rowsOf(cv::Mat &buf, int rows, int cols) {
+  if (rows == 0) return {};
+  if (buf.rows < rows || buf.cols != cols || buf.type() != CV_32F) buf.create(std::max(rows, buf.rows), cols, CV_32F);
+  return buf.rowRange(0, rows);
+}
+} // namespace
+
+void LightStack::placeBand(Slot &slot) {
+  const int rows = slot.image.rows, cols = slot.image.cols;
+  const StackGeometry &g = geometry_;
+  if (g.full()) {
+    slot.bandLo = slot.chunkLo = 0;
+    slot.bandHi = slot.chunkRows = rows;
+  } else {
+    // Every object point is in the band of `oversampling` frames: a frame takes the points that moved past
+    // the band's upstream edge since the frame `oversampling` before it (any frames dropped between
+    // widen it), or a nominal share when there is none yet.
+    const auto o = static_cast<size_t>(g.oversampling);
+    const double t = slot.record.transportMm;
+    const double before = histCount_ == o ? hist_[histHead_] : t - g.oversampling * g.stepMm;
+    hist_[(histHead_ + histCount_) % o] = t;
+    if (histCount_ == o)
+      histHead_ = (histHead_ + 1) % o;
+    else
+      ++histCount_;
+    const double lenPx = (t - before) / g.optics.pixelPitchMm * (g.stepMm > 0 ? 1.0 : -1.0);
+    if (!(lenPx > 0.0)) { // the stage stood still or ran backwards: nothing new reached the band
+      slot.bandLo = slot.bandHi = 0;
+      ++emptyBands_;
+    } else {
+      const double lo = g.stepMm > 0 ? g.bandEdgePx : g.bandEdgePx - lenPx;
+      const double hi = g.stepMm > 0 ? g.bandEdgePx + lenPx : g.bandEdgePx;
+      slot.bandLo = std::clamp(static_cast<int>(std::floor(lo)) - g.overlapRows, 0, rows);
+      slot.bandHi = std::clamp(static_cast<int>(std::ceil(hi)) + g.overlapRows, slot.bandLo, rows);
+    }
+    const int len = slot.bandHi - slot.bandLo;
+    const int need = len + 2 * g.contextRows;
+    slot.chunkRows = std::min(rows, (need + kChunkQuantum - 1) / kChunkQuantum * kChunkQuantum);
+    slot.chunkLo = std::clamp(slot.bandLo - g.contextRows - (slot.chunkRows - need) / 2, 0, rows - slot.chunkRows);
+    if (len == 0) slot.chunkRows = 0;
+  }
+  const int len = slot.bandHi - slot.bandLo;
+  cv::Mat *acc[4] = {&slot.sw, &slot.swh, &slot.swh2, &slot.swc};
+  for (int i = 0; i < 4; ++i) {
+    *acc[i] = rowsOf(slot.accBuf[i], len, cols);
+    *acc[i] = cv::Scalar(0); // not setTo(): OpenCV 4.6's setTo allocates on every call
+  }
+}
 
 LightStack::Slot &LightStack::slotAt(size_t i) { return ring_[(head_ + i) % ring_.size()]; }
 
@@ -73,11 +143,24 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
   cur.ordinal = ordinal;
   cur.record = record;
   cur.any = false;
-  raw.convertTo(cur.image, CV_32F, raw.depth() == CV_16U ? 1.0 / 65535.0 : 1.0 / 255.0);
-  gradientV(cur.image, cur.gradV);
-  for (cv::Mat *m : {&cur.sw, &cur.swh, &cur.swh2, &cur.swc}) {
-    m->create(cur.image.size(), CV_32F);
-    *m = cv::Scalar(0); // not setTo(): OpenCV 4.6's setTo allocates on every call
+  // Only the rows some band or partner can read are converted; the others stay NaN (no partner there),
+  // set once when the slot's buffer is made.
+  const int readLo = geometry_.full() ? 0 : std::clamp(geometry_.readLo, 0, raw.rows);
+  const int readHi = geometry_.full() ? raw.rows : std::clamp(geometry_.readHi, readLo, raw.rows);
+  if (cur.image.size() != raw.size()) {
+    cur.image.create(raw.size(), CV_32F);
+    if (readLo > 0) cur.image.rowRange(0, readLo) = cv::Scalar(NAN);
+    if (readHi < raw.rows) cur.image.rowRange(readHi, raw.rows) = cv::Scalar(NAN);
+    cur.gradV.create(raw.size(), CV_32F);
+  }
+  if (readHi > readLo) {
+    cv::Mat dst = cur.image.rowRange(readLo, readHi);
+    raw.rowRange(readLo, readHi).convertTo(dst, CV_32F, raw.depth() == CV_16U ? 1.0 / 65535.0 : 1.0 / 255.0);
+  }
+  placeBand(cur);
+  if (cur.chunkRows > 0) {
+    cv::Mat grad = cur.gradV.rowRange(cur.chunkLo, cur.chunkLo + cur.chunkRows);
+    gradientV(cur.image.rowRange(cur.chunkLo, cur.chunkLo + cur.chunkRows), grad);
   }
 
   // Pairs ending at this frame, smallest baseline first: each larger baseline is predicted from the
@@ -96,16 +179,18 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
     const bool rootF = !older->any || first;
     const bool rootB = !cur.any || first;
     if (fork_) {
-      if (!backward_) backward_ = std::make_unique<PairJob>(params_.match);
-      PairJob &back = *backward_;
-      fork_->run([&] { matchInto(forward_, *older, cur, rootF); }, [&] { matchInto(back, cur, *older, rootB); });
-      accumulate(*older, forward_);
+      PairJob &fwd = forwardJob(*older);
+      PairJob &back = backwardJob(cur);
+      fork_->run([&] { matchInto(fwd, *older, cur, rootF); }, [&] { matchInto(back, cur, *older, rootB); });
+      accumulate(*older, fwd);
       accumulate(cur, back);
     } else {
-      matchInto(forward_, *older, cur, rootF);
-      accumulate(*older, forward_);
-      matchInto(forward_, cur, *older, rootB);
-      accumulate(cur, forward_);
+      PairJob &fwd = forwardJob(*older);
+      matchInto(fwd, *older, cur, rootF);
+      accumulate(*older, fwd);
+      PairJob &back = forwardJob(cur);
+      matchInto(back, cur, *older, rootB);
+      accumulate(cur, back);
     }
     first = false;
   }
@@ -124,25 +209,26 @@ void LightStack::pushMatchedOnce(Slot &cur) {
     CV_Assert(n < kMaxBaselines);
     older[n++] = o;
   }
-  if (fork_ && !backward_) backward_ = std::make_unique<PairJob>(params_.match);
-  if (!mirrored_) mirrored_ = std::make_unique<PairJob>(params_.match);
+  // Full frames only (makeReconSetup refuses a band with this mode): every job has the frame's size.
+  PairJob &mirrored = mirrored_.get(cur.chunkRows, params_.match);
   auto add = [&](Slot &o, const PairJob &job) {
     accumulate(o, job);
-    mirror(job, *mirrored_);
-    accumulate(cur, *mirrored_);
+    mirror(job, mirrored);
+    accumulate(cur, mirrored);
   };
   for (int i = 0; i < n;) {
     const bool rootA = !older[i]->any || i == 0;
+    PairJob &fwd = forwardJob(*older[i]);
     if (fork_ && i + 1 < n) {
       const bool rootB = !older[i + 1]->any;
-      fork_->run([&] { matchInto(forward_, *older[i], cur, rootA); },
-                 [&] { matchInto(*backward_, *older[i + 1], cur, rootB); });
-      add(*older[i], forward_);
-      add(*older[i + 1], *backward_);
+      PairJob &back = backwardJob(*older[i + 1]);
+      fork_->run([&] { matchInto(fwd, *older[i], cur, rootA); }, [&] { matchInto(back, *older[i + 1], cur, rootB); });
+      add(*older[i], fwd);
+      add(*older[i + 1], back);
       i += 2;
     } else {
-      matchInto(forward_, *older[i], cur, rootA);
-      add(*older[i], forward_);
+      matchInto(fwd, *older[i], cur, rootA);
+      add(*older[i], fwd);
       i += 1;
     }
   }
@@ -198,6 +284,7 @@ void mirrorEstimate(const PairEstimate &in, double shiftPx, double zc, PairEstim
 void LightStack::mirror(const PairJob &fwd, PairJob &rev) const {
   rev.shiftPx = -fwd.shiftPx;
   rev.matched = fwd.matched;
+  rev.chunkLo = fwd.chunkLo;
   if (fwd.matched) mirrorEstimate(fwd.est, fwd.shiftPx, geometry_.optics.zc(), rev.est);
 }
 
@@ -206,14 +293,15 @@ void LightStack::flush(const Sink &sink) {
 }
 
 void LightStack::prediction(const Slot &slot, double shiftPx, std::vector<float> &sample, cv::Mat &pred) const {
-  const cv::Size size = slot.image.size();
-  pred.create(size, CV_32F);
-  // Holes in the running estimate are predicted from the frame's median height.
+  const int cols = slot.image.cols;
+  pred.create(slot.chunkRows, cols, CV_32F);
+  // Holes in the running estimate, and the chunk's context rows outside the band, are predicted from the
+  // band's median height.
   sample.clear();
-  for (int v = 0; v < size.height; v += 3) {
+  for (int v = 0; v < slot.sw.rows; v += 3) {
     const float *w = slot.sw.ptr<float>(v);
     const float *wh = slot.swh.ptr<float>(v);
-    for (int u = 0; u < size.width; u += 3) {
+    for (int u = 0; u < cols; u += 3) {
       if (w[u] > 0) sample.push_back(wh[u] / w[u]);
     }
   }
@@ -223,11 +311,17 @@ void LightStack::prediction(const Slot &slot, double shiftPx, std::vector<float>
     std::nth_element(sample.begin(), mid, sample.end());
     fill = *mid;
   }
-  for (int v = 0; v < size.height; ++v) {
-    const float *w = slot.sw.ptr<float>(v);
-    const float *wh = slot.swh.ptr<float>(v);
-    float *p = pred.ptr<float>(v);
-    for (int u = 0; u < size.width; ++u) {
+  const auto fillPx = static_cast<float>(geometry_.optics.disparityFromHeight(fill, shiftPx));
+  for (int r = 0; r < slot.chunkRows; ++r) {
+    float *p = pred.ptr<float>(r);
+    const int b = slot.chunkLo + r - slot.bandLo; // accumulator row
+    if (b < 0 || b >= slot.sw.rows) {
+      std::fill(p, p + cols, fillPx);
+      continue;
+    }
+    const float *w = slot.sw.ptr<float>(b);
+    const float *wh = slot.swh.ptr<float>(b);
+    for (int u = 0; u < cols; ++u) {
       const double h = w[u] > 0 ? wh[u] / w[u] : fill;
       p[u] = static_cast<float>(geometry_.optics.disparityFromHeight(h, shiftPx));
     }
@@ -237,7 +331,9 @@ void LightStack::prediction(const Slot &slot, double shiftPx, std::vector<float>
 void LightStack::matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool cascadeRoot) const {
   const Optics &optics = geometry_.optics;
   job.shiftPx = (tgt.record.transportMm - ref.record.transportMm) / optics.pixelPitchMm;
-  job.matched = std::abs(job.shiftPx) >= 0.5; // else no baseline: the stage did not move
+  job.chunkLo = ref.chunkLo;
+  // No baseline (the stage did not move), or no band to match.
+  job.matched = std::abs(job.shiftPx) >= 0.5 && ref.chunkRows > 0;
   if (!job.matched) return;
   int lo, hi;
   const cv::Mat *pred = nullptr;
@@ -252,7 +348,13 @@ void LightStack::matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool 
     lo = -params_.match.cascadeRadiusPx;
     hi = params_.match.cascadeRadiusPx;
   }
-  job.matcher.match(ref.image, ref.gradV, tgt.image, job.shiftPx, pred ? *pred : cv::Mat(), lo, hi, job.est);
+  // The reference chunk, and the target rows where the baseline puts it (kept inside the frame; the
+  // shift the matcher sees is relative to them, the disparity is not).
+  const int rows = ref.image.rows, n = ref.chunkRows;
+  const int t0 = std::clamp(ref.chunkLo + static_cast<int>(std::lround(job.shiftPx)), 0, rows - n);
+  const cv::Range refRows(ref.chunkLo, ref.chunkLo + n), tgtRows(t0, t0 + n);
+  job.matcher.match(ref.image.rowRange(refRows), ref.gradV.rowRange(refRows), tgt.image.rowRange(tgtRows),
+                    job.shiftPx - (t0 - ref.chunkLo), pred ? *pred : cv::Mat(), lo, hi, job.est);
 }
 
 void LightStack::accumulate(Slot &ref, const PairJob &job) {
@@ -270,20 +372,25 @@ void LightStack::accumulate(Slot &ref, const PairJob &job) {
                           .hHi = geometry_.hMaxMm + 0.25 * (geometry_.hMaxMm - geometry_.hMinMm),
                           .sigmaFloor = 1e-3 * geometry_.sigmaRefMm,
                           .sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm};
-  for (int v = 0; v < ref.image.rows; ++v)
-    accumulateRow(est.disparity.ptr<float>(v), est.confidence.ptr<float>(v), est.sigmaPx.ptr<float>(v),
-                  ref.image.cols, model, ref.sw.ptr<float>(v), ref.swh.ptr<float>(v), ref.swh2.ptr<float>(v),
-                  ref.swc.ptr<float>(v));
+  // The band's rows of the chunk (the rest is context).
+  for (int v = ref.bandLo; v < ref.bandHi; ++v) {
+    const int e = v - job.chunkLo, b = v - ref.bandLo;
+    accumulateRow(est.disparity.ptr<float>(e), est.confidence.ptr<float>(e), est.sigmaPx.ptr<float>(e),
+                  ref.image.cols, model, ref.sw.ptr<float>(b), ref.swh.ptr<float>(b), ref.swh2.ptr<float>(b),
+                  ref.swc.ptr<float>(b));
+  }
+  rowsMatched_ += static_cast<uint64_t>(est.disparity.rows);
   ref.any = true;
 }
 
 void LightStack::complete(Slot &slot, const Sink &sink) {
   FrameEstimate &e = estimate_;
   e.record = slot.record;
-  e.image = slot.image;
-  const cv::Size size = slot.image.size();
-  e.height.create(size, CV_32F);
-  e.confidence.create(size, CV_32F);
+  e.firstRow = slot.bandLo;
+  e.image = slot.image.rowRange(slot.bandLo, slot.bandHi);
+  const cv::Size size(slot.image.cols, slot.bandHi - slot.bandLo);
+  e.height = rowsOf(estHeightBuf_, size.height, size.width);
+  e.confidence = rowsOf(estConfBuf_, size.height, size.width);
   e.weight = slot.sw;
   const double sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm;
   for (int v = 0; v < size.height; ++v) {

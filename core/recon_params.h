@@ -16,6 +16,10 @@ struct MatchParams {
   // start from the nominal transport step. Ascending: the first searches the full range (cascade root).
   std::vector<double> baselinesFov{0.04, 0.08, 0.16, 0.32};
   std::vector<int> windows{3, 5, 9};  // square window sides, one feature channel each (odd)
+  // How many frames of each light are the reference for each object point (Sensors 2022's
+  // oversampling): each frame is matched only over a band of rows that carries its share. 0 = full: every
+  // frame over all its rows (each point then the reference of every frame of its light that sees it).
+  int oversampling = 8;
   double searchPx = 3.0;              // half disparity range at the smallest baseline when heightRangeMm unset
   std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx
   bool shiftableWindows = true;       // integer search takes the best window containing each pixel
@@ -34,7 +38,9 @@ struct MatchParams {
 struct FusionParams {
   double minConfidence = 0.02;  // per-pixel estimates below this are not integrated
   double sigmaUnits = 0.12;     // σ_ref = sigmaUnits · heightUnit: the spread that halves confidence-ish
-  double weightSaturation = 2.0; // accumulated confidence at which coverage confidence reaches 1 − 1/e
+  // Usable evidence per view of a cell (its samples' mean confidence, lowered where a view covers only part
+  // of it) at which the coverage factor of its confidence reaches 1 − 1/e.
+  double weightSaturation = 0.1;
 };
 
 struct GridParams {

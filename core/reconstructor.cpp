@@ -57,6 +57,68 @@ std::vector<int> baselineOrdinals(const std::vector<double> &fractions, double f
   return ords;
 }
 
+namespace {
+
+// The matching band (docs/reconstruction.md, "The matching band"): where it sits, how far beyond it the
+// matching reads, and whether the field of view holds it. ordinalPx: the nominal same-light step.
+void placeBands(ReconSetup &s, double ordinalPx) {
+  StackGeometry &g = s.geometry;
+  const MatchParams &m = s.params.match;
+  const Optics &optics = s.info.optics;
+  const int rows = s.info.sensor.height;
+  g.oversampling = m.oversampling;
+  const int dir = s.plan.frameStepMm > 0 ? 1 : -1;
+  g.stepMm = dir * ordinalPx * optics.pixelPitchMm;
+  g.sampleLo = 0;
+  g.sampleHi = rows - 1;
+  if (g.full()) return;
+  if (!m.matchBothDirections)
+    throw ReconError("match.match_both_directions: false maps whole frames onto each other and needs "
+                     "match.oversampling: full");
+  const double bandPx = g.oversampling * ordinalPx; // nominal band height
+  // Context: the rows beyond the band that its edge rows' windows read (the largest window's half side,
+  // and one more for the gradient). Wider context (up to the shiftable windows' full reach) measured the
+  // same accuracy (docs/reconstruction.md) at a quarter more rows per band.
+  g.contextRows = *std::max_element(m.windows.begin(), m.windows.end()) / 2 + 1;
+  // The band sits in the middle of the sensor, which leaves the partners of both directions the same room
+  // on either side; its upstream edge is fixed, its other edge follows the transport.
+  const double centre = rows / 2.0;
+  g.bandEdgePx = centre - dir * bandPx / 2.0;
+  // Overlap: a band's edges are where the object points at height 0 cross; a point at height h crosses
+  // |v − v0|·|h|/|Zc − h| rows away, plus a row for the bilinear splat.
+  // The searched range can reach heights no part has (a wide search at a short baseline); the overlap counts
+  // heights up to half the projection centre's distance, and at most 8 rows: past that, a part's own
+  // parallax is what a row of the band can miss, not the band's share.
+  const double zc = std::abs(optics.zc());
+  const double hAbs = std::min({std::max(std::abs(g.hMinMm), std::abs(g.hMaxMm)), 0.5 * zc});
+  const double farRows = std::abs(centre - optics.v0) + bandPx;
+  g.overlapRows = 1 + static_cast<int>(std::min(7.0, std::ceil(farRows * hAbs / (zc - hAbs))));
+  if (bandPx + 2.0 * (g.overlapRows + g.contextRows) > rows)
+    throw ReconError(fmt::format(
+        "match.oversampling {}: each object point must be in the band of {} frames of its light, which at "
+        "the measured step of {:.1f} px per same-light frame needs {:.0f} of the field of view's {} rows (plus "
+        "{} rows of context): lower match.oversampling, or the transport step (speed ÷ frame rate ÷ lights)",
+        g.oversampling, g.oversampling, ordinalPx, bandPx, rows, 2 * (g.overlapRows + g.contextRows)));
+  // Rows read: the band (up to twice its nominal height: a dropped frame or a slow step), its context, and
+  // the partners' rows at up to 1.25 × the nominal baseline and the largest disparity searched. Rows
+  // outside are never converted; a partner row there counts as no partner.
+  const double bandMaxPx = 2.0 * bandPx;
+  const double shiftPx = 1.25 * g.baselines.back() * ordinalPx;
+  const double dPx = std::max(std::abs(optics.disparityFromHeight(g.hMinMm, shiftPx)),
+                              std::abs(optics.disparityFromHeight(g.hMaxMm, shiftPx)));
+  const double pad = g.contextRows + g.overlapRows + 16 + shiftPx + dPx + m.cascadeRadiusPx + 4;
+  const double lo = dir > 0 ? g.bandEdgePx : g.bandEdgePx - bandMaxPx;
+  const double hi = dir > 0 ? g.bandEdgePx + bandMaxPx : g.bandEdgePx;
+  g.readLo = std::clamp(static_cast<int>(std::floor(lo - pad)), 0, rows);
+  g.readHi = std::clamp(static_cast<int>(std::ceil(hi + pad)), g.readLo, rows);
+  // Rows that carry estimates: the band at up to twice its nominal height. The grid and the integrator's
+  // open rows follow from them (a larger band is still integrated: FrameIntegrator closes rows first).
+  g.sampleLo = std::clamp(static_cast<int>(std::floor(lo)) - g.overlapRows, 0, rows - 1);
+  g.sampleHi = std::clamp(static_cast<int>(std::ceil(hi)) + g.overlapRows, g.sampleLo, rows - 1);
+}
+
+} // namespace
+
 ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params) {
   ReconSetup s{info, plan, params, {}, 0.0, {}, 0};
   const Optics &optics = info.optics;
@@ -92,6 +154,7 @@ ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const Reco
     g.hMaxMm = std::max(a, b);
   }
   if (!(g.hMaxMm > g.hMinMm)) throw ReconError("empty height range");
+  placeBands(s, ordinalPx);
 
   // Object grid: every point a frame can see at any sample height, plus a margin; row 0 is the first
   // row to leave the view (the one the first frame sees farthest downstream).
@@ -101,7 +164,7 @@ ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const Reco
   double xMin = INFINITY, xMax = -INFINITY, yMin = INFINITY, yMax = -INFINITY;
   for (double h : {hLo, hHi}) {
     for (double u : {0.0, info.sensor.width - 1.0}) {
-      for (double v : {0.0, info.sensor.height - 1.0}) {
+      for (double v : {0.0 + g.sampleLo, 0.0 + g.sampleHi}) {
         const Point2 p = optics.objectFromPixel(u, v, h, plan.transportStartMm);
         xMin = std::min(xMin, p.x);
         xMax = std::max(xMax, p.x);
@@ -143,7 +206,7 @@ std::pair<int64_t, int64_t> FrameIntegrator::rowsSeen(double transportMm) const 
   const auto [hLo, hHi] = sampleHeights(setup_.geometry);
   double lo = INFINITY, hi = -INFINITY;
   for (double h : {hLo, hHi}) {
-    for (double v : {0.0, setup_.info.sensor.height - 1.0}) {
+    for (double v : {0.0 + setup_.geometry.sampleLo, 0.0 + setup_.geometry.sampleHi}) {
       const double j = setup_.grid.rowOf(optics.objectFromPixel(0.0, v, h, transportMm).y);
       lo = std::min(lo, j);
       hi = std::max(hi, j);
@@ -201,6 +264,11 @@ void addReconSummary(Result &result, const ReconSetup &setup, const ReconStats &
         num(static_cast<double>(stats.tgvIterations) / static_cast<double>(stats.tgvSolves));
   if (std::isfinite(stats.tgvGapMedian)) result.summary["tgv_gap_median"] = num(stats.tgvGapMedian);
   result.summary["baselines_frames"] = fmt::format("[{}]", fmt::join(setup.geometry.baselines, ", "));
+  result.summary["oversampling"] =
+      setup.geometry.full() ? std::string("full") : std::to_string(setup.geometry.oversampling);
+  if (stats.framesIn > 0)
+    result.summary["rows_matched_per_frame"] =
+        num(static_cast<double>(stats.rowsMatched) / static_cast<double>(stats.framesIn));
   result.summary["search_height_range_mm"] =
       "[" + num(setup.geometry.hMinMm) + ", " + num(setup.geometry.hMaxMm) + "]";
 }
@@ -258,6 +326,7 @@ Result Reconstructor::finish() {
       ++stats_.framesIntegrated;
     });
     stats_.pairsMatched += stacks_[l]->pairsMatched();
+    stats_.rowsMatched += stacks_[l]->rowsMatched();
   }
   integrator_->finish(rowSink);
   finisher_->finish(tileSink);

@@ -111,6 +111,7 @@ struct ReconStats {
   uint64_t framesIn = 0;
   uint64_t framesIntegrated = 0;
   uint64_t pairsMatched = 0;
+  uint64_t rowsMatched = 0; // reference rows matched, every pair (LightStack::rowsMatched)
   uint64_t tiles = 0;
   uint64_t tgvSolves = 0, tgvIterations = 0; // TGV tile solves and their iterations in all
   double tgvGapMedian = std::numeric_limits<double>::quiet_NaN(); // with a gap tolerance only

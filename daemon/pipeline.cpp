@@ -28,7 +28,18 @@ FinisherSetup finisherSetupOf(const ReconSetup &s) {
 }
 
 // Copies a plane into a reused buffer (reallocated only when the shape changes).
-void copyPlane(const cv::Mat &src, cv::Mat &dst) { src.copyTo(dst); }
+// Copies src into a view of buf's first rows; buf grows to the largest plane seen and is never reallocated
+// for a smaller one (bands vary by a few rows from frame to frame).
+void copyPlane(const cv::Mat &src, cv::Mat &buf, cv::Mat &dst) {
+  if (src.empty()) {
+    dst = cv::Mat();
+    return;
+  }
+  if (buf.rows < src.rows || buf.cols != src.cols || buf.type() != src.type())
+    buf.create(std::max(buf.rows, src.rows), src.cols, src.type());
+  dst = buf.rowRange(0, src.rows);
+  src.copyTo(dst);
+}
 
 } // namespace
 
@@ -744,10 +755,11 @@ void Pipeline::matcherLoop(int worker) {
       slot.light = light;
       slot.record = e.record;
       slot.hostNs = hostNs;
-      copyPlane(e.image, slot.image);
-      copyPlane(e.height, slot.height);
-      copyPlane(e.confidence, slot.confidence);
-      copyPlane(e.weight, slot.weight);
+      slot.firstRow = e.firstRow;
+      copyPlane(e.image, slot.buf[0], slot.image);
+      copyPlane(e.height, slot.buf[1], slot.height);
+      copyPlane(e.confidence, slot.buf[2], slot.confidence);
+      copyPlane(e.weight, slot.buf[3], slot.weight);
       if (pushPolicy(outRing, {MsgKind::Frame, *h, scan}, policy, scan, stats, "estimates"))
         stats.bump(stats.out);
       else
@@ -919,7 +931,7 @@ void Pipeline::integrateLoop() {
       if (slot.hostNs >= newestHostNs)
         newest = {slot.record.index, slot.record.timestampNs, slot.hostNs + realOffsetNs, slot.record.transportMm};
       newestHostNs = std::max(newestHostNs, slot.hostNs);
-      const FrameEstimate e{slot.record, slot.image, slot.height, slot.confidence, slot.weight};
+      const FrameEstimate e{slot.record, slot.image, slot.height, slot.confidence, slot.weight, slot.firstRow};
       const int64_t reachedBefore = integrator->rowsReached();
       integrator->add(slot.light, e, rowSink);
       if (integrator->rowsReached() > reachedBefore) {

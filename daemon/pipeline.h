@@ -132,7 +132,9 @@ private:
     int light = 0;
     FrameRecord record;
     int64_t hostNs = 0;
-    cv::Mat image, height, confidence, weight;
+    cv::Mat image, height, confidence, weight; // the band's rows: views of buf
+    int firstRow = 0;                          // sensor row of the planes' row 0
+    cv::Mat buf[4];                            // grow to the largest band
   };
   struct RowSlot {
     GridRow row;

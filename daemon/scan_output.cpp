@@ -216,6 +216,7 @@ void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vecto
     stats.tgvGapMedian = scan.tgvGapMedian.load();
     addReconSummary(result, scan.setup, stats);
     result.summary.erase("pairs_matched");
+    result.summary.erase("rows_matched_per_frame"); // counted per stack, which the daemon does not gather
   } else {
     result.grid = grid;
     if (!(result.grid.pitchMm > 0)) result.grid.pitchMm = 1.0;

@@ -2,8 +2,8 @@
 # Performance report: the Google Benchmark targets (bench_tgv, bench_matcher, bench_ring) and whole-scan ici-recon
 # throughput on the full-resolution EI preset, then the cost growth (scripts/cost_growth.py: frames/s against
 # frame size and number of lights, icid's peak RSS after 1 000 and 10 000 frames). Prints a summary table and
-# regenerates docs/performance.md, except the Modbus section, which scripts/bench-modbus.sh writes and this
-# script keeps. Work files go to out/bench/ (git-ignored). About 20 minutes on 2 cores (64 frames): rendering,
+# regenerates docs/performance.md, except the sections that scripts/bench-oversampling.sh (issue 8: the daemon
+# against its OpenCV peer, the oversampling sweep) and scripts/bench-modbus.sh write, which this script keeps. Work files go to out/bench/ (git-ignored). About 20 minutes on 2 cores (64 frames): rendering,
 # the two ici-recon runs (default config, then without TGV), the daemon's runs and 10 000 frames of scans.
 # 64 frames (16 per light) let every baseline of the full-size scan ([1, 2, 4, 8] same-light frames) match
 # most of its frames, so frames/s is near the steady state of a long scan; a short scan flatters it, because
@@ -353,12 +353,14 @@ t.append("")
 lines[targetsAt:targetsAt] = t
 
 text = "\n".join(lines) + "\n"
-# Sections other scripts own (scripts/bench-modbus.sh) are kept as they are, after ours.
+# Sections other scripts own (scripts/bench-oversampling.sh, scripts/bench-modbus.sh) are kept as they are,
+# after ours.
 if os.path.exists(doc):
     old = open(doc).read()
-    begin, end = old.find("<!-- bench-modbus:begin"), old.find("<!-- bench-modbus:end -->")
-    if begin >= 0 and end > begin:
-        text += "\n" + old[begin:end + len("<!-- bench-modbus:end -->")] + "\n"
+    for owner in ("bench-oversampling", "bench-modbus"):
+        begin, end = old.find(f"<!-- {owner}:begin"), old.find(f"<!-- {owner}:end -->")
+        if begin >= 0 and end > begin:
+            text += "\n" + old[begin:end + len(f"<!-- {owner}:end -->")] + "\n"
 with open(doc, "w") as f:
     f.write(text)
 print()

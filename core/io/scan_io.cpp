@@ -401,7 +401,7 @@ void ScanWriter::writeFrame(const FrameRecord &rec, const cv::Mat &image) {
     throw std::invalid_argument("ScanWriter::writeFrame: time stamp goes backwards");
   if (!std::isfinite(rec.transportMm))
     throw std::invalid_argument("ScanWriter::writeFrame: transport not finite");
-  writeImageAtomic(framePathIn(dir_, rec.index), image, Durability::kNoSync);
+  writeImageAtomic(framePathIn(dir_, rec.index), image, Durability::kNoSync, pngLevel_);
   rows_.push_back(rec);
 }
 
@@ -423,7 +423,7 @@ void ScanWriter::close() {
 // ---------------------------------------------------------------------------------------------
 // Atomic files and images
 
-void writeFileAtomic(const std::filesystem::path &path, const std::string &bytes, Durability durability) {
+void writeFileAtomic(const std::filesystem::path &path, std::string_view bytes, Durability durability) {
   static std::atomic<unsigned> counter{0};
   // Unique per process and call, in the same directory so rename() stays atomic (same filesystem).
   const auto tmp = path.parent_path() / ("." + path.filename().string() + ".tmp." + std::to_string(::getpid()) + "." +
@@ -464,11 +464,11 @@ void writeFileAtomic(const std::filesystem::path &path, const std::string &bytes
   }
 }
 
-void writeFileAtomic(const std::filesystem::path &path, const std::string &bytes) {
+void writeFileAtomic(const std::filesystem::path &path, std::string_view bytes) {
   writeFileAtomic(path, bytes, Durability::kSync);
 }
 
-void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability) {
+void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability, int pngLevel) {
   const std::string ext = path.extension().string();
   const bool tiff = ext == ".tiff" || ext == ".tif";
   if (!tiff && ext != ".png")
@@ -492,6 +492,8 @@ void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, D
   std::vector<int> params;
   if (tiff)
     params = {cv::IMWRITE_TIFF_COMPRESSION, 1 /* COMPRESSION_NONE */};
+  else if (pngLevel >= 0)
+    params = {cv::IMWRITE_PNG_COMPRESSION, std::min(pngLevel, 9)};
   std::vector<uchar> buf;
   bool ok = false;
   try {
@@ -501,7 +503,7 @@ void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, D
   }
   if (!ok)
     throw std::runtime_error("cannot encode " + path.string());
-  writeFileAtomic(path, std::string(buf.begin(), buf.end()), durability);
+  writeFileAtomic(path, std::string_view(reinterpret_cast<const char *>(buf.data()), buf.size()), durability);
 }
 
 void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image) {

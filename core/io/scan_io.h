@@ -9,6 +9,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -72,6 +73,8 @@ public:
 
   // image: CV_8UC1 or CV_16UC1 matching info.sensor.
   void writeFrame(const FrameRecord &rec, const cv::Mat &image);
+  // zlib level of the frames' PNGs (0 = stored, no compression: cheapest to decode); -1 = OpenCV's default.
+  void setPngCompression(int level) { pngLevel_ = level; }
   // Writes frames.csv. Called by the destructor if not called explicitly.
   void close();
 
@@ -80,12 +83,13 @@ private:
   ScanInfo info_;
   std::vector<FrameRecord> rows_;
   bool closed_ = false;
+  int pngLevel_ = -1;
 };
 
 std::string formatScanYaml(const ScanInfo &info);
 
 // Writes `bytes` to `path` atomically (temporary file in the same directory, fsync, rename).
-void writeFileAtomic(const std::filesystem::path &path, const std::string &bytes);
+void writeFileAtomic(const std::filesystem::path &path, std::string_view bytes);
 // Writes a float32 TIFF (1 or 3 channels) or a PNG atomically via OpenCV. Throws std::runtime_error.
 // A 3-channel TIFF holds the channels in cv::Mat order (no BGR/RGB swap); readImage() mirrors this.
 void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image);
@@ -96,8 +100,9 @@ cv::Mat readImage(const std::filesystem::path &path, int flags = -1 /* IMREAD_UN
 // file under the final name after a crash of the process; used for bulk frame data, where an fsync
 // per frame would cost more than the recording is worth.
 enum class Durability { kSync, kNoSync };
-void writeFileAtomic(const std::filesystem::path &path, const std::string &bytes, Durability durability);
-void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability);
+void writeFileAtomic(const std::filesystem::path &path, std::string_view bytes, Durability durability);
+// pngLevel: zlib level of a PNG (0..9), or -1 for OpenCV's default.
+void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability, int pngLevel = -1);
 
 // frames/NNNNNN.png under a scan directory (6-digit zero pad, more digits when index >= 10^6).
 std::filesystem::path framePathIn(const std::filesystem::path &scanDir, int64_t index);

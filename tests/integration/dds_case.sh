@@ -43,10 +43,12 @@ case "$case" in
     rc=0; wait "$subpid" || rc=$?
     cat sub.out sub.err
     test "$rc" -eq 0
-    grep -q "scan $id part 21 from line1: ok, 6/6 tiles" sub.out
+    n=$(ctl status | json "d['last_scan']['tiles']")
+    test "$n" -ge 2 # a scan of several tiles: the subscriber assembles them
+    grep -q "scan $id part 21 from line1: ok, $n/$n tiles" sub.out
     compare "results/$id" "sub/$id"
     ctl health | tee h
-    json "d['dds']['tiles_published'], d['dds']['tiles_dropped']" <h | grep -qx "(6, 0)"
+    json "d['dds']['tiles_published'], d['dds']['tiles_dropped']" <h | grep -qx "($n, 0)"
     ;;
   late-joiner)
     # A subscriber that starts after the scan still gets the last ScanEvent and Health (transient-local):

@@ -72,3 +72,16 @@ TEST(ReconConfig, ReferenceDocumentMatchesSchema) {
   EXPECT_NE(doc.str().find(s.reference()), std::string::npos)
       << "docs/recon-config.md is out of date; paste the output of ici-recon --print-config-reference";
 }
+
+TEST(ReconConfig, OversamplingIsACountOrFull) {
+  EXPECT_EQ(ici::config::loadReconConfig(std::nullopt, {"match.oversampling=full"}).match.oversampling, 0);
+  EXPECT_EQ(ici::config::loadReconConfig(std::nullopt, {"match.oversampling=2"}).match.oversampling, 2);
+  EXPECT_NE(errorOf("match:\n  oversampling: 0\n").find(":2: match.oversampling: value 0 out of range"),
+            std::string::npos)
+      << errorOf("match:\n  oversampling: 0\n");
+  EXPECT_NE(errorOf("match:\n  oversampling: most\n").find("expected an integer or 'full'"), std::string::npos);
+  // A pair matched once is mapped onto the whole newer frame: only with full frames.
+  EXPECT_NE(errorOf("match:\n  match_both_directions: false\n").find("needs match.oversampling: full"),
+            std::string::npos);
+  EXPECT_EQ(errorOf("match:\n  match_both_directions: false\n  oversampling: full\n"), "");
+}

@@ -10,6 +10,8 @@
 #include <set>
 #include <utility>
 
+#include <opencv2/imgproc.hpp>
+
 #include "core/integrator.h"
 
 namespace {
@@ -92,5 +94,54 @@ INSTANTIATE_TEST_SUITE_P(Optics, IntegratorPlacement,
                                            Case{"entocentric, Y grows with j", false, -1},
                                            Case{"telecentric, Y falls with j", true, 1},
                                            Case{"telecentric, Y grows with j", true, -1}));
+
+// The confidence of a cell does not count the frames that measured it (issue 8): a cell that one frame
+// covers fully and measures well gets the confidence that five frames agreeing with it give it. (A cell
+// at the footprint's edge, which each view covers only in part, gathers evidence up to one view's worth.)
+TEST(IntegratorConfidence, DoesNotGrowWithTheNumberOfViews) {
+  ici::Optics optics;
+  optics.pixelPitchMm = 0.02;
+  optics.projectionCenterMm = 40.0;
+  optics.u0 = 15.5;
+  optics.v0 = 11.5;
+  ici::StreamGrid grid;
+  grid.pitchMm = 0.02;
+  grid.width = 48;
+  grid.x0Mm = -0.45;
+  grid.direction = 1;
+  grid.yStartMm = 0.40;
+  auto confidenceAfter = [&](int views) {
+    ici::Integrator integrator(optics, grid, 64, 1, ici::FusionParams{}, 0.01);
+    ici::FrameEstimate e;
+    e.image = cv::Mat(24, 32, CV_32F, cv::Scalar(0.5));
+    e.height = cv::Mat(24, 32, CV_32F, cv::Scalar(0.05));
+    e.confidence = cv::Mat(24, 32, CV_32F, cv::Scalar(0.8));
+    e.weight = cv::Mat(24, 32, CV_32F, cv::Scalar(4.0));
+    for (int k = 0; k < views; ++k) integrator.add(0, e);
+    ici::GridRow row;
+    row.allocate(1, grid.width);
+    cv::Mat conf(0, grid.width, CV_32F);
+    while (integrator.firstOpenRow() < integrator.rowsReached()) {
+      integrator.closeRow(row);
+      conf.push_back(row.conf);
+    }
+    return conf;
+  };
+  const cv::Mat one = confidenceAfter(1), five = confidenceAfter(5);
+  ASSERT_EQ(one.size(), five.size());
+  // Interior cells: every cell within 2 of them was measured, so one view covers them fully.
+  cv::Mat seen = one > 0.0f, interior;
+  cv::erode(seen, interior, cv::Mat::ones(5, 5, CV_8U), cv::Point(-1, -1), 1, cv::BORDER_CONSTANT, 0);
+  int compared = 0;
+  for (int j = 0; j < one.rows; ++j) {
+    for (int c = 0; c < one.cols; ++c) {
+      if (!interior.at<uint8_t>(j, c)) continue;
+      EXPECT_NEAR(one.at<float>(j, c), five.at<float>(j, c), 1e-4) << "cell (" << j << ", " << c << ")";
+      EXPECT_GT(one.at<float>(j, c), 0.75f) << "one good view must make a measured cell";
+      ++compared;
+    }
+  }
+  EXPECT_GT(compared, 200);
+}
 
 } // namespace

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <functional>
@@ -67,6 +68,9 @@ TEST_P(LightStackHelper, AHelperThreadGivesTheSameBits) {
   const ici::ScanInfo info = spec.scanInfo();
   ici::ReconParams params;
   params.match.matchBothDirections = GetParam();
+  // Whole frames: a pair matched once maps them onto each other, and a band of this small frame is matched
+  // too fast for the helper to claim a job (MatchingBand covers the band).
+  params.match.oversampling = 0;
   const ici::ReconSetup setup = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), params);
   ASSERT_GE(setup.geometry.baselines.size(), 2u) << "the cascade (predicted pairs) must be exercised";
 
@@ -118,6 +122,109 @@ INSTANTIATE_TEST_SUITE_P(Directions, LightStackHelper, ::testing::Values(false, 
                          [](const ::testing::TestParamInfo<bool> &p) {
                            return p.param ? "MatchedBothWays" : "MatchedOnce";
                          });
+
+// The matching band (issue 8): every object row is the reference of `oversampling` frames of its light,
+// whatever the transport does: speed jitter, dropped frames.
+class MatchingBand : public ::testing::TestWithParam<int> {};
+
+TEST_P(MatchingBand, EveryObjectRowIsInTheBandsOfOversamplingFrames) {
+  const int o = GetParam();
+  const ici::sim::SimSpec spec = ici::sim::buildSpec(
+      "ei-pyramid", {}, {"sensor.width=96", "sensor.height=120", "transport.frames=90", "lights.count=1",
+                         "transport.jitter=0.3", "transport.drop_list=[30, 31, 52]"});
+  const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
+  const ici::sim::Renderer renderer(spec, schedule.transportMinMm, schedule.transportMaxMm);
+  const ici::ScanInfo info = spec.scanInfo();
+  ici::ReconParams params;
+  params.match.oversampling = o;
+  const ici::ReconSetup setup = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), params);
+  const ici::StackGeometry &g = setup.geometry;
+  ASSERT_GT(g.overlapRows, 0);
+  ici::LightStack stack(g, setup.params);
+  struct Band {
+    int64_t index;
+    double transportMm;
+    int lo, hi;
+  };
+  std::vector<Band> bands;
+  auto sink = [&](ici::FrameEstimate &e) {
+    ASSERT_EQ(e.height.rows, e.image.rows);
+    ASSERT_EQ(e.height.rows, e.confidence.rows);
+    bands.push_back({e.record.index, e.record.transportMm, e.firstRow, e.firstRow + e.height.rows});
+  };
+  for (const auto &rec : schedule.frames)
+    stack.push(setup.plan.sequence.ordinalOf(rec.index), rec, renderer.renderFrame(rec.transportMm, rec.light, rec.index),
+               sink);
+  stack.flush(sink);
+  ASSERT_EQ(bands.size(), schedule.frames.size());
+  EXPECT_EQ(stack.emptyBands(), 0u);
+  // Each band, without its overlap, in object rows at height 0 (Y = (v − v0)·p − T, in px): count how many
+  // bands hold each object position, away from the scan's first and last frames.
+  const double p = info.optics.pixelPitchMm;
+  const double yFirst = (bands[o + 2].lo - info.optics.v0) - bands[o + 2].transportMm / p;
+  const double yLast = (bands[bands.size() - 3].hi - info.optics.v0) - bands[bands.size() - 3].transportMm / p;
+  int minCount = 1 << 20, maxCount = 0, positions = 0;
+  for (double y = std::min(yFirst, yLast) + 1; y < std::max(yFirst, yLast) - 1; y += 0.1) {
+    int count = 0;
+    for (const Band &b : bands) {
+      const double lo = b.lo + g.overlapRows - info.optics.v0 - b.transportMm / p;
+      const double hi = b.hi - g.overlapRows - info.optics.v0 - b.transportMm / p;
+      count += y >= lo - 1.0 && y < hi + 1.0; // a row's floor and ceil
+    }
+    minCount = std::min(minCount, count);
+    maxCount = std::max(maxCount, count);
+    ++positions;
+  }
+  ASSERT_GT(positions, 200);
+  EXPECT_GE(minCount, o) << "an object row went unmatched (or matched by fewer frames)";
+  EXPECT_LE(maxCount, o + 2) << "bands overlap by more than their edge rows";
+  // The frame after a gap takes the rows of the missing frames: its band is wider than the median.
+  std::vector<int> heights;
+  for (const Band &b : bands) heights.push_back(b.hi - b.lo);
+  std::vector<int> sorted = heights;
+  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+  const auto after = std::find_if(bands.begin(), bands.end(), [](const Band &b) { return b.index == 32; });
+  ASSERT_NE(after, bands.end());
+  EXPECT_GT(after->hi - after->lo, sorted[sorted.size() / 2]) << "the band after two dropped frames is not wider";
+  // Only band rows were matched: far fewer reference rows than whole frames.
+  EXPECT_LT(stack.rowsMatched(), stack.pairsMatched() * static_cast<uint64_t>(info.sensor.height) / 2);
+}
+
+INSTANTIATE_TEST_SUITE_P(Oversampling, MatchingBand, ::testing::Values(1, 3));
+
+TEST(MatchingBandPlan, RefusesAnOversamplingTheFieldOfViewCannotHold) {
+  const ici::sim::SimSpec spec = ici::sim::buildSpec("ei-pyramid", {}, {"transport.frames=40"});
+  const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
+  const ici::ScanInfo info = spec.scanInfo();
+  ici::ReconParams params;
+  params.match.oversampling = 64;
+  try {
+    (void)ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), params);
+    FAIL() << "an oversampling of 64 same-light steps on a 240-row sensor was accepted";
+  } catch (const ici::ReconError &e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("match.oversampling 64"), std::string::npos) << what;
+    EXPECT_NE(what.find("240 rows"), std::string::npos) << what;
+  }
+}
+
+TEST(MatchingBandPlan, RowsNoBandOrPartnerReadsAreLeftOut) {
+  const ici::sim::SimSpec spec = ici::sim::buildSpec("ei-pyramid", {}, {"transport.frames=40"});
+  const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
+  const ici::ScanInfo info = spec.scanInfo();
+  ici::ReconParams params;
+  params.match.oversampling = 1;
+  params.match.baselinesFov = {0.04, 0.08};
+  const ici::ReconSetup band = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), params);
+  EXPECT_GT(band.geometry.readLo, 0);
+  EXPECT_LT(band.geometry.readHi, info.sensor.height);
+  EXPECT_LE(band.geometry.readLo, band.geometry.sampleLo);
+  EXPECT_GE(band.geometry.readHi, band.geometry.sampleHi);
+  params.match.oversampling = 0;
+  const ici::ReconSetup full = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), params);
+  EXPECT_EQ(full.geometry.sampleLo, 0);
+  EXPECT_EQ(full.geometry.sampleHi, info.sensor.height - 1);
+}
 
 TEST(ForkJoin, RunsBothJobsWithoutAHelper) {
   ici::ForkJoin fork;

@@ -75,7 +75,7 @@ TEST(SteadyState, PerFramePathAllocatesNothing) {
           e.height.copyTo(s.height);
           e.confidence.copyTo(s.confidence);
           e.weight.copyTo(s.weight);
-          const ici::FrameEstimate view{s.record, s.image, s.height, s.confidence, s.weight};
+          const ici::FrameEstimate view{s.record, s.image, s.height, s.confidence, s.weight, e.firstRow};
           integrator.add(s.light, view, rowSink);
           estimates.release(*eh);
           if (counter) ++estimatesInWindow;

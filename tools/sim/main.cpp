@@ -28,6 +28,7 @@ void usage(FILE *to) {
                "  --threads N         render threads (default 2)\n"
                "  --set key=value     set any scene YAML key, e.g. --set scene.height_mm=0.3\n"
                "  --scene-file F      merge a scene YAML file over the preset\n"
+               "  --png-compression N zlib level of the frames' PNGs, 0 (none, fastest to read) .. 9\n"
                "  --quiet             no progress output\n");
 }
 
@@ -40,6 +41,7 @@ bool endsWith(const std::string &s, const std::string &suffix) {
 int main(int argc, char **argv) {
   std::vector<std::string> positional, files, overrides;
   bool quiet = false;
+  int pngLevel = -1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&](const char *what) -> std::string {
@@ -66,7 +68,14 @@ int main(int argc, char **argv) {
     else if (a == "--threads") overrides.push_back("render.threads=" + value("a count"));
     else if (a == "--set") overrides.push_back(value("key=value"));
     else if (a == "--scene-file") files.push_back(value("a YAML file"));
-    else if (a == "--quiet") quiet = true;
+    else if (a == "--png-compression") {
+      const std::string v = value("a level 0..9");
+      if (v.size() != 1 || v[0] < '0' || v[0] > '9') {
+        std::fprintf(stderr, "ici-sim: --png-compression: '%s' is not a level 0..9\n", v.c_str());
+        return 2;
+      }
+      pngLevel = v[0] - '0';
+    } else if (a == "--quiet") quiet = true;
     else if (a.size() > 1 && a[0] == '-') {
       std::fprintf(stderr, "ici-sim: unknown option %s\n", a.c_str());
       usage(stderr);
@@ -102,7 +111,7 @@ int main(int argc, char **argv) {
                      static_cast<long long>(done), static_cast<long long>(total));
       if (!quiet && tty && done == total) std::fprintf(stderr, "\n");
     };
-    const auto s = ici::sim::simulateScan(spec, out, progress);
+    const auto s = ici::sim::simulateScan(spec, out, progress, pngLevel);
     std::printf("ici-sim: %s -> %s: %lld frames (%lld dropped), %dx%d %d-bit, %zu lights, precompute %.2f s, "
                 "render %.2f s, total %.2f s\n",
                 spec.name.c_str(), out.string().c_str(), static_cast<long long>(s.framesWritten),

@@ -126,7 +126,7 @@ std::string simulationYaml(const SimSpec &spec, const Schedule &schedule) {
 }
 
 SimSummary simulateScan(const SimSpec &spec, const std::filesystem::path &out,
-                        const std::function<void(int64_t, int64_t)> &progress) {
+                        const std::function<void(int64_t, int64_t)> &progress, int pngLevel) {
   const auto t0 = std::chrono::steady_clock::now();
   SimSummary summary;
   const Schedule schedule = makeSchedule(spec);
@@ -136,6 +136,7 @@ SimSummary simulateScan(const SimSpec &spec, const std::filesystem::path &out,
   const auto t1 = std::chrono::steady_clock::now();
   {
     ScanWriter writer(out, spec.scanInfo(), simulationYaml(spec, schedule));
+    writer.setPngCompression(pngLevel);
     cv::Mat image;
     const auto total = static_cast<int64_t>(schedule.frames.size());
     for (const FrameRecord &rec : schedule.frames) {

@@ -49,8 +49,8 @@ struct SimSummary {
 };
 
 // Renders the scan into `out` (created; existing frames are overwritten). progress(done, total) is
-// called after each frame when set.
+// called after each frame when set. pngLevel: the frames' zlib level (0 = uncompressed), -1 = OpenCV's default.
 SimSummary simulateScan(const SimSpec &spec, const std::filesystem::path &out,
-                        const std::function<void(int64_t, int64_t)> &progress = {});
+                        const std::function<void(int64_t, int64_t)> &progress = {}, int pngLevel = -1);
 
 } // namespace ici::sim

@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# Issue 8's numbers: the daemon against its OpenCV peer on the full-resolution EI preset, and the matching
+# band's oversampling swept from 1 to full (speed on the full sensor, every accuracy metric on every
+# reduced preset), the cost per object row at half the transport step, the matcher stage on 1 and 2
+# cores, and peak memory. Writes its section of docs/performance.md (between the bench-oversampling
+# markers; scripts/bench.sh keeps it) and docs/oversampling.png. Not a test: a benchmark, about 15
+# minutes on the 2-core machine.
+#   scripts/bench-oversampling.sh [WORKDIR]            (default out/bench-oversampling)
+#   BENCH_OS_FRAMES=64 BENCH_OS_LIST="1 2 4 8 full" scripts/bench-oversampling.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+work="${1:-out/bench-oversampling}"
+frames="${BENCH_OS_FRAMES:-64}"
+list="${BENCH_OS_LIST:-1 2 4 8 full}"
+presets="ei-pyramid ei-relief ei-sphere-jitter ei-steps sensors-trenches"
+bin=build/bin
+[[ -x $bin/icid && -x $bin/bench_stereobm_scan ]] || scripts/build.sh
+# The plot needs matplotlib (Debian's python3-matplotlib); the tables do not.
+if ! /usr/bin/python3 -c 'import matplotlib' 2>/dev/null; then
+  sudo=; [[ $(id -u) -eq 0 ]] || sudo=sudo
+  $sudo apt-get install -y python3-matplotlib >/dev/null || echo "bench-oversampling: no matplotlib: no plot"
+fi
+mkdir -p "$work"
+started="$(date -u '+%Y-%m-%d %H:%M UTC')"
+commit="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
+
+# Frames as PNG without compression, so that decoding weighs little on either side.
+render() { # DIR ARGS...
+  local dir=$1; shift
+  [[ -f $dir/frames.csv ]] || "$bin/ici-sim" ei-pyramid-full "$dir" --quiet --png-compression 0 "$@"
+}
+render "$work/scan" --frames "$frames"
+render "$work/scan-half" --frames $((2 * frames)) --set transport.speed_mm_s=36.5
+
+peer() { "$bin/bench_stereobm_scan" "$1" >"$work/$2.json"; cat "$work/$2.json"; }
+daemon() { # NAME SCAN ARGS...
+  local name=$1 scan=$2; shift 2
+  rm -rf "$work/$name"
+  /usr/bin/time -v -o "$work/$name.time" "$bin/icid" --once --set camera.driver=replay \
+    --set camera.replay.path="$scan" --set camera.replay.realtime=false --set output.dir="$work/$name" \
+    --set control.socket="$work/icid.sock" --set log.level=warn "$@" | head -1
+  cp "$(ls -d "$work/$name"/*/ | head -1)scan.json" "$work/$name.scan.json"
+  rm -rf "$work/$name"
+}
+
+echo "== OpenCV peer (before)"
+peer "$work/scan" peer1
+for o in $list; do
+  echo "== icid, oversampling $o"
+  daemon "icid-$o" "$work/scan" --set recon.match.oversampling="$o"
+done
+echo "== OpenCV peer (after)"
+peer "$work/scan" peer2
+echo "== icid, default oversampling, half the transport step"
+daemon icid-half "$work/scan-half"
+echo "== icid, default oversampling, 1 core (taskset -c 0, one matcher)"
+if taskset -c 0 true 2>/dev/null; then
+  rm -rf "$work/icid-1core"
+  /usr/bin/time -v -o "$work/icid-1core.time" taskset -c 0 "$bin/icid" --once --set camera.driver=replay \
+    --set camera.replay.path="$work/scan" --set camera.replay.realtime=false --set output.dir="$work/icid-1core" \
+    --set control.socket="$work/icid.sock" --set log.level=warn --set pipeline.matchers=1 | head -1
+  cp "$(ls -d "$work/icid-1core"/*/ | head -1)scan.json" "$work/icid-1core.scan.json"
+  rm -rf "$work/icid-1core"
+fi
+
+# Accuracy: every reduced preset and the temporal noise, per oversampling.
+for p in $presets ei-flat.a ei-flat.b; do
+  case $p in
+    ei-flat.a) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" ei-flat "$work/$p.scan" --quiet --set noise_seed=1 ;;
+    ei-flat.b) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" ei-flat "$work/$p.scan" --quiet --set noise_seed=2 ;;
+    *) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" "$p" "$work/$p.scan" --quiet ;;
+  esac
+done
+for o in $list; do
+  echo "== accuracy, oversampling $o"
+  for p in $presets ei-flat.a ei-flat.b; do
+    rm -rf "$work/$p.$o"
+    /usr/bin/time -f "%e" -o "$work/$p.$o.seconds" "$bin/ici-recon" "$work/$p.scan" "$work/$p.$o" --quiet \
+      --set match.oversampling="$o" >/dev/null
+  done
+  for p in $presets; do "$bin/ici-eval" "$work/$p.scan" "$work/$p.$o" --json "$work/$p.$o.json" >/dev/null; done
+  "$bin/ici-eval" --repeat "$work/ei-flat.a.scan" "$work/ei-flat.a.$o" "$work/ei-flat.b.scan" "$work/ei-flat.b.$o" \
+    --json "$work/ei-flat.$o.repeat.json" >/dev/null
+done
+
+/usr/bin/python3 scripts/oversampling_table.py "$work" "$list" "$presets" "$started" "$commit" "$frames" \
+  docs/performance.md docs/oversampling.png
+echo "wrote docs/performance.md (oversampling section) and docs/oversampling.png"
