@@ -151,17 +151,15 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
     cur.image.create(raw.size(), CV_32F);
     if (readLo > 0) cur.image.rowRange(0, readLo) = cv::Scalar(NAN);
     if (readHi < raw.rows) cur.image.rowRange(readHi, raw.rows) = cv::Scalar(NAN);
-    cur.gradV.create(raw.size(), CV_32F);
   }
   if (readHi > readLo) {
     cv::Mat dst = cur.image.rowRange(readLo, readHi);
     raw.rowRange(readLo, readHi).convertTo(dst, CV_32F, raw.depth() == CV_16U ? 1.0 / 65535.0 : 1.0 / 255.0);
   }
   placeBand(cur);
-  if (cur.chunkRows > 0) {
-    cv::Mat grad = cur.gradV.rowRange(cur.chunkLo, cur.chunkLo + cur.chunkRows);
-    gradientV(cur.image.rowRange(cur.chunkLo, cur.chunkLo + cur.chunkRows), grad);
-  }
+  // ∂/∂v of the reference chunk only (the refinement's gradient): gradV's row 0 is sensor row chunkLo.
+  cur.gradV = rowsOf(cur.gradBuf, cur.chunkRows, raw.cols);
+  if (cur.chunkRows > 0) gradientV(cur.image.rowRange(cur.chunkLo, cur.chunkLo + cur.chunkRows), cur.gradV);
 
   // Pairs ending at this frame, smallest baseline first: each larger baseline is predicted from the
   // estimates that the smaller ones already left in the accumulators (the cascade). The first pair of the
@@ -353,7 +351,7 @@ void LightStack::matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool 
   const int rows = ref.image.rows, n = ref.chunkRows;
   const int t0 = std::clamp(ref.chunkLo + static_cast<int>(std::lround(job.shiftPx)), 0, rows - n);
   const cv::Range refRows(ref.chunkLo, ref.chunkLo + n), tgtRows(t0, t0 + n);
-  job.matcher.match(ref.image.rowRange(refRows), ref.gradV.rowRange(refRows), tgt.image.rowRange(tgtRows),
+  job.matcher.match(ref.image.rowRange(refRows), ref.gradV, tgt.image.rowRange(tgtRows),
                     job.shiftPx - (t0 - ref.chunkLo), pred ? *pred : cv::Mat(), lo, hi, job.est);
 }
 

@@ -94,7 +94,8 @@ private:
   struct Slot {
     int64_t ordinal = 0;
     FrameRecord record;
-    cv::Mat image, gradV;       // sensor size; image converted over [readLo, readHi), gradV over the chunk
+    cv::Mat image;              // sensor size, converted over [readLo, readHi)
+    cv::Mat gradV, gradBuf;     // ∂image/∂v over the chunk's rows (a view of gradBuf, which grows to the largest)
     int bandLo = 0, bandHi = 0; // the band: sensor rows [bandLo, bandHi) (empty when equal)
     int chunkLo = 0, chunkRows = 0; // the reference rows matched: the band and its context rows
     cv::Mat accBuf[4];          // capacity of the accumulators below (grows to the largest band)
