@@ -85,10 +85,9 @@ void placeBands(ReconSetup &s, double ordinalPx) {
   const double centre = rows / 2.0;
   g.bandEdgePx = centre - dir * bandPx / 2.0;
   // Overlap: a band's edges are where the object points at height 0 cross; a point at height h crosses
-  // |v − v0|·|h|/|Zc − h| rows away, plus a row for the bilinear splat.
-  // The searched range can reach heights no part has (a wide search at a short baseline); the overlap counts
-  // heights up to half the projection centre's distance, and at most 8 rows: past that, a part's own
-  // parallax is what a row of the band can miss, not the band's share.
+  // |v − v0|·|h|/|Zc − h| rows away, plus a row for the bilinear splat. The searched range can reach
+  // heights no part has (a wide search at a short baseline), so heights count up to half the projection
+  // centre's distance, and the overlap is at most 8 rows.
   const double zc = std::abs(optics.zc());
   const double hAbs = std::min({std::max(std::abs(g.hMinMm), std::abs(g.hMaxMm)), 0.5 * zc});
   const double farRows = std::abs(centre - optics.v0) + bandPx;
@@ -96,8 +95,8 @@ void placeBands(ReconSetup &s, double ordinalPx) {
   if (bandPx + 2.0 * (g.overlapRows + g.contextRows) > rows)
     throw ReconError(fmt::format(
         "match.oversampling {}: each object point must be in the band of {} frames of its light, which at "
-        "the measured step of {:.1f} px per same-light frame needs {:.0f} of the field of view's {} rows (plus "
-        "{} rows of context): lower match.oversampling, or the transport step (speed ÷ frame rate ÷ lights)",
+        "the scan's step of {:.1f} px per same-light frame needs {:.0f} of the field of view's {} rows (plus "
+        "{} rows of overlap and context): lower match.oversampling, or the transport step (speed ÷ frame rate ÷ lights)",
         g.oversampling, g.oversampling, ordinalPx, bandPx, rows, 2 * (g.overlapRows + g.contextRows)));
   // Rows read: the band (up to twice its nominal height: a dropped frame or a slow step), its context, and
   // the partners' rows at up to 1.25 × the nominal baseline and the largest disparity searched. Rows
@@ -106,6 +105,8 @@ void placeBands(ReconSetup &s, double ordinalPx) {
   const double shiftPx = 1.25 * g.baselines.back() * ordinalPx;
   const double dPx = std::max(std::abs(optics.disparityFromHeight(g.hMinMm, shiftPx)),
                               std::abs(optics.disparityFromHeight(g.hMaxMm, shiftPx)));
+  // Padding: context, overlap, the chunk's rounding (LightStack: up to 8 rows), the shift and the searched
+  // disparities, the Lanczos taps (4 rows).
   const double pad = g.contextRows + g.overlapRows + 16 + shiftPx + dPx + m.cascadeRadiusPx + 4;
   const double lo = dir > 0 ? g.bandEdgePx : g.bandEdgePx - bandMaxPx;
   const double hi = dir > 0 ? g.bandEdgePx + bandMaxPx : g.bandEdgePx;
@@ -156,8 +157,8 @@ ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const Reco
   if (!(g.hMaxMm > g.hMinMm)) throw ReconError("empty height range");
   placeBands(s, ordinalPx);
 
-  // Object grid: every point a frame can see at any sample height, plus a margin; row 0 is the first
-  // row to leave the view (the one the first frame sees farthest downstream).
+  // Object grid: every point a frame's band region (all rows when full) can see at any sample height, plus
+  // a margin; row 0 is the first row to leave it (the one the first frame sees farthest downstream).
   const double q = params.grid.pitchMm.value_or(optics.pixelPitchMm);
   const double margin = 2 * q;
   const auto [hLo, hHi] = sampleHeights(g);

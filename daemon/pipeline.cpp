@@ -27,7 +27,6 @@ FinisherSetup finisherSetupOf(const ReconSetup &s) {
   return {s.info, s.grid, s.params, s.heightUnitMm, s.geometry.sigmaRefMm};
 }
 
-// Copies a plane into a reused buffer (reallocated only when the shape changes).
 // Copies src into a view of buf's first rows; buf grows to the largest plane seen and is never reallocated
 // for a smaller one (bands vary by a few rows from frame to frame).
 void copyPlane(const cv::Mat &src, cv::Mat &buf, cv::Mat &dst) {

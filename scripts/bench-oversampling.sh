@@ -33,10 +33,10 @@ render "$work/scan" --frames "$frames"
 render "$work/scan-half" --frames $((2 * frames)) --set transport.speed_mm_s=36.5
 
 peer() { "$bin/bench_stereobm_scan" "$1" >"$work/$2.json"; cat "$work/$2.json"; }
-daemon() { # NAME SCAN ARGS...
+daemon() { # NAME SCAN ARGS... (the command runs under $pin when set, e.g. taskset)
   local name=$1 scan=$2; shift 2
   rm -rf "$work/$name"
-  /usr/bin/time -v -o "$work/$name.time" "$bin/icid" --once --set camera.driver=replay \
+  /usr/bin/time -v -o "$work/$name.time" ${pin:-} "$bin/icid" --once --set camera.driver=replay \
     --set camera.replay.path="$scan" --set camera.replay.realtime=false --set output.dir="$work/$name" \
     --set control.socket="$work/icid.sock" --set log.level=warn "$@" | head -1
   cp "$(ls -d "$work/$name"/*/ | head -1)scan.json" "$work/$name.scan.json"
@@ -55,12 +55,7 @@ echo "== icid, default oversampling, half the transport step"
 daemon icid-half "$work/scan-half"
 echo "== icid, default oversampling, 1 core (taskset -c 0, one matcher)"
 if taskset -c 0 true 2>/dev/null; then
-  rm -rf "$work/icid-1core"
-  /usr/bin/time -v -o "$work/icid-1core.time" taskset -c 0 "$bin/icid" --once --set camera.driver=replay \
-    --set camera.replay.path="$work/scan" --set camera.replay.realtime=false --set output.dir="$work/icid-1core" \
-    --set control.socket="$work/icid.sock" --set log.level=warn --set pipeline.matchers=1 | head -1
-  cp "$(ls -d "$work/icid-1core"/*/ | head -1)scan.json" "$work/icid-1core.scan.json"
-  rm -rf "$work/icid-1core"
+  pin="taskset -c 0" daemon icid-1core "$work/scan" --set pipeline.matchers=1
 fi
 
 # Accuracy: every reduced preset and the temporal noise, per oversampling.

@@ -35,7 +35,7 @@ add_test(NAME accuracy.ei_flat_repeat
 set_tests_properties(accuracy.ei_flat_repeat PROPERTIES LABELS "integration;accuracy;slow" TIMEOUT 900 COST 1000)
 
 # Bad input on the command line: refused with a message naming what is wrong.
-foreach(_case telecentric bad-light bad-config)
+foreach(_case telecentric bad-light bad-config oversampling)
   add_test(NAME recon.cli.${_case}
            COMMAND ${_acc_dir}/cli_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ${_case})
   set_tests_properties(recon.cli.${_case} PROPERTIES LABELS integration TIMEOUT 120)

@@ -31,6 +31,17 @@ case "$case" in
     cat "$err"
     grep -q "bad-recon.yaml:3: match.search_pxx: unknown key" "$err"
     ;;
+  oversampling)
+    # A band the field of view cannot hold at the scan's step: refused with both numbers, no result left.
+    "$bin/ici-sim" ei-flat "$scan" --quiet --frames 24
+    if "$bin/ici-recon" "$scan" "$out" --quiet --set match.oversampling=64 2>"$err"; then
+      echo "oversampling 64 accepted on a 240-row sensor"; exit 1
+    fi
+    cat "$err"
+    grep -q "match.oversampling 64" "$err"
+    grep -q "of the field of view's 240 rows" "$err"
+    test ! -e "$out/result.yaml"
+    ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac
 echo "1 passed, 0 failed"
