@@ -212,6 +212,30 @@ TEST(ScanFiles, RoundTrip8And16Bit) {
   }
 }
 
+// setPngCompression(0) stores the frames' PNGs without compression (the benchmark's frames, cheapest to
+// decode): the same pixels, read back by the ordinary reader, in files larger than level 9's.
+TEST(ScanFiles, UncompressedFramesReadBackTheSame) {
+  TempDir tmp;
+  const ScanInfo info = sampleInfo(8);
+  cv::Mat img(info.sensor.height, info.sensor.width, CV_8UC1);
+  for (int v = 0; v < img.rows; ++v)
+    for (int u = 0; u < img.cols; ++u) img.at<uint8_t>(v, u) = static_cast<uint8_t>((u / 4 + v / 3) % 7 * 30);
+  uintmax_t bytes[2] = {0, 0};
+  for (int k = 0; k < 2; ++k) {
+    const auto dir = tmp.path() / (k == 0 ? "stored" : "deflated");
+    {
+      ScanWriter w(dir, info);
+      w.setPngCompression(k == 0 ? 0 : 9);
+      w.writeFrame({0, 0, 0, 0.0}, img);
+    }
+    const ScanReader reader(dir);
+    EXPECT_EQ(cv::norm(reader.readFrame(reader.frames()[0]), img, cv::NORM_INF), 0.0);
+    bytes[k] = fs::file_size(reader.framePath(0));
+  }
+  EXPECT_GT(bytes[0], static_cast<uintmax_t>(img.total())) << "level 0 stores every byte";
+  EXPECT_LT(bytes[1], bytes[0] / 4) << "level 9 compresses this repetitive frame";
+}
+
 TEST(ScanFiles, WriterRefusesWhatReadersWouldReject) {
   TempDir tmp;
   ScanInfo bad = sampleInfo();
