@@ -23,6 +23,7 @@ fi
 mkdir -p "$work"
 started="$(date -u '+%Y-%m-%d %H:%M UTC')"
 commit="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
+[[ -n "$(git status --porcelain --untracked-files=no 2>/dev/null)" ]] && commit="$commit + uncommitted changes"
 
 # Frames as PNG without compression, so that decoding weighs little on either side.
 render() { # DIR ARGS...
