@@ -3,10 +3,11 @@
 // time in ordinal order; the stack keeps only the frames that a later pair can still use (the largest
 // baseline plus one) and hands each frame on as soon as every pair it belongs to has been matched.
 // Each frame is the reference only over its band of rows (StackGeometry::oversampling; all rows when
-// full): the rows that carry object points no earlier frame of the light had in its band, so every object
-// point is the reference of `oversampling` frames whatever the frame rate. Partners are read wherever the
-// baseline puts the band's points. Slot buffers are recycled and sized for the largest band seen, so
-// once the window is full a frame allocates nothing new.
+// full): the rows whose object points moved past the band's fixed edge since the frame `oversampling`
+// frames before it, so every object point is the reference of `oversampling` frames whatever the speed.
+// Partners are read wherever the baseline puts the band's points. Slot buffers are recycled and grow to
+// the largest band seen, so once the window is full a frame allocates nothing new (a band wider than any
+// before, after a gap, allocates once).
 // Thread-bound: one LightStack per matching worker. With a ForkJoin (setForkJoin) two pairs of a frame
 // (or, with match.match_both_directions, the two directions of a pair) run on two threads; the results are
 // the same bits either way.
