@@ -4,6 +4,7 @@ work directory. Usage: oversampling_table.py WORK LIST PRESETS STARTED COMMIT FR
 import json
 import os
 import re
+import subprocess
 import sys
 
 work, olist, presets, started, commit, frames, doc, png = sys.argv[1:]
@@ -95,7 +96,13 @@ def targets(a):
 
 
 met = {o: targets(accs[o]) for o in olist}
-default = next((o for o in olist if o != "full" and all(ok for _, _, ok in met[o])), None)
+cheapest = next((o for o in olist if o != "full" and all(ok for _, _, ok in met[o])), None)
+# The configured default, from the schema's reference (ici-recon prints it).
+ref = subprocess.run([os.path.join(os.path.dirname(__file__), "..", "build", "bin", "ici-recon"),
+                      "--print-config-reference"], capture_output=True, text=True).stdout
+m = re.search(r"\| `match\.oversampling` \| [^|]* \| `?(\w+)`? \|", ref)
+configured = m.group(1) if m else None
+default = configured if configured in runs else cheapest
 
 L = []
 out = L.append
@@ -169,11 +176,11 @@ out("|---|" + "---|" * len(olist))
 for k, (pr, name, _) in enumerate(met[olist[0]]):
     out(f"| {pr}: {name} | " + " | ".join("yes" if met[o][k][2] else "**no**" for o in olist) + " |")
 out("")
-if default is not None:
-    out(f"The cheapest oversampling in the sweep that keeps every target: **{default}** (the default of "
-        "`match.oversampling`). What binds below it: " +
+if cheapest is not None:
+    out(f"The cheapest oversampling in the sweep that keeps every target: **{cheapest}** (the configured default "
+        f"of `match.oversampling`: {configured}). What binds below it: " +
         "; ".join(f"{o}: " + ", ".join(f"{pr} {name}" for pr, name, ok in met[o] if not ok)
-                  for o in olist if o != "full" and olist.index(o) < olist.index(default)) + ".")
+                  for o in olist if o != "full" and olist.index(o) < olist.index(cheapest)) + ".")
     out("")
 out("### Cost per object row against the transport step")
 out("")
