@@ -494,7 +494,10 @@ void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, D
     params = {cv::IMWRITE_TIFF_COMPRESSION, 1 /* COMPRESSION_NONE */};
   else if (pngLevel >= 0)
     params = {cv::IMWRITE_PNG_COMPRESSION, std::min(pngLevel, 9)};
-  std::vector<uchar> buf;
+  // The encoded bytes go to a buffer kept per thread: the output stage writes a dozen rasters a tile, and
+  // a fresh buffer each time is fresh pages each time.
+  thread_local std::vector<uchar> buf;
+  buf.clear();
   bool ok = false;
   try {
     ok = cv::imencode(ext, toWrite, buf, params);
