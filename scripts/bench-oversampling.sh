@@ -15,9 +15,10 @@ list="${BENCH_OS_LIST:-1 2 4 8 full}"
 presets="ei-pyramid ei-relief ei-sphere-jitter ei-steps sensors-trenches"
 bin=build/bin
 [[ -x $bin/icid && -x $bin/bench_stereobm_scan ]] || scripts/build.sh
-# The plot needs matplotlib (Debian's python3-matplotlib); the tables do not.
+# Peak RSS comes from GNU time (Debian's time); the plot needs matplotlib (python3-matplotlib).
+sudo=; [[ $(id -u) -eq 0 ]] || sudo=sudo
+[[ -x /usr/bin/time ]] || $sudo apt-get install -y time >/dev/null
 if ! /usr/bin/python3 -c 'import matplotlib' 2>/dev/null; then
-  sudo=; [[ $(id -u) -eq 0 ]] || sudo=sudo
   $sudo apt-get install -y python3-matplotlib >/dev/null || echo "bench-oversampling: no matplotlib: no plot"
 fi
 mkdir -p "$work"
