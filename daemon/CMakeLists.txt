@@ -14,7 +14,10 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_
 configure_file(embedded_config.h.in ${CMAKE_CURRENT_BINARY_DIR}/generated/daemon/embedded_config.h @ONLY)
 
 # icid_daemon: the composition root (config → drivers → pipeline) and the scan lifecycle.
-add_library(icid_daemon STATIC daemon.cpp daemon_config.cpp pipeline.cpp scan_output.cpp strobe_driver.cpp thread_plan.cpp)
+add_library(icid_daemon STATIC daemon.cpp daemon_config.cpp devices.cpp encoder_placement.cpp pipeline.cpp
+                               scan_output.cpp stage.cpp strobe_driver.cpp thread_plan.cpp
+                               stages/acquisition.cpp stages/demux.cpp stages/matcher.cpp stages/integrate.cpp
+                               stages/tgv.cpp stages/output.cpp stages/recorder.cpp stages/publish.cpp)
 target_include_directories(icid_daemon PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(icid_daemon PUBLIC ici_core ici_io ici_config ici_camera ici_plc ici_encoder ici_strobe ici_dds
                                   icid_control Threads::Threads

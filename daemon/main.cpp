@@ -24,11 +24,10 @@
 #include "daemon/control/control_server.h"
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
+#include "daemon/devices.h"
 #include "daemon/notify.h"
 #include "daemon/scan_output.h"
 #include "drivers/plc/modbus_server.h"
-#include "drivers/camera/camera_config.h"
-#include "drivers/dds/dds_publisher.h"
 
 namespace {
 
@@ -265,9 +264,8 @@ int main(int argc, char **argv) {
     spdlog::error("start-up: {}", e.what());
   }
   try {
-    ici::PipelineDevices devices; // encoder and strobe: built by the pipeline from the config
-    if (cfg.dds.enabled) devices.publisher = std::make_unique<ici::DdsPublisher>(cfg.dds); // docs/dds.md
-    daemon = std::make_unique<ici::Daemon>(cfg, ici::makeCamera(cfg.camera), std::move(devices));
+    ici::LineDevices devices = ici::buildLineDevices(cfg); // every line device, from the config (devices.h)
+    daemon = std::make_unique<ici::Daemon>(cfg, std::move(devices.camera), std::move(devices.pipeline));
     daemon->startPipeline();
     adapter = std::make_unique<ControlAdapter>(*daemon);
     ici::ControlServerOptions opts;
@@ -277,7 +275,7 @@ int main(int argc, char **argv) {
     server->start();
     if (cfg.modbus.enabled) {
       plcAdapter = std::make_unique<PlcAdapter>(*daemon);
-      modbus = std::make_unique<ici::ModbusServer>(*plcAdapter, cfg.modbus);
+      modbus = ici::buildPlcServer(cfg, *plcAdapter);
       modbus->start();
       adapter->attach(modbus.get());
     }

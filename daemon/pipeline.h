@@ -15,12 +15,15 @@
 // controller commands behind an atomic flag; frames wait in the rings; full rings follow their policy
 // (drop and count, fault the scan, or block the producer).
 //
+// This file and pipeline.cpp own the pools, the rings and the threads, and wire the stages
+// (daemon/stages/, one file each) to them; every consuming stage runs the one loop of daemon/stage.h.
+// docs/architecture.md is the map.
+//
 // Thread-safety: the public methods are thread-safe (called by the controller and the control servers).
 
 #include <atomic>
 #include <functional>
 #include <memory>
-#include <mutex>
 #include <optional>
 #include <string>
 #include <thread>
@@ -31,7 +34,9 @@
 #include "core/spsc_ring.h"
 #include "daemon/daemon_config.h"
 #include "daemon/scan_context.h"
+#include "daemon/stage.h"
 #include "daemon/stage_stats.h"
+#include "daemon/stages/slots.h"
 #include "drivers/camera/camera.h"
 #include "drivers/dds/publisher.h"
 #include "drivers/encoder/encoder.h"
@@ -39,27 +44,16 @@
 
 namespace ici {
 
-class ScanOutput;
+class AcquisitionStage;
+class DemuxStage;
+class MatcherStage;
+class IntegrateStage;
+class TgvStage;
+class OutputStage;
+class RecorderStage;
+class PublishStage;
 class StrobeDriver;
-
-enum class MsgKind : uint8_t { Frame, Begin, End, Abort };
-
-// What the rings carry: a handle into the pool of the producing stage, or a scan control message.
-struct Msg {
-  MsgKind kind = MsgKind::Frame;
-  PoolHandle handle = 0;
-  ScanContext *scan = nullptr;
-};
-
-struct StageSnapshot {
-  std::string name;
-  uint64_t in = 0, out = 0, drops = 0;
-  uint64_t ringHighWater = 0;
-  double latencyP50Ms = 0.0, latencyP99Ms = 0.0;
-};
-
-// [{"name":..,"in":..,"out":..,"drops":..,"ring_high_water":..,"latency_p50_ms":..,"latency_p99_ms":..},...]
-std::string stagesJson(const std::vector<StageSnapshot> &stages);
+struct PublishTally;
 
 struct PipelineCallbacks {
   std::function<void(ScanContext &)> acquisitionEnded; // the scan's last frame was taken (→ processing)
@@ -74,13 +68,13 @@ struct PublishCounters {
   uint32_t tileReaders = 0;
 };
 
-// The line devices besides the camera. Left empty, the pipeline builds what the config asks for
-// (transport.source encoder: a ModbusEncoder; strobe.mode select: the strobe backend); tests hand in
-// simulated twins.
+// The line devices besides the camera, built from the config in one place (daemon/devices.h) or handed in
+// by tests as simulated twins. The pipeline builds none itself: a config that asks for a device it was not
+// given (transport.source encoder without an encoder, strobe.mode select without a strobe) is refused.
 struct PipelineDevices {
-  std::unique_ptr<Encoder> encoder;
-  std::unique_ptr<Strobe> strobe;
-  std::unique_ptr<Publisher> publisher; // DDS (main.cpp builds it when dds.enabled); null: nothing is published
+  std::unique_ptr<Encoder> encoder;     // transport.source encoder
+  std::unique_ptr<Strobe> strobe;       // strobe.mode select
+  std::unique_ptr<Publisher> publisher; // null: nothing is published
 };
 
 class Pipeline {
@@ -91,10 +85,11 @@ public:
   Pipeline(const Pipeline &) = delete;
   Pipeline &operator=(const Pipeline &) = delete;
 
-  // Starts the stage threads; the acquisition thread opens the camera (and keeps retrying). Opens the
-  // strobe lines first: throws StrobeError when they cannot be had (no such chip, line busy).
+  // Opens the strobe's lines (throws StrobeError when they cannot be had: no such chip, line busy),
+  // starts the encoder's sampling and the stage threads; the acquisition thread opens the camera (and
+  // keeps retrying).
   void start();
-  // Stops and joins the stage threads (the controller drains a running scan first).
+  // Stops and joins the stage threads (the controller drains a running scan first), then the devices.
   void shutdown();
 
   // Controller commands; the acquisition thread executes them between frames.
@@ -102,7 +97,7 @@ public:
   void stopScan();
   void abortScan(const std::string &why);
 
-  [[nodiscard]] bool cameraConnected() const { return cameraConnected_.load(std::memory_order_acquire); }
+  [[nodiscard]] bool cameraConnected() const;
   [[nodiscard]] CameraHealth cameraHealth() const;
   [[nodiscard]] std::string cameraError() const;
   // Sensor and (for finite sources) the scan the camera plays; set once the camera is open.
@@ -118,105 +113,55 @@ public:
   // Publishing (DDS): whether a publisher is attached, its counters, and a health sample soon.
   [[nodiscard]] bool publishing() const { return publisher_ != nullptr; }
   [[nodiscard]] PublishCounters publishCounters() const;
-  void requestHealth() { healthRequested_.store(true, std::memory_order_release); }
+  void requestHealth();
   // Tile latency: from the newest frame integrated when the tile's last row closed to the tile written.
-  [[nodiscard]] const LatencyHistogram &tileLatency() const { return tileLatency_; }
+  [[nodiscard]] const LatencyHistogram &tileLatency() const;
 
 private:
-  struct FrameSlot {
-    cv::Mat image;
-    FrameRecord record;
-    int64_t hostNs = 0;
+  // A consuming stage and the thread that runs it (runStage).
+  struct Runner {
+    StageHandler *handler = nullptr;
+    StageWiring wiring;
   };
-  struct EstimateSlot {
-    int light = 0;
-    FrameRecord record;
-    int64_t hostNs = 0;
-    cv::Mat image, height, confidence, weight; // the band's rows: views of buf
-    int firstRow = 0;                          // sensor row of the planes' row 0
-    cv::Mat buf[4];                            // grow to the largest band
-  };
-  struct RowSlot {
-    GridRow row;
-    int64_t lastFrameHostNs = 0;
-    FrameStamp firstFrame, lastFrame; // first frame that reached the row; newest when it closed
-  };
-  struct TileSlot {
-    Tile tile;                 // continuous headers over the front of the buffers below
-    std::vector<cv::Mat> full; // planes at full tile size, allocated once
-    int64_t lastFrameHostNs = 0;
-    FrameStamp firstFrame, lastFrame;
-  };
-  enum class Command { None, Begin, Stop, Abort };
-
-  void acquisitionLoop();
-  void demuxLoop();
-  void matcherLoop(int worker);
-  void integrateLoop();
-  void tgvLoop();
-  void outputLoop();
-  void recorderLoop();
-  void publishLoop();
-  void publishHealth();
-
-  // Pops the next message from several rings: frames in turn, a control message once it heads all.
-  bool popMerged(std::vector<SpscRing<Msg> *> &rings, size_t &cursor, Msg &out, size_t *from = nullptr);
-  // Pushes, waiting (and giving up only at shutdown) when the ring is full.
-  bool pushBlocking(SpscRing<Msg> &ring, const Msg &msg);
-  // Pushes under a ring policy; false when the item was not delivered (dropped or faulted).
-  bool pushPolicy(SpscRing<Msg> &ring, const Msg &msg, RingPolicy policy, ScanContext *scan, StageStats &stats,
-                  const char *what);
-  void idleWait(int &spins);
-  void terminalDone(ScanContext *scan);
-  void reportFailure(ScanContext *scan);
-
-  bool openCamera();
-  void publishCameraState(bool connected, const std::string &error);
 
   DaemonConfig config_;
   std::unique_ptr<Camera> camera_;
   std::unique_ptr<Encoder> encoder_;
   std::unique_ptr<Strobe> strobe_;
   std::unique_ptr<StrobeDriver> strobeDriver_;
+  std::unique_ptr<Publisher> publisher_;
   PipelineCallbacks callbacks_;
-  bool lossless_ = false; // a source paced by the pipeline: wait instead of dropping
+  StageRuntime runtime_;
 
-  static constexpr int kMaxLightRings = 8;
+  // Pools (buffers allocated before the first frame) and the rings between the stages.
   SlotPool<FrameSlot> framePool_;
-  std::vector<std::unique_ptr<SlotPool<EstimateSlot>>> estimatePools_;
+  std::vector<std::unique_ptr<SlotPool<EstimateSlot>>> estimatePools_; // one per matcher
   SlotPool<RowSlot> rowPool_;
   SlotPool<TileSlot> tilePool_;
-  SpscRing<Msg> framesRing_;
-  std::vector<std::unique_ptr<SpscRing<Msg>>> lightRings_;
-  std::vector<std::unique_ptr<SpscRing<Msg>>> estimateRings_;
-  SpscRing<Msg> rowsRing_;
-  SpscRing<Msg> tilesRing_;
-  SpscRing<Msg> recordRing_;
-  std::unique_ptr<Publisher> publisher_; // declared after tilePool_: its size is read from devices first
-  size_t publishQueue_ = 0; // tiles that may wait in publishRing_ (dds.queue); the rest is room for controls
+  SpscRing<Msg> framesRing_;                                  // acquisition → demux
+  std::vector<std::unique_ptr<SpscRing<Msg>>> lightRings_;    // demux → matcher (light s → s mod matchers)
+  std::vector<std::unique_ptr<SpscRing<Msg>>> estimateRings_; // matcher k → integrate
+  SpscRing<Msg> rowsRing_;                                    // integrate → TGV
+  SpscRing<Msg> tilesRing_;                                   // TGV → output
+  SpscRing<Msg> recordRing_;                                  // acquisition → recorder
   SpscRing<Msg> publishRing_; // output → publish: tile handles (retained) and the scan's Begin/End
-  std::atomic<bool> healthRequested_{false};
-  std::atomic<uint64_t> pubTiles_{0}, pubDropped_{0}, pubTimeouts_{0}, pubBytes_{0};
 
   StageStats acqStats_{"acquisition"}, demuxStats_{"demux"}, integrateStats_{"integrate"}, tgvStats_{"tgv"},
       outputStats_{"output"}, recordStats_{"recorder"}, publishStats_{"publish"};
   std::vector<std::unique_ptr<StageStats>> matcherStats_;
   std::vector<std::unique_ptr<ForkJoin>> matcherForks_; // matcher k's jobs for a lent matcher (k + S)
-  LatencyHistogram tileLatency_;
+  std::unique_ptr<PublishTally> publishTally_;
 
-  std::atomic<bool> running_{false};
-  std::atomic<bool> commandPending_{false};
-  std::mutex commandMutex_;
-  Command command_ = Command::None;
-  ScanContext *commandScan_ = nullptr;
-  std::string commandWhy_;
-
-  std::atomic<bool> cameraConnected_{false};
-  mutable std::mutex cameraMutex_; // guards the copies below (written on open/failure only)
-  std::string cameraError_;
-  std::optional<Sensor> sensor_;
-  std::optional<SourceScan> sourceScan_;
-  Sensor openSensor_; // the acquisition thread's own copy of sensor_ (read per frame without the lock)
+  // The stages, each run by one thread.
+  std::unique_ptr<AcquisitionStage> acquisition_;
+  std::unique_ptr<DemuxStage> demux_;
+  std::vector<std::unique_ptr<MatcherStage>> matchers_;
+  std::unique_ptr<IntegrateStage> integrate_;
+  std::unique_ptr<TgvStage> tgv_;
+  std::unique_ptr<OutputStage> output_;
+  std::unique_ptr<RecorderStage> recorder_;
+  std::unique_ptr<PublishStage> publish_; // null without a publisher
+  std::vector<Runner> runners_;
 
   std::vector<std::thread> threads_;
 };

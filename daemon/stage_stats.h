@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 namespace ici {
 
@@ -56,5 +57,26 @@ struct StageStats {
   explicit StageStats(std::string n) : name(std::move(n)) {}
   void bump(std::atomic<uint64_t> &c, uint64_t n = 1) noexcept { c.fetch_add(n, std::memory_order_relaxed); }
 };
+
+// A stage's counters at one moment (status, scan.json).
+struct StageSnapshot {
+  std::string name;
+  uint64_t in = 0, out = 0, drops = 0;
+  uint64_t ringHighWater = 0;
+  double latencyP50Ms = 0.0, latencyP99Ms = 0.0;
+};
+
+[[nodiscard]] inline StageSnapshot snapshotOf(const StageStats &s) {
+  return {s.name,
+          s.in.load(),
+          s.out.load(),
+          s.drops.load(),
+          s.ringHighWater.load(),
+          s.latency.quantileMs(0.5),
+          s.latency.quantileMs(0.99)};
+}
+
+// [{"name":..,"in":..,"out":..,"drops":..,"ring_high_water":..,"latency_p50_ms":..,"latency_p99_ms":..},...]
+std::string stagesJson(const std::vector<StageSnapshot> &stages);
 
 } // namespace ici

@@ -19,6 +19,7 @@
 
 #include "core/reconstructor.h"
 #include "core/scan.h"
+#include "drivers/device.h"
 
 namespace ici {
 
@@ -84,18 +85,18 @@ struct SourceScan {
   int64_t frameCount = 0; // frames it will deliver (dropped ones excluded)
 };
 
-class Camera {
+// The Device lifecycle (drivers/device.h) of a camera: open() connects and configures, start()/stop()
+// stream one scan's frames, close() disconnects; the acquisition stage drives all four.
+class Camera : public Device {
 public:
-  virtual ~Camera() = default;
-
   // Connects and configures the device. Throws CameraError naming the device and the cause.
-  virtual void open() = 0;
+  void open() override = 0;
   // Sensor size and bit depth (8 or 16); valid after open().
   [[nodiscard]] virtual Sensor sensor() const = 0;
   // Starts acquisition; the frame counter of the next frame is reported by grab().
-  virtual void start() = 0;
-  virtual void stop() = 0;
-  virtual void close() = 0;
+  void start() override = 0;
+  void stop() override = 0;
+  void close() override = 0;
 
   // Waits up to `timeout` for the next complete frame and copies its pixels into dst, which the caller
   // has allocated as CV_8UC1 (bit depth 8) or CV_16UC1 (16) of sensor(). Never allocates once started.
@@ -104,6 +105,7 @@ public:
   [[nodiscard]] virtual std::string lastError() const = 0;
   // Thread-safe snapshot.
   [[nodiscard]] virtual CameraHealth health() const = 0;
+  [[nodiscard]] DeviceHealth deviceHealth() const override;
 
   // Finite sources (replay, sim) describe the scan they play; a live camera returns nothing and the
   // daemon takes geometry, lights and sequence from its config.

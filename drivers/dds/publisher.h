@@ -16,6 +16,7 @@
 #include "core/scan.h"
 #include "core/tiler.h"
 #include "core/verdict.h"
+#include "drivers/device.h"
 
 namespace ici {
 
@@ -94,9 +95,13 @@ enum class WriteResult {
   Error,
 };
 
-class Publisher {
+// The Device lifecycle (drivers/device.h) of a publisher: the entities are made at construction (a DDS
+// participant that cannot be made throws there), so open/start/stop/close have nothing to do.
+class Publisher : public Device {
 public:
-  virtual ~Publisher() = default;
+  [[nodiscard]] DeviceHealth deviceHealth() const override {
+    return {true, std::to_string(tileReaders()) + " tile reader(s) matched"};
+  }
   // May wait up to the configured blocking time for a slow reader; never longer.
   virtual WriteResult publishTile(const TileMeta &meta, const Tile &tile) = 0;
   virtual WriteResult publishScanEvent(const ScanEventInfo &event) = 0;

@@ -14,6 +14,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "drivers/device.h"
+
 namespace ici {
 
 class EncoderError : public std::runtime_error {
@@ -34,17 +36,14 @@ struct EncoderHealth {
   std::string lastError;   // the last failure, in words; kept after recovery
 };
 
-class Encoder {
+// The Device lifecycle (drivers/device.h) of an encoder: open() and close() have nothing to do (the
+// sampling thread connects and reconnects on its own); start() and stop() run that thread.
+class Encoder : public Device {
 public:
-  virtual ~Encoder() = default;
-  Encoder() = default;
-  Encoder(const Encoder &) = delete;
-  Encoder &operator=(const Encoder &) = delete;
-
   // Starts the sampling thread (connecting is its job: start() itself does not fail on a dead peer).
-  virtual void start() = 0;
+  void start() override = 0;
   // Stops and joins the sampling thread; positionAt() keeps answering from the samples taken.
-  virtual void stop() = 0;
+  void stop() override = 0;
 
   // Position in mm at CLOCK_MONOTONIC time monoNs: linear between the two samples around it;
   // extrapolated at most a few ms past the newest; nullopt when too old for the ring, beyond the
@@ -57,6 +56,7 @@ public:
   [[nodiscard]] virtual std::string status() const = 0;
   // True when a fresh sample exists (health().stale == false), without building the health snapshot.
   [[nodiscard]] virtual bool fresh() const = 0;
+  [[nodiscard]] DeviceHealth deviceHealth() const override { return {!health().stale, status()}; }
 };
 
 } // namespace ici

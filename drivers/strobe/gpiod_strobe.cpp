@@ -12,7 +12,7 @@ GpiodStrobe::GpiodStrobe(std::string chip, std::vector<int> lines, bool activeLo
       chipName_(chip), chipPath_(chip.empty() || chip[0] == '/' ? chip : "/dev/" + chip), offsets_(std::move(lines)),
       activeLow_(activeLow) {}
 
-GpiodStrobe::~GpiodStrobe() { release(); }
+GpiodStrobe::~GpiodStrobe() { close(); }
 
 void GpiodStrobe::openLines() {
   chip_ = chipName_ == chipPath_ ? gpiod_chip_open(chipPath_.c_str()) : gpiod_chip_open_by_name(chipName_.c_str());

@@ -1,6 +1,6 @@
 #pragma once
 // Light-select lines on a Linux GPIO chip through libgpiod 1.6 (v1 API, wrapped here only): one output
-// line per light, requested at configure() with consumer "icid", optionally active-low (the kernel
+// line per light, requested at open() with consumer "icid", optionally active-low (the kernel
 // inverts, so "lit" is always 1 here). Thread-bound (see Strobe).
 
 #include <string>

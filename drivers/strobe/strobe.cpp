@@ -6,7 +6,7 @@
 
 namespace ici {
 
-void Strobe::configure() {
+void Strobe::open() {
   if (configured_.load()) return;
   try {
     openLines();
@@ -87,9 +87,19 @@ void Strobe::disarm() {
   sequence_.reset();
 }
 
-void Strobe::release() {
+void Strobe::close() {
   disarm();
   if (configured_.exchange(false)) closeLines();
+}
+
+DeviceHealth Strobe::deviceHealth() const {
+  const StrobeHealth h = health();
+  DeviceHealth d;
+  d.ok = h.configured && h.errors == 0;
+  d.summary = name() + ": " + (h.configured ? (h.armed ? "armed" : "open") : "closed") + ", " +
+              std::to_string(h.pulses) + " pulses, " + std::to_string(h.errors) + " errors" +
+              (h.lastError.empty() ? "" : " (last: " + h.lastError + ")");
+  return d;
 }
 
 StrobeHealth Strobe::health() const {

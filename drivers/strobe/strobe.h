@@ -1,8 +1,8 @@
 #pragma once
 // The strobe interface (DESIGN §4.1): the lights fire in a fixed sequence over the camera's frame
-// counter. Every backend (gpiod, sim) has the same lifecycle
+// counter. Every backend (gpiod, sim) has the same lifecycle (the Device one, drivers/device.h)
 //
-//   configure() → arm(sequence) → select(n) / fire(n)… → disarm()      (configure() again after an error)
+//   open() → arm(sequence) → select(n) / fire(n)… → disarm() → close()     (open() again after an error)
 //
 // select(n) drives the light-select lines for frame counter n between exposures: the line of the
 // previous selection falls, light(n)'s rises, then settle_us passes before the exposure may start.
@@ -20,6 +20,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "drivers/device.h"
 #include "drivers/strobe/strobe_sequence.h"
 
 namespace ici {
@@ -39,15 +40,12 @@ struct StrobeHealth {
   std::string lastError;
 };
 
-class Strobe {
+class Strobe : public Device {
 public:
   Strobe(int lightCount, int settleUs) : lightCount_(lightCount), settleUs_(settleUs) {}
-  virtual ~Strobe() = default;
-  Strobe(const Strobe &) = delete;
-  Strobe &operator=(const Strobe &) = delete;
 
   // Opens the lines, all off. Throws StrobeError.
-  void configure();
+  void open() final;
   // Takes the sequence (its lights must be < lightCount). Throws StrobeError when not configured or
   // when the sequence names a light without a line.
   void arm(const StrobeSequence &sequence);
@@ -57,9 +55,10 @@ public:
   // All lines off; the sequence is forgotten. Safe to call at any time.
   void disarm();
   // Releases the lines (after disarm()).
-  void release();
+  void close() final;
 
   [[nodiscard]] StrobeHealth health() const;
+  [[nodiscard]] DeviceHealth deviceHealth() const override;
   [[nodiscard]] int lightCount() const { return lightCount_; }
   [[nodiscard]] virtual std::string name() const = 0;
 

@@ -6,3 +6,6 @@ ici_add_unit_test(test_daemon_gv SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon_g
 ici_add_unit_test(test_daemon_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon_config.cpp LIBS icid_daemon)
 ici_add_unit_test(test_daemon_line SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon_line.cpp
                   LIBS icid_daemon ici_sim LABELS strobe encoder sanitize-tsan)
+ici_add_unit_test(test_stage SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_stage.cpp LIBS icid_daemon LABELS sanitize-tsan)
+ici_add_unit_test(test_encoder_placement SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_encoder_placement.cpp
+                  LIBS icid_daemon LABELS encoder sanitize-tsan)

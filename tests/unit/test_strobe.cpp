@@ -31,7 +31,7 @@ TEST(StrobeSequence, FollowsTheCounterFromItsOrigin) {
 TEST(SimStrobe, OnePulsePerFrameInSequenceWithDroppedFrames) {
   const StrobeSequence seq({0, 1, 2, 3}, 2);
   SimStrobe strobe(4);
-  strobe.configure();
+  strobe.open();
   strobe.arm(seq);
   std::mt19937 rng(7);
   std::vector<int64_t> counters;
@@ -63,7 +63,7 @@ TEST(SimStrobe, OnePulsePerFrameInSequenceWithDroppedFrames) {
 
 TEST(SimStrobe, FirePulsesAndRefusesWhenNotArmed) {
   SimStrobe strobe(2);
-  strobe.configure();
+  strobe.open();
   EXPECT_FALSE(strobe.select(0)); // not armed: counted, no pulse
   EXPECT_EQ(strobe.health().errors, 1u);
   EXPECT_THROW(strobe.arm(StrobeSequence({0, 2})), StrobeError); // light 2 has no line
@@ -80,7 +80,7 @@ TEST(SimStrobe, FirePulsesAndRefusesWhenNotArmed) {
 TEST(GpiodStrobe, RefusesCleanlyWithoutAChip) {
   GpiodStrobe strobe("gpiochip0", {4, 5, 6, 7}, false, 0);
   try {
-    strobe.configure();
+    strobe.open();
     GTEST_SKIP() << "this machine has /dev/gpiochip0";
   } catch (const StrobeError &e) {
     EXPECT_STREQ(e.what(), "/dev/gpiochip0: no such GPIO chip");
@@ -90,7 +90,7 @@ TEST(GpiodStrobe, RefusesCleanlyWithoutAChip) {
   EXPECT_THROW(strobe.arm(StrobeSequence({0, 1, 2, 3})), StrobeError);
   EXPECT_FALSE(strobe.select(0));
   GpiodStrobe byPath("/dev/gpiochip9", {1}, true, 0);
-  EXPECT_THROW(byPath.configure(), StrobeError);
+  EXPECT_THROW(byPath.open(), StrobeError);
 }
 
 StrobeConfig load(const std::string &yaml) {
@@ -133,7 +133,7 @@ TEST(StrobeConfig, KeysAndValidation) {
   EXPECT_EQ(sim->name(), "sim strobe");
   const auto gpio = makeStrobe(c, 4);
   ASSERT_NE(gpio, nullptr);
-  EXPECT_THROW(gpio->configure(), StrobeError);
+  EXPECT_THROW(gpio->open(), StrobeError);
 }
 
 TEST(StrobeConfig, CameraModeSettings) {

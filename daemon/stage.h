@@ -1,0 +1,114 @@
+#pragma once
+// One way to be a pipeline stage (docs/architecture.md). A stage is a StageHandler: it says what to do
+// with a scan's Begin, with each item and with the scan's End or Abort. runStage() is the one loop that
+// every consuming stage runs on its own thread: it pops from the stage's input rings (a control message
+// only once it heads all of them), forwards Begin/End/Abort to the stage's control outputs after the
+// handler has seen them, waits when there is nothing to do, counts items and their latency, and tells
+// the daemon when a terminal stage is done with a scan. The handler only does the stage's work and
+// pushes its own items on, through StageRuntime's ring policies.
+//
+// Thread-safety: a StageHandler belongs to the one thread that runs it. StageRuntime is shared by every
+// stage thread; its members are safe to call from any of them.
+
+#include <atomic>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/slot_pool.h"
+#include "core/spsc_ring.h"
+#include "daemon/daemon_config.h"
+#include "daemon/scan_context.h"
+#include "daemon/stage_stats.h"
+
+namespace ici {
+
+enum class MsgKind : uint8_t { Frame, Begin, End, Abort };
+
+// What the rings carry: a handle into the pool of the producing stage, or a scan control message.
+struct Msg {
+  MsgKind kind = MsgKind::Frame;
+  PoolHandle handle = 0;
+  ScanContext *scan = nullptr;
+};
+
+// What every stage thread shares: the running flag, the waiting and pushing policies, and the two
+// callbacks a stage may raise (a scan failed; a terminal stage finished a scan).
+class StageRuntime {
+public:
+  StageRuntime(bool lossless, std::function<void(ScanContext &)> scanFailed,
+               std::function<void(ScanContext &)> scanFinished)
+      : lossless_(lossless), scanFailed_(std::move(scanFailed)), scanFinished_(std::move(scanFinished)) {}
+
+  [[nodiscard]] bool running() const { return running_.load(std::memory_order_relaxed); }
+  void setRunning(bool on) { running_.store(on); }
+  // A source paced by the pipeline (replay, sim): stages wait instead of dropping.
+  [[nodiscard]] bool lossless() const { return lossless_; }
+
+  // Spin briefly (a frame is usually close behind), yield, then sleep, longer the longer the stage has
+  // been idle: 100 µs doubling every 16 sleeps up to 1 ms. An idle stage wakes ~1000 times a second
+  // instead of 5000 (seven idle stages cost ~25 % of a core at 200 µs), and a stage that was idle for a
+  // while picks up its next item within 1 ms — well below a frame period's share of the tile latency.
+  static void idleWait(int &spins);
+  // Pushes, waiting (and giving up only at shutdown) when the ring is full.
+  bool pushBlocking(SpscRing<Msg> &ring, const Msg &msg) const;
+  // Pushes under a ring policy; false when the item was not delivered (dropped, counted in stats.drops,
+  // or the scan faulted).
+  bool pushPolicy(SpscRing<Msg> &ring, const Msg &msg, RingPolicy policy, ScanContext *scan, StageStats &stats,
+                  const char *what) const;
+  // Waits for a free slot of a pool while running (pools whose items are never dropped).
+  template <class Pool> std::optional<PoolHandle> acquireBlocking(Pool &pool) const {
+    std::optional<PoolHandle> h = pool.tryAcquire();
+    int spins = 0;
+    while (!h && running()) {
+      idleWait(spins);
+      h = pool.tryAcquire();
+    }
+    return h;
+  }
+
+  // The scan failed (ScanContext::fail was called): the daemon learns it once.
+  void reportFailure(ScanContext *scan) const;
+  // A terminal stage (output, recorder, publish) is done with the scan; the last one finishes it.
+  void terminalDone(ScanContext *scan) const;
+
+private:
+  std::atomic<bool> running_{false};
+  bool lossless_ = false;
+  std::function<void(ScanContext &)> scanFailed_, scanFinished_;
+};
+
+// A stage's work. Called on the stage's thread only, by runStage.
+class StageHandler {
+public:
+  virtual ~StageHandler() = default;
+  // Once, before the first message: thread name and placement (applyThreadPlan), per-thread state.
+  virtual void onStart() {}
+  // Every pass of the loop, before the pop: periodic work that must not wait for input.
+  virtual void onTick() {}
+  // Nothing to pop: other work (a lent matcher serves its peer's jobs). True when it did some.
+  virtual bool onIdle() { return false; }
+  // A scan's Begin, before it is forwarded.
+  virtual void onBegin(ScanContext &scan) = 0;
+  // One item, from input ring `from` (an index into StageWiring::inputs); the handler releases its handle.
+  virtual void onItem(const Msg &m, size_t from) = 0;
+  // The scan's End (aborted false) or Abort (true), before it is forwarded.
+  virtual void onEnd(ScanContext &scan, bool aborted) = 0;
+};
+
+struct StageWiring {
+  std::vector<SpscRing<Msg> *> inputs;         // popped in turn; a control message once it heads them all
+  std::vector<SpscRing<Msg> *> controlOutputs; // Begin/End/Abort are forwarded here (waiting for room)
+  StageStats *stats = nullptr;                 // in, ring high-water mark and latency (the handler: out, drops)
+  bool terminal = false;                       // done with a scan after its End/Abort (terminalDone)
+};
+
+// Runs a stage until the runtime stops running.
+void runStage(StageRuntime &rt, const StageWiring &wiring, StageHandler &handler);
+
+// Pops the next message from several rings: frames in turn from cursor on, a control message once it heads
+// all of them (they were broadcast together). from: the ring it came from.
+bool popMerged(const std::vector<SpscRing<Msg> *> &rings, size_t &cursor, Msg &out, size_t *from = nullptr);
+
+} // namespace ici

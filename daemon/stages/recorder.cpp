@@ -1,0 +1,55 @@
+#include "daemon/stages/recorder.h"
+
+#include <filesystem>
+
+#include <spdlog/spdlog.h>
+
+#include "daemon/thread_plan.h"
+
+namespace ici {
+
+RecorderStage::RecorderStage(const StageRuntime &rt, const DaemonConfig &config, SlotPool<FrameSlot> &frames,
+                             StageStats &stats)
+    : rt_(rt), config_(config), frames_(frames), stats_(stats) {}
+
+void RecorderStage::onStart() {
+  spdlog::debug("stage recorder: {}", applyThreadPlan("ici-record", config_.pipeline.recorder));
+}
+
+void RecorderStage::onBegin(ScanContext &scan) {
+  try {
+    writer_ = std::make_unique<ScanWriter>(std::filesystem::path(config_.record.dir) / scan.id, scan.setup.info);
+  } catch (const std::exception &e) {
+    scan.fail(FaultCode::Record, std::string("recording: ") + e.what());
+    rt_.reportFailure(&scan);
+  }
+}
+
+void RecorderStage::onEnd(ScanContext &scan, bool) {
+  if (!writer_) return;
+  try {
+    writer_->close();
+  } catch (const std::exception &e) {
+    scan.fail(FaultCode::Record, e.what());
+    rt_.reportFailure(&scan);
+  }
+  writer_.reset();
+}
+
+void RecorderStage::onItem(const Msg &m, size_t) {
+  if (writer_) {
+    FrameSlot &slot = frames_.at(m.handle);
+    try {
+      writer_->writeFrame(slot.record, slot.image);
+      m.scan->framesRecorded.fetch_add(1, std::memory_order_relaxed);
+      stats_.bump(stats_.out);
+    } catch (const std::exception &e) {
+      writer_.reset();
+      m.scan->fail(FaultCode::Record, std::string("recording: ") + e.what());
+      rt_.reportFailure(m.scan);
+    }
+  }
+  frames_.release(m.handle);
+}
+
+} // namespace ici
