@@ -36,9 +36,8 @@ bool StageRuntime::pushPolicy(SpscRing<Msg> &ring, const Msg &msg, RingPolicy po
   if (ring.tryPush(msg)) return true;
   if (policy == RingPolicy::Block || lossless_) return pushBlocking(ring, msg);
   if (policy == RingPolicy::Fault) {
-    scan->fail(FaultCode::Overflow,
-               fmt::format("{} ring full (capacity {}): the pipeline fell behind", what, ring.capacity()));
-    reportFailure(scan);
+    fail(*scan, FaultCode::Overflow,
+         fmt::format("{} ring full (capacity {}): the pipeline fell behind", what, ring.capacity()));
   }
   stats.bump(stats.drops);
   return false;

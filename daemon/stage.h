@@ -68,6 +68,20 @@ public:
     return h;
   }
 
+  // Fails the scan (the first fault is the one kept: ScanContext::fail) and tells the daemon.
+  void fail(ScanContext &scan, FaultCode code, const std::string &why) const {
+    scan.fail(code, why);
+    reportFailure(&scan);
+  }
+  // Hands a filled slot of pool on, waiting for room (items that are never dropped), and counts it out;
+  // at shutdown the slot goes back to the pool instead.
+  template <class Pool>
+  void handOn(SpscRing<Msg> &ring, Pool &pool, PoolHandle h, ScanContext *scan, StageStats &stats) const {
+    if (pushBlocking(ring, {MsgKind::Frame, h, scan}))
+      stats.bump(stats.out);
+    else
+      pool.release(h);
+  }
   // The scan failed (ScanContext::fail was called): the daemon learns it once.
   void reportFailure(ScanContext *scan) const;
   // A terminal stage (output, recorder, publish) is done with the scan; the last one finishes it.

@@ -129,8 +129,7 @@ void AcquisitionStage::failCamera(FaultCode code, const std::string &why) {
     lastOpenTry_ = Clock::now();
   }
   if (scan_) {
-    scan_->fail(code, why);
-    rt_.reportFailure(scan_);
+    rt_.fail(*scan_, code, why);
     endScan(MsgKind::Abort);
   }
 }
@@ -147,8 +146,7 @@ void AcquisitionStage::beginNext(ScanContext *next) {
   std::string strobeWhy;
   if (strobe_ &&
       !strobe_->arm(StrobeSequence(scan_->setup.plan.sequence, 0), fromAcquisition_ ? 0 : nextCounter_, &strobeWhy)) {
-    scan_->fail(FaultCode::Strobe, "strobe: " + strobeWhy);
-    rt_.reportFailure(scan_);
+    rt_.fail(*scan_, FaultCode::Strobe, "strobe: " + strobeWhy);
     endScan(MsgKind::Abort);
   } else if (!cameraConnected()) {
     failCamera(FaultCode::CameraUnavailable, "camera not connected: " + cameraError());
@@ -193,8 +191,7 @@ bool AcquisitionStage::place(FrameRecord &rec, const FrameMeta &meta, int64_t ex
   if (fromEncoder_) {
     const EncoderPlacement::Placement p = encoderPlacement_->place(rec.index, exposureNs);
     if (p.outcome == EncoderPlacement::Outcome::Failed) {
-      scan_->fail(FaultCode::EncoderLost, p.why);
-      rt_.reportFailure(scan_);
+      rt_.fail(*scan_, FaultCode::EncoderLost, p.why);
       endScan(MsgKind::Abort);
       return false;
     }
@@ -285,9 +282,8 @@ void AcquisitionStage::grabOne() {
     scan_->framesDropped.fetch_add(1, std::memory_order_relaxed);
     stats_.bump(stats_.drops);
     if (framesPolicy_ == RingPolicy::Fault) {
-      scan_->fail(FaultCode::Overflow,
-                  fmt::format("frame pool exhausted ({} buffers): the pipeline fell behind", frames_.capacity()));
-      rt_.reportFailure(scan_);
+      rt_.fail(*scan_, FaultCode::Overflow,
+               fmt::format("frame pool exhausted ({} buffers): the pipeline fell behind", frames_.capacity()));
     }
     endIfComplete();
     return;

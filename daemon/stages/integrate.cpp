@@ -30,10 +30,7 @@ void IntegrateStage::emitRow(const GridRow &row) {
   slot.firstFrame = reachCount_ > 0 ? reach_[reachHead_].frame : newest_;
   slot.lastFrame = newest_;
   scan_->rowsClosed.fetch_add(1, std::memory_order_relaxed);
-  if (rt_.pushBlocking(out_, {MsgKind::Frame, *h, scan_}))
-    stats_.bump(stats_.out);
-  else
-    rows_.release(*h);
+  rt_.handOn(out_, rows_, *h, scan_, stats_);
 }
 
 void IntegrateStage::onBegin(ScanContext &scan) {
@@ -47,8 +44,7 @@ void IntegrateStage::onBegin(ScanContext &scan) {
     integrator_ = std::make_unique<FrameIntegrator>(scan.setup);
   } catch (const std::exception &e) {
     discard_ = true;
-    scan.fail(FaultCode::Reconstruction, e.what());
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::Reconstruction, e.what());
   }
 }
 

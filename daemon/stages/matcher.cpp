@@ -33,8 +33,7 @@ void MatcherStage::emit(int light, int64_t hostNs, FrameEstimate &e) {
   if (!h) {
     stats_.bump(stats_.drops);
     if (policy_ == RingPolicy::Fault) {
-      scan_->fail(FaultCode::Overflow, "estimate pool exhausted: integration fell behind");
-      rt_.reportFailure(scan_);
+      rt_.fail(*scan_, FaultCode::Overflow, "estimate pool exhausted: integration fell behind");
     }
     return;
   }
@@ -79,8 +78,7 @@ void MatcherStage::onEnd(ScanContext &scan, bool aborted) {
         }
       }
     } catch (const std::exception &e) {
-      scan.fail(FaultCode::Reconstruction, e.what());
-      rt_.reportFailure(&scan);
+      rt_.fail(scan, FaultCode::Reconstruction, e.what());
     }
   }
   for (const int l : lightsOf_) stacks_[static_cast<size_t>(l)].reset();
@@ -101,8 +99,7 @@ void MatcherStage::onItem(const Msg &m, size_t) {
       scan_->framesMatched.fetch_add(1, std::memory_order_relaxed);
     } catch (const std::exception &e) {
       discard_ = true;
-      scan_->fail(FaultCode::Reconstruction, e.what());
-      rt_.reportFailure(scan_);
+      rt_.fail(*scan_, FaultCode::Reconstruction, e.what());
     }
   }
   frames_.release(m.handle);

@@ -24,8 +24,7 @@ void OutputStage::onBegin(ScanContext &scan) {
   try {
     output_.begin(scan);
   } catch (const std::exception &e) {
-    scan.fail(FaultCode::Output, e.what());
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::Output, e.what());
   }
 }
 
@@ -33,24 +32,21 @@ void OutputStage::onEnd(ScanContext &scan, bool aborted) {
   const uint64_t acquired = scan.framesAcquired.load(), dropped = scan.framesDropped.load();
   if (!aborted && !scan.failed() && acquired + dropped > 0 &&
       static_cast<double>(dropped) > config_.scan.maxDroppedFraction * static_cast<double>(acquired + dropped)) {
-    scan.fail(FaultCode::FramesLost,
-              fmt::format("{} of {} frames were lost (more than scan.max_dropped_fraction {:g}): a result made "
-                          "of the rest is not published as good",
-                          dropped, acquired + dropped, config_.scan.maxDroppedFraction));
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::FramesLost,
+             fmt::format("{} of {} frames were lost (more than scan.max_dropped_fraction {:g}): a result made "
+                         "of the rest is not published as good",
+                         dropped, acquired + dropped, config_.scan.maxDroppedFraction));
   }
   if (!aborted && !scan.failed() && scan.rows.load() == 0) {
-    scan.fail(FaultCode::Reconstruction,
-              fmt::format("no height was measured: {} frames are too few for the smallest baseline ({} "
-                          "frames of one light apart)",
-                          scan.framesAcquired.load(), scan.setup.geometry.baselines.front()));
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::Reconstruction,
+             fmt::format("no height was measured: {} frames are too few for the smallest baseline ({} "
+                         "frames of one light apart)",
+                         scan.framesAcquired.load(), scan.setup.geometry.baselines.front()));
   }
   try {
     output_.finish(scan, aborted, stages_(), tileLatency_);
   } catch (const std::exception &e) {
-    scan.fail(FaultCode::Output, e.what());
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::Output, e.what());
     spdlog::error("scan {}: results not written: {}", scan.id, e.what());
   }
   // The runner forwards the end to the publish stage after this: after scan.outcome is written.
@@ -77,8 +73,7 @@ void OutputStage::onItem(const Msg &m, size_t) {
       stats_.bump(stats_.out);
       if (slot.lastFrameHostNs > 0) tileLatency_.record(monotonicNs() - slot.lastFrameHostNs);
     } catch (const std::exception &e) {
-      scan.fail(FaultCode::Output, e.what());
-      rt_.reportFailure(&scan);
+      rt_.fail(scan, FaultCode::Output, e.what());
     }
   }
   tiles_.release(m.handle);

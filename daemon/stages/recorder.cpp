@@ -20,8 +20,7 @@ void RecorderStage::onBegin(ScanContext &scan) {
   try {
     writer_ = std::make_unique<ScanWriter>(std::filesystem::path(config_.record.dir) / scan.id, scan.setup.info);
   } catch (const std::exception &e) {
-    scan.fail(FaultCode::Record, std::string("recording: ") + e.what());
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::Record, std::string("recording: ") + e.what());
   }
 }
 
@@ -30,8 +29,7 @@ void RecorderStage::onEnd(ScanContext &scan, bool) {
   try {
     writer_->close();
   } catch (const std::exception &e) {
-    scan.fail(FaultCode::Record, e.what());
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::Record, e.what());
   }
   writer_.reset();
 }
@@ -45,8 +43,7 @@ void RecorderStage::onItem(const Msg &m, size_t) {
       stats_.bump(stats_.out);
     } catch (const std::exception &e) {
       writer_.reset();
-      m.scan->fail(FaultCode::Record, std::string("recording: ") + e.what());
-      rt_.reportFailure(m.scan);
+      rt_.fail(*m.scan, FaultCode::Record, std::string("recording: ") + e.what());
     }
   }
   frames_.release(m.handle);

@@ -58,10 +58,7 @@ void TgvStage::emitTile(const Tile &t) {
   slot.firstFrame =
       rowFirst_.empty() ? lastFrame_ : rowFirst_[static_cast<size_t>(t.tileRow * side) % rowFirst_.size()];
   slot.lastFrame = lastFrame_;
-  if (rt_.pushBlocking(out_, {MsgKind::Frame, *h, scan_}))
-    stats_.bump(stats_.out);
-  else
-    tiles_.release(*h);
+  rt_.handOn(out_, tiles_, *h, scan_, stats_);
 }
 
 void TgvStage::onBegin(ScanContext &scan) {
@@ -73,8 +70,7 @@ void TgvStage::onBegin(ScanContext &scan) {
     lastFrame_ = FrameStamp{};
   } catch (const std::exception &e) {
     discard_ = true;
-    scan.fail(FaultCode::Reconstruction, e.what());
-    rt_.reportFailure(&scan);
+    rt_.fail(scan, FaultCode::Reconstruction, e.what());
   }
 }
 
@@ -83,8 +79,7 @@ void TgvStage::onEnd(ScanContext &scan, bool aborted) {
     try {
       finisher_->finish([this](const Tile &t) { emitTile(t); });
     } catch (const std::exception &e) {
-      scan.fail(FaultCode::Reconstruction, e.what());
-      rt_.reportFailure(&scan);
+      rt_.fail(scan, FaultCode::Reconstruction, e.what());
     }
   }
   if (finisher_) {
@@ -107,8 +102,7 @@ void TgvStage::onItem(const Msg &m, size_t) {
       finisher_->addRow(slot.row, [this](const Tile &t) { emitTile(t); });
     } catch (const std::exception &e) {
       discard_ = true;
-      scan_->fail(FaultCode::Reconstruction, e.what());
-      rt_.reportFailure(scan_);
+      rt_.fail(*scan_, FaultCode::Reconstruction, e.what());
     }
   }
   rows_.release(m.handle);
