@@ -52,6 +52,7 @@ endif()
 
 add_subdirectory(core)
 add_subdirectory(config)
+add_subdirectory(sim)
 add_subdirectory(drivers)
 add_subdirectory(tools)
 foreach(_dir daemon systemd)

@@ -7,7 +7,7 @@
 
 #include "core/clock.h"
 #include "drivers/encoder/modbus_encoder.h"
-#include "tools/sim/renderer.h"
+#include "sim/renderer.h"
 
 namespace ici {
 

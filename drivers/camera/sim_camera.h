@@ -1,6 +1,6 @@
 #pragma once
 // The simulated twin of the line camera: renders each frame when grab() asks for it with the simulator
-// (tools/sim), following the scene's frame schedule — its transport positions, lights, time stamps and
+// (sim/), following the scene's frame schedule — its transport positions, lights, time stamps and
 // dropped frames (frame ids with gaps) — and ends the stream after the last frame. The pixels are
 // bit-identical to what `ici-sim SCENE OUT --set ...` writes for the same scene and overrides.
 //
@@ -16,8 +16,8 @@
 #include "drivers/camera/camera.h"
 #include "drivers/camera/health_counters.h"
 #include "drivers/encoder/encoder_config.h"
-#include "tools/sim/schedule.h"
-#include "tools/sim/sim_spec.h"
+#include "sim/schedule.h"
+#include "sim/sim_spec.h"
 
 namespace ici {
 

@@ -7,8 +7,8 @@
 
 #include "core/io/scan_io.h"
 #include "drivers/camera/replay_camera.h"
+#include "sim/simulate.h"
 #include "tests/unit/temp_dir.h"
-#include "tools/sim/simulate.h"
 
 namespace {
 

@@ -5,8 +5,8 @@
 
 #include "core/io/scan_io.h"
 #include "drivers/camera/sim_camera.h"
+#include "sim/simulate.h"
 #include "tests/unit/temp_dir.h"
-#include "tools/sim/simulate.h"
 
 namespace {
 

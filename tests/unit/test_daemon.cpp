@@ -18,10 +18,10 @@
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
 #include "drivers/camera/camera_config.h"
+#include "sim/sim_spec.h"
+#include "sim/simulate.h"
 #include "tests/unit/scan_wait.h"
 #include "tests/unit/temp_dir.h"
-#include "tools/sim/sim_spec.h"
-#include "tools/sim/simulate.h"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;

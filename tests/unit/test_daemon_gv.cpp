@@ -17,12 +17,12 @@
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
 #include "drivers/camera/camera_config.h"
+#include "sim/renderer.h"
+#include "sim/schedule.h"
+#include "sim/sim_spec.h"
 #include "tests/support/gv_fake_camera.h"
 #include "tests/unit/scan_wait.h"
 #include "tests/unit/temp_dir.h"
-#include "tools/sim/renderer.h"
-#include "tools/sim/schedule.h"
-#include "tools/sim/sim_spec.h"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;

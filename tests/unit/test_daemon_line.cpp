@@ -22,10 +22,10 @@
 #include "drivers/camera/camera_config.h"
 #include "drivers/encoder/sim_encoder.h"
 #include "drivers/strobe/sim_strobe.h"
+#include "sim/schedule.h"
+#include "sim/sim_spec.h"
 #include "tests/unit/scan_wait.h"
 #include "tests/unit/temp_dir.h"
-#include "tools/sim/schedule.h"
-#include "tools/sim/sim_spec.h"
 
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;

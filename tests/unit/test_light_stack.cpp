@@ -14,9 +14,9 @@
 
 #include "core/fork_join.h"
 #include "core/reconstructor.h"
-#include "tools/sim/renderer.h"
-#include "tools/sim/schedule.h"
-#include "tools/sim/sim_spec.h"
+#include "sim/renderer.h"
+#include "sim/schedule.h"
+#include "sim/sim_spec.h"
 
 namespace {
 

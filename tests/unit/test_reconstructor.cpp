@@ -10,9 +10,9 @@
 #include <vector>
 
 #include "core/reconstructor.h"
-#include "tools/sim/renderer.h"
-#include "tools/sim/schedule.h"
-#include "tools/sim/sim_spec.h"
+#include "sim/renderer.h"
+#include "sim/schedule.h"
+#include "sim/sim_spec.h"
 
 namespace {
 

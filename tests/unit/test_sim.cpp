@@ -1,4 +1,4 @@
-// Tests of the simulator (tools/sim): the rendered images must follow the DESIGN §1 projection
+// Tests of the simulator (sim/): the rendered images must follow the DESIGN §1 projection
 // (texture position, parallax / disparity, first intersection), cast shadows, the sensor model, the
 // frame schedule, and write a scan that ScanReader accepts. Small sensors keep it fast.
 
@@ -16,10 +16,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/io/scan_io.h"
-#include "tools/sim/renderer.h"
-#include "tools/sim/schedule.h"
-#include "tools/sim/sim_spec.h"
-#include "tools/sim/simulate.h"
+#include "sim/renderer.h"
+#include "sim/schedule.h"
+#include "sim/sim_spec.h"
+#include "sim/simulate.h"
 
 namespace ici::sim {
 namespace {

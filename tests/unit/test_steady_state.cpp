@@ -12,10 +12,10 @@
 #include "core/reconstructor.h"
 #include "core/slot_pool.h"
 #include "core/spsc_ring.h"
+#include "sim/renderer.h"
+#include "sim/schedule.h"
+#include "sim/sim_spec.h"
 #include "tests/support/alloc_counter.h"
-#include "tools/sim/renderer.h"
-#include "tools/sim/schedule.h"
-#include "tools/sim/sim_spec.h"
 
 namespace {
 

@@ -8,8 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "tools/sim/sim_spec.h"
-#include "tools/sim/simulate.h"
+#include "sim/sim_spec.h"
+#include "sim/simulate.h"
 
 namespace {
 

@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "core/scan.h"
-#include "tools/sim/sim_spec.h"
+#include "sim/sim_spec.h"
 
 namespace ici::sim {
 

@@ -1,4 +1,4 @@
-#include "tools/sim/renderer.h"
+#include "sim/renderer.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <thread>
 
-#include "tools/sim/noise.h"
+#include "sim/noise.h"
 
 namespace ici::sim {
 

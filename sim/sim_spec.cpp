@@ -1,4 +1,4 @@
-#include "tools/sim/sim_spec.h"
+#include "sim/sim_spec.h"
 
 #include <cmath>
 #include <cstdio>

@@ -18,8 +18,8 @@
 #include <opencv2/core.hpp>
 
 #include "core/geometry.h"
-#include "tools/sim/scene.h"
-#include "tools/sim/sim_spec.h"
+#include "sim/scene.h"
+#include "sim/sim_spec.h"
 
 namespace ici::sim {
 

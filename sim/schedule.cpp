@@ -1,10 +1,10 @@
-#include "tools/sim/schedule.h"
+#include "sim/schedule.h"
 
 #include <algorithm>
 #include <cmath>
 #include <set>
 
-#include "tools/sim/noise.h"
+#include "sim/noise.h"
 
 namespace ici::sim {
 

@@ -1,4 +1,4 @@
-#include "tools/sim/simulate.h"
+#include "sim/simulate.h"
 
 #include <chrono>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <sstream>
 
 #include "core/io/scan_io.h"
-#include "tools/sim/renderer.h"
+#include "sim/renderer.h"
 
 namespace ici::sim {
 namespace {

@@ -8,8 +8,8 @@
 
 #include <opencv2/core.hpp>
 
-#include "tools/sim/noise.h"
-#include "tools/sim/sim_spec.h"
+#include "sim/noise.h"
+#include "sim/sim_spec.h"
 
 namespace ici::sim {
 

@@ -1,4 +1,4 @@
-#include "tools/sim/scene.h"
+#include "sim/scene.h"
 
 #include <algorithm>
 #include <cmath>
