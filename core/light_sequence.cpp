@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <stdexcept>
 
+#include "core/scan.h"
+
 namespace ici {
 namespace {
 

@@ -8,9 +8,9 @@
 #include <string>
 #include <vector>
 
-#include "core/scan.h"
-
 namespace ici {
+
+struct FrameRecord; // core/scan.h (which includes this header: its ScanPlan holds a LightSequence)
 
 class LightSequence {
 public:

@@ -13,99 +13,20 @@
 #include <functional>
 #include <limits>
 #include <memory>
-#include <optional>
-#include <stdexcept>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
-#include "core/function_ref.h"
-#include "core/geometry.h"
-#include "core/integrator.h"
-#include "core/io/result_io.h"
-#include "core/light_sequence.h"
+#include "core/frame_integrator.h"
 #include "core/light_stack.h"
 #include "core/recon_params.h"
+#include "core/recon_setup.h"
+#include "core/result.h"
+#include "core/result_assembler.h"
 #include "core/scan.h"
-#include "core/stream_grid.h"
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 
 namespace ici {
-
-// A scan that cannot be reconstructed (telecentric optics, no motion, ...). what() gives the reason.
-class ReconError : public std::runtime_error {
-public:
-  using std::runtime_error::runtime_error;
-};
-
-// What the reconstruction must know before the first frame arrives.
-struct ScanPlan {
-  LightSequence sequence{std::vector<int>{0}};
-  double frameStepMm = 0.0;      // nominal transport between consecutive camera frames (signed)
-  double transportStartMm = 0.0; // transport of the scan's first frame (anchors row 0 of the grid)
-};
-
-// Derives the plan of a recorded scan from its frame table. Throws ReconError with the reason.
-ScanPlan planFromFrames(const ScanInfo &info, const std::vector<FrameRecord> &frames);
-
-// Height that one pixel of disparity means at a baseline of one third of the field of view: the unit in
-// which confidence scales, TGV weights and ici-eval's default tolerance are expressed.
-double heightUnitMm(const ScanInfo &info);
-
-// Everything derived from (scan, plan, parameters) at scan start; shared by all stages.
-struct ReconSetup {
-  ScanInfo info;
-  ScanPlan plan;
-  ReconParams params;
-  StackGeometry geometry;
-  double heightUnitMm = 0.0;
-  StreamGrid grid;
-  int integratorBandRows = 0;
-};
-
-// The baselines in same-light frames (ascending, distinct) for match.baselines_fov's fractions of a field of
-// view that spans fovOrdinals same-light frame steps.
-std::vector<int> baselineOrdinals(const std::vector<double> &fractions, double fovOrdinals);
-
-// Throws ReconError when the scan cannot measure height (telecentric optics, no transport).
-ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const ReconParams &params);
-
-struct IntegrateCounters {
-  uint64_t estimates = 0;  // frame estimates integrated
-  uint64_t rowsClosed = 0;
-  uint64_t forcedRows = 0; // rows closed early because a frame reached past the band (should stay 0)
-  IntegratorCounters samples;
-};
-
-// The fuse+integrate stage: integrates estimates, and closes every row that no later frame can reach
-// (judged from the latest transport each light has delivered). Thread-bound.
-class FrameIntegrator {
-public:
-  using RowSink = FunctionRef<void(const GridRow &)>;
-
-  explicit FrameIntegrator(const ReconSetup &setup);
-
-  // Estimates of one light arrive in its frame order.
-  void add(int light, const FrameEstimate &estimate, const RowSink &sink);
-  // End of scan: closes every row any sample reached.
-  void finish(const RowSink &sink);
-
-  [[nodiscard]] const IntegrateCounters &counters() const { return counters_; }
-  // One past the last row any sample has reached: rows below it have been seen by some frame.
-  [[nodiscard]] int64_t rowsReached() const { return integrator_.rowsReached(); }
-
-private:
-  // Smallest and largest row a frame at this transport can reach (any height of the search range).
-  [[nodiscard]] std::pair<int64_t, int64_t> rowsSeen(double transportMm) const;
-  void closeTo(int64_t rowEnd, const RowSink &sink);
-
-  ReconSetup setup_;
-  Integrator integrator_;
-  std::vector<bool> active_;                // light is in the sequence
-  std::vector<std::optional<double>> last_; // latest transport per light
-  GridRow row_;
-  IntegrateCounters counters_;
-};
 
 struct ReconStats {
   uint64_t framesIn = 0;

@@ -1,5 +1,6 @@
 #pragma once
-// The ici-scan/1 data model (DESIGN §2) as plain values. Parsing and writing live in core/io.
+// The ici-scan/1 data model (DESIGN §2) as plain values, and the plan a reconstruction needs of a scan
+// before its first frame (ScanPlan). Parsing and writing live in core/io.
 
 #include <array>
 #include <cstdint>
@@ -7,6 +8,7 @@
 #include <vector>
 
 #include "core/geometry.h"
+#include "core/light_sequence.h"
 
 namespace ici {
 
@@ -33,6 +35,13 @@ struct FrameRecord {
   int64_t timestampNs = 0; // exposure time stamp
   int light = 0;           // 0-based into ScanInfo::lights
   double transportMm = 0.0;
+};
+
+// What the reconstruction must know before the first frame arrives.
+struct ScanPlan {
+  LightSequence sequence{std::vector<int>{0}};
+  double frameStepMm = 0.0;      // nominal transport between consecutive camera frames (signed)
+  double transportStartMm = 0.0; // transport of the scan's first frame (anchors row 0 of the grid)
 };
 
 } // namespace ici

@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include "core/clock.h"
+#include "core/io/result_io.h"
 #include "daemon/control/json.h"
 #include "daemon/scan_output.h"
 

@@ -12,6 +12,7 @@
 #include "core/io/result_io.h"
 #include "core/io/scan_io.h"
 #include "core/io/tile_dirs.h"
+#include "core/result_assembler.h"
 #include "daemon/control/json.h"
 #include "daemon/pipeline.h"
 

@@ -14,7 +14,7 @@
 #include <string>
 #include <vector>
 
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 #include "daemon/scan_context.h"
 #include "daemon/stage_stats.h"
 

@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include "core/result_assembler.h"
+
 namespace ici {
 
 std::filesystem::path tileDirOf(const std::filesystem::path &tilesRoot, int64_t tileRow, int tileCol) {

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "core/io/result_io.h"
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 
 namespace ici {
 

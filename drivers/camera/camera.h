@@ -17,7 +17,6 @@
 
 #include <opencv2/core.hpp>
 
-#include "core/reconstructor.h"
 #include "core/scan.h"
 
 namespace ici {

@@ -11,6 +11,7 @@
 
 #include "core/io/scan_io.h"
 #include "core/clock.h"
+#include "core/recon_setup.h"
 
 namespace ici {
 

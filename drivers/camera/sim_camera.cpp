@@ -6,6 +6,7 @@
 #include <thread>
 
 #include "core/clock.h"
+#include "core/recon_setup.h"
 #include "drivers/encoder/modbus_encoder.h"
 #include "sim/renderer.h"
 

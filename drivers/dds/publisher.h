@@ -14,7 +14,7 @@
 
 #include "core/geometry.h"
 #include "core/scan.h"
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 #include "core/verdict.h"
 
 namespace ici {

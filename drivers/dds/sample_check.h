@@ -8,7 +8,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 #include "drivers/dds/publisher.h"
 #include "icid/v1/scan_event.h"
 #include "icid/v1/tile.h"

@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include "core/io/scan_io.h"
+#include "core/recon_setup.h"
 #include "drivers/camera/replay_camera.h"
 #include "sim/simulate.h"
 #include "tests/unit/temp_dir.h"

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "core/io/scan_io.h"
+#include "core/recon_setup.h"
 #include "drivers/camera/sim_camera.h"
 #include "sim/simulate.h"
 #include "tests/unit/temp_dir.h"

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include "core/light_sequence.h"
+#include "core/scan.h"
 
 using ici::FrameRecord;
 using ici::LightSequence;

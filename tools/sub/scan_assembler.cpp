@@ -9,6 +9,7 @@
 #include "core/io/result_io.h"
 #include "core/io/scan_io.h"
 #include "core/io/tile_dirs.h"
+#include "core/result_assembler.h"
 
 namespace ici {
 

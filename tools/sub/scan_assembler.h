@@ -21,7 +21,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 #include "drivers/dds/publisher.h"
 
 namespace ici {

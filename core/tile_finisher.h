@@ -16,7 +16,6 @@
 
 #include "core/function_ref.h"
 #include "core/integrator.h"
-#include "core/io/result_io.h"
 #include "core/recon_params.h"
 #include "core/scan.h"
 #include "core/stream_grid.h"
@@ -92,30 +91,5 @@ private:
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;
   Tile tile_;
 };
-
-// Collects tiles in memory and assembles the result raster once the scan ends (ici-recon).
-class ResultAssembler {
-public:
-  explicit ResultAssembler(const std::vector<Light> &lights) : lights_(lights) {}
-  void add(const Tile &tile);
-  // The whole result over `grid` (StreamGrid::resultGrid of the rows received); summary left empty.
-  [[nodiscard]] Result assemble(const Grid &grid) const;
-
-private:
-  struct Stored {
-    Grid grid;
-    cv::Mat height, confidence, texture, normals;
-    std::vector<cv::Mat> lightHeight, lightConf;
-  };
-  std::vector<Light> lights_;
-  std::vector<Stored> tiles_;
-};
-
-// Places one tile into a result whose rasters are allocated over result.grid.
-void placeTile(Result &result, const Tile &tile);
-// Allocates the rasters of a result over grid (height NaN, confidence 0, texture 0) for `lights`.
-Result emptyResult(const Grid &grid, const std::vector<Light> &lights, bool normals);
-// The summary statistics of DESIGN §3 computed from the rasters (plus `extra` entries).
-void summarize(Result &result, double heightUnitMm);
 
 } // namespace ici
