@@ -12,9 +12,9 @@ target_compile_options(ici_core PRIVATE -march=x86-64-v2)
 # floating-point exception flags.
 set_source_files_properties(tgv.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
 # The matcher's row loops clamp and select floats and take square roots: the same reasons (matcher.cpp
-# reads neither either). No FMA contraction in the matcher, the window filters and the integrator's
-# projection: their AVX-512 clone has FMA, the others do not, and all must give the same bits
-# (core/simd_clones.h).
+# and matcher_kernels.cpp read neither either). No FMA contraction in the matcher, the window filters and
+# the integrator's projection: their AVX-512 clone has FMA, the others do not, and all must give the same
+# bits (core/simd_clones.h).
 set(ICI_KERNEL_OPTIONS -fno-math-errno -fno-trapping-math -ffp-contract=off)
 # The light stack's accumulation (accumulateRow) selects and divides doubles across a row: the same
 # options, so that it vectorises and its clones agree.
@@ -26,7 +26,7 @@ set(ICI_MATCHER_OPTIONS ${ICI_KERNEL_OPTIONS})
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   list(APPEND ICI_MATCHER_OPTIONS -mtune-ctrl=use_gather)
 endif()
-set_source_files_properties(matcher.cpp PROPERTIES COMPILE_OPTIONS "${ICI_MATCHER_OPTIONS}")
+set_source_files_properties(matcher.cpp matcher_kernels.cpp PROPERTIES COMPILE_OPTIONS "${ICI_MATCHER_OPTIONS}")
 set_source_files_properties(box_filter.cpp integrator.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
@@ -37,6 +37,6 @@ target_link_libraries(ici_io PUBLIC ici_core opencv_imgcodecs yaml-cpp PRIVATE i
 # works on buffers that its own pipeline stage holds, and instrumented they made a daemon test's scan take
 # minutes; the hand-over between threads (rings, pools, the pipeline's stages) stays instrumented.
 if("thread" IN_LIST ICID_SANITIZE)
-  set_property(SOURCE matcher.cpp box_filter.cpp tgv.cpp integrator.cpp photometric.cpp
+  set_property(SOURCE matcher.cpp matcher_kernels.cpp box_filter.cpp tgv.cpp integrator.cpp photometric.cpp
                APPEND PROPERTY COMPILE_OPTIONS -fno-sanitize=thread)
 endif()

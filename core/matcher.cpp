@@ -10,15 +10,14 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/box_filter.h"
+#include "core/matcher_kernels.h"
 #include "core/simd_clones.h"
 
 namespace ici {
+using namespace matcher_kernels; // the row loops (core/matcher_kernels.h)
 namespace {
 
-// The refinement's residual energy of a pixel whose partner falls outside the target frame: as bad as
-// the largest possible difference of normalised intensities, so windows touching the border lose the
-// shiftable-window choice against real matches. (The integer search's equivalent is its largest key.)
-constexpr float kInvalidCost = 1.0f;
 // Noise floor (normalised intensity): below half an 8-bit grey level the residual is dominated by
 // interpolation error, and a smaller sigma would call every sub-pixel residual implausible.
 constexpr double kMinNoiseSigma = 0.5 / 255.0;
@@ -36,102 +35,6 @@ double robustSigma(const cv::Mat &err, std::vector<float> &sample) {
   return 1.4826 * static_cast<double>(*mid);
 }
 
-// Lanczos-4 kernel (8 taps) tabulated at 1/256 px: interpolation along v only, since the matcher never
-// shifts along u. Cubic interpolation biases the Lucas–Kanade estimate by ~0.04 px on fine texture;
-// Lanczos-4 keeps it near 0.01 px. Rows are normalised so a constant signal stays constant.
-constexpr int kTaps = 8;
-constexpr int kFrac = 256;
-struct LanczosTable {
-  float w[kFrac + 1][kTaps];
-  LanczosTable() {
-    for (int f = 0; f <= kFrac; ++f) {
-      const double t = static_cast<double>(f) / kFrac;
-      double sum = 0;
-      double tmp[kTaps];
-      for (int k = 0; k < kTaps; ++k) {
-        const double x = t - (k - 3); // tap k sits at floor(y) + k - 3
-        double v = 1.0;
-        if (std::abs(x) > 1e-12) {
-          const double px = M_PI * x;
-          v = std::abs(x) < 4.0 ? 4.0 * std::sin(px) * std::sin(px / 4.0) / (px * px) : 0.0;
-        }
-        tmp[k] = v;
-        sum += v;
-      }
-      for (int k = 0; k < kTaps; ++k) w[f][k] = static_cast<float>(tmp[k] / sum);
-    }
-  }
-};
-const LanczosTable &lanczos() {
-  static const LanczosTable table;
-  return table;
-}
-
-// One row of the refinement's warp: out[u] = src(v + shift + d[u], u) (vShift = v + shift), Lanczos-4
-// interpolated along v, with the taps' rows clamped to the frame; NaN where v + shift + d[u] falls
-// outside it. `col` is src's first element. Blocks of kBlock columns whose taps all start on one row
-// (the common case: the disparity changes slowly along u) read the 8 rows as contiguous vectors; other
-// blocks, and the last columns, gather each tap. Only the weights are gathered in the former; both are
-// gathers over computed indices, which the AVX2 and AVX-512 clones vectorise (matcher.cpp is compiled with
-// GCC's gathers enabled). Every path sums the taps in the same order, so all give the same bits.
-ICI_SIMD_CLONES void warpRow(const float *__restrict col, size_t stride, int rows, int cols, float vShift,
-                             const float *__restrict d, float *__restrict out) {
-  constexpr int kBlock = 16;
-  const float *w = lanczos().w[0];
-  const float maxY = static_cast<float>(rows - 1);
-  const auto step = static_cast<int32_t>(stride);
-  auto gathered = [&](int u) { // one column, every tap gathered
-    const float y = vShift + d[u];
-    const bool inside = y >= 0.0f && y <= maxY;
-    const float ys = inside ? y : 0.0f;
-    const auto y0 = static_cast<int32_t>(ys);
-    const float t = ys - static_cast<float>(y0);
-    const int32_t wAt = static_cast<int32_t>(t * kFrac + 0.5f) * kTaps;
-    float acc = 0.0f;
-#pragma GCC unroll 8
-    for (int k = 0; k < kTaps; ++k) {
-      const int32_t yy = std::min(std::max(y0 + k - 3, 0), rows - 1);
-      acc += w[wAt + k] * col[yy * step + u];
-    }
-    out[u] = inside ? acc : NAN;
-  };
-  int u = 0;
-  for (; u + kBlock <= cols; u += kBlock) {
-    int32_t y0[kBlock], wAt[kBlock];
-    int32_t lo = std::numeric_limits<int32_t>::max(), hi = std::numeric_limits<int32_t>::min(), outside = 0;
-    for (int l = 0; l < kBlock; ++l) {
-      const float y = vShift + d[u + l];
-      const bool inside = y >= 0.0f && y <= maxY;
-      const float ys = inside ? y : 0.0f;
-      y0[l] = static_cast<int32_t>(ys);
-      wAt[l] = static_cast<int32_t>((ys - static_cast<float>(y0[l])) * kFrac + 0.5f) * kTaps;
-      lo = std::min(lo, y0[l]);
-      hi = std::max(hi, y0[l]);
-      outside |= !inside;
-    }
-    if (lo != hi || outside || lo < 3 || lo + 4 >= rows) {
-      for (int l = 0; l < kBlock; ++l) gathered(u + l);
-      continue;
-    }
-    const float *r0 = col + static_cast<std::ptrdiff_t>(lo - 3) * step + u;
-    for (int l = 0; l < kBlock; ++l) {
-      float acc = 0.0f;
-#pragma GCC unroll 8
-      for (int k = 0; k < kTaps; ++k) acc += w[wAt[l] + k] * r0[static_cast<std::ptrdiff_t>(k) * step + l];
-      out[u + l] = acc;
-    }
-  }
-  for (; u < cols; ++u) gathered(u);
-}
-
-// Branch-free selection, bit for bit the same as `m ? a : b` for a mask m of all ones or all zeros: GCC
-// vectorises the loops written with it, where it leaves a ternary of floats as a branch.
-inline int32_t bitsOf(float x) { return std::bit_cast<int32_t>(x); }
-inline float pick(int32_t m, float a, float b) { return std::bit_cast<float>((bitsOf(a) & m) | (bitsOf(b) & ~m)); }
-inline int32_t maskOf(bool c) { return -static_cast<int32_t>(c); }
-// std::isfinite(x) as a mask (a comparison, which vectorises; std::isfinite does not).
-inline int32_t finiteMask(float x) { return maskOf(std::abs(x) <= std::numeric_limits<float>::max()); }
-
 // The integer search in fixed point (DESIGN §4.2's window cost, issue 6's kernel). Normalised
 // intensities become integers (· qScale), the absolute differences 16-bit, and the window sums exact
 // integers: 16-bit where the largest window cannot overflow them, else 32-bit. Being exact, the sums
@@ -140,605 +43,113 @@ inline int32_t finiteMask(float x) { return maskOf(std::abs(x) <= std::numeric_l
 constexpr int kMaxScale = 4096;  // finer than any camera's grey levels after normalisation
 constexpr int kMinScale16 = 512; // below this, use 32-bit sums with kMaxScale instead
 constexpr int kMaxSpan = 32;     // shiftable-window span: windows up to 41 (config) give 21
-// A rounded prediction meaning "no prediction here" (it was not finite): no offset has a partner.
-constexpr int32_t kNoPartner = std::numeric_limits<int32_t>::min() / 4;
-
-// A row buffer with kPad elements of border on each side whose first column starts a cache line, so the
-// row loops' vector loads and stores do not straddle two lines (a 512-bit access always would, unaligned).
-constexpr int kPad = 64;
-template <class T> size_t paddedSize(int cols) { return static_cast<size_t>(cols + 2 * kPad) + 64 / sizeof(T); }
-template <class T> T *paddedRow(std::vector<T> &buf) {
-  const auto at = reinterpret_cast<uintptr_t>(buf.data());
-  return reinterpret_cast<T *>((at + 63) & ~uintptr_t{63}) + kPad;
-}
-
-// x · scale rounded, clamped to [0, 65535]: a negative intensity (dark noise) is black to the search.
-inline uint16_t toFixed(float x, float scale) {
-  const float y = std::min(std::max(x * scale, 0.0f), 65535.0f);
-  return static_cast<uint16_t>(std::floor(y + 0.5f));
-}
-
-// One row of PairMatcher::quantize: aq = a · scale and bq = (b0 interpolated towards b1 by t) · scale,
-// rounded, with ak, bk = 1 where finite (and 0 in aq, bq elsewhere); ak, bk may be null (not written).
-// Returns bit 0: all of a finite, bit 1: all of b.
-ICI_SIMD_CLONES int quantizeRow(const float *__restrict a, const float *__restrict b0, const float *__restrict b1,
-                                float t, float scale, uint16_t *__restrict aq, uint16_t *__restrict bq,
-                                uint8_t *__restrict ak, uint8_t *__restrict bk, int cols) {
-  int32_t aAll = -1, bAll = -1;
-  auto one = [&](int u, float b, auto masks) {
-    const int32_t ma = finiteMask(a[u]), mb = finiteMask(b);
-    aq[u] = toFixed(pick(ma, a[u], 0.0f), scale);
-    bq[u] = toFixed(pick(mb, b, 0.0f), scale);
-    if constexpr (decltype(masks)::value) {
-      ak[u] = static_cast<uint8_t>(ma & 1);
-      bk[u] = static_cast<uint8_t>(mb & 1);
-    }
-    aAll &= ma;
-    bAll &= mb;
-  };
-  // (Separate loops: under one condition GCC masks every load of b1, and every store of the masks.)
-  auto run = [&](auto masks) {
-    if (t > 0.0f)
-      for (int u = 0; u < cols; ++u) one(u, (1.0f - t) * b0[u] + t * b1[u], masks);
-    else
-      for (int u = 0; u < cols; ++u) one(u, b0[u], masks);
-  };
-  if (ak != nullptr)
-    run(std::true_type{});
-  else
-    run(std::false_type{});
-  return (aAll & 1) | ((bAll & 1) << 1);
-}
-
-// d[u] = min(|a[u] − b[u]|, cap): every pixel has a partner. In 16-bit vector registers, |a − b| as
-// max − min: written on scalars, GCC promotes to int and turns the difference into blends (~5× the
-// instructions); the last columns go through the scalar form.
-ICI_SIMD_CLONES void diffRowFull(const uint16_t *__restrict a, const uint16_t *__restrict b, uint16_t *__restrict d,
-                                 int cols, int cap) {
-  using U = uint16_t __attribute__((vector_size(32)));
-  constexpr int kN = 16;
-  const auto c = static_cast<uint16_t>(cap);
-  const U cv = U{} + c;
-  int u = 0;
-  for (; u + kN <= cols; u += kN) {
-    U x, y;
-    std::memcpy(&x, a + u, sizeof x);
-    std::memcpy(&y, b + u, sizeof y);
-    U e = (x > y ? x : y) - (x < y ? x : y);
-    e = e < cv ? e : cv;
-    std::memcpy(d + u, &e, sizeof e);
-  }
-  for (; u < cols; ++u) {
-    const uint16_t x = static_cast<uint16_t>(std::max(a[u], b[u]) - std::min(a[u], b[u]));
-    d[u] = std::min(x, c);
-  }
-}
-
-// How many pixels of a difference row lack a partner.
-enum RowMissing : uint8_t { kNoneMissing = 0, kSomeMissing = 1, kAllMissing = 2 };
-
-// Per-pixel partner rows: row base + pq[u] of the target (valid when in [0, last] and both pixels are
-// finite). d = 0 and ok = 0 where there is no partner; returns how many pixels have none.
-ICI_SIMD_CLONES RowMissing diffRowGather(const uint16_t *__restrict a, const uint8_t *__restrict aok,
-                                   const uint16_t *__restrict tq, const uint8_t *__restrict tok, size_t stride,
-                                   const int32_t *__restrict pq, int base, int last, uint16_t *__restrict d,
-                                   uint8_t *__restrict ok, int cols, int cap) {
-  int found = 0;
-  for (int u = 0; u < cols; ++u) {
-    const int j = base + pq[u];
-    const int in = static_cast<int>(j >= 0) & static_cast<int>(j <= last);
-    const size_t at = static_cast<size_t>(in ? j : 0) * stride + static_cast<size_t>(u);
-    const int valid = in & aok[u] & tok[at];
-    const int x = std::min(std::abs(static_cast<int>(a[u]) - static_cast<int>(tq[at])), cap);
-    d[u] = static_cast<uint16_t>(valid ? x : 0);
-    ok[u] = static_cast<uint8_t>(valid);
-    found += valid;
-  }
-  return found == cols ? kNoneMissing : found == 0 ? kAllMissing : kSomeMissing;
-}
-
-// Vertical running sum: col[u] += add[u] − sub[u] (modulo 2^bits; exact where the true sum fits).
-template <class Sum>
-inline __attribute__((always_inline)) void columnStep(Sum *__restrict col, const uint16_t *__restrict add,
-                                                      const uint16_t *__restrict sub, int cols) {
-  for (int u = 0; u < cols; ++u) col[u] = static_cast<Sum>(col[u] + add[u] - sub[u]);
-}
-template <class Sum>
-inline __attribute__((always_inline)) void columnAdd(Sum *__restrict col, const uint16_t *__restrict add, int cols) {
-  for (int u = 0; u < cols; ++u) col[u] = static_cast<Sum>(col[u] + add[u]);
-}
-ICI_SIMD_CLONES void columnAdd16(uint16_t *col, const uint16_t *add, int cols) { columnAdd(col, add, cols); }
-ICI_SIMD_CLONES void columnAdd32(uint32_t *col, const uint16_t *add, int cols) { columnAdd(col, add, cols); }
-inline void columnAddOf(uint16_t *c, const uint16_t *a, int n) { columnAdd16(c, a, n); }
-inline void columnAddOf(uint32_t *c, const uint16_t *a, int n) { columnAdd32(c, a, n); }
-
-// Eight floats (or ints) in one vector register (GCC vector extensions: AVX in the AVX2 clone, two SSE
-// halves in the baseline). Every lane does the same IEEE operations as the scalar code would, so both
-// clones give the same bits. Vectors pass by reference: by value they would change the baseline's ABI.
-using F8 = float __attribute__((vector_size(32)));
-using I8 = int32_t __attribute__((vector_size(32)));
-constexpr int kLanes = 8;
-
-// Window costs as integer keys: the sum of the window's absolute differences, or for a window with pixels
-// lacking a partner the sum scaled to the whole window, sum · area / count rounded (so the key is always
-// the window's mean difference × area · qScale, comparable across offsets and rows), and the largest
-// possible key, area · qScale (a mean difference of 1.0), where the centre pixel has no partner or
-// a quarter of the window or less has one. A key fits the window sums' type. Everything after the sums
-// (the shiftable-window minimum, the best offset, the parabola, the distinctiveness) works on keys.
-
-// Horizontal window sums of a row of vertical sums (col[u] valid for u in [−r, cols + r), the border
-// reflected): key[u] = Σ_{|j| ≤ r} col[u + j].
-template <class Sum, int R>
-inline __attribute__((always_inline)) void windowRowFixed(const Sum *__restrict col, Sum *__restrict key, int cols) {
-  for (int u = 0; u < cols; ++u) {
-    Sum s = col[u - R];
-    for (int j = -R + 1; j <= R; ++j) s = static_cast<Sum>(s + col[u + j]);
-    key[u] = s;
-  }
-}
-// 9 × 9 (r = 4) in two passes of three taps, part[u] = col[u − 1] + col[u] + col[u + 1] and then
-// key[u] = part[u − 3] + part[u] + part[u + 3]: 6 loads and 4 additions a vector instead of 9 and 8.
-// part needs [−3, cols + 3); it is made from the aligned column below −3 so that its stores are aligned
-// (col and part: padded rows, paddedRow).
-template <class Sum>
-inline __attribute__((always_inline)) void windowRow9(const Sum *__restrict col, Sum *__restrict part,
-                                                      Sum *__restrict key, int cols) {
-  constexpr int kFrom = -64 / static_cast<int>(sizeof(Sum)); // a cache line below 0
-  static_assert(-kFrom + 1 <= kPad);
-  for (int u = kFrom; u < cols + 3; ++u) part[u] = static_cast<Sum>(col[u - 1] + col[u] + col[u + 1]);
-  for (int u = 0; u < cols; ++u) key[u] = static_cast<Sum>(part[u - 3] + part[u] + part[u + 3]);
-}
-template <class Sum>
-inline __attribute__((always_inline)) void windowRowAny(const Sum *__restrict col, Sum *__restrict key, int cols,
-                                                        int r) {
-  switch (r) {
-  case 0: return windowRowFixed<Sum, 0>(col, key, cols);
-  case 1: return windowRowFixed<Sum, 1>(col, key, cols);
-  case 2: return windowRowFixed<Sum, 2>(col, key, cols);
-  case 3: return windowRowFixed<Sum, 3>(col, key, cols);
-  case 4: return windowRowFixed<Sum, 4>(col, key, cols);
-  case 5: return windowRowFixed<Sum, 5>(col, key, cols);
-  case 6: return windowRowFixed<Sum, 6>(col, key, cols);
-  case 7: return windowRowFixed<Sum, 7>(col, key, cols);
-  default: break;
-  }
-  // Larger windows: tap by tap over the row.
-  for (int u = 0; u < cols; ++u) key[u] = col[u - r];
-  for (int j = -r + 1; j <= r; ++j)
-    for (int u = 0; u < cols; ++u) key[u] = static_cast<Sum>(key[u] + col[u + j]);
-}
-
-// The key of a window from its sum and its count of pixels with a partner (see above):
-// floor((sum · area + ⌊count/2⌋) / count), which is the sum itself when count = area. In double, where the
-// operands are exact integers (< 2^53) and the quotient's rounding error is far below 1/count, so the floor
-// is the integer division's; the division vectorises, an integer one does not.
-template <class Sum> inline Sum partialKey(Sum sum, int count, bool centreOk, int area, Sum invalid) {
-  const double p = static_cast<double>(sum) * area + static_cast<double>(count / 2);
-  const double scaled = std::floor(p / static_cast<double>(std::max(count, 1)));
-  const bool use = centreOk && 4 * count > area;
-  return use ? static_cast<Sum>(std::min(scaled, static_cast<double>(invalid))) : invalid;
-}
-// ... over a row: keys[u] from the window sums in keys[u] and their counts; centre[u] = 0 where the
-// centre pixel has no partner (nullptr: all have).
-template <class Sum>
-inline __attribute__((always_inline)) void partialKeysAny(Sum *__restrict keys, const int *__restrict count,
-                                                          const uint8_t *__restrict centre, int cols, int area,
-                                                          Sum invalid) {
-  if (centre == nullptr)
-    for (int u = 0; u < cols; ++u) keys[u] = partialKey<Sum>(keys[u], count[u], true, area, invalid);
-  else
-    for (int u = 0; u < cols; ++u) keys[u] = partialKey<Sum>(keys[u], count[u], centre[u] != 0, area, invalid);
-}
-ICI_SIMD_CLONES void partialKeys16(uint16_t *k, const int *n, const uint8_t *c, int cols, int area, uint16_t inv) {
-  partialKeysAny(k, n, c, cols, area, inv);
-}
-ICI_SIMD_CLONES void partialKeys32(uint32_t *k, const int *n, const uint8_t *c, int cols, int area, uint32_t inv) {
-  partialKeysAny(k, n, c, cols, area, inv);
-}
-inline void partialKeysOf(uint16_t *k, const int *n, const uint8_t *c, int cols, int area, uint16_t inv) {
-  partialKeys16(k, n, c, cols, area, inv);
-}
-inline void partialKeysOf(uint32_t *k, const int *n, const uint8_t *c, int cols, int area, uint32_t inv) {
-  partialKeys32(k, n, c, cols, area, inv);
-}
-
-
-// One key row of a stream, in one call: the vertical step of the window sums (col += add − sub; none when
-// add is null: the caller started col), their reflected border columns, the horizontal window sums into
-// keys, then — unless `partial` (the caller scales the sums of windows lacking partners first and takes
-// the minimum itself) — the horizontal pass of the shiftable-window minimum from keys into dst.
-template <class Sum>
-inline __attribute__((always_inline)) void streamRowAny(Sum *col, const uint16_t *add, const uint16_t *sub,
-                                                        const int *colAt, int cols, int r, int k, bool partial,
-                                                        Sum *keys, Sum *dst, Sum *part) {
-  if (add != nullptr) columnStep(col, add, sub, cols);
-  for (int j = 1; j <= r; ++j) {
-    col[-j] = col[colAt[-j]];
-    col[cols - 1 + j] = col[colAt[cols - 1 + j]];
-  }
-  if (r == 4)
-    windowRow9(col, part, keys, cols);
-  else
-    windowRowAny(col, keys, cols, r);
-  if (!partial && k > 1) WindowFilter::rowMinPadded(keys, dst, cols, k);
-}
-ICI_SIMD_CLONES void streamRow16(uint16_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols,
-                                 int r, int k, bool partial, uint16_t *keys, uint16_t *dst, uint16_t *part) {
-  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
-}
-ICI_SIMD_CLONES void streamRow32(uint32_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols,
-                                 int r, int k, bool partial, uint32_t *keys, uint32_t *dst, uint32_t *part) {
-  streamRowAny(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
-}
-inline void streamRowOf(uint16_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols, int r,
-                        int k, bool partial, uint16_t *keys, uint16_t *dst, uint16_t *part) {
-  streamRow16(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
-}
-inline void streamRowOf(uint32_t *col, const uint16_t *add, const uint16_t *sub, const int *colAt, int cols, int r,
-                        int k, bool partial, uint32_t *keys, uint32_t *dst, uint32_t *part) {
-  streamRow32(col, add, sub, colAt, cols, r, k, partial, keys, dst, part);
-}
-
-// The integer search's decision for one pixel from its final keys cp[o][u] over the nOff offsets: the
-// lowest key and its offset (the first, on ties), the parabola through it and its neighbours, and the
-// lowest key more than one offset away (distinctiveness). The vector version below does the same
-// operations lane by lane.
-struct Decision {
-  int lo;               // offset of cp[0]
-  float minDistinct;    // (c2 − c1)/c2 below this → confidence 0
-  float distinctRange;  // ... and full confidence this far above it
-};
-template <class Key>
-inline void decideColumn(const Key *const *cp, int nOff, int u, int32_t centre, const Decision &k, float &dOut,
-                         float &qOut) {
-  Key best = cp[0][u], prev = best, cm = best, cq = best;
-  int at = 0;
-  for (int o = 1; o < nOff; ++o) {
-    const Key x = cp[o][u];
-    cq = at == o - 1 ? x : cq; // the right neighbour of the best so far
-    const bool lower = x < best;
-    cm = lower ? prev : cm;
-    best = lower ? x : best;
-    at = lower ? o : at;
-    prev = x;
-  }
-  Key second = std::numeric_limits<Key>::max();
-  bool found = false;
-  for (int o = 0; o < nOff; ++o) {
-    const int d = at - o;
-    const bool far = d > 1 || d < -1;
-    found |= far;
-    second = far && cp[o][u] < second ? cp[o][u] : second;
-  }
-  const bool interior = at > 0 && at < nOff - 1;
-  const float c1 = static_cast<float>(best), c2 = static_cast<float>(second);
-  const float den = static_cast<float>(cm) - 2.0f * c1 + static_cast<float>(cq);
-  float sub = 0.5f * (static_cast<float>(cm) - static_cast<float>(cq)) / den;
-  sub = std::min(std::max(sub, -0.5f), 0.5f);
-  sub = interior && den > 0.0f ? sub : 0.0f;
-  const float edge = interior ? 1.0f : 0.0f; // a minimum on the border of the range: the truth may lie outside
-  const float distinct = found ? (c2 - c1) / std::max(c2, 1e-9f) : 0.5f;
-  const float q = std::min(std::max((distinct - k.minDistinct) / k.distinctRange, 0.0f), 1.0f);
-  dOut = centre == kNoPartner ? NAN : static_cast<float>(centre + k.lo + at) + sub;
-  qOut = edge * q;
-}
-template <class Key>
-void decideRowScalar(const Key *const *cp, int nOff, int from, int cols, const int32_t *pq, const Decision &k,
-                     float *dp, float *qp) {
-  for (int u = from; u < cols; ++u) decideColumn(cp, nOff, u, pq[u], k, dp[u], qp[u]);
-}
-// 16-bit keys, sixteen pixels per vector, two vectors side by side (each offset's step depends on the
-// one before; independent vectors hide that latency). Returns the first column left to the scalar code.
-ICI_SIMD_CLONES int decideRow16(const uint16_t *const *cp, int nOff, int cols, const int32_t *pq, const Decision &k,
-                                float *dp, float *qp) {
-  using U = uint16_t __attribute__((vector_size(32)));
-  using S = int16_t __attribute__((vector_size(32)));
-  constexpr int kN = 16, kGroup = 2;
-  // With four offsets or more some offset always lies more than one away from the best (`found`).
-  if (nOff < 4) return 0;
-  int u = 0;
-  for (; u + kGroup * kN <= cols; u += kGroup * kN) {
-    U best[kGroup], cm[kGroup], cq[kGroup], second[kGroup];
-    S at[kGroup];
-    const S found[kGroup] = {S{} - 1, S{} - 1};
-    // Pass 1: the lowest key, its offset and its neighbours, as decideColumn finds them (x < best ⇔
-    // min(x, best) ≠ best; the first of equal keys stays).
-    U prev[kGroup];
-#pragma GCC unroll 2
-    for (int g = 0; g < kGroup; ++g) {
-      std::memcpy(&best[g], cp[0] + u + g * kN, sizeof(U));
-      prev[g] = cm[g] = cq[g] = best[g];
-      at[g] = S{} + 0;
-    }
-    for (int o = 1; o < nOff; ++o) {
-      const S ou = S{} + static_cast<int16_t>(o), before = S{} + static_cast<int16_t>(o - 1);
-#pragma GCC unroll 2
-      for (int g = 0; g < kGroup; ++g) {
-        U x;
-        std::memcpy(&x, cp[o] + u + g * kN, sizeof x);
-        cq[g] = at[g] == before ? x : cq[g]; // the right neighbour of the best so far
-        const U m = x < best[g] ? x : best[g]; // (an unsigned minimum)
-        const S stays = m == best[g];
-        cm[g] = stays ? cm[g] : prev[g];
-        at[g] = stays ? at[g] : ou;
-        best[g] = m;
-        prev[g] = x;
-      }
-    }
-    // Pass 2: the lowest key more than one offset away.
-#pragma GCC unroll 2
-    for (int g = 0; g < kGroup; ++g) second[g] = U{} + std::numeric_limits<uint16_t>::max();
-    for (int o = 0; o < nOff; ++o) {
-      const auto os = static_cast<int16_t>(o);
-#pragma GCC unroll 2
-      for (int g = 0; g < kGroup; ++g) {
-        U x;
-        std::memcpy(&x, cp[o] + u + g * kN, sizeof x);
-        S d = at[g] - os;
-        d = d < 0 ? -d : d;
-        const U lower = x < second[g] ? x : second[g];
-        second[g] = d > 1 ? lower : second[g];
-      }
-    }
-    for (int g = 0; g < kGroup; ++g) {
-      const S interiorS = (at[g] > 0) & (at[g] < static_cast<int16_t>(nOff - 1));
-      for (int h = 0; h < 2; ++h) { // each half as eight 32-bit lanes
-        using U8 = uint16_t __attribute__((vector_size(16)));
-        using S8 = int16_t __attribute__((vector_size(16)));
-        auto half = [h](const auto &x) {
-          return h == 0 ? __builtin_shufflevector(x, x, 0, 1, 2, 3, 4, 5, 6, 7)
-                        : __builtin_shufflevector(x, x, 8, 9, 10, 11, 12, 13, 14, 15);
-        };
-        const U8 b8 = half(best[g]), s8 = half(second[g]), m8 = half(cm[g]), q8 = half(cq[g]);
-        const S8 in8 = half(interiorS), f8 = half(found[g]), a8 = half(at[g]);
-        const I8 interior = __builtin_convertvector(in8, I8);
-        const I8 foundI = __builtin_convertvector(f8, I8);
-        const F8 c1 = __builtin_convertvector(b8, F8), c2 = __builtin_convertvector(s8, F8);
-        const F8 fm = __builtin_convertvector(m8, F8), fq = __builtin_convertvector(q8, F8);
-        const F8 den = fm - 2.0f * c1 + fq;
-        F8 sub = 0.5f * (fm - fq) / den;
-        sub = sub < -0.5f ? F8{} - 0.5f : sub;
-        sub = sub > 0.5f ? F8{} + 0.5f : sub;
-        sub = interior & (den > 0.0f) ? sub : F8{} + 0.0f;
-        const F8 edge = interior ? F8{} + 1.0f : F8{} + 0.0f;
-        const F8 floor2 = c2 < 1e-9f ? F8{} + 1e-9f : c2;
-        const F8 distinct = foundI ? (c2 - c1) / floor2 : F8{} + 0.5f;
-        F8 q = (distinct - k.minDistinct) / k.distinctRange;
-        q = q < 0.0f ? F8{} + 0.0f : q;
-        q = q > 1.0f ? F8{} + 1.0f : q;
-        q = edge * q;
-        const int at0 = u + g * kN + h * kLanes;
-        I8 centre;
-        std::memcpy(&centre, pq + at0, sizeof centre);
-        F8 d = __builtin_convertvector(centre + k.lo + __builtin_convertvector(a8, I8), F8) + sub;
-        d = centre == kNoPartner ? F8{} + NAN : d;
-        std::memcpy(dp + at0, &d, sizeof d);
-        std::memcpy(qp + at0, &q, sizeof q);
-      }
-    }
-  }
-  return u;
-}
-
-// n ≤ 8 lanes from p, the rest `fill` (a row's last columns go through the same vector code).
-inline void loadN(F8 &x, const float *p, int n, float fill = 0.0f) {
-  if (n == kLanes) {
-    std::memcpy(&x, p, sizeof x);
-    return;
-  }
-  x = F8{} + fill;
-  std::memcpy(&x, p, sizeof(float) * static_cast<size_t>(n));
-}
-inline void storeN(float *p, const F8 &x, int n) { std::memcpy(p, &x, sizeof(float) * static_cast<size_t>(n)); }
-
-// One row of the refinement's linearisation at the current estimate f, from the reference a, the warped
-// target b and the reference's gradient g: the residual e = a − b (NaN where b is), and the terms of the
-// normal equations g·e + g²·f, g² and the residual energy e² (0, 0, kInvalidCost where b is NaN).
-ICI_SIMD_CLONES void linearizeRow(const float *__restrict a, const float *__restrict b, const float *__restrict g,
-                                  const float *__restrict f, int cols, float *__restrict e, float *__restrict pr,
-                                  float *__restrict gg, float *__restrict ee) {
-  for (int u = 0; u < cols; ++u) {
-    const int32_t ok = finiteMask(b[u]);
-    const float ev = pick(ok, a[u] - b[u], 0.0f);
-    e[u] = pick(ok, ev, NAN);
-    // Gauss–Newton for one disparity per window, each pixel linearised at its own current estimate
-    // f: δ = Σ g²·f + Σ g·e over Σ g². (The plain update f + Σ g·e / Σ g² would keep each pixel's
-    // deviation from its window mean forever, and with it the noise of the cascade prediction.)
-    pr[u] = pick(ok, g[u] * ev + g[u] * g[u] * f[u], 0.0f);
-    gg[u] = pick(ok, g[u] * g[u], 0.0f);
-    ee[u] = pick(ok, ev * ev, kInvalidCost);
-  }
-}
-
-// The refinement's update of one pixel from the solution q of its chosen window (kNoSolution: that
-// window's Σg² ≤ 1e-12) and its own current estimate f: q, else f, clamped to f ± 0.5; NaN where the
-// pixel's own partner lies outside the target (e not finite).
-constexpr float kNoSolution = std::numeric_limits<float>::infinity();
-inline float refined(float q, float f, float e) {
-  const float solved = q == kNoSolution ? f : q;
-  const float clamped = std::min(std::max(solved, f - 0.5f), f + 0.5f); // std::clamp
-  return pick(finiteMask(e), clamped, NAN);
-}
-
-// Every window's solution Σ(g·e + g²·f) / Σg² over one row, in place in q (which holds Σ(g·e + g²·f)),
-// where Σg² > 1e-12; kNoSolution elsewhere.
-ICI_SIMD_CLONES void solveRow(float *__restrict q, const float *__restrict h, int cols) {
-  for (int u = 0; u < cols; ++u) q[u] = h[u] > 1e-12f ? q[u] / h[u] : kNoSolution;
-}
-
-// The refinement's shiftable-window choice: each pixel takes the solution q of the window, among those
-// containing it, whose residual is lowest: its own, else the first of the lowest in scan order (rows
-// ascending, then du ascending) among its neighbours' within ±reach, if that is strictly lower than its
-// own. The choice is separable and done in two passes that give exactly what the 2-D scan gives: the
-// first pass takes each row's lowest over du (the first of equals), the second the lowest of those over
-// the rows (the first of equals, so the first in scan order), then compares with the centre. NaN and +∞
-// residuals are never chosen, as in the scan; a row's ends are padded with +∞. (2·reach + 1 compares per
-// pixel and pass instead of (2·reach + 1)² in one.)
-
-// Pass 1 over one row: hr[u], hs[u] = the lowest of res[u − reach .. u + reach] and its solution. `res`
-// and `sol` are padded rows valid on [−reach, cols + reach), res being +∞ outside the row's columns.
-ICI_SIMD_CLONES void neighbourRowMin(const float *res, const float *sol, int reach, int cols, float *__restrict hr,
-                                     float *__restrict hs) {
-  constexpr float kInf = std::numeric_limits<float>::infinity();
-  int u = 0;
-  for (; u + kLanes <= cols; u += kLanes) {
-    F8 best = F8{} + kInf, q = F8{} + 0.0f;
-    for (int du = -reach; du <= reach; ++du) {
-      F8 x, y;
-      std::memcpy(&x, res + u + du, sizeof x);
-      std::memcpy(&y, sol + u + du, sizeof y);
-      const I8 lower = x < best;
-      best = lower ? x : best;
-      q = lower ? y : q;
-    }
-    std::memcpy(hr + u, &best, sizeof best);
-    std::memcpy(hs + u, &q, sizeof q);
-  }
-  for (; u < cols; ++u) {
-    float best = kInf, q = 0.0f;
-    for (int du = -reach; du <= reach; ++du) {
-      const float x = res[u + du];
-      q = x < best ? sol[u + du] : q;
-      best = x < best ? x : best;
-    }
-    hr[u] = best;
-    hs[u] = q;
-  }
-}
-
-// Pass 2 and the update of one row: over the nRows rows of pass 1 that lie in the frame (in order), the
-// lowest and its solution; the centre's own (resCentre, qCentre) unless that is strictly lower; then
-// refined().
-ICI_SIMD_CLONES void neighbourUpdate(const float *resCentre, const float *qCentre, const float *const *hr,
-                                     const float *const *hs, int nRows, int cols, const float *f, const float *e,
-                                     float *dp) {
-  constexpr float kInf = std::numeric_limits<float>::infinity();
-  int u = 0;
-  for (; u + kLanes <= cols; u += kLanes) {
-    F8 best = F8{} + kInf, q = F8{} + 0.0f;
-    for (int i = 0; i < nRows; ++i) {
-      F8 x, y;
-      std::memcpy(&x, hr[i] + u, sizeof x);
-      std::memcpy(&y, hs[i] + u, sizeof y);
-      const I8 lower = x < best;
-      best = lower ? x : best;
-      q = lower ? y : q;
-    }
-    F8 rc, qc, fv, ev;
-    std::memcpy(&rc, resCentre + u, sizeof rc);
-    std::memcpy(&qc, qCentre + u, sizeof qc);
-    std::memcpy(&fv, f + u, sizeof fv);
-    std::memcpy(&ev, e + u, sizeof ev);
-    q = best < rc ? q : qc;
-    const F8 solved = q == kNoSolution ? fv : q;
-    F8 clamped = solved < fv - 0.5f ? fv - 0.5f : solved;
-    clamped = fv + 0.5f < clamped ? fv + 0.5f : clamped;
-    const I8 finite = (ev >= -std::numeric_limits<float>::max()) & (ev <= std::numeric_limits<float>::max());
-    const F8 d = finite ? clamped : F8{} + NAN;
-    std::memcpy(dp + u, &d, sizeof d);
-  }
-  for (; u < cols; ++u) {
-    float best = kInf, q = 0.0f;
-    for (int i = 0; i < nRows; ++i) {
-      const float x = hr[i][u];
-      q = x < best ? hs[i][u] : q;
-      best = x < best ? x : best;
-    }
-    dp[u] = refined(best < resCentre[u] ? q : qCentre[u], f[u], e[u]);
-  }
-}
-
-// e^x for x ≤ 0 (0 below −87): Cody–Waite reduction by ln 2 and Cephes' degree-6 polynomial, within
-// 2 ulp of expf. Plain arithmetic and bit operations, so the loops that call it vectorise (expf does not).
-inline float expNonPositive(float xIn) {
-  const float x = std::max(xIn, -87.0f);
-  const int32_t k = -static_cast<int32_t>(0.5f - x * 1.44269504088896341f); // round(x / ln 2), x ≤ 0
-  const auto kf = static_cast<float>(k);
-  const float r = (x - kf * 0.693359375f) - kf * -2.12194440e-4f;
-  float p = 1.9875691500e-4f * r + 1.3981999507e-3f;
-  p = p * r + 8.3334519073e-3f;
-  p = p * r + 4.1665795894e-2f;
-  p = p * r + 1.6666665459e-1f;
-  p = p * r + 5.0000001201e-1f;
-  p = p * (r * r) + r + 1.0f;
-  const float y = p * std::bit_cast<float>((k + 127) << 23);
-  return pick(maskOf(xIn >= -87.0f), y, 0.0f);
-}
-
-// Channel fusion of the refinement, over n pixels: fused = Σ q·d / Σ q over the channels with q > 0 and
-// d finite; the plain mean of d where there are none (so that refinement still runs).
-ICI_SIMD_CLONES void fuseChannelsOf(const float *const *disp, const float *const *conf, int nCh, size_t n,
-                                    float *__restrict fused) {
-  const auto channels = static_cast<float>(nCh);
-  for (size_t i = 0; i < n; i += kLanes) {
-    const int m = static_cast<int>(std::min<size_t>(kLanes, n - i));
-    F8 sw = F8{} + 0.0f, swd = sw, sum = sw;
-    for (int c = 0; c < nCh; ++c) {
-      F8 q, d;
-      loadN(q, conf[c] + i, m);
-      loadN(d, disp[c] + i, m);
-      const I8 ok = (q > 0.0f) & (d >= -std::numeric_limits<float>::max()) & (d <= std::numeric_limits<float>::max());
-      sw += ok ? q : F8{} + 0.0f;
-      swd += ok ? q * d : F8{} + 0.0f;
-      sum += d;
-    }
-    const F8 f = sw > 0.0f ? swd / sw : sum / channels;
-    storeN(fused + i, f, m);
-  }
-}
-
-// Step 3 of match over n pixels: per channel the confidence q times the residual plausibility
-// exp(−max(0, ρ − 1.5)) (ρ = residual energy / 2σ²) and σ of d from the Hessian; then the fusion over the
-// channels (DESIGN §4.3): confidence-weighted mean and spread, σ, and the mean confidence lowered by
-// the channels' disagreement.
-struct FusionInputs {
-  const float *const *disp, *const *conf, *const *hess, *const *resid;
-  const float *area; // per channel, window pixels
-  int nCh;
-  float var2, agreePx;
-};
-ICI_SIMD_CLONES void fuseEstimate(const FusionInputs &in, size_t n, float *__restrict od, float *__restrict oc,
-                                  float *__restrict os) {
-  constexpr float kModelFloorPx = 0.02f; // interpolation and model error no window averages away
-  constexpr size_t kChunk = 256;
-  float sw[kChunk], swd[kChunk], swd2[kChunk], sc[kChunk], sws[kChunk];
-  const float var2 = in.var2;
-  for (size_t i0 = 0; i0 < n; i0 += kChunk) {
-    const size_t m = std::min(kChunk, n - i0);
-    for (float *a : {sw, swd, swd2, sc, sws}) std::fill_n(a, m, 0.0f);
-    for (int c = 0; c < in.nCh; ++c) {
-      const float *__restrict dv = in.disp[c] + i0;
-      const float *__restrict qv = in.conf[c] + i0;
-      const float *__restrict hv = in.hess[c] + i0;
-      const float *__restrict rv = in.resid[c] + i0;
-      const float area = in.area[c];
-      for (size_t j = 0; j < m; ++j) {
-        const float sigma = std::sqrt(var2 / std::max(area * hv[j], 1e-12f) + kModelFloorPx * kModelFloorPx);
-        const float rho = rv[j] / var2; // ≈ 1 for a correct match
-        const float q = pick(finiteMask(dv[j]), qv[j] * expNonPositive(-std::max(0.0f, rho - 1.5f)), 0.0f);
-        sc[j] += q;
-        const int32_t use = maskOf(q > 0);
-        sw[j] += pick(use, q, 0.0f);
-        swd[j] += pick(use, q * dv[j], 0.0f);
-        swd2[j] += pick(use, q * dv[j] * dv[j], 0.0f);
-        sws[j] += pick(use, q * sigma, 0.0f);
-      }
-    }
-    const auto channels = static_cast<float>(in.nCh);
-    const float agree2 = in.agreePx * in.agreePx;
-    for (size_t j = 0; j < m; ++j) {
-      const float mean = swd[j] / sw[j];
-      const float var = std::max(0.0f, swd2[j] / sw[j] - mean * mean);
-      const float conf = sc[j] / channels * expNonPositive(-0.5f * var / agree2);
-      const int32_t some = maskOf(sw[j] > 0);
-      od[i0 + j] = pick(some, mean, NAN);
-      oc[i0 + j] = pick(some, std::min(std::max(conf, 0.0f), 1.0f), 0.0f);
-      os[i0 + j] = pick(some, sws[j] / sw[j], INFINITY);
-    }
-  }
-}
 
 } // namespace
+
+// Everything a PairMatcher keeps between calls (its scratch, sized at the first call and reused) and the
+// steps of match over it: the integer search (quantize, then searchDirect or searchStreamed), then the
+// refinement (startChannel, channelRow) and the fusion.
+struct PairMatcher::State {
+  explicit State(const MatchParams &params) : params_(params) {}
+
+  void match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
+             const cv::Mat &prediction, int lo, int hi, PairEstimate &out);
+  void search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction, int lo, int hi);
+
+  // One channel and offset of the streamed integer search: its window filters' state.
+  struct CostStream {
+    int r = 0, k = 1;               // window half side; span of the shiftable-window minimum (1 = none)
+    int ringK = 0;                  // rows in the ring of key rows (a power of two)
+    std::vector<uint16_t> col16;    // vertical window sums of the difference, one padded row (paddedRow;
+    std::vector<uint32_t> col32;    // its first r border columns reflected), 16 bits where they cannot
+                                    // overflow
+    cv::Mat cost;                   // ring of key rows after the minimum's horizontal pass (t & (ringK − 1))
+    int cFirst = 0, cNext = 0;      // first key row of the band; next key row
+  };
+  // One row band's state of the streamed search (its streams, rings and row buffers).
+  struct SearchBand {
+    std::vector<CostStream> streams;          // [channel · nOff + offset]
+    cv::Mat diffRing, okRing;                 // per offset, a ring of difference and validity rows
+    std::vector<uint8_t> rowMissing;          // per offset and row: how many pixels lack a partner
+    std::vector<int> diffNext;                // ... next row of each offset's ring
+    cv::Mat rowKey;                           // one key row before the minimum (padded)
+    std::vector<uint16_t> part16;             // partial horizontal sums of one row (windowRow9)
+    std::vector<uint32_t> part32;
+    std::vector<int> count;                   // valid pixels per window, one row
+    cv::Mat finalRows;                        // final key rows of one block, every channel and offset
+    std::vector<const uint16_t *> finalAt16;  // ... and where each is (a ring row or finalRows)
+    std::vector<const uint32_t *> finalAt32;
+    std::vector<const uint16_t *> costRows16; // the final key rows of one row, per offset
+    std::vector<const uint32_t *> costRows32;
+  };
+  // The integer search's inputs in fixed point (quantize): the reference and the target already
+  // interpolated at the shift's fraction, so that every integer offset is a whole-row shift of it.
+  void quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction);
+  // One row of quantized absolute differences of the reference row v against the target at offset r
+  // (relative to the rounded prediction, if any), with its validity; returns how many pixels lack a
+  // partner: none, some or all of them (RowMissing).
+  uint8_t diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const;
+  template <class Sum> void searchDirect(int lo, int nOff, bool havePred);
+  template <class Sum> void searchStreamed(int lo, int nOff, bool havePred);
+  // Output rows [vBegin, vEnd) of the streamed search, with one band's state.
+  template <class Sum> void searchBand(SearchBand &band, int lo, int nOff, bool havePred, int vBegin, int vEnd);
+  // scalar: every column by the one-pixel code (the reference), else most of them in vector registers.
+  template <class Key>
+  void searchRow(int c, int v, const Key *const *cp, int nOff, int cols, int lo, bool havePred, bool scalar);
+  template <class Key>
+  static std::vector<const Key *> &rowPointers(std::vector<const uint16_t *> &a, std::vector<const uint32_t *> &b) {
+    if constexpr (sizeof(Key) == 2)
+      return a;
+    else
+      return b;
+  }
+
+  bool costVolume_ = false;
+  // Fixed point: normalised intensity · qScale_ (see quantize).
+  int qScale_ = 0;
+  bool qWide_ = false;                        // window sums need 32 bits
+  int qShift_ = 0, qLast_ = 0;                // floor(shift); last target row a partner can be (the row below
+                                              // it is interpolated with when the fraction is > 0)
+  cv::Mat refQ_, tgtQ_;                       // CV_16U
+  cv::Mat refOk_, tgtOk_;                     // CV_8U: finite
+  std::vector<uint8_t> refRowOk_, tgtRowOk_;  // ... in the whole row
+  cv::Mat predQ_;                             // CV_32S: the prediction rounded to whole pixels
+  std::vector<int32_t> zeroRow_;
+  std::vector<int> colReflect_;               // reflected column indices
+  std::vector<SearchBand> bands_;             // the streamed search's state, per row band
+  int searchBands_ = 1;
+  cv::Mat diffImg_, okImg_;                   // the reference search: one offset's differences
+
+  MatchParams params_;
+  double noiseSigma_ = 0.0;
+  // Scratch, reused between calls.
+  std::vector<float> warped_;                 // one row of the warped target
+  cv::Mat err_, prod_, g2_, e2_, fused_;
+  std::vector<cv::Mat> hess_, resid_;         // per channel, the last iteration's Σg² and Σe² means
+  std::vector<float> sample_;
+  // One channel of the refinement, streamed row by row (startChannel, then channelRow for each row).
+  struct Channel {
+    int side = 0, reach = 0; // window; the shiftable-window choice's reach (0: none)
+    int cols = 0;
+    bool last = false;                  // the last iteration (Σg² and Σe² kept as planes)
+    int next = 0;                       // the next row whose sums are made
+    WindowFilter prod, hess, res;       // Σ(g·e + g²·f), Σg², Σe²
+    std::vector<float> rowHess, rowSol; // one row of Σg² (not the last iteration), of solutions (no choice)
+    std::vector<float> resRing, solRing, minRing, minSolRing; // the choice's rings of 2·reach + 1 rows
+    [[nodiscard]] float *slot(std::vector<float> &ring, int v) const;   // row v's slot
+    [[nodiscard]] float *padded(std::vector<float> &ring, int v) const; // ... aligned, with kPad border
+  };
+  void startChannel(int c, bool last, int cols);
+  void channelSums(int c, int w, float *q, float *res);
+  void channelRow(int c, int v);
+  std::vector<Channel> chan_;
+  std::vector<const float *> rowDisp_, rowConf_; // one row of every channel's disparity and confidence
+  std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
+  std::vector<cv::Mat> disp_, conf_;
+  std::vector<float *> dispAt_;               // per channel: the planes above by element index
+  std::vector<const float *> confAt_, hessAt_, residAt_;
+  std::vector<float> areaOf_;                 // per channel: window area (pixels)
+};
 
 void gradientV(const cv::Mat &image, cv::Mat &grad) {
   CV_Assert(image.type() == CV_32F);
@@ -754,13 +165,31 @@ void gradientV(const cv::Mat &image, cv::Mat &grad) {
   }
 }
 
-PairMatcher::PairMatcher(const MatchParams &params) : params_(params) {}
+PairMatcher::PairMatcher(const MatchParams &params) : s_(std::make_unique<State>(params)) {}
+PairMatcher::~PairMatcher() = default;
+PairMatcher::PairMatcher(PairMatcher &&) noexcept = default;
+PairMatcher &PairMatcher::operator=(PairMatcher &&) noexcept = default;
+
+void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
+                        const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
+  s_->match(ref, refGradV, tgt, shiftPx, prediction, lo, hi, out);
+}
+
+void PairMatcher::search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction, int lo,
+                         int hi) {
+  s_->search(ref, tgt, shiftPx, prediction, lo, hi);
+}
+
+const cv::Mat &PairMatcher::searchDisparity(int c) const { return s_->disp_[static_cast<size_t>(c)]; }
+double PairMatcher::lastNoiseSigma() const { return s_->noiseSigma_; }
+void PairMatcher::useCostVolume(bool on) { s_->costVolume_ = on; }
+void PairMatcher::setSearchBands(int n) { s_->searchBands_ = std::max(1, n); }
 
 // The integer search's decision for one row of channel c, from the final keys cp[o] of its nOff offsets
-// (decideColumn).
+// (decideRow16, then decideRowScalar for the columns it leaves).
 template <class Key>
-void PairMatcher::searchRow(int c, int v, const Key *const *cp, int nOff, int cols, int lo, bool havePred,
-                            bool scalar) {
+void PairMatcher::State::searchRow(int c, int v, const Key *const *cp, int nOff, int cols, int lo, bool havePred,
+                                   bool scalar) {
   const Decision k{.lo = lo,
                    .minDistinct = static_cast<float>(params_.minDistinctiveness),
                    .distinctRange = static_cast<float>(params_.distinctivenessRange)};
@@ -777,7 +206,7 @@ void PairMatcher::searchRow(int c, int v, const Key *const *cp, int nOff, int co
 // v + floor(shift) + r of tgtQ. With a prediction p, offsets are relative to round(p), per pixel.
 // qScale is as fine as the 16-bit window sums allow for the largest window (809 for 9×9: about 3
 // steps per 8-bit grey level), or 4096 with 32-bit sums for windows larger than 11×11.
-void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction) {
+void PairMatcher::State::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, const cv::Mat &prediction) {
   const int rows = ref.rows;
   const int cols = ref.cols;
   int maxArea = 1;
@@ -844,7 +273,7 @@ void PairMatcher::quantize(const cv::Mat &ref, const cv::Mat &tgt, float shift, 
   }
 }
 
-uint8_t PairMatcher::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const {
+uint8_t PairMatcher::State::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *ok) const {
   const int cols = refQ_.cols;
   const int base = v + qShift_ + r;
   const uint16_t *a = refQ_.ptr<uint16_t>(v);
@@ -867,7 +296,7 @@ uint8_t PairMatcher::diffRow(int v, int r, bool havePred, uint16_t *d, uint8_t *
 // The reference integer search: every offset's key image of every channel, each window summed afresh
 // over its reflected pixels and each shiftable-window minimum taken over its whole window (no running
 // sums, no separable passes), kept whole (nCh · nOff images), and every column decided by the scalar code.
-template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool havePred) {
+template <class Sum> void PairMatcher::State::searchDirect(int lo, int nOff, bool havePred) {
   const int rows = refQ_.rows;
   const int cols = refQ_.cols;
   const int nCh = static_cast<int>(params_.windows.size());
@@ -942,7 +371,7 @@ template <class Sum> void PairMatcher::searchDirect(int lo, int nOff, bool haveP
 // The streamed search, in row bands searched side by side (setSearchBands; one band: in this thread).
 // Each band starts its window sums afresh at its first rows, and sums are exact, so the bands' rows are
 // those of one band bit for bit.
-template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool havePred) {
+template <class Sum> void PairMatcher::State::searchStreamed(int lo, int nOff, bool havePred) {
   const int rows = refQ_.rows;
   const int cols = refQ_.cols;
   int rMax = 0;
@@ -977,7 +406,7 @@ template <class Sum> void PairMatcher::searchStreamed(int lo, int nOff, bool hav
 // (elsewhere the count is the area, and the key the window's sum). Output rows [vBegin, vEnd) only: the
 // streams start at the first rows those need.
 template <class Sum>
-void PairMatcher::searchBand(SearchBand &B, int lo, int nOff, bool havePred, int vBegin, int vEnd) {
+void PairMatcher::State::searchBand(SearchBand &B, int lo, int nOff, bool havePred, int vBegin, int vEnd) {
   constexpr int kBlock = 8;
   const int rows = refQ_.rows;
   const int cols = refQ_.cols;
@@ -1151,8 +580,8 @@ void PairMatcher::searchBand(SearchBand &B, int lo, int nOff, bool havePred, int
   }
 }
 
-void PairMatcher::search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction, int lo,
-                         int hi) {
+void PairMatcher::State::search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction,
+                                int lo, int hi) {
   CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
   CV_Assert(hi >= lo);
   const int nOff = hi - lo + 1;
@@ -1184,7 +613,7 @@ void PairMatcher::search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx,
 // The window sums Σ(g·e + g²·f), Σg² and Σe² of channel c, streamed row by row (one WindowFilter each), so
 // each row's solution Σ(g·e + g²·f) / Σg² (solveRow) and the choice's first pass are formed while its
 // sums are in cache. Only the last iteration keeps Σg² and Σe² as planes: step 3 reads them.
-void PairMatcher::startChannel(int c, bool last, int cols) {
+void PairMatcher::State::startChannel(int c, bool last, int cols) {
   Channel &ch = chan_[static_cast<size_t>(c)];
   ch.last = last;
   ch.cols = cols;
@@ -1216,16 +645,16 @@ void PairMatcher::startChannel(int c, bool last, int cols) {
   }
 }
 
-float *PairMatcher::Channel::slot(std::vector<float> &ring, int v) const {
+float *PairMatcher::State::Channel::slot(std::vector<float> &ring, int v) const {
   return ring.data() + static_cast<size_t>(v % (2 * reach + 1)) * paddedSize<float>(cols);
 }
-float *PairMatcher::Channel::padded(std::vector<float> &ring, int v) const {
+float *PairMatcher::State::Channel::padded(std::vector<float> &ring, int v) const {
   const auto at = reinterpret_cast<uintptr_t>(slot(ring, v));
   return reinterpret_cast<float *>((at + 63) & ~uintptr_t{63}) + kPad;
 }
 
 // Channel c's sums of row w; its solution into q, its residual into res (when not null).
-void PairMatcher::channelSums(int c, int w, float *q, float *res) {
+void PairMatcher::State::channelSums(int c, int w, float *q, float *res) {
   Channel &ch = chan_[static_cast<size_t>(c)];
   float *h = ch.last ? hess_[c].ptr<float>(w) : ch.rowHess.data();
   ch.prod.nextBoxMean(q);
@@ -1236,7 +665,7 @@ void PairMatcher::channelSums(int c, int w, float *q, float *res) {
 
 // Channel c's refined disparity of row v (rows in order); reads prod_, g2_, e2_ down to row v + the
 // window's radius + the choice's reach.
-void PairMatcher::channelRow(int c, int v) {
+void PairMatcher::State::channelRow(int c, int v) {
   Channel &ch = chan_[static_cast<size_t>(c)];
   const int rows = prod_.rows, cols = ch.cols, reach = ch.reach;
   const bool last = ch.last;
@@ -1269,8 +698,9 @@ void PairMatcher::channelRow(int c, int v) {
   neighbourUpdate(ch.padded(ch.resRing, v), ch.padded(ch.solRing, v), hr, hs, nRows, cols, f, e, dp);
 }
 
-ICI_SIMD_CLONES void PairMatcher::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
-                        const cv::Mat &prediction, int lo, int hi, PairEstimate &out) {
+ICI_SIMD_CLONES void PairMatcher::State::match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt,
+                                               double shiftPx, const cv::Mat &prediction, int lo, int hi,
+                                               PairEstimate &out) {
   CV_Assert(ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
   CV_Assert(hi >= lo);
   const int rows = ref.rows;
