@@ -6,8 +6,9 @@
 #include <thread>
 
 #include "core/clock.h"
+#include "core/recon_setup.h"
 #include "drivers/encoder/modbus_encoder.h"
-#include "tools/sim/renderer.h"
+#include "sim/renderer.h"
 
 namespace ici {
 

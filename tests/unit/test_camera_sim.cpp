@@ -4,9 +4,10 @@
 #include <gtest/gtest.h>
 
 #include "core/io/scan_io.h"
+#include "core/recon_setup.h"
 #include "drivers/camera/sim_camera.h"
+#include "sim/simulate.h"
 #include "tests/unit/temp_dir.h"
-#include "tools/sim/simulate.h"
 
 namespace {
 
