@@ -7,7 +7,7 @@
 #include <memory>
 #include <vector>
 
-#include "core/reconstructor.h"
+#include "core/frame_integrator.h"
 #include "core/slot_pool.h"
 #include "daemon/stage.h"
 #include "daemon/stages/slots.h"

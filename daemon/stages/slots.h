@@ -9,7 +9,7 @@
 
 #include "core/integrator.h"
 #include "core/scan.h"
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 #include "drivers/dds/publisher.h"
 
 namespace ici {

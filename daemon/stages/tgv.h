@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "core/slot_pool.h"
-#include "core/tiler.h"
+#include "core/tile_finisher.h"
 #include "daemon/stage.h"
 #include "daemon/stages/slots.h"
 
