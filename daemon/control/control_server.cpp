@@ -1,9 +1,5 @@
 #include "daemon/control/control_server.h"
 
-#include <pthread.h>
-#include <fcntl.h>
-#include <poll.h>
-#include <sys/eventfd.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -19,25 +15,31 @@
 #include <spdlog/spdlog.h>
 
 #include "daemon/control/json.h"
+#include "drivers/net/socket_server.h"
 
 namespace ici {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-
 constexpr std::string_view kExpected =
     "expected start [PART_ID] [recipe=R] | stop | abort | reset | status | health";
-// A client that does not read its replies stops being read once this much is waiting for it, so a
-// stream of pipelined requests cannot grow the server's memory.
-constexpr size_t kMaxPendingReplyBytes = 64 * 1024;
-// Read at most this much from one client per poll round, so one busy client cannot starve the others.
-constexpr size_t kMaxReadPerRoundBytes = 16 * 1024;
 constexpr size_t kMaxEchoBytes = 40; // of a client's word quoted back in an error
-constexpr int kMaxAcceptsPerRound = 64;
-constexpr int64_t kMaxPollMs = 3'600'000;
-// Out of file descriptors: the listening socket stays readable, so stop polling it for a while
-// instead of spinning on accept().
-constexpr auto kAcceptBackoff = std::chrono::milliseconds(100);
+
+net::SocketServerOptions socketOptions(const ControlServerOptions &o) {
+  net::SocketServerOptions s;
+  s.logName = "control";
+  s.threadName = "ici-control";
+  s.drainOnClose = true; // a client that spoke too early still sees its replies and a clean end
+  net::SocketServerLimits &l = s.limits;
+  l.maxClients = o.maxClients;
+  l.idleTimeout = o.idleTimeout; // a partial line has no timeout of its own
+  // One busy client cannot starve the others; a read fits beside a partial line of kMaxRequestBytes.
+  l.maxReadBytesPerRound = 16 * 1024;
+  l.maxInputBytes = 16 * 1024;
+  // A client that does not read its replies stops being read once this much is waiting for it, so a
+  // stream of pipelined requests cannot grow the server's memory.
+  l.maxHeldOutputBytes = 64 * 1024;
+  return s;
+}
 
 std::string errnoText(int err) { return std::error_code(err, std::generic_category()).message(); }
 
@@ -147,250 +149,71 @@ std::string answerRequest(ControlHandler &handler, std::string_view line, bool *
   }
 }
 
-struct ControlServer::Client {
-  int fd = -1;
-  std::string in;      // received bytes not yet answered
-  std::string out;     // replies not yet sent, from outSent on
-  size_t outSent = 0;
-  bool discarding = false; // inside an over-long line: dropping bytes up to its '\n'
-  bool closing = false;    // the client has finished sending: close once its replies are out
-  Clock::time_point deadline;
-
-  [[nodiscard]] size_t pendingBytes() const { return out.size() - outSent; }
-};
-
-// The server's thread: one poll() over the wake eventfd, the listening socket and every client.
-// Owns the clients; touches the server only through its fds, options, handler and atomic counters.
-class ControlServer::Loop {
+// The line protocol on the socket server: each client's bytes cut into lines, each line answered with
+// answerRequest(). Runs on the socket server's thread.
+class ControlServer::Protocol : public net::SocketHandler {
 public:
-  explicit Loop(ControlServer &server) : s_(server) {
-    clients_.reserve(s_.options_.maxClients);
-    fds_.reserve(s_.options_.maxClients + 2);
+  explicit Protocol(ControlServer &server) : s_(server), discarding_(server.options_.maxClients, false) {}
+
+  bool onAccept(const net::SocketPeer &) override { return true; }
+
+  std::string onRefused(const net::SocketPeer &) override {
+    spdlog::warn("control: refusing a client: {} already connected", s_.options_.maxClients);
+    return errorReply(fmt::format("too many control clients ({} connected); try again later", s_.options_.maxClients)) +
+           "\n";
   }
 
-  void run() {
-    while (true) {
-      const auto now = Clock::now();
-      const bool accepting = now >= acceptPausedUntil_;
-      fds_.clear();
-      fds_.push_back({s_.wakeFd_, POLLIN, 0});
-      fds_.push_back({accepting ? s_.listenFd_ : -1, POLLIN, 0}); // a negative fd is skipped by poll()
-      for (const Client &c : clients_) {
-        short events = 0;
-        if (c.pendingBytes() > 0) events |= POLLOUT;
-        if (!c.closing && c.pendingBytes() < kMaxPendingReplyBytes) events |= POLLIN;
-        fds_.push_back({c.fd, events, 0});
-      }
-      if (::poll(fds_.data(), fds_.size(), pollTimeoutMs(now, accepting)) < 0) {
-        if (errno == EINTR) continue;
-        spdlog::error("control: poll: {}", errnoText(errno));
-        std::this_thread::sleep_for(kAcceptBackoff); // ENOMEM: wait for memory rather than spin
-        continue;
-      }
-      if (fds_[0].revents != 0) break; // stop()
-
-      // Clients before new connections: a slot freed by a client that left is free for one that came after.
-      const auto t = Clock::now();
-      for (size_t i = 0; i < clients_.size(); ++i) {
-        Client &c = clients_[i];
-        try {
-          service(c, fds_[i + 2].revents, t);
-          if (c.fd >= 0 && t >= c.deadline) expire(c);
-        } catch (const std::exception &e) {
-          spdlog::error("control: client dropped: {}", e.what());
-          closeClient(c);
-        }
-      }
-      std::erase_if(clients_, [](const Client &c) { return c.fd < 0; });
-      if (fds_[1].revents != 0) acceptAll(t);
+  // One line, or what can be dropped of one. A partial line stays buffered; one that can no longer become
+  // a valid request is answered now and the rest of it dropped as it arrives.
+  net::Consumed onData(net::SocketClient &c, std::span<const uint8_t> input) override {
+    const std::string_view in(reinterpret_cast<const char *>(input.data()), input.size());
+    const size_t nl = in.find('\n');
+    if (discarding_[c.slot()]) {
+      if (nl == std::string_view::npos) return {in.size(), false};
+      discarding_[c.slot()] = false;
+      return {nl + 1, false};
     }
-    for (Client &c : clients_) closeClient(c);
-    clients_.clear();
+    const size_t lineEnd = nl == std::string_view::npos ? in.size() : nl;
+    if (lineEnd > ControlServer::kMaxRequestBytes) {
+      reply(c, errorReply(fmt::format("request longer than {} bytes; {}", ControlServer::kMaxRequestBytes, kExpected)));
+      s_.badRequests_.fetch_add(1, std::memory_order_relaxed);
+      if (nl == std::string_view::npos) {
+        discarding_[c.slot()] = true;
+        return {in.size(), true};
+      }
+      return {nl + 1, true};
+    }
+    if (nl == std::string_view::npos) return {};
+    bool badRequest = false;
+    reply(c, answerRequest(s_.handler_, in.substr(0, nl), &badRequest));
+    if (badRequest) s_.badRequests_.fetch_add(1, std::memory_order_relaxed);
+    return {nl + 1, true};
+  }
+
+  void onClose(net::SocketClient &c, net::CloseReason why, int) override {
+    discarding_[c.slot()] = false;
+    if (why == net::CloseReason::TimedOut) // a best-effort word to a person typing into socat
+      c.send(errorReply(fmt::format("no complete request for {} ms; closing", s_.options_.idleTimeout.count())) + "\n");
   }
 
 private:
-  int pollTimeoutMs(Clock::time_point now, bool accepting) const {
-    std::optional<Clock::time_point> next;
-    if (!accepting) next = acceptPausedUntil_;
-    for (const Client &c : clients_)
-      if (!next || c.deadline < *next) next = c.deadline;
-    if (!next) return -1;
-    if (*next <= now) return 0;
-    // Round up, so the deadline has passed when poll() returns; cap, so a huge idle timeout fits an int.
-    const auto ms = std::chrono::ceil<std::chrono::milliseconds>(*next - now).count();
-    return static_cast<int>(std::min<int64_t>(ms, kMaxPollMs));
-  }
-
-  void service(Client &c, short revents, Clock::time_point now) {
-    if (revents & POLLNVAL) {
-      closeClient(c);
-      return;
-    }
-    if (revents & (POLLIN | POLLHUP | POLLERR)) {
-      readFrom(c);
-      if (c.fd < 0) return;
-      if (revents & (POLLHUP | POLLERR)) c.closing = true; // gone: answer what it sent completely, then close
-    }
-    // Until the replies back up (the client is slow to read) or no complete request is left.
-    while (true) {
-      answerLines(c, now);
-      flush(c);
-      if (c.fd < 0) return;
-      if (c.pendingBytes() > 0 || c.in.find('\n') == std::string::npos) break;
-    }
-    if (c.closing && c.pendingBytes() == 0) closeClient(c);
-  }
-
-  void readFrom(Client &c) {
-    char buf[4096];
-    size_t total = 0;
-    while (total < kMaxReadPerRoundBytes) {
-      const ssize_t n = ::recv(c.fd, buf, sizeof buf, MSG_DONTWAIT);
-      if (n > 0) {
-        total += static_cast<size_t>(n);
-        if (c.discarding) {
-          const void *nl = std::memchr(buf, '\n', static_cast<size_t>(n));
-          if (!nl) continue;
-          c.discarding = false;
-          const auto rest = static_cast<const char *>(nl) + 1;
-          c.in.append(rest, static_cast<size_t>(buf + n - rest));
-        } else {
-          c.in.append(buf, static_cast<size_t>(n));
-        }
-        if (c.in.size() > 2 * ControlServer::kMaxRequestBytes && c.in.find('\n') == std::string::npos) break;
-      } else if (n == 0) {
-        c.closing = true;
-        return;
-      } else if (errno == EINTR) {
-        continue;
-      } else if (errno == EAGAIN || errno == EWOULDBLOCK) {
-        return;
-      } else {
-        closeClient(c);
-        return;
-      }
-    }
-  }
-
-  // Answers complete lines while the client takes its replies. A partial line stays in c.in; one that
-  // can no longer become a valid request is answered now and the rest of it dropped as it arrives.
-  void answerLines(Client &c, Clock::time_point now) {
-    size_t begin = 0;
-    while (c.pendingBytes() < kMaxPendingReplyBytes) {
-      const size_t nl = c.in.find('\n', begin);
-      const size_t lineEnd = nl == std::string::npos ? c.in.size() : nl;
-      if (lineEnd - begin > ControlServer::kMaxRequestBytes) {
-        const auto message = fmt::format("request longer than {} bytes; {}", ControlServer::kMaxRequestBytes, kExpected);
-        reply(c, errorReply(message), now);
-        s_.badRequests_.fetch_add(1, std::memory_order_relaxed);
-        if (nl == std::string::npos) {
-          c.discarding = true;
-          begin = c.in.size();
-          break;
-        }
-        begin = nl + 1;
-        continue;
-      }
-      if (nl == std::string::npos) break;
-      bool badRequest = false;
-      reply(c, answerRequest(s_.handler_, std::string_view(c.in).substr(begin, nl - begin), &badRequest), now);
-      if (badRequest) s_.badRequests_.fetch_add(1, std::memory_order_relaxed);
-      begin = nl + 1;
-    }
-    c.in.erase(0, begin);
-  }
-
-  void reply(Client &c, const std::string &line, Clock::time_point now) {
-    c.out += line;
-    c.out += '\n';
-    c.deadline = now + s_.options_.idleTimeout;
+  void reply(net::SocketClient &c, const std::string &line) {
+    c.send(line);
+    c.send("\n");
     s_.requests_.fetch_add(1, std::memory_order_relaxed);
   }
 
-  void flush(Client &c) {
-    while (c.fd >= 0 && c.pendingBytes() > 0) {
-      const ssize_t n = ::send(c.fd, c.out.data() + c.outSent, c.pendingBytes(), MSG_DONTWAIT | MSG_NOSIGNAL);
-      if (n > 0) {
-        c.outSent += static_cast<size_t>(n);
-      } else if (n < 0 && errno == EINTR) {
-        continue;
-      } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
-        return;
-      } else {
-        closeClient(c); // EPIPE, ECONNRESET: the client is gone
-        return;
-      }
-    }
-    c.out.clear();
-    c.outSent = 0;
-  }
-
-  void expire(Client &c) {
-    s_.clientsTimedOut_.fetch_add(1, std::memory_order_relaxed);
-    if (!c.closing && c.pendingBytes() == 0) { // a best-effort word to a person typing into socat
-      const std::string line =
-          errorReply(fmt::format("no complete request for {} ms; closing", s_.options_.idleTimeout.count())) + "\n";
-      (void)::send(c.fd, line.data(), line.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
-    }
-    closeClient(c);
-  }
-
-  void acceptAll(Clock::time_point now) {
-    for (int k = 0; k < kMaxAcceptsPerRound; ++k) {
-      const int fd = ::accept4(s_.listenFd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
-      if (fd < 0) {
-        if (errno == EINTR || errno == ECONNABORTED) continue;
-        if (errno == EAGAIN || errno == EWOULDBLOCK) return;
-        spdlog::warn("control: accept: {}; not accepting for {} ms", errnoText(errno), kAcceptBackoff.count());
-        acceptPausedUntil_ = now + kAcceptBackoff;
-        return;
-      }
-      if (clients_.size() >= s_.options_.maxClients) {
-        refuse(fd);
-        continue;
-      }
-      Client &c = clients_.emplace_back();
-      c.fd = fd;
-      c.deadline = now + s_.options_.idleTimeout;
-      s_.clientsAccepted_.fetch_add(1, std::memory_order_relaxed);
-    }
-  }
-
-  void refuse(int fd) {
-    s_.clientsRefused_.fetch_add(1, std::memory_order_relaxed);
-    spdlog::warn("control: refusing a client: {} already connected", s_.options_.maxClients);
-    const std::string line =
-        errorReply(fmt::format("too many control clients ({} connected); try again later", s_.options_.maxClients)) +
-        "\n";
-    (void)::send(fd, line.data(), line.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
-    closeDraining(fd);
-  }
-
-  void closeClient(Client &c) {
-    if (c.fd < 0) return;
-    closeDraining(c.fd);
-    c.fd = -1;
-  }
-
-  // Closing a unix socket with unread bytes makes the peer's next read fail with ECONNRESET instead of
-  // EOF; reading what is there first lets a client that spoke too early still see a clean end.
-  static void closeDraining(int fd) {
-    char buf[1024];
-    for (int k = 0; k < 4 && ::recv(fd, buf, sizeof buf, MSG_DONTWAIT) > 0; ++k) {
-    }
-    ::close(fd);
-  }
-
   ControlServer &s_;
-  std::vector<Client> clients_;
-  std::vector<pollfd> fds_;
-  Clock::time_point acceptPausedUntil_{};
+  std::vector<bool> discarding_; // per client slot: inside an over-long line, dropping bytes up to its '\n'
 };
 
 ControlServer::ControlServer(ControlHandler &handler, ControlServerOptions options)
-    : handler_(handler), options_(std::move(options)) {}
+    : handler_(handler), options_(std::move(options)), protocol_(std::make_unique<Protocol>(*this)),
+      sockets_(std::make_unique<net::SocketServer>(*protocol_, socketOptions(options_))) {}
 
 ControlServer::~ControlServer() { stop(); }
+
+bool ControlServer::running() const { return sockets_->running(); }
 
 void ControlServer::start() {
   if (running()) return;
@@ -433,16 +256,15 @@ void ControlServer::start() {
     spdlog::info("control: replaced the stale socket {}", path);
   }
 
+  int listenFd = -1;
   auto fail = [&](const std::string &what, int err, bool bound) -> ControlError {
     if (bound) ::unlink(path.c_str());
-    if (listenFd_ >= 0) ::close(listenFd_);
-    if (wakeFd_ >= 0) ::close(wakeFd_);
-    listenFd_ = wakeFd_ = -1;
+    if (listenFd >= 0) ::close(listenFd);
     return ControlError(fmt::format("control socket {}: {}: {}", path, what, errnoText(err)));
   };
-  listenFd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
-  if (listenFd_ < 0) throw fail("socket", errno, false);
-  if (::bind(listenFd_, reinterpret_cast<const sockaddr *>(&addr), sizeof addr) != 0) {
+  listenFd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+  if (listenFd < 0) throw fail("socket", errno, false);
+  if (::bind(listenFd, reinterpret_cast<const sockaddr *>(&addr), sizeof addr) != 0) {
     if (errno == EADDRINUSE) { // another icid created it since the check above
       fail("bind", errno, false);
       throw ControlError(fmt::format("control socket {} is in use by another icid", path));
@@ -454,34 +276,22 @@ void ControlServer::start() {
   if (::stat(path.c_str(), &st) != 0) throw fail("stat", errno, true);
   socketDev_ = st.st_dev;
   socketIno_ = st.st_ino;
-  if (::listen(listenFd_, SOMAXCONN) != 0) throw fail("listen", errno, true);
-  wakeFd_ = ::eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
-  if (wakeFd_ < 0) throw fail("eventfd", errno, true);
+  if (::listen(listenFd, SOMAXCONN) != 0) throw fail("listen", errno, true);
 
-  clientsAccepted_ = clientsRefused_ = clientsTimedOut_ = requests_ = badRequests_ = 0;
-  thread_ = std::thread([this] {
-    pthread_setname_np(pthread_self(), "ici-control"); // shown by top -H, ps -L
-    Loop(*this).run();
-  });
+  requests_ = badRequests_ = 0;
+  try {
+    sockets_->start(listenFd); // owns listenFd from here on, also when it throws
+  } catch (const std::system_error &e) {
+    ::unlink(path.c_str());
+    throw ControlError(fmt::format("control socket {}: {}", path, e.what()));
+  }
+  listening_ = true;
   spdlog::info("control: listening on {}", path);
 }
 
 void ControlServer::stop() {
-  if (thread_.joinable()) {
-    const uint64_t one = 1;
-    while (::write(wakeFd_, &one, sizeof one) < 0 && errno == EINTR) {
-    }
-    thread_.join();
-  }
-  if (listenFd_ >= 0) {
-    removeSocketFile();
-    ::close(listenFd_);
-    listenFd_ = -1;
-  }
-  if (wakeFd_ >= 0) {
-    ::close(wakeFd_);
-    wakeFd_ = -1;
-  }
+  sockets_->stop();
+  if (std::exchange(listening_, false)) removeSocketFile();
 }
 
 void ControlServer::removeSocketFile() {
@@ -493,9 +303,10 @@ void ControlServer::removeSocketFile() {
 
 ControlServerStats ControlServer::stats() const {
   ControlServerStats s;
-  s.clientsAccepted = clientsAccepted_.load(std::memory_order_relaxed);
-  s.clientsRefused = clientsRefused_.load(std::memory_order_relaxed);
-  s.clientsTimedOut = clientsTimedOut_.load(std::memory_order_relaxed);
+  const net::SocketServerStats n = sockets_->stats();
+  s.clientsAccepted = n.accepted;
+  s.clientsRefused = n.refused;
+  s.clientsTimedOut = n.timedOut;
   s.requests = requests_.load(std::memory_order_relaxed);
   s.badRequests = badRequests_.load(std::memory_order_relaxed);
   return s;

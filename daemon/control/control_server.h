@@ -23,8 +23,10 @@
 // and is closed. Requests of one client are answered in order; clients never wait on each other.
 //
 // Threading. ControlServer is thread-bound to its owner (start(), stop(), the destructor); it runs one
-// thread of its own, which calls the ControlHandler. stats() is thread-safe. The server is off the frame
-// path: it allocates per request (strings), and nothing on it waits for a frame or a frame for it.
+// thread of its own (the socket server's, drivers/net/socket_server.h, which owns the sockets, the
+// timeouts and the per-round budget), which calls the ControlHandler. stats() is thread-safe. The server
+// is off the frame path: it allocates per request (strings), and nothing on it waits for a frame or a
+// frame for it.
 
 #include <sys/types.h>
 
@@ -32,14 +34,18 @@
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
-#include <thread>
 #include <utility>
 
 namespace ici {
+
+namespace net {
+class SocketServer;
+}
 
 // What a command came to. error says why it was rejected, in words, without the command name (the
 // server prefixes it: "already scanning (state scanning)" → "start: already scanning (state scanning)").
@@ -114,29 +120,26 @@ public:
   // Closes every client, joins the thread and removes the socket file. Idempotent; returns promptly.
   void stop();
 
-  [[nodiscard]] bool running() const { return thread_.joinable(); }
+  [[nodiscard]] bool running() const;
   [[nodiscard]] const std::filesystem::path &socketPath() const { return options_.socketPath; }
   [[nodiscard]] ControlServerStats stats() const;
 
 private:
-  struct Client;
-  class Loop;
+  class Protocol; // the line protocol, plugged into the socket server
 
   void removeSocketFile();
 
   ControlHandler &handler_;
   ControlServerOptions options_;
-  int listenFd_ = -1;
-  int wakeFd_ = -1; // eventfd: stop() writes it to end the thread's poll()
-  dev_t socketDev_ = 0; // identity of the socket file we created, so stop() removes only our own
+  bool listening_ = false; // start() created the socket file, so stop() removes it
+  dev_t socketDev_ = 0;    // identity of the socket file we created, so stop() removes only our own
   ino_t socketIno_ = 0;
-  std::thread thread_;
 
-  std::atomic<uint64_t> clientsAccepted_{0};
-  std::atomic<uint64_t> clientsRefused_{0};
-  std::atomic<uint64_t> clientsTimedOut_{0};
   std::atomic<uint64_t> requests_{0};
   std::atomic<uint64_t> badRequests_{0};
+  // The poll loop, its thread and the clients' counters (drivers/net/socket_server.h).
+  std::unique_ptr<Protocol> protocol_;
+  std::unique_ptr<net::SocketServer> sockets_;
 };
 
 // Answers one request line (without its '\n') by calling the handler: the protocol above, without the

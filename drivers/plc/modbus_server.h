@@ -41,8 +41,9 @@
 // addresses / CIDRs limits who may connect; others are accepted and closed.
 //
 // Threading. ModbusServer is thread-bound to its owner (start(), stop(), the destructor); it runs one
-// thread of its own, which calls the PlcHandler. stats() and port() are thread-safe. The server is off
-// the frame path; it allocates nothing per request once clients are connected.
+// thread of its own (the socket server's, drivers/net/socket_server.h, which owns the sockets, the
+// timeouts and the per-round budget), which calls the PlcHandler. stats() and port() are thread-safe.
+// The server is off the frame path; it allocates nothing per request once clients are connected.
 
 #include <array>
 #include <atomic>
@@ -52,14 +53,18 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <memory>
 #include <string_view>
-#include <thread>
 #include <utility>
 #include <vector>
 
 #include "config/schema.h"
 
 namespace ici {
+
+namespace net {
+class SocketServer;
+}
 
 namespace modbus_map {
 constexpr uint16_t kHoldingCommand = 0;
@@ -255,30 +260,26 @@ public:
   // Closes every client and joins the thread. Idempotent; returns promptly.
   void stop();
 
-  [[nodiscard]] bool running() const { return thread_.joinable(); }
+  [[nodiscard]] bool running() const;
   [[nodiscard]] int port() const { return port_.load(std::memory_order_relaxed); } // the bound port
   [[nodiscard]] ModbusServerStats stats() const;
   // stats() as one JSON object ({"requests":..,"exceptions":{"1":..},..}) for the daemon's health.
   [[nodiscard]] std::string statsJson() const;
 
 private:
-  class Loop;
+  class Protocol; // the framing and the allowlist, plugged into the socket server
 
   PlcHandler &handler_;
   ModbusConfig config_;
   std::vector<Ipv4Net> allow_;
-  int listenFd_ = -1;
-  int wakeFd_ = -1; // eventfd: stop() writes it to end the thread's poll()
   std::atomic<int> port_{0};
-  std::thread thread_;
 
   ModbusRequestCounters requestCounters_;
-  std::atomic<uint64_t> clientsAccepted_{0};
-  std::atomic<uint64_t> clientsRefused_{0};
   std::atomic<uint64_t> clientsDenied_{0};
-  std::atomic<uint64_t> clientsTimedOut_{0};
   std::atomic<uint64_t> clientsBadFrames_{0};
-  std::atomic<uint64_t> clientsConnected_{0};
+  // The poll loop, its thread and the clients' counters (drivers/net/socket_server.h).
+  std::unique_ptr<Protocol> protocol_;
+  std::unique_ptr<net::SocketServer> sockets_;
 };
 
 } // namespace ici

@@ -26,7 +26,7 @@ configure_file(${PROJECT_SOURCE_DIR}/drivers/dds/loopback_xml.h.in
 
 set(_src ${PROJECT_SOURCE_DIR})
 # Sources two targets share, compiled once.
-add_library(ici_fuzz_common STATIC ${_src}/config/schema.cpp ${_src}/drivers/plc/modbus_server.cpp)
+add_library(ici_fuzz_common STATIC ${_src}/config/schema.cpp ${_src}/drivers/plc/modbus_request_handler.cpp)
 target_link_libraries(ici_fuzz_common PUBLIC ici_fuzz_flags yaml-cpp spdlog::spdlog PkgConfig::MODBUS Threads::Threads)
 
 # The config loaders: the generic schema, the recon config and the daemon config with the driver key
