@@ -20,8 +20,7 @@
 namespace ici {
 namespace {
 
-constexpr std::string_view kExpected =
-    "expected start [PART_ID] [recipe=R] | stop | abort | reset | status | health";
+constexpr std::string_view kExpected = "expected start [PART_ID] [recipe=R] | stop | abort | reset | status | health";
 constexpr size_t kMaxEchoBytes = 40; // of a client's word quoted back in an error
 
 net::SocketServerOptions socketOptions(const ControlServerOptions &o) {

@@ -1,11 +1,11 @@
 #include "drivers/net/socket_server.h"
 
-#include <pthread.h>
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
+#include <pthread.h>
 #include <sys/eventfd.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -237,8 +237,8 @@ private:
   void close(SocketClient &c, CloseReason why, int error) {
     if (c.fd_ < 0) return;
     // onClose may send a last word (the reason, to a person at a terminal) when nothing else is waiting.
-    const bool lastWord = c.heldBytes() == 0 && !c.peerDone_ && why != CloseReason::SendFailed &&
-                          why != CloseReason::ReadFailed;
+    const bool lastWord =
+        c.heldBytes() == 0 && !c.peerDone_ && why != CloseReason::SendFailed && why != CloseReason::ReadFailed;
     c.out_.clear();
     c.outSent_ = 0;
     try {
@@ -261,8 +261,8 @@ private:
   void closeFd(int fd) const {
     if (s_.options_.drainOnClose) {
       uint8_t buf[kDrainBytes];
-      for (int k = 0; k < kDrainReads && ::recv(fd, buf, sizeof buf, MSG_DONTWAIT) > 0; ++k) {
-      }
+      for (int k = 0; k < kDrainReads; ++k)
+        if (::recv(fd, buf, sizeof buf, MSG_DONTWAIT) <= 0) break;
     }
     ::close(fd);
   }
@@ -367,8 +367,7 @@ void SocketServer::start(int listenFd) {
 void SocketServer::stop() {
   if (thread_.joinable()) {
     const uint64_t one = 1;
-    while (::write(wakeFd_, &one, sizeof one) < 0 && errno == EINTR) {
-    }
+    while (::write(wakeFd_, &one, sizeof one) < 0 && errno == EINTR) {}
     thread_.join();
   }
   loop_.reset();

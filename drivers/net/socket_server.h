@@ -57,12 +57,12 @@ struct SocketServerLimits {
 
 // Who connected, from accept().
 struct SocketPeer {
-  static constexpr size_t kHostBytes = 16;   // "255.255.255.255" and its NUL (INET_ADDRSTRLEN)
-  static constexpr size_t kNameBytes = 24;   // host, ':', port
+  static constexpr size_t kHostBytes = 16; // "255.255.255.255" and its NUL (INET_ADDRSTRLEN)
+  static constexpr size_t kNameBytes = 24; // host, ':', port
 
-  bool inet = false;       // AF_INET; otherwise a local (AF_UNIX) peer
-  uint32_t ipv4 = 0;       // inet: host order
-  uint16_t port = 0;       // inet
+  bool inet = false;          // AF_INET; otherwise a local (AF_UNIX) peer
+  uint32_t ipv4 = 0;          // inet: host order
+  uint16_t port = 0;          // inet
   char host[kHostBytes] = {}; // inet: "a.b.c.d"; else ""
   char name[kNameBytes] = {}; // "a.b.c.d:port", or "local": names the client in the log
 };
@@ -117,6 +117,7 @@ private:
   size_t outSent_ = 0;
   std::chrono::steady_clock::time_point idleDeadline_;
   std::chrono::steady_clock::time_point requestDeadline_; // while inLen_ > 0 and requestTimeout is set
+
   bool peerDone_ = false;       // EOF read: close once the replies are out
   bool more_ = false;           // the round's request budget ran out with requests buffered
   bool closeRequested_ = false; // close() during a handler call
@@ -178,7 +179,6 @@ public:
 
   [[nodiscard]] bool running() const { return thread_.joinable(); }
   [[nodiscard]] SocketServerStats stats() const;
-  [[nodiscard]] const SocketServerLimits &limits() const { return options_.limits; }
 
 private:
   class Loop;
@@ -186,7 +186,7 @@ private:
   SocketHandler &handler_;
   SocketServerOptions options_;
   int listenFd_ = -1;
-  int wakeFd_ = -1; // eventfd: stop() writes it to end the thread's poll()
+  int wakeFd_ = -1;            // eventfd: stop() writes it to end the thread's poll()
   std::unique_ptr<Loop> loop_; // built by start(), run by thread_
   std::thread thread_;
 

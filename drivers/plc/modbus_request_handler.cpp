@@ -26,7 +26,7 @@ constexpr size_t kMbapBytes = ModbusRequestHandler::kMbapBytes;
 constexpr size_t kMaxAduBytes = ModbusRequestHandler::kMaxAduBytes;
 constexpr auto kHeartbeatPeriod = std::chrono::milliseconds(500);
 constexpr auto kTemperaturePeriod = std::chrono::seconds(1); // re-read the thermal zone at most this often
-constexpr uint16_t kMaxReadRegisters = 125; // Modbus spec quantities
+constexpr uint16_t kMaxReadRegisters = 125;                  // Modbus spec quantities
 constexpr uint16_t kMaxWriteRegisters = 123;
 
 uint16_t be16(const uint8_t *p) { return static_cast<uint16_t>((p[0] << 8) | p[1]); }
@@ -170,7 +170,8 @@ size_t ModbusRequestHandler::write(const uint8_t *adu, uint16_t address, const u
   try {
     if (hasCommand && (command < 1 || command > 4)) {
       result = PlcCommandResult::rejected(PlcResult::IllegalCommand, fmt::format("command {} is not 1..4", command));
-    } else if ((hasRecipe || (hasCommand && command == uint16_t(PlcCommand::Start))) && !handler_.recipeExists(recipe)) {
+    } else if ((hasRecipe || (hasCommand && command == uint16_t(PlcCommand::Start))) &&
+               !handler_.recipeExists(recipe)) {
       result = PlcCommandResult::rejected(PlcResult::UnknownRecipe, fmt::format("no recipe {}", recipe));
     } else if (hasCommand) {
       result = execute(static_cast<PlcCommand>(command),

@@ -33,8 +33,7 @@ net::SocketServerOptions socketOptions(const ModbusConfig &c) {
   o.threadName = "ici-modbus";
   net::SocketServerLimits &l = o.limits;
   l.maxClients = static_cast<size_t>(std::max(c.maxClients, 1)); // start() refuses less than 1
-  l.idleTimeout =
-      std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::duration<double>(c.clientTimeoutS));
+  l.idleTimeout = std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::duration<double>(c.clientTimeoutS));
   l.requestTimeout = std::chrono::milliseconds(c.requestTimeoutMs);
   // So a client pipelining requests cannot starve the others.
   l.maxRequestsPerRound = 16;
@@ -60,7 +59,8 @@ public:
 
   bool onAccept(const net::SocketPeer &peer) override {
     const auto &allow = s_.allow_;
-    if (allow.empty() || std::any_of(allow.begin(), allow.end(), [&](const Ipv4Net &n) { return n.matches(peer.ipv4); }))
+    if (allow.empty() ||
+        std::any_of(allow.begin(), allow.end(), [&](const Ipv4Net &n) { return n.matches(peer.ipv4); }))
       return true;
     s_.clientsDenied_.fetch_add(1, std::memory_order_relaxed);
     spdlog::warn("modbus: refusing {}: not in modbus.allow", peer.host);

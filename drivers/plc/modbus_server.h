@@ -49,11 +49,11 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <span>
 #include <stdexcept>
 #include <string>
-#include <memory>
 #include <string_view>
 #include <utility>
 #include <vector>

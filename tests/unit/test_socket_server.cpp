@@ -178,8 +178,7 @@ public:
   // Exactly n bytes, or fewer when the stream ends or kPatience passes.
   std::string read(size_t n) {
     const auto deadline = Clock::now() + kPatience;
-    while (buf_.size() < n && fill(deadline)) {
-    }
+    while (buf_.size() < n && fill(deadline)) {}
     std::string out = buf_.substr(0, n);
     buf_.erase(0, out.size());
     return out;
@@ -190,8 +189,7 @@ public:
   }
   // True when the server closed the connection (after whatever was still in flight), within kPatience.
   bool closedByServer() {
-    while (readLine()) {
-    }
+    while (readLine()) {}
     return eof_;
   }
   void close() {
