@@ -16,7 +16,7 @@
 namespace ici {
 
 struct IntegrateCounters {
-  uint64_t estimates = 0;  // frame estimates integrated
+  uint64_t estimates = 0; // frame estimates integrated
   uint64_t rowsClosed = 0;
   uint64_t forcedRows = 0; // rows closed early because a frame reached past the band (should stay 0)
   IntegratorCounters samples;

@@ -52,32 +52,32 @@ constexpr int kMaxSpan = 32;     // shiftable-window span: windows up to 41 (con
 struct PairMatcher::State {
   explicit State(const MatchParams &params) : params_(params) {}
 
-  void match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx,
-             const cv::Mat &prediction, int lo, int hi, PairEstimate &out);
+  void match(const cv::Mat &ref, const cv::Mat &refGradV, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction,
+             int lo, int hi, PairEstimate &out);
   void search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction, int lo, int hi);
 
   // One channel and offset of the streamed integer search: its window filters' state.
   struct CostStream {
-    int r = 0, k = 1;               // window half side; span of the shiftable-window minimum (1 = none)
-    int ringK = 0;                  // rows in the ring of key rows (a power of two)
-    std::vector<uint16_t> col16;    // vertical window sums of the difference, one padded row (paddedRow;
-    std::vector<uint32_t> col32;    // its first r border columns reflected), 16 bits where they cannot
-                                    // overflow
-    cv::Mat cost;                   // ring of key rows after the minimum's horizontal pass (t & (ringK − 1))
-    int cFirst = 0, cNext = 0;      // first key row of the band; next key row
+    int r = 0, k = 1;            // window half side; span of the shiftable-window minimum (1 = none)
+    int ringK = 0;               // rows in the ring of key rows (a power of two)
+    std::vector<uint16_t> col16; // vertical window sums of the difference, one padded row (paddedRow;
+    std::vector<uint32_t> col32; // its first r border columns reflected), 16 bits where they cannot
+                                 // overflow
+    cv::Mat cost;                // ring of key rows after the minimum's horizontal pass (t & (ringK − 1))
+    int cFirst = 0, cNext = 0;   // first key row of the band; next key row
   };
   // One row band's state of the streamed search (its streams, rings and row buffers).
   struct SearchBand {
-    std::vector<CostStream> streams;          // [channel · nOff + offset]
-    cv::Mat diffRing, okRing;                 // per offset, a ring of difference and validity rows
-    std::vector<uint8_t> rowMissing;          // per offset and row: how many pixels lack a partner
-    std::vector<int> diffNext;                // ... next row of each offset's ring
-    cv::Mat rowKey;                           // one key row before the minimum (padded)
-    std::vector<uint16_t> part16;             // partial horizontal sums of one row (windowRow9)
+    std::vector<CostStream> streams; // [channel · nOff + offset]
+    cv::Mat diffRing, okRing;        // per offset, a ring of difference and validity rows
+    std::vector<uint8_t> rowMissing; // per offset and row: how many pixels lack a partner
+    std::vector<int> diffNext;       // ... next row of each offset's ring
+    cv::Mat rowKey;                  // one key row before the minimum (padded)
+    std::vector<uint16_t> part16;    // partial horizontal sums of one row (windowRow9)
     std::vector<uint32_t> part32;
-    std::vector<int> count;                   // valid pixels per window, one row
-    cv::Mat finalRows;                        // final key rows of one block, every channel and offset
-    std::vector<const uint16_t *> finalAt16;  // ... and where each is (a ring row or finalRows)
+    std::vector<int> count;                  // valid pixels per window, one row
+    cv::Mat finalRows;                       // final key rows of one block, every channel and offset
+    std::vector<const uint16_t *> finalAt16; // ... and where each is (a ring row or finalRows)
     std::vector<const uint32_t *> finalAt32;
     std::vector<const uint16_t *> costRows16; // the final key rows of one row, per offset
     std::vector<const uint32_t *> costRows32;
@@ -107,25 +107,25 @@ struct PairMatcher::State {
   bool costVolume_ = false;
   // Fixed point: normalised intensity · qScale_ (see quantize).
   int qScale_ = 0;
-  bool qWide_ = false;                        // window sums need 32 bits
-  int qShift_ = 0, qLast_ = 0;                // floor(shift); last target row a partner can be (the row below
-                                              // it is interpolated with when the fraction is > 0)
-  cv::Mat refQ_, tgtQ_;                       // CV_16U
-  cv::Mat refOk_, tgtOk_;                     // CV_8U: finite
-  std::vector<uint8_t> refRowOk_, tgtRowOk_;  // ... in the whole row
-  cv::Mat predQ_;                             // CV_32S: the prediction rounded to whole pixels
+  bool qWide_ = false;                       // window sums need 32 bits
+  int qShift_ = 0, qLast_ = 0;               // floor(shift); last target row a partner can be (the row below
+                                             // it is interpolated with when the fraction is > 0)
+  cv::Mat refQ_, tgtQ_;                      // CV_16U
+  cv::Mat refOk_, tgtOk_;                    // CV_8U: finite
+  std::vector<uint8_t> refRowOk_, tgtRowOk_; // ... in the whole row
+  cv::Mat predQ_;                            // CV_32S: the prediction rounded to whole pixels
   std::vector<int32_t> zeroRow_;
-  std::vector<int> colReflect_;               // reflected column indices
-  std::vector<SearchBand> bands_;             // the streamed search's state, per row band
+  std::vector<int> colReflect_;   // reflected column indices
+  std::vector<SearchBand> bands_; // the streamed search's state, per row band
   int searchBands_ = 1;
-  cv::Mat diffImg_, okImg_;                   // the reference search: one offset's differences
+  cv::Mat diffImg_, okImg_; // the reference search: one offset's differences
 
   MatchParams params_;
   double noiseSigma_ = 0.0;
   // Scratch, reused between calls.
-  std::vector<float> warped_;                 // one row of the warped target
+  std::vector<float> warped_; // one row of the warped target
   cv::Mat err_, prod_, g2_, e2_, fused_;
-  std::vector<cv::Mat> hess_, resid_;         // per channel, the last iteration's Σg² and Σe² means
+  std::vector<cv::Mat> hess_, resid_; // per channel, the last iteration's Σg² and Σe² means
   std::vector<float> sample_;
   // One channel of the refinement, streamed row by row (startChannel, then channelRow for each row).
   struct Channel {
@@ -135,7 +135,7 @@ struct PairMatcher::State {
     int next = 0;                       // the next row whose sums are made
     WindowFilter prod, hess, res;       // Σ(g·e + g²·f), Σg², Σe²
     std::vector<float> rowHess, rowSol; // one row of Σg² (not the last iteration), of solutions (no choice)
-    std::vector<float> resRing, solRing, minRing, minSolRing; // the choice's rings of 2·reach + 1 rows
+    std::vector<float> resRing, solRing, minRing, minSolRing;           // the choice's rings of 2·reach + 1 rows
     [[nodiscard]] float *slot(std::vector<float> &ring, int v) const;   // row v's slot
     [[nodiscard]] float *padded(std::vector<float> &ring, int v) const; // ... aligned, with kPad border
   };
@@ -144,11 +144,11 @@ struct PairMatcher::State {
   void channelRow(int c, int v);
   std::vector<Channel> chan_;
   std::vector<const float *> rowDisp_, rowConf_; // one row of every channel's disparity and confidence
-  std::vector<std::vector<cv::Mat>> costs_; // [channel][offset]
+  std::vector<std::vector<cv::Mat>> costs_;      // [channel][offset]
   std::vector<cv::Mat> disp_, conf_;
-  std::vector<float *> dispAt_;               // per channel: the planes above by element index
+  std::vector<float *> dispAt_; // per channel: the planes above by element index
   std::vector<const float *> confAt_, hessAt_, residAt_;
-  std::vector<float> areaOf_;                 // per channel: window area (pixels)
+  std::vector<float> areaOf_; // per channel: window area (pixels)
 };
 
 void gradientV(const cv::Mat &image, cv::Mat &grad) {

@@ -205,9 +205,9 @@ ICI_SIMD_CLONES void diffRowFull(const uint16_t *__restrict a, const uint16_t *_
 }
 
 ICI_SIMD_CLONES RowMissing diffRowGather(const uint16_t *__restrict a, const uint8_t *__restrict aok,
-                                   const uint16_t *__restrict tq, const uint8_t *__restrict tok, size_t stride,
-                                   const int32_t *__restrict pq, int base, int last, uint16_t *__restrict d,
-                                   uint8_t *__restrict ok, int cols, int cap) {
+                                         const uint16_t *__restrict tq, const uint8_t *__restrict tok, size_t stride,
+                                         const int32_t *__restrict pq, int base, int last, uint16_t *__restrict d,
+                                         uint8_t *__restrict ok, int cols, int cap) {
   int found = 0;
   for (int u = 0; u < cols; ++u) {
     const int j = base + pq[u];
@@ -280,7 +280,7 @@ ICI_SIMD_CLONES int decideRow16(const uint16_t *const *cp, int nOff, int cols, c
       for (int g = 0; g < kGroup; ++g) {
         U x;
         std::memcpy(&x, cp[o] + u + g * kN, sizeof x);
-        cq[g] = at[g] == before ? x : cq[g]; // the right neighbour of the best so far
+        cq[g] = at[g] == before ? x : cq[g];   // the right neighbour of the best so far
         const U m = x < best[g] ? x : best[g]; // (an unsigned minimum)
         const S stays = m == best[g];
         cm[g] = stays ? cm[g] : prev[g];

@@ -41,13 +41,12 @@ template <class T> T *paddedRow(std::vector<T> &buf) {
 // One row of State::quantize: aq = a · scale and bq = (b0 interpolated towards b1 by t) · scale,
 // rounded, with ak, bk = 1 where finite (and 0 in aq, bq elsewhere); ak, bk may be null (not written).
 // Returns bit 0: all of a finite, bit 1: all of b.
-int quantizeRow(const float *__restrict a, const float *__restrict b0, const float *__restrict b1, float t,
-                float scale, uint16_t *__restrict aq, uint16_t *__restrict bq, uint8_t *__restrict ak,
-                uint8_t *__restrict bk, int cols);
+int quantizeRow(const float *__restrict a, const float *__restrict b0, const float *__restrict b1, float t, float scale,
+                uint16_t *__restrict aq, uint16_t *__restrict bq, uint8_t *__restrict ak, uint8_t *__restrict bk,
+                int cols);
 
 // d[u] = min(|a[u] − b[u]|, cap): every pixel has a partner.
-void diffRowFull(const uint16_t *__restrict a, const uint16_t *__restrict b, uint16_t *__restrict d, int cols,
-                 int cap);
+void diffRowFull(const uint16_t *__restrict a, const uint16_t *__restrict b, uint16_t *__restrict d, int cols, int cap);
 
 // How many pixels of a difference row lack a partner.
 enum RowMissing : uint8_t { kNoneMissing = 0, kSomeMissing = 1, kAllMissing = 2 };
@@ -55,8 +54,8 @@ enum RowMissing : uint8_t { kNoneMissing = 0, kSomeMissing = 1, kAllMissing = 2 
 // Per-pixel partner rows: row base + pq[u] of the target (valid when in [0, last] and both pixels are
 // finite). d = 0 and ok = 0 where there is no partner; returns how many pixels have none.
 RowMissing diffRowGather(const uint16_t *__restrict a, const uint8_t *__restrict aok, const uint16_t *__restrict tq,
-                         const uint8_t *__restrict tok, size_t stride, const int32_t *__restrict pq, int base,
-                         int last, uint16_t *__restrict d, uint8_t *__restrict ok, int cols, int cap);
+                         const uint8_t *__restrict tok, size_t stride, const int32_t *__restrict pq, int base, int last,
+                         uint16_t *__restrict d, uint8_t *__restrict ok, int cols, int cap);
 
 // col[u] += add[u] (vertical window sums, modulo 2^bits).
 void columnAdd16(uint16_t *col, const uint16_t *add, int cols);
@@ -113,9 +112,9 @@ inline void streamRowOf(uint32_t *col, const uint16_t *add, const uint16_t *sub,
 // the lowest key and its offset (the first, on ties), the parabola through it and its neighbours, and the
 // lowest key more than one offset away (distinctiveness); disparity into dp, confidence into qp.
 struct Decision {
-  int lo;               // offset of cp[0]
-  float minDistinct;    // (c2 − c1)/c2 below this → confidence 0
-  float distinctRange;  // ... and full confidence this far above it
+  int lo;              // offset of cp[0]
+  float minDistinct;   // (c2 − c1)/c2 below this → confidence 0
+  float distinctRange; // ... and full confidence this far above it
 };
 // Columns [from, cols) one by one (Key: uint16_t or uint32_t).
 template <class Key>
@@ -138,8 +137,8 @@ void warpRow(const float *__restrict col, size_t stride, int rows, int cols, flo
 // target b and the reference's gradient g: the residual e = a − b (NaN where b is), and the terms of the
 // normal equations g·e + g²·f, g² and the residual energy e² (where b is NaN: 0, 0 and the largest energy).
 void linearizeRow(const float *__restrict a, const float *__restrict b, const float *__restrict g,
-                  const float *__restrict f, int cols, float *__restrict e, float *__restrict pr,
-                  float *__restrict gg, float *__restrict ee);
+                  const float *__restrict f, int cols, float *__restrict e, float *__restrict pr, float *__restrict gg,
+                  float *__restrict ee);
 
 // The refinement's update of one pixel from the solution q of its chosen window (kNoSolution: that
 // window's Σg² ≤ 1e-12) and its own current estimate f: q, else f, clamped to f ± 0.5; NaN where the
@@ -178,7 +177,6 @@ struct FusionInputs {
   int nCh;
   float var2, agreePx;
 };
-void fuseEstimate(const FusionInputs &in, size_t n, float *__restrict od, float *__restrict oc,
-                  float *__restrict os);
+void fuseEstimate(const FusionInputs &in, size_t n, float *__restrict od, float *__restrict oc, float *__restrict os);
 
 } // namespace ici::matcher_kernels

@@ -92,7 +92,8 @@ void placeBands(ReconSetup &s, double ordinalPx) {
     throw ReconError(fmt::format(
         "match.oversampling {}: each object point must be in the band of {} frames of its light, which at "
         "the scan's step of {:.1f} px per same-light frame needs {:.0f} of the field of view's {} rows (plus "
-        "{} rows of overlap and context): lower match.oversampling, or the transport step (speed ÷ frame rate ÷ lights)",
+        "{} rows of overlap and context): lower match.oversampling, or the transport step (speed ÷ frame rate ÷ "
+        "lights)",
         g.oversampling, g.oversampling, ordinalPx, bandPx, rows, 2 * (g.overlapRows + g.contextRows)));
   // Rows read: the band (up to twice its nominal height: a dropped frame or a slow step), its context, and
   // the partners' rows at up to 1.25 × the nominal baseline and the largest disparity searched. Rows

@@ -30,8 +30,8 @@ constexpr int kFillRadius = 12; // cells the occlusion fill searches on each sid
 //
 // Reads at most kFillRadius rows away, so a region with that many rows of context beyond the rows
 // whose result is kept gives the same answer as the whole map. f0, w0, filled: scratch.
-void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, double jump,
-                   const Optics &optics, const StreamGrid &grid, double unitMm) {
+void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, double jump, const Optics &optics,
+                   const StreamGrid &grid, double unitMm) {
   constexpr float kKnown = 0.2f;       // confidence that counts as measured
   constexpr float kFillWeight = 0.02f; // weak: the regulariser may still move it
   const int rows = f.rows;

@@ -28,11 +28,11 @@ namespace ici {
 struct Tile {
   int64_t tileRow = 0; // in the order tiles become final (row j / tile side)
   int tileCol = 0;
-  Grid grid;           // origin, pitch and size of this tile
-  cv::Mat height;      // CV_32F mm, NaN where unknown
-  cv::Mat confidence;  // CV_32F [0, 1]
-  cv::Mat texture;     // CV_8U
-  cv::Mat normals;     // CV_32FC3 or empty
+  Grid grid;                        // origin, pitch and size of this tile
+  cv::Mat height;                   // CV_32F mm, NaN where unknown
+  cv::Mat confidence;               // CV_32F [0, 1]
+  cv::Mat texture;                  // CV_8U
+  cv::Mat normals;                  // CV_32FC3 or empty
   std::vector<cv::Mat> lightHeight; // CV_32F per light
   std::vector<cv::Mat> lightConf;
 };

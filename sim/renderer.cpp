@@ -28,8 +28,7 @@ template <typename Fn> void Renderer::parallelRows(int rows, int threads, Fn &&f
 }
 
 Renderer::Renderer(const SimSpec &spec, double transportMinMm, double transportMaxMm)
-    : spec_(spec),
-      scene_(spec.scene, spec.texture, spec.featureRegion, spec.optics.pixelPitchMm, spec.seed),
+    : spec_(spec), scene_(spec.scene, spec.texture, spec.featureRegion, spec.optics.pixelPitchMm, spec.seed),
       transportMinMm_(std::min(transportMinMm, transportMaxMm)),
       transportMaxMm_(std::max(transportMinMm, transportMaxMm)) {
   if (spec_.lights.empty()) throw SpecError("lights: at least one light is needed");
@@ -327,8 +326,10 @@ void Renderer::renderFrameRows(double transportMm, int light, int64_t frameIndex
         e += std::sqrt(std::max(e, 0.0)) * gaussianOf(key, 2 * pix) + sm.readNoiseE * gaussianOf(key, 2 * pix + 1);
       }
       const double dn = std::clamp(std::round(e * gain), 0.0, maxDn);
-      if (wide) out.ptr<uint16_t>(v)[u] = static_cast<uint16_t>(dn);
-      else out.ptr<uint8_t>(v)[u] = static_cast<uint8_t>(dn);
+      if (wide)
+        out.ptr<uint16_t>(v)[u] = static_cast<uint16_t>(dn);
+      else
+        out.ptr<uint8_t>(v)[u] = static_cast<uint8_t>(dn);
     }
   }
 }

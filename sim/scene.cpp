@@ -28,8 +28,8 @@ Scene::Scene(const SceneSpec &scene, const TextureSpec &texture, const RectMm &f
     : scene_(scene), texture_(texture), region_(featureRegion), pitchMm_(pixelPitchMm),
       albedoNoise_(hashOf(seed, 0xA1BED0)), reliefNoise_(hashOf(seed, 0x4E11EF)) {
   static const std::pair<const char *, Kind> kKinds[] = {{"flat", Kind::kFlat},     {"pyramid", Kind::kPyramid},
-                                                        {"steps", Kind::kSteps},   {"sphere", Kind::kSphere},
-                                                        {"relief", Kind::kRelief}, {"heightmap", Kind::kHeightmap}};
+                                                         {"steps", Kind::kSteps},   {"sphere", Kind::kSphere},
+                                                         {"relief", Kind::kRelief}, {"heightmap", Kind::kHeightmap}};
   bool known = false;
   for (const auto &[name, kind] : kKinds)
     if (scene_.type == name) kind_ = kind, known = true;
@@ -45,14 +45,15 @@ Scene::Scene(const SceneSpec &scene, const TextureSpec &texture, const RectMm &f
   if (kind_ == Kind::kHeightmap) {
     cv::Mat img = cv::imread(scene_.heightmapFile, cv::IMREAD_UNCHANGED);
     if (img.empty()) throw SpecError("scene.file: cannot read image '" + scene_.heightmapFile + "'");
-    if (img.channels() == 3) cv::cvtColor(img, img, cv::COLOR_BGR2GRAY);
-    else if (img.channels() == 4) cv::cvtColor(img, img, cv::COLOR_BGRA2GRAY);
+    if (img.channels() == 3)
+      cv::cvtColor(img, img, cv::COLOR_BGR2GRAY);
+    else if (img.channels() == 4)
+      cv::cvtColor(img, img, cv::COLOR_BGRA2GRAY);
     const double full = img.depth() == CV_8U ? 255.0 : img.depth() == CV_16U ? 65535.0 : 1.0;
     img.convertTo(heightmap_, CV_32F, 1.0 / full);
-    heightmapPitchMm_ = scene_.heightmapPitchMm > 0.0
-                            ? scene_.heightmapPitchMm
-                            : std::min((region_.x1 - region_.x0) / heightmap_.cols,
-                                       (region_.y1 - region_.y0) / heightmap_.rows);
+    heightmapPitchMm_ = scene_.heightmapPitchMm > 0.0 ? scene_.heightmapPitchMm
+                                                      : std::min((region_.x1 - region_.x0) / heightmap_.cols,
+                                                                 (region_.y1 - region_.y0) / heightmap_.rows);
   }
   if (kind_ == Kind::kSphere) {
     const double a = scene_.sizeMm / 2.0;

@@ -58,9 +58,7 @@ struct PresetDef {
 };
 
 std::string sceneFlat(double) { return "scene: {type: flat}\n"; }
-std::string scenePyramid(double k) {
-  return "scene: {type: pyramid, height_mm: 0.4, size_mm: " + fmt(2.0 * k) + "}\n";
-}
+std::string scenePyramid(double k) { return "scene: {type: pyramid, height_mm: 0.4, size_mm: " + fmt(2.0 * k) + "}\n"; }
 std::string sceneRelief(double k) {
   return "texture: {contrast: 0.08}\nscene: {type: relief, height_mm: 0.15, wavelength_px: " + fmt(24.0 * k) + "}\n";
 }
@@ -77,19 +75,18 @@ std::string sceneTrenches(double k) {
   // Deep, narrow trenches shadow their floors from every light at 60° elevation; a microscope's
   // scattered light keeps them textured, hence more ambient.
   return "render: {ambient: 0.25}\n"
-         "scene: {type: steps, steps: {heights_mm: [-0.025, -0.1, -0.05], width_px: " + fmt(26.0 * k) +
-         ", length_px: " + fmt(180.0 * k) + ", gap_px: " + fmt(8.0 * k) + "}}\n";
+         "scene: {type: steps, steps: {heights_mm: [-0.025, -0.1, -0.05], width_px: " +
+         fmt(26.0 * k) + ", length_px: " + fmt(180.0 * k) + ", gap_px: " + fmt(8.0 * k) + "}}\n";
 }
 
 const PresetDef kPresets[] = {
     {"ei-flat", "EI 2021 geometry, textured flat plate at h = 0", &kEi, sceneFlat},
     {"ei-pyramid", "EI 2021 geometry, 0.4 mm pyramid on a textured plate", &kEi, scenePyramid},
     {"ei-relief", "EI 2021 geometry, 0.15 mm embossed relief on a weakly textured plate", &kEi, sceneRelief},
-    {"ei-sphere-jitter", "EI 2021 geometry, sphere cap on a tilted plane, ±15% speed jitter, 2% dropped frames",
-     &kEi, sceneSphere},
+    {"ei-sphere-jitter", "EI 2021 geometry, sphere cap on a tilted plane, ±15% speed jitter, 2% dropped frames", &kEi,
+     sceneSphere},
     {"ei-steps", "EI 2021 geometry, steps 50/200 µm and a 100 µm trench", &kEi, sceneEiSteps},
-    {"sensors-trenches", "Sensors 2022 hypercentric microscope, trenches 25/100/50 µm deep", &kSensors,
-     sceneTrenches},
+    {"sensors-trenches", "Sensors 2022 hypercentric microscope, trenches 25/100/50 µm deep", &kSensors, sceneTrenches},
 };
 
 const PresetDef *findPreset(const std::string &name, bool &full) {
@@ -113,8 +110,10 @@ YAML::Node mergeNodes(const YAML::Node &base, const YAML::Node &over) {
   YAML::Node out = YAML::Clone(base);
   for (const auto &kv : over) {
     const auto key = kv.first.as<std::string>();
-    if (out[key]) out[key] = mergeNodes(out[key], kv.second);
-    else out[key] = YAML::Clone(kv.second);
+    if (out[key])
+      out[key] = mergeNodes(out[key], kv.second);
+    else
+      out[key] = YAML::Clone(kv.second);
   }
   return out;
 }
@@ -132,8 +131,7 @@ YAML::Node loadYaml(const std::string &text, const std::string &what) {
 
 void applyOverride(YAML::Node &root, const std::string &assignment) {
   const auto eq = assignment.find('=');
-  if (eq == std::string::npos || eq == 0)
-    throw SpecError("--set " + assignment + ": expected key.path=value");
+  if (eq == std::string::npos || eq == 0) throw SpecError("--set " + assignment + ": expected key.path=value");
   const std::string path = assignment.substr(0, eq);
   YAML::Node value;
   try {
@@ -399,7 +397,8 @@ SimSpec parseSpec(const YAML::Node &root) {
     const double total = heights.size() * widthMm + (heights.size() - 1) * gapMm;
     for (size_t i = 0; i < heights.size(); ++i) {
       const double x0 = sc.centerMm.x - total / 2.0 + i * (widthMm + gapMm);
-      sc.steps.push_back({stepName(heights[i]), heights[i],
+      sc.steps.push_back({stepName(heights[i]),
+                          heights[i],
                           {x0, sc.centerMm.y - lengthMm / 2.0, x0 + widthMm, sc.centerMm.y + lengthMm / 2.0}});
     }
   }
@@ -413,7 +412,8 @@ SimSpec parseSpec(const YAML::Node &root) {
       step.name = f.str("name", stepName(step.heightMm));
       const auto r = f.numbers("rect_mm", 4, 4);
       if (r.empty() || !(r[2] > r[0] && r[3] > r[1]))
-        throw SpecError("scene.features[" + std::to_string(i) + "].rect_mm: expected [x0, y0, x1, y1] with x1 > x0, y1 > y0");
+        throw SpecError("scene.features[" + std::to_string(i) +
+                        "].rect_mm: expected [x0, y0, x1, y1] with x1 > x0, y1 > y0");
       step.rect = {r[0], r[1], r[2], r[3]};
       f.finish();
       sc.steps.push_back(step);
@@ -443,7 +443,8 @@ ScanInfo SimSpec::scanInfo() const {
 std::vector<std::pair<std::string, std::string>> presetList() {
   std::vector<std::pair<std::string, std::string>> out;
   for (const auto &p : kPresets) out.emplace_back(p.name, std::string(p.description) + " (320x240)");
-  for (const auto &p : kPresets) out.emplace_back(std::string(p.name) + "-full", std::string(p.description) + " (2320x1728)");
+  for (const auto &p : kPresets)
+    out.emplace_back(std::string(p.name) + "-full", std::string(p.description) + " (2320x1728)");
   return out;
 }
 

@@ -63,9 +63,9 @@ struct TransportSpec {
 };
 
 struct RenderSpec {
-  int supersample = 2;        // s×s samples per pixel
+  int supersample = 2;            // s×s samples per pixel
   double finePitchPx = 1.0 / 3.0; // object raster pitch in camera pixels
-  double ambient = 0.15;      // radiance fraction that does not depend on the light direction
+  double ambient = 0.15;          // radiance fraction that does not depend on the light direction
   bool shadows = true;
   int threads = 2;
 };
@@ -87,11 +87,11 @@ struct StepFeature {
 struct SceneSpec {
   std::string type = "flat"; // flat | pyramid | steps | sphere | relief | heightmap
   double plateHeightMm = 0.0;
-  double plateTiltX = 0.0; // dH/dX
-  double plateTiltY = 0.0; // dH/dY
-  Point2 centerMm;         // centre of the feature (pyramid, sphere, heightmap)
-  double heightMm = 0.4;   // pyramid / sphere cap height, relief amplitude, heightmap: height at gray 1
-  double sizeMm = 2.0;     // pyramid base side, sphere cap base diameter
+  double plateTiltX = 0.0;    // dH/dX
+  double plateTiltY = 0.0;    // dH/dY
+  Point2 centerMm;            // centre of the feature (pyramid, sphere, heightmap)
+  double heightMm = 0.4;      // pyramid / sphere cap height, relief amplitude, heightmap: height at gray 1
+  double sizeMm = 2.0;        // pyramid base side, sphere cap base diameter
   double wavelengthPx = 24.0; // relief feature wavelength
   std::vector<StepFeature> steps;
   std::string heightmapFile;

@@ -91,8 +91,8 @@ void writeTruth(const std::filesystem::path &scanDir, const SimSpec &spec, const
   std::ostringstream y;
   const Grid &g = truth.grid;
   y << "# Ground truth of a simulated scan (ici-sim). Pixel (j, i) centre at (X0 + j q, Y0 + i q).\n"
-    << "grid: {origin_mm: [" << num(g.x0Mm) << ", " << num(g.y0Mm) << "], pitch_mm: " << num(g.pitchMm)
-    << ", size: [" << g.width << ", " << g.height << "]}\n"
+    << "grid: {origin_mm: [" << num(g.x0Mm) << ", " << num(g.y0Mm) << "], pitch_mm: " << num(g.pitchMm) << ", size: ["
+    << g.width << ", " << g.height << "]}\n"
     << "scene: " << spec.scene.type << "\n"
     << "name: " << spec.name << "\n"
     << "seed: " << spec.seed << "\n"

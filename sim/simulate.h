@@ -11,8 +11,8 @@
 #include <opencv2/core.hpp>
 
 #include "core/geometry.h"
-#include "sim/schedule.h"
 #include "sim/scene.h"
+#include "sim/schedule.h"
 #include "sim/sim_spec.h"
 
 namespace ici::sim {
@@ -20,13 +20,13 @@ namespace ici::sim {
 // A step or trench as ici-eval measures it: depth = median(reference) − median(floor) of the height.
 struct StepTruth {
   std::string name;
-  double depthMm = 0.0; // > 0 for a trench, < 0 for a raised step
-  RectMm floor;         // inside the feature, shrunk away from the walls (and from parallax-hidden strips)
+  double depthMm = 0.0;          // > 0 for a trench, < 0 for a raised step
+  RectMm floor;                  // inside the feature, shrunk away from the walls (and from parallax-hidden strips)
   std::vector<RectMm> reference; // plate beside the feature, clear of its walls
 };
 
 struct Truth {
-  Grid grid; // pitch p, covering the object region that any frame sees at h = 0
+  Grid grid;      // pitch p, covering the object region that any frame sees at h = 0
   cv::Mat height; // CV_32FC1, mm
   cv::Mat albedo; // CV_32FC1
   double minHeightMm = 0.0;

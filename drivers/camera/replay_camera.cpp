@@ -9,8 +9,8 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "core/io/scan_io.h"
 #include "core/clock.h"
+#include "core/io/scan_io.h"
 #include "core/recon_setup.h"
 
 namespace ici {

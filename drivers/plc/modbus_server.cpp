@@ -161,6 +161,13 @@ void ModbusServer::start() {
 
 void ModbusServer::stop() { sockets_->stop(); }
 
+DeviceHealth ModbusServer::deviceHealth() const {
+  if (!running()) return {false, "modbus: not serving"};
+  const ModbusServerStats s = stats();
+  return {true, "modbus " + config_.bind + ":" + std::to_string(port()) + ": " + std::to_string(s.clientsConnected) +
+                    " client(s), " + std::to_string(s.requests) + " requests"};
+}
+
 ModbusServerStats ModbusServer::stats() const {
   ModbusServerStats s;
   const ModbusRequestCounters &r = requestCounters_;

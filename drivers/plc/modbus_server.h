@@ -59,6 +59,7 @@
 #include <vector>
 
 #include "config/schema.h"
+#include "drivers/device.h"
 
 namespace ici {
 
@@ -246,19 +247,20 @@ private:
   uint16_t temperature_ = modbus_map::kTemperatureUnknown;
 };
 
-class ModbusServer {
+// The Device lifecycle (drivers/device.h) of the PLC server: start() binds and serves, stop() closes every
+// client and the listening socket; open() and close() have nothing to do.
+class ModbusServer final : public Device {
 public:
   // handler is borrowed: it must outlive the server (or at least its stop()).
   ModbusServer(PlcHandler &handler, ModbusConfig config);
-  ~ModbusServer(); // stop()
-  ModbusServer(const ModbusServer &) = delete;
-  ModbusServer &operator=(const ModbusServer &) = delete;
+  ~ModbusServer() override; // stop()
 
   // Listens and starts the thread. Throws ModbusError when the address is invalid or in use, or
   // config::ConfigError for an invalid allowlist.
-  void start();
+  void start() override;
   // Closes every client and joins the thread. Idempotent; returns promptly.
-  void stop();
+  void stop() override;
+  [[nodiscard]] DeviceHealth deviceHealth() const override;
 
   [[nodiscard]] bool running() const;
   [[nodiscard]] int port() const { return port_.load(std::memory_order_relaxed); } // the bound port

@@ -9,3 +9,4 @@ ici_add_unit_test(test_daemon_line SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_daemon
 ici_add_unit_test(test_stage SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_stage.cpp LIBS icid_daemon LABELS sanitize-tsan)
 ici_add_unit_test(test_encoder_placement SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_encoder_placement.cpp
                   LIBS icid_daemon LABELS encoder sanitize-tsan)
+ici_add_unit_test(test_devices SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_devices.cpp LIBS icid_daemon)
