@@ -7,7 +7,7 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config git
   libopencv-dev libeigen3-dev
   libaravis-dev libusb-1.0-0-dev aravis-tools aravis-tools-cli
-  libgpiod-dev libmodbus-dev mbpoll python3-pymodbus python3-numpy
+  libgpiod-dev libmodbus-dev mbpoll python3-pymodbus python3-numpy python3-yaml
   libspdlog-dev libfmt-dev libyaml-cpp-dev
   cyclonedds-dev cyclonedds-tools
   libsystemd-dev systemd

@@ -23,6 +23,17 @@ inline std::string formatDouble(double value) {
   return std::string(buf, r.ptr);
 }
 
+// A number as it must stand in YAML so that every reader takes it as a number: PyYAML (YAML 1.1) reads
+// a float only with a '.' (7e-04 is a string there), so a mantissa without one gets ".0" (7.0e-04).
+// Whole numbers stay as they are (5, an int to every reader). Takes formatDouble's shortest text or
+// any other decimal text.
+inline std::string yamlNumber(std::string text) {
+  const size_t e = text.find_first_of("eE");
+  if (e != std::string::npos && text.find('.') == std::string::npos) text.insert(e, ".0");
+  return text;
+}
+inline std::string formatYamlDouble(double value) { return yamlNumber(formatDouble(value)); }
+
 // Parses the whole of `text` as a number; false when anything is left over or it does not fit.
 template <typename T> bool parseWhole(std::string_view text, T &out) {
   if (text.empty())

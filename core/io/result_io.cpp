@@ -1,6 +1,7 @@
 #include "core/io/result_io.h"
 
 #include <fstream>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -9,7 +10,7 @@
 
 namespace ici {
 
-using io_detail::formatDouble;
+using io_detail::formatYamlDouble;
 using io_detail::YamlFields;
 using io_detail::yamlQuote;
 
@@ -25,14 +26,39 @@ void checkRaster(const cv::Mat &m, int type, const Grid &g, const std::string &w
                                 std::to_string(type) + " (the grid)");
 }
 
-// A summary value is written as a plain YAML number when it is one, else as a quoted string.
-std::string summaryValue(const std::string &v) {
+// The text of a finite decimal number as YAML must write it (io_detail::yamlNumber), or nothing.
+std::optional<std::string> yamlNumberText(std::string_view v) {
   double d = 0.0;
   std::string_view s = v;
   if (!s.empty() && s.front() == '-')
     s.remove_prefix(1);
   if (io_detail::parseWhole(s, d) && std::isfinite(d) && !s.empty() && s.front() >= '0' && s.front() <= '9')
-    return v;
+    return io_detail::yamlNumber(std::string(v));
+  return std::nullopt;
+}
+
+// A summary value is written as a plain YAML number when it is one (with a '.' where it has an exponent,
+// so that PyYAML reads a float), as a flow sequence of numbers when it is a bracketed list of them
+// ("[1, 2, 4, 8]"), else as a quoted string.
+std::string summaryValue(const std::string &v) {
+  if (auto n = yamlNumberText(v)) return *n;
+  if (v.size() >= 2 && v.front() == '[' && v.back() == ']') {
+    std::string out = "[";
+    std::string_view rest = std::string_view(v).substr(1, v.size() - 2);
+    bool any = false;
+    while (!rest.empty()) {
+      const size_t comma = rest.find(',');
+      std::string_view item = rest.substr(0, comma);
+      while (!item.empty() && item.front() == ' ') item.remove_prefix(1);
+      while (!item.empty() && item.back() == ' ') item.remove_suffix(1);
+      const auto n = yamlNumberText(item);
+      if (!n) return yamlQuote(v);
+      out += (any ? ", " : "") + *n;
+      any = true;
+      rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
+    }
+    if (any) return out + "]";
+  }
   return yamlQuote(v);
 }
 
@@ -42,8 +68,8 @@ std::string formatResultYaml(const Result &r) {
   o << "format: " << kResultFormat << "\n";
   o << "status: " << r.status << "\n";
   o << "failure: " << yamlQuote(r.failure) << "\n";
-  o << "grid: {origin_mm: [" << formatDouble(g.x0Mm) << ", " << formatDouble(g.y0Mm)
-    << "], pitch_mm: " << formatDouble(g.pitchMm) << ", size: [" << g.width << ", " << g.height << "]}\n";
+  o << "grid: {origin_mm: [" << formatYamlDouble(g.x0Mm) << ", " << formatYamlDouble(g.y0Mm)
+    << "], pitch_mm: " << formatYamlDouble(g.pitchMm) << ", size: [" << g.width << ", " << g.height << "]}\n";
   o << "lights: [";
   for (size_t i = 0; i < r.lights.size(); ++i)
     o << (i ? ", " : "") << yamlQuote(r.lights[i].name);
@@ -168,7 +194,14 @@ Result parseResultYaml(const std::string &text, const std::string &fileName) {
     f.requireMap(s, "summary");
     for (const auto &kv : s) {
       const std::string key = kv.first.Scalar();
-      r.summary[key] = f.getString(kv.second, "summary." + key);
+      if (kv.second.IsSequence()) { // a list of numbers: kept as its text, "[1, 2, 4, 8]"
+        std::string list = "[";
+        for (size_t i = 0; i < kv.second.size(); ++i)
+          list += (i ? ", " : "") + f.getString(kv.second[i], "summary." + key + "[" + std::to_string(i) + "]");
+        r.summary[key] = list + "]";
+      } else {
+        r.summary[key] = f.getString(kv.second, "summary." + key);
+      }
     }
   }
   return r;

@@ -192,14 +192,15 @@ std::string formatScanYaml(const ScanInfo &info) {
   o << "format: " << kFormat << "\n";
   o << "sensor: {width: " << info.sensor.width << ", height: " << info.sensor.height
     << ", bit_depth: " << info.sensor.bitDepth << "}\n";
-  o << "optics: {pixel_pitch_mm: " << formatDouble(op.pixelPitchMm) << ", projection_center_mm: "
-    << (op.projectionCenterMm ? formatDouble(*op.projectionCenterMm) : std::string("null")) << ", principal_point_px: ["
-    << formatDouble(op.u0) << ", " << formatDouble(op.v0) << "]}\n";
+  o << "optics: {pixel_pitch_mm: " << io_detail::formatYamlDouble(op.pixelPitchMm) << ", projection_center_mm: "
+    << (op.projectionCenterMm ? io_detail::formatYamlDouble(*op.projectionCenterMm) : std::string("null"))
+    << ", principal_point_px: [" << io_detail::formatYamlDouble(op.u0) << ", " << io_detail::formatYamlDouble(op.v0)
+    << "]}\n";
   o << "transport: {axis: v}\n";
   o << "lights:\n";
   for (const auto &l : info.lights) {
-    o << "  - {name: " << yamlName(l.name) << ", direction: [" << formatDouble(l.direction[0]) << ", "
-      << formatDouble(l.direction[1]) << ", " << formatDouble(l.direction[2]) << "]}\n";
+    o << "  - {name: " << yamlName(l.name) << ", direction: [" << io_detail::formatYamlDouble(l.direction[0]) << ", "
+      << io_detail::formatYamlDouble(l.direction[1]) << ", " << io_detail::formatYamlDouble(l.direction[2]) << "]}\n";
   }
   return o.str();
 }

@@ -9,7 +9,7 @@
 
 namespace ici {
 
-using io_detail::formatDouble;
+using io_detail::formatYamlDouble;
 using io_detail::YamlFields;
 using io_detail::yamlQuote;
 
@@ -21,7 +21,7 @@ std::string formatRect(const RectMm &r) {
   for (size_t i = 0; i < r.size(); ++i) {
     if (i)
       s += ", ";
-    s += formatDouble(r[i]);
+    s += formatYamlDouble(r[i]);
   }
   s += "]";
   return s;
@@ -36,15 +36,15 @@ RectMm parseRect(const YamlFields &f, const YAML::Node &n, const std::string &fi
 
 std::string formatTruthYaml(const Truth &t) {
   std::ostringstream o;
-  o << "grid: {origin_mm: [" << formatDouble(t.grid.x0Mm) << ", " << formatDouble(t.grid.y0Mm)
-    << "], pitch_mm: " << formatDouble(t.grid.pitchMm) << ", size: [" << t.grid.width << ", " << t.grid.height
+  o << "grid: {origin_mm: [" << formatYamlDouble(t.grid.x0Mm) << ", " << formatYamlDouble(t.grid.y0Mm)
+    << "], pitch_mm: " << formatYamlDouble(t.grid.pitchMm) << ", size: [" << t.grid.width << ", " << t.grid.height
     << "]}\n";
   o << "scene: " << yamlQuote(t.scene) << "\n";
-  o << "height_range_mm: [" << formatDouble(t.heightMinMm) << ", " << formatDouble(t.heightMaxMm) << "]\n";
+  o << "height_range_mm: [" << formatYamlDouble(t.heightMinMm) << ", " << formatYamlDouble(t.heightMaxMm) << "]\n";
   if (!t.steps.empty()) {
     o << "steps:\n";
     for (const auto &s : t.steps) {
-      o << "  - {name: " << yamlQuote(s.name) << ", depth_mm: " << formatDouble(s.depthMm)
+      o << "  - {name: " << yamlQuote(s.name) << ", depth_mm: " << formatYamlDouble(s.depthMm)
         << ", floor_mm: " << formatRect(s.floorMm) << ", reference_mm: [";
       for (size_t i = 0; i < s.referenceMm.size(); ++i)
         o << (i ? ", " : "") << formatRect(s.referenceMm[i]);

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 
 #include "core/io/result_io.h"
@@ -80,6 +81,45 @@ TEST(ResultIo, RoundTripKeepsEverythingBitExact) {
   EXPECT_EQ(b.summary, r.summary);
   EXPECT_TRUE(fs::exists(tmp.path() / "lights/height_C1.tiff"));
   EXPECT_TRUE(fs::exists(tmp.path() / "lights/confidence_C2.tiff"));
+}
+
+// What a Python user reads result.yaml with (PyYAML, YAML 1.1) must see numbers as numbers: a float
+// without a '.' (7e-04) is a string to it, and a list written as a quoted string stays a string.
+TEST(ResultIo, PyYamlReadsNumbersAsNumbersAndListsAsLists) {
+  TempDir tmp;
+  Result r = sampleResult();
+  r.grid.pitchMm = 0.0007; // the shortest text is 7e-04
+  r.summary = {{"tgv_gap_median", "7e-05"},
+               {"coverage", "0.93"},
+               {"frames", "120"},
+               {"baselines_frames", "[1, 2, 4, 8]"},
+               {"search_height_range_mm", "[-0.0512, 1e-05]"},
+               {"recipe", "default"},
+               {"not_a_list", "[a, 2]"}};
+  writeResult(tmp.path() / "r", r);
+  const std::string py =
+      "import sys, yaml\n"
+      "d = yaml.safe_load(open(sys.argv[1]))\n"
+      "s = d['summary']\n"
+      "print(type(d['grid']['pitch_mm']).__name__, d['grid']['pitch_mm'], type(s['tgv_gap_median']).__name__,\n"
+      "      type(s['coverage']).__name__, type(s['frames']).__name__, s['baselines_frames'],\n"
+      "      s['search_height_range_mm'], type(s['recipe']).__name__, type(s['not_a_list']).__name__)\n";
+  const fs::path script = tmp.path() / "read.py";
+  std::ofstream(script) << py;
+  const std::string cmd = "/usr/bin/python3 " + script.string() + " " + (tmp.path() / "r" / "result.yaml").string();
+  FILE *pipe = popen(cmd.c_str(), "r");
+  ASSERT_NE(pipe, nullptr);
+  char buf[512] = {};
+  const size_t n = fread(buf, 1, sizeof buf - 1, pipe);
+  ASSERT_EQ(pclose(pipe), 0) << "python3 with PyYAML (python3-yaml) failed: " << std::string(buf, n);
+  EXPECT_EQ(std::string(buf, n), "float 0.0007 float float int [1, 2, 4, 8] [-0.0512, 1e-05] str str\n");
+  // And the C++ reader reads back what was written.
+  const Result back = readResult(tmp.path() / "r");
+  EXPECT_EQ(back.grid.pitchMm, 0.0007);
+  EXPECT_EQ(back.summary.at("baselines_frames"), "[1, 2, 4, 8]");
+  EXPECT_EQ(back.summary.at("search_height_range_mm"), "[-0.0512, 1.0e-05]");
+  EXPECT_EQ(back.summary.at("tgv_gap_median"), "7.0e-05");
+  EXPECT_EQ(back.summary.at("not_a_list"), "[a, 2]");
 }
 
 TEST(ResultIo, RewriteRemovesStaleFilesAndFailedNeedsNoRasters) {
