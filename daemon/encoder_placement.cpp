@@ -39,6 +39,7 @@ EncoderPlacement::Placement EncoderPlacement::place(int64_t index, int64_t expos
     // that the position continues from where the fallback left it.
     if (!haveOrigin_) {
       haveOrigin_ = true;
+      out.originSet = true;
       originMm_ = *p - (haveFirstPlaced_ ? nominalMm - startMm_ : 0.0);
     }
     out.transportMm = startMm_ + (*p - originMm_);

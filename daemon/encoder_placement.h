@@ -35,6 +35,7 @@ public:
     Outcome outcome = Outcome::Placed;
     double transportMm = 0.0;
     std::string why;
+    bool originSet = false; // this frame set the encoder origin (originMm() has it from now on)
   };
 
   EncoderPlacement(const Encoder &encoder, EncoderPlacementSettings settings);

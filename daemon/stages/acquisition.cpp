@@ -198,8 +198,7 @@ bool AcquisitionStage::place(FrameRecord &rec, const FrameMeta &meta, int64_t ex
     if (p.outcome == EncoderPlacement::Outcome::Fallback &&
         scan_->encoderFallbackFrames.fetch_add(1, std::memory_order_relaxed) == 0)
       spdlog::warn("scan {}: no encoder position ({}); placing frames at transport.speed_mm_s", scan_->id, p.why);
-    if (const auto origin = encoderPlacement_->originMm())
-      scan_->encoderOriginMm.store(*origin, std::memory_order_relaxed);
+    if (p.originSet) scan_->encoderOriginMm.store(*encoderPlacement_->originMm(), std::memory_order_relaxed);
     rec.transportMm = p.transportMm;
   } else if (nominal_ || !meta.transportMm) {
     const double speed = config_.transport.speedMmS;

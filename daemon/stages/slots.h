@@ -3,6 +3,7 @@
 // stage that acquired it and read by the next one; its buffers are made at the first use and grow only,
 // so steady state allocates nothing.
 
+#include <algorithm>
 #include <vector>
 
 #include <opencv2/core.hpp>

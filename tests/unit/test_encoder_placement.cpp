@@ -46,6 +46,8 @@ TEST(EncoderPlacement, TheFirstFrameSitsAtThePlansStartAndTheRestFollowTheEncode
   ASSERT_EQ(a.outcome, Outcome::Placed) << a.why;
   ASSERT_EQ(b.outcome, Outcome::Placed) << b.why;
   EXPECT_DOUBLE_EQ(a.transportMm, 2.0);
+  EXPECT_TRUE(a.originSet);
+  EXPECT_FALSE(b.originSet);
   EXPECT_NEAR(b.transportMm - a.transportMm, kSpeed * 0.005, 1e-3);
   ASSERT_TRUE(placement.originMm());
   EXPECT_GT(*placement.originMm(), 500.0); // the encoder's own position of the first frame
