@@ -16,6 +16,10 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
               "frames of each light whose band holds each object point as the reference: each frame is matched "
               "only over the band of rows that carries its share; full matches every row of every frame "
               "(docs/reconstruction.md, \"The matching band\")");
+  s.text(k + "match.transport_check", &p->match.transportCheck, {"fail", "warn", "off"},
+         "early in a scan, compare each light's image motion with the transport's: fail refuses a scan whose "
+         "transport disagrees (wrong counts_per_mm, reversed axis, a camera not on the stage), warn only logs "
+         "it, off does not measure (docs/reconstruction.md, \"The transport check\")");
   s.number(k + "match.search_px", &p->match.searchPx, 0.5, 32,
            "half disparity range searched at the smallest baseline when height_range_mm is null");
   s.optionalRange(k + "match.height_range_mm", &p->match.heightRangeMm,
@@ -57,6 +61,9 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
            "end a tile's iterations once its relative primal-dual gap is at most this; 0 = always run iterations");
   s.integer(k + "tgv.tile_px", &p->tgv.tileSize, 16, 4096, "tile side in grid cells");
   s.integer(k + "tgv.halo_px", &p->tgv.halo, 0, 512, "overlap on each side of a tile");
+  s.integerOr(k + "tgv.fill_limit_px", &p->fillLimitPx, 1, 512, "all", 0,
+              "a cell farther than this many grid cells from every measured cell stays unknown (NaN, confidence "
+              "0) instead of taking the regulariser's inpainted height; all = fill every cell");
   s.boolean(k + "photometric.enabled", &p->photometric.enabled, "compute albedo and normals (needs >= 3 lights)");
   s.number(k + "photometric.shadow_fraction", &p->photometric.shadowFraction, 0, 1,
            "a light is used at a cell when its intensity is at least this fraction of the brightest light there");

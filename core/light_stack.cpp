@@ -4,6 +4,10 @@
 #include <cmath>
 #include <limits>
 
+#include <spdlog/spdlog.h>
+
+#include "core/motion_check.h"
+#include "core/recon_setup.h"
 #include "core/simd_clones.h"
 
 namespace ici {
@@ -156,6 +160,8 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
     cv::Mat dst = cur.image.rowRange(readLo, readHi);
     raw.rowRange(readLo, readHi).convertTo(dst, CV_32F, raw.depth() == CV_16U ? 1.0 / 65535.0 : 1.0 / 255.0);
   }
+  if (motionChecks_ < kMotionChecks && count_ >= 2 && params_.match.transportCheck != "off")
+    checkMotion(slotAt(count_ - 2), cur, readLo, readHi);
   placeBand(cur);
   // ∂/∂v of the reference chunk only (the refinement's gradient): gradV's row 0 is sensor row chunkLo.
   cur.gradV = rowsOf(cur.gradBuf, cur.chunkRows, raw.cols);
@@ -198,6 +204,21 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
 // new frame are independent of each other: pair b reads only its older frame's accumulators (the
 // prediction) and the new frame's image, which no other pair writes. So with a ForkJoin two pairs are
 // matched at once; the accumulation runs in baseline order either way, so the bits do not depend on it.
+void LightStack::checkMotion(const Slot &older, const Slot &cur, int readLo, int readHi) {
+  const double deltaMm = cur.record.transportMm - older.record.transportMm;
+  const MotionMeasurement m =
+      measureMotion(older.image, cur.image, readLo, readHi, deltaMm / geometry_.optics.pixelPitchMm);
+  ++motionChecks_;
+  if (!m.conclusive()) return; // weak or periodic texture: the next pair may tell
+  motionChecks_ = kMotionChecks;
+  motion_ = m;
+  if (!m.disagrees()) return;
+  const std::string why = motionDisagreement(m, cur.record.light, older.record.index, cur.record.index, deltaMm,
+                                             geometry_.optics.pixelPitchMm);
+  if (params_.match.transportCheck == "fail") throw ReconError(why);
+  spdlog::warn("{} (match.transport_check: warn)", why);
+}
+
 void LightStack::pushMatchedOnce(Slot &cur) {
   Slot *older[kMaxBaselines];
   int n = 0;

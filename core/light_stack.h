@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -23,6 +24,7 @@
 #include "core/function_ref.h"
 #include "core/geometry.h"
 #include "core/matcher.h"
+#include "core/motion_check.h"
 #include "core/recon_params.h"
 #include "core/scan.h"
 
@@ -85,6 +87,9 @@ public:
   [[nodiscard]] uint64_t rowsMatched() const { return rowsMatched_; }
   // Frames whose band was empty: the transport did not advance since the frame `oversampling` before.
   [[nodiscard]] uint64_t emptyBands() const { return emptyBands_; }
+  // The transport check (core/motion_check.h): the first conclusive measurement of this light's image
+  // motion, or nullopt. push() throws ReconError when it disagrees with the transport.
+  [[nodiscard]] const std::optional<MotionMeasurement> &motion() const { return motion_; }
 
   // Matches every second pair of a frame (or the reverse direction of each pair) through `fork` (a helper
   // thread may run it), or all on the calling thread (nullptr, the default). The ForkJoin must outlive its
@@ -133,6 +138,8 @@ private:
   void mirror(const PairJob &fwd, PairJob &rev) const;
   // push() when each pair is matched once (match.match_both_directions false).
   void pushMatchedOnce(Slot &cur);
+  // The transport check on (older, cur), consecutive frames of this light; throws ReconError on disagreement.
+  void checkMotion(const Slot &older, const Slot &cur, int readLo, int readHi);
   static constexpr int kMaxBaselines = 8; // match.baselines_fov holds at most 8
   void prediction(const Slot &slot, double shiftPx, std::vector<float> &sample, cv::Mat &pred) const;
   PairJob &forwardJob(const Slot &ref) { return forward_.get(ref.chunkRows, params_.match); }
@@ -159,6 +166,10 @@ private:
   std::vector<double> hist_;
   size_t histHead_ = 0, histCount_ = 0;
   uint64_t pairs_ = 0, rowsMatched_ = 0, emptyBands_ = 0;
+  // The transport check runs on the first pairs of consecutive frames until one is conclusive.
+  static constexpr int kMotionChecks = 4;
+  int motionChecks_ = 0;
+  std::optional<MotionMeasurement> motion_;
 };
 
 } // namespace ici

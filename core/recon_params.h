@@ -4,6 +4,7 @@
 // the optics imply (see heightUnitMm), never as absolute millimetres. config/recon_config.cpp loads them.
 
 #include <optional>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -24,6 +25,9 @@ struct MatchParams {
   std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx
   bool shiftableWindows = true;       // integer search takes the best window containing each pixel
   int cascadeRadiusPx = 2;            // search radius around the cascade prediction for larger baselines
+  // The transport check (core/motion_check.h): "fail" refuses a scan whose transport disagrees with
+  // its images, "warn" logs the disagreement and goes on, "off" does not measure.
+  std::string transportCheck = "fail";
   int refineIterations = 3;           // Lucas–Kanade sub-pixel iterations per channel
   // Match the newer frame of each pair against the older one as well (twice the matching). false: each
   // pair is matched once, older against newer, and the result mapped onto the newer frame's pixels
@@ -58,6 +62,9 @@ struct ReconParams {
   GridParams grid;
   bool tgvEnabled = true;
   TgvParams tgv{.alpha0 = 2.0f, .alpha1 = 1.0f, .lambda = 100.0f, .iterations = 300, .tileSize = 256, .halo = 32};
+  // Grid cells: a cell farther than this from every measured cell (finite fused height) stays unknown
+  // (NaN, confidence 0) instead of taking TGV's inpainted height; 0 = TGV fills every cell.
+  int fillLimitPx = 16;
   PhotometricParams photometric;
 };
 

@@ -70,7 +70,7 @@ Result ResultAssembler::assemble(const Grid &grid) const {
 void summarize(Result &result, double heightUnitMm) {
   const Grid &grid = result.grid;
   double sumConf = 0, hMin = INFINITY, hMax = -INFINITY;
-  size_t covered = 0, finite = 0;
+  size_t covered = 0, finite = 0, measured = 0;
   for (int r = 0; r < grid.height; ++r) {
     for (int c = 0; c < grid.width; ++c) {
       const float h = result.height.ptr<float>(r)[c];
@@ -79,6 +79,7 @@ void summarize(Result &result, double heightUnitMm) {
       if (k >= 0.1f) ++covered;
       if (std::isfinite(h)) {
         ++finite;
+        if (k > 0) ++measured;
         hMin = std::min(hMin, static_cast<double>(h));
         hMax = std::max(hMax, static_cast<double>(h));
       }
@@ -89,6 +90,11 @@ void summarize(Result &result, double heightUnitMm) {
   result.summary["mean_confidence"] = num(sumConf / cells);
   result.summary["coverage"] = num(static_cast<double>(covered) / cells);
   result.summary["finite_fraction"] = num(static_cast<double>(finite) / cells);
+  // Every cell is one of: measured (a height with confidence > 0), filled (a height the regulariser
+  // inpainted within tgv.fill_limit_px of a measured cell, confidence 0) or unknown (NaN).
+  result.summary["cells_measured"] = std::to_string(measured);
+  result.summary["cells_filled"] = std::to_string(finite - measured);
+  result.summary["cells_unknown"] = std::to_string(static_cast<size_t>(grid.width) * grid.height - finite);
   result.summary["height_min_mm"] = num(hMin);
   result.summary["height_max_mm"] = num(hMax);
   result.summary["height_unit_mm"] = num(heightUnitMm);

@@ -5,6 +5,7 @@
 #include <limits>
 
 #include <fmt/format.h>
+#include <opencv2/imgproc.hpp>
 
 #include "core/photometric.h"
 
@@ -131,6 +132,8 @@ TileFinisher::TileFinisher(const FinisherSetup &setup) : setup_(setup) {
   width_ = setup.grid.width;
   tileSide_ = setup.params.tgv.tileSize;
   reach_ = (setup.params.tgvEnabled ? setup.params.tgv.halo : 0) + kFillRadius;
+  // A core cell's distance to the nearest measured cell is exact up to the rows gathered around it.
+  if (setup.params.tgvEnabled) reach_ = std::max(reach_, setup.params.fillLimitPx);
   bandRows_ = tileSide_ + 2 * reach_ + 1;
   for (auto *planes : {&lightH_, &lightC_, &lightT_}) {
     planes->resize(static_cast<size_t>(lights_));
@@ -182,6 +185,18 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   // Region planes in j order (finalisation order); flipped into Y order only for the output.
   gather(fusedH_, lo, hi, f_, false, 1.0 / unit);
   gather(fusedC_, lo, hi, w_, false);
+  const bool limitFill = params.tgvEnabled && params.fillLimitPx > 0;
+  if (limitFill) {
+    // Distance of every region cell to the nearest measured one (0 there), before the occlusion fill
+    // adds its data; infinite-like (larger than any limit) in a region without a measured cell.
+    unmeasured_.create(f_.size(), CV_8U);
+    for (int r = 0; r < f_.rows; ++r) {
+      const float *fr = f_.ptr<float>(r);
+      uchar *m = unmeasured_.ptr<uchar>(r);
+      for (int c = 0; c < f_.cols; ++c) m[c] = std::isfinite(fr[c]) ? 0 : 255;
+    }
+    cv::distanceTransform(unmeasured_, distance_, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  }
   if (params.tgvEnabled) {
     occlusionFill(f_, w_, f0_, w0_, filled_, 4.0 * setup_.sigmaRefMm / unit, setup_.info.optics, grid, unit);
     solved_.create(coreRows, width_, CV_32F);
@@ -223,7 +238,14 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       float *co = t.confidence.ptr<float>(out);
       if (params.tgvEnabled) {
         const float *u = solved_.ptr<float>(i) + x;
+        const float *dist = limitFill ? distance_.ptr<float>(coreOff + i) + x : nullptr;
+        const auto limit = static_cast<float>(params.fillLimitPx);
         for (int c = 0; c < cols; ++c) {
+          if (dist && dist[c] > limit) {
+            ho[c] = NAN;
+            co[c] = 0.0f;
+            continue;
+          }
           ho[c] = static_cast<float>(u[c] * unit);
           float k = fc[c];
           if (std::isfinite(fh[c])) {

@@ -89,6 +89,7 @@ private:
   std::unique_ptr<TgvBackend> tgv_ = makeTgvBackend("cpu");
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;
+  cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)
   Tile tile_;
 };
 

@@ -29,6 +29,10 @@ transport:
   source: nominal
   speed_mm_s: 1.1             # 0.044 mm (2 px) per frame at 25 frames/s
 
+recon:
+  match:
+    transport_check: warn     # the fake's pattern does not ride the stage: log the disagreement, go on
+
 scan:
   max_frames: 200             # a scan ends after 200 frames (or at stop)
   frame_timeout_s: 2

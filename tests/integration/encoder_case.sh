@@ -6,6 +6,7 @@
 # usage: encoder_case.sh BIN_DIR SOURCE_DIR WORK_DIR CASE
 #   constant  stage at a constant speed: recorded transport_mm against the stage's true motion; accuracy
 #   varying   speed ±30 % (smooth): the same, and the result meets the jitter case's accuracy targets
+#   wrong-scale / reversed  the daemon's counts_per_mm a third of the stage's, or its sign reversed: the scan fails
 # (The stage stopped, frozen or running backwards mid-scan: faults_case.sh encoder-*.)
 set -euo pipefail
 bin="$1" src="$2" work="$3" case="$4"
@@ -82,6 +83,23 @@ case "$case" in
     grep -q "('ok', 0, True)" s
     check_transport 10
     accuracy
+    ;;
+  wrong-scale | reversed)
+    # The daemon told a wrong encoder.counts_per_mm (a third: the transport reads 3× the motion) or the
+    # wrong sign, while the camera rides the real stage: the transport check (docs/reconstruction.md)
+    # refuses the scan with both numbers, on every channel, instead of an "ok" scan without heights.
+    stage "const:$speed"
+    bad=(--set transport.encoder.counts_per_mm=$((cpm / 3)))
+    [ "$case" = reversed ] && bad=(--set transport.encoder.sign=-1)
+    "$bin/icid" --once --part 5 "${enc[@]}" "${bad[@]}" --set modbus.port=0 --set log.level=warn 2>&1 | tee out || true
+    id=$(ls results)
+    json "d['status'], d['fault']['name'], d['fault']['message']" <"results/$id/scan.json" | tee s
+    grep -q "'failed'" s
+    if [ "$case" = wrong-scale ]; then
+      grep -q "the transport disagrees with the images" s
+      grep -q "the transport disagrees with the images" out
+      grep -q "failure: .*the transport disagrees" "results/$id/result.yaml"
+    fi
     ;;
   *) echo "unknown case $case"; exit 2 ;;
 esac

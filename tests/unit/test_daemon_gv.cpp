@@ -83,17 +83,21 @@ TEST(DaemonGigE, ReconstructsSimulatedFramesServedOverGigEVision) {
   const ici::Result r = ici::readResult(tmp.path() / "out" / last->id);
   const ici::Grid &g = r.grid;
   double se = 0;
-  size_t n = 0;
+  size_t n = 0, region = 0;
   for (int row = g.height / 3; row < 2 * g.height / 3; ++row) {
     for (int c = g.width / 3; c < 2 * g.width / 3; ++c) {
+      ++region;
       const double h = r.height.at<float>(row, c);
+      if (!std::isfinite(h)) continue; // unknown: beyond recon.tgv.fill_limit_px of every measured cell
       const double t = renderer.rasterHeightAt(g.xOf(c), g.yOf(row) - offsetMm);
       se += (h - t) * (h - t);
       ++n;
     }
   }
-  const double rmse = std::sqrt(se / static_cast<double>(n));
-  std::printf("ei-pyramid, 64 frames over GigE Vision: RMSE %.2f um over %zu central cells (limit 10 um)\n", rmse * 1e3, n);
+  const double rmse = std::sqrt(se / static_cast<double>(std::max<size_t>(n, 1)));
+  std::printf("ei-pyramid, 64 frames over GigE Vision: RMSE %.2f um over %zu of %zu central cells (limit 10 um)\n",
+              rmse * 1e3, n, region);
+  EXPECT_GT(n, region / 2) << "most central cells have a height";
   EXPECT_LT(rmse, 0.010) << "over " << n << " cells";
   daemon.shutdown();
 }

@@ -43,10 +43,14 @@ ReconRun reconstruct(const std::string &preset, const std::vector<std::string> &
   run.stats = recon.stats();
   const ici::Grid &g = run.result.grid;
   double se = 0, sb = 0, sc = 0;
-  // Central region: the object seen by the middle third of the columns and the middle of the scan.
+  size_t region = 0;
+  // Central region: the object seen by the middle third of the columns and the middle of the scan;
+  // unknown cells (beyond tgv.fill_limit_px of every measured cell) are not scored, but most must be known.
   for (int r = g.height / 3; r < 2 * g.height / 3; ++r) {
     for (int c = g.width / 3; c < 2 * g.width / 3; ++c) {
+      ++region;
       const double h = run.result.height.at<float>(r, c);
+      if (!std::isfinite(h)) continue;
       const double t = renderer.rasterHeightAt(g.xOf(c), g.yOf(r));
       se += (h - t) * (h - t);
       sb += h - t;
@@ -54,6 +58,7 @@ ReconRun reconstruct(const std::string &preset, const std::vector<std::string> &
       ++run.cells;
     }
   }
+  EXPECT_GT(run.cells, region / 2) << preset << ": most central cells have a height";
   run.rmseMm = std::sqrt(se / static_cast<double>(run.cells));
   run.biasMm = sb / static_cast<double>(run.cells);
   run.meanConf = sc / static_cast<double>(run.cells);

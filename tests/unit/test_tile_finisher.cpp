@@ -1,0 +1,99 @@
+// The tile finisher's fill limit (tgv.fill_limit_px): the regulariser inpaints cells near measured ones,
+// and a cell farther than the limit from every measured cell stays unknown (NaN, confidence 0).
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "core/tile_finisher.h"
+#include "sim/sim_spec.h"
+
+namespace {
+
+constexpr int kWidth = 160;
+constexpr int kRows = 150;
+constexpr int kMeasuredCols = 40; // columns [0, 40) measured on every row, the rest never
+
+struct Cell {
+  float height, conf;
+};
+
+// Runs the finisher over kRows rows and returns every output cell by (j, column).
+std::vector<std::vector<Cell>> finish(int fillLimitPx) {
+  ici::FinisherSetup setup;
+  setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
+  setup.grid.pitchMm = 0.02;
+  setup.grid.width = kWidth;
+  setup.grid.direction = -1; // Y grows with j: tile rows are j rows in order
+  setup.params.tgv.iterations = 30;
+  setup.params.tgv.tileSize = 64;
+  setup.params.tgv.halo = 16;
+  setup.params.photometric.enabled = false;
+  setup.params.fillLimitPx = fillLimitPx;
+  setup.heightUnitMm = 0.17;
+  setup.sigmaRefMm = 0.02;
+  const int lights = static_cast<int>(setup.info.lights.size());
+  ici::TileFinisher finisher(setup);
+
+  std::vector<std::vector<Cell>> out(kRows, std::vector<Cell>(kWidth, Cell{-1e9f, -1.0f}));
+  const auto sink = [&](const ici::Tile &t) {
+    for (int r = 0; r < t.height.rows; ++r) {
+      const int64_t j = t.tileRow * finisher.tileSide() + r;
+      for (int c = 0; c < t.height.cols; ++c)
+        out[static_cast<size_t>(j)][static_cast<size_t>(t.tileCol * finisher.tileSide() + c)] = {
+            t.height.at<float>(r, c), t.confidence.at<float>(r, c)};
+    }
+  };
+  ici::GridRow row;
+  row.allocate(lights, kWidth);
+  for (int j = 0; j < kRows; ++j) {
+    row.j = j;
+    for (int c = 0; c < kWidth; ++c) {
+      const bool measured = c < kMeasuredCols;
+      const float h = measured ? 0.1f + 0.001f * static_cast<float>(c) : NAN;
+      row.height.at<float>(0, c) = h;
+      row.conf.at<float>(0, c) = measured ? 0.8f : 0.0f;
+      for (int s = 0; s < lights; ++s) {
+        row.lightHeight[static_cast<size_t>(s)].at<float>(0, c) = h;
+        row.lightConf[static_cast<size_t>(s)].at<float>(0, c) = measured ? 0.8f : 0.0f;
+        row.lightTex[static_cast<size_t>(s)].at<float>(0, c) = 0.5f;
+      }
+    }
+    finisher.addRow(row, sink);
+  }
+  finisher.finish(sink);
+  return out;
+}
+
+} // namespace
+
+TEST(TileFinisherFillLimit, CellsBeyondTheLimitStayUnknown) {
+  constexpr int kLimit = 10;
+  const auto out = finish(kLimit);
+  for (int j = 0; j < kRows; ++j) {
+    for (int c = 0; c < kWidth; ++c) {
+      const Cell &k = out[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      ASSERT_GE(k.conf, 0.0f) << "cell (" << j << ", " << c << ") was never written";
+      const int distance = c - (kMeasuredCols - 1); // to the nearest measured column
+      if (distance <= kLimit) {
+        EXPECT_TRUE(std::isfinite(k.height)) << "cell (" << j << ", " << c << ") at " << distance;
+      } else {
+        EXPECT_TRUE(std::isnan(k.height)) << "cell (" << j << ", " << c << ") at " << distance;
+        EXPECT_EQ(k.conf, 0.0f);
+      }
+      if (distance > 0 && distance <= kLimit) {
+        EXPECT_EQ(k.conf, 0.0f) << "a filled cell is not measured";
+      }
+    }
+  }
+}
+
+TEST(TileFinisherFillLimit, AllFillsEveryCell) {
+  const auto out = finish(0);
+  for (const auto &row : out) {
+    for (const Cell &k : row) {
+      EXPECT_TRUE(std::isfinite(k.height));
+    }
+  }
+}
