@@ -289,6 +289,7 @@ void AcquisitionStage::grabOne() {
   }
   FrameSlot &slot = frames_.at(*h);
   slot.hostNs = t0;
+  slot.exposureNs = exposureNs;
   // Indices count from the sequence origin, so light and stack ordinal follow from them alone.
   slot.record.index = meta.frameId - indexOrigin_;
   slot.record.timestampNs = meta.timestampNs;

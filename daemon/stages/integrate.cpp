@@ -61,14 +61,15 @@ void IntegrateStage::onItem(const Msg &m, size_t from) {
   EstimateSlot &slot = pool.at(m.handle);
   if (integrator_ && !discard_ && !scan_->failed()) {
     if (slot.hostNs >= newestHostNs_)
-      newest_ = {slot.record.index, slot.record.timestampNs, slot.hostNs + realOffsetNs_, slot.record.transportMm};
+      newest_ = {slot.record.index, slot.record.timestampNs, slot.hostNs + realOffsetNs_, slot.record.transportMm,
+                 slot.exposureNs + realOffsetNs_};
     newestHostNs_ = std::max(newestHostNs_, slot.hostNs);
     const FrameEstimate e{slot.record, slot.image, slot.height, slot.confidence, slot.weight, slot.firstRow};
     const int64_t reachedBefore = integrator_->rowsReached();
     integrator_->add(slot.light, e, [this](const GridRow &row) { emitRow(row); });
     if (integrator_->rowsReached() > reachedBefore) {
       const FrameStamp self{slot.record.index, slot.record.timestampNs, slot.hostNs + realOffsetNs_,
-                            slot.record.transportMm};
+                            slot.record.transportMm, slot.exposureNs + realOffsetNs_};
       if (reachCount_ == reach_.size()) { // full: drop the oldest
         reachHead_ = (reachHead_ + 1) % reach_.size();
         --reachCount_;

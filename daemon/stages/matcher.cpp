@@ -1,5 +1,7 @@
 #include "daemon/stages/matcher.h"
 
+#include <algorithm>
+
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
@@ -27,7 +29,7 @@ void MatcherStage::onStart() {
 
 bool MatcherStage::onIdle() { return lentTo_ >= 0 && forks_[static_cast<size_t>(lentTo_)]->serve(); }
 
-void MatcherStage::emit(int light, int64_t hostNs, FrameEstimate &e) {
+void MatcherStage::emit(int light, int64_t hostNs, int64_t exposureNs, FrameEstimate &e) {
   std::optional<PoolHandle> h = pool_.tryAcquire();
   if (!h && (policy_ == RingPolicy::Block || rt_.lossless())) h = rt_.acquireBlocking(pool_);
   if (!h) {
@@ -41,6 +43,7 @@ void MatcherStage::emit(int light, int64_t hostNs, FrameEstimate &e) {
   slot.light = light;
   slot.record = e.record;
   slot.hostNs = hostNs;
+  slot.exposureNs = exposureNs;
   slot.firstRow = e.firstRow;
   copyPlane(e.image, slot.buf[0], slot.image);
   copyPlane(e.height, slot.buf[1], slot.height);
@@ -54,6 +57,7 @@ void MatcherStage::emit(int light, int64_t hostNs, FrameEstimate &e) {
 
 void MatcherStage::onBegin(ScanContext &scan) {
   scan_ = &scan;
+  newestExposureNs_ = 0;
   discard_ = false;
   const int lights = static_cast<int>(scan.setup.info.lights.size());
   const int workers = config_.pipeline.matchers;
@@ -74,7 +78,8 @@ void MatcherStage::onEnd(ScanContext &scan, bool aborted) {
       for (const int l : lightsOf_) {
         if (auto &st = stacks_[static_cast<size_t>(l)]) {
           const int64_t now = monotonicNs();
-          st->flush([&, l, now](FrameEstimate &e) { emit(l, now, e); });
+          // The flushed estimates' newest frame is the last one pushed: its exposure stamps them.
+          st->flush([&, l, now](FrameEstimate &e) { emit(l, now, newestExposureNs_, e); });
         }
       }
     } catch (const std::exception &e) {
@@ -93,9 +98,10 @@ void MatcherStage::onItem(const Msg &m, size_t) {
       if (!stack)
         throw ReconError(fmt::format("frame {}: light {} is not in the scan", frame.record.index, frame.record.light));
       const int light = frame.record.light;
-      const int64_t hostNs = frame.hostNs;
+      const int64_t hostNs = frame.hostNs, exposureNs = frame.exposureNs;
+      newestExposureNs_ = std::max(newestExposureNs_, exposureNs);
       stack->push(scan_->setup.plan.sequence.ordinalOf(frame.record.index), frame.record, frame.image,
-                  [&, light, hostNs](FrameEstimate &e) { emit(light, hostNs, e); });
+                  [&, light, hostNs, exposureNs](FrameEstimate &e) { emit(light, hostNs, exposureNs, e); });
       scan_->framesMatched.fetch_add(1, std::memory_order_relaxed);
     } catch (const std::exception &e) {
       discard_ = true;

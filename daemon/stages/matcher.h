@@ -35,7 +35,7 @@ public:
 
 private:
   // One frame's estimates into a pooled slot and on to integration (under the estimates ring's policy).
-  void emit(int light, int64_t hostNs, FrameEstimate &e);
+  void emit(int light, int64_t hostNs, int64_t exposureNs, FrameEstimate &e);
 
   const int worker_;
   const StageRuntime &rt_;
@@ -50,6 +50,7 @@ private:
   std::vector<std::unique_ptr<LightStack>> stacks_; // per light ring; null when the light is not in the scan
   ScanContext *scan_ = nullptr;
   bool discard_ = false;
+  int64_t newestExposureNs_ = 0; // of this scan's newest frame (monotonic)
   int lentTo_ = -1; // the matcher this one is lent to while its own lights are not in the scan
 };
 

@@ -19,14 +19,16 @@ namespace ici {
 struct FrameSlot {
   cv::Mat image;
   FrameRecord record;
-  int64_t hostNs = 0; // when it arrived (monotonic)
+  int64_t hostNs = 0;     // when it arrived (monotonic)
+  int64_t exposureNs = 0; // when it was exposed, host clock (monotonic)
 };
 
 // matcher → integrate: one frame's estimates over its band of rows.
 struct EstimateSlot {
   int light = 0;
   FrameRecord record;
-  int64_t hostNs = 0;
+  int64_t hostNs = 0;                        // arrival of the newest frame that went into the estimate (monotonic)
+  int64_t exposureNs = 0;                    // that frame's exposure, host clock (monotonic)
   cv::Mat image, height, confidence, weight; // the band's rows: views of buf
   int firstRow = 0;                          // sensor row of the planes' row 0
   cv::Mat buf[4];                            // grow to the largest band

@@ -7,7 +7,8 @@ find_program(ICI_IDLC idlc REQUIRED)
 
 set(_idl_dir ${CMAKE_CURRENT_SOURCE_DIR}/idl)
 set(_gen_dir ${CMAKE_CURRENT_BINARY_DIR}/generated)
-set(ICI_DDS_IDL icid/v1/common icid/v1/tile icid/v1/scan_event icid/v1/health ros2/sensor_msgs_image)
+set(ICI_DDS_IDL icid/v1/common icid/v1/tile icid/v1/scan_event icid/v1/health ros2/std_msgs_header ros2/sensor_msgs_image
+    ros2/sensor_msgs_point_cloud2)
 set(_gen_sources)
 foreach(_idl IN LISTS ICI_DDS_IDL)
   get_filename_component(_sub ${_idl} DIRECTORY)
@@ -17,7 +18,7 @@ foreach(_idl IN LISTS ICI_DDS_IDL)
     OUTPUT ${_c} ${_h}
     COMMAND ${CMAKE_COMMAND} -E make_directory ${_gen_dir}/${_sub}
     COMMAND ${ICI_IDLC} -I ${_idl_dir} -b ${_idl_dir} -o ${_gen_dir} ${_idl_dir}/${_idl}.idl
-    DEPENDS ${_idl_dir}/${_idl}.idl ${_idl_dir}/icid/v1/common.idl
+    DEPENDS ${_idl_dir}/${_idl}.idl ${_idl_dir}/icid/v1/common.idl ${_idl_dir}/ros2/std_msgs_header.idl
     COMMENT "idlc ${_idl}.idl"
     VERBATIM)
   list(APPEND _gen_sources ${_c})
@@ -39,6 +40,6 @@ add_library(ici_dds_config STATIC dds_config.cpp)
 target_include_directories(ici_dds_config PUBLIC ${PROJECT_SOURCE_DIR} PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/include)
 target_link_libraries(ici_dds_config PUBLIC ici_config PRIVATE icid_warnings)
 
-add_library(ici_dds STATIC dds_entities.cpp dds_publisher.cpp sample_check.cpp cdr_sample.cpp)
+add_library(ici_dds STATIC dds_entities.cpp dds_publisher.cpp ros2_messages.cpp sample_check.cpp cdr_sample.cpp)
 target_include_directories(ici_dds PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(ici_dds PUBLIC ici_dds_config ici_dds_types ici_core ici_io spdlog::spdlog PRIVATE icid_warnings)

@@ -32,9 +32,13 @@ void declareDdsConfig(config::Schema &s, DdsConfig *c, const std::string &prefix
   s.number(k + "health_period_s", &c->healthPeriodS, 0.05, 3600,
            "Health is published this often, and whenever the state changes");
   s.boolean(k + "ros2", &c->ros2,
-            "also publish each tile as sensor_msgs/msg/Image (32FC1) on rt/<ros2_prefix>/height and "
-            "rt/<ros2_prefix>/confidence for ROS 2 tools");
-  s.text(k + "ros2_prefix", &c->ros2Prefix, {}, "ROS 2 namespace of the Image topics (without rt/ and slashes at the ends)");
+            "also publish each tile for ROS 2 tools: sensor_msgs/msg/PointCloud2 (x, y, z in m, confidence, "
+            "intensity) on rt/<ros2_prefix>/points and sensor_msgs/msg/Image on rt/<ros2_prefix>/height, "
+            "/confidence (32FC1), /albedo (mono8) and /normals (32FC3), stamped with the acquisition time");
+  s.text(k + "ros2_prefix", &c->ros2Prefix, {}, "ROS 2 namespace of the topics (without rt/ and slashes at the ends)");
+  s.text(k + "ros2_frame_id", &c->ros2FrameId, {},
+         "header.frame_id of the ROS 2 messages: the TF frame of the object grid (x along the camera's "
+         "columns, y along transport, z up toward the camera; metres)");
 }
 
 void validateDdsConfig(const DdsConfig &c, const std::string &prefix) {
@@ -46,6 +50,18 @@ void validateDdsConfig(const DdsConfig &c, const std::string &prefix) {
     if (!(std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == '/'))
       throw ConfigError(k + "ros2_prefix: '" + c.ros2Prefix + "' (expected letters, digits, _ and /)");
   }
+  // tf2 refuses a frame id with a leading slash; ROS names are letters, digits, _ and / separators.
+  const std::string &f = c.ros2FrameId;
+  bool frameOk = !f.empty() && f.size() <= 64 && f.front() != '/' && f.back() != '/' &&
+                 !std::isdigit(static_cast<unsigned char>(f.front()));
+  for (size_t i = 0; frameOk && i < f.size(); ++i) {
+    const auto ch = static_cast<unsigned char>(f[i]);
+    frameOk = std::isalnum(ch) || ch == '_' || (ch == '/' && f[i + 1] != '/');
+  }
+  if (!frameOk)
+    throw ConfigError(k + "ros2_frame_id: '" + f +
+                      "' (expected a TF frame name like icid or line1/icid: letters, "
+                      "digits, _ and single / separators, not starting with / or a digit, at most 64 characters)");
 }
 
 const std::string &loopbackDdsXml() {

@@ -17,8 +17,9 @@ struct DdsConfig {
   int queue = 4;             // tiles waiting for the publisher thread; a full queue drops (counted)
   int maxBlockingMs = 20;    // longest a tile write may wait for a slow reader before it is dropped
   double healthPeriodS = 1.0;
-  bool ros2 = false;         // also sensor_msgs/msg/Image on rt/<ros2_prefix>/height and /confidence
+  bool ros2 = false; // also sensor_msgs PointCloud2 on rt/<ros2_prefix>/points and Images (docs/dds.md)
   std::string ros2Prefix = "icid";
+  std::string ros2FrameId = "icid"; // header.frame_id: the TF frame of the object grid
 };
 
 // Declares the keys under `prefix` ("dds": dds.enabled, dds.domain, ...) bound to cfg.

@@ -11,10 +11,10 @@
 #include <spdlog/spdlog.h>
 
 #include "drivers/dds/dds_entities.h"
+#include "drivers/dds/ros2_messages.h"
 #include "icid/v1/health.h"
 #include "icid/v1/scan_event.h"
 #include "icid/v1/tile.h"
-#include "ros2/sensor_msgs_image.h"
 
 namespace ici {
 
@@ -70,13 +70,15 @@ struct DdsPublisher::Impl {
   DdsConfig config;
   std::string source, origin;
   dds::Entity participant;
-  dds::Entity tileTopic, eventTopic, healthTopic, rosHeightTopic, rosConfTopic;
-  dds::Entity tileWriter, eventWriter, healthWriter, rosHeightWriter, rosConfWriter;
-  // Reused samples: publishing a tile allocates nothing of ours.
+  dds::Entity tileTopic, eventTopic, healthTopic;
+  dds::Entity tileWriter, eventWriter, healthWriter;
+  // ROS 2 (dds.ros2): the PointCloud2 and the Image topics, each with its writer.
+  enum RosTopic { Points, Height, Confidence, Albedo, Normals, RosTopics };
+  dds::Entity rosTopic[RosTopics], rosWriter[RosTopics];
+  // Reused samples: publishing a tile allocates nothing of ours once the largest tile was seen.
   icid_v1_Tile tile{};
   icid_v1_LightPlanes lights[8]{};
-  sensor_msgs_msg_dds__Image_ image{};
-  std::string frameId;
+  std::unique_ptr<dds::Ros2Messages> ros;
 };
 
 DdsPublisher::DdsPublisher(const DdsConfig &config) : impl_(std::make_unique<Impl>()) {
@@ -100,22 +102,27 @@ DdsPublisher::DdsPublisher(const DdsConfig &config) : impl_(std::make_unique<Imp
   m.eventWriter = writer(m.eventTopic, sq, dds::kScanEventTopic);
   m.healthWriter = writer(m.healthTopic, sq, dds::kHealthTopic);
   if (config.ros2) {
-    const std::string h = dds::ros2Topic(config.ros2Prefix, "height"), c = dds::ros2Topic(config.ros2Prefix, "confidence");
-    m.rosHeightTopic = topic(&sensor_msgs_msg_dds__Image__desc, h);
-    m.rosConfTopic = topic(&sensor_msgs_msg_dds__Image__desc, c);
     // ROS 2 (rmw_cyclonedds) speaks plain CDR (XCDR1): say so, whatever Cyclone's default becomes.
     const dds::Qos rq = dds::tileQos(config.tileHistory, config.maxBlockingMs);
     const dds_data_representation_id_t xcdr1[] = {DDS_DATA_REPRESENTATION_XCDR1};
     dds_qset_data_representation(rq.get(), 1, xcdr1);
-    m.rosHeightWriter = writer(m.rosHeightTopic, rq, h);
-    m.rosConfWriter = writer(m.rosConfTopic, rq, c);
+    const char *const names[Impl::RosTopics] = {"points", "height", "confidence", "albedo", "normals"};
+    for (int i = 0; i < Impl::RosTopics; ++i) {
+      const std::string name = dds::ros2Topic(config.ros2Prefix, names[i]);
+      m.rosTopic[i] =
+          topic(i == Impl::Points ? &sensor_msgs_msg_dds__PointCloud2__desc : &sensor_msgs_msg_dds__Image__desc, name);
+      m.rosWriter[i] = writer(m.rosTopic[i], rq, name);
+    }
+    m.ros = std::make_unique<dds::Ros2Messages>(config.ros2FrameId);
   }
   put(m.tile.source, m.source);
   m.tile.lights._buffer = m.lights;
   m.tile.lights._release = false;
-  spdlog::info("DDS: domain {}, {}, source '{}', topics {} {} {}{}", config.domain, m.origin, m.source,
-               dds::kTileTopic, dds::kScanEventTopic, dds::kHealthTopic,
-               config.ros2 ? fmt::format(", ROS 2 rt/{}/height and /confidence", config.ros2Prefix) : "");
+  spdlog::info("DDS: domain {}, {}, source '{}', topics {} {} {}{}", config.domain, m.origin, m.source, dds::kTileTopic,
+               dds::kScanEventTopic, dds::kHealthTopic,
+               config.ros2 ? fmt::format(", ROS 2 rt/{}/points, /height, /confidence, /albedo, /normals in frame '{}'",
+                                         config.ros2Prefix, config.ros2FrameId)
+                           : "");
 }
 
 DdsPublisher::~DdsPublisher() = default;
@@ -155,24 +162,17 @@ WriteResult DdsPublisher::publishTile(const TileMeta &meta, const Tile &t) {
   s.publish_time_ns = realtimeNowNs();
   const WriteResult r = resultOf(dds_write(m.tileWriter.get(), &s), "tile");
 
-  if (m.config.ros2 && r != WriteResult::Error) {
-    // sensor_msgs/msg/Image, 32FC1, little-endian rows of width floats; frame_id names the tile.
-    sensor_msgs_msg_dds__Image_ &img = m.image;
-    img.header.stamp.sec = static_cast<int32_t>(s.publish_time_ns / 1'000'000'000);
-    img.header.stamp.nanosec = static_cast<uint32_t>(s.publish_time_ns % 1'000'000'000);
-    m.frameId = fmt::format("{}/r{:05d}_c{:03d}", meta.scanId, t.tileRow, t.tileCol);
-    img.header.frame_id = m.frameId.data();
-    img.height = static_cast<uint32_t>(t.height.rows);
-    img.width = static_cast<uint32_t>(t.height.cols);
-    img.encoding = const_cast<char *>("32FC1");
-    img.is_bigendian = 0;
-    img.step = static_cast<uint32_t>(t.height.cols * sizeof(float));
-    for (const auto &[writer, plane] : {std::pair{m.rosHeightWriter.get(), &t.height},
-                                        std::pair{m.rosConfWriter.get(), &t.confidence}}) {
-      img.data._maximum = img.data._length = static_cast<uint32_t>(plane->total() * plane->elemSize());
-      img.data._buffer = const_cast<uint8_t *>(plane->data);
-      img.data._release = false;
-      resultOf(dds_write(writer, &img), "ROS 2 image");
+  if (m.ros && r != WriteResult::Error) {
+    // header.stamp: the acquisition time of the tile's newest frame (its exposure on the host clock);
+    // its arrival where the exposure is unknown, the publish time where neither is.
+    const int64_t stampNs = meta.last.exposureRealNs ? meta.last.exposureRealNs
+                            : meta.last.hostRealNs   ? meta.last.hostRealNs
+                                                     : s.publish_time_ns;
+    resultOf(dds_write(m.rosWriter[Impl::Points].get(), &m.ros->cloud(t, stampNs)), "ROS 2 point cloud");
+    for (const auto &[topic, plane] : {std::pair{Impl::Height, &t.height}, std::pair{Impl::Confidence, &t.confidence},
+                                       std::pair{Impl::Albedo, &t.texture}, std::pair{Impl::Normals, &t.normals}}) {
+      if (plane->empty()) continue; // normals: only where photometric stereo ran
+      resultOf(dds_write(m.rosWriter[topic].get(), &m.ros->image(*plane, stampNs)), "ROS 2 image");
     }
   }
   return r;

@@ -1,6 +1,6 @@
 #pragma once
 // The Cyclone DDS backend of Publisher (docs/dds.md): writers for icid/v1/Tile, icid/v1/ScanEvent and
-// icid/v1/Health, and with dds.ros2 the sensor_msgs/msg/Image pair. A tile is serialised straight from
+// icid/v1/Health, and with dds.ros2 the ROS 2 PointCloud2 and Images (ros2_messages.h). A tile is serialised straight from
 // the pipeline's tile buffers: the sample's sequences point into them (no copy into a staging sample);
 // Cyclone's serialiser then makes the one copy the wire needs. (True loans, dds_loan_sample, need
 // Cyclone built with shared memory, which the Debian package is not.)

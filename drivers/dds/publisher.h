@@ -26,6 +26,9 @@ struct FrameStamp {
   int64_t cameraNs = 0;     // the camera's time stamp
   int64_t hostRealNs = 0;   // CLOCK_REALTIME when the host received the frame
   double transportMm = 0.0; // stage position at exposure
+  // CLOCK_REALTIME of the exposure: the camera's exposure time mapped to the host clock (the backend's
+  // own exposure time, else arrival − transport.exposure_delay_us); 0 unknown. ROS 2 header.stamp.
+  int64_t exposureRealNs = 0;
 };
 
 // A tile's identity and provenance; the pixels are the Tile's planes (borrowed for the call).

@@ -1,5 +1,5 @@
 # icid over DDS with real peers in other processes (dds_case.sh): ici-sub's result equals the daemon's,
-# late joiners, slow and killed subscribers, wrong-typed and malformed writers. Each case on its own
+# late joiners, slow and killed subscribers, wrong-typed and malformed writers, a ROS 2 point-cloud reader. Each case on its own
 # DDS domain, so ctest -j cannot cross-talk.
 find_package(CycloneDDS REQUIRED)
 find_program(ICI_IDLC_TESTS idlc REQUIRED)
@@ -14,9 +14,11 @@ target_include_directories(dds_wrong_type_peer PRIVATE ${_dds_gen})
 target_link_libraries(dds_wrong_type_peer PRIVATE ici_dds_config CycloneDDS::ddsc)
 add_executable(dds_malformed_peer ${CMAKE_CURRENT_LIST_DIR}/dds_malformed_peer.cpp)
 target_link_libraries(dds_malformed_peer PRIVATE ici_dds icid_warnings)
+add_executable(dds_ros2_peer ${CMAKE_CURRENT_LIST_DIR}/dds_ros2_peer.cpp)
+target_link_libraries(dds_ros2_peer PRIVATE ici_dds icid_warnings)
 
 set(_dds_domain 11)
-foreach(_case identical late-joiner slow-killed bad-peers)
+foreach(_case identical late-joiner slow-killed bad-peers ros2-points)
   # The slow and killed subscribers are rows of docs/reliability.md: in the fault suite.
   if(_case STREQUAL slow-killed)
     set(_name fault.dds-slow-killed)

@@ -109,6 +109,24 @@ case "$case" in
     echo "RELIABILITY case=dds-slow detected=yes detected_s=0 channels=subscriber lost=none recovered=yes" \
          "recovered_s=0 note=a reader at 1 s per tile, 1 tile deep: the daemon drops no frame, files unchanged; the reader itself reports INCOMPLETE with the missing tiles ($(grep -o "INCOMPLETE.*" slow.out | head -1 | cut -c1-120))"
     ;;
+  ros2-points)
+    # A ROS 2 subscriber in its own process (dds_ros2_peer) reads each tile's sensor_msgs/PointCloud2 from
+    # rt/line1/icid/points as raw CDR and checks it against the daemon's result files: layout, x, y, z in
+    # metres on the object grid, NaN where unknown, confidence, intensity, every cell once, the TF frame,
+    # and stamps that are acquisition times (within the scan's acquisition), not publish times.
+    start_icid --set dds.ros2=true --set dds.ros2_prefix=line1/icid --set dds.ros2_frame_id=line1/scanner
+    "$bin/dds_ros2_peer" "$domain" line1/icid line1/scanner "$dir/results" "$scan_wait" >peer.out 2>peer.err &
+    peer=$!
+    pids+=($peer)
+    for _ in $(seq 100); do grep -q matched peer.out && break; sleep 0.1; done
+    grep -q matched peer.out || { cat peer.out peer.err; exit 1; }
+    scan 41
+    rc=0; wait "$peer" || rc=$?
+    cat peer.out peer.err
+    test "$rc" -eq 0
+    grep -q "scan $(last_id) ended" peer.out
+    grep -q "ROS 2 rt/line1/icid/points" icid.log
+    ;;
   bad-peers)
     # A writer of icid/v1/Tile with a different type never matches; malformed samples are refused with the
     # reason; ici-sub then assembles a real scan as if nothing happened.

@@ -1,7 +1,7 @@
 // drivers/dds and ici-sub's assembler. The checks a subscriber applies to a peer's samples; the
 // built-in loopback configuration; DdsPublisher's tiles, events and health read back by an in-process
-// reader of the public IDL types; the ROS 2 sensor_msgs/msg/Image type name, topic and CDR layout
-// against the ROS 2 message definition; ScanAssembler's complete and incomplete scans.
+// reader of the public IDL types; the ROS 2 sensor_msgs Image and PointCloud2 type names, topics and CDR
+// layouts against the ROS 2 message definitions; ScanAssembler's complete and incomplete scans.
 // Opens DDS sockets on loopback (domain 40): run it inside `unshare --net` (scripts/test.sh does).
 
 #include <chrono>
@@ -23,6 +23,7 @@
 #include "icid/v1/scan_event.h"
 #include "icid/v1/tile.h"
 #include "ros2/sensor_msgs_image.h"
+#include "ros2/sensor_msgs_point_cloud2.h"
 #include "tests/unit/temp_dir.h"
 #include "tools/sub/scan_assembler.h"
 
@@ -272,42 +273,14 @@ private:
   std::vector<uint8_t> bytes_;
 };
 
-TEST(DdsRos2, ImageTypeTopicAndLayoutFollowTheRos2Definition) {
-  ici::DdsConfig cfg;
-  cfg.domain = kDomain;
-  cfg.source = "unit";
-  cfg.ros2 = true;
-  cfg.ros2Prefix = "line1/icid";
-  ici::DdsPublisher pub(cfg);
-  namespace dds = ici::dds;
-  dds::Entity p = dds::createParticipant(kDomain, "");
-  EXPECT_EQ(dds::ros2Topic("line1/icid", "height"), "rt/line1/icid/height");
-  dds::Entity topic(dds::check(
-      dds_create_topic(p.get(), &sensor_msgs_msg_dds__Image__desc, "rt/line1/icid/height", nullptr, nullptr), "topic"));
-  char typeName[128] = {};
-  ASSERT_GT(dds_get_type_name(topic.get(), typeName, sizeof typeName), 0); // the length of the name
-  EXPECT_STREQ(typeName, "sensor_msgs::msg::dds_::Image_");
-  EXPECT_EQ(sensor_msgs_msg_dds__Image__desc.m_nkeys, 0u) << "ROS 2 message types are keyless";
-  const dds::Qos q = dds::tileQos(8, 100);
-  dds::Entity reader(dds::check(dds_create_reader(p.get(), topic.get(), q.get(), nullptr), "reader"));
-  for (int i = 0; i < 400; ++i) {
-    dds_subscription_matched_status_t st{};
-    dds_get_subscription_matched_status(reader.get(), &st);
-    if (st.current_count > 0) break;
-    std::this_thread::sleep_for(10ms);
-  }
-  const ici::Tile t = testTile(3, 2, 0);
-  ici::TileMeta meta;
-  meta.scanId = "S1";
-  meta.tileSide = 4;
-  ASSERT_EQ(pub.publishTile(meta, t), ici::WriteResult::Ok);
-
+// The first raw sample a reader of `desc` on `name` takes (the CDR bytes as they came off the wire).
+std::vector<uint8_t> takeRaw(dds_entity_t reader) {
   std::vector<uint8_t> got;
   const auto end = std::chrono::steady_clock::now() + 5s;
   while (got.empty() && std::chrono::steady_clock::now() < end) {
     ddsi_serdata *sd = nullptr;
     dds_sample_info_t info;
-    if (dds_takecdr(reader.get(), &sd, 1, &info, DDS_ANY_STATE) == 1) {
+    if (dds_takecdr(reader, &sd, 1, &info, DDS_ANY_STATE) == 1) {
       got.resize(ddsi_serdata_size(sd));
       ddsi_serdata_to_ser(sd, 0, got.size(), got.data());
       ddsi_serdata_unref(sd);
@@ -315,28 +288,161 @@ TEST(DdsRos2, ImageTypeTopicAndLayoutFollowTheRos2Definition) {
       std::this_thread::sleep_for(5ms);
     }
   }
-  ASSERT_GE(got.size(), 4u) << "no Image sample arrived";
-  // Encapsulation: CDR little-endian (XCDR1), what ROS 2 readers expect.
-  EXPECT_EQ(got[0], 0x00);
-  EXPECT_EQ(got[1], 0x01);
+  return got;
+}
+
+// A ROS 2 subscriber's view of the bus: one reader per topic, matched with the daemon's writers.
+struct Ros2Readers {
+  ici::dds::Entity participant = ici::dds::createParticipant(kDomain, "");
+  std::vector<ici::dds::Entity> topics, readers;
+  dds_entity_t add(const dds_topic_descriptor_t &desc, const std::string &name, const char *typeName) {
+    namespace dds = ici::dds;
+    topics.emplace_back(dds::check(dds_create_topic(participant.get(), &desc, name.c_str(), nullptr, nullptr), name));
+    char got[128] = {};
+    EXPECT_GT(dds_get_type_name(topics.back().get(), got, sizeof got), 0); // the length of the name
+    EXPECT_STREQ(got, typeName);
+    EXPECT_EQ(desc.m_nkeys, 0u) << "ROS 2 message types are keyless";
+    const dds::Qos q = dds::tileQos(8, 100);
+    readers.emplace_back(dds::check(dds_create_reader(participant.get(), topics.back().get(), q.get(), nullptr), name));
+    for (int i = 0; i < 400; ++i) {
+      dds_subscription_matched_status_t st{};
+      dds_get_subscription_matched_status(readers.back().get(), &st);
+      if (st.current_count > 0) break;
+      std::this_thread::sleep_for(10ms);
+    }
+    return readers.back().get();
+  }
+};
+
+// XCDR1, little-endian: the 4-byte encapsulation header 00 01 00 00 (options: padding count), the body
+// padded to 4 bytes.
+void expectXcdr1Body(const std::vector<uint8_t> &got, std::vector<uint8_t> expect, const char *what) {
+  ASSERT_GE(got.size(), 4u) << "no " << what << " sample arrived";
+  EXPECT_EQ(got[0], 0x00) << what;
+  EXPECT_EQ(got[1], 0x01) << what << ": plain CDR little-endian (XCDR1), what ROS 2 readers expect";
   std::vector<uint8_t> body(got.begin() + 4, got.end());
-  uint32_t sec = 0, nsec = 0;
-  std::memcpy(&sec, body.data(), 4);
-  std::memcpy(&nsec, body.data() + 4, 4);
-  Cdr want;
-  want.u32(sec); // the stamp is the publish time: taken from the sample itself
-  want.u32(nsec);
-  want.str("S1/r00003_c001");
-  want.u32(2);
-  want.u32(3);
-  want.str("32FC1");
-  want.u8(0);
-  want.u32(3 * 4);
-  want.raw(t.height.data, 3 * 2 * 4);
-  // XCDR1 pads the end of the body to 4 bytes.
-  std::vector<uint8_t> expect = want.bytes();
   while (body.size() > expect.size() && body.size() % 4 == 0 && expect.size() % 4) expect.push_back(0);
-  EXPECT_EQ(body, expect);
+  EXPECT_EQ(body, expect) << what;
+}
+
+TEST(DdsRos2, ImagesAndPointCloudFollowTheRos2Definitions) {
+  ici::DdsConfig cfg;
+  cfg.domain = kDomain;
+  cfg.source = "unit";
+  cfg.ros2 = true;
+  cfg.ros2Prefix = "line1/icid";
+  cfg.ros2FrameId = "line1_scanner";
+  ici::DdsPublisher pub(cfg);
+  EXPECT_EQ(ici::dds::ros2Topic("line1/icid", "height"), "rt/line1/icid/height");
+  Ros2Readers r;
+  const dds_entity_t height =
+      r.add(sensor_msgs_msg_dds__Image__desc, "rt/line1/icid/height", "sensor_msgs::msg::dds_::Image_");
+  const dds_entity_t albedo =
+      r.add(sensor_msgs_msg_dds__Image__desc, "rt/line1/icid/albedo", "sensor_msgs::msg::dds_::Image_");
+  const dds_entity_t normals =
+      r.add(sensor_msgs_msg_dds__Image__desc, "rt/line1/icid/normals", "sensor_msgs::msg::dds_::Image_");
+  const dds_entity_t points =
+      r.add(sensor_msgs_msg_dds__PointCloud2__desc, "rt/line1/icid/points", "sensor_msgs::msg::dds_::PointCloud2_");
+  const ici::Tile t = testTile(3, 2, 0);
+  ici::TileMeta meta;
+  meta.scanId = "S1";
+  meta.tileSide = 4;
+  // The newest frame's exposure (host clock): the stamp of every ROS 2 message of the tile, not the
+  // publish time nor the arrival.
+  const int64_t exposureNs = 1'766'000'000'123'456'789;
+  meta.last = {140, 9'000, exposureNs + 2'000'000, 3.5, exposureNs};
+  ASSERT_EQ(pub.publishTile(meta, t), ici::WriteResult::Ok);
+
+  auto header = [&](Cdr &c) {
+    c.u32(1'766'000'000); // stamp.sec
+    c.u32(123'456'789);   // stamp.nanosec
+    c.str("line1_scanner");
+  };
+  // sensor_msgs/Image: Header, uint32 height, uint32 width, string encoding, uint8 is_bigendian,
+  // uint32 step, uint8[] data.
+  auto image = [&](const cv::Mat &m, const char *encoding) {
+    Cdr c;
+    header(c);
+    c.u32(static_cast<uint32_t>(m.rows));
+    c.u32(static_cast<uint32_t>(m.cols));
+    c.str(encoding);
+    c.u8(0);
+    c.u32(static_cast<uint32_t>(m.cols * m.elemSize()));
+    c.raw(m.data, m.total() * m.elemSize());
+    return c.bytes();
+  };
+  expectXcdr1Body(takeRaw(height), image(t.height, "32FC1"), "height");
+  expectXcdr1Body(takeRaw(albedo), image(t.texture, "mono8"), "albedo");
+  expectXcdr1Body(takeRaw(normals), image(t.normals, "32FC3"), "normals");
+
+  // sensor_msgs/PointCloud2: Header, uint32 height, uint32 width, PointField[] fields {string name,
+  // uint32 offset, uint8 datatype (FLOAT32 = 7), uint32 count}, bool is_bigendian, uint32 point_step,
+  // uint32 row_step, uint8[] data, bool is_dense. An organized cloud: row i, column j of the tile is
+  // point i*width + j; x, y, z in metres, NaN where the height is unknown.
+  Cdr c;
+  header(c);
+  c.u32(2);
+  c.u32(3);
+  c.u32(5);
+  uint32_t offset = 0;
+  for (const char *name : {"x", "y", "z", "confidence", "intensity"}) {
+    c.str(name);
+    c.u32(offset);
+    c.u8(7);
+    c.u32(1);
+    offset += 4;
+  }
+  c.u8(0);
+  c.u32(20);
+  c.u32(60);
+  std::vector<float> pts;
+  for (int i = 0; i < 2; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      const float h = t.height.at<float>(i, j);
+      const bool known = !std::isnan(h);
+      pts.push_back(known ? static_cast<float>((10.0 + j * 0.022) / 1000) : NAN);
+      pts.push_back(known ? static_cast<float>((-2.5 + i * 0.022) / 1000) : NAN);
+      pts.push_back(known ? static_cast<float>(h / 1000.0) : NAN);
+      pts.push_back(0.25f);
+      pts.push_back(7.0f);
+    }
+  }
+  c.raw(pts.data(), pts.size() * sizeof(float));
+  c.u8(0);
+  const std::vector<uint8_t> cloud = takeRaw(points);
+  expectXcdr1Body(cloud, c.bytes(), "point cloud");
+  // Read back as a ROS 2 subscriber would: the point at row 1, column 2 (x, y, z in metres).
+  float p12[5];
+  const size_t dataAt = 4 + c.bytes().size() - 1 - pts.size() * sizeof(float);
+  ASSERT_GE(cloud.size(), dataAt + sizeof pts[0] * pts.size());
+  std::memcpy(p12, cloud.data() + dataAt + (1 * 3 + 2) * 20, sizeof p12);
+  EXPECT_NEAR(p12[0], 0.010044, 1e-8);
+  EXPECT_NEAR(p12[1], -0.002478, 1e-8);
+  EXPECT_NEAR(p12[2], t.height.at<float>(1, 2) * 1e-3, 1e-9);
+  float p00[3];
+  std::memcpy(p00, cloud.data() + dataAt, sizeof p00);
+  EXPECT_TRUE(std::isnan(p00[0]) && std::isnan(p00[1]) && std::isnan(p00[2]))
+      << "the unknown cell (0, 0) is a NaN point";
+}
+
+TEST(DdsRos2, FrameIdMustBeATfFrame) {
+  for (const char *bad : {"", "/icid", "icid/", "a//b", "1icid", "ic id", "icid.frame"}) {
+    ici::DdsConfig c;
+    c.ros2FrameId = bad;
+    EXPECT_THROW(ici::validateDdsConfig(c, "dds"), ici::config::ConfigError) << "'" << bad << "'";
+  }
+  for (const char *good : {"icid", "line1/icid", "base_link", "cam_0"}) {
+    ici::DdsConfig c;
+    c.ros2FrameId = good;
+    EXPECT_NO_THROW(ici::validateDdsConfig(c, "dds")) << good;
+  }
+  try {
+    ici::DdsConfig c;
+    c.ros2FrameId = "/icid";
+    ici::validateDdsConfig(c, "dds");
+  } catch (const ici::config::ConfigError &e) {
+    EXPECT_NE(std::string(e.what()).find("dds.ros2_frame_id: '/icid'"), std::string::npos) << e.what();
+  }
 }
 
 // Scan S1 of one light, a 6x4 grid in 4x4 tiles: tile (0,0) 4 wide, (0,1) 2 wide, both sent to `a`.
