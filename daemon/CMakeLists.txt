@@ -1,8 +1,9 @@
 include(GNUInstallDirs)
 
-# icid_notify: sd_notify for the daemon (notify.h); the only place libsystemd is linked.
+# icid_notify: sd_notify and the structured journal entries (notify.h, journal.h); the only place
+# libsystemd is linked.
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
-add_library(icid_notify STATIC notify.cpp)
+add_library(icid_notify STATIC notify.cpp journal.cpp)
 target_include_directories(icid_notify PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(icid_notify PRIVATE PkgConfig::SYSTEMD icid_warnings)
 
@@ -21,7 +22,7 @@ add_library(icid_daemon STATIC daemon.cpp daemon_config.cpp devices.cpp encoder_
 target_include_directories(icid_daemon PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(icid_daemon PUBLIC ici_core ici_io ici_config ici_camera ici_plc ici_encoder ici_strobe ici_dds
                                   icid_control Threads::Threads
-                                  PRIVATE icid_warnings)
+                                  PRIVATE icid_notify icid_warnings)
 
 add_executable(icid main.cpp)
 target_link_libraries(icid PRIVATE icid_daemon icid_notify icid_warnings)

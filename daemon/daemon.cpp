@@ -12,6 +12,7 @@
 #include "core/clock.h"
 #include "core/io/result_io.h"
 #include "daemon/control/json.h"
+#include "daemon/journal.h"
 #include "daemon/scan_output.h"
 
 namespace ici {
@@ -143,7 +144,13 @@ CommandOutcome Daemon::start(std::optional<uint32_t> partId, uint16_t recipeInde
   ++accepted_;
   state_ = DaemonState::Scanning;
   current_ = std::move(scan);
-  spdlog::info("scan {} started (part {}, recipe {} '{}')", current_->id, current_->partId, recipeIndex, recipe.name);
+  {
+    const std::string line = fmt::format("scan {} started (part {}, recipe {} '{}')", current_->id, current_->partId,
+                                         recipeIndex, recipe.name);
+    spdlog::info("{}", line);
+    journal::send(journal::kInfo, line,
+                  {{"SCAN_ID", current_->id}, {"PART_ID", std::to_string(current_->partId)}, {"RECIPE", recipe.name}});
+  }
   pipeline_.beginScan(current_.get());
   pipeline_.requestHealth();
   changed_.notify_all();
@@ -218,8 +225,15 @@ void Daemon::onScanFinished(ScanContext &scan) {
   std::string reasons;
   for (const auto &why : r.verdict.reasons) reasons += (reasons.empty() ? " (" : "; ") + why;
   if (!reasons.empty()) reasons += ")";
-  spdlog::info("scan {} part {} recipe {} '{}': verdict {}{}", r.id, r.partId, r.recipeIndex, r.recipeName,
-               verdictName(r.verdict.result), reasons);
+  const std::string verdictLine = fmt::format("scan {} part {} recipe {} '{}': verdict {}{}", r.id, r.partId,
+                                              r.recipeIndex, r.recipeName, verdictName(r.verdict.result), reasons);
+  spdlog::info("{}", verdictLine);
+  journal::send(journal::kInfo, verdictLine,
+                {{"SCAN_ID", r.id},
+                 {"PART_ID", std::to_string(r.partId)},
+                 {"RECIPE", r.recipeName},
+                 {"VERDICT", verdictName(r.verdict.result)},
+                 {"SCAN_STATUS", r.status}});
   last_ = r;
   ++finishedScans_;
   if (scan.failed()) {
@@ -231,7 +245,14 @@ void Daemon::onScanFinished(ScanContext &scan) {
       state_ = DaemonState::Fault;
       faultCode_ = scan.code();
       faultMessage_ = scan.failure();
-      spdlog::error("scan {} failed: {} ({})", scan.id, faultMessage_, faultName(faultCode_));
+      const std::string line = fmt::format("scan {} failed: {} ({})", scan.id, faultMessage_, faultName(faultCode_));
+      spdlog::error("{}", line);
+      journal::send(journal::kError, line,
+                    {{"SCAN_ID", scan.id},
+                     {"PART_ID", std::to_string(scan.partId)},
+                     {"FAULT", faultName(faultCode_)},
+                     {"FAULT_CODE", std::to_string(static_cast<int>(faultCode_))},
+                     {"FAULT_MESSAGE", faultMessage_}});
     }
   } else {
     state_ = DaemonState::Idle;

@@ -6,3 +6,10 @@ add_test(NAME systemd.unit
                  ${CMAKE_BINARY_DIR}/systemd-test ${CMAKE_INSTALL_PREFIX} ${CMAKE_INSTALL_FULL_BINDIR}
                  ${CMAKE_INSTALL_FULL_SYSCONFDIR} 25)
 set_tests_properties(systemd.unit PROPERTIES LABELS integration TIMEOUT 60 SKIP_RETURN_CODE 77)
+
+# The scan and fault log lines as structured journal entries, received by a journald stand-in speaking
+# the native protocol on /run/systemd/journal/socket (a private mount namespace: root only).
+add_test(NAME systemd.journal-fields
+         COMMAND ${CMAKE_CURRENT_LIST_DIR}/journal_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_BINARY_DIR}/journal-test)
+set_tests_properties(systemd.journal-fields PROPERTIES LABELS integration TIMEOUT 120 SKIP_RETURN_CODE 77)
