@@ -30,7 +30,9 @@ void declareCameraConfig(config::Schema &s, CameraConfig *c, const std::string &
   s.text(ka + "trigger_source", &a->triggerSource, {}, "trigger input line for trigger: hardware, e.g. Line0");
   s.integer(ka + "buffer_count", &a->bufferCount, 2, 1024,
             "stream buffers allocated at open (frames the host may fall behind before underruns)");
-  s.boolean(ka + "packet_resend", &a->packetResend, "ask the camera to resend missing GVSP packets");
+  s.boolean(ka + "packet_resend", &a->packetResend,
+            "ask the camera to resend missing GVSP packets (on, as GigE links are deployed: a lost packet "
+            "costs a resend, not the frame); false = a frame that lost a packet is dropped and counted");
   s.integer(ka + "socket_buffer_bytes", &a->socketBufferBytes, 0, 1 << 30,
             "fixed UDP receive buffer of the stream socket (the kernel caps it at net.core.rmem_max); "
             "0 = one payload (Aravis auto)");

@@ -3,7 +3,8 @@
 set(_f_dir ${CMAKE_CURRENT_LIST_DIR})
 # The camera cases use arv-fake-gv-camera-0.8, whose GVCP port is fixed (RESOURCE_LOCK gvcamera). The DDS
 # subscriber case (fault.dds-slow-killed) is registered in dds.cmake.
-set(_f_camera camera-restart camera-lost-idle camera-silent camera-loss-1 camera-loss-5 camera-loss-20)
+set(_f_camera camera-restart camera-lost-idle camera-silent camera-loss-1 camera-loss-5 camera-loss-20
+               camera-lossy-link)
 foreach(_case plc-flood plc-misbehave plc-start-storm disk-output disk-record sigkill ${_f_camera}
               camera-counter-jump encoder-stopped encoder-frozen encoder-backwards)
   add_test(NAME fault.${_case}

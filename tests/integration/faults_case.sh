@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Fault injection against a running icid (DESIGN §7): a camera that dies (mid-scan or idle), falls silent, loses packets or
+# Fault injection against a running icid (DESIGN §7): a camera that dies (mid-scan or idle), falls silent, loses packets (at
+# the camera, or on a lossy link with and without packet resend) or
 # skips frame counters; a stage encoder that stops, freezes or runs backwards; misbehaving PLCs; a full disk
 # under output.dir and record.dir; SIGKILL mid-scan. (The DDS subscriber cases are dds_case.sh slow-killed.) Each case asserts what the line sees (Modbus, ici-ctl status, the log) and
 # what is kept (results of earlier scans byte for byte), and prints one line for docs/reliability.md:
@@ -460,6 +461,76 @@ PY
     if [ "$st" = ok ]; then rec=0; recovered=yes; else rec=; recovered=no; fi
     report "detected=yes detected_s=$det channels=$chan lost=none recovered=$recovered recovered_s=$rec" \
            "note=-r $permille: $lost packets lost, $incomplete frames incomplete in two 2 s scans; first: $firstwhat; second: $(tr -d '\n' <what)$([ "$recovered" = yes ] || echo "; recovered: no, the link stays lossy and the next scan failed too, clearly")"
+    ;;
+  camera-lossy-link)
+    # A GigE link that loses 5 % of the stream packets between the camera and the host (gige_lossy_link.py:
+    # a relay process, since this kernel has no sch_netem for `tc qdisc add dev lo root netem loss 5%`;
+    # it also answers resend requests from the packets the camera sent, which arv-fake-gv-camera-0.8
+    # itself ignores). With packet resend (the default, camera.aravis.packet_resend) the daemon asks for
+    # the lost packets, the scans complete and the resends are counted in the camera's health; the same
+    # link with packet_resend false loses most 256x256 frames (about 50 packets each: 0.95^50 = 8 % come
+    # through whole) and the scan fails, on every channel. Each scan: 48 frames or 3 s, whichever comes first.
+    port=15731
+    pre=(--config "$src/config/examples/fake-gv.yaml")
+    fake_gv
+    /usr/bin/python3 "$here/gige_lossy_link.py" 127.0.0.1 127.0.0.2 0.05 7 "$dir/link.json" >link.log 2>&1 &
+    pids+=($!)
+    link() { /usr/bin/python3 -c "import json,sys; d=json.load(open('$dir/link.json')); print(eval(sys.argv[1]))" "$1"; }
+    lossy_scan() { # lossy_scan PART: one scan of at most 3 s; sets $st, leaves status in s and health in h
+      ctl start --part "$1"
+      for _ in $(seq 30); do ctl status | json "d['state']" | grep -Eqx "idle|fault" && break; sleep 0.1; done
+      ctl stop 2>/dev/null || true                                  # refused once it has ended
+      for _ in $(seq 300); do ctl status | json "d['state']" | grep -Eqx "idle|fault" && break; sleep 0.1; done
+      ctl status | tee s
+      ctl health | tee h
+      st=$(json "d['last_scan']['status']" <s)
+    }
+    gvl=("${gv[@]}" --set camera.aravis.address=127.0.0.2)
+    # 1. Resend on (the default): two scans, both ok.
+    run_icid log "${gvl[@]}"
+    t0=$(now)
+    for part in 11 12; do
+      lossy_scan $part
+      test "$st" = ok
+      test "$(reg 0)" = 0; test "$(reg 3)" = 0
+    done
+    det=$(since "$t0")
+    resent=$(json "d['camera']['resent_packets']" <h) incomplete_on=$(json "d['camera']['frames_incomplete']" <h)
+    frames_on=$(json "d['camera']['frames_completed']" <h)
+    test "$resent" -gt 0                                             # the resends are counted
+    sleep 0.6                                                        # the link's counts are written twice a second
+    dropped_on=$(link "d['dropped']") packets_on=$(link "d['stream_packets']")
+    link "d" | tee link_on
+    # The link did lose its share: 3-7 % of the packets the camera sent (seeded, 5 % expected).
+    /usr/bin/python3 -c "import sys; d, n = $dropped_on, $packets_on; assert 0.03 < d / n < 0.07, (d, n); print(f'{d} of {n} packets dropped ({100 * d / n:.1f} %)')"
+    test "$(link "d['resend_requests']")" -gt 0
+    no_false_complete out
+    sums out >before
+    kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
+    # 2. The same link without resends: the scan fails, as a link without them does.
+    sleep 0.6
+    packets_before=$(link "d['stream_packets']") requests_before=$(link "d['resend_requests']")
+    run_icid log "${gvl[@]}" --set camera.aravis.packet_resend=false
+    lossy_scan 13
+    test "$st" = failed
+    # Few frames complete: the scan fails as frames_lost (13), or as camera_timeout (2) when none completes
+    # within scan.frame_timeout_s; both are on Modbus and in the status.
+    test "$(reg 0)" = 3; code=$(reg 3); [ "$code" = 13 ] || [ "$code" = 2 ]
+    json "d['fault']['name']" <s | grep -Eqx "frames_lost|camera_timeout"
+    json "d['fault']['message']" <s | tee msg
+    test "$(json "d['camera']['resent_packets']" <h)" = 0
+    test "$(json "d['camera']['frames_incomplete']" <h)" -gt 0
+    id=$(json "d['last_scan']['scan_id']" <s)
+    json "d['status']" <"out/$id/scan.json" | grep -qx failed
+    sleep 0.6
+    test "$(link "d['resend_requests']")" = "$requests_before"       # nobody asked
+    test "$(link "d['stream_packets']")" -gt "$packets_before"
+    no_false_complete out
+    sums out | grep -F -f <(awk '{print $2}' before) >after           # the ok scans' files, byte for byte
+    diff before after
+    kill -TERM "${pids[-1]}"; wait "${pids[-1]}"
+    report "detected=yes detected_s=$det channels=health,status lost=none recovered=yes recovered_s=0" \
+           "note=5 % of the stream packets dropped by a relay ($dropped_on of $packets_on); packet_resend true (default): 2 scans ok, $frames_on frames complete, $incomplete_on incomplete, $resent packets resent; packet_resend false: scan failed, fault $code '$(cut -c1-100 msg)'"
     ;;
   camera-counter-jump)
     # The camera's frame counter jumps (the sim camera skips frame ids 20-29: transport.drop_list): the ten
