@@ -14,6 +14,7 @@ plain lossy link.
 Counts go to STATS (JSON) every half second and at exit.
 usage: gige_lossy_link.py CAMERA LISTEN LOSS SEED STATS"""
 import json
+import os
 import random
 import selectors
 import signal
@@ -50,7 +51,6 @@ def main():
     def write_stats():
         with open(stats_path + ".tmp", "w") as f:
             json.dump(n, f)
-        import os
         os.replace(stats_path + ".tmp", stats_path)
 
     def to_host(packet, resent):
