@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/io/io_util.h"
+#include "core/io/preview.h"
 #include "core/io/scan_io.h"
 
 namespace ici {
@@ -154,6 +155,11 @@ void writeResult(const std::filesystem::path &out, const Result &result) {
     writeImageAtomic(lightsDir / ("height_" + l.name + ".tiff"), l.height);
     writeImageAtomic(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
   }
+  // The preview is drawn from what was just written; a result without a height (a failed scan) has none.
+  if (result.height.empty() || g.width == 0 || g.height == 0)
+    std::filesystem::remove(out / "preview.png");
+  else
+    writePreview(out / "preview.png", result);
   writeFileAtomic(out / "result.yaml", formatResultYaml(result));
 }
 

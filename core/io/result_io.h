@@ -8,8 +8,9 @@
 
 namespace ici {
 
-// Writes OUT/height.tiff, confidence.tiff, texture.png, normals.tiff (if any), lights/, result.yaml.
-// result.yaml is written last, so its presence marks a complete directory.
+// Writes OUT/height.tiff, confidence.tiff, texture.png, normals.tiff (if any), lights/, preview.png (when
+// there is a height: core/io/preview.h), result.yaml. result.yaml is written last, so its presence marks a
+// complete directory.
 void writeResult(const std::filesystem::path &out, const Result &result);
 // Reads a result directory. Throws FormatError naming the file.
 Result readResult(const std::filesystem::path &dir);
