@@ -42,6 +42,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d photo)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
 find_package(yaml-cpp REQUIRED)
+find_package(ZLIB REQUIRED) # preview.png's encoder (core/io/preview.cpp)
 find_package(Threads REQUIRED)
 
 if(ICI_FUZZ)

@@ -31,7 +31,7 @@ set_source_files_properties(box_filter.cpp integrator.cpp PROPERTIES COMPILE_OPT
 
 file(GLOB ICI_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/io/*.cpp)
 add_library(ici_io STATIC ${ICI_IO_SOURCES})
-target_link_libraries(ici_io PUBLIC ici_core opencv_imgcodecs yaml-cpp PRIVATE icid_warnings)
+target_link_libraries(ici_io PUBLIC ici_core opencv_imgcodecs yaml-cpp PRIVATE ZLIB::ZLIB icid_warnings)
 
 # Under ThreadSanitizer the per-pixel kernels are left uninstrumented (docs/sanitizers.md): each call
 # works on buffers that its own pipeline stage holds, and instrumented they made a daemon test's scan take

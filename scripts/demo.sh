@@ -42,6 +42,7 @@ print(f"grid {g['width']}x{g['height']} @ {g['pitch_mm']} mm; coverage {100 * s[
       f"mean confidence {s['mean_confidence']:.3f}, height {s['height_min_mm']:.4f} .. {s['height_max_mm']:.4f} mm; "
       f"tile latency p50 {d['tile_latency']['p50_ms']:.0f} ms")
 PY
+echo "preview: $work/results/$id/preview.png (height in mm, confidence, texture); a point cloud: build/bin/ici-export $work/results/$id OUT.ply"
 echo "== accuracy against the ground truth (ici-sim renders the same scene with its truth)"
 "$root/build/bin/ici-sim" ei-pyramid truth --quiet
 "$root/build/bin/ici-eval" truth "results/$id"

@@ -7,8 +7,8 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config git
   libopencv-dev libeigen3-dev
   libaravis-dev libusb-1.0-0-dev aravis-tools aravis-tools-cli
-  libgpiod-dev libmodbus-dev mbpoll python3-pymodbus python3-numpy python3-yaml
-  libspdlog-dev libfmt-dev libyaml-cpp-dev
+  libgpiod-dev libmodbus-dev mbpoll python3-pymodbus python3-numpy python3-yaml python3-pil
+  libspdlog-dev libfmt-dev libyaml-cpp-dev zlib1g-dev
   cyclonedds-dev cyclonedds-tools
   libsystemd-dev systemd
   libgtest-dev libgmock-dev googletest libbenchmark-dev libreaderwriterqueue-dev libboost-dev

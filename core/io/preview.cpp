@@ -5,8 +5,8 @@
 #include <string>
 
 #include <fmt/format.h>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <zlib.h>
 
 #include "core/io/scan_io.h"
 
@@ -202,17 +202,75 @@ cv::Mat renderPreview(const Result &result, const PreviewOptions &options) {
   return render(result.height, result.confidence, result.texture, result.grid.pitchMm, options, result.status != "ok");
 }
 
+// PNG written here rather than by cv::imencode: libpng tries five filters on every row, which cost 2.4
+// times the time of this encoder (every row filtered Up, one zlib pass) on a real preview, at about the
+// same size (docs/formats.md, preview.png).
 std::vector<uint8_t> encodePng(const cv::Mat &image, int level) {
-  if (image.empty() || image.depth() != CV_8U)
-    throw std::invalid_argument("encodePng: expected a non-empty 8-bit image");
-  std::vector<uint8_t> bytes;
-  if (!cv::imencode(".png", image, bytes, {cv::IMWRITE_PNG_COMPRESSION, std::clamp(level, 0, 9)}))
-    throw std::runtime_error("encodePng: OpenCV could not encode the image");
-  return bytes;
+  if (image.empty() || (image.type() != CV_8UC1 && image.type() != CV_8UC3))
+    throw std::invalid_argument("encodePng: expected a non-empty CV_8UC1 or CV_8UC3 image");
+  const int channels = image.channels();
+  const size_t rowBytes = static_cast<size_t>(image.cols) * static_cast<size_t>(channels);
+  // Filtered scanlines: a filter byte (2 = Up), then each byte minus the one above it (RGB order).
+  std::vector<uint8_t> raw((rowBytes + 1) * static_cast<size_t>(image.rows));
+  std::vector<uint8_t> prev(rowBytes, 0), cur(rowBytes);
+  for (int r = 0; r < image.rows; ++r) {
+    const uint8_t *src = image.ptr<uint8_t>(r);
+    if (channels == 3) {
+      for (size_t k = 0; k < rowBytes; k += 3) {
+        cur[k] = src[k + 2];
+        cur[k + 1] = src[k + 1];
+        cur[k + 2] = src[k];
+      }
+    } else {
+      std::copy(src, src + rowBytes, cur.begin());
+    }
+    uint8_t *dst = raw.data() + static_cast<size_t>(r) * (rowBytes + 1);
+    dst[0] = 2;
+    for (size_t k = 0; k < rowBytes; ++k) dst[1 + k] = static_cast<uint8_t>(cur[k] - prev[k]);
+    std::swap(prev, cur);
+  }
+  z_stream zs{};
+  if (deflateInit2(&zs, std::clamp(level, 0, 9), Z_DEFLATED, 15, 8, Z_DEFAULT_STRATEGY) != Z_OK)
+    throw std::runtime_error("encodePng: zlib deflateInit2 failed");
+  std::vector<uint8_t> idat(deflateBound(&zs, static_cast<uLong>(raw.size())));
+  zs.next_in = raw.data();
+  zs.avail_in = static_cast<uInt>(raw.size());
+  zs.next_out = idat.data();
+  zs.avail_out = static_cast<uInt>(idat.size());
+  const int rc = deflate(&zs, Z_FINISH);
+  idat.resize(zs.total_out);
+  deflateEnd(&zs);
+  if (rc != Z_STREAM_END) throw std::runtime_error("encodePng: zlib deflate failed");
+
+  std::vector<uint8_t> png = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  auto be32 = [&](uint32_t v) {
+    for (int s = 24; s >= 0; s -= 8) png.push_back(static_cast<uint8_t>(v >> s));
+  };
+  auto chunk = [&](const char *type, const uint8_t *data, size_t size) {
+    be32(static_cast<uint32_t>(size));
+    const size_t start = png.size();
+    png.insert(png.end(), type, type + 4);
+    png.insert(png.end(), data, data + size);
+    be32(static_cast<uint32_t>(crc32(0, png.data() + start, static_cast<uInt>(size + 4))));
+  };
+  uint8_t ihdr[13];
+  for (int k = 0; k < 4; ++k) {
+    ihdr[k] = static_cast<uint8_t>(static_cast<uint32_t>(image.cols) >> (24 - 8 * k));
+    ihdr[4 + k] = static_cast<uint8_t>(static_cast<uint32_t>(image.rows) >> (24 - 8 * k));
+  }
+  ihdr[8] = 8;                        // bit depth
+  ihdr[9] = channels == 3 ? 2 : 0;    // colour type: truecolour or greyscale
+  ihdr[10] = ihdr[11] = ihdr[12] = 0; // deflate, adaptive filtering (type byte per row), no interlace
+  png.reserve(png.size() + 25 + idat.size() + 12 + 12);
+  chunk("IHDR", ihdr, sizeof ihdr);
+  chunk("IDAT", idat.data(), idat.size());
+  chunk("IEND", nullptr, 0);
+  return png;
 }
 
 void writePreview(const std::filesystem::path &file, const Result &result, const PreviewOptions &options) {
-  writeImageAtomic(file, renderPreview(result, options), Durability::kSync, kPreviewPngLevel);
+  const std::vector<uint8_t> png = encodePng(renderPreview(result, options));
+  writeFileAtomic(file, std::string_view(reinterpret_cast<const char *>(png.data()), png.size()), Durability::kSync);
 }
 
 } // namespace ici

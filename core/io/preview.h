@@ -52,7 +52,7 @@ cv::Mat renderPreview(const cv::Mat &height, const cv::Mat &confidence, const cv
 // The same for a Result (its grid's pitch); a failed one is titled FAILED. Throws on an empty height.
 cv::Mat renderPreview(const Result &result, const PreviewOptions &options = {});
 
-// PNG bytes of a rendered preview (or any 8-bit image), zlib level `level` (0..9).
+// PNG bytes of a rendered preview (or any CV_8UC3 BGR or CV_8UC1 image), zlib level `level` (0..9).
 std::vector<uint8_t> encodePng(const cv::Mat &image, int level = kPreviewPngLevel);
 
 // Renders `result` and writes it to `file` atomically (temporary name, fsync, rename). Throws as above,

@@ -5,3 +5,6 @@ if(TARGET ici_eval)
   ici_add_unit_test(test_eval SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_eval.cpp LIBS ici_eval ici_io)
   add_dependencies(test_eval ici-eval) # the test also runs the executable
 endif()
+# preview.png and point clouds of a result (core/io/preview, core/io/cloud_export).
+ici_add_unit_test(test_preview SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_preview.cpp LIBS ici_io)
+ici_add_unit_test(test_cloud_export SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_cloud_export.cpp LIBS ici_io)
