@@ -353,11 +353,11 @@ t.append("")
 lines[targetsAt:targetsAt] = t
 
 text = "\n".join(lines) + "\n"
-# Sections other scripts own (scripts/bench-oversampling.sh, scripts/bench-modbus.sh) are kept as they are,
+# Sections other scripts own (scripts/bench-oversampling.sh, scripts/bench-modbus.sh, scripts/bench-preview.sh) are kept as they are,
 # after ours.
 if os.path.exists(doc):
     old = open(doc).read()
-    for owner in ("bench-oversampling", "bench-modbus"):
+    for owner in ("bench-oversampling", "bench-modbus", "bench-preview"):
         begin, end = old.find(f"<!-- {owner}:begin"), old.find(f"<!-- {owner}:end -->")
         if begin >= 0 and end > begin:
             text += "\n" + old[begin:end + len(f"<!-- {owner}:end -->")] + "\n"

@@ -50,9 +50,13 @@ int decimalsFor(double rangeMm) {
   return std::clamp(2 - static_cast<int>(std::floor(std::log10(std::max(rangeMm, 1e-9)))), 0, 6);
 }
 
-// The 0.1st and 99.9th percentiles of the known heights the panel shows.
-std::pair<double, double> autoRange(const cv::Mat &height, const cv::Mat &conf, int step) {
+// The 0.1st and 99.9th percentiles of the known heights the panel shows, from a regular subset of at
+// most about 65536 of its cells (a whole result's sort cost more than drawing it).
+std::pair<double, double> autoRange(const cv::Mat &height, const cv::Mat &conf, int panelStep) {
+  const double cells = static_cast<double>(height.rows) * height.cols / (static_cast<double>(panelStep) * panelStep);
+  const int step = panelStep * std::max(1, static_cast<int>(std::ceil(std::sqrt(cells / 65536.0))));
   std::vector<float> known;
+  known.reserve(static_cast<size_t>((height.rows / step + 1) * (height.cols / step + 1)));
   for (int i = 0; i < height.rows; i += step) {
     const float *h = height.ptr<float>(i);
     const float *c = conf.empty() ? nullptr : conf.ptr<float>(i);
@@ -270,7 +274,8 @@ std::vector<uint8_t> encodePng(const cv::Mat &image, int level) {
 
 void writePreview(const std::filesystem::path &file, const Result &result, const PreviewOptions &options) {
   const std::vector<uint8_t> png = encodePng(renderPreview(result, options));
-  writeFileAtomic(file, std::string_view(reinterpret_cast<const char *>(png.data()), png.size()), Durability::kSync);
+  // Not fsynced: it is drawn from rasters that are, and an fsync cost the output stage more than drawing it.
+  writeFileAtomic(file, std::string_view(reinterpret_cast<const char *>(png.data()), png.size()), Durability::kNoSync);
 }
 
 } // namespace ici

@@ -55,8 +55,8 @@ cv::Mat renderPreview(const Result &result, const PreviewOptions &options = {});
 // PNG bytes of a rendered preview (or any CV_8UC3 BGR or CV_8UC1 image), zlib level `level` (0..9).
 std::vector<uint8_t> encodePng(const cv::Mat &image, int level = kPreviewPngLevel);
 
-// Renders `result` and writes it to `file` atomically (temporary name, fsync, rename). Throws as above,
-// std::runtime_error when the file cannot be written.
+// Renders `result` and writes it to `file` atomically (temporary name, rename; not fsynced: it is derived
+// from rasters that are). Throws as above, std::runtime_error when the file cannot be written.
 void writePreview(const std::filesystem::path &file, const Result &result, const PreviewOptions &options = {});
 
 } // namespace ici

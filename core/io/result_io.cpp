@@ -97,7 +97,9 @@ cv::Mat readRaster(const std::filesystem::path &path, int type, const Grid &g) {
 
 } // namespace
 
-void writeResult(const std::filesystem::path &out, const Result &result) {
+void writeResult(const std::filesystem::path &out, const Result &result) { writeResult(out, result, PreviewOptions{}); }
+
+void writeResult(const std::filesystem::path &out, const Result &result, const PreviewOptions &preview) {
   const Grid &g = result.grid;
   if (result.status != "ok" && result.status != "failed")
     throw std::invalid_argument("writeResult: status '" + result.status + "' (expected ok or failed)");
@@ -159,7 +161,7 @@ void writeResult(const std::filesystem::path &out, const Result &result) {
   if (result.height.empty() || g.width == 0 || g.height == 0)
     std::filesystem::remove(out / "preview.png");
   else
-    writePreview(out / "preview.png", result);
+    writePreview(out / "preview.png", result, preview);
   writeFileAtomic(out / "result.yaml", formatResultYaml(result));
 }
 

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <string>
 
+#include "core/io/preview.h"
 #include "core/result.h"
 
 namespace ici {
@@ -12,6 +13,8 @@ namespace ici {
 // there is a height: core/io/preview.h), result.yaml. result.yaml is written last, so its presence marks a
 // complete directory.
 void writeResult(const std::filesystem::path &out, const Result &result);
+// The same with preview.png drawn with `preview` (stored tiles: smaller panels, core/io/tile_dirs.h).
+void writeResult(const std::filesystem::path &out, const Result &result, const PreviewOptions &preview);
 // Reads a result directory. Throws FormatError naming the file.
 Result readResult(const std::filesystem::path &dir);
 // Parses result.yaml text (grid, status, failure, light names, summary; no rasters).

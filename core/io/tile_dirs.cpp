@@ -21,7 +21,9 @@ void writeTileDir(const std::filesystem::path &dir, const Tile &tile, const std:
     r.lights.push_back({lightNames[l], tile.lightHeight[l], tile.lightConf[l]});
   r.summary["tile_row"] = std::to_string(tile.tileRow);
   r.summary["tile_col"] = std::to_string(tile.tileCol);
-  writeResult(dir, r);
+  PreviewOptions preview;
+  preview.maxPanelSide = kTilePreviewSide;
+  writeResult(dir, r, preview);
 }
 
 void placeTileDirs(Result &result, const std::vector<std::filesystem::path> &dirs) {

@@ -1,7 +1,9 @@
-// What preview.png costs the output stage: rendering, PNG encoding and the atomic write of a tile's and a
-// result's preview, beside writing a whole stored tile (writeTileDir: its rasters, 4 lights' planes,
-// the preview and result.yaml). The maps are synthetic with a noise texture, the costliest for PNG.
+// What preview.png costs the output stage: rendering, PNG encoding and the atomic write of a stored tile's
+// preview (panels at kTilePreviewSide) and of a result's, beside writing a whole stored tile (writeTileDir:
+// its rasters, 4 lights' planes, the preview and result.yaml). Arguments: grid width, height, the panels'
+// maximum side. The maps are synthetic with a noise texture, the costliest for PNG.
 //   build/bin/bench_preview [--benchmark_filter=...]      (files under $TMPDIR, removed at the end)
+// scripts/bench-preview.sh runs it and writes docs/performance.md's Previews section.
 
 #include "core/io/preview.h"
 #include "core/io/tile_dirs.h"
@@ -48,13 +50,20 @@ fs::path scratch() {
   return dir;
 }
 
+ici::PreviewOptions optionsOf(const benchmark::State &state) {
+  ici::PreviewOptions o;
+  o.maxPanelSide = static_cast<int>(state.range(2));
+  return o;
+}
+
 void BM_Render(benchmark::State &state) {
   const ici::Result r = synthetic(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));
-  for (auto _ : state) benchmark::DoNotOptimize(ici::renderPreview(r));
+  for (auto _ : state) benchmark::DoNotOptimize(ici::renderPreview(r, optionsOf(state)));
 }
 
 void BM_Encode(benchmark::State &state) {
-  const cv::Mat p = ici::renderPreview(synthetic(static_cast<int>(state.range(0)), static_cast<int>(state.range(1))));
+  const cv::Mat p = ici::renderPreview(synthetic(static_cast<int>(state.range(0)), static_cast<int>(state.range(1))),
+                                       optionsOf(state));
   size_t bytes = 0;
   for (auto _ : state) bytes = ici::encodePng(p).size();
   state.counters["png_kib"] = static_cast<double>(bytes) / 1024.0;
@@ -63,7 +72,7 @@ void BM_Encode(benchmark::State &state) {
 
 void BM_WritePreview(benchmark::State &state) {
   const ici::Result r = synthetic(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));
-  for (auto _ : state) ici::writePreview(scratch() / "preview.png", r);
+  for (auto _ : state) ici::writePreview(scratch() / "preview.png", r, optionsOf(state));
 }
 
 // A whole stored tile as the daemon's output stage writes it (the preview included).
@@ -82,12 +91,17 @@ void BM_WriteTileDir(benchmark::State &state) {
   for (auto _ : state) ici::writeTileDir(scratch() / "tile", t, {"L1", "L2", "L3", "L4"});
 }
 
-// 256 x 256: a daemon tile; 595 x 635: the demo's result; 4096 x 2048: a full-width result (decimated).
-#define ICI_PREVIEW_SIZES Args({256, 256})->Args({595, 635})->Args({4096, 2048})->Unit(benchmark::kMillisecond)
+// A stored tile of 256 x 256 cells (its preview at kTilePreviewSide); results: 595 x 635 (the demo's) and
+// 4096 x 2048 (full width, decimated to 1024).
+#define ICI_PREVIEW_SIZES                                                                                              \
+  Args({256, 256, ici::kTilePreviewSide})                                                                              \
+      ->Args({595, 635, 1024})                                                                                         \
+      ->Args({4096, 2048, 1024})                                                                                       \
+      ->Unit(benchmark::kMillisecond)
 BENCHMARK(BM_Render)->ICI_PREVIEW_SIZES;
 BENCHMARK(BM_Encode)->ICI_PREVIEW_SIZES;
 BENCHMARK(BM_WritePreview)->ICI_PREVIEW_SIZES;
-BENCHMARK(BM_WriteTileDir)->Args({256, 256})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_WriteTileDir)->Args({256, 256, ici::kTilePreviewSide})->Unit(benchmark::kMillisecond);
 
 } // namespace
 

@@ -172,9 +172,9 @@ TEST(Preview, EveryResultDirectoryGetsOneAndAFailedOneWithoutHeightNone) {
   EXPECT_TRUE(fs::exists(tmp.path() / "result.yaml"));
 }
 
-TEST(Preview, StoredTilesGetOne) {
+TEST(Preview, StoredTilesGetOneAtTheTileSide) {
   TempDir tmp;
-  const Result r = rampResult(32, 16);
+  const Result r = rampResult(300, 40); // wider than kTilePreviewSide: decimated by ceil(300 / 128) = 3
   Tile t;
   t.tileRow = 3;
   t.tileCol = 1;
@@ -184,9 +184,13 @@ TEST(Preview, StoredTilesGetOne) {
   t.texture = r.texture;
   const fs::path dir = tileDirOf(tmp.path(), 3, 1);
   writeTileDir(dir, t, {});
+  PreviewOptions tile;
+  tile.maxPanelSide = kTilePreviewSide;
+  const PreviewLayout L = previewLayout({300, 40}, tile);
+  EXPECT_EQ(L.step, 3);
   const cv::Mat p = readImage(dir / "preview.png");
-  EXPECT_EQ(p.size(), previewLayout({32, 16}).canvas);
-  EXPECT_EQ(cv::norm(p, renderPreview(r), cv::NORM_INF), 0.0);
+  EXPECT_EQ(p.size(), L.canvas);
+  EXPECT_EQ(cv::norm(p, renderPreview(r, tile), cv::NORM_INF), 0.0);
 }
 
 } // namespace
