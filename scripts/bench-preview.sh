@@ -15,6 +15,7 @@ work="$root/out/bench-preview"
 rm -rf "$work"
 mkdir -p "$work"
 [[ -x build/bin/bench_preview ]] || { echo "bench-preview.sh: build/bin/bench_preview missing (scripts/build.sh)" >&2; exit 1; }
+echo "$(nproc) cores, load average $(cut -d' ' -f1-3 /proc/loadavg) at the start" >"$work/machine.txt"
 build/bin/bench_preview --benchmark_min_time=0.5 --benchmark_out="$work/bench_preview.json" --benchmark_out_format=json
 
 if [[ -n "$ref" ]]; then
@@ -46,7 +47,7 @@ lines = [
     "Written by `scripts/bench-preview.sh" + (" REF_BIN" if ref else "") + "`; do not edit by hand. Synthetic maps with a noise",
     "texture (the costliest for PNG); CPU time is the process's, wall time includes the disk. A stored tile's",
     "preview has panels of at most `kTilePreviewSide` (128) pixels a side, a result's of at most 1024.",
-    "preview.png is not fsynced; the rasters beside it are.",
+    "preview.png is not fsynced; the rasters beside it are. Machine: " + open(os.path.join(work, "machine.txt")).read().strip() + ".",
     "",
     "| what | CPU ms | wall ms | PNG |",
     "| --- | --- | --- | --- |",
@@ -70,7 +71,8 @@ if ref:
     med = lambda xs, k: statistics.median(x[k] for x in xs)
     lines += [
         f"The daemon, `icid --once` on the embedded default, {rounds} rounds alternating with `{ref}` (no",
-        "previews); medians (the stage latencies are histogram buckets, steps of √2):",
+        "previews); medians (the stage latencies are histogram buckets, steps of √2). On a shared, loaded machine",
+        "the arms differ by more than the preview costs (a few ms of CPU per tile): read the table above first.",
         "",
         "| arm | output stage p50 / p99 ms | tile latency p50 ms | scan duration s |",
         "| --- | --- | --- | --- |",
