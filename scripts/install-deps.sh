@@ -14,6 +14,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev libreaderwriterqueue-dev libboost-dev
   clang clang-format libclang-rt-14-dev
   iproute2 util-linux
+  opencv-doc # sample photographs: the photo-* simulator presets' textures (docs/simulator.md)
 )
 
 missing=()

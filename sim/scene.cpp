@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -55,12 +56,56 @@ Scene::Scene(const SceneSpec &scene, const TextureSpec &texture, const RectMm &f
                                                       : std::min((region_.x1 - region_.x0) / heightmap_.cols,
                                                                  (region_.y1 - region_.y0) / heightmap_.rows);
   }
+  if (texture_.source == "photo") loadPhoto(seed);
   if (kind_ == Kind::kSphere) {
     const double a = scene_.sizeMm / 2.0;
     const double h = scene_.heightMm;
     if (!(h > 0.0) || h > a) throw SpecError("scene.height_mm: a sphere cap needs 0 < height <= size_mm / 2");
     sphereRadiusMm_ = (a * a + h * h) / (2.0 * h);
   }
+}
+
+void Scene::loadPhoto(uint64_t seed) {
+  const std::filesystem::path name(texture_.photo);
+  const std::filesystem::path file = name.is_absolute() ? name : std::filesystem::path(texture_.photoDir) / name;
+  cv::Mat img = cv::imread(file.string(), cv::IMREAD_GRAYSCALE);
+  if (img.empty())
+    throw SpecError("texture.photo: cannot read image '" + file.string() +
+                    "' (the default photos are Debian's opencv-doc samples: apt-get install opencv-doc)");
+  if (img.cols < 2 || img.rows < 2) throw SpecError("texture.photo: image '" + file.string() + "' is too small");
+  img.convertTo(photo_, CV_32F, 1.0 / 255.0);
+  photoMean_ = std::max(cv::mean(photo_)[0], 1e-3);
+  // Placement from the seed: gain 0.8..1.2, scale ×0.8..1.25, any rotation, any offset.
+  auto u = [&](uint64_t k) { return uniformOf(hashOf(seed, 0x9407011, k)); };
+  photoGain_ = 0.8 + 0.4 * u(1);
+  photoPitchMm_ = texture_.photoScalePx * std::pow(1.25, 2.0 * u(2) - 1.0) * pitchMm_;
+  const double theta = 6.283185307179586 * u(3);
+  photoCos_ = std::cos(theta);
+  photoSin_ = std::sin(theta);
+  photoOffsetX_ = u(4) * photo_.cols;
+  photoOffsetY_ = u(5) * photo_.rows;
+}
+
+double Scene::photoAt(double xMm, double yMm) const {
+  // Rotated and scaled into image pixels, then mirrored at the image borders (no seams) to tile the plane.
+  const double ix = (photoCos_ * xMm + photoSin_ * yMm) / photoPitchMm_ + photoOffsetX_;
+  const double iy = (-photoSin_ * xMm + photoCos_ * yMm) / photoPitchMm_ + photoOffsetY_;
+  auto mirror = [](double c, int n) {
+    const double period = 2.0 * (n - 1);
+    double m = std::fmod(c, period);
+    if (m < 0.0) m += period;
+    return m > n - 1 ? period - m : m;
+  };
+  const double jx = mirror(ix, photo_.cols);
+  const double jy = mirror(iy, photo_.rows);
+  const int j0 = std::min(static_cast<int>(jx), photo_.cols - 2);
+  const int i0 = std::min(static_cast<int>(jy), photo_.rows - 2);
+  const double fx = jx - j0, fy = jy - i0;
+  const float *r0 = photo_.ptr<float>(i0);
+  const float *r1 = photo_.ptr<float>(i0 + 1);
+  const double a = r0[j0] * (1.0 - fx) + r0[j0 + 1] * fx;
+  const double b = r1[j0] * (1.0 - fx) + r1[j0 + 1] * fx;
+  return a * (1.0 - fy) + b * fy;
 }
 
 double Scene::plateAt(double xMm, double yMm) const {
@@ -117,6 +162,13 @@ double Scene::featureAt(double x, double y) const {
 double Scene::heightAt(double xMm, double yMm) const { return plateAt(xMm, yMm) + featureAt(xMm, yMm); }
 
 double Scene::albedoAt(double xMm, double yMm) const {
+  for (const auto &r : texture_.textureless)
+    if (r.contains(xMm, yMm)) return std::clamp(texture_.mean * photoGain_, 0.005, 1.0);
+  if (!photo_.empty()) {
+    // The photo as it is (contrast 1) keeps its dark, smooth and uniform areas; contrast < 1 flattens it.
+    const double rel = photoAt(xMm, yMm) / photoMean_ - 1.0;
+    return std::clamp(texture_.mean * photoGain_ * (1.0 + texture_.contrast * rel), 0.005, 1.0);
+  }
   double n = 0.0;
   double lambda = texture_.finestPx * pitchMm_; // octave i: finest · 2^i
   for (size_t i = 0; i < octaveAmplitude_.size(); ++i, lambda *= 2.0) {

@@ -26,6 +26,8 @@ public:
 
 private:
   [[nodiscard]] double featureAt(double xMm, double yMm) const; // height above the plate
+  [[nodiscard]] double photoAt(double xMm, double yMm) const;   // photo gray in [0, 1], mirrored tiling
+  void loadPhoto(uint64_t seed);
 
   enum class Kind { kFlat, kPyramid, kSteps, kSphere, kRelief, kHeightmap };
 
@@ -41,6 +43,13 @@ private:
   cv::Mat heightmap_; // CV_32FC1 in [0, 1] (type heightmap)
   double heightmapPitchMm_ = 0.0;
   double sphereRadiusMm_ = 0.0;
+  // texture.source photo: the gray image and its placement on the object, drawn from the seed.
+  cv::Mat photo_; // CV_32FC1 in [0, 1]
+  double photoMean_ = 1.0;
+  double photoGain_ = 1.0;
+  double photoPitchMm_ = 1.0; // object mm per image pixel
+  double photoCos_ = 1.0, photoSin_ = 0.0;
+  double photoOffsetX_ = 0.0, photoOffsetY_ = 0.0; // image pixels
 };
 
 } // namespace ici::sim

@@ -8,6 +8,8 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "sim/noise.h"
+
 namespace ici::sim {
 namespace {
 
@@ -79,6 +81,41 @@ std::string sceneTrenches(double k) {
          fmt(26.0 * k) + ", length_px: " + fmt(180.0 * k) + ", gap_px: " + fmt(8.0 * k) + "}}\n";
 }
 
+// Photographic presets: a photo from Debian's opencv-doc samples as the albedo (chosen, placed, scaled,
+// rotated and its gain set by the seed), the part placed by the seed, a textureless band across the
+// transport. Rendered by the same renderer; meant to look like real parts, not like our noise texture.
+std::string photoTexture(double k, double contrast, bool band) {
+  std::string t = "texture: {source: photo, mean: 0.5, contrast: " + fmt(contrast);
+  if (band)
+    t += ", textureless_px: [[" + fmt(-90.0 * k) + ", " + fmt(28.0 * k) + ", " + fmt(90.0 * k) + ", " + fmt(44.0 * k) +
+         "]]";
+  return t + "}\n";
+}
+std::string scenePhotoFlat(double k) { return photoTexture(k, 1.0, false) + "scene: {type: flat}\n"; }
+std::string scenePhotoPyramid(double k) {
+  return photoTexture(k, 1.0, true) + "scene: {type: pyramid, height_mm: 0.4, size_mm: " + fmt(2.0 * k) +
+         ", placement_jitter_px: " + fmt(6.0 * k) + "}\n";
+}
+std::string scenePhotoRelief(double k) {
+  // The relief itself is drawn from the seed (no placement needed).
+  return photoTexture(k, 0.2, true) + "scene: {type: relief, height_mm: 0.15, wavelength_px: " + fmt(24.0 * k) + "}\n";
+}
+std::string scenePhotoSphere(double k) {
+  return photoTexture(k, 1.0, true) + "transport: {jitter: 0.15, drop_list: [77]}\n" +
+         "scene: {type: sphere, height_mm: 0.35, size_mm: " + fmt(2.0 * k) + ", plate_tilt: [" + fmt(0.02 / k) + ", " +
+         fmt(-0.012 / k) + "], placement_jitter_px: " + fmt(6.0 * k) + "}\n";
+}
+std::string scenePhotoTrenches(double k) {
+  // Trenches 25/50/100 µm (20 px = 14 µm wide: aspect depth:width 1.8, 3.6, 7.1) below the axis, and a
+  // 200 µm one (40 px = 28 µm wide, aspect 7.1) off the axis above it: deeper than the default search range.
+  const double p = kSensors.pitchMm;
+  return "render: {ambient: 0.25}\n" + photoTexture(k, 1.0, false) + "scene: {type: steps, center_mm: [0, " +
+         fmt(-50.0 * k * p) + "], placement_jitter_px: " + fmt(4.0 * k) +
+         ", steps: {heights_mm: [-0.025, -0.05, -0.1], width_px: " + fmt(20.0 * k) + ", length_px: " + fmt(80.0 * k) +
+         ", gap_px: " + fmt(8.0 * k) + "}, features: [{name: trench_200um, height_mm: -0.2, rect_mm: [" +
+         fmt(8.0 * k * p) + ", " + fmt(40.0 * k * p) + ", " + fmt(48.0 * k * p) + ", " + fmt(85.0 * k * p) + "]}]}\n";
+}
+
 const PresetDef kPresets[] = {
     {"ei-flat", "EI 2021 geometry, textured flat plate at h = 0", &kEi, sceneFlat},
     {"ei-pyramid", "EI 2021 geometry, 0.4 mm pyramid on a textured plate", &kEi, scenePyramid},
@@ -87,6 +124,15 @@ const PresetDef kPresets[] = {
      sceneSphere},
     {"ei-steps", "EI 2021 geometry, steps 50/200 µm and a 100 µm trench", &kEi, sceneEiSteps},
     {"sensors-trenches", "Sensors 2022 hypercentric microscope, trenches 25/100/50 µm deep", &kSensors, sceneTrenches},
+    {"photo-flat", "EI 2021 geometry, flat plate with a photographic texture (temporal noise)", &kEi, scenePhotoFlat},
+    {"photo-pyramid", "EI 2021 geometry, 0.4 mm pyramid, photographic texture, a textureless band", &kEi,
+     scenePhotoPyramid},
+    {"photo-relief", "EI 2021 geometry, 0.15 mm embossed relief, weak photographic texture, a textureless band", &kEi,
+     scenePhotoRelief},
+    {"photo-sphere-jitter", "EI 2021 geometry, sphere cap, photographic texture, ±15% speed jitter, a dropped frame",
+     &kEi, scenePhotoSphere},
+    {"photo-trenches", "Sensors 2022 hypercentric, photographic texture, trenches 25/50/100 µm and 200 µm off-axis",
+     &kSensors, scenePhotoTrenches},
 };
 
 const PresetDef *findPreset(const std::string &name, bool &full) {
@@ -351,6 +397,33 @@ SimSpec parseSpec(const YAML::Node &root) {
   s.texture.contrast = texture.num("contrast", s.texture.contrast, 0.0, 1.0);
   s.texture.octaves = texture.integer("octaves", s.texture.octaves, 1, 10);
   s.texture.finestPx = texture.num("finest_px", s.texture.finestPx, 2.5, 1e4);
+  s.texture.source = texture.str("source", s.texture.source);
+  if (s.texture.source != "noise" && s.texture.source != "photo")
+    throw SpecError("texture.source: '" + s.texture.source + "' unknown (expected noise or photo)");
+  s.texture.photo = texture.str("photo", "");
+  s.texture.photoDir = texture.str("photo_dir", s.texture.photoDir);
+  s.texture.photoScalePx = texture.num("photo_scale_px", s.texture.photoScalePx, 0.25, 1e4);
+  bool photoDrawn = false;
+  if (s.texture.source == "photo" && s.texture.photo.empty()) {
+    const auto &set = photoSet();
+    s.texture.photo = set[hashOf(s.seed, 0x9407011) % set.size()];
+    photoDrawn = true;
+  }
+  if (texture.has("textureless_px")) {
+    const YAML::Node list = texture.raw("textureless_px");
+    if (!list.IsSequence()) throw SpecError("texture.textureless_px: expected a list of [x0, y0, x1, y1] rectangles");
+    for (size_t i = 0; i < list.size(); ++i) {
+      YAML::Node wrap;
+      wrap["r"] = list[i];
+      Section one(wrap, "texture.textureless_px[" + std::to_string(i) + "]");
+      const auto r = one.numbers("r", 4, 4);
+      if (!(r[2] > r[0] && r[3] > r[1]))
+        throw SpecError("texture.textureless_px[" + std::to_string(i) +
+                        "]: expected [x0, y0, x1, y1] with x1 > x0, y1 > y0");
+      const double q = s.optics.pixelPitchMm;
+      s.texture.textureless.push_back({r[0] * q, r[1] * q, r[2] * q, r[3] * q});
+    }
+  }
   texture.finish();
 
   // The feature region: columns W/3..2W/3; over Y, the points that are at row H/3 at some frame and at
@@ -376,6 +449,14 @@ SimSpec parseSpec(const YAML::Node &root) {
   if (scene.has("center_mm")) {
     const auto c = scene.numbers("center_mm", 2, 2);
     sc.centerMm = {c[0], c[1]};
+  }
+  // Placement drawn from the seed: the same shift for the centre and every feature.
+  sc.placementJitterPx = scene.num("placement_jitter_px", 0.0, 0.0, 1e4);
+  double shiftX = 0.0, shiftY = 0.0;
+  if (sc.placementJitterPx > 0.0) {
+    shiftX = (2.0 * uniformOf(hashOf(s.seed, 0x97ACE, 1)) - 1.0) * sc.placementJitterPx * p;
+    shiftY = (2.0 * uniformOf(hashOf(s.seed, 0x97ACE, 2)) - 1.0) * sc.placementJitterPx * p;
+    sc.centerMm = {sc.centerMm.x + shiftX, sc.centerMm.y + shiftY};
   }
   sc.heightMm = scene.num("height_mm", sc.heightMm, -1e3, 1e3);
   sc.sizeMm = scene.num("size_mm", sc.sizeMm, 1e-9, 1e6);
@@ -414,7 +495,7 @@ SimSpec parseSpec(const YAML::Node &root) {
       if (r.empty() || !(r[2] > r[0] && r[3] > r[1]))
         throw SpecError("scene.features[" + std::to_string(i) +
                         "].rect_mm: expected [x0, y0, x1, y1] with x1 > x0, y1 > y0");
-      step.rect = {r[0], r[1], r[2], r[3]};
+      step.rect = {r[0] + shiftX, r[1] + shiftY, r[2] + shiftX, r[3] + shiftY};
       f.finish();
       sc.steps.push_back(step);
     }
@@ -425,7 +506,14 @@ SimSpec parseSpec(const YAML::Node &root) {
   top.finish();
 
   YAML::Emitter e;
-  e << root;
+  if (photoDrawn) {
+    // Name the image the seed chose, so the scan's parameters say which photo it shows.
+    YAML::Node out = YAML::Clone(root);
+    out["texture"]["photo"] = s.texture.photo;
+    e << out;
+  } else {
+    e << root;
+  }
   s.resolvedYaml = e.c_str();
   return s;
 }
@@ -446,6 +534,15 @@ std::vector<std::pair<std::string, std::string>> presetList() {
   for (const auto &p : kPresets)
     out.emplace_back(std::string(p.name) + "-full", std::string(p.description) + " (2320x1728)");
   return out;
+}
+
+const std::vector<std::string> &photoSet() {
+  // Photographs with large smooth, dark and uniform areas (fruit skin, sky, walls, shadow) beside
+  // fine texture (fur, foliage, brick): what a real part's surface looks like to the camera.
+  static const std::vector<std::string> kSet{"baboon.jpg",       "fruits.jpg", "building.jpg",     "home.jpg",
+                                             "aero1.jpg",        "messi5.jpg", "orange.jpg",       "butterfly.jpg",
+                                             "squirrel_cls.jpg", "apple.jpg",  "starry_night.jpg", "stuff.jpg"};
+  return kSet;
 }
 
 std::string presetYaml(const std::string &name) {

@@ -10,9 +10,10 @@
 //   lights:    {count, elevation_deg, azimuth0_deg} or {directions: [[x, y, z], ...]}
 //   transport: {frames, fps, speed_mm_s, jitter, drop, drop_list: [indices]}
 //   render:    {supersample, fine_pitch_px, ambient, shadows, threads}
-//   texture:   {mean, contrast, octaves, finest_px}
+//   texture:   {mean, contrast, octaves, finest_px, source: noise|photo, photo, photo_dir, photo_scale_px,
+//               textureless_px: [[x0, y0, x1, y1], ...]}
 //   scene:     {type: flat|pyramid|steps|sphere|relief|heightmap, plate_height_mm, plate_tilt: [dH/dX, dH/dY],
-//               center_mm: [X, Y], ... per-type keys, see docs/simulator.md}
+//               center_mm: [X, Y], placement_jitter_px, ... per-type keys, see docs/simulator.md}
 
 #include <cstdint>
 #include <optional>
@@ -70,11 +71,21 @@ struct RenderSpec {
   int threads = 2;
 };
 
+// Default folder of the photographic textures: the sample images of Debian's opencv-doc package.
+inline constexpr const char *kDefaultPhotoDir = "/usr/share/doc/opencv-doc/examples/data";
+
 struct TextureSpec {
   double mean = 0.6;     // mean albedo
-  double contrast = 0.5; // relative albedo modulation (0.05..0.1 = weakly textured)
+  double contrast = 0.5; // relative albedo modulation (0.05..0.1 = weakly textured; photo: 1 = the photo as is)
   int octaves = 5;
-  double finestPx = 3.0; // finest wavelength in camera pixels (≥ 2.5: not aliased)
+  double finestPx = 3.0;        // finest wavelength in camera pixels (≥ 2.5: not aliased)
+  std::string source = "noise"; // noise | photo
+  // photo: the image (a path, or a name in photoDir). parseSpec fills it from the seed when it is empty,
+  // so the scan's parameters name the image used.
+  std::string photo;
+  std::string photoDir = kDefaultPhotoDir;
+  double photoScalePx = 1.0;       // camera pixels per image pixel, nominal (the seed scales it by 0.8..1.25)
+  std::vector<RectMm> textureless; // object rectangles of uniform albedo (mean·gain), any source
 };
 
 // A rectangular step (height > 0) or trench (height < 0) relative to the plate.
@@ -91,6 +102,7 @@ struct SceneSpec {
   double plateTiltY = 0.0;    // dH/dY
   Point2 centerMm;            // centre of the feature (pyramid, sphere, heightmap)
   double heightMm = 0.4;      // pyramid / sphere cap height, relief amplitude, heightmap: height at gray 1
+  double placementJitterPx = 0.0; // the seed moves center_mm and every feature by up to ± this, in X and Y
   double sizeMm = 2.0;        // pyramid base side, sphere cap base diameter
   double wavelengthPx = 24.0; // relief feature wavelength
   std::vector<StepFeature> steps;
@@ -123,6 +135,9 @@ struct SimSpec {
 
 // Names of the embedded presets, in display order, with a one-line description each.
 std::vector<std::pair<std::string, std::string>> presetList();
+// The photographic textures a scene with texture.source photo and no texture.photo draws from (by its
+// seed): file names in TextureSpec::photoDir.
+const std::vector<std::string> &photoSet();
 // The YAML text of a preset; throws SpecError for an unknown name.
 std::string presetYaml(const std::string &name);
 

@@ -13,6 +13,7 @@
 
 #include <unistd.h>
 
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/io/scan_io.h"
@@ -20,6 +21,7 @@
 #include "sim/schedule.h"
 #include "sim/sim_spec.h"
 #include "sim/simulate.h"
+#include "tests/unit/temp_dir.h"
 
 namespace ici::sim {
 namespace {
@@ -361,9 +363,16 @@ TEST(SimSpec, RejectsUnknownKeysAndBadValues) {
 }
 
 TEST(SimSpec, PresetsPutAllFeaturesInsideTheMiddleThird) {
+  std::vector<std::pair<std::string, int>> cases;
   for (const auto &[name, description] : presetList()) {
     if (name.find("-full") != std::string::npos) continue;
-    const SimSpec s = buildSpec(name, {}, {});
+    cases.emplace_back(name, 1);
+    // The photo presets place the part by the seed: the tuning seed, held-out seeds and a few more.
+    if (name.rfind("photo-", 0) == 0)
+      for (int seed : {2, 3, 4, 5, 101, 102, 103, 104, 105}) cases.emplace_back(name, seed);
+  }
+  for (const auto &[name, seed] : cases) {
+    const SimSpec s = buildSpec(name, {}, {"seed=" + std::to_string(seed)});
     EXPECT_EQ(s.sensor.width, 320) << name;
     EXPECT_GE(s.transport.frames, 140) << name;
     EXPECT_LE(s.transport.frames, 180) << name;
@@ -396,6 +405,87 @@ TEST(SimSpec, PresetsPutAllFeaturesInsideTheMiddleThird) {
   EXPECT_NEAR(*full.optics.projectionCenterMm, 100.0, 1e-9);
   EXPECT_NEAR(*buildSpec("ei-pyramid", {}, {}).optics.projectionCenterMm, 100.0 * 240.0 / 1728.0, 1e-6);
   EXPECT_NEAR(*buildSpec("sensors-trenches", {}, {}).optics.projectionCenterMm, -4.8 * 240.0 / 1728.0, 1e-6);
+}
+
+// Photographic texture: drawn and placed by the seed, deterministic, textureless rectangles uniform.
+TEST(SimScene, PhotoTextureIsSeededDeterministicAndKeepsUniformAreas) {
+  const std::vector<std::string> photo{"texture.source=photo", "texture.mean=0.5", "texture.contrast=1"};
+  const SimSpec a = spec(photo);
+  ASSERT_FALSE(a.texture.photo.empty());
+  EXPECT_NE(a.resolvedYaml.find("photo: " + a.texture.photo), std::string::npos) << a.resolvedYaml;
+  auto sceneOf = [](const SimSpec &s) {
+    return Scene(s.scene, s.texture, s.featureRegion, s.optics.pixelPitchMm, s.seed);
+  };
+  auto albedo = [&](const SimSpec &s) {
+    const Scene sc = sceneOf(s);
+    std::vector<double> v;
+    for (double y = -2.0; y <= 2.0; y += 0.037)
+      for (double x = -1.5; x <= 1.5; x += 0.041) v.push_back(sc.albedoAt(x, y));
+    return v;
+  };
+  const std::vector<double> a1 = albedo(a), a2 = albedo(a);
+  EXPECT_EQ(a1, a2);
+  double mean = 0.0, sq = 0.0;
+  for (double v : a1) mean += v / a1.size();
+  for (double v : a1) sq += (v - mean) * (v - mean) / a1.size();
+  EXPECT_GT(std::sqrt(sq), 0.05) << a.texture.photo; // a photo, not a flat image
+  // Another seed: another photo or another placement.
+  const SimSpec b = spec(photo + std::vector<std::string>{"seed=5"});
+  EXPECT_NE(albedo(b), a1);
+
+  // A uniform image: albedo mean·gain everywhere, gain in [0.8, 1.2]. A textureless rectangle on a real
+  // photo with the same seed has that same albedo, and only there.
+  const ici::test::TempDir tmp("ici_sim_photo");
+  const std::string flat = (tmp.path() / "flat.png").string();
+  ASSERT_TRUE(cv::imwrite(flat, cv::Mat(40, 50, CV_8UC1, cv::Scalar(77))));
+  const Scene uniform = sceneOf(spec(photo + std::vector<std::string>{"texture.photo=" + flat}));
+  const double level = uniform.albedoAt(0.3, -0.2);
+  EXPECT_GE(level, 0.5 * 0.8 - 1e-9);
+  EXPECT_LE(level, 0.5 * 1.2 + 1e-9);
+  for (double x = -3.0; x <= 3.0; x += 0.173) EXPECT_NEAR(uniform.albedoAt(x, 0.9 * x - 1.0), level, 1e-6) << x;
+  const SimSpec banded = spec(photo + std::vector<std::string>{"texture.textureless_px=[[-20, 10, 20, 30]]"});
+  ASSERT_EQ(banded.texture.textureless.size(), 1u);
+  EXPECT_NEAR(banded.texture.textureless[0].y1, 30 * 0.022, 1e-12);
+  const Scene band = sceneOf(banded);
+  int differs = 0;
+  for (double x = -0.4; x <= 0.4; x += 0.02) {
+    EXPECT_DOUBLE_EQ(band.albedoAt(x, 0.4), level) << x;       // inside: |x| <= 0.44, y 0.22..0.66 mm
+    differs += std::abs(band.albedoAt(x, 1.0) - level) > 1e-3; // outside: the photo
+  }
+  EXPECT_GT(differs, 10);
+
+  // Bad input names the key.
+  try {
+    (void)sceneOf(spec(photo + std::vector<std::string>{"texture.photo=/nonexistent/x.jpg"}));
+    FAIL() << "no error";
+  } catch (const SpecError &e) {
+    EXPECT_NE(std::string(e.what()).find("texture.photo"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(spec({"texture.source=wallpaper"}), SpecError);
+  EXPECT_THROW(spec({"texture.textureless_px=[[1, 2, 0, 3]]"}), SpecError);
+}
+
+// scene.placement_jitter_px: the seed moves the centre and every feature by the same bounded shift.
+TEST(SimSpec, PlacementJitterMovesTheWholePartBySeed) {
+  const std::vector<std::string> part{"scene.type=pyramid",
+                                      "scene.features=[{name: t, height_mm: -0.05, rect_mm: [0.1, 0.1, 0.3, 0.5]}]"};
+  const SimSpec still = spec(part);
+  std::set<std::pair<double, double>> shifts;
+  for (int seed : {1, 2, 3}) {
+    const SimSpec s =
+        spec(part + std::vector<std::string>{"scene.placement_jitter_px=6", "seed=" + std::to_string(seed)});
+    const double dx = s.scene.centerMm.x - still.scene.centerMm.x, dy = s.scene.centerMm.y - still.scene.centerMm.y;
+    EXPECT_LE(std::abs(dx), 6 * 0.022 + 1e-12);
+    EXPECT_LE(std::abs(dy), 6 * 0.022 + 1e-12);
+    ASSERT_EQ(s.scene.steps.size(), 1u);
+    EXPECT_NEAR(s.scene.steps[0].rect.x0 - still.scene.steps[0].rect.x0, dx, 1e-12);
+    EXPECT_NEAR(s.scene.steps[0].rect.y1 - still.scene.steps[0].rect.y1, dy, 1e-12);
+    const SimSpec again =
+        spec(part + std::vector<std::string>{"scene.placement_jitter_px=6", "seed=" + std::to_string(seed)});
+    EXPECT_EQ(again.scene.centerMm.x, s.scene.centerMm.x);
+    shifts.insert({dx, dy});
+  }
+  EXPECT_EQ(shifts.size(), 3u);
 }
 
 TEST(SimTruth, StepRectanglesLieOnFloorAndPlate) {
