@@ -279,6 +279,77 @@ TEST(Eval, MetricsOfFabricatedResults) {
   EXPECT_GT(b.ours.normalPixels, 0);
 }
 
+// Reliability table and ECE on a synthetic result whose calibration is known: 10 deciles of 100 cells,
+// confidence 0.1·b + 0.05 in decile b, and a chosen number of cells within the tolerance.
+TEST(Eval, ReliabilityTableOfAKnownCalibration) {
+  const double tol = 0.01;
+  eval::Region region;
+  region.lattice = {0.0, 0.0, 0.01, 100, 11};
+  region.mask = cv::Mat(11, 100, CV_8UC1, cv::Scalar(255));
+  region.hidden = cv::Mat(11, 100, CV_8UC1, cv::Scalar(0));
+  cv::Mat truth(11, 100, CV_32FC1, cv::Scalar(0.0)), height(11, 100, CV_32FC1), conf(11, 100, CV_32FC1);
+  // Row b (0..9): confidence 0.1·b + 0.05, the first within(b) cells within the tolerance, the rest 2·tol off.
+  // Row 10 (confidence 0.95, 2·tol off): hidden, no height, no truth: not counted; its last cell has a NaN
+  // confidence (counted in decile 0) unless extraCell is false.
+  auto metrics = [&](auto within, bool extraCell) {
+    for (int b = 0; b < 10; ++b)
+      for (int j = 0; j < 100; ++j) {
+        conf.at<float>(b, j) = static_cast<float>(0.1 * b + 0.05);
+        height.at<float>(b, j) = static_cast<float>(j < within(b) ? 0.5 * tol : 2.0 * tol);
+      }
+    conf.row(10).setTo(0.95);
+    height.row(10).setTo(2.0 * tol);
+    region.hidden.row(10).colRange(0, 40).setTo(255);
+    height.row(10).colRange(40, 80).setTo(NAN);
+    truth.row(10).colRange(80, 99).setTo(NAN);
+    conf.at<float>(10, 99) = NAN;
+    if (!extraCell) height.at<float>(10, 99) = NAN;
+    return eval::computeMetrics(region, truth, height, conf, {}, {}, tol, {});
+  };
+  const double decile0Conf = 0.05 * 100 / 101.0; // decile 0 with the extra cell (confidence NaN = 0)
+
+  // Calibrated: 5, 15, ..., 95 of 100 within.
+  eval::MethodMetrics m = metrics([](int b) { return 10 * b + 5; }, true);
+  ASSERT_EQ(m.reliability.cells, 1001);
+  EXPECT_EQ(m.reliability.bins[0].cells, 101);
+  EXPECT_NEAR(m.reliability.bins[0].meanConfidence, decile0Conf, 1e-6);
+  EXPECT_NEAR(m.reliability.bins[0].withinFraction, 5 / 101.0, 1e-9);
+  for (int b = 1; b < 10; ++b) {
+    EXPECT_EQ(m.reliability.bins[b].cells, 100) << b;
+    EXPECT_NEAR(m.reliability.bins[b].meanConfidence, 0.1 * b + 0.05, 1e-6) << b;
+    EXPECT_NEAR(m.reliability.bins[b].withinFraction, 0.1 * b + 0.05, 1e-9) << b;
+  }
+  EXPECT_NEAR(m.reliability.ece, 101 / 1001.0 * std::abs(decile0Conf - 5 / 101.0), 1e-6);
+  EXPECT_LT(m.reliability.ece, 1e-3);
+
+  // Underconfident by 0.05 in deciles 0..2, overconfident by 0.3 from decile 3 up.
+  m = metrics([](int b) { return b < 3 ? 10 * b + 10 : 10 * b - 25; }, true);
+  const double gap0 = std::abs(decile0Conf - 10 / 101.0);
+  EXPECT_NEAR(m.reliability.ece, (101 * gap0 + 2 * 100 * 0.05 + 7 * 100 * 0.3) / 1001.0, 1e-6);
+
+  // Everything within the tolerance: ECE = mean(1 − confidence) = 0.5.
+  m = metrics([](int) { return 100; }, false);
+  ASSERT_EQ(m.reliability.cells, 1000);
+  EXPECT_NEAR(m.reliability.ece, 0.5, 1e-6);
+  for (int b = 0; b < 10; ++b) EXPECT_DOUBLE_EQ(m.reliability.bins[b].withinFraction, 1.0) << b;
+
+  // Printed, and in the JSON.
+  eval::EvalReport rep;
+  rep.tolMm = tol;
+  rep.ours = m;
+  const std::string json = eval::toJson(rep), table = eval::formatTable(rep);
+  const auto at = json.find("\"ece\": ");
+  ASSERT_NE(at, std::string::npos) << json;
+  EXPECT_NEAR(std::strtod(json.c_str() + at + 7, nullptr), 0.5, 1e-6);
+  EXPECT_NE(json.find("\"reliability\": [{\"conf_min\": 0, \"conf_max\": 0.1, \"cells\": 100, "), std::string::npos)
+      << json;
+  EXPECT_NE(table.find("expected calibration error (1000 px)"), std::string::npos) << table;
+  EXPECT_NE(table.find("0.9-1.0"), std::string::npos) << table;
+
+  // No cells: no ECE.
+  EXPECT_TRUE(std::isnan(eval::reliabilityOf({}).ece));
+}
+
 // The SGBM baseline must find a flat plate at its height with the right sign, for entocentric and
 // hypercentric optics and for heights above and below the reference plane.
 struct PlateCase {

@@ -274,6 +274,29 @@ cv::Mat normalsFromHeight(const cv::Mat &heightMm, double pitchMm) {
   return n;
 }
 
+Reliability reliabilityOf(const std::vector<std::pair<float, bool>> &cells) {
+  Reliability r;
+  std::array<double, kReliabilityBins> sumConf{}, within{};
+  for (const auto &[conf, ok] : cells) {
+    const double c = std::isfinite(conf) ? std::clamp(static_cast<double>(conf), 0.0, 1.0) : 0.0;
+    const int b = std::min(kReliabilityBins - 1, static_cast<int>(c * kReliabilityBins));
+    ++r.bins[b].cells;
+    sumConf[b] += c;
+    within[b] += ok;
+  }
+  r.cells = static_cast<int>(cells.size());
+  if (r.cells == 0) return r;
+  r.ece = 0.0;
+  for (int b = 0; b < kReliabilityBins; ++b) {
+    ReliabilityBin &bin = r.bins[b];
+    if (bin.cells == 0) continue;
+    bin.meanConfidence = sumConf[b] / bin.cells;
+    bin.withinFraction = within[b] / bin.cells;
+    r.ece += static_cast<double>(bin.cells) / r.cells * std::abs(bin.meanConfidence - bin.withinFraction);
+  }
+  return r;
+}
+
 MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const cv::Mat &heightMm,
                              const cv::Mat &confidence, const cv::Mat &normals, const cv::Mat &truthNormals,
                              double tolMm, const std::vector<TruthStep> &steps) {
@@ -286,6 +309,7 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
   double sumSq = 0.0, sumAbs = 0.0, sum = 0.0;
   std::vector<double> absErr;
   std::vector<double> angles;
+  std::vector<std::pair<float, bool>> calibration; // (confidence, within tolerance) of the completeness cells
   const bool withNormals = !normals.empty() && !truthNormals.empty();
   for (int i = 0; i < L.height; ++i) {
     for (int j = 0; j < L.width; ++j) {
@@ -313,6 +337,7 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
       bad += isBad;
       if (seen && c >= kCompleteConfidence)
         ++complete;
+      if (seen) calibration.emplace_back(c, !isBad);
       if (c >= kHighConfidence) {
         ++m.highConfPixels;
         highBad += isBad;
@@ -339,6 +364,7 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
     m.medianAbsMm = median(absErr);
     m.badPct = 100.0 * bad / m.finitePixels;
   }
+  m.reliability = reliabilityOf(calibration);
   if (m.highConfPixels > 0)
     m.highConfBadPct = 100.0 * highBad / m.highConfPixels;
   if (m.midConfPixels > 0)

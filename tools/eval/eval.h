@@ -3,6 +3,7 @@
 // StereoSGBM baseline built from the same scan (docs/eval.md). Functions here are reentrant; the
 // SGBM baseline uses worker threads internally.
 
+#include <array>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -45,6 +46,27 @@ struct StepMetrics {
   double errorMm = NAN;    // measured − depth
 };
 
+// One confidence decile of the reliability table: cells with confidence in [lo, lo + 0.1) (the last
+// decile includes 1), their mean confidence and the fraction of them whose |error| <= tolerance.
+struct ReliabilityBin {
+  int cells = 0;
+  double meanConfidence = NAN;
+  double withinFraction = NAN;
+};
+inline constexpr int kReliabilityBins = 10;
+
+// Reliability of the confidence as a probability of |error| <= tolerance, over the completeness cells
+// with a finite height (docs/eval.md: region, finite truth, not hidden, finite height; any confidence;
+// a non-finite confidence counts as 0, values are clamped to [0, 1]).
+struct Reliability {
+  std::array<ReliabilityBin, kReliabilityBins> bins;
+  int cells = 0;
+  double ece = NAN; // Σ cells_b / cells · |mean confidence_b − within fraction_b|
+};
+
+// Builds the table from (confidence, within tolerance) pairs.
+Reliability reliabilityOf(const std::vector<std::pair<float, bool>> &cells);
+
 struct MethodMetrics {
   int regionPixels = 0;                                              // region pixels with finite truth
   int seenPixels = 0;                                                // ... of which not hidden (completeness base)
@@ -57,6 +79,7 @@ struct MethodMetrics {
   double normalMeanDeg = NAN, normalMedianDeg = NAN;
   int highConfPixels = 0, midConfPixels = 0; // c >= 0.5, 0.1 <= c < 0.5 (finite heights)
   double highConfBadPct = NAN, midConfBadPct = NAN;
+  Reliability reliability;
 };
 
 struct SgbmInfo {

@@ -125,6 +125,16 @@ void metricsJson(Json &j, const char *key, const MethodMetrics &m) {
   j.number("normal_mean_deg", m.normalMeanDeg).number("normal_median_deg", m.normalMedianDeg);
   j.integer("high_conf_pixels", m.highConfPixels).number("high_conf_bad_pct", m.highConfBadPct);
   j.integer("mid_conf_pixels", m.midConfPixels).number("mid_conf_bad_pct", m.midConfBadPct);
+  j.integer("reliability_cells", m.reliability.cells).number("ece", m.reliability.ece);
+  j.openArray("reliability");
+  for (int b = 0; b < kReliabilityBins; ++b) {
+    const ReliabilityBin &bin = m.reliability.bins[b];
+    j.open();
+    j.number("conf_min", b / 10.0).number("conf_max", (b + 1) / 10.0).integer("cells", bin.cells);
+    j.number("mean_confidence", bin.meanConfidence).number("within_fraction", bin.withinFraction);
+    j.close();
+  }
+  j.closeArray();
   j.close();
 }
 
@@ -191,8 +201,18 @@ std::string formatTable(const EvalReport &r) {
   }
   t.row("bad % at conf >= 0.5 (" + std::to_string(a.highConfPixels) + " px)", a.highConfBadPct, std::nullopt, 2);
   t.row("bad % at 0.1 <= conf < 0.5 (" + std::to_string(a.midConfPixels) + " px)", a.midConfBadPct, std::nullopt, 2);
+  t.row("expected calibration error (" + std::to_string(a.reliability.cells) + " px)", a.reliability.ece, std::nullopt,
+        3);
   if (r.sgbm)
     o << "(ratio = ours / SGBM; SGBM confidence is 1 wherever it has a height)\n";
+  o << "\nreliability of our confidence (P(|e| <= " << num(r.tolMm * 1e3, 2)
+    << " um); cells with a finite height, not hidden)\n";
+  o << pad("confidence", 14) << pad("cells", 10) << pad("mean conf", 12) << "within tolerance\n";
+  for (int k = 0; k < kReliabilityBins; ++k) {
+    const ReliabilityBin &bin = a.reliability.bins[k];
+    o << pad(num(k / 10.0, 1) + "-" + num((k + 1) / 10.0, 1), 14) << pad(std::to_string(bin.cells), 10)
+      << pad(num(bin.meanConfidence, 3), 12) << num(bin.withinFraction, 3) << "\n";
+  }
   return o.str();
 }
 
