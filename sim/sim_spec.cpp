@@ -403,12 +403,6 @@ SimSpec parseSpec(const YAML::Node &root) {
   s.texture.photo = texture.str("photo", "");
   s.texture.photoDir = texture.str("photo_dir", s.texture.photoDir);
   s.texture.photoScalePx = texture.num("photo_scale_px", s.texture.photoScalePx, 0.25, 1e4);
-  bool photoDrawn = false;
-  if (s.texture.source == "photo" && s.texture.photo.empty()) {
-    const auto &set = photoSet();
-    s.texture.photo = set[hashOf(s.seed, 0x9407011) % set.size()];
-    photoDrawn = true;
-  }
   if (texture.has("textureless_px")) {
     const YAML::Node list = texture.raw("textureless_px");
     if (!list.IsSequence()) throw SpecError("texture.textureless_px: expected a list of [x0, y0, x1, y1] rectangles");
@@ -440,6 +434,15 @@ SimSpec parseSpec(const YAML::Node &root) {
   static const std::set<std::string> kTypes{"flat", "pyramid", "steps", "sphere", "relief", "heightmap"};
   if (!kTypes.count(sc.type))
     throw SpecError("scene.type: '" + sc.type + "' unknown (expected flat, pyramid, steps, sphere, relief, heightmap)");
+  // The photo is drawn from the seed and the scene type, so the presets of one seed show different photos.
+  bool photoDrawn = false;
+  if (s.texture.source == "photo" && s.texture.photo.empty()) {
+    uint64_t typeHash = 1469598103934665603ull; // FNV-1a of the type name
+    for (const char c : sc.type) typeHash = (typeHash ^ static_cast<unsigned char>(c)) * 1099511628211ull;
+    const auto &set = photoSet();
+    s.texture.photo = set[hashOf(s.seed, 0x9407011, typeHash) % set.size()];
+    photoDrawn = true;
+  }
   sc.plateHeightMm = scene.num("plate_height_mm", 0.0, -1e3, 1e3);
   if (scene.has("plate_tilt")) {
     const auto t = scene.numbers("plate_tilt", 2, 2);
