@@ -141,8 +141,6 @@ for p in presets:
     elif name == "photo-trenches":
         targets.append((p, "each depth ±1.5 µm, RMSE ≤ 1/2 of SGBM, completeness ≥ 95%",
                         lambda r: step_ok(r, 0.0015) and rmse_ratio_ok(r, 2) and r["ours"]["completeness_pct"] >= 95))
-    if name.startswith("photo-"):
-        targets.append((p, "ECE ≤ 0.15", ece_ok))
 print("\n## Targets of the measurement issue, and where we stand\n")
 print("Each status is computed from the numbers above.\n")
 print("| scene | target | status |\n| --- | --- | --- |")
@@ -152,9 +150,13 @@ for p, text, ok in targets:
 for p, r in rep_reports.items():
     met = r["ours_noise_mm"] is not None and r["sgbm_noise_mm"] and r["ours_noise_mm"] <= r["sgbm_noise_mm"] / 5
     print(f"| {p} twice | temporal noise ≤ 1/5 of SGBM | {'met' if met else 'NOT met'} |")
-reports = [load(p) for p in presets]
-print("| every preset | bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5 | "
-      f"{'met' if all(honest(r) for r in reports if r) else 'NOT met'} |")
+def every(text, ok):
+    missed = [p for p in presets if load(p) and not ok(load(p))]
+    print(f"| every preset | {text} | {'met' if not missed else 'NOT met: ' + ', '.join(missed)} |")
+
+
+every("bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5", honest)
+every("ECE ≤ 0.15", ece_ok)
 
 hidden = {p: load(p)["region"].get("hidden_pixels", 0) for p in presets if load(p)}
 print(f"""

@@ -33,12 +33,12 @@ ici_accuracy_case(ei_steps ei-steps "" "${_honest}" "ours.rmse_mm < sgbm.rmse_mm
 # reliability table must account for every scored cell.
 set(_rel_sum "sum(b.cells for b in ours.reliability) == ours.reliability_cells and ours.reliability_cells > 0")
 ici_accuracy_case(photo_pyramid photo-pyramid ""
-  "ours.completeness_pct >= 45" "${_honest}" "ours.median_abs_mm < sgbm.median_abs_mm" "${_rel_sum}"
+  "ours.completeness_pct >= 90" "ours.rmse_mm <= 0.5 * sgbm.rmse_mm" "${_honest}" "${_rel_sum}"
   "ours.ece is not None and sgbm.ece is not None")
 ici_accuracy_case(photo_trenches photo-trenches ""
   "abs(step(ours, 'trench_25um').error_mm) <= 0.0015" "abs(step(ours, 'trench_50um').error_mm) <= 0.0015"
-  "ours.rmse_mm <= sgbm.rmse_mm" "ours.completeness_pct >= 40" "${_rel_sum}"
-  "region.hidden_pixels < 0.1 * region.pixels")
+  "abs(step(ours, 'trench_100um').error_mm) <= 0.0015" "ours.rmse_mm <= sgbm.rmse_mm"
+  "ours.completeness_pct >= 65" "${_rel_sum}" "region.hidden_pixels < 0.1 * region.pixels")
 
 add_test(NAME accuracy.ei_flat_repeat
          COMMAND ${_acc_dir}/repeat_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ei-flat 0.2)
