@@ -67,6 +67,15 @@ if steps:
     for p, so, ss in steps:
         print(f"| {p} | {so['name']} | {so['depth_mm'] * 1000:.1f} | {so['measured_mm'] * 1000:.2f} "
               f"({so['error_mm'] * 1000:+.2f}) | {ss['measured_mm'] * 1000:.2f} ({ss['error_mm'] * 1000:+.2f}) |")
+print("\n## Heights far from a measured cell\n")
+print("Largest distance (result cells) of a reported height to the nearest measured cell (finite height, "
+      "confidence ≥ 0.1), and the region cells more than 64 cells away (docs/eval.md).\n")
+print("| scene | max distance (cells) | cells > 64 |\n| --- | --- | --- |")
+for p in presets:
+    o = json.load(open(f"{work}/{p}.json"))["ours"]
+    d = o.get("max_fill_distance_cells")
+    print(f"| {p} | {'–' if d is None else f'{d:.1f}'} | {o.get('far_fill_pixels', '–')} |")
+
 print("\n## Reliability of the confidence\n")
 print("Per confidence decile: mean confidence → measured fraction within the tolerance (cells), over the "
       "completeness cells with a finite height (docs/eval.md). A calibrated confidence has the two equal; "
@@ -157,6 +166,8 @@ def every(text, ok):
 
 every("bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5", honest)
 every("ECE ≤ 0.15", ece_ok)
+every("no height more than 64 cells from a measured cell",
+      lambda r: r["ours"].get("far_fill_pixels") == 0 and r["ours"].get("max_fill_distance_cells") is not None)
 
 hidden = {p: load(p)["region"].get("hidden_pixels", 0) for p in presets if load(p)}
 print(f"""

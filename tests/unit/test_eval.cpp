@@ -350,6 +350,27 @@ TEST(Eval, ReliabilityTableOfAKnownCalibration) {
   EXPECT_TRUE(std::isnan(eval::reliabilityOf({}).ece));
 }
 
+// Heights far from anything measured: the distance of each reported height to the nearest measured cell.
+TEST(Eval, DistanceOfFilledHeightsFromMeasuredCells) {
+  eval::Region region;
+  region.lattice = {0.0, 0.0, 0.01, 150, 3};
+  region.mask = cv::Mat(3, 150, CV_8UC1, cv::Scalar(255));
+  const cv::Mat truth(3, 150, CV_32FC1, cv::Scalar(0.0)), height(3, 150, CV_32FC1, cv::Scalar(0.0));
+  cv::Mat conf(3, 150, CV_32FC1, cv::Scalar(0.0));
+  conf.colRange(0, 10).setTo(1.0); // measured: columns 0..9; filled (confidence 0): 10..149
+  eval::MethodMetrics m = eval::computeMetrics(region, truth, height, conf, {}, {}, 0.01, {});
+  EXPECT_NEAR(m.maxFillDistanceCells, 140.0, 1e-3);
+  EXPECT_EQ(m.farFilledPixels, 3 * 76); // columns 74..149 are more than 64 cells from column 9
+  // A measured cell outside the region still counts; a NaN height is not a reported height.
+  region.mask.colRange(0, 20).setTo(0);
+  height.colRange(100, 150).setTo(NAN);
+  m = eval::computeMetrics(region, truth, height, conf, {}, {}, 0.01, {});
+  EXPECT_NEAR(m.maxFillDistanceCells, 90.0, 1e-3);
+  EXPECT_EQ(m.farFilledPixels, 3 * 26); // columns 74..99
+  conf.setTo(0.05);                     // nothing measured
+  EXPECT_TRUE(std::isnan(eval::computeMetrics(region, truth, height, conf, {}, {}, 0.01, {}).maxFillDistanceCells));
+}
+
 // The SGBM baseline must find a flat plate at its height with the right sign, for entocentric and
 // hypercentric optics and for heights above and below the reference plane.
 struct PlateCase {

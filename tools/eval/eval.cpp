@@ -4,6 +4,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <opencv2/imgproc.hpp>
+
 #include "core/io/result_io.h"
 
 namespace ici::eval {
@@ -365,6 +367,34 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
     m.badPct = 100.0 * bad / m.finitePixels;
   }
   m.reliability = reliabilityOf(calibration);
+  {
+    // Distance to the nearest measured cell: distanceTransform measures to the nearest zero.
+    cv::Mat unmeasured(L.height, L.width, CV_8UC1, cv::Scalar(255));
+    bool any = false;
+    for (int i = 0; i < L.height; ++i)
+      for (int j = 0; j < L.width; ++j) {
+        const float h = heightMm.at<float>(i, j);
+        float c = confidence.empty() ? 1.0f : confidence.at<float>(i, j);
+        if (std::isfinite(h) && std::isfinite(c) && c >= kCompleteConfidence) {
+          unmeasured.at<uchar>(i, j) = 0;
+          any = true;
+        }
+      }
+    if (any) {
+      cv::Mat dist;
+      cv::distanceTransform(unmeasured, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
+      m.maxFillDistanceCells = 0.0;
+      for (int i = 0; i < L.height; ++i)
+        for (int j = 0; j < L.width; ++j) {
+          if (!region.mask.at<uchar>(i, j) || !std::isfinite(truthMm.at<float>(i, j)) ||
+              !std::isfinite(heightMm.at<float>(i, j)))
+            continue;
+          const double d = dist.at<float>(i, j);
+          m.maxFillDistanceCells = std::max(m.maxFillDistanceCells, d);
+          m.farFilledPixels += d > kMaxFillDistanceCells;
+        }
+    }
+  }
   if (m.highConfPixels > 0)
     m.highConfBadPct = 100.0 * highBad / m.highConfPixels;
   if (m.midConfPixels > 0)

@@ -19,6 +19,8 @@ namespace ici::eval {
 
 inline constexpr double kCompleteConfidence = 0.1; // completeness: finite and confidence >= this
 inline constexpr double kHighConfidence = 0.5;     // "honest confidence" split
+inline constexpr double kMaxFillDistanceCells =
+    64.0; // a reported height farther than this from a measured cell is "far"
 
 struct EvalOptions {
   std::optional<double> tolMm;                            // bad-pixel tolerance; default from the optics (docs/eval.md)
@@ -80,6 +82,11 @@ struct MethodMetrics {
   int highConfPixels = 0, midConfPixels = 0; // c >= 0.5, 0.1 <= c < 0.5 (finite heights)
   double highConfBadPct = NAN, midConfBadPct = NAN;
   Reliability reliability;
+  // Distance (result cells, Euclidean) from each region cell with a finite height to the nearest measured
+  // cell (finite height, confidence >= 0.1, anywhere on the lattice): its maximum, and the cells farther
+  // than kMaxFillDistanceCells. NaN when nothing was measured.
+  double maxFillDistanceCells = NAN;
+  int farFilledPixels = 0;
 };
 
 struct SgbmInfo {

@@ -125,6 +125,7 @@ void metricsJson(Json &j, const char *key, const MethodMetrics &m) {
   j.number("normal_mean_deg", m.normalMeanDeg).number("normal_median_deg", m.normalMedianDeg);
   j.integer("high_conf_pixels", m.highConfPixels).number("high_conf_bad_pct", m.highConfBadPct);
   j.integer("mid_conf_pixels", m.midConfPixels).number("mid_conf_bad_pct", m.midConfBadPct);
+  j.number("max_fill_distance_cells", m.maxFillDistanceCells).integer("far_fill_pixels", m.farFilledPixels);
   j.integer("reliability_cells", m.reliability.cells).number("ece", m.reliability.ece);
   j.openArray("reliability");
   for (int b = 0; b < kReliabilityBins; ++b) {
@@ -201,6 +202,8 @@ std::string formatTable(const EvalReport &r) {
   }
   t.row("bad % at conf >= 0.5 (" + std::to_string(a.highConfPixels) + " px)", a.highConfBadPct, std::nullopt, 2);
   t.row("bad % at 0.1 <= conf < 0.5 (" + std::to_string(a.midConfPixels) + " px)", a.midConfBadPct, std::nullopt, 2);
+  t.row("max distance to a measured cell (cells)", a.maxFillDistanceCells, std::nullopt, 1);
+  t.row("cells > 64 from a measured cell", a.farFilledPixels, std::nullopt, 0);
   t.row("expected calibration error (" + std::to_string(a.reliability.cells) + " px)", a.reliability.ece, std::nullopt,
         3);
   if (r.sgbm)

@@ -18,7 +18,7 @@ void usage(FILE *to) {
                "usage: ici-sim SCENE OUT [options]      SCENE: a preset name (ici-sim --list) or a scene YAML file\n"
                "       ici-sim --list                   print the presets\n"
                "options:\n"
-               "  --seed N            texture, noise, jitter and drop seed (default 1)\n"
+               "  --seed N            texture (photo, placement), noise, jitter and drop seed (default 1)\n"
                "  --bits 8|16         output bit depth\n"
                "  --no-noise          no shot or read noise\n"
                "  --frames N          number of frame indices (dropped ones included)\n"
