@@ -4,6 +4,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <opencv2/imgproc.hpp>
+
 #include "core/io/result_io.h"
 
 namespace ici::eval {
@@ -274,6 +276,29 @@ cv::Mat normalsFromHeight(const cv::Mat &heightMm, double pitchMm) {
   return n;
 }
 
+Reliability reliabilityOf(const std::vector<std::pair<float, bool>> &cells) {
+  Reliability r;
+  std::array<double, kReliabilityBins> sumConf{}, within{};
+  for (const auto &[conf, ok] : cells) {
+    const double c = std::isfinite(conf) ? std::clamp(static_cast<double>(conf), 0.0, 1.0) : 0.0;
+    const int b = std::min(kReliabilityBins - 1, static_cast<int>(c * kReliabilityBins));
+    ++r.bins[b].cells;
+    sumConf[b] += c;
+    within[b] += ok;
+  }
+  r.cells = static_cast<int>(cells.size());
+  if (r.cells == 0) return r;
+  r.ece = 0.0;
+  for (int b = 0; b < kReliabilityBins; ++b) {
+    ReliabilityBin &bin = r.bins[b];
+    if (bin.cells == 0) continue;
+    bin.meanConfidence = sumConf[b] / bin.cells;
+    bin.withinFraction = within[b] / bin.cells;
+    r.ece += static_cast<double>(bin.cells) / r.cells * std::abs(bin.meanConfidence - bin.withinFraction);
+  }
+  return r;
+}
+
 MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const cv::Mat &heightMm,
                              const cv::Mat &confidence, const cv::Mat &normals, const cv::Mat &truthNormals,
                              double tolMm, const std::vector<TruthStep> &steps) {
@@ -286,6 +311,7 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
   double sumSq = 0.0, sumAbs = 0.0, sum = 0.0;
   std::vector<double> absErr;
   std::vector<double> angles;
+  std::vector<std::pair<float, bool>> calibration; // (confidence, within tolerance) of the completeness cells
   const bool withNormals = !normals.empty() && !truthNormals.empty();
   for (int i = 0; i < L.height; ++i) {
     for (int j = 0; j < L.width; ++j) {
@@ -313,6 +339,7 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
       bad += isBad;
       if (seen && c >= kCompleteConfidence)
         ++complete;
+      if (seen) calibration.emplace_back(c, !isBad);
       if (c >= kHighConfidence) {
         ++m.highConfPixels;
         highBad += isBad;
@@ -338,6 +365,35 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
     m.biasMm = sum / m.finitePixels;
     m.medianAbsMm = median(absErr);
     m.badPct = 100.0 * bad / m.finitePixels;
+  }
+  m.reliability = reliabilityOf(calibration);
+  {
+    // Distance to the nearest measured cell: distanceTransform measures to the nearest zero.
+    cv::Mat unmeasured(L.height, L.width, CV_8UC1, cv::Scalar(255));
+    bool any = false;
+    for (int i = 0; i < L.height; ++i)
+      for (int j = 0; j < L.width; ++j) {
+        const float h = heightMm.at<float>(i, j);
+        float c = confidence.empty() ? 1.0f : confidence.at<float>(i, j);
+        if (std::isfinite(h) && std::isfinite(c) && c >= kCompleteConfidence) {
+          unmeasured.at<uchar>(i, j) = 0;
+          any = true;
+        }
+      }
+    if (any) {
+      cv::Mat dist;
+      cv::distanceTransform(unmeasured, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE, CV_32F);
+      m.maxFillDistanceCells = 0.0;
+      for (int i = 0; i < L.height; ++i)
+        for (int j = 0; j < L.width; ++j) {
+          if (!region.mask.at<uchar>(i, j) || !std::isfinite(truthMm.at<float>(i, j)) ||
+              !std::isfinite(heightMm.at<float>(i, j)))
+            continue;
+          const double d = dist.at<float>(i, j);
+          m.maxFillDistanceCells = std::max(m.maxFillDistanceCells, d);
+          m.farFilledPixels += d > kMaxFillDistanceCells;
+        }
+    }
   }
   if (m.highConfPixels > 0)
     m.highConfBadPct = 100.0 * highBad / m.highConfPixels;

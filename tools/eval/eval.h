@@ -3,6 +3,7 @@
 // StereoSGBM baseline built from the same scan (docs/eval.md). Functions here are reentrant; the
 // SGBM baseline uses worker threads internally.
 
+#include <array>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -18,6 +19,8 @@ namespace ici::eval {
 
 inline constexpr double kCompleteConfidence = 0.1; // completeness: finite and confidence >= this
 inline constexpr double kHighConfidence = 0.5;     // "honest confidence" split
+inline constexpr double kMaxFillDistanceCells =
+    64.0; // a reported height farther than this from a measured cell is "far"
 
 struct EvalOptions {
   std::optional<double> tolMm;                            // bad-pixel tolerance; default from the optics (docs/eval.md)
@@ -45,6 +48,27 @@ struct StepMetrics {
   double errorMm = NAN;    // measured − depth
 };
 
+// One confidence decile of the reliability table: cells with confidence in [lo, lo + 0.1) (the last
+// decile includes 1), their mean confidence and the fraction of them whose |error| <= tolerance.
+struct ReliabilityBin {
+  int cells = 0;
+  double meanConfidence = NAN;
+  double withinFraction = NAN;
+};
+inline constexpr int kReliabilityBins = 10;
+
+// Reliability of the confidence as a probability of |error| <= tolerance, over the completeness cells
+// with a finite height (docs/eval.md: region, finite truth, not hidden, finite height; any confidence;
+// a non-finite confidence counts as 0, values are clamped to [0, 1]).
+struct Reliability {
+  std::array<ReliabilityBin, kReliabilityBins> bins;
+  int cells = 0;
+  double ece = NAN; // Σ cells_b / cells · |mean confidence_b − within fraction_b|
+};
+
+// Builds the table from (confidence, within tolerance) pairs.
+Reliability reliabilityOf(const std::vector<std::pair<float, bool>> &cells);
+
 struct MethodMetrics {
   int regionPixels = 0;                                              // region pixels with finite truth
   int seenPixels = 0;                                                // ... of which not hidden (completeness base)
@@ -57,6 +81,12 @@ struct MethodMetrics {
   double normalMeanDeg = NAN, normalMedianDeg = NAN;
   int highConfPixels = 0, midConfPixels = 0; // c >= 0.5, 0.1 <= c < 0.5 (finite heights)
   double highConfBadPct = NAN, midConfBadPct = NAN;
+  Reliability reliability;
+  // Distance (result cells, Euclidean) from each region cell with a finite height to the nearest measured
+  // cell (finite height, confidence >= 0.1, anywhere on the lattice): its maximum, and the cells farther
+  // than kMaxFillDistanceCells. NaN when nothing was measured.
+  double maxFillDistanceCells = NAN;
+  int farFilledPixels = 0;
 };
 
 struct SgbmInfo {
