@@ -48,6 +48,11 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   s.number(k + "fusion.weight_saturation", &p->fusion.weightSaturation, 0.01, 1000,
            "usable evidence per view of a grid cell (its samples' mean confidence, lower where a view covers "
            "only part of it) at which the cell's coverage factor reaches 1 - 1/e; it does not count views");
+  s.numbers(k + "fusion.calibration_raw", &p->fusion.calibrationRaw, 0, 1, 0, 64,
+            "knots of the confidence calibration: raw confidences, ascending (docs/reconstruction.md, \"The "
+            "calibrated confidence\"); [] with calibration_probability [] = the raw confidence");
+  s.numbers(k + "fusion.calibration_probability", &p->fusion.calibrationProbability, 0, 1, 0, 64,
+            "the probability of a height within ici-eval's tolerance at each calibration_raw knot, non-decreasing");
   s.optionalNumber(k + "grid.pitch_mm", &p->grid.pitchMm, 1e-6, 10,
                    "object grid pitch in mm; null = the optics' pixel pitch");
   s.boolean(k + "tgv.enabled", &p->tgvEnabled, "regularise the fused height map with TGV2");
@@ -91,6 +96,16 @@ void validateRecon(const ReconParams &p) {
   if (p.match.oversampling != 0 && !p.match.matchBothDirections)
     throw ConfigError("match.match_both_directions: false needs match.oversampling: full (a pair matched once is "
                       "mapped onto the whole newer frame)");
+  const auto &raw = p.fusion.calibrationRaw, &prob = p.fusion.calibrationProbability;
+  if (raw.size() != prob.size())
+    throw ConfigError("fusion.calibration_raw and fusion.calibration_probability: " + std::to_string(raw.size()) +
+                      " and " + std::to_string(prob.size()) + " knots; they must have as many");
+  if (!raw.empty() && !(raw[0] > 0))
+    throw ConfigError("fusion.calibration_raw: knots must be > 0 (a raw confidence of 0 always stays 0)");
+  for (size_t i = 1; i < raw.size(); ++i) {
+    if (!(raw[i] > raw[i - 1])) throw ConfigError("fusion.calibration_raw: must be strictly ascending");
+    if (prob[i] < prob[i - 1]) throw ConfigError("fusion.calibration_probability: must not decrease");
+  }
   if (!std::is_sorted(p.match.baselinesFov.begin(), p.match.baselinesFov.end()))
     throw ConfigError("match.baselines_fov: must be ascending (the first is the cascade root)");
 }

@@ -45,6 +45,17 @@ struct FusionParams {
   // Usable evidence per view of a cell (its samples' mean confidence, lowered where a view covers only part
   // of it) at which the coverage factor of its confidence reaches 1 − 1/e.
   double weightSaturation = 0.1;
+  // The output confidence is calibrated: the raw confidence c (the model above, lowered where TGV moved
+  // the height) becomes the probability that the height is within ici-eval's tolerance, by linear
+  // interpolation through the knots (calibrationRaw ascending, calibrationProbability non-decreasing,
+  // (0, 0) implied; above the last knot its probability). c = 0 (nothing measured) stays 0. Fitted by
+  // scripts/fit-confidence.py on the tuning presets (docs/reconstruction.md, "The calibrated confidence").
+  // Both empty: the raw confidence.
+  std::vector<double> calibrationRaw{1e-06,    1.2e-05,  1.9e-05,  9.9e-05,  0.000254, 0.00031,  0.000653,
+                                     0.001499, 0.003547, 0.012836, 0.022155, 0.045177, 0.079213, 0.140791,
+                                     0.236507, 0.315502, 0.510797, 0.829568, 0.937086};
+  std::vector<double> calibrationProbability{0.416, 0.561, 0.568, 0.641, 0.673, 0.704, 0.712, 0.721, 0.765, 0.833,
+                                             0.853, 0.878, 0.92,  0.928, 0.96,  0.981, 0.991, 0.999, 0.999};
 };
 
 struct GridParams {

@@ -111,6 +111,17 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
   }
 }
 
+// The calibrated confidence (FusionParams::calibrationRaw): linear through (0, 0) and the knots, the last
+// knot's probability above it; 0 stays 0.
+float calibrated(float c, const std::vector<double> &raw, const std::vector<double> &prob) {
+  if (raw.empty() || !(c > 0)) return c > 0 ? c : 0.0f;
+  const auto it = std::upper_bound(raw.begin(), raw.end(), static_cast<double>(c));
+  if (it == raw.end()) return static_cast<float>(prob.back());
+  const auto i = static_cast<size_t>(it - raw.begin());
+  const double x0 = i ? raw[i - 1] : 0.0, y0 = i ? prob[i - 1] : 0.0;
+  return static_cast<float>(y0 + (prob[i] - y0) * (c - x0) / (raw[i] - x0));
+}
+
 // Copies band rows [j0, j1) (row j at j mod band.rows) into dst rows 0.. in order, optionally reversed.
 void gather(const cv::Mat &band, int64_t j0, int64_t j1, cv::Mat &dst, bool reverse, double scale = 1.0) {
   const int n = static_cast<int>(j1 - j0);
@@ -258,6 +269,8 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
         std::copy(fh, fh + cols, ho);
         std::copy(fc, fc + cols, co);
       }
+      const auto &raw = params.fusion.calibrationRaw, &prob = params.fusion.calibrationProbability;
+      for (int c = 0; c < cols; ++c) co[c] = calibrated(co[c], raw, prob);
       // Texture: mean of the lights' registered textures (the all-in-focus image of the object).
       float *tf = texF.ptr<float>(out);
       for (int c = 0; c < cols; ++c) {

@@ -85,3 +85,17 @@ TEST(ReconConfig, OversamplingIsACountOrFull) {
             std::string::npos);
   EXPECT_EQ(errorOf("match:\n  match_both_directions: false\n  oversampling: full\n"), "");
 }
+
+TEST(ReconConfig, CalibrationKnotsAreChecked) {
+  EXPECT_NE(errorOf("fusion:\n  calibration_raw: [0.1, 0.2]\n  calibration_probability: [0.5]\n").find("as many"),
+            std::string::npos);
+  EXPECT_NE(errorOf("fusion:\n  calibration_raw: [0.2, 0.1]\n  calibration_probability: [0.5, 0.6]\n")
+                .find("strictly ascending"),
+            std::string::npos);
+  EXPECT_NE(errorOf("fusion:\n  calibration_raw: [0.1, 0.2]\n  calibration_probability: [0.6, 0.5]\n")
+                .find("must not decrease"),
+            std::string::npos);
+  EXPECT_NE(errorOf("fusion:\n  calibration_raw: [0, 0.2]\n  calibration_probability: [0.5, 0.6]\n").find("> 0"),
+            std::string::npos);
+  EXPECT_EQ(errorOf("fusion:\n  calibration_raw: []\n  calibration_probability: []\n"), "");
+}

@@ -20,7 +20,7 @@ struct Cell {
 };
 
 // Runs the finisher over kRows rows and returns every output cell by (j, column).
-std::vector<std::vector<Cell>> finish(int fillLimitPx) {
+std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRaw = {}, std::vector<double> calP = {}) {
   ici::FinisherSetup setup;
   setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
   setup.grid.pitchMm = 0.02;
@@ -31,6 +31,8 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx) {
   setup.params.tgv.halo = 16;
   setup.params.photometric.enabled = false;
   setup.params.fillLimitPx = fillLimitPx;
+  setup.params.fusion.calibrationRaw = std::move(calRaw);
+  setup.params.fusion.calibrationProbability = std::move(calP);
   setup.heightUnitMm = 0.17;
   setup.sigmaRefMm = 0.02;
   const int lights = static_cast<int>(setup.info.lights.size());
@@ -96,4 +98,26 @@ TEST(TileFinisherFillLimit, AllFillsEveryCell) {
       EXPECT_TRUE(std::isfinite(k.height));
     }
   }
+}
+
+// The calibration maps the raw confidence through its knots; nothing measured stays 0.
+TEST(TileFinisherCalibration, MapsTheRawConfidenceThroughItsKnots) {
+  const auto raw = finish(10);
+  const auto cal = finish(10, {0.2, 0.4}, {0.5, 0.95});
+  int measured = 0;
+  for (int j = 0; j < kRows; ++j) {
+    for (int c = 0; c < kWidth; ++c) {
+      const Cell &r = raw[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      const Cell &k = cal[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      EXPECT_EQ(std::isnan(r.height), std::isnan(k.height));
+      if (!(r.conf > 0)) {
+        EXPECT_EQ(k.conf, 0.0f) << "(" << j << ", " << c << ")";
+        continue;
+      }
+      ++measured;
+      const float expect = r.conf >= 0.4f ? 0.95f : r.conf <= 0.2f ? r.conf * 2.5f : 0.5f + (r.conf - 0.2f) * 2.25f;
+      EXPECT_NEAR(k.conf, expect, 1e-5) << "raw " << r.conf;
+    }
+  }
+  EXPECT_GT(measured, kRows * kMeasuredCols / 2);
 }

@@ -367,6 +367,7 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
     m.badPct = 100.0 * bad / m.finitePixels;
   }
   m.reliability = reliabilityOf(calibration);
+  m.reliabilityCells = std::move(calibration);
   {
     // Distance to the nearest measured cell: distanceTransform measures to the nearest zero.
     cv::Mat unmeasured(L.height, L.width, CV_8UC1, cv::Scalar(255));

@@ -82,6 +82,7 @@ struct MethodMetrics {
   int highConfPixels = 0, midConfPixels = 0; // c >= 0.5, 0.1 <= c < 0.5 (finite heights)
   double highConfBadPct = NAN, midConfBadPct = NAN;
   Reliability reliability;
+  std::vector<std::pair<float, bool>> reliabilityCells; // its cells: (confidence, |error| <= tolerance)
   // Distance (result cells, Euclidean) from each region cell with a finite height to the nearest measured
   // cell (finite height, confidence >= 0.1, anywhere on the lattice): its maximum, and the cells farther
   // than kMaxFillDistanceCells. NaN when nothing was measured.

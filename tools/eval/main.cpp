@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include <fmt/format.h>
+
 #include "core/io/scan_io.h"
 #include "tools/eval/eval.h"
 
@@ -18,6 +20,8 @@ constexpr const char *kUsage =
     "options:\n"
     "  --tol-mm X               bad-pixel tolerance (default: 0.25 px disparity at a baseline of H/3)\n"
     "  --json FILE              also write every number as JSON to FILE\n"
+    "  --cells-out FILE         write the reliability table's cells, one 'confidence,within' line each\n"
+    "                           (within: 1 when |error| <= tolerance; the confidence fit reads them)\n"
     "  --no-sgbm                skip the StereoSGBM baseline\n"
     "  --sgbm-stride N          use every N-th frame of each light as an SGBM reference (default 1)\n"
     "  --threads N              SGBM worker threads (default: all cores)\n"
@@ -44,7 +48,7 @@ double toDouble(const std::string &opt, const std::string &s) {
 int main(int argc, char **argv) {
   std::vector<std::string> pos;
   ici::eval::EvalOptions opts;
-  std::string jsonPath;
+  std::string jsonPath, cellsPath;
   bool repeat = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -62,6 +66,8 @@ int main(int argc, char **argv) {
       opts.tolMm = toDouble(a, value());
     } else if (a == "--json") {
       jsonPath = value();
+    } else if (a == "--cells-out") {
+      cellsPath = value();
     } else if (a == "--no-sgbm") {
       opts.sgbm = false;
     } else if (a == "--sgbm-stride") {
@@ -94,6 +100,11 @@ int main(int argc, char **argv) {
       const auto rep = ici::eval::evaluate(pos[0], pos[1], opts);
       std::cout << ici::eval::formatTable(rep);
       json = ici::eval::toJson(rep);
+      if (!cellsPath.empty()) {
+        std::string cells = "confidence,within\n";
+        for (const auto &[c, ok] : rep.ours.reliabilityCells) cells += fmt::format("{:.6g},{}\n", c, ok ? 1 : 0);
+        ici::writeFileAtomic(cellsPath, cells);
+      }
     }
     if (!jsonPath.empty())
       ici::writeFileAtomic(jsonPath, json);
