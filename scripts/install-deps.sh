@@ -13,6 +13,7 @@ PACKAGES=(
   libsystemd-dev systemd
   libgtest-dev libgmock-dev googletest libbenchmark-dev libreaderwriterqueue-dev libboost-dev
   clang clang-format libclang-rt-14-dev
+  libcpp-httplib-dev chromium python3-websocket
   iproute2 util-linux
 )
 

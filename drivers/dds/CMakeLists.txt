@@ -39,6 +39,7 @@ add_library(ici_dds_config STATIC dds_config.cpp)
 target_include_directories(ici_dds_config PUBLIC ${PROJECT_SOURCE_DIR} PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/include)
 target_link_libraries(ici_dds_config PUBLIC ici_config PRIVATE icid_warnings)
 
-add_library(ici_dds STATIC dds_entities.cpp dds_publisher.cpp sample_check.cpp cdr_sample.cpp)
+add_library(ici_dds STATIC dds_entities.cpp dds_publisher.cpp sample_check.cpp cdr_sample.cpp
+            subscriber.cpp)
 target_include_directories(ici_dds PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(ici_dds PUBLIC ici_dds_config ici_dds_types ici_core ici_io spdlog::spdlog PRIVATE icid_warnings)

@@ -13,6 +13,7 @@
 #include <cstring>
 #include <iostream>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <thread>
@@ -20,12 +21,7 @@
 
 #include <fmt/format.h>
 
-#include <dds/ddsi/ddsi_serdata.h>
-
-#include "drivers/dds/dds_entities.h"
-#include "icid/v1/health.h"
-#include "icid/v1/scan_event.h"
-#include "icid/v1/tile.h"
+#include "drivers/dds/subscriber.h"
 #include "tools/sub/sample_handler.h"
 
 namespace {
@@ -140,35 +136,14 @@ int main(int argc, char **argv) {
   signal(SIGINT, onSignal);
   signal(SIGTERM, onSignal);
 
-  namespace dds = ici::dds;
-  dds::Entity participant, tileTopic, eventTopic, healthTopic, tileReader, eventReader, healthReader;
-  dds::Entity waitset;
-  std::string origin;
+  std::unique_ptr<ici::dds::Subscriber> bus;
   try {
-    participant = dds::createParticipant(o.domain, o.ddsConfig, &origin);
-    const dds_entity_t p = participant.get();
-    auto topic = [&](const dds_topic_descriptor_t *d, const char *name) {
-      return dds::Entity(dds::check(dds_create_topic(p, d, name, nullptr, nullptr), std::string("DDS topic ") + name));
-    };
-    tileTopic = topic(&icid_v1_Tile_desc, dds::kTileTopic);
-    eventTopic = topic(&icid_v1_ScanEvent_desc, dds::kScanEventTopic);
-    healthTopic = topic(&icid_v1_Health_desc, dds::kHealthTopic);
-    const dds::Qos tq = dds::tileQos(o.depth, 100), eq = dds::stateQos(16, 100), hq = dds::stateQos(2, 100);
-    auto reader = [&](const dds::Entity &t, const dds::Qos &q, const char *name) {
-      return dds::Entity(dds::check(dds_create_reader(p, t.get(), q.get(), nullptr), std::string("DDS reader ") + name));
-    };
-    tileReader = reader(tileTopic, tq, dds::kTileTopic);
-    eventReader = reader(eventTopic, eq, dds::kScanEventTopic);
-    healthReader = reader(healthTopic, hq, dds::kHealthTopic);
-    waitset = dds::Entity(dds::check(dds_create_waitset(p), "DDS waitset"));
-    for (const dds::Entity *r : {&tileReader, &eventReader, &healthReader}) {
-      dds::check(dds_set_status_mask(r->get(), DDS_DATA_AVAILABLE_STATUS), "DDS status mask");
-      dds::check(dds_waitset_attach(waitset.get(), r->get(), r->get()), "DDS waitset attach");
-    }
+    bus = std::make_unique<ici::dds::Subscriber>(o.domain, o.ddsConfig, o.depth);
   } catch (const std::exception &e) {
     std::cerr << "ici-sub: " << e.what() << "\n";
     return 2;
   }
+  const std::string &origin = bus->origin();
   std::cout << fmt::format("ici-sub: domain {}, {}; writing to {}{}\n", o.domain, origin, o.write ? o.out : "(nothing)",
                            o.source.empty() ? "" : ", source " + o.source)
             << std::flush;
@@ -183,41 +158,20 @@ int main(int argc, char **argv) {
   ici::SubSampleHandler handler(so, std::cout, std::cerr);
   const int64_t t0 = monoNs();
   int64_t firstTileNs = 0, lastTileNs = 0;
-  constexpr int kBatch = 16;
-  ddsi_serdata *samples[kBatch];
-  dds_sample_info_t infos[kBatch];
-  std::vector<uint8_t> bytes;
-  // Samples are taken serialized (dds_takecdr) and decoded by the handler, not by dds_take: Cyclone
-  // DDS 0.10's deserializer abort()s on some legal samples from a peer (drivers/dds/cdr_sample.h).
-  // Calls fn(bytes, size) for each sample with data; returns how many were taken.
-  auto take = [&](const dds::Entity &reader, auto &&fn) {
-    const int n = dds_takecdr(reader.get(), samples, kBatch, infos, 0);
-    for (int i = 0; i < n; ++i) {
-      if (infos[i].valid_data) {
-        const uint32_t size = ddsi_serdata_size(samples[i]);
-        bytes.resize(size);
-        if (size) ddsi_serdata_to_ser(samples[i], 0, size, bytes.data());
-        fn(bytes.data(), static_cast<size_t>(size));
-      }
-      ddsi_serdata_unref(samples[i]);
-    }
-    return n;
-  };
-
   while (!stopRequested.load()) {
     if (o.count > 0 && handler.written() >= o.count) break;
     if (o.timeoutS > 0 && static_cast<double>(monoNs() - t0) / 1e9 >= o.timeoutS) break;
-    dds_waitset_wait(waitset.get(), nullptr, 0, DDS_MSECS(50));
+    bus->wait(50);
 
     // Events first: a start creates the scan its tiles then join.
-    take(eventReader, [&](const uint8_t *d, size_t n) { handler.onScanEventPayload(d, n, monoNs()); });
-    take(tileReader, [&](const uint8_t *d, size_t n) {
+    bus->takeScanEvents([&](const uint8_t *d, size_t n) { handler.onScanEventPayload(d, n, monoNs()); });
+    bus->takeTiles([&](const uint8_t *d, size_t n) {
       if (!handler.onTilePayload(d, n, realNs(), monoNs())) return;
       if (!firstTileNs) firstTileNs = monoNs();
       lastTileNs = monoNs();
       if (o.delayMs > 0) std::this_thread::sleep_for(std::chrono::milliseconds(o.delayMs));
     });
-    take(healthReader, [&](const uint8_t *d, size_t n) { handler.onHealthPayload(d, n); });
+    bus->takeHealth([&](const uint8_t *d, size_t n) { handler.onHealthPayload(d, n); });
 
     handler.poll(monoNs());
   }

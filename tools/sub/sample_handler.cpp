@@ -48,6 +48,7 @@ void SubSampleHandler::onHealthPayload(const uint8_t *data, size_t size) {
 
 void SubSampleHandler::complain(const std::string &what) {
   ++rejected_;
+  if (o_.observer) o_.observer->onRejected(what);
   if (complaints_.size() < 64 && complaints_.emplace(what, 0).second) err_ << "ici-sub: rejected " << what << "\n";
 }
 
@@ -56,6 +57,7 @@ void SubSampleHandler::report(const std::vector<AssembledScan> &done) {
     out_ << a.line << "\n" << std::flush;
     ++written_;
     if (!a.complete || a.tooLarge) incomplete_ = true;
+    if (o_.observer) o_.observer->onWritten(a);
   }
 }
 
@@ -67,6 +69,7 @@ void SubSampleHandler::onScanEvent(const icid_v1_ScanEvent &s, int64_t monoNs) {
     return;
   }
   const ScanEventInfo e = dds::scanEventOf(s);
+  if (o_.observer) o_.observer->onScanEvent(source, e, s);
   if (o_.events)
     out_ << fmt::format("event {} {}: scan {} part {} {}{}\n", source,
                         e.kind == ScanEventKind::Started ? "started"
@@ -103,10 +106,11 @@ bool SubSampleHandler::onTile(const icid_v1_Tile &s, int64_t realNs, int64_t mon
   for (uint32_t l = 0; l < s.lights._length; ++l)
     bytesIn_ += (static_cast<uint64_t>(s.lights._buffer[l].height._length) + s.lights._buffer[l].confidence._length) *
                 sizeof(float);
+  const Tile view = dds::tileView(s);
+  if (o_.observer) o_.observer->onTile(source, s, view, realNs);
   try {
     const std::string line = assembler_.onTile(source, text(s.scan_id, sizeof s.scan_id), s.part_id,
-                                               static_cast<int>(s.tile_side), dds::tileView(s), dds::lightNames(s),
-                                               monoNs);
+                                               static_cast<int>(s.tile_side), view, dds::lightNames(s), monoNs);
     if (!line.empty()) out_ << line << "\n" << std::flush;
   } catch (const std::exception &e) {
     complain(fmt::format("tile from '{}': {}", source, e.what()));
@@ -116,7 +120,9 @@ bool SubSampleHandler::onTile(const icid_v1_Tile &s, int64_t realNs, int64_t mon
 
 void SubSampleHandler::onHealth(const icid_v1_Health &h) {
   const std::string source = text(h.source, sizeof h.source);
-  if (!wanted(source) || !o_.events) return;
+  if (!wanted(source)) return;
+  if (o_.observer) o_.observer->onHealth(source, h);
+  if (!o_.events) return;
   const std::string line = fmt::format("health {}: state {}, scans {}, last scan {}, tiles published {}, dropped {}, "
                                        "readers {}{}",
                                        source, text(h.state, sizeof h.state), h.scans_completed,

@@ -3,7 +3,8 @@
 // reader. A sample is checked (drivers/dds/sample_check.h; a bad one is complained about once per
 // distinct reason and counted), filtered by source, and handed to the ScanAssembler; the lines worth
 // printing go to `out`, complaints to `err`. main.cpp feeds it from its DDS readers, the fuzz target
-// tests/fuzz/fuzz_sub.cpp from bytes decoded by Cyclone's deserializer. Thread-bound.
+// tests/fuzz/fuzz_sub.cpp from bytes decoded by Cyclone's deserializer; ici-web (tools/web/) the same, with
+// a SampleObserver that sees every accepted sample for its live view. Thread-bound.
 
 #include <cstdint>
 #include <filesystem>
@@ -20,6 +21,22 @@
 
 namespace ici {
 
+// What a tool sees of the samples the handler accepted (decoded, checked, from a wanted source), beside
+// their assembly; every call is on the handler's thread, after the sample was checked. The sample and
+// the view borrow the decoder's buffers for the call only.
+class SampleObserver {
+public:
+  virtual ~SampleObserver() = default;
+  virtual void onScanEvent(const std::string & /*source*/, const ScanEventInfo & /*e*/, const icid_v1_ScanEvent & /*s*/) {}
+  // realNs: CLOCK_REALTIME at receipt.
+  virtual void onTile(const std::string & /*source*/, const icid_v1_Tile & /*s*/, const Tile & /*view*/, int64_t /*realNs*/) {}
+  virtual void onHealth(const std::string & /*source*/, const icid_v1_Health & /*h*/) {}
+  // A scan's result directory was written (out/<scan id>/), complete or not.
+  virtual void onWritten(const AssembledScan & /*a*/) {}
+  // A sample was refused: what was wrong (the complaint, printed once per distinct reason).
+  virtual void onRejected(const std::string & /*what*/) {}
+};
+
 struct SubOptions {
   std::filesystem::path out = ".";
   std::string source; // only this daemon; "" every daemon
@@ -27,6 +44,7 @@ struct SubOptions {
   bool events = false; // print every scan event and each change of a daemon's health
   bool write = true;   // write result directories
   uint64_t maxScanBytes = ScanAssembler::kDefaultMaxScanBytes; // one scan's result rasters in memory
+  SampleObserver *observer = nullptr; // borrowed; outlives the handler
 };
 
 class SubSampleHandler {
