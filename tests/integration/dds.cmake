@@ -31,3 +31,6 @@ foreach(_case identical late-joiner slow-killed bad-peers)
   set_tests_properties(${_name} PROPERTIES LABELS "${_labels}" TIMEOUT 300)
   math(EXPR _dds_domain "${_dds_domain} + 1")
 endforeach()
+# The fuzz corpus of fuzz_sub sent over the bus (ici-web's bad-input case, web.cmake).
+add_executable(dds_corpus_peer ${CMAKE_CURRENT_LIST_DIR}/dds_corpus_peer.cpp)
+target_link_libraries(dds_corpus_peer PRIVATE ici_dds icid_warnings)

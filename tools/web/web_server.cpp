@@ -90,6 +90,14 @@ WebServer::WebServer(const WebConfig &c, LiveView &view) : c_(c), view_(view), s
   server_->set_keep_alive_timeout(std::max<time_t>(1, static_cast<time_t>(c_.clientDeadlineS)));
   server_->set_keep_alive_max_count(100);
   server_->set_payload_max_length(64 * 1024); // GET only: nothing to upload
+  // Accepted sockets inherit the listener's send buffer: a fixed 256 KiB per connection (no autotuning
+  // to megabytes), so a browser that stops reading blocks a write soon and meets the deadline. No
+  // SO_REUSEPORT: a second ici-web on the same port must fail to bind, not share it.
+  server_->set_socket_options([](socket_t sock) {
+    const int yes = 1, sendBuffer = 256 * 1024;
+    setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+    setsockopt(sock, SOL_SOCKET, SO_SNDBUF, &sendBuffer, sizeof sendBuffer);
+  });
   routes();
 }
 

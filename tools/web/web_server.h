@@ -4,7 +4,8 @@
 // Bounds: at most max_clients live streams (one more is answered 503 at once); worker threads
 // 2·max_clients + 4, connections waiting for one at most 4·max_clients (then the accept thread waits,
 // and the kernel's backlog holds the rest); every read and write of a connection has the deadline
-// client_deadline_s, so a browser that stops reading is dropped and frees its thread.
+// client_deadline_s, so a browser that stops reading is dropped and frees its thread (a connection's
+// kernel send buffer is 256 KiB, so its writes block soon).
 // Thread-safe: start() and stop() from one thread; the handlers run on the worker threads.
 
 #include <memory>
