@@ -62,6 +62,29 @@ set -e
 [[ $rc -eq 0 ]] || fail "systemd-analyze verify exited $rc"
 [[ -z "$out" ]] && echo "no warnings" || fail "systemd-analyze verify printed warnings"
 
+# ici-web.service (docs/web.md) the same way: verify silent, exposure within the limit.
+webUnit="$stage$prefix/lib/systemd/system/ici-web.service"
+[[ -f "$webUnit" ]] || fail "unit not installed at ${webUnit#"$stage"}"
+[[ -f "$stage$sysconfdir/icid/ici-web.yaml" ]] || fail "ici-web.yaml not installed"
+grep -qxF "ExecStart=$bindir/ici-web --config $sysconfdir/icid/ici-web.yaml" "$webUnit" ||
+  fail "ici-web.service lacks its ExecStart"
+if [[ -x "$bin/ici-web" ]]; then cp "$bin/ici-web" "$stage$bindir/ici-web"; else cp /bin/true "$stage$bindir/ici-web"; fi
+sed "s|^ExecStart=$bindir/ici-web |ExecStart=$stage$bindir/ici-web |" "$webUnit" >"$work/verify/ici-web.service"
+echo "== systemd-analyze verify ici-web.service"
+set +e
+out="$(systemd-analyze verify "$work/verify/ici-web.service" 2>&1)"
+rc=$?
+set -e
+[[ -n "$out" ]] && echo "$out"
+[[ $rc -eq 0 && -z "$out" ]] || fail "systemd-analyze verify of ici-web.service: exit $rc, printed the above"
+echo "no warnings"
+set +e
+security="$(systemd-analyze security --offline=yes --threshold="$maxExposure" "$webUnit" 2>&1)"
+rc=$?
+set -e
+echo "ici-web.service: $(echo "$security" | grep 'Overall exposure level')"
+[[ $rc -eq 0 ]] || { echo "$security" | grep '✗'; fail "ici-web.service exposure above the limit"; }
+
 echo "== systemd-sysusers --dry-run"
 mkdir -p "$work/sysusers-root"
 systemd-sysusers --dry-run --root="$work/sysusers-root" "$sysusers" || fail "systemd-sysusers rejects ${sysusers#"$stage"}"

@@ -215,6 +215,9 @@ def main():
         sid, n = last["scan_id"], last["tiles"]
         cdp.wait(f"window.iciWeb.end && window.iciWeb.end.scan_id === '{sid}' && window.iciWeb.tilesDrawn === {n}"
                  f" && window.iciWeb.latenciesMs.length >= {n - tiles_at_load}", "the scan's end and all its tiles drawn")
+        # Health is periodic: wait for a sample taken after the scan (idle, the scan's tile count).
+        cdp.wait(f"window.iciWeb.status && window.iciWeb.status.daemons.some((x) => x.state === 'idle' && "
+                 f"x.scan_id === '{sid}' && x.tiles === {n})", "a Health sample after the scan")
         page = json.loads(cdp.eval(PAGE_STATE))
 
         # Counters: the page against ici-ctl status.
@@ -223,7 +226,7 @@ def main():
                                   (page["end"]["frames"], last["frames"], "end frames")):
             if str(shown) != str(want):
                 fail(f"the page shows {what} {shown}, ici-ctl status says {want}")
-        daemon = page["status"]["daemons"][0]
+        daemon = [x for x in page["status"]["daemons"] if x["scan_id"] == sid][0]
         for k in ("frames", "dropped", "tiles"):
             if daemon[k] != st[k]:
                 fail(f"the health table shows {k} {daemon[k]}, ici-ctl status says {st[k]}")

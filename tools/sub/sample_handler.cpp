@@ -49,7 +49,7 @@ void SubSampleHandler::onHealthPayload(const uint8_t *data, size_t size) {
 void SubSampleHandler::complain(const std::string &what) {
   ++rejected_;
   if (o_.observer) o_.observer->onRejected(what);
-  if (complaints_.size() < 64 && complaints_.emplace(what, 0).second) err_ << "ici-sub: rejected " << what << "\n";
+  if (complaints_.size() < 64 && complaints_.emplace(what, 0).second) err_ << o_.tool << ": rejected " << what << "\n";
 }
 
 void SubSampleHandler::report(const std::vector<AssembledScan> &done) {
@@ -144,7 +144,7 @@ void SubSampleHandler::poll(int64_t monoNs) {
   try {
     report(assembler_.poll(monoNs));
   } catch (const std::exception &e) {
-    err_ << "ici-sub: cannot write a scan: " << e.what() << "\n";
+    err_ << o_.tool << ": cannot write a scan: " << e.what() << "\n";
     incomplete_ = true;
   }
 }
@@ -153,7 +153,7 @@ void SubSampleHandler::flush() {
   try {
     report(assembler_.flush());
   } catch (const std::exception &e) {
-    err_ << "ici-sub: cannot write a scan: " << e.what() << "\n";
+    err_ << o_.tool << ": cannot write a scan: " << e.what() << "\n";
   }
 }
 

@@ -45,6 +45,7 @@ struct SubOptions {
   bool write = true;   // write result directories
   uint64_t maxScanBytes = ScanAssembler::kDefaultMaxScanBytes; // one scan's result rasters in memory
   SampleObserver *observer = nullptr; // borrowed; outlives the handler
+  std::string tool = "ici-sub";       // names the program in the complaints on `err`
 };
 
 class SubSampleHandler {

@@ -107,6 +107,7 @@ int main(int argc, char **argv) {
   so.write = true;
   so.maxScanBytes = uint64_t{1} << 30;
   so.observer = &view;
+  so.tool = "ici-web";
   // ici-sub's lines (scans written, complaints about samples) go to the log.
   ici::SubSampleHandler handler(so, std::cout, std::cerr);
   std::unique_ptr<ici::dds::Subscriber> bus;
