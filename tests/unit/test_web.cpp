@@ -67,6 +67,18 @@ TEST(WebConfig, BadKeysTypesAndValuesAreRefusedWithTheLineAndTheKey) {
   EXPECT_EQ(loadError("bind: 0.0.0.0\n"), "") << "all interfaces when asked for";
 }
 
+TEST(WebConfig, ReferenceInDocsMatchesTheSchema) {
+  WebConfig c;
+  ici::config::Schema s;
+  ici::web::declareWebConfig(s, &c);
+  std::ifstream in(std::string(ICI_SOURCE_DIR) + "/docs/web.md");
+  ASSERT_TRUE(in) << "docs/web.md missing";
+  std::stringstream doc;
+  doc << in.rdbuf();
+  EXPECT_NE(doc.str().find(s.reference()), std::string::npos)
+      << "docs/web.md is out of date; paste the output of build/bin/ici-web --print-config-reference";
+}
+
 std::vector<uint8_t> unbase64(const std::string &s) {
   std::vector<uint8_t> out;
   uint32_t v = 0;
