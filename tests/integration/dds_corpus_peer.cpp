@@ -55,11 +55,12 @@ int main(int argc, char **argv) {
   Channel ch[3];
   for (int i = 0; i < 3; ++i) {
     ch[i].topic = dds::Entity(dds::check(dds_create_topic(p.get(), descs[i], names[i], nullptr, nullptr), "topic"));
-    ch[i].writer = dds::Entity(dds::check(dds_create_writer(p.get(), ch[i].topic.get(), qos[i].get(), nullptr), "writer"));
-    ch[i].localWriter =
-        dds::Entity(dds::check(dds_create_writer(lpub.get(), ch[i].topic.get(), qos[i].get(), nullptr), "local writer"));
-    ch[i].localReader =
-        dds::Entity(dds::check(dds_create_reader(lsub.get(), ch[i].topic.get(), qos[i].get(), nullptr), "local reader"));
+    ch[i].writer =
+        dds::Entity(dds::check(dds_create_writer(p.get(), ch[i].topic.get(), qos[i].get(), nullptr), "writer"));
+    ch[i].localWriter = dds::Entity(
+        dds::check(dds_create_writer(lpub.get(), ch[i].topic.get(), qos[i].get(), nullptr), "local writer"));
+    ch[i].localReader = dds::Entity(
+        dds::check(dds_create_reader(lsub.get(), ch[i].topic.get(), qos[i].get(), nullptr), "local reader"));
     dds::check(dds_write(ch[i].localWriter.get(), own[i]), "local write");
     dds_sample_info_t info{};
     for (int k = 0; k < 100 && dds_takecdr(ch[i].localReader.get(), &ch[i].taken, 1, &info, 0) < 1; ++k)

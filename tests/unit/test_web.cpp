@@ -30,9 +30,7 @@ using ici::web::WebConfig;
 std::string loadError(const std::string &yaml, const std::vector<std::string> &overrides = {}) {
   ici::test::TempDir d("web_config");
   const auto f = d.path() / "ici-web.yaml";
-  {
-    std::ofstream(f) << yaml;
-  }
+  { std::ofstream(f) << yaml; }
   try {
     ici::web::loadWebConfig(f.string(), overrides);
   } catch (const ici::config::ConfigError &e) {
@@ -103,8 +101,10 @@ std::string field(const std::string &json, const std::string &key) {
   const size_t at = json.find(k);
   if (at == std::string::npos) return "";
   size_t b = at + k.size(), e = b;
-  if (json[b] == '"') e = json.find('"', ++b);
-  else e = json.find_first_of(",}", b);
+  if (json[b] == '"')
+    e = json.find('"', ++b);
+  else
+    e = json.find_first_of(",}", b);
   return json.substr(b, e - b);
 }
 
@@ -153,7 +153,8 @@ TEST(LiveView, ALateBrowserGetsTheLatestScanWithItsTilesDecimatedToEveryStepthCe
   std::vector<Message> snap;
   uint64_t cursor = 0;
   f.view.snapshot(snap, cursor);
-  const std::vector<std::string> want = {"reset", "status", "scans", "scan", "tile", "tile", "tile", "tile", "end", "live"};
+  const std::vector<std::string> want = {"reset", "status", "scans", "scan", "tile",
+                                         "tile",  "tile",   "tile",  "end",  "live"};
   EXPECT_EQ(events(snap), want);
   // Tile (1, 1): 4 x 2 cells at the grid's corner; makeTile's heights are 0.01·i, NaN at i = 0.
   const std::string data = snap[7]->substr(snap[7]->find("data: ") + 6);
@@ -171,8 +172,10 @@ TEST(LiveView, ALateBrowserGetsTheLatestScanWithItsTilesDecimatedToEveryStepthCe
   TileSample ref = makeTile("cam1", "x", 1, 1, 6, 10, 8, 0, false, false);
   for (int q = 0; q < 2; ++q) {
     const float r = ref.height[static_cast<size_t>(q) * 2];
-    if (std::isnan(r)) EXPECT_TRUE(std::isnan(v[q]));
-    else EXPECT_EQ(v[q], r) << "cell " << q;
+    if (std::isnan(r))
+      EXPECT_TRUE(std::isnan(v[q]));
+    else
+      EXPECT_EQ(v[q], r) << "cell " << q;
   }
   EXPECT_EQ(unbase64(field(data, "confidence")).size(), 2u);
   EXPECT_NE(snap[8]->find("\"status\":\"ok\""), std::string::npos);

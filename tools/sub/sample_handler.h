@@ -27,9 +27,11 @@ namespace ici {
 class SampleObserver {
 public:
   virtual ~SampleObserver() = default;
-  virtual void onScanEvent(const std::string & /*source*/, const ScanEventInfo & /*e*/, const icid_v1_ScanEvent & /*s*/) {}
+  virtual void onScanEvent(const std::string & /*source*/, const ScanEventInfo & /*e*/,
+                           const icid_v1_ScanEvent & /*s*/) {}
   // realNs: CLOCK_REALTIME at receipt.
-  virtual void onTile(const std::string & /*source*/, const icid_v1_Tile & /*s*/, const Tile & /*view*/, int64_t /*realNs*/) {}
+  virtual void onTile(const std::string & /*source*/, const icid_v1_Tile & /*s*/, const Tile & /*view*/,
+                      int64_t /*realNs*/) {}
   virtual void onHealth(const std::string & /*source*/, const icid_v1_Health & /*h*/) {}
   // A scan's result directory was written (out/<scan id>/), complete or not.
   virtual void onWritten(const AssembledScan & /*a*/) {}
@@ -44,8 +46,8 @@ struct SubOptions {
   bool events = false; // print every scan event and each change of a daemon's health
   bool write = true;   // write result directories
   uint64_t maxScanBytes = ScanAssembler::kDefaultMaxScanBytes; // one scan's result rasters in memory
-  SampleObserver *observer = nullptr; // borrowed; outlives the handler
-  std::string tool = "ici-sub";       // names the program in the complaints on `err`
+  SampleObserver *observer = nullptr;                          // borrowed; outlives the handler
+  std::string tool = "ici-sub";                                // names the program in the complaints on `err`
 };
 
 class SubSampleHandler {

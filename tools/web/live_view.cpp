@@ -276,8 +276,9 @@ void LiveView::onWritten(const AssembledScan &a) {
     r.reasons = it->second.verdictReason;
     r.endedAtNs = it->second.timeNs;
   }
-  recent_.erase(std::remove_if(recent_.begin(), recent_.end(), [&](const RecentScan &x) { return x.scanId == a.scanId; }),
-                recent_.end());
+  recent_.erase(
+      std::remove_if(recent_.begin(), recent_.end(), [&](const RecentScan &x) { return x.scanId == a.scanId; }),
+      recent_.end());
   recent_.push_front(std::move(r));
   while (recent_.size() > static_cast<size_t>(c_.recentScans)) {
     std::error_code ec;
@@ -364,7 +365,7 @@ bool LiveView::next(uint64_t &cursor, std::vector<Message> &out, std::chrono::mi
   std::unique_lock lock(mutex_);
   changed_.wait_for(lock, timeout, [&] { return stopped_ || nextSeq_ > cursor; });
   if (stopped_) return false;
-  if (nextSeq_ <= cursor) return true; // nothing new: the caller sends a keep-alive
+  if (nextSeq_ <= cursor) return true;                                 // nothing new: the caller sends a keep-alive
   if (window_.empty() || window_.front().first > cursor) return false; // fell behind the window
   for (const auto &[seq, m] : window_)
     if (seq >= cursor) out.push_back(m);
@@ -400,21 +401,37 @@ std::string LiveView::metricsText() const {
     double (*value)(const icid_v1_Health &);
   };
   static const HealthMetric kHealth[] = {
-      {"icid_fault_code", "gauge", "the daemon's fault code (0 none)", [](const icid_v1_Health &h) { return double(h.fault_code); }},
-      {"icid_scan_frames", "gauge", "frames acquired in the current or last scan", [](const icid_v1_Health &h) { return double(h.frames_acquired); }},
-      {"icid_scan_frames_dropped", "gauge", "frames dropped in the current or last scan", [](const icid_v1_Health &h) { return double(h.frames_dropped); }},
-      {"icid_scan_tiles", "gauge", "tiles written in the current or last scan", [](const icid_v1_Health &h) { return double(h.tiles); }},
-      {"icid_scans_completed_total", "counter", "scans the daemon completed since it started", [](const icid_v1_Health &h) { return double(h.scans_completed); }},
-      {"icid_camera_connected", "gauge", "1 while the camera is connected", [](const icid_v1_Health &h) { return h.camera_connected ? 1.0 : 0.0; }},
-      {"icid_camera_frames_incomplete_total", "counter", "camera frames that arrived incomplete (camera errors)", [](const icid_v1_Health &h) { return double(h.camera_frames_incomplete); }},
-      {"icid_camera_missing_packets_total", "counter", "camera stream packets missing (camera errors)", [](const icid_v1_Health &h) { return double(h.camera_missing_packets); }},
-      {"icid_camera_reconnects_total", "counter", "times the daemon reconnected its camera", [](const icid_v1_Health &h) { return double(h.camera_reconnects); }},
-      {"icid_dds_tiles_published_total", "counter", "tiles the daemon published on DDS", [](const icid_v1_Health &h) { return double(h.dds_tiles_published); }},
-      {"icid_dds_tiles_dropped_total", "counter", "tiles the daemon could not publish (DDS errors: queue full or write timed out)", [](const icid_v1_Health &h) { return double(h.dds_tiles_dropped); }},
-      {"icid_dds_write_timeouts_total", "counter", "tile writes that timed out waiting for a reader (DDS errors)", [](const icid_v1_Health &h) { return double(h.dds_write_timeouts); }},
-      {"icid_dds_tile_readers", "gauge", "DDS readers matched on the tile topic", [](const icid_v1_Health &h) { return double(h.dds_tile_readers); }},
-      {"icid_tile_latency_p50_seconds", "gauge", "daemon: tile final to written, median of the current scan", [](const icid_v1_Health &h) { return h.tile_latency_p50_ms / 1e3; }},
-      {"icid_tile_latency_p99_seconds", "gauge", "daemon: tile final to written, 99th percentile of the current scan", [](const icid_v1_Health &h) { return h.tile_latency_p99_ms / 1e3; }},
+      {"icid_fault_code", "gauge", "the daemon's fault code (0 none)",
+       [](const icid_v1_Health &h) { return double(h.fault_code); }},
+      {"icid_scan_frames", "gauge", "frames acquired in the current or last scan",
+       [](const icid_v1_Health &h) { return double(h.frames_acquired); }},
+      {"icid_scan_frames_dropped", "gauge", "frames dropped in the current or last scan",
+       [](const icid_v1_Health &h) { return double(h.frames_dropped); }},
+      {"icid_scan_tiles", "gauge", "tiles written in the current or last scan",
+       [](const icid_v1_Health &h) { return double(h.tiles); }},
+      {"icid_scans_completed_total", "counter", "scans the daemon completed since it started",
+       [](const icid_v1_Health &h) { return double(h.scans_completed); }},
+      {"icid_camera_connected", "gauge", "1 while the camera is connected",
+       [](const icid_v1_Health &h) { return h.camera_connected ? 1.0 : 0.0; }},
+      {"icid_camera_frames_incomplete_total", "counter", "camera frames that arrived incomplete (camera errors)",
+       [](const icid_v1_Health &h) { return double(h.camera_frames_incomplete); }},
+      {"icid_camera_missing_packets_total", "counter", "camera stream packets missing (camera errors)",
+       [](const icid_v1_Health &h) { return double(h.camera_missing_packets); }},
+      {"icid_camera_reconnects_total", "counter", "times the daemon reconnected its camera",
+       [](const icid_v1_Health &h) { return double(h.camera_reconnects); }},
+      {"icid_dds_tiles_published_total", "counter", "tiles the daemon published on DDS",
+       [](const icid_v1_Health &h) { return double(h.dds_tiles_published); }},
+      {"icid_dds_tiles_dropped_total", "counter",
+       "tiles the daemon could not publish (DDS errors: queue full or write timed out)",
+       [](const icid_v1_Health &h) { return double(h.dds_tiles_dropped); }},
+      {"icid_dds_write_timeouts_total", "counter", "tile writes that timed out waiting for a reader (DDS errors)",
+       [](const icid_v1_Health &h) { return double(h.dds_write_timeouts); }},
+      {"icid_dds_tile_readers", "gauge", "DDS readers matched on the tile topic",
+       [](const icid_v1_Health &h) { return double(h.dds_tile_readers); }},
+      {"icid_tile_latency_p50_seconds", "gauge", "daemon: tile final to written, median of the current scan",
+       [](const icid_v1_Health &h) { return h.tile_latency_p50_ms / 1e3; }},
+      {"icid_tile_latency_p99_seconds", "gauge", "daemon: tile final to written, 99th percentile of the current scan",
+       [](const icid_v1_Health &h) { return h.tile_latency_p99_ms / 1e3; }},
   };
   for (const auto &m : kHealth) {
     family(m.name, m.type, m.help);
@@ -423,7 +440,8 @@ std::string LiveView::metricsText() const {
   family("icid_scans_total", "counter", "scans that ended while ici-web watched, by status and verdict");
   for (const auto &[s, t] : totals_)
     for (const auto &[k, n] : t.scans)
-      metricSample(out, "icid_scans_total", src(s) + "," + labelText("status", k.first) + "," + labelText("verdict", k.second),
+      metricSample(out, "icid_scans_total",
+                   src(s) + "," + labelText("status", k.first) + "," + labelText("verdict", k.second),
                    static_cast<double>(n));
   family("icid_frames_total", "counter", "frames acquired in the scans that ended while ici-web watched");
   for (const auto &[s, t] : totals_) metricSample(out, "icid_frames_total", src(s), static_cast<double>(t.frames));

@@ -45,7 +45,7 @@ struct RecentScan {
 
 class LiveView : public SampleObserver {
 public:
-  static constexpr size_t kWindowEvents = 512;           // events a stream may lag before it is reset
+  static constexpr size_t kWindowEvents = 512;             // events a stream may lag before it is reset
   static constexpr size_t kWindowBytes = size_t{64} << 20; // and their bytes
 
   LiveView(const WebConfig &c, std::filesystem::path dataDir);
@@ -77,7 +77,7 @@ public:
 
 private:
   struct Daemon {
-    std::string json;  // the health fields, as an object without "alive" and "age_s"
+    std::string json;   // the health fields, as an object without "alive" and "age_s"
     int64_t seenNs = 0; // monotonic receipt
     std::string state;
     icid_v1_Health health{}; // the last sample's numbers (its stages not kept)
@@ -109,7 +109,7 @@ private:
   std::map<std::string, Daemon> daemons_;
   std::string lastVerdictJson_ = "null";
   std::map<std::pair<std::string, std::string>, ScanEventInfo> ends_; // (source, scan id) → end event
-  std::deque<RecentScan> recent_;                                       // newest first
+  std::deque<RecentScan> recent_;                                     // newest first
   WebCounters counters_;
   // Metrics kept here: per daemon, from its scan events since ici-web started.
   struct Totals {

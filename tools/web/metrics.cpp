@@ -38,16 +38,21 @@ std::string labelText(std::string_view key, std::string_view value) {
   std::string out(key);
   out += "=\"";
   for (const char c : value) {
-    if (c == '\\') out += "\\\\";
-    else if (c == '"') out += "\\\"";
-    else if (c == '\n') out += "\\n";
-    else out += c;
+    if (c == '\\')
+      out += "\\\\";
+    else if (c == '"')
+      out += "\\\"";
+    else if (c == '\n')
+      out += "\\n";
+    else
+      out += c;
   }
   out += '"';
   return out;
 }
 
-Histogram::Histogram(std::vector<double> upperBounds) : bounds_(std::move(upperBounds)), counts_(bounds_.size() + 1, 0) {}
+Histogram::Histogram(std::vector<double> upperBounds)
+    : bounds_(std::move(upperBounds)), counts_(bounds_.size() + 1, 0) {}
 
 void Histogram::observe(double v) {
   if (std::isnan(v)) return;

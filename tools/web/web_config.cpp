@@ -27,7 +27,8 @@ void declareWebConfig(config::Schema &s, WebConfig *c) {
             "scans assembled from the bus kept on disk, listed with their previews and downloads");
   s.text("data_dir", &c->dataDir, {},
          "where the recent scans are assembled; empty = $STATE_DIRECTORY (systemd), else /tmp/ici-web-<uid>");
-  s.number("stale_after_s", &c->staleAfterS, 0.1, 3600, "a daemon with no Health sample for this long is shown as gone");
+  s.number("stale_after_s", &c->staleAfterS, 0.1, 3600,
+           "a daemon with no Health sample for this long is shown as gone");
   s.integer("live.max_tile_px", &c->maxTilePx, 8, 4096,
             "a live tile is sent as every step-th cell, step = ceil(tile side / this)");
   s.integer("live.max_tiles", &c->maxLiveTiles, 1, 1 << 18,

@@ -80,7 +80,8 @@ const Message &keepAlive() {
 
 } // namespace
 
-WebServer::WebServer(const WebConfig &c, LiveView &view) : c_(c), view_(view), server_(std::make_unique<httplib::Server>()) {
+WebServer::WebServer(const WebConfig &c, LiveView &view)
+    : c_(c), view_(view), server_(std::make_unique<httplib::Server>()) {
   const size_t clients = static_cast<size_t>(c_.maxClients);
   server_->new_task_queue = [clients] { return new BoundedPool(2 * clients + 4, 4 * clients); };
   const auto deadline = std::chrono::duration<double>(c_.clientDeadlineS);
@@ -196,8 +197,8 @@ void WebServer::routes() {
 
 void WebServer::start() {
   if (!server_->bind_to_port(c_.bind, c_.port))
-    throw std::runtime_error(fmt::format("cannot listen on {}:{} (bind, port): in use or not an address of this host",
-                                         c_.bind, c_.port));
+    throw std::runtime_error(
+        fmt::format("cannot listen on {}:{} (bind, port): in use or not an address of this host", c_.bind, c_.port));
   thread_ = std::thread([this] { server_->listen_after_bind(); });
 }
 
