@@ -211,6 +211,9 @@ def main():
         tiles_at_load = cdp.eval("window.iciWeb.tiles.size")
         subprocess.run(ctl + ["wait-state", "idle", "--timeout", str(HANG_S)], check=True, capture_output=True)
         st = ctl_json("status")
+        if "tiles_dropped" in str(cdp.eval("JSON.stringify(window.iciWeb.end)")) and cdp.eval("window.iciWeb.end.tiles_dropped"):
+            fail(f"the daemon did not publish {cdp.eval('window.iciWeb.end.tiles_dropped')} tiles (its publisher queue "
+                 "or write deadline, not ici-web's): the page cannot show them")
         last = st["last_scan"]
         sid, n = last["scan_id"], last["tiles"]
         cdp.wait(f"window.iciWeb.end && window.iciWeb.end.scan_id === '{sid}' && window.iciWeb.tilesDrawn === {n}"

@@ -10,12 +10,13 @@ set -euo pipefail
 bin="$1" src="$2" work="$3" case="$4" domain="$5" port="$6"
 dir="$work/web-$case"
 source "$(dirname "${BASH_SOURCE[0]}")/case_lib.sh"
-# A short sim scan in tiles of 64 cells (a few dozen tiles); a recipe whose tolerances the scan fails,
-# so the verdict has reasons to show.
+# A short sim scan in tiles of 64 cells (60 tiles); a recipe whose tolerances the scan fails, so the
+# verdict has reasons to show. A row of tiles (10) becomes final at once: the publisher's queue holds a
+# row (dds.queue 4 would drop tiles of a burst on a loaded machine, docs/dds.md).
 small=(--set 'camera.sim.overrides=["transport.frames=48"]' --set recon.tgv.iterations=60
        --set recon.tgv.tile_px=64 --set recon.tgv.halo_px=16 --set output.dir="$dir/results"
        --set control.socket="$dir/icid.sock" --set modbus.enabled=false --set dds.domain="$domain"
-       --set dds.source=line1 --set 'recipes=[{name: strict, height_max_mm: 0.1, coverage_min: 0.9}]')
+       --set dds.source=line1 --set dds.queue=16 --set 'recipes=[{name: strict, height_max_mm: 0.1, coverage_min: 0.9}]')
 start_icid() {
   "$bin/icid" "${small[@]}" "$@" >>icid.log 2>&1 &
   icid_pid=$!

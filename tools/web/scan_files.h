@@ -1,6 +1,6 @@
 #pragma once
 // Which files of a recent scan's result directory ici-web serves, and how: the result's own files
-// (DESIGN §3), its preview (preview.png, rendered on first request when the result has none) and its
+// (DESIGN §3), its preview (preview.png; drawn on first request when the result has none) and its
 // point cloud (<scan id>.ply, written on first request). Reentrant: concurrent first requests each
 // write a temporary file and rename it into place.
 
