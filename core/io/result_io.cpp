@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/io/io_util.h"
+#include "core/io/preview.h"
 #include "core/io/scan_io.h"
 
 namespace ici {
@@ -96,7 +97,9 @@ cv::Mat readRaster(const std::filesystem::path &path, int type, const Grid &g) {
 
 } // namespace
 
-void writeResult(const std::filesystem::path &out, const Result &result) {
+void writeResult(const std::filesystem::path &out, const Result &result) { writeResult(out, result, PreviewOptions{}); }
+
+void writeResult(const std::filesystem::path &out, const Result &result, const PreviewOptions &preview) {
   const Grid &g = result.grid;
   if (result.status != "ok" && result.status != "failed")
     throw std::invalid_argument("writeResult: status '" + result.status + "' (expected ok or failed)");
@@ -154,6 +157,11 @@ void writeResult(const std::filesystem::path &out, const Result &result) {
     writeImageAtomic(lightsDir / ("height_" + l.name + ".tiff"), l.height);
     writeImageAtomic(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
   }
+  // The preview is drawn from what was just written; a result without a height (a failed scan) has none.
+  if (result.height.empty() || g.width == 0 || g.height == 0)
+    std::filesystem::remove(out / "preview.png");
+  else
+    writePreview(out / "preview.png", result, preview);
   writeFileAtomic(out / "result.yaml", formatResultYaml(result));
 }
 
