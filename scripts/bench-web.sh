@@ -26,7 +26,7 @@ cpu_s() { awk '{ print ($14 + $15) / '"$(getconf CLK_TCK)"' }' "/proc/$1/stat"; 
 echo "== 1. page weight and update latency (the browser test)"
 "$root/tests/integration/web_case.sh" "$bin" "$root" "$work/browser" browser 28 18740 >browser.out 2>&1 ||
   { cat browser.out; exit 1; }
-grep -E "^(page:|WEB )" browser.out
+grep -E "^(page:|WEB |preview)" browser.out
 
 echo "== 2. daemon at full rate, $frames frames a scan: without and with ici-web (+ one browser), $rounds rounds"
 "$bin/icid" --set log.level=warn --set "camera.sim.overrides=[\"transport.frames=$frames\"]" \

@@ -264,6 +264,16 @@ def main():
               f"latency_p50_ms={quantile(lat, 0.5):.1f} latency_p99_ms={quantile(lat, 0.99):.1f} "
               f"latency_max_ms={max(lat) if lat else float('nan'):.1f}")
         print(f"screenshot: {os.path.join(a.out, 'web-screenshot.png')}")
+        # Where the latency goes: publication to receipt by ici-web, from its /metrics histogram.
+        import urllib.request
+        metrics = urllib.request.urlopen(a.url.rstrip("/") + "/metrics", timeout=10).read().decode()
+        buckets = [(float(m[0]), float(m[1])) for m in
+                   (l.split('le="')[1].split('"} ') for l in metrics.splitlines()
+                    if l.startswith("ici_web_tile_latency_seconds_bucket") and "+Inf" not in l)]
+        count = next(float(l.split()[1]) for l in metrics.splitlines() if l.startswith("ici_web_tile_latency_seconds_count"))
+        def bucket(q):
+            return next((f"<= {le * 1e3:g} ms" for le, n in buckets if n >= q * count), "> 5 s")
+        print(f"WEB receipt_latency (daemon publication to ici-web, histogram bucket) p50 {bucket(0.5)}, p99 {bucket(0.99)}")
     finally:
         chrome.kill()
         chrome.wait()

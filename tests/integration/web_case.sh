@@ -72,7 +72,17 @@ case "$case" in
     mkdir -p a b
     for f in height.tiff confidence.tiff texture.png; do cp "results/$id/$f" a/; cp "web/$id/$f" b/; done
     /usr/bin/python3 "$src/tests/integration/compare_results.py" a b
-    curl -sf -o preview.png "http://127.0.0.1:$port/scans/$id/preview.png" && test -s preview.png || echo "no preview.png"
+    # The recent scan's preview and its point cloud: the PLY download is the file ici-export writes of
+    # the daemon's own result, byte for byte; the preview is a PNG.
+    curl -sf -o preview.png "http://127.0.0.1:$port/scans/$id/preview.png"
+    head -c 8 preview.png | od -An -tx1 | tr -d ' \n' | grep -qx 89504e470d0a1a0a
+    curl -sf -D ply.headers -o web.ply "http://127.0.0.1:$port/scans/$id/$id.ply"
+    grep -qi "content-disposition: attachment; filename=\"$id.ply\"" ply.headers
+    "$bin/ici-export" "results/$id" export.ply
+    cmp web.ply export.ply
+    echo "preview.png $(stat -c %s preview.png) bytes; $id.ply $(stat -c %s web.ply) bytes, identical to ici-export's"
+    test "$(curl -s -o /dev/null -w '%{http_code}' "http://127.0.0.1:$port/scans/$id/../../etc/passwd")" = 404
+    test "$(curl -s -o /dev/null -w '%{http_code}' "http://127.0.0.1:$port/scans/$id/frames.csv")" = 404
     ;;
   bad-input)
     start_web --set max_clients=3 --set client_deadline_s=2 --set stale_after_s=2
