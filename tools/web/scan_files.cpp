@@ -41,12 +41,8 @@ std::string makeOnce(const std::filesystem::path &dir, const std::filesystem::pa
 
 ScanFile scanFile(const std::filesystem::path &dir, const std::string &id, const std::string &file) {
   static const std::map<std::string, std::string> kServed = {
-      {"preview.png", "image/png"},
-      {"height.tiff", "image/tiff"},
-      {"confidence.tiff", "image/tiff"},
-      {"texture.png", "image/png"},
-      {"normals.tiff", "image/tiff"},
-      {"result.yaml", "text/plain; charset=utf-8"},
+      {"preview.png", "image/png"},      {"height.tiff", "image/tiff"},  {"confidence.tiff", "image/tiff"},
+      {"texture.png", "image/png"},      {"normals.tiff", "image/tiff"}, {"result.yaml", "text/plain; charset=utf-8"},
       {"scan.json", "application/json"},
   };
   ScanFile f;
