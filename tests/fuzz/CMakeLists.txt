@@ -46,7 +46,7 @@ target_link_libraries(fuzz_scan PRIVATE ici_fuzz_flags yaml-cpp spdlog::spdlog E
 add_executable(fuzz_modbus fuzz_modbus.cpp)
 target_link_libraries(fuzz_modbus PRIVATE ici_fuzz_common)
 
-# ici-sub's sample decoding: idlc's C for the three topic types (as drivers/dds/CMakeLists.txt generates
+# ici-sub's sample decoding (and ici-web's LiveView as its observer): idlc's C for the three topic types (as drivers/dds/CMakeLists.txt generates
 # it; descriptors only, compiled without instrumentation), Cyclone's deserializer from the installed
 # libddsc, then ici-sub's handler, checks and assembler, instrumented.
 find_package(CycloneDDS REQUIRED)
@@ -72,6 +72,7 @@ target_link_libraries(ici_fuzz_dds_types PUBLIC CycloneDDS::ddsc)
 
 add_executable(fuzz_sub fuzz_sub.cpp ${_src}/tools/sub/sample_handler.cpp ${_src}/tools/sub/scan_assembler.cpp
   ${_src}/drivers/dds/sample_check.cpp ${_src}/drivers/dds/cdr_sample.cpp ${_src}/core/io/result_io.cpp
-  ${_src}/core/io/tile_dirs.cpp ${_src}/core/io/scan_io.cpp ${_src}/core/result_assembler.cpp)
+  ${_src}/core/io/tile_dirs.cpp ${_src}/core/io/scan_io.cpp ${_src}/core/result_assembler.cpp
+  ${_src}/core/io/preview.cpp ${_src}/core/verdict.cpp ${_src}/tools/web/live_view.cpp ${_src}/tools/web/metrics.cpp)
 target_link_libraries(fuzz_sub PRIVATE ici_fuzz_flags ici_fuzz_dds_types yaml-cpp spdlog::spdlog Eigen3::Eigen
-                      opencv_core opencv_imgproc opencv_imgcodecs)
+                      opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB)

@@ -8,6 +8,9 @@
 // Result files are not written (write=false: the assembly's bookkeeping runs, the TIFF writing does
 // not); instead every plane of an accepted tile is read through the cv::Mat views ici-sub builds over
 // the sample's buffers, so a size check that lets a short buffer through is an ASan report.
+// ici-web's LiveView (tools/web/live_view.h) is the handler's observer, as in ici-web: every accepted
+// tile is decimated and encoded for the live stream, and at the end its snapshot, status, recent scans
+// and metrics are formatted.
 
 #include <cstddef>
 #include <cstdint>
@@ -20,6 +23,7 @@
 #include "drivers/dds/sample_check.h"
 #include "tests/fuzz/sub_samples.h"
 #include "tools/sub/sample_handler.h"
+#include "tools/web/live_view.h"
 
 namespace {
 
@@ -64,6 +68,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   o.events = true;
   o.write = false;
   o.maxScanBytes = uint64_t{256} << 20; // within libFuzzer's -rss_limit_mb (2048)
+  ici::web::WebConfig wc;
+  wc.maxTilePx = 16; // decimate tiles of more than 16 cells a side
+  ici::web::LiveView view(wc, "/nonexistent/fuzz_web");
+  o.observer = &view;
   ici::SubSampleHandler handler(o, out, err);
   int64_t now = 1'000'000'000;
   size_t pos = 0;
@@ -101,5 +109,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   }
   handler.poll(now + 3'600'000'000'000);
   handler.flush();
+  view.tick(now);
+  std::vector<ici::web::Message> snapshot;
+  uint64_t cursor = 0;
+  view.snapshot(snapshot, cursor);
+  size_t bytes = view.statusJson().size() + view.scansJson().size() + view.metricsText().size();
+  for (const auto &m : snapshot) bytes += m->size();
+  sink = static_cast<uint8_t>(bytes);
   return 0;
 }
