@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstring>
 
-
 #include "daemon/control/json.h"
 #include "drivers/dds/sample_check.h"
 
