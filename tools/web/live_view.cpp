@@ -106,6 +106,7 @@ void LiveView::startScan(const std::string &source, const std::string &scanId, u
   scanSource_ = source;
   scanId_ = scanId;
   scanTiles_.clear();
+  scanTileBytes_ = 0;
   scanTilesReceived_ = 0;
   scanEnd_.reset();
   json::ObjectBuilder w;
@@ -202,7 +203,10 @@ void LiveView::onTile(const std::string &source, const icid_v1_Tile &s, const Ti
       .add("confidence", base64(conf.data(), conf.size()));
   const std::string body = o.str();
   auto m = std::make_shared<const std::string>("event: tile\ndata: " + body + "\n\n");
-  if (scanTiles_.size() < static_cast<size_t>(c_.maxLiveTiles)) scanTiles_.push_back(m);
+  if (scanTiles_.size() < static_cast<size_t>(c_.maxLiveTiles) && scanTileBytes_ + m->size() <= kMaxLiveBytes) {
+    scanTileBytes_ += m->size();
+    scanTiles_.push_back(m);
+  }
   push(std::move(m));
 }
 

@@ -47,6 +47,7 @@ class LiveView : public SampleObserver {
 public:
   static constexpr size_t kWindowEvents = 512;             // events a stream may lag before it is reset
   static constexpr size_t kWindowBytes = size_t{64} << 20; // and their bytes
+  static constexpr size_t kMaxLiveBytes = size_t{256} << 20; // the running scan's kept tiles, beside live.max_tiles
 
   LiveView(const WebConfig &c, std::filesystem::path dataDir);
 
@@ -104,6 +105,7 @@ private:
   Message scanStart_, scanEnd_;
   std::string scanSource_, scanId_;
   std::vector<Message> scanTiles_;
+  size_t scanTileBytes_ = 0;
   size_t scanTilesReceived_ = 0;
 
   std::map<std::string, Daemon> daemons_;
