@@ -3,8 +3,11 @@
 # The targets are those of the measurement issue; docs/accuracy.md has the full table (scripts/accuracy.sh).
 set(_acc_dir ${CMAKE_CURRENT_LIST_DIR})
 set(_acc_work ${CMAKE_BINARY_DIR}/accuracy)
-# Honest confidence: the bad-pixel rate among confident pixels is at most half that among doubtful ones.
-set(_honest "ours.high_conf_bad_pct <= 0.5 * ours.mid_conf_bad_pct or ours.high_conf_bad_pct == 0")
+# Honest confidence: the bad-pixel rate among confident pixels is at most half that among doubtful ones
+# (vacuous when the calibrated confidence leaves no cell between 0.1 and 0.5), and the confidence is a
+# probability: expected calibration error at most 0.15 (issue 23).
+set(_honest "ours.high_conf_bad_pct == 0 or ours.mid_conf_bad_pct is None or ours.high_conf_bad_pct <= 0.5 * ours.mid_conf_bad_pct")
+set(_calibrated "ours.ece <= 0.15")
 
 function(ici_accuracy_case name preset simargs)
   add_test(NAME accuracy.${name}
@@ -15,17 +18,18 @@ function(ici_accuracy_case name preset simargs)
 endfunction()
 
 ici_accuracy_case(ei_pyramid ei-pyramid ""
-  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}")
+  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}" "${_calibrated}")
 ici_accuracy_case(ei_sphere_jitter ei-sphere-jitter ""
-  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}")
+  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 95" "${_honest}" "${_calibrated}")
 ici_accuracy_case(ei_relief ei-relief ""
-  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 90" "${_honest}")
+  "ours.rmse_mm <= sgbm.rmse_mm / 3" "ours.completeness_pct >= 90" "${_honest}" "${_calibrated}")
 # Trenches (Sensors 2022 geometry): depths, RMSE, honest confidence and completeness at the issue's
 # targets. The region leaves out the floor that the walls hide from every view (docs/eval.md).
 ici_accuracy_case(sensors_trenches sensors-trenches ""
   "abs(step(ours, 'trench_25um').error_mm) <= 0.0015" "abs(step(ours, 'trench_50um').error_mm) <= 0.0015"
   "abs(step(ours, 'trench_100um').error_mm) <= 0.0015" "${_honest}"
-  "ours.rmse_mm <= 0.5 * sgbm.rmse_mm" "ours.completeness_pct >= 93" "region.hidden_pixels < 0.1 * region.pixels")
+  "ours.rmse_mm <= 0.5 * sgbm.rmse_mm" "ours.completeness_pct >= 93" "region.hidden_pixels < 0.1 * region.pixels"
+  "${_calibrated}")
 ici_accuracy_case(ei_steps ei-steps "" "${_honest}" "ours.rmse_mm < sgbm.rmse_mm")
 
 # Photographic textures (issue 23): what is true of today's code, not the issue's targets (docs/accuracy.md
@@ -34,11 +38,11 @@ ici_accuracy_case(ei_steps ei-steps "" "${_honest}" "ours.rmse_mm < sgbm.rmse_mm
 set(_rel_sum "sum(b.cells for b in ours.reliability) == ours.reliability_cells and ours.reliability_cells > 0")
 ici_accuracy_case(photo_pyramid photo-pyramid ""
   "ours.completeness_pct >= 90" "ours.rmse_mm <= 0.5 * sgbm.rmse_mm" "${_honest}" "${_rel_sum}"
-  "ours.ece is not None and sgbm.ece is not None")
+  "ours.ece is not None and sgbm.ece is not None" "${_calibrated}")
 ici_accuracy_case(photo_trenches photo-trenches ""
   "abs(step(ours, 'trench_25um').error_mm) <= 0.0015" "abs(step(ours, 'trench_50um').error_mm) <= 0.0015"
   "abs(step(ours, 'trench_100um').error_mm) <= 0.0015" "ours.rmse_mm <= sgbm.rmse_mm"
-  "ours.completeness_pct >= 65" "${_rel_sum}" "region.hidden_pixels < 0.1 * region.pixels")
+  "ours.completeness_pct >= 65" "${_rel_sum}" "region.hidden_pixels < 0.1 * region.pixels" "${_calibrated}")
 
 add_test(NAME accuracy.ei_flat_repeat
          COMMAND ${_acc_dir}/repeat_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ei-flat 0.2)

@@ -161,7 +161,10 @@ for i, j in picked:
     height[i, j] = np.nan
 check(np.isnan(read_tiff(os.path.join(r2, "height.tiff"))).sum() == np.isnan(height).sum(), "NaN cells written")
 
-for cmin in (0.0, 0.5):
+# The second minimum is the known cells' median confidence, so that it leaves some out whatever the
+# calibration makes of the confidences.
+c_mid = float(np.median(conf[np.isfinite(height) & (conf > 0)]))
+for cmin in (0.0, c_mid):
     mask = np.isfinite(height) & (conf > 0) & (conf >= np.float32(cmin))
     rows, cols = np.nonzero(mask)  # row-major: the exporters' order
     n = len(rows)
@@ -208,7 +211,7 @@ for cmin in (0.0, 0.5):
 
     if cmin == 0.0:
         n_all = n
-check(n < n_all, f"--min-confidence 0.5 leaves out cells ({n} of {n_all})")
+check(n < n_all, f"--min-confidence {c_mid} leaves out cells ({n} of {n_all})")
 
 
 # --- refusals: a non-zero exit, a message that says why, no file left -----------------------------
