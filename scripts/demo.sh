@@ -43,6 +43,7 @@ print(f"grid {g['width']}x{g['height']} @ {g['pitch_mm']} mm; coverage {100 * s[
       f"tile latency p50 {d['tile_latency']['p50_ms']:.0f} ms")
 PY
 echo "preview: $work/results/$id/preview.png (height in mm, confidence, texture); a point cloud: build/bin/ici-export $work/results/$id OUT.ply"
+echo "live view: run build/bin/ici-web beside icid and open http://127.0.0.1:8080/ (docs/web.md)"
 echo "== accuracy against the ground truth (ici-sim renders the same scene with its truth)"
 "$root/build/bin/ici-sim" ei-pyramid truth --quiet
 "$root/build/bin/ici-eval" truth "results/$id"

@@ -99,6 +99,23 @@ std::string gridComment(const Grid &g) {
          formatDouble(g.pitchMm) + " size " + std::to_string(g.width) + " " + std::to_string(g.height);
 }
 
+// One binary point: x, y, z, confidence, then intensity as Intensity (PLY: uchar, PCD: float) and the
+// normal, when the result has them.
+template <typename Intensity>
+void putPoint(std::vector<char> &buf, const Result &r, const Fields &f, int i, int j, float y) {
+  put(buf, static_cast<float>(r.grid.xOf(j)));
+  put(buf, y);
+  put(buf, r.height.ptr<float>(i)[j]);
+  put(buf, r.confidence.ptr<float>(i)[j]);
+  if (f.intensity) put(buf, static_cast<Intensity>(r.texture.ptr<uint8_t>(i)[j]));
+  if (f.normals) {
+    const cv::Vec3f nv = r.normals.at<cv::Vec3f>(i, j);
+    put(buf, nv[0]);
+    put(buf, nv[1]);
+    put(buf, nv[2]);
+  }
+}
+
 constexpr const char *kConvention =
     "x = X0 + col*pitch, y = Y0 + row*pitch (mm, object grid of DESIGN 1-3), z = height (mm, + toward the camera)";
 
@@ -149,17 +166,7 @@ size_t writePly(std::ostream &out, const Result &r, const CloudOptions &o) {
     const float y = static_cast<float>(g.yOf(i));
     for (int j = 0; j < g.width; ++j) {
       if (!exported(h[j], c[j], minConf)) continue;
-      put(buf, static_cast<float>(g.xOf(j)));
-      put(buf, y);
-      put(buf, h[j]);
-      put(buf, c[j]);
-      if (f.intensity) put(buf, r.texture.ptr<uint8_t>(i)[j]);
-      if (f.normals) {
-        const cv::Vec3f nv = r.normals.at<cv::Vec3f>(i, j);
-        put(buf, nv[0]);
-        put(buf, nv[1]);
-        put(buf, nv[2]);
-      }
+      putPoint<uint8_t>(buf, r, f, i, j, y);
     }
     flushRow(out, buf);
   }
@@ -205,17 +212,7 @@ size_t writePcd(std::ostream &out, const Result &r, const CloudOptions &o) {
         continue;
       }
       ++n;
-      put(buf, static_cast<float>(g.xOf(j)));
-      put(buf, y);
-      put(buf, h[j]);
-      put(buf, c[j]);
-      if (f.intensity) put(buf, static_cast<float>(r.texture.ptr<uint8_t>(i)[j]));
-      if (f.normals) {
-        const cv::Vec3f nv = r.normals.at<cv::Vec3f>(i, j);
-        put(buf, nv[0]);
-        put(buf, nv[1]);
-        put(buf, nv[2]);
-      }
+      putPoint<float>(buf, r, f, i, j, y);
     }
     flushRow(out, buf);
   }
