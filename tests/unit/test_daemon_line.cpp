@@ -107,14 +107,13 @@ struct EncoderRun {
 // void, with the result in *out, so that its ASSERTs stop it (callers wrap it in ASSERT_NO_FATAL_FAILURE).
 void runWithEncoder(const fs::path &tmp, const std::string &fallback, uint64_t answerFrames, EncoderRun *out) {
   // 20 frames/s and the scene's 0.0507 mm step: 1.014 mm/s.
-  std::vector<std::string> sets{"camera.sim.scene=ei-flat",
-                                "camera.sim.overrides=[\"transport.frames=48\"]",
-                                "camera.sim.frame_rate_hz=20",
-                                "transport.source=encoder",
-                                "transport.speed_mm_s=1.014",
-                                "transport.encoder.stale_ms=50",
-                                "transport.encoder.fallback=" + fallback,
-                                "output.dir=" + (tmp / "out").string(),
+  std::vector<std::string> sets{"camera.sim.scene=ei-flat", "camera.sim.overrides=[\"transport.frames=48\"]",
+                                "camera.sim.frame_rate_hz=20", "transport.source=encoder", "transport.speed_mm_s=1.014",
+                                "transport.encoder.stale_ms=50", "transport.encoder.fallback=" + fallback,
+                                // The sim camera renders by frame index, the SimEncoder by the clock: on a
+                                // slow machine (TSan) they part, which the transport check would rightly
+                                // refuse first; this test is about the encoder's faults.
+                                "recon.match.transport_check=warn", "output.dir=" + (tmp / "out").string(),
                                 "recon.tgv.iterations=20"};
   const ici::DaemonConfig cfg = ici::loadDaemonConfig(std::nullopt, sets);
   auto encoder = std::make_unique<ici::SimEncoder>(ici::SimEncoder::constantSpeed(1.014, 500.0), 1000.0, 50);
@@ -202,6 +201,7 @@ void runWithMotionFault(const fs::path &tmp, bool backwards, ici::ScanReport *re
                                 "transport.source=encoder",
                                 "transport.speed_mm_s=1.014",
                                 "transport.encoder.stale_ms=50",
+                                "recon.match.transport_check=warn", // as in runWithEncoder
                                 "output.dir=" + (tmp / "out").string(),
                                 "recon.tgv.iterations=20"};
   const ici::DaemonConfig cfg = ici::loadDaemonConfig(std::nullopt, sets);
