@@ -45,8 +45,8 @@ struct RecentScan {
 
 class LiveView : public SampleObserver {
 public:
-  static constexpr size_t kWindowEvents = 512;             // events a stream may lag before it is reset
-  static constexpr size_t kWindowBytes = size_t{64} << 20; // and their bytes
+  static constexpr size_t kWindowEvents = 512;               // events a stream may lag before it is reset
+  static constexpr size_t kWindowBytes = size_t{64} << 20;   // and their bytes
   static constexpr size_t kMaxLiveBytes = size_t{256} << 20; // the running scan's kept tiles, beside live.max_tiles
 
   LiveView(const WebConfig &c, std::filesystem::path dataDir);
