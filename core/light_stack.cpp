@@ -200,10 +200,6 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
   }
 }
 
-// Each pair matched once, older against the new frame, and mirrored onto the new frame. The pairs of one
-// new frame are independent of each other: pair b reads only its older frame's accumulators (the
-// prediction) and the new frame's image, which no other pair writes. So with a ForkJoin two pairs are
-// matched at once; the accumulation runs in baseline order either way, so the bits do not depend on it.
 void LightStack::checkMotion(const Slot &older, const Slot &cur, int readLo, int readHi) {
   const double deltaMm = cur.record.transportMm - older.record.transportMm;
   const MotionMeasurement m =
@@ -219,6 +215,10 @@ void LightStack::checkMotion(const Slot &older, const Slot &cur, int readLo, int
   spdlog::warn("{} (match.transport_check: warn)", why);
 }
 
+// Each pair matched once, older against the new frame, and mirrored onto the new frame. The pairs of one
+// new frame are independent of each other: pair b reads only its older frame's accumulators (the
+// prediction) and the new frame's image, which no other pair writes. So with a ForkJoin two pairs are
+// matched at once; the accumulation runs in baseline order either way, so the bits do not depend on it.
 void LightStack::pushMatchedOnce(Slot &cur) {
   Slot *older[kMaxBaselines];
   int n = 0;

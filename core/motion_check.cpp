@@ -14,9 +14,8 @@ constexpr double kMinResponse = 0.05; // below: texture too weak or too periodic
 constexpr double kAbsTolPx = 3.0;     // sub-pixel noise and blur; parallax and jitter scale with the motion
 constexpr double kRelTol = 0.5;       // a wrong counts_per_mm is off by factors, not by per cent
 constexpr double kMinMotionPx = 0.5;  // the transport's motion below which nothing is concluded
-constexpr int kMaxCols = 768;
-constexpr double kMinContrast =
-    0.004; // standard deviation of the normalised intensity: about 1 grey level         // the middle columns suffice, and keep the FFT small
+constexpr int kMaxCols = 768;         // the middle columns suffice, and keep the FFT small
+constexpr double kMinContrast = 0.004; // std of the normalised intensity: about one grey level
 
 } // namespace
 
@@ -39,8 +38,7 @@ MotionMeasurement measureMotion(const cv::Mat &older, const cv::Mat &newer, int 
   rowHi = std::clamp(rowHi, rowLo, older.rows);
   const int cols = std::min(kMaxCols, older.cols);
   const int c0 = (older.cols - cols) / 2;
-  // Phase correlation finds shifts up to half the window: a window that cannot hold the expected one
-  // cannot tell.
+  // Phase correlation finds shifts up to half the window: a window this small tells nothing.
   if (rowHi - rowLo < 16 || cols < 16) return m;
   const cv::Rect roi(c0, rowLo, cols, rowHi - rowLo);
   cv::Mat a, b, window;
