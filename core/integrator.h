@@ -12,6 +12,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/huge_pages.h"
 #include "core/light_stack.h"
 #include "core/recon_params.h"
 #include "core/stream_grid.h"
@@ -68,7 +69,7 @@ private:
     float w, wh, wh2, w2, wc, mass, tex, texW;
   };
   struct Acc {
-    std::vector<Cell> cells; // bandRows × width, row j at j mod bandRows
+    std::vector<Cell, HugePageAllocator<Cell>> cells; // bandRows × width, row j at j mod bandRows
     [[nodiscard]] Cell *row(int slot, int width) { return cells.data() + static_cast<size_t>(slot) * width; }
   };
   Optics optics_;

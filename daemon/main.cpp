@@ -21,6 +21,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include "core/huge_pages.h"
 #include "daemon/control/control_server.h"
 #include "daemon/daemon.h"
 #include "daemon/daemon_config.h"
@@ -163,6 +164,7 @@ int main(int argc, char **argv) {
   // turns off glibc's dynamic one, which rose with every large buffer freed and let the peak RSS creep
   // up over the first scans (docs/daemon.md). The per-frame path allocates nothing either way.
   mallopt(M_MMAP_THRESHOLD, 128 * 1024);
+  ici::useHugePagesForLargeMats(); // the planes on 2 MiB pages: fewer page faults (core/huge_pages.h)
   std::optional<std::string> configPath;
   std::vector<std::string> sets;
   bool check = false, once = false;

@@ -14,6 +14,7 @@
 #include <spdlog/spdlog.h>
 
 #include "config/recon_config.h"
+#include "core/huge_pages.h"
 #include "core/io/result_io.h"
 #include "core/io/scan_io.h"
 #include "core/reconstructor.h"
@@ -44,6 +45,7 @@ void progress(size_t done, size_t total, double seconds) {
 } // namespace
 
 int main(int argc, char **argv) {
+  ici::useHugePagesForLargeMats(); // as the daemon: the planes on 2 MiB pages (core/huge_pages.h)
   std::vector<std::string> positional, sets;
   std::optional<std::string> configPath;
   bool quiet = false;
