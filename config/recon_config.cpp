@@ -23,7 +23,12 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   s.number(k + "match.search_px", &p->match.searchPx, 0.5, 32,
            "half disparity range searched at the smallest baseline when height_range_mm is null");
   s.optionalRange(k + "match.height_range_mm", &p->match.heightRangeMm,
-                  "heights searched [min, max] in mm (+ toward the camera); null derives it from search_px");
+                  "heights searched [min, max] in mm (+ toward the camera); null derives it from search_px and "
+                  "depth_zc");
+  s.number(k + "match.depth_zc", &p->match.depthZc, 0, 0.9,
+           "when height_range_mm is null, heights within +-depth_zc * abs(Zc) of the focal plane are searched too "
+           "(coarse to fine where that is wider than +-search_px; docs/reconstruction.md, \"The search range\"); "
+           "0 = search_px alone");
   s.boolean(k + "match.shiftable_windows", &p->match.shiftableWindows,
             "integer search takes, per pixel, the best window that contains it (less fattening at edges)");
   s.integer(k + "match.cascade_radius_px", &p->match.cascadeRadiusPx, 1, 16,

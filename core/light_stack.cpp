@@ -356,11 +356,14 @@ void LightStack::matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool 
   if (!job.matched) return;
   int lo, hi;
   const cv::Mat *pred = nullptr;
+  RootSearch root;
   if (cascadeRoot) {
-    const double d0 = optics.disparityFromHeight(geometry_.hMinMm, job.shiftPx);
-    const double d1 = optics.disparityFromHeight(geometry_.hMaxMm, job.shiftPx);
-    lo = static_cast<int>(std::floor(std::min(d0, d1))) - 1;
-    hi = static_cast<int>(std::ceil(std::max(d0, d1))) + 1;
+    // The whole height range: at once when it fits the fine window, else coarse to fine (core/root_search.h).
+    const double d0 = optics.disparityFromHeight(geometry_.rootMinMm, job.shiftPx);
+    const double d1 = optics.disparityFromHeight(geometry_.rootMaxMm, job.shiftPx);
+    root = planRootSearch(std::min(d0, d1), std::max(d0, d1), params_.match.searchPx);
+    lo = root.lo;
+    hi = root.hi;
   } else {
     prediction(ref, job.shiftPx, job.sample, job.pred);
     pred = &job.pred;
@@ -372,8 +375,13 @@ void LightStack::matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool 
   const int rows = ref.image.rows, n = ref.chunkRows;
   const int t0 = std::clamp(ref.chunkLo + static_cast<int>(std::lround(job.shiftPx)), 0, rows - n);
   const cv::Range refRows(ref.chunkLo, ref.chunkLo + n), tgtRows(t0, t0 + n);
-  job.matcher.match(ref.image.rowRange(refRows), ref.gradV, tgt.image.rowRange(tgtRows),
-                    job.shiftPx - (t0 - ref.chunkLo), pred ? *pred : cv::Mat(), lo, hi, job.est);
+  const double shift = job.shiftPx - (t0 - ref.chunkLo);
+  if (root.factor > 1) {
+    job.coarse.predict(ref.image.rowRange(refRows), tgt.image.rowRange(tgtRows), shift, root, job.pred);
+    if (!job.pred.empty()) pred = &job.pred;
+  }
+  job.matcher.match(ref.image.rowRange(refRows), ref.gradV, tgt.image.rowRange(tgtRows), shift,
+                    pred ? *pred : cv::Mat(), lo, hi, job.est);
 }
 
 void LightStack::accumulate(Slot &ref, const PairJob &job) {
@@ -385,12 +393,13 @@ void LightStack::accumulate(Slot &ref, const PairJob &job) {
 
   // Aggregate in height space (DESIGN §4.3) with weight confidence · precision, where precision is
   // (σ_ref / σ_h)², σ_h the disparity σ propagated through h = Zc·d / (ΔT/p + d).
-  const HeightModel model{.zc = optics.zc(),
-                          .shiftPx = shiftPx,
-                          .hLo = geometry_.hMinMm - 0.25 * (geometry_.hMaxMm - geometry_.hMinMm),
-                          .hHi = geometry_.hMaxMm + 0.25 * (geometry_.hMaxMm - geometry_.hMinMm),
-                          .sigmaFloor = 1e-3 * geometry_.sigmaRefMm,
-                          .sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm};
+  const HeightModel model{
+      .zc = optics.zc(),
+      .shiftPx = shiftPx,
+      .hLo = std::min(geometry_.rootMinMm, geometry_.hMinMm - 0.25 * (geometry_.hMaxMm - geometry_.hMinMm)),
+      .hHi = std::max(geometry_.rootMaxMm, geometry_.hMaxMm + 0.25 * (geometry_.hMaxMm - geometry_.hMinMm)),
+      .sigmaFloor = 1e-3 * geometry_.sigmaRefMm,
+      .sref2 = geometry_.sigmaRefMm * geometry_.sigmaRefMm};
   // The band's rows of the chunk (the rest is context).
   for (int v = ref.bandLo; v < ref.bandHi; ++v) {
     const int e = v - job.chunkLo, b = v - ref.bandLo;

@@ -26,6 +26,7 @@
 #include "core/matcher.h"
 #include "core/motion_check.h"
 #include "core/recon_params.h"
+#include "core/root_search.h"
 #include "core/scan.h"
 
 namespace ici {
@@ -46,8 +47,10 @@ struct FrameEstimate {
 struct StackGeometry {
   Optics optics;
   std::vector<int> baselines; // in same-light frames (ordinals), ascending, unique
-  double hMinMm = 0.0;        // height range searched by the cascade root
-  double hMaxMm = 0.0;
+  double hMinMm = 0.0;        // height range: match.height_range_mm, or ±match.search_px at the smallest
+  double hMaxMm = 0.0;        // baseline (the grid, the bands' overlap and the rows read follow it)
+  double rootMinMm = 0.0;     // heights the cascade root searches: the range above, and without
+  double rootMaxMm = 0.0;     // height_range_mm ±match.depth_zc · |Zc| too (core/root_search.h)
   double sigmaRefMm = 0.0;    // height scale of the confidence model
 
   // The matching band (DESIGN §4.2; docs/reconstruction.md, "The matching band"). oversampling 0 = full:
@@ -111,8 +114,9 @@ private:
 
   // One direction of a pair: the matcher and the buffers it fills (two, so both directions can run at once).
   struct PairJob {
-    explicit PairJob(const MatchParams &params) : matcher(params) {}
+    explicit PairJob(const MatchParams &params) : matcher(params), coarse(params) {}
     PairMatcher matcher;
+    CoarseRoot coarse; // the root's coarse level, when its range is wider than the fine window
     PairEstimate est;
     cv::Mat pred;
     std::vector<float> sample;

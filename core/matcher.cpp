@@ -181,6 +181,7 @@ void PairMatcher::search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx,
 }
 
 const cv::Mat &PairMatcher::searchDisparity(int c) const { return s_->disp_[static_cast<size_t>(c)]; }
+const cv::Mat &PairMatcher::searchConfidence(int c) const { return s_->conf_[static_cast<size_t>(c)]; }
 double PairMatcher::lastNoiseSigma() const { return s_->noiseSigma_; }
 void PairMatcher::useCostVolume(bool on) { s_->costVolume_ = on; }
 void PairMatcher::setSearchBands(int n) { s_->searchBands_ = std::max(1, n); }

@@ -39,6 +39,9 @@ public:
   // With a prediction the offsets are relative to it rounded to whole pixels.
   void search(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const cv::Mat &prediction, int lo, int hi);
   [[nodiscard]] const cv::Mat &searchDisparity(int c) const;
+  // ... and its confidence: the distinctiveness ramp (match.min_distinctiveness, distinctiveness_range), 0 where
+  // the best offset lies on the border of the searched range.
+  [[nodiscard]] const cv::Mat &searchConfidence(int c) const;
 
   // Noise standard deviation (image units) estimated from the residuals of the last match.
   [[nodiscard]] double lastNoiseSigma() const;

@@ -22,7 +22,11 @@ struct MatchParams {
   // frame over all its rows (each point then the reference of every frame of its light that sees it).
   int oversampling = 8;
   double searchPx = 3.0;              // half disparity range at the smallest baseline when heightRangeMm unset
-  std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx
+  std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx and depthZc
+  // Without heightRangeMm the root searches ±searchPx at the smallest baseline and, besides, every height
+  // within ±depthZc · |Zc| of the focal plane (coarse to fine where that is wider; docs/reconstruction.md,
+  // "The search range"). 0: ±searchPx alone.
+  double depthZc = 0.35;
   bool shiftableWindows = true;       // integer search takes the best window containing each pixel
   int cascadeRadiusPx = 2;            // search radius around the cascade prediction for larger baselines
   // The transport check (core/motion_check.h): "fail" refuses a scan whose transport disagrees with

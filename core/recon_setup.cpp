@@ -152,6 +152,11 @@ ReconSetup makeReconSetup(const ScanInfo &info, const ScanPlan &plan, const Reco
     g.hMaxMm = std::max(a, b);
   }
   if (!(g.hMaxMm > g.hMinMm)) throw ReconError("empty height range");
+  // The root searches the depth the optics image too: ±depth_zc · |Zc| (docs/reconstruction.md, "The
+  // search range"), coarse to fine.
+  const double depth = params.match.heightRangeMm ? 0.0 : params.match.depthZc * std::abs(optics.zc());
+  g.rootMinMm = std::min(g.hMinMm, -depth);
+  g.rootMaxMm = std::max(g.hMaxMm, depth);
   placeBands(s, ordinalPx);
 
   // Object grid: every point a frame's band region (all rows when full) can see at any sample height, plus

@@ -24,7 +24,7 @@ void addReconSummary(Result &result, const ReconSetup &setup, const ReconStats &
     result.summary["rows_matched_per_frame"] =
         num(static_cast<double>(stats.rowsMatched) / static_cast<double>(stats.framesIn));
   result.summary["search_height_range_mm"] =
-      "[" + num(setup.geometry.hMinMm) + ", " + num(setup.geometry.hMaxMm) + "]";
+      "[" + num(setup.geometry.rootMinMm) + ", " + num(setup.geometry.rootMaxMm) + "]";
 }
 
 namespace {

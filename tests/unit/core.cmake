@@ -13,3 +13,5 @@ ici_add_unit_test(test_light_stack SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_light_
 ici_add_unit_test(test_integrator SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_integrator.cpp LIBS ici_core)
 ici_add_unit_test(test_tile_finisher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_tile_finisher.cpp LIBS ici_core ici_sim)
 ici_add_unit_test(test_motion_check SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_motion_check.cpp LIBS ici_core ici_sim)
+ici_add_unit_test(test_root_search SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_root_search.cpp
+                  LIBS ici_core ici_sim ici_optics)
