@@ -36,8 +36,9 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   s.integer(k + "match.refine_iterations", &p->match.refineIterations, 0, 10,
             "Lucas-Kanade sub-pixel refinement iterations per channel");
   s.boolean(k + "match.match_both_directions", &p->match.matchBothDirections,
-            "match each pair twice, older against newer and newer against older; false matches it once and "
-            "maps the result onto the newer frame: half the matching, slightly less accurate at depth edges");
+            "match each pair twice, older against newer and newer against older; false matches it once: with "
+            "the band, the newer frame's band against the older frames; with oversampling full, older against "
+            "newer, mapped onto the newer frame. Half the matching, less accurate (docs/reconstruction.md)");
   s.number(k + "match.min_distinctiveness", &p->match.minDistinctiveness, 0, 1,
            "cost-curve distinctiveness (c2 - c1) / c2 below which a match gets no confidence");
   s.number(k + "match.agree_px", &p->match.agreePx, 0.01, 10,
@@ -98,9 +99,6 @@ void validateRecon(const ReconParams &p) {
   for (int w : p.match.windows) {
     if (w % 2 == 0) throw ConfigError("match.windows: window side " + std::to_string(w) + " must be odd");
   }
-  if (p.match.oversampling != 0 && !p.match.matchBothDirections)
-    throw ConfigError("match.match_both_directions: false needs match.oversampling: full (a pair matched once is "
-                      "mapped onto the whole newer frame)");
   const auto &raw = p.fusion.calibrationRaw, &prob = p.fusion.calibrationProbability;
   if (raw.size() != prob.size())
     throw ConfigError("fusion.calibration_raw and fusion.calibration_probability: " + std::to_string(raw.size()) +

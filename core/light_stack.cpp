@@ -171,7 +171,10 @@ void LightStack::push(int64_t ordinal, const FrameRecord &record, const cv::Mat 
   // estimates that the smaller ones already left in the accumulators (the cascade). The first pair of the
   // frame is the cascade root and searches the whole height range.
   if (!params_.match.matchBothDirections) {
-    pushMatchedOnce(cur);
+    if (geometry_.full())
+      pushMatchedOnce(cur);
+    else
+      pushBandOnce(cur);
     return;
   }
   // Both directions matched: they are independent, each reads and adds to its own reference frame's
@@ -213,6 +216,22 @@ void LightStack::checkMotion(const Slot &older, const Slot &cur, int readLo, int
                                              geometry_.optics.pixelPitchMm);
   if (params_.match.transportCheck == "fail") throw ReconError(why);
   spdlog::warn("{} (match.transport_check: warn)", why);
+}
+
+// The band with each pair matched once: the new frame's band against each older frame, smallest baseline
+// first (the cascade, as with both directions). Every object point is in the band of `oversampling` frames,
+// so every baseline still measures it, from the newer frame's side only: half the matching and no mirror.
+// The pairs form one cascade on one reference, so they run in order on the calling thread (no ForkJoin).
+void LightStack::pushBandOnce(Slot &cur) {
+  bool first = true;
+  for (int b : geometry_.baselines) {
+    Slot *older = find(cur.ordinal - b);
+    if (!older) continue;
+    PairJob &job = backwardJob(cur);
+    matchInto(job, cur, *older, !cur.any || first);
+    accumulate(cur, job);
+    first = false;
+  }
 }
 
 // Each pair matched once, older against the new frame, and mirrored onto the new frame. The pairs of one

@@ -10,7 +10,8 @@
 // before, after a gap, allocates once).
 // Thread-bound: one LightStack per matching worker. With a ForkJoin (setForkJoin) two pairs of a frame
 // (or, with match.match_both_directions, the two directions of a pair) run on two threads; the results are
-// the same bits either way.
+// the same bits either way. With the band and each pair matched once, a frame's pairs are one cascade on one
+// reference and run in order.
 
 #include <cstdint>
 #include <functional>
@@ -140,8 +141,10 @@ private:
   void placeBand(Slot &slot);
   // The reverse direction of `fwd` (older → newer) mapped onto the newer frame's pixels, into `rev`.
   void mirror(const PairJob &fwd, PairJob &rev) const;
-  // push() when each pair is matched once (match.match_both_directions false).
+  // push() when each pair is matched once (match.match_both_directions false): whole frames, mirrored.
   void pushMatchedOnce(Slot &cur);
+  // The same with the band: the new frame's band against the older frames only.
+  void pushBandOnce(Slot &cur);
   // The transport check on (older, cur), consecutive frames of this light; throws ReconError on disagreement.
   void checkMotion(const Slot &older, const Slot &cur, int readLo, int readHi);
   static constexpr int kMaxBaselines = 8; // match.baselines_fov holds at most 8

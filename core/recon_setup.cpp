@@ -68,9 +68,6 @@ void placeBands(ReconSetup &s, double ordinalPx) {
   g.sampleLo = 0;
   g.sampleHi = rows - 1;
   if (g.full()) return;
-  if (!m.matchBothDirections)
-    throw ReconError("match.match_both_directions: false maps whole frames onto each other and needs "
-                     "match.oversampling: full");
   const double bandPx = g.oversampling * ordinalPx; // nominal band height
   // Context: the rows beyond the band that its edge rows' windows read (the largest window's half side,
   // and one more for the gradient). Wider context (up to the shiftable windows' full reach) measured the

@@ -46,8 +46,7 @@ RootSearch planRootSearch(double dLo, double dHi, double searchPx) {
 
 CoarseRoot::CoarseRoot(const MatchParams &params) : params_(params), matcher_(params) {}
 
-int CoarseRoot::predict(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const RootSearch &plan,
-                        cv::Mat &pred) {
+int CoarseRoot::predict(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const RootSearch &plan, cv::Mat &pred) {
   CV_Assert(plan.factor > 1 && ref.type() == CV_32F && tgt.type() == CV_32F && ref.size() == tgt.size());
   const int f = plan.factor;
   const int cw = ref.cols / f, ch = ref.rows / f;

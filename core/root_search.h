@@ -17,10 +17,10 @@ namespace ici {
 
 // How one root pair is searched.
 struct RootSearch {
-  int lo = 0, hi = 0; // full-resolution integer offsets, relative to the prediction (or to 0 without one)
-  int factor = 1;     // 1: a single search over [lo, hi]; else the coarse level's downsampling (2, 4, 8)
+  int lo = 0, hi = 0;             // full-resolution integer offsets, relative to the prediction (or to 0 without one)
+  int factor = 1;                 // 1: a single search over [lo, hi]; else the coarse level's downsampling (2, 4, 8)
   int coarseLo = 0, coarseHi = 0; // the coarse level's offsets (coarse pixels)
-  double centre = 0.0; // px: the fine search's centre where the coarse level found nothing
+  double centre = 0.0;            // px: the fine search's centre where the coarse level found nothing
 };
 
 // The plan for a pair whose height range spans disparities [dLo, dHi] px (dLo < dHi): one search over it

@@ -80,9 +80,8 @@ TEST(ReconConfig, OversamplingIsACountOrFull) {
             std::string::npos)
       << errorOf("match:\n  oversampling: 0\n");
   EXPECT_NE(errorOf("match:\n  oversampling: most\n").find("expected an integer or 'full'"), std::string::npos);
-  // A pair matched once is mapped onto the whole newer frame: only with full frames.
-  EXPECT_NE(errorOf("match:\n  match_both_directions: false\n").find("needs match.oversampling: full"),
-            std::string::npos);
+  // A pair matched once: with the band (the newer frame's band) and with full frames (mirrored).
+  EXPECT_EQ(errorOf("match:\n  match_both_directions: false\n"), "");
   EXPECT_EQ(errorOf("match:\n  match_both_directions: false\n  oversampling: full\n"), "");
 }
 

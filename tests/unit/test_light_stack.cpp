@@ -6,8 +6,9 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
-#include <functional>
 #include <cstring>
+#include <functional>
+#include <map>
 #include <stdexcept>
 #include <thread>
 #include <vector>
@@ -191,6 +192,71 @@ TEST_P(MatchingBand, EveryObjectRowIsInTheBandsOfOversamplingFrames) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Oversampling, MatchingBand, ::testing::Values(1, 3));
+
+// match.match_both_directions false with the band: each frame's band against the older frames only. Half
+// the pair matches of both directions, the same band rows, nearly as many of them measured, and heights that
+// agree with both directions' to within the scene's noise.
+TEST(MatchingBand, EachPairMatchedOnceHalvesTheMatchingAndAgrees) {
+  const ici::sim::SimSpec spec = ici::sim::buildSpec(
+      "ei-pyramid", {}, {"sensor.width=96", "sensor.height=120", "transport.frames=60", "lights.count=1"});
+  const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
+  const ici::sim::Renderer renderer(spec, schedule.transportMinMm, schedule.transportMaxMm);
+  const ici::ScanInfo info = spec.scanInfo();
+  struct Est {
+    int firstRow;
+    cv::Mat height;
+  };
+  auto run = [&](bool both, uint64_t &pairs) {
+    ici::ReconParams params;
+    params.match.oversampling = 2;
+    params.match.matchBothDirections = both;
+    const ici::ReconSetup setup = ici::makeReconSetup(info, ici::planFromFrames(info, schedule.frames), params);
+    ici::LightStack stack(setup.geometry, setup.params);
+    std::map<int64_t, Est> out;
+    auto sink = [&](ici::FrameEstimate &e) { out[e.record.index] = {e.firstRow, e.height.clone()}; };
+    for (const auto &rec : schedule.frames)
+      stack.push(setup.plan.sequence.ordinalOf(rec.index), rec,
+                 renderer.renderFrame(rec.transportMm, rec.light, rec.index), sink);
+    stack.flush(sink);
+    pairs = stack.pairsMatched();
+    return out;
+  };
+  uint64_t bothPairs = 0, oncePairs = 0;
+  const auto both = run(true, bothPairs);
+  const auto once = run(false, oncePairs);
+  ASSERT_GT(oncePairs, 0u);
+  EXPECT_EQ(2 * oncePairs, bothPairs);
+  ASSERT_EQ(once.size(), both.size());
+  int finiteBoth = 0, finiteOnce = 0;
+  std::vector<float> diffs;
+  for (const auto &[index, b] : both) {
+    const Est &o = once.at(index);
+    ASSERT_EQ(o.firstRow, b.firstRow) << "frame " << index;
+    ASSERT_EQ(o.height.size(), b.height.size()) << "frame " << index;
+    for (int r = 0; r < b.height.rows; ++r) {
+      for (int c = 0; c < b.height.cols; ++c) {
+        const float hb = b.height.at<float>(r, c), ho = o.height.at<float>(r, c);
+        finiteBoth += std::isfinite(hb);
+        finiteOnce += std::isfinite(ho);
+        if (std::isfinite(hb) && std::isfinite(ho)) diffs.push_back(std::abs(hb - ho));
+      }
+    }
+  }
+  ASSERT_GT(finiteBoth, 1000);
+  float lo = INFINITY, hi = -INFINITY;
+  for (const auto &[index, b] : both) {
+    double mn = 0, mx = 0;
+    cv::minMaxIdx(b.height, &mn, &mx, nullptr, nullptr, b.height == b.height);
+    lo = std::min(lo, static_cast<float>(mn));
+    hi = std::max(hi, static_cast<float>(mx));
+  }
+  ASSERT_GT(hi - lo, 0.1f) << "the scene's relief (mm) must be visible in the bands";
+  EXPECT_GT(finiteOnce, finiteBoth * 8 / 10) << "matching once left most band rows unmeasured";
+  ASSERT_FALSE(diffs.empty());
+  std::nth_element(diffs.begin(), diffs.begin() + diffs.size() / 2, diffs.end());
+  EXPECT_LT(diffs[diffs.size() / 2], 0.05f * (hi - lo))
+      << "median height difference (mm) to both directions, relief " << hi - lo << " mm";
+}
 
 TEST(MatchingBandPlan, RefusesAnOversamplingTheFieldOfViewCannotHold) {
   const ici::sim::SimSpec spec = ici::sim::buildSpec("ei-pyramid", {}, {"transport.frames=40"});
