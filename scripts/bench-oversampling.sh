@@ -6,13 +6,25 @@
 # markers; scripts/bench.sh keeps it) and docs/oversampling.png. Not a test: a benchmark, about 15
 # minutes on the 2-core machine.
 #   scripts/bench-oversampling.sh [WORKDIR]            (default out/bench-oversampling)
-#   BENCH_OS_FRAMES=64 BENCH_OS_LIST="1 2 4 8 full" scripts/bench-oversampling.sh
+#   BENCH_OS_FRAMES=64 BENCH_OS_LIST="1 2 4 8 full 4once 8once" scripts/bench-oversampling.sh
+# A list entry Nonce is oversampling N with each pair matched once (match.match_both_directions false).
+# Presets written NAME@SEED are rendered with --seed SEED (the photo-* ones at seeds >= 100 are held out).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work="${1:-out/bench-oversampling}"
 frames="${BENCH_OS_FRAMES:-64}"
-list="${BENCH_OS_LIST:-1 2 4 8 full}"
-presets="ei-pyramid ei-relief ei-sphere-jitter ei-steps sensors-trenches"
+list="${BENCH_OS_LIST:-1 2 4 8 full 4once 8once}"
+presets="${BENCH_OS_PRESETS:-ei-pyramid ei-relief ei-sphere-jitter ei-steps sensors-trenches photo-pyramid photo-relief
+  photo-sphere-jitter photo-trenches photo-pyramid@101 photo-relief@101 photo-sphere-jitter@101 photo-trenches@101}"
+presets="$(echo $presets)"
+# The --set arguments of a list entry: N, full or Nonce.
+osargs() { # PREFIX ENTRY
+  case $2 in
+    *once) echo "--set $1match.oversampling=${2%once} --set $1match.match_both_directions=false" ;;
+    *) echo "--set $1match.oversampling=$2" ;;
+  esac
+}
+seed_args() { [[ $1 == *@* ]] && echo "--seed ${1#*@}" || true; }
 bin=build/bin
 [[ -x $bin/icid && -x $bin/bench_stereobm_scan ]] || scripts/build.sh
 # Peak RSS comes from GNU time (Debian's time); the plot needs matplotlib (python3-matplotlib).
@@ -49,7 +61,8 @@ echo "== OpenCV peer (before)"
 peer "$work/scan" peer1
 for o in $list; do
   echo "== icid, oversampling $o"
-  daemon "icid-$o" "$work/scan" --set recon.match.oversampling="$o"
+  # shellcheck disable=SC2046
+  daemon "icid-$o" "$work/scan" $(osargs recon. "$o")
 done
 echo "== OpenCV peer (after)"
 peer "$work/scan" peer2
@@ -65,15 +78,17 @@ for p in $presets ei-flat.a ei-flat.b; do
   case $p in
     ei-flat.a) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" ei-flat "$work/$p.scan" --quiet --set noise_seed=1 ;;
     ei-flat.b) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" ei-flat "$work/$p.scan" --quiet --set noise_seed=2 ;;
-    *) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" "$p" "$work/$p.scan" --quiet ;;
+    # shellcheck disable=SC2046
+    *) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" "${p%@*}" "$work/$p.scan" --quiet $(seed_args "$p") ;;
   esac
 done
 for o in $list; do
   echo "== accuracy, oversampling $o"
   for p in $presets ei-flat.a ei-flat.b; do
     rm -rf "$work/$p.$o"
+    # shellcheck disable=SC2046
     /usr/bin/time -f "%e" -o "$work/$p.$o.seconds" "$bin/ici-recon" "$work/$p.scan" "$work/$p.$o" --quiet \
-      --set match.oversampling="$o" >/dev/null
+      $(osargs "" "$o") >/dev/null
   done
   for p in $presets; do "$bin/ici-eval" "$work/$p.scan" "$work/$p.$o" --json "$work/$p.$o.json" >/dev/null; done
   "$bin/ici-eval" --repeat "$work/ei-flat.a.scan" "$work/ei-flat.a.$o" "$work/ei-flat.b.scan" "$work/ei-flat.b.$o" \

@@ -70,33 +70,43 @@ accs = {o: acc(o) for o in olist}
 
 
 def targets(a):
-    """The accuracy targets of docs/accuracy.md (the accuracy tests' checks), per oversampling."""
+    """The accuracy targets of docs/accuracy.md (the accuracy tests' checks and issue 23's), per setting."""
     res = []
     for p in presets:
         j = a[p]
         ours, sgbm = j["ours"], j["sgbm"]
-        hb, mb = ours.get("high_conf_bad_pct", 0), ours.get("mid_conf_bad_pct", 0)
+        hb, mb = ours.get("high_conf_bad_pct") or 0, ours.get("mid_conf_bad_pct") or 0
         honest = hb <= 0.5 * mb or hb == 0
         ratio = ours["rmse_mm"] / sgbm["rmse_mm"]
         comp = ours["completeness_pct"]
-        if p == "sensors-trenches":
+        scene = p.split("@")[0]
+        if scene in ("sensors-trenches", "photo-trenches"):
             steps = all(abs(s["error_mm"]) <= 0.0015 for s in ours["steps"])
             res.append((p, "depths ±1.5 µm", steps))
             res.append((p, "RMSE ≤ ½ SGBM", ratio <= 0.5))
-            res.append((p, "completeness ≥ 93 %", comp >= 93))
-        elif p == "ei-steps":
+            want = 93 if scene == "sensors-trenches" else 95
+            res.append((p, f"completeness ≥ {want} %", comp >= want))
+        elif scene == "ei-steps":
             res.append((p, "RMSE < SGBM", ratio < 1))
         else:
+            weak = scene in ("ei-relief", "photo-relief")
             res.append((p, "RMSE ≤ ⅓ SGBM", ratio <= 1 / 3))
-            res.append((p, f"completeness ≥ {90 if p == 'ei-relief' else 95} %", comp >= (90 if p == "ei-relief" else 95)))
+            res.append((p, f"completeness ≥ {90 if weak else 95} %", comp >= (90 if weak else 95)))
         res.append((p, "honest confidence", honest))
+        if "ece" in ours:
+            res.append((p, "ECE ≤ 0.15", ours["ece"] <= 0.15))
     n = a["noise"]
     res.append(("ei-flat twice", "temporal noise ≤ ⅕ SGBM", n["ours_noise_mm"] <= 0.2 * n["sgbm_noise_mm"]))
     return res
 
 
 met = {o: targets(accs[o]) for o in olist}
-cheapest = next((o for o in olist if o != "full" and all(ok for _, _, ok in met[o])), None)
+# What the method can do: the targets that matching every row (full) keeps. The choice is the cheapest
+# setting that keeps all of those; the targets no setting keeps are the method's, not the schedule's.
+ref_setting = "full" if "full" in olist else olist[-1]
+reachable = [ok for _, _, ok in met[ref_setting]]
+cost_order = sorted((o for o in olist if o != "full"), key=lambda o: runs[o]["s"])
+cheapest = next((o for o in cost_order if all(ok or not r for (_, _, ok), r in zip(met[o], reachable))), None)
 # The configured default, from the schema's reference (ici-recon prints it).
 ref = subprocess.run([os.path.join(os.path.dirname(__file__), "..", "build", "bin", "ici-recon"),
                       "--print-config-reference"], capture_output=True, text=True).stdout
@@ -115,7 +125,8 @@ out(f"- date: {started}; commit {commit}; machine: {os.cpu_count()} cores, share
 out(f"- scan: `ici-sim ei-pyramid-full DIR --frames {frames} --png-compression 0` (2320×1728, 4 lights, "
     "73 mm/s at 200 FPS: 16.6 px of transport per frame), frames stored as PNG without compression")
 out("- icid: `icid --once --set camera.driver=replay --set camera.replay.path=DIR --set camera.replay.realtime=false "
-    "--set recon.match.oversampling=O` (default config otherwise: 2 matcher threads, TGV, tiles written); "
+    "--set recon.match.oversampling=O` (`Nonce`: oversampling N and `--set recon.match.match_both_directions=false`, "
+    "each pair matched once; default config otherwise: 2 matcher threads, TGV, tiles written); "
     "frames/s = frames ÷ scan duration (start → result written, scan.json)")
 out("- OpenCV peer: `bench_stereobm_scan DIR` (cv::imread of every frame, one transpose, two cv::StereoBM calls "
     "per frame against the same light's previous two frames, 16 disparities, 9×9, OpenCV on both cores), run "
@@ -162,7 +173,7 @@ for pr in presets:
         steps = ", ".join(f"{s['name']} {s['error_mm'] * 1e3:+.2f}" for s in ours.get("steps", [])) or "—"
         out(f"| {pr} | {o} | {secs:.1f} | {ours['completeness_pct']:.2f} | {ours['rmse_mm'] * 1e3:.2f} "
             f"({ours['rmse_mm'] / sgbm['rmse_mm']:.3f}) | {ours['mae_mm'] * 1e3:.2f} | {ours['bad_pct']:.2f} | "
-            f"{ours.get('high_conf_bad_pct', 0):.2f} / {ours.get('mid_conf_bad_pct', 0):.2f} | "
+            f"{ours.get('high_conf_bad_pct') or 0:.2f} / {ours.get('mid_conf_bad_pct') or 0:.2f} | "
             f"{ours.get('normal_median_deg', float('nan')):.2f} | {steps} |")
 for o in olist:
     n = accs[o]["noise"]
@@ -176,11 +187,16 @@ out("|---|" + "---|" * len(olist))
 for k, (pr, name, _) in enumerate(met[olist[0]]):
     out(f"| {pr}: {name} | " + " | ".join("yes" if met[o][k][2] else "**no**" for o in olist) + " |")
 out("")
+never = [f"{pr} {name}" for k, (pr, name, _) in enumerate(met[olist[0]]) if not any(met[o][k][2] for o in olist)]
+if never:
+    out("Kept by no setting (the method's targets, not the schedule's): " + "; ".join(never) + ".")
+    out("")
 if cheapest is not None:
-    out(f"The cheapest oversampling in the sweep that keeps every target: **{cheapest}** (the configured default "
-        f"of `match.oversampling`: {configured}). What binds below it: " +
-        "; ".join(f"{o}: " + ", ".join(f"{pr} {name}" for pr, name, ok in met[o] if not ok)
-                  for o in olist if o != "full" and olist.index(o) < olist.index(cheapest)) + ".")
+    cheaper = [o for o in cost_order if runs[o]["s"] < runs[cheapest]["s"]]
+    out(f"The cheapest setting (by the daemon's time above) that keeps every target `{ref_setting}` keeps: "
+        f"**{cheapest}** (the configured default of `match.oversampling`: {configured}). What binds below it: " +
+        ("; ".join(f"{o}: " + ", ".join(f"{pr} {name}" for (pr, name, ok), r in zip(met[o], reachable) if r and not ok)
+                   for o in cheaper) or "nothing cheaper in the sweep") + ".")
     out("")
 out("### Cost per object row against the transport step")
 out("")
@@ -247,6 +263,7 @@ a2.plot(x, [accs[o]["noise"]["ours_noise_mm"] / accs[o]["noise"]["sgbm_noise_mm"
 a2.axhline(0.5, color="grey", linestyle="--", linewidth=0.8)
 a2.axhline(1 / 3, color="grey", linestyle=":", linewidth=0.8)
 a2.axhline(0.2, color="grey", linestyle="-.", linewidth=0.8)
+a2.set_ylim(0, 1.2)  # photo-relief and the like go above: the table has them
 a2.set_xticks(x, olist)
 a2.set_xlabel("match.oversampling")
 a2.set_ylabel("ours ÷ SGBM (RMSE; noise)")
