@@ -66,6 +66,8 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
            "end a tile's iterations once its relative primal-dual gap is at most this; 0 = always run iterations");
   s.integer(k + "tgv.tile_px", &p->tgv.tileSize, 16, 4096, "tile side in grid cells");
   s.integer(k + "tgv.halo_px", &p->tgv.halo, 0, 512, "overlap on each side of a tile");
+  s.number(k + "tgv.normal_weight", &p->tgv.normalWeight, 0, 1e9,
+           "weight of the photometric normals' term (ties TGV's gradient field to them where stereo is weak; 0 = off)");
   s.integerOr(k + "tgv.fill_limit_px", &p->fillLimitPx, 1, 512, "all", 0,
               "a cell farther than this many grid cells from every measured cell stays unknown (NaN, confidence "
               "0) instead of taking the regulariser's inpainted height; all = fill every cell");

@@ -6,16 +6,30 @@
 
 namespace ici {
 
+namespace {
+constexpr double kResidualScale = 0.05; // rms residual ÷ albedo at which the reliability is e^(−½)
+} // namespace
+
 PhotometricResult photometricStereo(const std::vector<cv::Mat> &textures, const std::vector<Light> &lights,
                                     double shadowFraction) {
   PhotometricResult out;
-  if (textures.empty()) return out;
+  photometricStereo(textures, lights, shadowFraction, out);
+  return out;
+}
+
+void photometricStereo(const std::vector<cv::Mat> &textures, const std::vector<Light> &lights, double shadowFraction,
+                       PhotometricResult &out) {
+  if (textures.empty()) return;
   const int rows = textures[0].rows;
   const int cols = textures[0].cols;
   const int nl = static_cast<int>(std::min(textures.size(), lights.size()));
-  out.albedo = cv::Mat(rows, cols, CV_32F, cv::Scalar(NAN));
-  out.normals = cv::Mat(rows, cols, CV_32FC3, cv::Scalar(NAN, NAN, NAN));
-  if (nl < 3) return out;
+  out.albedo.create(rows, cols, CV_32F);
+  out.normals.create(rows, cols, CV_32FC3);
+  out.reliability.create(rows, cols, CV_32F);
+  out.albedo.setTo(cv::Scalar(NAN));
+  out.normals.setTo(cv::Scalar(NAN, NAN, NAN));
+  out.reliability.setTo(cv::Scalar(0));
+  if (nl < 3) return;
   std::vector<Eigen::Vector3d> dir(static_cast<size_t>(nl));
   for (int s = 0; s < nl; ++s) {
     const auto &d = lights[static_cast<size_t>(s)].direction;
@@ -47,12 +61,20 @@ PhotometricResult photometricStereo(const std::vector<cv::Mat> &textures, const 
       const double rho = g.norm();
       if (!(rho > 0) || g.z() <= 0) continue;
       const Eigen::Vector3d n = g / rho;
+      double sse = 0;
+      for (int s = 0; s < nl; ++s) {
+        const float t = textures[static_cast<size_t>(s)].ptr<float>(r)[c];
+        if (!std::isfinite(t) || t < shadowFraction * brightest) continue;
+        const double e = t - dir[static_cast<size_t>(s)].dot(g);
+        sse += e * e;
+      }
+      const double rel = std::sqrt(sse / used) / rho / kResidualScale;
+      out.reliability.ptr<float>(r)[c] = static_cast<float>(std::exp(-0.5 * rel * rel) * (used > 3 ? 1.0 : 0.5));
       out.albedo.ptr<float>(r)[c] = static_cast<float>(rho);
       out.normals.ptr<cv::Vec3f>(r)[c] =
           cv::Vec3f(static_cast<float>(n.x()), static_cast<float>(n.y()), static_cast<float>(n.z()));
     }
   }
-  return out;
 }
 
 } // namespace ici

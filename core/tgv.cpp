@@ -84,6 +84,19 @@ void validate(const TgvParams &params) {
     bad("halo must be >= 0");
   if (!(params.tolerance >= 0.0f))
     bad("tolerance must be >= 0");
+  if (!(params.normalWeight >= 0.0f) || !std::isfinite(params.normalWeight))
+    bad("normalWeight must be finite and >= 0");
+}
+
+void validateGuide(const cv::Mat &f, const TgvGuide &guide) {
+  if (guide.empty())
+    return;
+  for (const cv::Mat *m : {&guide.gx, &guide.gy, &guide.weight}) {
+    if (m->type() != CV_32FC1)
+      throw std::invalid_argument("tgv: the guide's gx, gy and weight must be CV_32FC1");
+    if (m->size() != f.size())
+      throw std::invalid_argument("tgv: the guide and f differ in size");
+  }
 }
 
 void validateInput(const cv::Mat &f, const cv::Mat &c) {
@@ -156,13 +169,16 @@ ICI_TGV_CLONES __attribute__((noinline)) void dualRow(const float *__restrict ub
 // Primal descent x − τ·Kᵀy of one pixel, the data prox, and the extrapolation x̄ = 2x⁺ − x.
 // Dᵀa at j along u is colPrev·a[jp] − colCur·a[j] (jp = j − 1, or j on the first column), along v
 // rowPrev·a[r−1] − rowCur·a[r].
+// Guided: then the guide's prox w = kw·w̃ + mw follows the descent of w.
+template <bool Guided>
 inline __attribute__((always_inline)) void
 descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float rowCur,
              const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
              const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
              const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
              const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
-             float *__restrict w2, float *__restrict wb1, float *__restrict wb2) {
+             float *__restrict w2, float *__restrict wb1, float *__restrict wb2, const float *__restrict kw,
+             const float *__restrict mw1, const float *__restrict mw2) {
   // u ← prox_G(u − τ ∇ᵀp), ∇ᵀp = Dxᵀp1 + Dyᵀp2.
   const float gradT = colPrev * p1[jp] - colCur * p1[j] + rowPrev * p2P[j] - rowCur * p2[j];
   const float u0 = u[j];
@@ -174,24 +190,30 @@ descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float ro
   const float et2 = rowPrev * q22P[j] - rowCur * q22[j] + (colPrev * q12[jp] - colCur * q12[j]) * kInvSqrt2;
   const float w10 = w1[j];
   const float w20 = w2[j];
-  const float w11 = w10 + kTauW * (p1[j] - et1);
-  const float w21 = w20 + kTauW * (p2[j] - et2);
+  float w11 = w10 + kTauW * (p1[j] - et1);
+  float w21 = w20 + kTauW * (p2[j] - et2);
+  if constexpr (Guided) {
+    w11 = w11 * kw[j] + mw1[j];
+    w21 = w21 * kw[j] + mw2[j];
+  }
   wb1[j] = 2.0f * w11 - w10;
   wb2[j] = 2.0f * w21 - w20;
   w1[j] = w11;
   w2[j] = w21;
 }
 
-ICI_TGV_CLONES __attribute__((noinline)) void
-primalRow(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
-          const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
-          const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
-          const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
-          float *__restrict w2, float *__restrict wb1, float *__restrict wb2, int width, bool first, bool last,
-          float rowPrev, float rowCur) {
+template <bool Guided>
+inline __attribute__((always_inline)) void
+primalRowBody(const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
+              const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
+              const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
+              const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
+              float *__restrict w2, float *__restrict wb1, float *__restrict wb2, const float *__restrict kw,
+              const float *__restrict mw1, const float *__restrict mw2, int width, bool first, bool last,
+              float rowPrev, float rowCur) {
 #define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                              \
-  descendPixel(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub,  \
-               w1, w2, wb1, wb2)
+  descendPixel<Guided>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, \
+                       ub, w1, w2, wb1, wb2, kw, mw1, mw2)
   if (width == 1) {
     ICI_TGV_DESCEND(0, first ? 0 : -1, first ? 0.0f : 1.0f, last ? 0.0f : 1.0f);
     return;
@@ -205,6 +227,24 @@ primalRow(const float *__restrict p1, const float *__restrict p2, const float *_
   ICI_TGV_DESCEND(width - 1, width - 2, 1.0f, last ? 0.0f : 1.0f);
 #undef ICI_TGV_DESCEND
 }
+
+#define ICI_TGV_PRIMAL_PARAMS                                                                                \
+  const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,                        \
+      const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,                 \
+      const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,                   \
+      const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,             \
+      float *__restrict w2, float *__restrict wb1, float *__restrict wb2, const float *__restrict kw,         \
+      const float *__restrict mw1, const float *__restrict mw2, int width, bool first, bool last, float rowPrev, \
+      float rowCur
+ICI_TGV_CLONES __attribute__((noinline)) void primalRow(ICI_TGV_PRIMAL_PARAMS) {
+  primalRowBody<false>(p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub, w1, w2, wb1, wb2, kw, mw1, mw2, width,
+                       first, last, rowPrev, rowCur);
+}
+ICI_TGV_CLONES __attribute__((noinline)) void primalRowGuided(ICI_TGV_PRIMAL_PARAMS) {
+  primalRowBody<true>(p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub, w1, w2, wb1, wb2, kw, mw1, mw2, width,
+                      first, last, rowPrev, rowCur);
+}
+#undef ICI_TGV_PRIMAL_PARAMS
 
 // One row of the primal–dual gap's terms (TgvSolver::gap): the primal energy of each pixel, from K(u, w)
 // as the dual step forms it, and the box-restricted conjugate terms, from Kᵀ(p, q) as the primal step
@@ -269,7 +309,7 @@ gapRow(const float *__restrict u, const float *__restrict uN, const float *__res
 
 } // namespace
 
-void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &params) {
+void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guide, const TgvParams &params) {
   width_ = f.cols;
   height_ = f.rows;
   const std::size_t plane = static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_);
@@ -285,7 +325,9 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
   // 320² tiles and 1024² maps) those streams fall into one set of the L1 cache and their loads wait on the stores
   // to other planes (4K aliasing): a 1024² map cost 11 ns per pixel and iteration, a 1000² map 3.
   const std::size_t stride = (plane + kPageFloats - 1) / kPageFloats * kPageFloats + kStaggerFloats;
-  const std::size_t need = 14 * stride + pyramid + kLineFloats;
+  guided_ = !guide.empty() && params.normalWeight > 0.0f;
+  const std::size_t planes = guided_ ? 17 : 14;
+  const std::size_t need = planes * stride + pyramid + kLineFloats;
   if (buffer_.size() < need)
     buffer_.resize(need);
   // Cache-line aligned, so a stagger of whole lines keeps every plane aligned too.
@@ -295,6 +337,26 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvParams &par
        {&u_, &ub_, &w1_, &w2_, &wb1_, &wb2_, &p1_, &p2_, &q11_, &q22_, &q12_, &k_, &m_, &scratch_}) {
     *ptr = next;
     next += stride;
+  }
+  kw_ = mw1_ = mw2_ = nullptr;
+  if (guided_) {
+    for (float **ptr : {&kw_, &mw1_, &mw2_}) {
+      *ptr = next;
+      next += stride;
+    }
+    const float tauBeta = kTauW * params.normalWeight;
+    for (int i = 0; i < height_; ++i) {
+      const float *gx = guide.gx.ptr<float>(i), *gy = guide.gy.ptr<float>(i), *r = guide.weight.ptr<float>(i);
+      const std::size_t at = static_cast<std::size_t>(i) * width_;
+      for (int j = 0; j < width_; ++j) {
+        const bool usable = std::isfinite(gx[j]) && std::isfinite(gy[j]) && r[j] > 0.0f;
+        const float t = usable ? tauBeta * std::min(r[j], kMaxWeight) : 0.0f;
+        const float kv = 1.0f / (1.0f + t);
+        kw_[at + j] = kv;
+        mw1_[at + j] = usable ? gx[j] * (t * kv) : 0.0f;
+        mw2_[at + j] = usable ? gy[j] * (t * kv) : 0.0f;
+      }
+    }
   }
   float *pyrNext = next;
 
@@ -517,8 +579,14 @@ void TgvSolver::sweepRow(int i, float invAlpha1, float invAlpha0) {
     const std::size_t aP = atP + static_cast<std::size_t>(c0);
     dualRow(ub_ + a, ub_ + aN, wb1_ + a, wb1_ + aN, wb2_ + a, wb2_ + aN, p1_ + a, p2_ + a, q11_ + a, q22_ + a,
             q12_ + a, n, last, rowCur, invAlpha1, invAlpha0);
-    primalRow(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a, m_ + a,
-              u_ + a, ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, n, first, last, rowPrev, rowCur);
+    if (guided_)
+      primalRowGuided(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a,
+                      m_ + a, u_ + a, ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, kw_ + a, mw1_ + a, mw2_ + a, n,
+                      first, last, rowPrev, rowCur);
+    else
+      primalRow(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a, m_ + a,
+                u_ + a, ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, nullptr, nullptr, nullptr, n, first, last,
+                rowPrev, rowCur);
   }
 }
 
@@ -576,14 +644,16 @@ double TgvSolver::gap(const cv::Mat &f, const cv::Mat &c, const TgvParams &param
 }
 
 
-TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) {
+TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guide, const TgvParams &params,
+                          cv::Mat &out) {
   validate(params);
   validateInput(f, c);
+  validateGuide(f, guide);
   out.create(f.size(), CV_32FC1);
   TgvStats stats;
   if (f.empty())
     return stats;
-  prepare(f, c, params);
+  prepare(f, c, guide, params);
   const int block = std::clamp(sweepBlock_ > 0 ? sweepBlock_ : autoSweepBlock(width_), 1, kMaxSweepBlock);
   // Without a known pixel the start (u = 0, w = 0, duals 0) is the solution and every iteration would
   // leave it as it is, bit for bit: none are run. Empty tiles beside the part are common.
@@ -607,10 +677,11 @@ TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &p
   return stats;
 }
 
-TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi,
+TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guide, const cv::Rect &roi,
                               const TgvParams &params, cv::Mat &out) {
   validate(params);
   validateInput(f, c);
+  validateGuide(f, guide);
   const cv::Rect full(0, 0, f.cols, f.rows);
   if (roi.width < 0 || roi.height < 0 || (!roi.empty() && (roi & full) != roi))
     throw std::invalid_argument("tgv: tile roi outside the map");
@@ -620,7 +691,8 @@ TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect
   const cv::Rect region = cv::Rect(roi.x - params.halo, roi.y - params.halo, roi.width + 2 * params.halo,
                                    roi.height + 2 * params.halo) &
                           full;
-  const TgvStats stats = solve(f(region), c.empty() ? c : c(region), params, tileOut_);
+  const TgvGuide sub = guide.empty() ? TgvGuide{} : TgvGuide{guide.gx(region), guide.gy(region), guide.weight(region)};
+  const TgvStats stats = solve(f(region), c.empty() ? c : c(region), sub, params, tileOut_);
   tileOut_(roi - region.tl()).copyTo(out);
   return stats;
 }
@@ -635,6 +707,13 @@ cv::Mat tgvSolve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params) {
   TgvSolver solver;
   cv::Mat out;
   solver.solve(f, c, params, out);
+  return out;
+}
+
+cv::Mat tgvSolve(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guide, const TgvParams &params) {
+  TgvSolver solver;
+  cv::Mat out;
+  solver.solve(f, c, guide, params, out);
   return out;
 }
 

@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 #include <opencv2/imgproc.hpp>
 
+#include "core/normal_guide.h"
 #include "core/photometric.h"
 
 namespace ici {
@@ -152,6 +153,12 @@ TileFinisher::TileFinisher(const FinisherSetup &setup) : setup_(setup) {
   }
   fusedH_.create(bandRows_, width_, CV_32F);
   fusedC_.create(bandRows_, width_, CV_32F);
+  normals_ = setup.params.photometric.enabled && lights_ >= 3;
+  if (normals_) {
+    normalsBand_.create(bandRows_, width_, CV_32FC3);
+    normalRelBand_.create(bandRows_, width_, CV_32F);
+    rowTex_.resize(static_cast<size_t>(lights_));
+  }
 }
 
 void TileFinisher::addRow(const GridRow &row, const Sink &sink) {
@@ -164,6 +171,13 @@ void TileFinisher::addRow(const GridRow &row, const Sink &sink) {
   }
   row.height.copyTo(fusedH_.row(slot));
   row.conf.copyTo(fusedC_.row(slot));
+  if (normals_) {
+    // Photometric stereo is per cell: one row at a time gives the tiles' normals and the TGV guide alike.
+    for (int s = 0; s < lights_; ++s) rowTex_[static_cast<size_t>(s)] = lightT_[static_cast<size_t>(s)].row(slot);
+    rowPs_.normals = normalsBand_.row(slot);
+    rowPs_.reliability = normalRelBand_.row(slot);
+    photometricStereo(rowTex_, setup_.info.lights, setup_.params.photometric.shadowFraction, rowPs_);
+  }
   ++rows_;
   // A tile row is final once the rows within its reach after it have arrived.
   while ((nextTileRow_ + 1) * tileSide_ + reach_ <= rows_) solveTileRow(nextTileRow_++, rows_, sink);
@@ -197,6 +211,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   gather(fusedH_, lo, hi, f_, false, 1.0 / unit);
   gather(fusedC_, lo, hi, w_, false);
   const bool limitFill = params.tgvEnabled && params.fillLimitPx > 0;
+  const bool guided = params.tgvEnabled && normals_ && params.tgv.normalWeight > 0.0f;
   if (limitFill) {
     // Distance of every region cell to the nearest measured one (0 there), before the occlusion fill
     // adds its data; infinite-like (larger than any limit) in a region without a measured cell.
@@ -210,11 +225,23 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   }
   if (params.tgvEnabled) {
     occlusionFill(f_, w_, f0_, w0_, filled_, 4.0 * setup_.sigmaRefMm / unit, setup_.info.optics, grid, unit);
+    if (guided) {
+      // The normals of the region: slopes in height units per cell; wrong weak matches they contradict
+      // lose their data (w_), then the guide takes the weights that remain (f0_: the data before the fill).
+      gather(normalsBand_, lo, hi, nRegion_, false);
+      gather(normalRelBand_, lo, hi, relRegion_, false);
+      const auto scale = static_cast<float>(grid.pitchMm / unit);
+      normalSlopes(nRegion_, relRegion_, scale, -static_cast<float>(grid.direction) * scale, slopeX_, slopeY_);
+      OutlierTest test;
+      test.threshold = static_cast<float>(4.0 * setup_.sigmaRefMm / unit);
+      outliers_ += rejectOutliers(f_, w_, slopeX_, slopeY_, test, outlierScratch_);
+      buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
+    }
     solved_.create(coreRows, width_, CV_32F);
     for (int x = 0; x < width_; x += tileSide_) {
       const cv::Rect core(x, coreOff, std::min(tileSide_, width_ - x), coreRows);
       cv::Mat dst = solved_(cv::Rect(x, 0, core.width, coreRows));
-      const TgvStats st = tgv_->solveTile(f_, w_, core, params.tgv, dst);
+      const TgvStats st = tgv_->solveTile(f_, w_, guided ? guide_ : TgvGuide{}, core, params.tgv, dst);
       tgvIterations_ += st.iterations;
       ++tgvSolves_;
       if (params.tgv.tolerance > 0.0f && st.iterations > 0) tgvGaps_.push_back(st.gap);
@@ -258,6 +285,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
             continue;
           }
           ho[c] = static_cast<float>(u[c] * unit);
+          if (guided && !std::isfinite(fh[c]) && guide_.weight.ptr<float>(coreOff + i)[x + c] > 0.0f) ++normalsOnly_;
           float k = fc[c];
           if (std::isfinite(fh[c])) {
             const double d = ho[c] - fh[c];
@@ -287,8 +315,8 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       }
     }
     texF.convertTo(t.texture, CV_8U, 255.0);
-    if (params.photometric.enabled && lights_ >= 3)
-      t.normals = photometricStereo(textures, setup_.info.lights, params.photometric.shadowFraction).normals;
+    if (normals_)
+      gather(normalsBand_.colRange(x, x + cols), a, b, t.normals, flip);
     else
       t.normals.release();
     sink(t);

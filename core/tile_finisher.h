@@ -10,12 +10,14 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
 #include "core/function_ref.h"
 #include "core/integrator.h"
+#include "core/photometric.h"
 #include "core/recon_params.h"
 #include "core/scan.h"
 #include "core/stream_grid.h"
@@ -65,6 +67,10 @@ public:
   // Median relative primal–dual gap at the end of the solves that ran (a tile without data runs none);
   // NaN without a gap tolerance.
   [[nodiscard]] double tgvGapMedian() const;
+  // Cells published with a height where nothing measured one but the normal term shaped it (the guide
+  // was on there); such a cell's confidence is 0 like any other unmeasured cell's.
+  [[nodiscard]] int64_t normalsOnlyCells() const { return normalsOnly_; }
+  [[nodiscard]] int64_t normalOutliers() const { return outliers_; }
   [[nodiscard]] int tileSide() const { return tileSide_; }
   // Rows after a tile row's last row that must be final before it can be solved.
   [[nodiscard]] int lookaheadRows() const { return reach_; }
@@ -87,6 +93,16 @@ private:
   int64_t tgvSolves_ = 0, tgvIterations_ = 0;
   std::vector<float> tgvGaps_;
   std::unique_ptr<TgvBackend> tgv_ = makeTgvBackend("cpu");
+  // Photometric normals per band row (computed once per row as it arrives) and their reliability.
+  bool normals_ = false;
+  cv::Mat normalsBand_, normalRelBand_; // CV_32FC3, CV_32F
+  std::vector<cv::Mat> rowTex_;         // headers onto one band row of each light's texture
+  PhotometricResult rowPs_;             // headers onto one band row of the planes above
+  TgvGuide guide_;                      // the region's gradient guide (height units per cell)
+  cv::Mat nRegion_, relRegion_, slopeX_, slopeY_;
+  std::vector<std::pair<float, float>> outlierScratch_;
+  int64_t outliers_ = 0; // weak matches the normals rejected (counted once per region they appear in)
+  int64_t normalsOnly_ = 0;             // cells with a height that only the normals shaped (no stereo)
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;
   cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)

@@ -1,0 +1,96 @@
+#include "core/normal_guide.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+namespace ici {
+
+namespace {
+constexpr float kMinNz = 0.5f;
+} // namespace
+
+void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scaleX, float scaleY, cv::Mat &sx,
+                  cv::Mat &sy) {
+  if (normals.type() != CV_32FC3 || reliability.type() != CV_32FC1 || normals.size() != reliability.size())
+    throw std::invalid_argument("normalSlopes: normals must be CV_32FC3 and reliability CV_32FC1 of one size");
+  sx.create(normals.size(), CV_32F);
+  sy.create(normals.size(), CV_32F);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (int r = 0; r < normals.rows; ++r) {
+    const cv::Vec3f *n = normals.ptr<cv::Vec3f>(r);
+    const float *rel = reliability.ptr<float>(r);
+    float *x = sx.ptr<float>(r), *y = sy.ptr<float>(r);
+    for (int c = 0; c < normals.cols; ++c) {
+      const bool ok = n[c][2] >= kMinNz && rel[c] > 0.0f; // false for NaN too
+      x[c] = ok ? -n[c][0] / n[c][2] * scaleX : nan;
+      y[c] = ok ? -n[c][1] / n[c][2] * scaleY : nan;
+    }
+  }
+}
+
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
+                   std::vector<std::pair<float, float>> &scratch) {
+  const int rows = f.rows, cols = f.cols, rad = test.radius;
+  // Decide on the unmodified weights, then apply: the result does not depend on the scan order.
+  std::vector<cv::Point> rejected;
+  for (int r = 0; r < rows; ++r) {
+    const float *fr = f.ptr<float>(r), *wr = w.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) {
+      if (!std::isfinite(fr[c]) || !(wr[c] > 0.0f) || !(wr[c] < test.maxWeight)) continue;
+      const float sxi = sx.ptr<float>(r)[c], syi = sy.ptr<float>(r)[c];
+      if (!std::isfinite(sxi)) continue;
+      scratch.clear();
+      double total = 0;
+      for (int rr = std::max(0, r - rad); rr <= std::min(rows - 1, r + rad); ++rr) {
+        const float *fj = f.ptr<float>(rr), *wj = w.ptr<float>(rr), *xj = sx.ptr<float>(rr), *yj = sy.ptr<float>(rr);
+        for (int cc = std::max(0, c - rad); cc <= std::min(cols - 1, c + rad); ++cc) {
+          if ((rr == r && cc == c) || !std::isfinite(fj[cc]) || !(wj[cc] > 0.0f) || !std::isfinite(xj[cc])) continue;
+          const float pred = fj[cc] + 0.5f * ((c - cc) * (sxi + xj[cc]) + (r - rr) * (syi + yj[cc]));
+          scratch.emplace_back(pred, wj[cc]);
+          total += wj[cc];
+        }
+      }
+      // A lone cell, or neighbours no stronger than itself, cannot outvote it.
+      if (scratch.size() < 4 || !(total > 2.0 * wr[c])) continue;
+      std::sort(scratch.begin(), scratch.end());
+      double acc = 0;
+      float median = scratch.back().first;
+      for (const auto &[pred, weight] : scratch)
+        if ((acc += weight) >= 0.5 * total) {
+          median = pred;
+          break;
+        }
+      if (std::abs(fr[c] - median) > test.threshold) rejected.emplace_back(c, r);
+    }
+  }
+  for (const cv::Point &p : rejected) w.ptr<float>(p.y)[p.x] = 0.0f;
+  return static_cast<int>(rejected.size());
+}
+
+void buildNormalGuide(const cv::Mat &sx, const cv::Mat &sy, const cv::Mat &reliability, const cv::Mat &f,
+                      const cv::Mat &w, TgvGuide &guide) {
+  const int rows = sx.rows, cols = sx.cols;
+  for (cv::Mat *m : {&guide.gx, &guide.gy, &guide.weight}) m->create(rows, cols, CV_32F);
+  for (int r = 0; r < rows; ++r) {
+    const int rn = std::min(r + 1, rows - 1);
+    const float *x = sx.ptr<float>(r), *y = sy.ptr<float>(r), *yd = sy.ptr<float>(rn);
+    const float *rel = reliability.ptr<float>(r), *reld = reliability.ptr<float>(rn);
+    const float *fr = f.ptr<float>(r), *wr = w.ptr<float>(r);
+    float *gx = guide.gx.ptr<float>(r), *gy = guide.gy.ptr<float>(r), *gw = guide.weight.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) {
+      const int cn = std::min(c + 1, cols - 1);
+      if (!std::isfinite(x[c]) || !std::isfinite(x[cn]) || !std::isfinite(yd[c])) {
+        gx[c] = gy[c] = gw[c] = 0.0f;
+        continue;
+      }
+      gx[c] = 0.5f * (x[c] + x[cn]);
+      gy[c] = 0.5f * (y[c] + yd[c]);
+      const float measured = std::isfinite(fr[c]) ? std::clamp(wr[c], 0.0f, 1.0f) : 0.0f;
+      gw[c] = std::min({rel[c], rel[cn], reld[c]}) * (1.0f - measured);
+    }
+  }
+}
+
+} // namespace ici

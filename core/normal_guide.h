@@ -1,0 +1,42 @@
+#pragma once
+// Depth and normal fusion before and inside TGV (DESIGN §4.6, issue 23 item 4): the photometric normals
+// become slopes in height units per grid cell, wrong stereo matches that the normals' shape contradicts
+// lose their data weight, and the slopes become TGV's gradient guide (TgvGuide) where stereo is weak.
+// Stateless functions on planes of one region; reentrant. Used by the TileFinisher.
+
+#include <opencv2/core.hpp>
+
+#include "core/tgv.h"
+
+namespace ici {
+
+// Per cell: the surface slope ∂h/∂col = scaleX·(−nx/nz) and ∂h/∂row = scaleY·(−ny/nz) from the
+// normals (CV_32FC3 (nx, ny, nz)), NaN where the normal is unknown, its reliability is 0 or the surface is
+// steeper than 60° (nz < 0.5: walls, whose normals the lights rarely see). sx, sy: CV_32F, (re)allocated.
+// scaleX = pitch ÷ height unit; scaleY = the same with the sign of the rows' direction in −Y.
+void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scaleX, float scaleY, cv::Mat &sx,
+                  cv::Mat &sy);
+
+struct OutlierTest {
+  int radius = 6;          // cells on each side searched for neighbours
+  float threshold = 0.5f;  // height units: a cell off the neighbours' normal-consistent height by more loses its data
+  float maxWeight = 0.1f;  // only cells with a data weight below this are tested (strong matches stand)
+};
+
+// Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight, each finite
+// neighbour j within the radius that has a slope predicts f_j + the slopes integrated from j to the
+// cell (trapezoid along the straight line); the w-weighted median of those predictions is the height the
+// normals' shape and the neighbours agree on. A cell farther than test.threshold from it gets w = 0.
+// Returns the number of cells rejected. f, w: CV_32F of one size (w modified); sx, sy from normalSlopes.
+// scratch: reused between calls.
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
+                   std::vector<std::pair<float, float>> &scratch);
+
+// The guide of TGV's normal term: w1 at (r, c) stands for u(r, c+1) − u(r, c) and w2 for u(r+1, c) − u(r, c),
+// so gx, gy are the means of the two cells' slopes; the weight is the lower of the cells' normal
+// reliability times 1 − the stereo weight there (clamped to [0, 1]; 0 where f is not finite): the lights
+// shape what matching could not. No slope at either cell: weight 0.
+void buildNormalGuide(const cv::Mat &sx, const cv::Mat &sy, const cv::Mat &reliability, const cv::Mat &f,
+                      const cv::Mat &w, TgvGuide &guide);
+
+} // namespace ici
