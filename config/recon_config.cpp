@@ -68,6 +68,9 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   s.integer(k + "tgv.halo_px", &p->tgv.halo, 0, 512, "overlap on each side of a tile");
   s.number(k + "tgv.normal_weight", &p->tgv.normalWeight, 0, 1e9,
            "weight of the photometric normals' term (ties TGV's gradient field to them where stereo is weak; 0 = off)");
+  s.integer(k + "tgv.normal_outlier_radius_px", &p->normalOutlierRadiusPx, 0, 256,
+            "cells on each side in which a weak match or an occlusion fill must agree with the neighbours and the "
+            "normals' shape, or lose its data (with the normal term; 0 = no test)");
   s.integerOr(k + "tgv.fill_limit_px", &p->fillLimitPx, 1, 512, "all", 0,
               "a cell farther than this many grid cells from every measured cell stays unknown (NaN, confidence "
               "0) instead of taking the regulariser's inpainted height; all = fill every cell");

@@ -30,23 +30,27 @@ void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scal
   }
 }
 
-int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
-                   std::vector<std::pair<float, float>> &scratch) {
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::Mat &sx, const cv::Mat &sy,
+                   const OutlierTest &test, cv::Range counted, std::vector<std::pair<float, float>> &scratch) {
   const int rows = f.rows, cols = f.cols, rad = test.radius;
   // Decide on the unmodified weights, then apply: the result does not depend on the scan order.
   std::vector<cv::Point> rejected;
   for (int r = 0; r < rows; ++r) {
     const float *fr = f.ptr<float>(r), *wr = w.ptr<float>(r);
+    const uchar *kr = keep.empty() ? nullptr : keep.ptr<uchar>(r);
     for (int c = 0; c < cols; ++c) {
       if (!std::isfinite(fr[c]) || !(wr[c] > 0.0f) || !(wr[c] < test.maxWeight)) continue;
+      const bool fill = kr && kr[c];
       const float sxi = sx.ptr<float>(r)[c], syi = sy.ptr<float>(r)[c];
       if (!std::isfinite(sxi)) continue;
       scratch.clear();
       double total = 0;
       for (int rr = std::max(0, r - rad); rr <= std::min(rows - 1, r + rad); ++rr) {
         const float *fj = f.ptr<float>(rr), *wj = w.ptr<float>(rr), *xj = sx.ptr<float>(rr), *yj = sy.ptr<float>(rr);
+        const uchar *kj = kr ? keep.ptr<uchar>(rr) : nullptr;
         for (int cc = std::max(0, c - rad); cc <= std::min(cols - 1, c + rad); ++cc) {
           if ((rr == r && cc == c) || !std::isfinite(fj[cc]) || !(wj[cc] > 0.0f) || !std::isfinite(xj[cc])) continue;
+          if (fill && kj[cc]) continue; // a fill is judged by measured cells only
           const float pred = fj[cc] + 0.5f * ((c - cc) * (sxi + xj[cc]) + (r - rr) * (syi + yj[cc]));
           scratch.emplace_back(pred, wj[cc]);
           total += wj[cc];
@@ -54,6 +58,18 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &sx, const cv::Ma
       }
       // A lone cell, or neighbours no stronger than itself, cannot outvote it.
       if (scratch.size() < 4 || !(total > 2.0 * wr[c])) continue;
+      if (!fill) {
+        // Support: the weight of the neighbours whose prediction agrees with the cell. Beside a true step
+        // (a wall, a trench) the cells on its own side support it; a wrong match has next to none.
+        double support = 0;
+        for (const auto &[pred, weight] : scratch)
+          if (std::abs(fr[c] - pred) <= test.threshold) support += weight;
+        if (support < test.minSupport * total) rejected.emplace_back(c, r);
+        continue;
+      }
+      // An occlusion fill (one side's height across a hole between sides that differ) is wrong where
+      // the normals bridge the hole smoothly: the neighbours on all sides then agree on one height
+      // (their weighted median holds a consensus) and the fill is not it. Across a true step they don't.
       std::sort(scratch.begin(), scratch.end());
       double acc = 0;
       float median = scratch.back().first;
@@ -62,11 +78,18 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &sx, const cv::Ma
           median = pred;
           break;
         }
-      if (std::abs(fr[c] - median) > test.threshold) rejected.emplace_back(c, r);
+      double agree = 0;
+      for (const auto &[pred, weight] : scratch)
+        if (std::abs(pred - median) <= test.threshold) agree += weight;
+      if (agree >= test.consensus * total && std::abs(fr[c] - median) > test.threshold) rejected.emplace_back(c, r);
     }
   }
-  for (const cv::Point &p : rejected) w.ptr<float>(p.y)[p.x] = 0.0f;
-  return static_cast<int>(rejected.size());
+  int n = 0;
+  for (const cv::Point &p : rejected) {
+    w.ptr<float>(p.y)[p.x] = 0.0f;
+    n += p.y >= counted.start && p.y < counted.end;
+  }
+  return n;
 }
 
 void buildNormalGuide(const cv::Mat &sx, const cv::Mat &sy, const cv::Mat &reliability, const cv::Mat &f,

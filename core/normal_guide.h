@@ -18,19 +18,25 @@ void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scal
                   cv::Mat &sy);
 
 struct OutlierTest {
-  int radius = 6;          // cells on each side searched for neighbours
-  float threshold = 0.5f;  // height units: a cell off the neighbours' normal-consistent height by more loses its data
-  float maxWeight = 0.1f;  // only cells with a data weight below this are tested (strong matches stand)
+  int radius = 16;          // cells on each side searched for neighbours
+  float threshold = 0.5f;   // height units: a cell off the neighbours' normal-consistent height by more loses its data
+  float maxWeight = 0.1f;   // only cells with a data weight below this are tested (strong matches stand)
+  float minSupport = 0.15f; // weighted fraction of neighbours agreeing within threshold below which a cell is rejected
+  float consensus = 0.75f;  // a fill is rejected when this fraction of its measured neighbours agree on another height
 };
 
 // Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight, each finite
 // neighbour j within the radius that has a slope predicts f_j + the slopes integrated from j to the
 // cell (trapezoid along the straight line); the w-weighted median of those predictions is the height the
 // normals' shape and the neighbours agree on. A cell farther than test.threshold from it gets w = 0.
-// Returns the number of cells rejected. f, w: CV_32F of one size (w modified); sx, sy from normalSlopes.
+// Cells where fill (CV_8U, or empty) is non-zero hold the occlusion fill's data: one is rejected only
+// where the measured neighbours agree (test.consensus of their weight within test.threshold of their
+// median) on a height it is farther than test.threshold from: the normals bridge that hole smoothly.
+// Returns the number of cells rejected in rows `counted`. f, w: CV_32F of one size (w modified); sx, sy
+// from normalSlopes.
 // scratch: reused between calls.
-int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
-                   std::vector<std::pair<float, float>> &scratch);
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &fill, const cv::Mat &sx, const cv::Mat &sy,
+                   const OutlierTest &test, cv::Range counted, std::vector<std::pair<float, float>> &scratch);
 
 // The guide of TGV's normal term: w1 at (r, c) stands for u(r, c+1) − u(r, c) and w2 for u(r+1, c) − u(r, c),
 // so gx, gy are the means of the two cells' slopes; the weight is the lower of the cells' normal

@@ -72,10 +72,20 @@ struct ReconParams {
   FusionParams fusion;
   GridParams grid;
   bool tgvEnabled = true;
-  TgvParams tgv{.alpha0 = 2.0f, .alpha1 = 1.0f, .lambda = 100.0f, .iterations = 300, .tileSize = 256, .halo = 32};
+  TgvParams tgv{.alpha0 = 2.0f,
+                .alpha1 = 1.0f,
+                .lambda = 100.0f,
+                .iterations = 300,
+                .tileSize = 256,
+                .halo = 32,
+                .tolerance = 0.0f,
+                .normalWeight = 100.0f};
   // Grid cells: a cell farther than this from every measured cell (finite fused height) stays unknown
   // (NaN, confidence 0) instead of taking TGV's inpainted height; 0 = TGV fills every cell.
   int fillLimitPx = 16;
+  // Grid cells on each side that the normals' outlier test (core/normal_guide.h) searches for the
+  // neighbours a weak match or an occlusion fill must agree with; 0 = no test. Only with the normal term.
+  int normalOutlierRadiusPx = 16;
   PhotometricParams photometric;
 };
 

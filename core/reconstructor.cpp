@@ -17,6 +17,10 @@ void addReconSummary(Result &result, const ReconSetup &setup, const ReconStats &
     result.summary["tgv_iterations_mean"] =
         num(static_cast<double>(stats.tgvIterations) / static_cast<double>(stats.tgvSolves));
   if (std::isfinite(stats.tgvGapMedian)) result.summary["tgv_gap_median"] = num(stats.tgvGapMedian);
+  if (setup.params.tgvEnabled && setup.params.tgv.normalWeight > 0.0f && stats.normalsOnlyCells >= 0) {
+    result.summary["cells_normals_only"] = std::to_string(stats.normalsOnlyCells);
+    result.summary["normal_outliers"] = std::to_string(stats.normalOutliers);
+  }
   result.summary["baselines_frames"] = fmt::format("[{}]", fmt::join(setup.geometry.baselines, ", "));
   result.summary["oversampling"] =
       setup.geometry.full() ? std::string("full") : std::to_string(setup.geometry.oversampling);
@@ -87,6 +91,8 @@ Result Reconstructor::finish() {
   stats_.tgvSolves = static_cast<uint64_t>(finisher_->tgvSolves());
   stats_.tgvIterations = static_cast<uint64_t>(finisher_->tgvIterations());
   stats_.tgvGapMedian = finisher_->tgvGapMedian();
+  stats_.normalsOnlyCells = finisher_->normalsOnlyCells();
+  stats_.normalOutliers = finisher_->normalOutliers();
   Result result = assembler_.assemble(setup_.grid.resultGrid(finisher_->rowsReceived()));
   summarize(result, setup_.heightUnitMm);
   addReconSummary(result, setup_, stats_);

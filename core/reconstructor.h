@@ -36,6 +36,8 @@ struct ReconStats {
   uint64_t tiles = 0;
   uint64_t tgvSolves = 0, tgvIterations = 0; // TGV tile solves and their iterations in all
   double tgvGapMedian = std::numeric_limits<double>::quiet_NaN(); // with a gap tolerance only
+  // With the normal term (TileFinisher::normalsOnlyCells, normalOutliers); −1: not counted (the daemon).
+  int64_t normalsOnlyCells = -1, normalOutliers = -1;
   std::vector<int> baselines; // same-light frames
   double hMinMm = 0.0, hMaxMm = 0.0;
 };

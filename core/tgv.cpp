@@ -89,13 +89,10 @@ void validate(const TgvParams &params) {
 }
 
 void validateGuide(const cv::Mat &f, const TgvGuide &guide) {
-  if (guide.empty())
-    return;
+  if (guide.empty()) return;
   for (const cv::Mat *m : {&guide.gx, &guide.gy, &guide.weight}) {
-    if (m->type() != CV_32FC1)
-      throw std::invalid_argument("tgv: the guide's gx, gy and weight must be CV_32FC1");
-    if (m->size() != f.size())
-      throw std::invalid_argument("tgv: the guide and f differ in size");
+    if (m->type() != CV_32FC1) throw std::invalid_argument("tgv: the guide's gx, gy and weight must be CV_32FC1");
+    if (m->size() != f.size()) throw std::invalid_argument("tgv: the guide and f differ in size");
   }
 }
 
@@ -172,13 +169,13 @@ ICI_TGV_CLONES __attribute__((noinline)) void dualRow(const float *__restrict ub
 // Guided: then the guide's prox w = kw·w̃ + mw follows the descent of w.
 template <bool Guided>
 inline __attribute__((always_inline)) void
-descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float rowCur,
-             const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,
-             const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,
-             const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
-             const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
-             float *__restrict w2, float *__restrict wb1, float *__restrict wb2, const float *__restrict kw,
-             const float *__restrict mw1, const float *__restrict mw2) {
+descendPixel(int j, int jp, float colPrev, float colCur, float rowPrev, float rowCur, const float *__restrict p1,
+             const float *__restrict p2, const float *__restrict p2P, const float *__restrict q11,
+             const float *__restrict q22, const float *__restrict q22P, const float *__restrict q12,
+             const float *__restrict q12P, const float *__restrict k, const float *__restrict m, float *__restrict u,
+             float *__restrict ub, float *__restrict w1, float *__restrict w2, float *__restrict wb1,
+             float *__restrict wb2, const float *__restrict kw, const float *__restrict mw1,
+             const float *__restrict mw2) {
   // u ← prox_G(u − τ ∇ᵀp), ∇ᵀp = Dxᵀp1 + Dyᵀp2.
   const float gradT = colPrev * p1[jp] - colCur * p1[j] + rowPrev * p2P[j] - rowCur * p2[j];
   const float u0 = u[j];
@@ -209,11 +206,11 @@ primalRowBody(const float *__restrict p1, const float *__restrict p2, const floa
               const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,
               const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,
               float *__restrict w2, float *__restrict wb1, float *__restrict wb2, const float *__restrict kw,
-              const float *__restrict mw1, const float *__restrict mw2, int width, bool first, bool last,
-              float rowPrev, float rowCur) {
-#define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                              \
-  descendPixel<Guided>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, \
-                       ub, w1, w2, wb1, wb2, kw, mw1, mw2)
+              const float *__restrict mw1, const float *__restrict mw2, int width, bool first, bool last, float rowPrev,
+              float rowCur) {
+#define ICI_TGV_DESCEND(j, jp, colPrev, colCur)                                                                        \
+  descendPixel<Guided>(j, jp, colPrev, colCur, rowPrev, rowCur, p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub,   \
+                       w1, w2, wb1, wb2, kw, mw1, mw2)
   if (width == 1) {
     ICI_TGV_DESCEND(0, first ? 0 : -1, first ? 0.0f : 1.0f, last ? 0.0f : 1.0f);
     return;
@@ -228,21 +225,20 @@ primalRowBody(const float *__restrict p1, const float *__restrict p2, const floa
 #undef ICI_TGV_DESCEND
 }
 
-#define ICI_TGV_PRIMAL_PARAMS                                                                                \
-  const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P,                        \
-      const float *__restrict q11, const float *__restrict q22, const float *__restrict q22P,                 \
-      const float *__restrict q12, const float *__restrict q12P, const float *__restrict k,                   \
-      const float *__restrict m, float *__restrict u, float *__restrict ub, float *__restrict w1,             \
-      float *__restrict w2, float *__restrict wb1, float *__restrict wb2, const float *__restrict kw,         \
-      const float *__restrict mw1, const float *__restrict mw2, int width, bool first, bool last, float rowPrev, \
-      float rowCur
+#define ICI_TGV_PRIMAL_PARAMS                                                                                          \
+  const float *__restrict p1, const float *__restrict p2, const float *__restrict p2P, const float *__restrict q11,    \
+      const float *__restrict q22, const float *__restrict q22P, const float *__restrict q12,                          \
+      const float *__restrict q12P, const float *__restrict k, const float *__restrict m, float *__restrict u,         \
+      float *__restrict ub, float *__restrict w1, float *__restrict w2, float *__restrict wb1, float *__restrict wb2,  \
+      const float *__restrict kw, const float *__restrict mw1, const float *__restrict mw2, int width, bool first,     \
+      bool last, float rowPrev, float rowCur
 ICI_TGV_CLONES __attribute__((noinline)) void primalRow(ICI_TGV_PRIMAL_PARAMS) {
   primalRowBody<false>(p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub, w1, w2, wb1, wb2, kw, mw1, mw2, width,
                        first, last, rowPrev, rowCur);
 }
 ICI_TGV_CLONES __attribute__((noinline)) void primalRowGuided(ICI_TGV_PRIMAL_PARAMS) {
-  primalRowBody<true>(p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub, w1, w2, wb1, wb2, kw, mw1, mw2, width,
-                      first, last, rowPrev, rowCur);
+  primalRowBody<true>(p1, p2, p2P, q11, q22, q22P, q12, q12P, k, m, u, ub, w1, w2, wb1, wb2, kw, mw1, mw2, width, first,
+                      last, rowPrev, rowCur);
 }
 #undef ICI_TGV_PRIMAL_PARAMS
 
@@ -580,13 +576,13 @@ void TgvSolver::sweepRow(int i, float invAlpha1, float invAlpha0) {
     dualRow(ub_ + a, ub_ + aN, wb1_ + a, wb1_ + aN, wb2_ + a, wb2_ + aN, p1_ + a, p2_ + a, q11_ + a, q22_ + a,
             q12_ + a, n, last, rowCur, invAlpha1, invAlpha0);
     if (guided_)
-      primalRowGuided(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a,
-                      m_ + a, u_ + a, ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, kw_ + a, mw1_ + a, mw2_ + a, n,
-                      first, last, rowPrev, rowCur);
+      primalRowGuided(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a, m_ + a,
+                      u_ + a, ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, kw_ + a, mw1_ + a, mw2_ + a, n, first,
+                      last, rowPrev, rowCur);
     else
-      primalRow(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a, m_ + a,
-                u_ + a, ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, nullptr, nullptr, nullptr, n, first, last,
-                rowPrev, rowCur);
+      primalRow(p1_ + a, p2_ + a, p2_ + aP, q11_ + a, q22_ + a, q22_ + aP, q12_ + a, q12_ + aP, k_ + a, m_ + a, u_ + a,
+                ub_ + a, w1_ + a, w2_ + a, wb1_ + a, wb2_ + a, nullptr, nullptr, nullptr, n, first, last, rowPrev,
+                rowCur);
   }
 }
 
@@ -642,7 +638,6 @@ double TgvSolver::gap(const cv::Mat &f, const cv::Mat &c, const TgvParams &param
     *primal = energy;
   return energy + conj;
 }
-
 
 TgvStats TgvSolver::solve(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guide, const TgvParams &params,
                           cv::Mat &out) {

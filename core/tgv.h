@@ -80,8 +80,7 @@ public:
   TgvStats solve(const cv::Mat &f, const cv::Mat &c, const TgvParams &params, cv::Mat &out) {
     return solve(f, c, TgvGuide{}, params, out);
   }
-  TgvStats solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params,
-                     cv::Mat &out) {
+  TgvStats solveTile(const cv::Mat &f, const cv::Mat &c, const cv::Rect &roi, const TgvParams &params, cv::Mat &out) {
     return solveTile(f, c, TgvGuide{}, roi, params, out);
   }
 };

@@ -224,17 +224,23 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
     cv::distanceTransform(unmeasured_, distance_, cv::DIST_L2, cv::DIST_MASK_PRECISE);
   }
   if (params.tgvEnabled) {
-    occlusionFill(f_, w_, f0_, w0_, filled_, 4.0 * setup_.sigmaRefMm / unit, setup_.info.optics, grid, unit);
+    const double jump = 4.0 * setup_.sigmaRefMm / unit;
+    occlusionFill(f_, w_, f0_, w0_, filled_, jump, setup_.info.optics, grid, unit);
     if (guided) {
-      // The normals of the region: slopes in height units per cell; wrong weak matches they contradict
-      // lose their data (w_), then the guide takes the weights that remain (f0_: the data before the fill).
+      // The normals of the region as slopes in height units per cell. Weak matches and occlusion fills
+      // that they and the neighbours contradict lose their data (w_); the guide takes the weights that
+      // remain (f0_: the data before the fill).
       gather(normalsBand_, lo, hi, nRegion_, false);
       gather(normalRelBand_, lo, hi, relRegion_, false);
       const auto scale = static_cast<float>(grid.pitchMm / unit);
       normalSlopes(nRegion_, relRegion_, scale, -static_cast<float>(grid.direction) * scale, slopeX_, slopeY_);
-      OutlierTest test;
-      test.threshold = static_cast<float>(4.0 * setup_.sigmaRefMm / unit);
-      outliers_ += rejectOutliers(f_, w_, slopeX_, slopeY_, test, outlierScratch_);
+      if (params.normalOutlierRadiusPx > 0) {
+        OutlierTest test;
+        test.radius = params.normalOutlierRadiusPx;
+        test.threshold = static_cast<float>(jump);
+        outliers_ += rejectOutliers(f_, w_, filled_, slopeX_, slopeY_, test, cv::Range(coreOff, coreOff + coreRows),
+                                    outlierScratch_);
+      }
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }
     solved_.create(coreRows, width_, CV_32F);

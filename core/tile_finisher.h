@@ -70,6 +70,7 @@ public:
   // Cells published with a height where nothing measured one but the normal term shaped it (the guide
   // was on there); such a cell's confidence is 0 like any other unmeasured cell's.
   [[nodiscard]] int64_t normalsOnlyCells() const { return normalsOnly_; }
+  // Weak matches and occlusion fills whose data the normals' outlier test removed (core/normal_guide.h).
   [[nodiscard]] int64_t normalOutliers() const { return outliers_; }
   [[nodiscard]] int tileSide() const { return tileSide_; }
   // Rows after a tile row's last row that must be final before it can be solved.
@@ -101,8 +102,8 @@ private:
   TgvGuide guide_;                      // the region's gradient guide (height units per cell)
   cv::Mat nRegion_, relRegion_, slopeX_, slopeY_;
   std::vector<std::pair<float, float>> outlierScratch_;
-  int64_t outliers_ = 0; // weak matches the normals rejected (counted once per region they appear in)
-  int64_t normalsOnly_ = 0;             // cells with a height that only the normals shaped (no stereo)
+  int64_t outliers_ = 0;    // weak matches and fills the normals' test rejected, in the tiles' core rows
+  int64_t normalsOnly_ = 0; // cells with a height that only the normals shaped (no stereo)
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;
   cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)
