@@ -71,6 +71,9 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   s.integer(k + "tgv.normal_outlier_radius_px", &p->normalOutlierRadiusPx, 0, 256,
             "cells on each side in which a weak match or an occlusion fill must agree with the neighbours and the "
             "normals' shape, or lose its data (with the normal term; 0 = no test)");
+  s.number(k + "tgv.normals_only_confidence", &p->normalsOnlyConfidence, 0, 1,
+           "raw confidence (before the calibration) of a cell that only the normal term shaped, times the normals' "
+           "reliability there; 0 = such cells keep confidence 0");
   s.integerOr(k + "tgv.fill_limit_px", &p->fillLimitPx, 1, 512, "all", 0,
               "a cell farther than this many grid cells from every measured cell stays unknown (NaN, confidence "
               "0) instead of taking the regulariser's inpainted height; all = fill every cell");

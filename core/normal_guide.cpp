@@ -33,6 +33,9 @@ void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scal
 int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::Mat &sx, const cv::Mat &sy,
                    const OutlierTest &test, cv::Range counted, std::vector<std::pair<float, float>> &scratch) {
   const int rows = f.rows, cols = f.cols, rad = test.radius;
+  // Neighbours on a lattice of about 11 × 11 whatever the radius: the vote is a statistic of the
+  // neighbourhood, and every cell of a 33 × 33 window made the test a third of ici-recon's time.
+  const int step = std::max(1, rad / 5);
   // Decide on the unmodified weights, then apply: the result does not depend on the scan order.
   std::vector<cv::Point> rejected;
   for (int r = 0; r < rows; ++r) {
@@ -45,10 +48,12 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
       if (!std::isfinite(sxi)) continue;
       scratch.clear();
       double total = 0;
-      for (int rr = std::max(0, r - rad); rr <= std::min(rows - 1, r + rad); ++rr) {
+      for (int rr = r - rad; rr <= r + rad; rr += step) {
+        if (rr < 0 || rr >= rows) continue;
         const float *fj = f.ptr<float>(rr), *wj = w.ptr<float>(rr), *xj = sx.ptr<float>(rr), *yj = sy.ptr<float>(rr);
         const uchar *kj = kr ? keep.ptr<uchar>(rr) : nullptr;
-        for (int cc = std::max(0, c - rad); cc <= std::min(cols - 1, c + rad); ++cc) {
+        for (int cc = c - rad; cc <= c + rad; cc += step) {
+          if (cc < 0 || cc >= cols) continue;
           if ((rr == r && cc == c) || !std::isfinite(fj[cc]) || !(wj[cc] > 0.0f) || !std::isfinite(xj[cc])) continue;
           if (fill && kj[cc]) continue; // a fill is judged by measured cells only
           const float pred = fj[cc] + 0.5f * ((c - cc) * (sxi + xj[cc]) + (r - rr) * (syi + yj[cc]));

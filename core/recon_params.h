@@ -86,6 +86,10 @@ struct ReconParams {
   // Grid cells on each side that the normals' outlier test (core/normal_guide.h) searches for the
   // neighbours a weak match or an occlusion fill must agree with; 0 = no test. Only with the normal term.
   int normalOutlierRadiusPx = 16;
+  // Raw confidence (before fusion.calibration_*) of a cell whose height the normal term shaped where
+  // stereo measured (next to) nothing, times the guide's weight there (the normals' reliability × 1 −
+  // the stereo confidence). Far below the stereo confidences, so the calibration ranks it apart.
+  double normalsOnlyConfidence = 1e-6;
   PhotometricParams photometric;
 };
 

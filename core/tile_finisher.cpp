@@ -291,13 +291,16 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
             continue;
           }
           ho[c] = static_cast<float>(u[c] * unit);
-          if (guided && !std::isfinite(fh[c]) && guide_.weight.ptr<float>(coreOff + i)[x + c] > 0.0f) ++normalsOnly_;
+          const float shaped = guided ? guide_.weight.ptr<float>(coreOff + i)[x + c] : 0.0f;
+          if (shaped > 0.0f && !std::isfinite(fh[c])) ++normalsOnly_;
           float k = fc[c];
           if (std::isfinite(fh[c])) {
             const double d = ho[c] - fh[c];
             k = static_cast<float>(k * std::exp(-0.5 * d * d / (4.0 * sref2)));
           }
-          co[c] = k;
+          // Where the lights shaped the height and stereo says (next to) nothing, the cell's raw
+          // confidence is the normals' own, in a band below every stereo one: what measured it.
+          co[c] = std::max(k, static_cast<float>(params.normalsOnlyConfidence) * shaped);
         }
       } else {
         std::copy(fh, fh + cols, ho);

@@ -1,8 +1,9 @@
 #pragma once
 // The last stages of DESIGN §4: final rows of the object grid become tiles. The TileFinisher keeps a
 // band of final rows (tile side + twice the halo + the occlusion-fill reach); as soon as every row a tile
-// row depends on is final it fills occlusions, regularises each tile with TGV on its halo, lowers the
-// confidence where TGV moved the height, computes texture and normals, and hands the tiles on. A tile's
+// row depends on is final it fills occlusions, regularises each tile with TGV on its halo (with the
+// photometric normals' term and outlier test, core/normal_guide.h), lowers the confidence where TGV
+// moved the height, computes texture and normals (once per row), and hands the tiles on. A tile's
 // content depends only on rows within its reach, so the daemon's streaming tiles equal ici-recon's.
 // Thread-bound: owned by the TGV+tile stage.
 

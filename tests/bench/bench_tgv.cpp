@@ -92,6 +92,27 @@ void tgvWhole(benchmark::State &state) {
   setPerIterationCounter(state, seconds, kIterations);
 }
 
+// Whole map with the normal term (TgvGuide: a gradient and a reliability everywhere), CPU time: against
+// tgvBlock/0 it is what the guide adds per iteration (three more planes read in the primal step).
+void tgvGuided(benchmark::State &state) {
+  (void)map(); // built before the first timed call, not inside it
+  ici::TgvParams params;
+  params.iterations = kIterations;
+  params.normalWeight = 100.0f;
+  cv::Mat gx(kSide, kSide, CV_32FC1, cv::Scalar(0.01)), gy(kSide, kSide, CV_32FC1, cv::Scalar(0.0));
+  cv::Mat weight(kSide, kSide, CV_32FC1);
+  cv::RNG(7).fill(weight, cv::RNG::UNIFORM, 0.0, 1.0);
+  const ici::TgvGuide guide{gx, gy, weight};
+  ici::TgvSolver solver;
+  cv::Mat out;
+  double seconds = 0.0;
+  for (auto _ : state) {
+    seconds += cpuSecondsOf([&] { solver.solve(map().f, map().c, guide, params, out); });
+    benchmark::DoNotOptimize(out.data);
+  }
+  setPerIterationCounter(state, seconds, kIterations);
+}
+
 // Whole map with an explicit sweep block (iterations per pass over memory; 0 = automatic), CPU time.
 void tgvBlock(benchmark::State &state) {
   (void)map(); // built before the first timed call, not inside it
@@ -225,6 +246,7 @@ void tgvVsTvl1(benchmark::State &state) {
 
 BENCHMARK(tgvWhole)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvBlock)->Arg(1)->Arg(2)->Arg(4)->Arg(8)->Arg(16)->Arg(0)->Unit(benchmark::kMillisecond);
+BENCHMARK(tgvGuided)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvSetup)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvGapCheck)->Unit(benchmark::kMillisecond);
 BENCHMARK(tgvTiled)->Unit(benchmark::kMillisecond);

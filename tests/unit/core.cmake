@@ -2,6 +2,7 @@ ici_add_unit_test(test_geometry SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_geometry.
 ici_add_unit_test(test_light_sequence SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_light_sequence.cpp LIBS ici_core)
 ici_add_unit_test(test_matcher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_matcher.cpp LIBS ici_core)
 ici_add_unit_test(test_photometric SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_photometric.cpp LIBS ici_core)
+ici_add_unit_test(test_normal_guide SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_normal_guide.cpp LIBS ici_core)
 ici_add_unit_test(test_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_config.cpp LIBS ici_config)
 ici_add_unit_test(test_reconstructor SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_reconstructor.cpp LIBS ici_core ici_sim)
 ici_add_unit_test(test_steady_state SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_steady_state.cpp

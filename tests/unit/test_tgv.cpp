@@ -366,3 +366,61 @@ TEST(Tgv, BackendByName) {
 
 } // namespace
 } // namespace ici
+
+namespace ici {
+namespace {
+
+// A textureless curved patch: stereo gives the heights only in a frame around it, the normals give the
+// gradient in the hole. Plain TGV² bridges the hole with the smoothest surface its border allows; with
+// the normal term the hole takes the shape the gradient integrates to.
+TEST(TgvNormalTerm, TheShapeInAHoleFollowsTheNormals) {
+  constexpr int kSide = 64, kHole0 = 12, kHole1 = 52;
+  // A tilted, curved plate with a bump in the middle that the frame of data does not see.
+  auto height = [](double x, double y) {
+    const double r2 = (x - 32.0) * (x - 32.0) + (y - 30.0) * (y - 30.0);
+    return 0.03 * x + 0.004 * (y - 32.0) * (y - 32.0) + 1.5 * std::exp(-r2 / (2.0 * 36.0));
+  };
+  cv::Mat truth(kSide, kSide, CV_32FC1), f(kSide, kSide, CV_32FC1), c(kSide, kSide, CV_32FC1);
+  TgvGuide guide{cv::Mat(kSide, kSide, CV_32FC1), cv::Mat(kSide, kSide, CV_32FC1), cv::Mat(kSide, kSide, CV_32FC1)};
+  cv::Mat hole = cv::Mat::zeros(kSide, kSide, CV_8U);
+  for (int i = 0; i < kSide; ++i)
+    for (int j = 0; j < kSide; ++j) {
+      truth.at<float>(i, j) = static_cast<float>(height(j, i));
+      const bool inHole = i >= kHole0 && i < kHole1 && j >= kHole0 && j < kHole1;
+      hole.at<uchar>(i, j) = inHole ? 255 : 0;
+      f.at<float>(i, j) = inHole ? kNaN : truth.at<float>(i, j);
+      c.at<float>(i, j) = inHole ? 0.0f : 1.0f;
+      // w1 at (i, j) stands for u(i, j+1) − u(i, j), w2 for u(i+1, j) − u(i, j).
+      guide.gx.at<float>(i, j) = static_cast<float>(height(j + 1, i) - height(j, i));
+      guide.gy.at<float>(i, j) = static_cast<float>(height(j, i + 1) - height(j, i));
+      guide.weight.at<float>(i, j) = inHole ? 1.0f : 0.0f;
+    }
+  TgvParams params;
+  params.iterations = 600;
+  const cv::Mat plain = tgvSolve(f, c, params);
+  params.normalWeight = 100.0f;
+  const cv::Mat guided = tgvSolve(f, c, guide, params);
+  const double plainError = rmse(plain, truth, hole), guidedError = rmse(guided, truth, hole);
+  std::printf("hole rmse: plain TGV %.4f, with the normal term %.4f (height range %.2f)\n", plainError, guidedError,
+              cv::norm(truth, cv::NORM_INF));
+  EXPECT_GT(plainError, 0.2);
+  EXPECT_LT(guidedError, 0.1 * plainError);
+  // A zero weight (or β = 0) is the plain solver, bit for bit.
+  params.normalWeight = 0.0f;
+  EXPECT_EQ(maxAbsDiff(tgvSolve(f, c, guide, params), tgvSolve(f, c, params)), 0.0);
+}
+
+TEST(TgvNormalTerm, RejectsAMismatchedGuide) {
+  const cv::Mat f(8, 8, CV_32FC1, cv::Scalar(1.0)), c(8, 8, CV_32FC1, cv::Scalar(1.0));
+  TgvParams params;
+  params.normalWeight = 1.0f;
+  const TgvGuide small{cv::Mat(7, 8, CV_32FC1), cv::Mat(7, 8, CV_32FC1), cv::Mat(7, 8, CV_32FC1)};
+  EXPECT_THROW(tgvSolve(f, c, small, params), std::invalid_argument);
+  const TgvGuide wrongType{cv::Mat(8, 8, CV_64FC1), cv::Mat(8, 8, CV_32FC1), cv::Mat(8, 8, CV_32FC1)};
+  EXPECT_THROW(tgvSolve(f, c, wrongType, params), std::invalid_argument);
+  params.normalWeight = -1.0f;
+  EXPECT_THROW(tgvSolve(f, c, params), std::invalid_argument);
+}
+
+} // namespace
+} // namespace ici

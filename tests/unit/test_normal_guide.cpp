@@ -1,0 +1,134 @@
+// The normals' part of depth and normal fusion (core/normal_guide.h): slopes, the outlier test, the guide.
+
+#include "core/normal_guide.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <utility>
+#include <vector>
+
+namespace ici {
+namespace {
+
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+// The normal of h = a·X + b·Y (object axes, up): (−a, −b, 1) normalised.
+cv::Vec3f planeNormal(double a, double b) {
+  const double n = std::sqrt(a * a + b * b + 1.0);
+  return {static_cast<float>(-a / n), static_cast<float>(-b / n), static_cast<float>(1.0 / n)};
+}
+
+TEST(NormalSlopes, AreTheSurfaceGradientScaledAndUnknownOnWalls) {
+  cv::Mat normals(3, 4, CV_32FC3, cv::Scalar::all(0)), rel(3, 4, CV_32FC1, cv::Scalar(1.0));
+  normals.setTo(planeNormal(0.3, -0.2));
+  normals.at<cv::Vec3f>(1, 1) = planeNormal(3.0, 0.0); // 72°: a wall
+  normals.at<cv::Vec3f>(1, 2) = cv::Vec3f(kNaN, kNaN, kNaN);
+  rel.at<float>(2, 3) = 0.0f;
+  cv::Mat sx, sy;
+  normalSlopes(normals, rel, 2.0f, -0.5f, sx, sy);
+  EXPECT_NEAR(sx.at<float>(0, 0), 0.6f, 1e-5);   // 0.3 × 2
+  EXPECT_NEAR(sy.at<float>(0, 0), 0.1f, 1e-5);   // −0.2 × −0.5: rows running toward −Y
+  EXPECT_TRUE(std::isnan(sx.at<float>(1, 1))); // steeper than 60°
+  EXPECT_TRUE(std::isnan(sx.at<float>(1, 2))); // unknown normal
+  EXPECT_TRUE(std::isnan(sy.at<float>(2, 3))); // no reliability
+  EXPECT_THROW(normalSlopes(cv::Mat(3, 4, CV_32FC1), rel, 1.0f, 1.0f, sx, sy), std::invalid_argument);
+}
+
+struct Scene {
+  cv::Mat f, w, sx, sy, fill;
+};
+
+// A plane rising 0.05 units per cell along the columns, strongly measured, with the slopes known; the
+// columns from `stepCol` on are raised by `step` (a wall the normals do not see: both sides flat-tilted).
+Scene tiltedPlane(int stepCol = 1000, float step = 0.0f) {
+  constexpr int kRows = 40, kCols = 60;
+  Scene s{cv::Mat(kRows, kCols, CV_32FC1), cv::Mat(kRows, kCols, CV_32FC1, cv::Scalar(0.9)),
+          cv::Mat(kRows, kCols, CV_32FC1, cv::Scalar(0.05)), cv::Mat(kRows, kCols, CV_32FC1, cv::Scalar(0.0)),
+          cv::Mat::zeros(kRows, kCols, CV_8U)};
+  for (int r = 0; r < kRows; ++r)
+    for (int c = 0; c < kCols; ++c) s.f.at<float>(r, c) = 0.05f * static_cast<float>(c) + (c >= stepCol ? step : 0.0f);
+  return s;
+}
+
+int rejectAll(Scene &s, int radius = 16) {
+  OutlierTest test;
+  test.radius = radius;
+  test.threshold = 0.5f;
+  std::vector<std::pair<float, float>> scratch;
+  return rejectOutliers(s.f, s.w, s.fill, s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch);
+}
+
+TEST(NormalOutliers, AWeakWrongMatchLosesItsDataAWeakRightOneKeepsIt) {
+  Scene s = tiltedPlane();
+  s.f.at<float>(20, 30) += 3.0f; // wrong by 3 units, weak
+  s.w.at<float>(20, 30) = 0.01f;
+  s.w.at<float>(10, 10) = 0.01f; // right, weak
+  s.f.at<float>(30, 40) += 3.0f; // wrong but strong: a measurement the test does not overrule
+  const int rejected = rejectAll(s);
+  EXPECT_EQ(rejected, 1);
+  EXPECT_EQ(s.w.at<float>(20, 30), 0.0f);
+  EXPECT_EQ(s.w.at<float>(10, 10), 0.01f);
+  EXPECT_EQ(s.w.at<float>(30, 40), 0.9f);
+}
+
+TEST(NormalOutliers, AWeakClusterOfWrongMatchesBesideStrongDataIsRejected) {
+  Scene s = tiltedPlane();
+  for (int r = 15; r < 22; ++r)
+    for (int c = 25; c < 32; ++c) {
+      s.f.at<float>(r, c) = 5.0f; // 49 weak cells that agree with each other, not with the plane
+      s.w.at<float>(r, c) = 0.005f;
+    }
+  EXPECT_EQ(rejectAll(s), 49);
+}
+
+TEST(NormalOutliers, WeakCellsBesideATrueStepStand) {
+  // Weak cells on the raised side of a wall next to it: their own side supports them.
+  Scene s = tiltedPlane(30, 2.0f);
+  for (int r = 0; r < s.f.rows; ++r) s.w.at<float>(r, 30) = s.w.at<float>(r, 31) = 0.02f;
+  EXPECT_EQ(rejectAll(s), 0);
+}
+
+TEST(NormalOutliers, AFillIsRejectedWhereTheNormalsBridgeTheHoleButKeptAtAStep) {
+  // An occlusion fill (the lower side's height across a hole): wrong on the smooth plane, where every
+  // measured neighbour agrees on one height; right beside a step, where they do not.
+  Scene smooth = tiltedPlane();
+  for (int c = 28; c < 34; ++c) {
+    smooth.f.at<float>(20, c) = smooth.f.at<float>(20, 27) - 2.0f;
+    smooth.w.at<float>(20, c) = 0.02f;
+    smooth.fill.at<uchar>(20, c) = 1;
+  }
+  EXPECT_EQ(rejectAll(smooth), 6);
+  Scene step = tiltedPlane(31, -2.0f);
+  for (int c = 28; c < 34; ++c) {
+    step.f.at<float>(20, c) = step.f.at<float>(20, 34); // the lower side
+    step.w.at<float>(20, c) = 0.02f;
+    step.fill.at<uchar>(20, c) = 1;
+  }
+  EXPECT_EQ(rejectAll(step), 0);
+}
+
+TEST(NormalGuide, AveragesTheTwoCellsOfEachDifferenceAndWeighsWhatStereoLeft) {
+  Scene s = tiltedPlane();
+  s.sx.at<float>(5, 6) = 0.15f;
+  s.sy.at<float>(6, 5) = 0.2f;
+  s.f.at<float>(7, 7) = kNaN;
+  s.w.at<float>(8, 8) = 0.25f;
+  const cv::Mat rel(s.f.size(), CV_32FC1, cv::Scalar(0.8));
+  s.sx.at<float>(9, 9) = kNaN;
+  TgvGuide g;
+  buildNormalGuide(s.sx, s.sy, rel, s.f, s.w, g);
+  EXPECT_NEAR(g.gx.at<float>(5, 5), 0.1f, 1e-6);  // (0.05 + 0.15) / 2
+  EXPECT_NEAR(g.gy.at<float>(5, 5), 0.1f, 1e-6);  // (0 + 0.2) / 2
+  EXPECT_NEAR(g.weight.at<float>(7, 7), 0.8f, 1e-6);  // nothing measured: the normals' reliability
+  EXPECT_NEAR(g.weight.at<float>(8, 8), 0.6f, 1e-6);  // 0.8 × (1 − 0.25)
+  EXPECT_NEAR(g.weight.at<float>(1, 1), 0.08f, 1e-6); // 0.8 × (1 − 0.9)
+  EXPECT_EQ(g.weight.at<float>(9, 9), 0.0f);          // no slope at the cell
+  EXPECT_EQ(g.weight.at<float>(9, 8), 0.0f);          // nor at its right neighbour
+}
+
+} // namespace
+} // namespace ici
