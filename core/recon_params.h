@@ -88,8 +88,8 @@ struct ReconParams {
   int normalOutlierRadiusPx = 16;
   // Raw confidence (before fusion.calibration_*) of a cell whose height the normal term shaped where
   // stereo measured (next to) nothing, times the guide's weight there (the normals' reliability × 1 −
-  // the stereo confidence). Far below the stereo confidences, so the calibration ranks it apart.
-  double normalsOnlyConfidence = 1e-6;
+  // the stereo confidence). Far below the stereo confidences, so a refitted calibration ranks it apart.
+  double normalsOnlyConfidence = 1e-7;
   PhotometricParams photometric;
 };
 

@@ -30,8 +30,8 @@ TEST(NormalSlopes, AreTheSurfaceGradientScaledAndUnknownOnWalls) {
   rel.at<float>(2, 3) = 0.0f;
   cv::Mat sx, sy;
   normalSlopes(normals, rel, 2.0f, -0.5f, sx, sy);
-  EXPECT_NEAR(sx.at<float>(0, 0), 0.6f, 1e-5);   // 0.3 × 2
-  EXPECT_NEAR(sy.at<float>(0, 0), 0.1f, 1e-5);   // −0.2 × −0.5: rows running toward −Y
+  EXPECT_NEAR(sx.at<float>(0, 0), 0.6f, 1e-5); // 0.3 × 2
+  EXPECT_NEAR(sy.at<float>(0, 0), 0.1f, 1e-5); // −0.2 × −0.5: rows running toward −Y
   EXPECT_TRUE(std::isnan(sx.at<float>(1, 1))); // steeper than 60°
   EXPECT_TRUE(std::isnan(sx.at<float>(1, 2))); // unknown normal
   EXPECT_TRUE(std::isnan(sy.at<float>(2, 3))); // no reliability
@@ -121,8 +121,8 @@ TEST(NormalGuide, AveragesTheTwoCellsOfEachDifferenceAndWeighsWhatStereoLeft) {
   s.sx.at<float>(9, 9) = kNaN;
   TgvGuide g;
   buildNormalGuide(s.sx, s.sy, rel, s.f, s.w, g);
-  EXPECT_NEAR(g.gx.at<float>(5, 5), 0.1f, 1e-6);  // (0.05 + 0.15) / 2
-  EXPECT_NEAR(g.gy.at<float>(5, 5), 0.1f, 1e-6);  // (0 + 0.2) / 2
+  EXPECT_NEAR(g.gx.at<float>(5, 5), 0.1f, 1e-6);      // (0.05 + 0.15) / 2
+  EXPECT_NEAR(g.gy.at<float>(5, 5), 0.1f, 1e-6);      // (0 + 0.2) / 2
   EXPECT_NEAR(g.weight.at<float>(7, 7), 0.8f, 1e-6);  // nothing measured: the normals' reliability
   EXPECT_NEAR(g.weight.at<float>(8, 8), 0.6f, 1e-6);  // 0.8 × (1 − 0.25)
   EXPECT_NEAR(g.weight.at<float>(1, 1), 0.08f, 1e-6); // 0.8 × (1 − 0.9)
