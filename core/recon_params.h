@@ -76,10 +76,24 @@ struct ReconParams {
   FusionParams fusion;
   GridParams grid;
   bool tgvEnabled = true;
-  TgvParams tgv{.alpha0 = 2.0f, .alpha1 = 1.0f, .lambda = 100.0f, .iterations = 300, .tileSize = 256, .halo = 32};
+  TgvParams tgv{.alpha0 = 2.0f,
+                .alpha1 = 1.0f,
+                .lambda = 100.0f,
+                .iterations = 300,
+                .tileSize = 256,
+                .halo = 32,
+                .tolerance = 0.0f,
+                .normalWeight = 100.0f};
   // Grid cells: a cell farther than this from every measured cell (finite fused height) stays unknown
   // (NaN, confidence 0) instead of taking TGV's inpainted height; 0 = TGV fills every cell.
   int fillLimitPx = 16;
+  // Grid cells on each side that the normals' outlier test (core/normal_guide.h) searches for the
+  // neighbours a weak match or an occlusion fill must agree with; 0 = no test. Only with the normal term.
+  int normalOutlierRadiusPx = 16;
+  // Raw confidence (before fusion.calibration_*) of a cell whose height the normal term shaped where
+  // stereo measured (next to) nothing, times the guide's weight there (the normals' reliability × 1 −
+  // the stereo confidence). Far below the stereo confidences, so a refitted calibration ranks it apart.
+  double normalsOnlyConfidence = 1e-7;
   PhotometricParams photometric;
 };
 
