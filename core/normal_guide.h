@@ -20,7 +20,7 @@ void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scal
 struct OutlierTest {
   int radius = 16;          // cells on each side searched for neighbours
   float threshold = 0.5f;   // height units: a cell off the neighbours' normal-consistent height by more loses its data
-  float maxWeight = 0.1f;   // only cells with a data weight below this are tested (strong matches stand)
+  float maxWeight = 0.3f;   // only cells with a data weight below this are tested (strong matches stand)
   float minSupport = 0.15f; // weighted fraction of neighbours agreeing within threshold below which a cell is rejected
   float consensus = 0.75f;  // a fill is rejected when this fraction of its measured neighbours agree on another height
 };
