@@ -4,12 +4,14 @@
 // this scan) runs the posted job when it polls serve(). If no helper has claimed the posted job by the
 // time the owner is done with its own, the owner runs it too, so run() never waits on a helper that
 // is busy or absent, and the results do not depend on who ran what. Never allocates.
-// One owner thread; any number of helper threads may poll serve().
+// One owner thread; any number of helper threads may poll serve(). A helper that sleeps while nothing is
+// posted gives the fork its doorbell (setDoorbell), which run() rings when it posts.
 
 #include <atomic>
 #include <cstdint>
 #include <exception>
 
+#include "core/doorbell.h"
 #include "core/function_ref.h"
 
 namespace ici {
@@ -22,6 +24,7 @@ public:
     job_ = &there;
     error_ = nullptr;
     state_.store(kPosted, std::memory_order_release);
+    if (bell_) bell_->ring();
     std::exception_ptr hereError;
     try {
       here();
@@ -61,6 +64,11 @@ public:
     return true;
   }
 
+  // Helper side: whether a job waits for a helper now (a hint: serve() decides).
+  [[nodiscard]] bool posted() const { return state_.load(std::memory_order_relaxed) == kPosted; }
+  // Before the threads start: the doorbell that run() rings when it posts (nullptr: none).
+  void setDoorbell(Doorbell *bell) { bell_ = bell; }
+
   // How many jobs helpers have run (for the stage's counters and the tests).
   [[nodiscard]] uint64_t served() const { return served_.load(std::memory_order_relaxed); }
 
@@ -70,6 +78,7 @@ private:
   const FunctionRef<void()> *job_ = nullptr;
   std::exception_ptr error_;
   std::atomic<uint64_t> served_{0};
+  Doorbell *bell_ = nullptr;
 };
 
 } // namespace ici

@@ -30,6 +30,7 @@
 #include <vector>
 
 #include "core/cache_line.h"
+#include "core/doorbell.h"
 
 namespace ici {
 
@@ -93,8 +94,9 @@ public:
     assert(h < objects_.size());
     // Release: this holder's accesses happen before the next tryAcquire() that sees zero. (Acquire is
     // not needed: the pool runs no destructor or cleanup when the count reaches zero.)
-    [[maybe_unused]] const uint32_t before = counts_[h].refs.fetch_sub(1, std::memory_order_release);
+    const uint32_t before = counts_[h].refs.fetch_sub(1, std::memory_order_release);
     assert(before > 0 && "release() of a free slot (double release)");
+    if (before == 1 && bell_) bell_->ring(); // the acquirer may sleep until a slot is free
   }
 
   // The object of slot `h`, for a thread that holds a reference to it.
@@ -106,6 +108,9 @@ public:
     assert(h < objects_.size());
     return objects_[h];
   }
+
+  // Before the threads start: the doorbell that release() rings when it frees a slot (nullptr: none).
+  void setDoorbell(Doorbell *bell) noexcept { bell_ = bell; }
 
   [[nodiscard]] uint32_t capacity() const noexcept { return static_cast<uint32_t>(objects_.size()); }
   // Any thread. Free slots at some moment during the call (a scan of the counts: for monitoring, not
@@ -140,6 +145,7 @@ private:
   std::unique_ptr<Count[]> counts_;
   std::vector<T> objects_;
   PoolHandle cursor_ = 0; // acquiring thread only: where the next search starts
+  Doorbell *bell_ = nullptr;
 };
 
 } // namespace ici

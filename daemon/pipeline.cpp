@@ -67,7 +67,13 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
         static_cast<uint32_t>(config.pipeline.estimatePool), [](PoolHandle) { return EstimateSlot{}; }));
     matcherStats_.push_back(std::make_unique<StageStats>(fmt::format("matcher{}", k)));
     matcherForks_.push_back(std::make_unique<ForkJoin>());
+    // The lent matcher sleeps on items: a posted job and a freed estimate slot must wake who waits.
+    matcherForks_.back()->setDoorbell(&runtime_.itemsBell());
+    estimatePools_.back()->setDoorbell(&runtime_.roomBell());
   }
+  framePool_.setDoorbell(&runtime_.roomBell());
+  rowPool_.setDoorbell(&runtime_.roomBell());
+  tilePool_.setDoorbell(&runtime_.roomBell());
   if (strobe_)
     strobeDriver_ = std::make_unique<StrobeDriver>(*strobe_, nominalFrameRateHz(config.camera), config.pipeline.strobe);
 

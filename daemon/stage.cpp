@@ -11,29 +11,22 @@
 
 namespace ici {
 
-void StageRuntime::idleWait(int &spins) {
-  if (++spins < 64) return;
-  if (spins < 128) {
-    std::this_thread::yield();
-    return;
-  }
-  const int level = std::min((spins - 128) / 16, 4);
-  std::this_thread::sleep_for(std::chrono::microseconds(std::min(1000, 100 << level)));
-  if (spins > 1'000'000) spins = 1'000; // stays at the longest sleep without overflowing
-}
-
 bool StageRuntime::pushBlocking(SpscRing<Msg> &ring, const Msg &msg) const {
   int spins = 0;
   while (!ring.tryPush(msg)) {
     if (!running()) return false;
-    idleWait(spins);
+    idleWait(spins, room_, [&ring] { return ring.size() < ring.capacity(); });
   }
+  wakeItems();
   return true;
 }
 
 bool StageRuntime::pushPolicy(SpscRing<Msg> &ring, const Msg &msg, RingPolicy policy, ScanContext *scan,
                               StageStats &stats, const char *what) const {
-  if (ring.tryPush(msg)) return true;
+  if (ring.tryPush(msg)) {
+    wakeItems();
+    return true;
+  }
   if (policy == RingPolicy::Block || lossless_) return pushBlocking(ring, msg);
   if (policy == RingPolicy::Fault) {
     fail(*scan, FaultCode::Overflow,
@@ -50,6 +43,21 @@ void StageRuntime::reportFailure(ScanContext *scan) const {
 void StageRuntime::terminalDone(ScanContext *scan) const {
   if (scan->terminalStagesLeft.fetch_sub(1) == 1 && scanFinished_) scanFinished_(*scan);
 }
+
+namespace {
+
+// Whether popMerged would return a message: a frame heads a ring, or a control message heads all.
+bool poppable(const std::vector<SpscRing<Msg> *> &rings) {
+  bool all = true;
+  for (auto *r : rings) {
+    const Msg *front = r->front();
+    if (front && front->kind == MsgKind::Frame) return true;
+    all = all && front;
+  }
+  return all;
+}
+
+} // namespace
 
 bool popMerged(const std::vector<SpscRing<Msg> *> &rings, size_t &cursor, Msg &out, size_t *from) {
   const size_t n = rings.size();
@@ -83,12 +91,19 @@ void runStage(StageRuntime &rt, const StageWiring &w, StageHandler &h) {
     h.onTick();
     size_t from = 0;
     if (!popMerged(w.inputs, cursor, m, &from)) {
-      if (h.onIdle())
+      if (h.onIdle()) {
         spins = 0;
-      else
-        StageRuntime::idleWait(spins);
+        continue;
+      }
+      const int64_t tick = h.nextTickNs();
+      const int64_t timeout = tick == INT64_MAX
+                                  ? StageRuntime::kIdleTimeoutNs
+                                  : std::clamp<int64_t>(tick - monotonicNs(), 1, StageRuntime::kIdleTimeoutNs);
+      rt.idleWait(
+          spins, rt.itemsBell(), [&] { return poppable(w.inputs) || h.idleWorkPending(); }, timeout);
       continue;
     }
+    rt.wakeRoom(); // a producer may wait for the slot this pop freed
     spins = 0;
     uint64_t hw = 0;
     for (auto *r : w.inputs) hw = std::max<uint64_t>(hw, r->highWaterMark());

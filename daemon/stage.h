@@ -11,11 +11,14 @@
 // stage thread; its members are safe to call from any of them.
 
 #include <atomic>
+#include <cstdint>
 #include <functional>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
+#include "core/doorbell.h"
 #include "core/slot_pool.h"
 #include "core/spsc_ring.h"
 #include "daemon/daemon_config.h"
@@ -33,8 +36,9 @@ struct Msg {
   ScanContext *scan = nullptr;
 };
 
-// What every stage thread shares: the running flag, the waiting and pushing policies, and the two
-// callbacks a stage may raise (a scan failed; a terminal stage finished a scan).
+// What every stage thread shares: the running flag, the waiting and pushing policies, the two doorbells
+// that idle stages sleep on, and the two callbacks a stage may raise (a scan failed; a terminal stage
+// finished a scan).
 class StageRuntime {
 public:
   StageRuntime(bool lossless, std::function<void(ScanContext &)> scanFailed,
@@ -42,15 +46,45 @@ public:
       : lossless_(lossless), scanFailed_(std::move(scanFailed)), scanFinished_(std::move(scanFinished)) {}
 
   [[nodiscard]] bool running() const { return running_.load(std::memory_order_relaxed); }
-  void setRunning(bool on) { running_.store(on); }
+  // Stopping wakes every sleeping stage, so that each sees it at once.
+  void setRunning(bool on) {
+    running_.store(on);
+    wakeAll();
+  }
   // A source paced by the pipeline (replay, sim): stages wait instead of dropping.
   [[nodiscard]] bool lossless() const { return lossless_; }
 
-  // Spin briefly (a frame is usually close behind), yield, then sleep, longer the longer the stage has
-  // been idle: 100 µs doubling every 16 sleeps up to 1 ms. An idle stage wakes ~1000 times a second
-  // instead of 5000 (seven idle stages cost ~25 % of a core at 200 µs), and a stage that was idle for a
-  // while picks up its next item within 1 ms — well below a frame period's share of the tile latency.
-  static void idleWait(int &spins);
+  // The doorbells. items: something to consume appeared (a push, a posted job, a command, stop); a
+  // stage with nothing to pop sleeps on it. room: something to produce into appeared (a pop, a freed
+  // pool slot); a stage whose ring or pool is full sleeps on it. A stage rings after each such change
+  // (ringing costs one atomic operation while nobody sleeps), so a sleeper wakes when its work arrives.
+  void wakeItems() const { items_.ring(); }
+  void wakeRoom() const { room_.ring(); }
+  void wakeAll() const {
+    items_.ring();
+    room_.ring();
+  }
+  [[nodiscard]] Doorbell &itemsBell() const { return items_; }
+  [[nodiscard]] Doorbell &roomBell() const { return room_; }
+  // Nothing to do: spin briefly (a frame is usually close behind), yield, then sleep on `bell` until it
+  // rings or timeoutNs passes. ready() is the caller's condition, checked once more after the sleep is
+  // announced, so that a ring between the caller's last look and the sleep is not lost. The caller loops:
+  // it re-checks its condition after every return.
+  static constexpr int64_t kIdleTimeoutNs = 100'000'000; // a safety net and the pace of periodic work
+  template <class Ready>
+  void idleWait(int &spins, Doorbell &bell, Ready &&ready, int64_t timeoutNs = kIdleTimeoutNs) const {
+    if (++spins < 64) return;
+    if (spins < 128) {
+      std::this_thread::yield();
+      return;
+    }
+    spins = 128; // stays asleep-ready without overflowing
+    const uint32_t ticket = bell.prepareWait();
+    if (ready() || !running())
+      bell.cancelWait();
+    else
+      bell.wait(ticket, timeoutNs);
+  }
   // Pushes, waiting (and giving up only at shutdown) when the ring is full.
   bool pushBlocking(SpscRing<Msg> &ring, const Msg &msg) const;
   // Pushes under a ring policy; false when the item was not delivered (dropped, counted in stats.drops,
@@ -62,7 +96,7 @@ public:
     std::optional<PoolHandle> h = pool.tryAcquire();
     int spins = 0;
     while (!h && running()) {
-      idleWait(spins);
+      idleWait(spins, room_, [&pool] { return pool.available() > 0; });
       h = pool.tryAcquire();
     }
     return h;
@@ -90,6 +124,7 @@ public:
 private:
   std::atomic<bool> running_{false};
   bool lossless_ = false;
+  mutable Doorbell items_, room_;
   std::function<void(ScanContext &)> scanFailed_, scanFinished_;
 };
 
@@ -103,6 +138,10 @@ public:
   virtual void onTick() {}
   // Nothing to pop: other work (a lent matcher serves its peer's jobs). True when it did some.
   virtual bool onIdle() { return false; }
+  // Whether onIdle() has work now (checked before the stage sleeps; who posts that work rings items).
+  [[nodiscard]] virtual bool idleWorkPending() const { return false; }
+  // Monotonic ns by which onTick() must run again, however idle the stage (INT64_MAX: no deadline).
+  [[nodiscard]] virtual int64_t nextTickNs() const { return INT64_MAX; }
   // A scan's Begin, before it is forwarded.
   virtual void onBegin(ScanContext &scan) = 0;
   // One item, from input ring `from` (an index into StageWiring::inputs); the handler releases its handle.

@@ -35,12 +35,14 @@ void AcquisitionStage::beginScan(ScanContext *scan) {
   command_ = Command::Begin;
   commandScan_ = scan;
   commandPending_.store(true, std::memory_order_release);
+  rt_.wakeAll(); // the acquisition thread may sleep for a frame slot or for work
 }
 
 void AcquisitionStage::stopScan() {
   std::lock_guard lock(commandMutex_);
   if (command_ == Command::None) command_ = Command::Stop;
   commandPending_.store(true, std::memory_order_release);
+  rt_.wakeAll(); // the acquisition thread may sleep for a frame slot or for work
 }
 
 void AcquisitionStage::abortScan(const std::string &why) {
@@ -48,6 +50,7 @@ void AcquisitionStage::abortScan(const std::string &why) {
   command_ = Command::Abort;
   commandWhy_ = why;
   commandPending_.store(true, std::memory_order_release);
+  rt_.wakeAll(); // the acquisition thread may sleep for a frame slot or for work
 }
 
 std::string AcquisitionStage::cameraError() const {
@@ -218,7 +221,8 @@ void AcquisitionStage::grabOne() {
   if (!h && rt_.lossless()) {
     int spins = 0;
     while (!h && rt_.running() && !commandPending_.load()) {
-      StageRuntime::idleWait(spins);
+      rt_.idleWait(spins, rt_.roomBell(),
+                   [this] { return frames_.available() > 0 || commandPending_.load(std::memory_order_relaxed); });
       h = frames_.tryAcquire();
     }
     if (!h) return;
@@ -350,7 +354,13 @@ void AcquisitionStage::run() {
           continue;
         }
       }
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      // Until a command (which rings) or the next health check; a scan without a stream (a camera
+      // that failed) is looked at as often as before.
+      const uint32_t ticket = rt_.itemsBell().prepareWait();
+      if (commandPending_.load(std::memory_order_acquire) || !rt_.running())
+        rt_.itemsBell().cancelWait();
+      else
+        rt_.itemsBell().wait(ticket, scan_ ? 5'000'000 : 100'000'000);
       continue;
     }
     if (scan_->failed()) { // a later stage failed: stop acquiring

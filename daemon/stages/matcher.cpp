@@ -29,6 +29,8 @@ void MatcherStage::onStart() {
 
 bool MatcherStage::onIdle() { return lentTo_ >= 0 && forks_[static_cast<size_t>(lentTo_)]->serve(); }
 
+bool MatcherStage::idleWorkPending() const { return lentTo_ >= 0 && forks_[static_cast<size_t>(lentTo_)]->posted(); }
+
 void MatcherStage::emit(int light, int64_t hostNs, int64_t exposureNs, FrameEstimate &e) {
   std::optional<PoolHandle> h = pool_.tryAcquire();
   if (!h && (policy_ == RingPolicy::Block || rt_.lossless())) h = rt_.acquireBlocking(pool_);

@@ -29,6 +29,7 @@ public:
 
   void onStart() override;
   bool onIdle() override;
+  [[nodiscard]] bool idleWorkPending() const override;
   void onBegin(ScanContext &scan) override;
   void onItem(const Msg &m, size_t from) override;
   void onEnd(ScanContext &scan, bool aborted) override;

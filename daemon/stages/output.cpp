@@ -64,6 +64,8 @@ void OutputStage::onItem(const Msg &m, size_t) {
       scan.tilesUnpublished.fetch_add(1, std::memory_order_relaxed);
       tally_.dropped.fetch_add(1, std::memory_order_relaxed);
       publishStats_.bump(publishStats_.drops);
+    } else {
+      rt_.wakeItems();
     }
   }
   if (!scan.failed()) {

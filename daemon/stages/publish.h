@@ -27,10 +27,15 @@ public:
                PublishTally &tally, StageStats &stats, std::function<HealthInfo()> health);
 
   // A health sample soon (from any thread).
-  void requestHealth() { healthRequested_.store(true, std::memory_order_release); }
+  void requestHealth() {
+    healthRequested_.store(true, std::memory_order_release);
+    rt_.wakeItems();
+  }
 
   void onStart() override;
   void onTick() override;
+  [[nodiscard]] bool idleWorkPending() const override { return healthRequested_.load(std::memory_order_relaxed); }
+  [[nodiscard]] int64_t nextTickNs() const override { return nextHealthNs_; }
   void onBegin(ScanContext &scan) override;
   void onItem(const Msg &m, size_t from) override;
   void onEnd(ScanContext &scan, bool aborted) override;
