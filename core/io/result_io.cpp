@@ -5,6 +5,7 @@
 #include <set>
 #include <sstream>
 
+#include "core/io/file_batch.h"
 #include "core/io/io_util.h"
 #include "core/io/preview.h"
 #include "core/io/scan_io.h"
@@ -128,11 +129,13 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
   // result.yaml marks a complete directory: take it away first so a reader never pairs it with
   // half-rewritten rasters, and remove what an earlier result left that this one does not have.
   std::filesystem::remove(out / "result.yaml");
+  // The rasters are made durable together (one round of fsyncs), each before it gets its final name.
+  FileBatch rasters;
   auto writeOrRemove = [&](const std::filesystem::path &p, const cv::Mat &m) {
     if (m.empty())
       std::filesystem::remove(p);
     else
-      writeImageAtomic(p, m);
+      rasters.addImage(p, m);
   };
   writeOrRemove(out / "height.tiff", result.height);
   writeOrRemove(out / "confidence.tiff", result.confidence);
@@ -154,9 +157,10 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
   if (!result.lights.empty())
     std::filesystem::create_directories(lightsDir);
   for (const auto &l : result.lights) {
-    writeImageAtomic(lightsDir / ("height_" + l.name + ".tiff"), l.height);
-    writeImageAtomic(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
+    rasters.addImage(lightsDir / ("height_" + l.name + ".tiff"), l.height);
+    rasters.addImage(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
   }
+  rasters.commit();
   // The preview is drawn from what was just written; a result without a height (a failed scan) has none.
   if (result.height.empty() || g.width == 0 || g.height == 0)
     std::filesystem::remove(out / "preview.png");

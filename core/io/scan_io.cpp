@@ -469,16 +469,14 @@ void writeFileAtomic(const std::filesystem::path &path, std::string_view bytes) 
   writeFileAtomic(path, bytes, Durability::kSync);
 }
 
-void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability, int pngLevel) {
+std::string_view encodeImage(const std::filesystem::path &path, const cv::Mat &image, int pngLevel) {
   const std::string ext = path.extension().string();
   const bool tiff = ext == ".tiff" || ext == ".tif";
-  if (!tiff && ext != ".png")
-    throw std::invalid_argument("writeImageAtomic: unsupported extension " + ext);
-  if (image.empty())
-    throw std::invalid_argument("writeImageAtomic: empty image for " + path.string());
+  if (!tiff && ext != ".png") throw std::invalid_argument("encodeImage: unsupported extension " + ext);
+  if (image.empty()) throw std::invalid_argument("encodeImage: empty image for " + path.string());
   if (tiff && image.depth() != CV_32F)
-    throw std::invalid_argument("writeImageAtomic: TIFF rasters are float32, got depth " +
-                                std::to_string(image.depth()) + " for " + path.string());
+    throw std::invalid_argument("encodeImage: TIFF rasters are float32, got depth " + std::to_string(image.depth()) +
+                                " for " + path.string());
   cv::Mat toWrite = image;
   if (tiff && image.channels() == 3) {
     // OpenCV treats 3-channel images as BGR and stores them as RGB; reverse first so the file holds the
@@ -507,7 +505,11 @@ void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, D
   }
   if (!ok)
     throw std::runtime_error("cannot encode " + path.string());
-  writeFileAtomic(path, std::string_view(reinterpret_cast<const char *>(buf.data()), buf.size()), durability);
+  return {reinterpret_cast<const char *>(buf.data()), buf.size()};
+}
+
+void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability, int pngLevel) {
+  writeFileAtomic(path, encodeImage(path, image, pngLevel), durability);
 }
 
 void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image) {

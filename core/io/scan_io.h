@@ -103,6 +103,9 @@ enum class Durability { kSync, kNoSync };
 void writeFileAtomic(const std::filesystem::path &path, std::string_view bytes, Durability durability);
 // pngLevel: zlib level of a PNG (0..9), or -1 for OpenCV's default.
 void writeImageAtomic(const std::filesystem::path &path, const cv::Mat &image, Durability durability, int pngLevel = -1);
+// The bytes writeImageAtomic writes for `image` at `path` (its extension picks the format), in a buffer
+// kept per thread: valid until the thread's next call. Throws as writeImageAtomic does.
+std::string_view encodeImage(const std::filesystem::path &path, const cv::Mat &image, int pngLevel = -1);
 
 // frames/NNNNNN.png under a scan directory (6-digit zero pad, more digits when index >= 10^6).
 std::filesystem::path framePathIn(const std::filesystem::path &scanDir, int64_t index);

@@ -8,3 +8,4 @@ endif()
 # preview.png and point clouds of a result (core/io/preview, core/io/cloud_export).
 ici_add_unit_test(test_preview SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_preview.cpp LIBS ici_io)
 ici_add_unit_test(test_cloud_export SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_cloud_export.cpp LIBS ici_io)
+ici_add_unit_test(test_file_batch SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_file_batch.cpp LIBS ici_io)
