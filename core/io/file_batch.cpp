@@ -64,7 +64,8 @@ void FileBatch::commit() {
   for (size_t i = 0; i < pending_.size(); ++i) {
     const Pending &p = pending_[i];
     if (::rename(p.tmp.c_str(), p.path.c_str()) != 0) {
-      const std::string what = "cannot rename " + p.tmp.string() + " to " + p.path.string() + ": " + std::strerror(errno);
+      const std::string what =
+          "cannot rename " + p.tmp.string() + " to " + p.path.string() + ": " + std::strerror(errno);
       pending_.erase(pending_.begin(), pending_.begin() + static_cast<std::ptrdiff_t>(i)); // renamed: keep
       throw std::runtime_error(what);
     }
