@@ -395,9 +395,10 @@ void LightStack::matchInto(PairJob &job, const Slot &ref, const Slot &tgt, bool 
   const int t0 = std::clamp(ref.chunkLo + static_cast<int>(std::lround(job.shiftPx)), 0, rows - n);
   const cv::Range refRows(ref.chunkLo, ref.chunkLo + n), tgtRows(t0, t0 + n);
   const double shift = job.shiftPx - (t0 - ref.chunkLo);
+  cv::Mat coarsePred; // a header onto the coarse root's own buffer: job.pred keeps the cascade's memory
   if (root.factor > 1) {
-    job.coarse.predict(ref.image.rowRange(refRows), tgt.image.rowRange(tgtRows), shift, root, job.pred);
-    if (!job.pred.empty()) pred = &job.pred;
+    job.coarse.predict(ref.image.rowRange(refRows), tgt.image.rowRange(tgtRows), shift, root, coarsePred);
+    if (!coarsePred.empty()) pred = &coarsePred;
   }
   job.matcher.match(ref.image.rowRange(refRows), ref.gradV, tgt.image.rowRange(tgtRows), shift,
                     pred ? *pred : cv::Mat(), lo, hi, job.est);

@@ -44,6 +44,32 @@ RootSearch planRootSearch(double dLo, double dHi, double searchPx) {
   return p;
 }
 
+namespace {
+
+// The mean of each f × f block of src (its size a multiple of f) into dst, NaN where a block holds one (as
+// cv::resize's INTER_AREA with a whole factor, which allocates its tables on every call: the per-frame path
+// allocates nothing, tests/unit/test_steady_state.cpp).
+void blockMean(const cv::Mat &src, int f, cv::Mat &dst) {
+  const int cw = src.cols / f, ch = src.rows / f;
+  dst.create(ch, cw, CV_32F);
+  const float inv = 1.0f / static_cast<float>(f * f);
+  for (int v = 0; v < ch; ++v) {
+    float *out = dst.ptr<float>(v);
+    std::fill(out, out + cw, 0.0f);
+    for (int k = 0; k < f; ++k) {
+      const float *in = src.ptr<float>(v * f + k);
+      for (int u = 0; u < cw; ++u) {
+        float sum = 0.0f;
+        for (int j = 0; j < f; ++j) sum += in[u * f + j];
+        out[u] += sum;
+      }
+    }
+    for (int u = 0; u < cw; ++u) out[u] *= inv;
+  }
+}
+
+} // namespace
+
 CoarseRoot::CoarseRoot(const MatchParams &params) : params_(params), matcher_(params) {}
 
 int CoarseRoot::predict(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, const RootSearch &plan, cv::Mat &pred) {
@@ -54,10 +80,11 @@ int CoarseRoot::predict(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, 
   int rMax = 0;
   for (const int side : params_.windows) rMax = std::max(rMax, side / 2);
   if (ch < 2 * rMax + 3 || cw < 2 * rMax + 3) { // too small for a coarse level: the fine window alone
-    pred.release();
+    pred = cv::Mat();
     if (centre != 0.0f) {
-      pred.create(ref.size(), CV_32F);
-      pred = cv::Scalar(centre);
+      predBuf_.create(ref.size(), CV_32F);
+      predBuf_ = cv::Scalar(centre);
+      pred = predBuf_;
     }
     return 0;
   }
@@ -66,8 +93,8 @@ int CoarseRoot::predict(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, 
   // vc + (s + d)/f, so the coarse shift and disparities are the full ones ÷ f. A block with an
   // unconverted (NaN) pixel is NaN: no partner.
   const cv::Rect crop(0, 0, cw * f, ch * f);
-  cv::resize(ref(crop), refS_, cv::Size(cw, ch), 0, 0, cv::INTER_AREA);
-  cv::resize(tgt(crop), tgtS_, cv::Size(cw, ch), 0, 0, cv::INTER_AREA);
+  blockMean(ref(crop), f, refS_);
+  blockMean(tgt(crop), f, tgtS_);
   matcher_.search(refS_, tgtS_, shiftPx / f, cv::Mat(), plan.coarseLo, plan.coarseHi);
 
   // Channel fusion (confidence-weighted) and the trust rules above; disp_ holds trusted coarse
@@ -125,12 +152,13 @@ int CoarseRoot::predict(const cv::Mat &ref, const cv::Mat &tgt, double shiftPx, 
     }
   }
   if (coarseAccepted == 0 && centre == 0.0f) {
-    pred.release();
+    pred = cv::Mat(); // no prediction; predBuf_ keeps its memory for the next pair
     return 0;
   }
   // Nearest-neighbour upsampling: each full pixel takes its block's coarse disparity; the rows and
   // columns past the last whole block take the last block's.
-  pred.create(ref.size(), CV_32F);
+  predBuf_.create(ref.size(), CV_32F);
+  pred = predBuf_;
   int taken = 0;
   for (int v = 0; v < ref.rows; ++v) {
     const float *a = accepted_.ptr<float>(std::min(v / f, ch - 1));

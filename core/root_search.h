@@ -40,7 +40,7 @@ public:
 private:
   MatchParams params_;
   PairMatcher matcher_;
-  cv::Mat refS_, tgtS_, disp_, accepted_;
+  cv::Mat refS_, tgtS_, disp_, accepted_, predBuf_; // predBuf_: pred's memory, kept across pairs
 };
 
 } // namespace ici
