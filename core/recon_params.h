@@ -20,7 +20,7 @@ struct MatchParams {
   // How many frames of each light are the reference for each object point (Sensors 2022's
   // oversampling): each frame is matched only over a band of rows that carries its share. 0 = full: every
   // frame over all its rows (each point then the reference of every frame of its light that sees it).
-  int oversampling = 8;
+  int oversampling = 4;
   double searchPx = 3.0;              // half disparity range at the smallest baseline when heightRangeMm unset
   std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx and depthZc
   // Without heightRangeMm the root searches ±searchPx at the smallest baseline and, besides, every height
@@ -55,11 +55,10 @@ struct FusionParams {
   // (0, 0) implied; above the last knot its probability). c = 0 (nothing measured) stays 0. Fitted by
   // scripts/fit-confidence.py on the tuning presets (docs/reconstruction.md, "The calibrated confidence").
   // Both empty: the raw confidence.
-  std::vector<double> calibrationRaw{1e-06,    1.2e-05,  1.9e-05,  9.9e-05,  0.000254, 0.00031,  0.000653,
-                                     0.001499, 0.003547, 0.012836, 0.022155, 0.045177, 0.079213, 0.140791,
-                                     0.236507, 0.315502, 0.510797, 0.829568, 0.937086};
-  std::vector<double> calibrationProbability{0.416, 0.561, 0.568, 0.641, 0.673, 0.704, 0.712, 0.721, 0.765, 0.833,
-                                             0.853, 0.878, 0.92,  0.928, 0.96,  0.981, 0.991, 0.999, 0.999};
+  std::vector<double> calibrationRaw{1e-06,    1e-05,    4.6e-05,  0.000177, 0.001829, 0.022573, 0.053456,
+                                     0.065927, 0.111725, 0.147062, 0.243523, 0.364606, 0.5866,   0.93841};
+  std::vector<double> calibrationProbability{0.708, 0.84,  0.861, 0.864, 0.881, 0.884, 0.889,
+                                             0.913, 0.929, 0.95,  0.968, 0.99,  0.992, 0.999};
 };
 
 struct GridParams {
