@@ -60,7 +60,10 @@ void IntegrateStage::onItem(const Msg &m, size_t from) {
   SlotPool<EstimateSlot> &pool = *pools_[from];
   EstimateSlot &slot = pool.at(m.handle);
   if (integrator_ && !discard_ && !scan_->failed()) {
-    if (slot.hostNs >= newestHostNs_)
+    // The newest frame by its index: estimates of two matchers arrive in either order, and the flushed
+    // ones at scan end carry the flush's time, so the host time does not order them (a tile's last frame
+    // came out older than its first).
+    if (slot.record.index >= newest_.index)
       newest_ = {slot.record.index, slot.record.timestampNs, slot.hostNs + realOffsetNs_, slot.record.transportMm,
                  slot.exposureNs + realOffsetNs_};
     newestHostNs_ = std::max(newestHostNs_, slot.hostNs);

@@ -15,27 +15,12 @@
 #include "sim/renderer.h"
 #include "sim/schedule.h"
 #include "sim/sim_spec.h"
+#include "tests/support/wave_texture.h"
 #include "tools/optics/optics_calc.h"
 
 namespace {
 
-// A band-limited texture evaluated at any real position, so a shifted copy is exact.
-struct Texture {
-  struct Wave {
-    double fu, fv, phase, amp;
-  };
-  std::vector<Wave> waves;
-  explicit Texture(unsigned seed) {
-    std::mt19937 rng(seed);
-    std::uniform_real_distribution<double> f(-0.9, 0.9), ph(0, 2 * M_PI), a(0.02, 0.06);
-    for (int i = 0; i < 40; ++i) waves.push_back({f(rng), f(rng), ph(rng), a(rng)});
-  }
-  [[nodiscard]] double at(double u, double v) const {
-    double s = 0.5;
-    for (const auto &w : waves) s += w.amp * std::sin(w.fu * u + w.fv * v + w.phase);
-    return s;
-  }
-};
+using Texture = ici::test::WaveTexture;
 
 // Column u of the target shows the reference's column shifted by shift + d(u) along v.
 cv::Mat render(const Texture &t, int rows, int cols, const std::vector<double> &dv, double noise, unsigned seed) {
