@@ -1,5 +1,5 @@
 #pragma once
-// Large cv::Mat buffers on transparent huge pages (docs/performance.md, "Page faults").
+// Large cv::Mat buffers on transparent huge pages (docs/profiling.md, "2026-12-23: page faults").
 //
 // A scan's planes are tens of megabytes each (a slot's frame, the integrator's band, a tile's rasters), and
 // each is touched for the first time within the scan: with 4 KiB pages that is one page fault per 4 KiB,
