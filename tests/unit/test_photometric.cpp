@@ -4,12 +4,22 @@
 
 #include "core/photometric.h"
 
-TEST(Photometric, RecoversNormalAndAlbedoWithAShadowedLight) {
+namespace {
+
+// Four lights at 90° steps around the axis, 37° off it.
+std::vector<ici::Light> fourLights() {
   std::vector<ici::Light> lights;
   for (int s = 0; s < 4; ++s) {
     const double a = s * M_PI / 2;
     lights.push_back({"L" + std::to_string(s), {0.6 * std::cos(a), 0.6 * std::sin(a), 0.8}});
   }
+  return lights;
+}
+
+} // namespace
+
+TEST(Photometric, RecoversNormalAndAlbedoWithAShadowedLight) {
+  const std::vector<ici::Light> lights = fourLights();
   const cv::Vec3d n = cv::normalize(cv::Vec3d(0.2, -0.1, 1.0));
   std::vector<cv::Mat> tex;
   for (int s = 0; s < 4; ++s) {
@@ -27,11 +37,7 @@ TEST(Photometric, RecoversNormalAndAlbedoWithAShadowedLight) {
 }
 
 TEST(Photometric, ReliabilityFallsWithTheResidualAndWithoutRedundancy) {
-  std::vector<ici::Light> lights;
-  for (int s = 0; s < 4; ++s) {
-    const double a = s * M_PI / 2;
-    lights.push_back({"L" + std::to_string(s), {0.6 * std::cos(a), 0.6 * std::sin(a), 0.8}});
-  }
+  const std::vector<ici::Light> lights = fourLights();
   const cv::Vec3d n = cv::normalize(cv::Vec3d(0.2, -0.1, 1.0));
   // Column 0: Lambertian; column 1: one light 60 % too bright (a highlight); column 2: one light shadowed.
   std::vector<cv::Mat> tex;
