@@ -55,10 +55,10 @@ struct FusionParams {
   // (0, 0) implied; above the last knot its probability). c = 0 (nothing measured) stays 0. Fitted by
   // scripts/fit-confidence.py on the tuning presets (docs/reconstruction.md, "The calibrated confidence").
   // Both empty: the raw confidence.
-  std::vector<double> calibrationRaw{1e-06,    1e-05,    4.6e-05,  0.000177, 0.001829, 0.022573, 0.053456,
-                                     0.065927, 0.111725, 0.147062, 0.243523, 0.364606, 0.5866,   0.93841};
-  std::vector<double> calibrationProbability{0.708, 0.84,  0.861, 0.864, 0.881, 0.884, 0.889,
-                                             0.913, 0.929, 0.95,  0.968, 0.99,  0.992, 0.999};
+  std::vector<double> calibrationRaw{2.741e-08, 9.942e-08, 6.277e-07, 1.815e-06, 7.711e-05, 0.001846, 0.02493,
+                                     0.05857,   0.09596,   0.1444,    0.2399,    0.3632,   0.6162,  0.9356};
+  std::vector<double> calibrationProbability{0.376, 0.802, 0.824, 0.857, 0.865, 0.881, 0.885,
+                                             0.909, 0.927, 0.949, 0.968, 0.989, 0.992, 0.999};
 };
 
 struct GridParams {

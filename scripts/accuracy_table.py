@@ -115,7 +115,8 @@ def step_ok(r, tol_mm):
 
 def honest(r):
     o = r["ours"]
-    if o["high_conf_bad_pct"] is None or o["mid_conf_bad_pct"] is None:
+    # Vacuous under 100 doubtful cells (one cell is 1 % or more), as in tests/integration/accuracy.cmake.
+    if o["high_conf_bad_pct"] is None or o["mid_conf_bad_pct"] is None or o["mid_conf_pixels"] < 100:
         return True
     return o["high_conf_bad_pct"] == 0 or o["high_conf_bad_pct"] <= 0.5 * o["mid_conf_bad_pct"]
 
@@ -164,7 +165,7 @@ def every(text, ok):
     print(f"| every preset | {text} | {'met' if not missed else 'NOT met: ' + ', '.join(missed)} |")
 
 
-every("bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5", honest)
+every("bad % at confidence ≥ 0.5 ≤ half of that at 0.1–0.5 (where 0.1–0.5 holds ≥ 100 cells)", honest)
 every("ECE ≤ 0.15", ece_ok)
 every("no height more than 64 cells from a measured cell",
       lambda r: r["ours"].get("far_fill_pixels") == 0 and r["ours"].get("max_fill_distance_cells") is not None)

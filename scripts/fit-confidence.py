@@ -8,7 +8,7 @@ the calibration off (raw confidence), scores it with `ici-eval --cells-out` and 
 cells: (raw confidence, |error| <= tolerance) over the cells ici-eval's reliability table uses. On the
 tuning presets (the EI and sensors presets and photo-* at seed 1; never a preset at a seed >= 100) it fits
 the probability of "within tolerance" as a non-decreasing function of the raw confidence (isotonic
-regression, pool-adjacent-violators, on 400 log-spaced bins of the raw confidence), keeps about 20 knots,
+regression, pool-adjacent-violators, on 500 log-spaced bins of the raw confidence from 1e-10), keeps about 20 knots,
 and prints them with the expected calibration error before and after on every preset, held-out ones
 included. Cells of raw confidence 0 (nothing measured them) stay 0 and are not fitted.
 """
@@ -41,7 +41,7 @@ def ece(c, w, bins=10):
 
 
 def isotonic(c, w):
-    edges = np.concatenate([[0], np.geomspace(1e-5, 1, 400)])
+    edges = np.concatenate([[0], np.geomspace(1e-10, 1, 500)])
     idx = np.clip(np.searchsorted(edges, c, side="right") - 1, 0, len(edges) - 2)
     n = np.bincount(idx, minlength=len(edges) - 1).astype(float)
     ok = np.bincount(idx, weights=w, minlength=len(edges) - 1)
@@ -58,11 +58,14 @@ def isotonic(c, w):
     # about 20 knots: a new one every 0.2 decades of raw confidence or 0.02 of probability
     sel = [0]
     for k in range(1, len(kx)):
-        if np.log10(max(kx[k], 1e-6)) - np.log10(max(kx[sel[-1]], 1e-6)) >= 0.2 or ky[k] - ky[sel[-1]] >= 0.02:
+        if np.log10(max(kx[k], 1e-10)) - np.log10(max(kx[sel[-1]], 1e-10)) >= 0.2 or ky[k] - ky[sel[-1]] >= 0.02:
             sel.append(k)
     if sel[-1] != len(kx) - 1:
         sel.append(len(kx) - 1)
-    kx, ky = np.maximum(np.round(kx[sel], 6), 1e-6), np.minimum(np.round(ky[sel], 3), 0.999)
+    # Knots keep 4 significant digits: the normals-only band (tgv.normals_only_confidence, 1e-7) lies
+    # decades below the stereo confidences, and rounding to fixed decimals once moved it onto the 0 knot.
+    kx = np.array([float(f"{v:.4g}") for v in np.maximum(kx[sel], 1e-12)])
+    ky = np.minimum(np.round(ky[sel], 3), 0.999)
     return kx, ky
 
 
