@@ -79,7 +79,7 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
             "normals' shape, or lose its data (with the normal term; 0 = no test)");
   s.number(k + "tgv.normals_only_confidence", &p->normalsOnlyConfidence, 0, 1,
            "raw confidence (before the calibration) of a cell that only the normal term shaped, times the normals' "
-           "reliability there; 0 = such cells keep confidence 0");
+           "reliability there, halved every 4 cells from the nearest measured cell; 0 = such cells keep confidence 0");
   s.integerOr(k + "tgv.fill_limit_px", &p->fillLimitPx, 1, 512, "all", 0,
               "a cell farther than this many grid cells from every measured cell stays unknown (NaN, confidence "
               "0) instead of taking the regulariser's inpainted height; all = fill every cell");

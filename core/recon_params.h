@@ -55,9 +55,10 @@ struct FusionParams {
   // (0, 0) implied; above the last knot its probability). c = 0 (nothing measured) stays 0. Fitted by
   // scripts/fit-confidence.py on the tuning presets (docs/reconstruction.md, "The calibrated confidence").
   // Both empty: the raw confidence.
-  std::vector<double> calibrationRaw{2.741e-08, 9.942e-08, 6.277e-07, 1.815e-06, 7.711e-05, 0.001846, 0.02493,
-                                     0.05857,   0.09596,   0.1444,    0.2399,    0.3632,   0.6162,  0.9356};
-  std::vector<double> calibrationProbability{0.376, 0.802, 0.824, 0.857, 0.865, 0.881, 0.885,
+  std::vector<double> calibrationRaw{1.348e-08, 9.154e-08, 9.942e-08, 6.277e-07, 1.815e-06,
+                                     7.711e-05, 0.001846,  0.02493,   0.05857,   0.09596,
+                                     0.1444,    0.2399,    0.3632,    0.6162,    0.9356};
+  std::vector<double> calibrationProbability{0.389, 0.402, 0.802, 0.824, 0.857, 0.865, 0.881, 0.885,
                                              0.909, 0.927, 0.949, 0.968, 0.989, 0.992, 0.999};
 };
 

@@ -15,6 +15,8 @@ namespace ici {
 namespace {
 
 constexpr int kFillRadius = 12; // cells the occlusion fill searches on each side
+// A normals-only cell's raw confidence halves every this many cells from the nearest stereo-measured one.
+constexpr float kFillHalvingPx = 4.0f;
 
 // Cells no view measured beside a height discontinuity are, almost always, the farther surface hidden
 // by the nearer one, or cells whose windows straddled the edge. TGV alone would bridge such a hole with a
@@ -300,7 +302,12 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
           }
           // Where the lights shaped the height and stereo says (next to) nothing, the cell's raw
           // confidence is the normals' own, in a band below every stereo one: what measured it.
-          co[c] = std::max(k, static_cast<float>(params.normalsOnlyConfidence) * shaped);
+          // The farther from a stereo-measured cell (the fill limit's distance), the more the height is
+          // the normals' integral alone, whose error grows with the path and which cannot see a step
+          // behind an unseen wall: halved every kFillHalvingPx cells, so the calibration tells a short
+          // bridge from a deep pit's floor.
+          const float far = dist ? std::exp2(-dist[c] / kFillHalvingPx) : 1.0f;
+          co[c] = std::max(k, static_cast<float>(params.normalsOnlyConfidence) * shaped * far);
         }
       } else {
         std::copy(fh, fh + cols, ho);

@@ -1,5 +1,6 @@
 // The tile finisher's fill limit (tgv.fill_limit_px): the regulariser inpaints cells near measured ones,
-// and a cell farther than the limit from every measured cell stays unknown (NaN, confidence 0).
+// and a cell farther than the limit from every measured cell stays unknown (NaN, confidence 0). Its
+// confidence: the calibration, and the normals-only band falling with the distance to a measured cell.
 
 #include <gtest/gtest.h>
 
@@ -20,7 +21,8 @@ struct Cell {
 };
 
 // Runs the finisher over kRows rows and returns every output cell by (j, column).
-std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRaw = {}, std::vector<double> calP = {}) {
+std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRaw = {}, std::vector<double> calP = {},
+                                      bool photometric = false) {
   ici::FinisherSetup setup;
   setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
   setup.grid.pitchMm = 0.02;
@@ -29,7 +31,7 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRa
   setup.params.tgv.iterations = 30;
   setup.params.tgv.tileSize = 64;
   setup.params.tgv.halo = 16;
-  setup.params.photometric.enabled = false;
+  setup.params.photometric.enabled = photometric;
   setup.params.fillLimitPx = fillLimitPx;
   setup.params.fusion.calibrationRaw = std::move(calRaw);
   setup.params.fusion.calibrationProbability = std::move(calP);
@@ -120,4 +122,29 @@ TEST(TileFinisherCalibration, MapsTheRawConfidenceThroughItsKnots) {
     }
   }
   EXPECT_GT(measured, kRows * kMeasuredCols / 2);
+}
+
+namespace {
+
+// The raw confidence of a cell only the normals shaped, by its distance to the measured columns (the
+// middle row; photometric stereo on, the calibration off).
+std::vector<float> normalsOnlyConfidence() {
+  const auto out = finish(16, {}, {}, true);
+  std::vector<float> conf;
+  for (int c = kMeasuredCols; c < kWidth; ++c) conf.push_back(out[kRows / 2][static_cast<size_t>(c)].conf);
+  return conf;
+}
+
+} // namespace
+
+// A normals-only cell's confidence falls with its distance to the nearest stereo-measured cell (halved
+// every 4 cells), so that the calibration can tell a short bridge from a long one; past the fill limit
+// nothing is reported.
+TEST(TileFinisherNormalsOnly, ConfidenceFallsWithTheDistanceToAMeasuredCell) {
+  const auto conf = normalsOnlyConfidence(); // conf[d - 1]: d cells from the last measured column
+  ASSERT_GT(conf[0], 0.0f) << "the normals shaped the first unmeasured column";
+  ASSERT_LT(conf[0], 1e-6f) << "in the band below every stereo confidence";
+  for (int d = 2; d <= 16; ++d) EXPECT_LE(conf[d - 1], conf[d - 2] * 1.0001f) << "distance " << d;
+  EXPECT_NEAR(conf[8] / conf[0], std::exp2(-8.0f / 4.0f), 0.05f) << "9 cells against 1";
+  EXPECT_EQ(conf[16], 0.0f) << "17 cells away, past the fill limit";
 }
