@@ -72,7 +72,7 @@ target_link_libraries(ici_fuzz_dds_types PUBLIC CycloneDDS::ddsc)
 
 add_executable(fuzz_sub fuzz_sub.cpp ${_src}/tools/sub/sample_handler.cpp ${_src}/tools/sub/scan_assembler.cpp
   ${_src}/drivers/dds/sample_check.cpp ${_src}/drivers/dds/cdr_sample.cpp ${_src}/core/io/result_io.cpp
-  ${_src}/core/io/file_batch.cpp ${_src}/core/io/tile_dirs.cpp ${_src}/core/io/scan_io.cpp ${_src}/core/result_assembler.cpp
-  ${_src}/core/io/preview.cpp ${_src}/core/verdict.cpp ${_src}/tools/web/live_view.cpp ${_src}/tools/web/metrics.cpp)
+  ${_src}/core/io/file_batch.cpp ${_src}/core/io/tile_dirs.cpp ${_src}/core/io/scan_io.cpp
+  ${_src}/core/result_assembler.cpp ${_src}/core/io/preview.cpp ${_src}/core/verdict.cpp ${_src}/tools/web/live_view.cpp ${_src}/tools/web/metrics.cpp)
 target_link_libraries(fuzz_sub PRIVATE ici_fuzz_flags ici_fuzz_dds_types yaml-cpp spdlog::spdlog Eigen3::Eigen
                       opencv_core opencv_imgproc opencv_imgcodecs ZLIB::ZLIB)

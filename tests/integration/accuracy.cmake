@@ -5,8 +5,9 @@ set(_acc_dir ${CMAKE_CURRENT_LIST_DIR})
 set(_acc_work ${CMAKE_BINARY_DIR}/accuracy)
 # Honest confidence: the bad-pixel rate among confident pixels is at most half that among doubtful ones
 # (vacuous when the calibrated confidence leaves under 100 cells between 0.1 and 0.5, where one cell is
-# 1 % or more: ei-steps has 1 such cell once the normals-only band is calibrated; or when under 1 in
-# 10 000 confident cells is bad: photo-pyramid with the normal term has 1 of 30 000), and the confidence is a probability: expected calibration error at most 0.15 (issue 23).
+# 1 % or more: ei-steps has 3 such cells once the normals-only band is calibrated; or when under 1 in
+# 10 000 confident cells is bad: photo-pyramid with the normal term has 1 of 30 000), and the confidence
+# is a probability: expected calibration error at most 0.15 (issue 23).
 set(_honest "ours.high_conf_bad_pct < 0.01 or ours.mid_conf_bad_pct is None or ours.mid_conf_pixels < 100 or ours.high_conf_bad_pct <= 0.5 * ours.mid_conf_bad_pct")
 set(_calibrated "ours.ece <= 0.15")
 
