@@ -69,7 +69,7 @@ public:
   // NaN without a gap tolerance.
   [[nodiscard]] double tgvGapMedian() const;
   // Cells published with a height where nothing measured one but the normal term shaped it (the guide
-  // was on there); such a cell's confidence is 0 like any other unmeasured cell's.
+  // was on there); such a cell's raw confidence is the normals-only band (tgv.normals_only_confidence).
   [[nodiscard]] int64_t normalsOnlyCells() const { return normalsOnly_; }
   // Weak matches and occlusion fills whose data the normals' outlier test removed (core/normal_guide.h).
   [[nodiscard]] int64_t normalOutliers() const { return outliers_; }
