@@ -9,6 +9,24 @@ namespace ici {
 
 namespace {
 constexpr float kMinNz = 0.5f;
+
+// Whether at least half (and at least 4) of the 8 neighbours of (r, c) that have a height, a weight and a
+// slope predict f(r, c) within threshold, the slopes integrated as in the full test.
+bool locallyAgreed(const cv::Mat &f, const cv::Mat &w, const cv::Mat &sx, const cv::Mat &sy, int r, int c,
+                   float threshold) {
+  const float fi = f.ptr<float>(r)[c], sxi = sx.ptr<float>(r)[c], syi = sy.ptr<float>(r)[c];
+  int n = 0, agree = 0;
+  for (int rr = std::max(r - 1, 0); rr <= std::min(r + 1, f.rows - 1); ++rr) {
+    const float *fj = f.ptr<float>(rr), *wj = w.ptr<float>(rr), *xj = sx.ptr<float>(rr), *yj = sy.ptr<float>(rr);
+    for (int cc = std::max(c - 1, 0); cc <= std::min(c + 1, f.cols - 1); ++cc) {
+      if ((rr == r && cc == c) || !std::isfinite(fj[cc]) || !(wj[cc] > 0.0f) || !std::isfinite(xj[cc])) continue;
+      const float pred = fj[cc] + 0.5f * ((c - cc) * (sxi + xj[cc]) + (r - rr) * (syi + yj[cc]));
+      ++n;
+      agree += std::abs(fi - pred) <= threshold;
+    }
+  }
+  return n >= 4 && 2 * agree >= n;
+}
 } // namespace
 
 void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scaleX, float scaleY, cv::Mat &sx,
@@ -46,6 +64,7 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
       const bool fill = kr && kr[c];
       const float sxi = sx.ptr<float>(r)[c], syi = sy.ptr<float>(r)[c];
       if (!std::isfinite(sxi)) continue;
+      if (wr[c] >= test.screenAbove && locallyAgreed(f, w, sx, sy, r, c, test.threshold)) continue;
       scratch.clear();
       double total = 0;
       for (int rr = r - rad; rr <= r + rad; rr += step) {

@@ -21,11 +21,16 @@ struct OutlierTest {
   int radius = 16;          // cells on each side searched for neighbours
   float threshold = 0.5f;   // height units: a cell off the neighbours' normal-consistent height by more loses its data
   float maxWeight = 0.3f;   // only cells with a data weight below this are tested (strong matches stand)
+  // Cells with a weight at or above this are tested only when their 8 neighbours do not already agree with
+  // them (fewer than half of those with a height and a slope predict it within threshold): a lone strong
+  // spike is tested, the interior of a well-measured surface costs 8 reads a cell, not the whole lattice.
+  float screenAbove = std::numeric_limits<float>::infinity();
   float minSupport = 0.15f; // weighted fraction of neighbours agreeing within threshold below which a cell is rejected
   float consensus = 0.75f;  // a fill is rejected when this fraction of its measured neighbours agree on another height
 };
 
-// Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight, each finite
+// Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight (and, at or above
+// test.screenAbove, neighbours that disagree with it), each finite
 // neighbour j within the radius that has a slope predicts f_j + the slopes integrated from j to the
 // cell (trapezoid along the straight line); the w-weighted median of those predictions is the height the
 // normals' shape and the neighbours agree on. A cell farther than test.threshold from it gets w = 0.

@@ -17,6 +17,9 @@ namespace {
 constexpr int kFillRadius = 12; // cells the occlusion fill searches on each side
 // A normals-only cell's raw confidence halves every this many cells from the nearest stereo-measured one.
 constexpr float kFillHalvingPx = 4.0f;
+// Raw confidence at and above which the outlier test first asks a cell's 8 neighbours (OutlierTest::
+// screenAbove); below it every cell is tested in full, as when the test stopped there.
+constexpr float kOutlierScreenAbove = 0.3f;
 
 // Cells no view measured beside a height discontinuity are, almost always, the farther surface hidden
 // by the nearer one, or cells whose windows straddled the edge. TGV alone would bridge such a hole with a
@@ -240,6 +243,13 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
         OutlierTest test;
         test.radius = params.normalOutlierRadiusPx;
         test.threshold = static_cast<float>(jump);
+        // Every measured cell is tested, whatever its confidence: on a smooth photographic area one light's
+        // lone wrong match can reach raw 0.3–0.6 (no other sample there disagrees with it), and TGV's
+        // quadratic data term keeps it as a spike of 1–2 mm. Its own side of a true step supports a
+        // strong match beside a wall, so those stand (docs/reconstruction.md, "Outliers"). Above the old
+        // bound, only cells their 8 neighbours disagree with are tested in full (the rest stand anyway).
+        test.maxWeight = std::numeric_limits<float>::infinity();
+        test.screenAbove = kOutlierScreenAbove;
         outliers_ += rejectOutliers(f_, w_, filled_, slopeX_, slopeY_, test, cv::Range(coreOff, coreOff + coreRows),
                                     outlierScratch_);
       }
@@ -264,10 +274,12 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
     t.grid = grid.gridOf(a, coreRows, x, cols);
     t.height.create(coreRows, cols, CV_32F);
     t.confidence.create(coreRows, cols, CV_32F);
-    cv::Mat texF(coreRows, cols, CV_32F);
+    cv::Mat &texF = tileTexMean_;
+    texF.create(coreRows, cols, CV_32F);
     t.lightHeight.resize(static_cast<size_t>(lights_));
     t.lightConf.resize(static_cast<size_t>(lights_));
-    std::vector<cv::Mat> textures(static_cast<size_t>(lights_));
+    std::vector<cv::Mat> &textures = tileTex_;
+    textures.resize(static_cast<size_t>(lights_));
     for (int s = 0; s < lights_; ++s) {
       const auto si = static_cast<size_t>(s);
       gather(lightH_[si].colRange(x, x + cols), a, b, t.lightHeight[si], flip);

@@ -108,6 +108,8 @@ private:
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;
   cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)
+  std::vector<cv::Mat> tileTex_;  // one tile's texture per light, and their mean (reused tile to tile)
+  cv::Mat tileTexMean_;
   Tile tile_;
 };
 

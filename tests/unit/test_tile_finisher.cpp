@@ -21,8 +21,11 @@ struct Cell {
 };
 
 // Runs the finisher over kRows rows and returns every output cell by (j, column).
+// spikeMm > 0: one measured cell (kSpikeJ, kSpikeC) reads that much higher, at confidence kSpikeConf.
+constexpr int kSpikeJ = kRows / 2, kSpikeC = 20;
+constexpr float kSpikeConf = 0.6f;
 std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRaw = {}, std::vector<double> calP = {},
-                                      bool photometric = false) {
+                                      bool photometric = false, float spikeMm = 0.0f) {
   ici::FinisherSetup setup;
   setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
   setup.grid.pitchMm = 0.02;
@@ -55,12 +58,14 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRa
     row.j = j;
     for (int c = 0; c < kWidth; ++c) {
       const bool measured = c < kMeasuredCols;
-      const float h = measured ? 0.1f + 0.001f * static_cast<float>(c) : NAN;
+      const bool spike = spikeMm > 0.0f && j == kSpikeJ && c == kSpikeC;
+      const float h = measured ? 0.1f + 0.001f * static_cast<float>(c) + (spike ? spikeMm : 0.0f) : NAN;
+      const float k = spike ? kSpikeConf : measured ? 0.8f : 0.0f;
       row.height.at<float>(0, c) = h;
-      row.conf.at<float>(0, c) = measured ? 0.8f : 0.0f;
+      row.conf.at<float>(0, c) = k;
       for (int s = 0; s < lights; ++s) {
         row.lightHeight[static_cast<size_t>(s)].at<float>(0, c) = h;
-        row.lightConf[static_cast<size_t>(s)].at<float>(0, c) = measured ? 0.8f : 0.0f;
+        row.lightConf[static_cast<size_t>(s)].at<float>(0, c) = k;
         row.lightTex[static_cast<size_t>(s)].at<float>(0, c) = 0.5f;
       }
     }
@@ -147,4 +152,17 @@ TEST(TileFinisherNormalsOnly, ConfidenceFallsWithTheDistanceToAMeasuredCell) {
   for (int d = 2; d <= 16; ++d) EXPECT_LE(conf[d - 1], conf[d - 2] * 1.0001f) << "distance " << d;
   EXPECT_NEAR(conf[8] / conf[0], std::exp2(-8.0f / 4.0f), 0.05f) << "9 cells against 1";
   EXPECT_EQ(conf[16], 0.0f) << "17 cells away, past the fill limit";
+}
+
+// A lone wrong match loses its data to the outlier test even when its confidence is high (a smooth
+// photographic area: one light's match, no other sample there to disagree), so TGV does not keep it as a
+// spike; its neighbours' height is what the cell reports.
+TEST(TileFinisherOutliers, ALoneStrongWrongMatchIsOverruledByItsNeighbours) {
+  constexpr float kSpikeMm = 1.5f;
+  const auto out = finish(16, {}, {}, true, kSpikeMm);
+  const float expect = 0.1f + 0.001f * static_cast<float>(kSpikeC);
+  const Cell &k = out[kSpikeJ][kSpikeC];
+  EXPECT_NEAR(k.height, expect, 0.02f) << "the spike of " << kSpikeMm << " mm at confidence " << kSpikeConf << " stood";
+  const Cell &n = out[kSpikeJ][kSpikeC + 3];
+  EXPECT_NEAR(n.height, expect + 0.003f, 0.02f) << "a neighbour took the spike";
 }
