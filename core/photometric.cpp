@@ -1,5 +1,7 @@
 #include "core/photometric.h"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 
 #include <Eigen/Dense>
@@ -22,7 +24,8 @@ void photometricStereo(const std::vector<cv::Mat> &textures, const std::vector<L
   if (textures.empty()) return;
   const int rows = textures[0].rows;
   const int cols = textures[0].cols;
-  const int nl = static_cast<int>(std::min(textures.size(), lights.size()));
+  // A scan has at most kMaxLights lights (core/scan.h); more textures than that are not used.
+  const int nl = static_cast<int>(std::min({textures.size(), lights.size(), static_cast<size_t>(kMaxLights)}));
   out.albedo.create(rows, cols, CV_32F);
   out.normals.create(rows, cols, CV_32FC3);
   out.reliability.create(rows, cols, CV_32F);
@@ -30,7 +33,7 @@ void photometricStereo(const std::vector<cv::Mat> &textures, const std::vector<L
   out.normals.setTo(cv::Scalar(NAN, NAN, NAN));
   out.reliability.setTo(cv::Scalar(0));
   if (nl < 3) return;
-  std::vector<Eigen::Vector3d> dir(static_cast<size_t>(nl));
+  std::array<Eigen::Vector3d, kMaxLights> dir; // on the stack: called once per grid row, nothing allocated
   for (int s = 0; s < nl; ++s) {
     const auto &d = lights[static_cast<size_t>(s)].direction;
     dir[static_cast<size_t>(s)] = Eigen::Vector3d(d[0], d[1], d[2]).normalized();

@@ -12,6 +12,9 @@
 
 namespace ici {
 
+// The most lights a scan may have (scan.yaml's lights; scan_io refuses more).
+inline constexpr int kMaxLights = 8;
+
 struct Light {
   std::string name;
   std::array<double, 3> direction{0.0, 0.0, 1.0}; // unit vector surface → light, object axes (X, Y, up)

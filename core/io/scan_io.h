@@ -26,7 +26,6 @@ public:
 
 // Hard bounds applied before any allocation so a hostile file cannot make us allocate absurd amounts.
 inline constexpr int kMaxSensorSide = 16384;
-inline constexpr int kMaxLights = 8;
 inline constexpr size_t kMaxFrames = 10'000'000;               // rows of frames.csv
 inline constexpr uintmax_t kMaxScanYamlBytes = 1u << 20;       // scan.yaml, extension blocks included
 inline constexpr uintmax_t kMaxFramesCsvBytes = 1024ull << 20; // frames.csv

@@ -17,7 +17,7 @@ namespace ici {
 
 class MatcherStage final : public StageHandler {
 public:
-  static constexpr int kMaxLights = 8; // light rings (the most lights a scan may have)
+  static constexpr int kMaxLights = ici::kMaxLights; // light rings (the most lights a scan may have)
 
   // forks: every matcher's ForkJoin (this one's own jobs, and the one it helps when lent).
   MatcherStage(int worker, const StageRuntime &rt, const DaemonConfig &config, SlotPool<FrameSlot> &frames,
