@@ -27,7 +27,10 @@ geometry:                     # the optics and lights the camera looks through (
 
 transport:
   source: nominal
-  speed_mm_s: 1.1             # 0.044 mm (2 px) per frame at 25 frames/s
+  # 0.022 mm (1 px) per frame at 25 frames/s toward -v: the way the fake's pattern, (x + y + frame id)
+  # mod 255, moves, so that matching finds heights (about 40 % of the grid); a transport the pattern does
+  # not follow can leave a scan with no height at all, which fails it (fault reconstruction).
+  speed_mm_s: -0.55
 
 recon:
   match:

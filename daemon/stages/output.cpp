@@ -38,10 +38,20 @@ void OutputStage::onEnd(ScanContext &scan, bool aborted) {
                          dropped, acquired + dropped, config_.scan.maxDroppedFraction));
   }
   if (!aborted && !scan.failed() && scan.rows.load() == 0) {
+    // Enough frames for a pair of the smallest baseline in every light, and still no height: the scene or
+    // the transport, not the scan's length.
+    const uint64_t frames = scan.framesAcquired.load();
+    const int baseline = scan.setup.geometry.baselines.front();
+    const auto pairFrames = static_cast<uint64_t>(baseline) * static_cast<uint64_t>(scan.setup.plan.sequence.period());
     rt_.fail(scan, FaultCode::Reconstruction,
-             fmt::format("no height was measured: {} frames are too few for the smallest baseline ({} "
-                         "frames of one light apart)",
-                         scan.framesAcquired.load(), scan.setup.geometry.baselines.front()));
+             frames > pairFrames
+                 ? fmt::format("no height was measured in {} frames: no match passed its checks (is there texture "
+                               "under the camera, and does the transport agree with the images? the transport "
+                               "check logs what it measured)",
+                               frames)
+                 : fmt::format("no height was measured: {} frames are too few for the smallest baseline ({} "
+                               "frames of one light apart)",
+                               frames, baseline));
   }
   try {
     output_.finish(scan, aborted, stages_(), tileLatency_);

@@ -54,10 +54,9 @@ fake_gv() { # fake_gv [LOSS_PER_THOUSAND]: starts the fake camera, its pid in $f
   arv-fake-gv-camera-0.8 -i 127.0.0.1 ${1:+-r "$1"} >>fake.log 2>&1 &
   fake=$!; pids+=($fake)
 }
-# The fake's pattern, (x + y + frame id) mod 255, moves 1 px a frame toward −v (0.022 mm at 25 frames/s):
-# a transport that follows it gives heights on 40 % of the grid, where the example's +1.1 mm/s left 0.5 %
-# and, in some scans, none at all (a reconstruction fault the camera cases are not about).
-gv=(--set transport.speed_mm_s=-0.55 --set output.dir="$dir/out" --set scan.max_frames=48 --set camera.aravis.roi.width=256 --set camera.aravis.roi.height=256
+# The example's transport (-0.55 mm/s) follows the fake's pattern, so every scan measures heights: with
+# +1.1 mm/s some measured none and failed (a reconstruction fault the camera cases are not about).
+gv=(--set output.dir="$dir/out" --set scan.max_frames=48 --set camera.aravis.roi.width=256 --set camera.aravis.roi.height=256
     --set scan.frame_timeout_s=2 --set scan.reconnect_interval_s=0.5)
 midscan() { # waits until the running scan has 8 frames
   local n
