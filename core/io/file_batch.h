@@ -27,10 +27,6 @@ public:
   void add(const std::filesystem::path &path, std::string_view bytes);
   // A raster, encoded as writeImageAtomic does (encodeImage).
   void addImage(const std::filesystem::path &path, const cv::Mat &image);
-  // Rasters, as addImage one after another would add them, but encoded and written on every core of
-  // OpenCV's pool (the call itself is still the batch's one thread). The error thrown is the first
-  // raster's in order; the files of the others stay in the batch (removed unless committed).
-  void addImages(const std::vector<std::pair<std::filesystem::path, cv::Mat>> &images);
   void commit();
 
 private:
@@ -38,9 +34,6 @@ private:
     std::filesystem::path tmp, path;
     int fd = -1;
   };
-  // Writes bytes under path's temporary name and starts the writeback; on failure it removes its own
-  // file and throws, leaving `p` empty (fd −1).
-  static void writeTemp(Pending &p, const std::filesystem::path &path, std::string_view bytes);
   void discard() noexcept;
   std::vector<Pending> pending_;
 };

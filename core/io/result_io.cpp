@@ -4,8 +4,6 @@
 #include <optional>
 #include <set>
 #include <sstream>
-#include <utility>
-#include <vector>
 
 #include "core/io/file_batch.h"
 #include "core/io/io_util.h"
@@ -133,12 +131,11 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
   std::filesystem::remove(out / "result.yaml");
   // The rasters are made durable together (one round of fsyncs), each before it gets its final name.
   FileBatch rasters;
-  std::vector<std::pair<std::filesystem::path, cv::Mat>> images; // encoded together, on every core
   auto writeOrRemove = [&](const std::filesystem::path &p, const cv::Mat &m) {
     if (m.empty())
       std::filesystem::remove(p);
     else
-      images.emplace_back(p, m);
+      rasters.addImage(p, m);
   };
   writeOrRemove(out / "height.tiff", result.height);
   writeOrRemove(out / "confidence.tiff", result.confidence);
@@ -160,10 +157,9 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
   if (!result.lights.empty())
     std::filesystem::create_directories(lightsDir);
   for (const auto &l : result.lights) {
-    images.emplace_back(lightsDir / ("height_" + l.name + ".tiff"), l.height);
-    images.emplace_back(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
+    rasters.addImage(lightsDir / ("height_" + l.name + ".tiff"), l.height);
+    rasters.addImage(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
   }
-  rasters.addImages(images);
   rasters.commit();
   // The preview is drawn from what was just written; a result without a height (a failed scan) has none.
   if (result.height.empty() || g.width == 0 || g.height == 0)

@@ -1,16 +1,11 @@
 // core/io/file_batch.h: files appear under their final names only at commit(), with the bytes added; a
-// batch dropped before commit() leaves neither the files nor its temporaries; a failed write names the file;
-// rasters added together (encoded in parallel) are the bytes addImage writes, and the first failing one in
-// order is the error.
+// batch dropped before commit() leaves neither the files nor its temporaries; a failed write names the file.
 
 #include <gtest/gtest.h>
 
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
-#include <string>
-#include <utility>
-#include <vector>
 
 #include "core/io/file_batch.h"
 #include "core/io/scan_io.h"
@@ -73,42 +68,6 @@ TEST(FileBatch, MissingDirectoryNamesTheFile) {
   } catch (const std::runtime_error &e) {
     EXPECT_NE(std::string(e.what()).find("no_such_dir"), std::string::npos) << e.what();
   }
-}
-
-TEST(FileBatch, RastersAddedTogetherAreTheBytesOfEachAndTheFirstFailureIsReported) {
-  ici::test::TempDir tmp("ici_file_batch");
-  std::vector<std::pair<fs::path, cv::Mat>> images;
-  for (int i = 0; i < 9; ++i) {
-    cv::Mat raster(40 + i, 30, i % 3 == 2 ? CV_32FC3 : CV_32FC1);
-    cv::randu(raster, -1.0, 1.0);
-    images.emplace_back(tmp.path() / ("r" + std::to_string(i) + ".tiff"), raster);
-  }
-  {
-    ici::FileBatch batch;
-    batch.addImages(images);
-    batch.commit();
-  }
-  for (const auto &[path, raster] : images) {
-    EXPECT_EQ(slurp(path), std::string(ici::encodeImage(path, raster))) << path;
-  }
-  EXPECT_EQ(entries(tmp.path()), images.size()) << "no temporary left";
-
-  // Two bad rasters (8-bit into TIFF, an empty one): the first in order is reported; nothing is left.
-  ici::test::TempDir bad("ici_file_batch");
-  std::vector<std::pair<fs::path, cv::Mat>> mixed;
-  for (int i = 0; i < 6; ++i) mixed.emplace_back(bad.path() / ("m" + std::to_string(i) + ".tiff"), images[0].second);
-  mixed[2].second = cv::Mat(5, 5, CV_8UC1, cv::Scalar(1));
-  mixed[4].second = cv::Mat();
-  {
-    ici::FileBatch batch;
-    try {
-      batch.addImages(mixed);
-      FAIL() << "expected an error";
-    } catch (const std::invalid_argument &e) {
-      EXPECT_NE(std::string(e.what()).find("m2.tiff"), std::string::npos) << e.what();
-    }
-  }
-  EXPECT_EQ(entries(bad.path()), 0u) << "the good rasters' temporaries are removed with the batch";
 }
 
 } // namespace
