@@ -4,6 +4,10 @@
 // lose their data weight, and the slopes become TGV's gradient guide (TgvGuide) where stereo is weak.
 // Stateless functions on planes of one region; reentrant. Used by the TileFinisher.
 
+#include <limits>
+#include <utility>
+#include <vector>
+
 #include <opencv2/core.hpp>
 
 #include "core/tgv.h"

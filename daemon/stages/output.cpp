@@ -38,8 +38,8 @@ void OutputStage::onEnd(ScanContext &scan, bool aborted) {
                          dropped, acquired + dropped, config_.scan.maxDroppedFraction));
   }
   if (!aborted && !scan.failed() && scan.rows.load() == 0) {
-    // Enough frames for a pair of the smallest baseline in every light, and still no height: the scene or
-    // the transport, not the scan's length.
+    // More frames than a period of the light sequence per frame of the smallest baseline, so that pairs
+    // were matched, and still no height: the scene or the transport, not the scan's length.
     const uint64_t frames = scan.framesAcquired.load();
     const int baseline = scan.setup.geometry.baselines.front();
     const auto pairFrames = static_cast<uint64_t>(baseline) * static_cast<uint64_t>(scan.setup.plan.sequence.period());

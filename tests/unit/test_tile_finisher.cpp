@@ -1,6 +1,7 @@
 // The tile finisher's fill limit (tgv.fill_limit_px): the regulariser inpaints cells near measured ones,
 // and a cell farther than the limit from every measured cell stays unknown (NaN, confidence 0). Its
-// confidence: the calibration, and the normals-only band falling with the distance to a measured cell.
+// confidence: the calibration, and the normals-only band falling with the distance to a measured cell. A
+// lone strong wrong match does not survive the outlier test.
 
 #include <gtest/gtest.h>
 
