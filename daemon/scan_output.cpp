@@ -1,8 +1,12 @@
 #include "daemon/scan_output.h"
 
 #include <algorithm>
+#include <charconv>
 #include <chrono>
+#include <cmath>
 #include <ctime>
+#include <optional>
+#include <string_view>
 
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
@@ -19,6 +23,37 @@
 namespace ici {
 
 namespace {
+
+// A summary value (core/result.h keeps them as text) as a JSON number when the whole text is one.
+std::optional<double> summaryNumber(std::string_view v) {
+  while (!v.empty() && v.front() == ' ') v.remove_prefix(1);
+  while (!v.empty() && v.back() == ' ') v.remove_suffix(1);
+  if (v.empty()) return std::nullopt;
+  const std::string text(v);
+  char *end = nullptr;
+  const double d = std::strtod(text.c_str(), &end);
+  if (end != text.c_str() + text.size() || !std::isfinite(d)) return std::nullopt;
+  return d;
+}
+
+// "[1, 2, 4, 8]" as the JSON array [1,2,4,8] when every item is a number, so that a reader gets a list
+// (issue 23: lists are lists), as result.yaml writes it; anything else stays a string.
+std::optional<std::string> summaryNumberList(std::string_view v) {
+  if (v.size() < 2 || v.front() != '[' || v.back() != ']') return std::nullopt;
+  std::string_view rest = v.substr(1, v.size() - 2);
+  std::string out = "[";
+  for (bool first = true; !rest.empty(); first = false) {
+    const size_t comma = rest.find(',');
+    const auto d = summaryNumber(rest.substr(0, comma));
+    if (!d) return std::nullopt;
+    char buf[32];
+    const auto r = std::to_chars(buf, buf + sizeof buf, *d);
+    if (!first) out += ',';
+    out.append(buf, r.ptr);
+    rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
+  }
+  return out + "]";
+}
 
 std::string isoUtc(int64_t realNs) {
   const std::time_t secs = static_cast<std::time_t>(realNs / 1'000'000'000);
@@ -248,10 +283,10 @@ void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vecto
       .add("encoder_origin_mm", scan.encoderOriginMm.load());
   json::ObjectBuilder summary;
   for (const auto &[k, v] : result.summary) {
-    char *end = nullptr;
-    const double d = std::strtod(v.c_str(), &end);
-    if (end && *end == '\0' && !v.empty())
-      summary.add(k, d);
+    if (const auto d = summaryNumber(v))
+      summary.add(k, *d);
+    else if (const auto list = summaryNumberList(v))
+      summary.addRaw(k, *list);
     else
       summary.add(k, v);
   }
