@@ -1,6 +1,7 @@
 #include "core/tile_finisher.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 
@@ -256,10 +257,34 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }
     solved_.create(coreRows, width_, CV_32F);
-    for (int x = 0; x < width_; x += tileSide_) {
-      const cv::Rect core(x, coreOff, std::min(tileSide_, width_ - x), coreRows);
-      cv::Mat dst = solved_(cv::Rect(x, 0, core.width, coreRows));
-      const TgvStats st = tgv_->solveTile(f_, w_, guided ? guide_ : TgvGuide{}, core, params.tgv, dst);
+    // The tiles of the row are independent solves of the same planes, each into its own columns of
+    // solved_: this thread and, through the fork, a helper take the next unsolved tile until none is left.
+    // Their stats are summed in tile order afterwards, and a solver keeps no state from one tile to the
+    // next, so nothing depends on who solved what.
+    const int tiles = (width_ + tileSide_ - 1) / tileSide_;
+    tileStats_.assign(static_cast<size_t>(tiles), TgvStats{});
+    const TgvGuide &guide = guided ? guide_ : TgvGuide{};
+    std::atomic<int> next{0};
+    const auto solveTiles = [&](TgvBackend &solver) {
+      int solvedHere = 0;
+      for (int k = next.fetch_add(1, std::memory_order_relaxed); k < tiles;
+           k = next.fetch_add(1, std::memory_order_relaxed), ++solvedHere) {
+        const int x = k * tileSide_;
+        const cv::Rect core(x, coreOff, std::min(tileSide_, width_ - x), coreRows);
+        cv::Mat dst = solved_(cv::Rect(x, 0, core.width, coreRows));
+        tileStats_[static_cast<size_t>(k)] = solver.solveTile(f_, w_, guide, core, params.tgv, dst);
+      }
+      return solvedHere;
+    };
+    if (fork_ && tiles > 1) {
+      if (!tgvHelper_) tgvHelper_ = makeTgvBackend("cpu");
+      int byHelper = 0;
+      fork_->run([&] { solveTiles(*tgv_); }, [&] { byHelper = solveTiles(*tgvHelper_); });
+      helped_ += byHelper; // 0 when this thread ran the posted job itself, after its own
+    } else {
+      solveTiles(*tgv_);
+    }
+    for (const TgvStats &st : tileStats_) {
       tgvIterations_ += st.iterations;
       ++tgvSolves_;
       if (params.tgv.tolerance > 0.0f && st.iterations > 0) tgvGaps_.push_back(st.gap);

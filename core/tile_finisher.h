@@ -5,7 +5,9 @@
 // photometric normals' term and outlier test, core/normal_guide.h), lowers the confidence where TGV
 // moved the height, computes texture and normals (once per row), and hands the tiles on. A tile's
 // content depends only on rows within its reach, so the daemon's streaming tiles equal ici-recon's.
-// Thread-bound: owned by the TGV+tile stage.
+// Thread-bound: owned by the TGV+tile stage. With a ForkJoin (setForkJoin) a tile row's TGV solves are
+// shared with a helper thread that has nothing else to do (the daemon's matchers once their frames are
+// matched), tile by tile; the results are the same bits either way.
 
 #include <cstdint>
 #include <functional>
@@ -16,6 +18,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/fork_join.h"
 #include "core/function_ref.h"
 #include "core/integrator.h"
 #include "core/photometric.h"
@@ -77,6 +80,13 @@ public:
   // Rows after a tile row's last row that must be final before it can be solved.
   [[nodiscard]] int lookaheadRows() const { return reach_; }
 
+  // Shares each tile row's TGV solves through `fork` (a helper thread that claims the posted job solves
+  // tiles beside this one), or solves all on the calling thread (nullptr, the default). The ForkJoin must
+  // outlive its use here.
+  void setForkJoin(ForkJoin *fork) { fork_ = fork; }
+  // Tiles whose TGV a helper thread solved.
+  [[nodiscard]] int64_t tilesSolvedByHelper() const { return helped_; }
+
 private:
   void solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Sink &sink);
 
@@ -95,6 +105,10 @@ private:
   int64_t tgvSolves_ = 0, tgvIterations_ = 0;
   std::vector<float> tgvGaps_;
   std::unique_ptr<TgvBackend> tgv_ = makeTgvBackend("cpu");
+  std::unique_ptr<TgvBackend> tgvHelper_; // the helper's solver (made with the first shared tile row)
+  ForkJoin *fork_ = nullptr;
+  std::vector<TgvStats> tileStats_; // one tile row's solves, in tile order
+  int64_t helped_ = 0;
   // Photometric normals per band row (computed once per row as it arrives) and their reliability.
   bool normals_ = false;
   cv::Mat normalsBand_, normalRelBand_; // CV_32FC3, CV_32F

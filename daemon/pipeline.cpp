@@ -71,6 +71,8 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
     matcherForks_.back()->setDoorbell(&runtime_.itemsBell());
     estimatePools_.back()->setDoorbell(&runtime_.roomBell());
   }
+  // Idle matchers sleep on items: posted TGV tiles must wake them.
+  tgvFork_.setDoorbell(&runtime_.itemsBell());
   framePool_.setDoorbell(&runtime_.roomBell());
   rowPool_.setDoorbell(&runtime_.roomBell());
   tilePool_.setDoorbell(&runtime_.roomBell());
@@ -88,7 +90,7 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
   for (int k = 0; k < workers; ++k) {
     const auto ku = static_cast<size_t>(k);
     matchers_.push_back(std::make_unique<MatcherStage>(k, runtime_, config_, framePool_, *estimatePools_[ku],
-                                                       *estimateRings_[ku], matcherForks_, *matcherStats_[ku]));
+                                                       *estimateRings_[ku], matcherForks_, tgvFork_, *matcherStats_[ku]));
     StageWiring w{{}, {estimateRings_[ku].get()}, matcherStats_[ku].get(), false};
     for (const int l : matchers_.back()->lightsOf()) w.inputs.push_back(lightRings_[static_cast<size_t>(l)].get());
     runners_.push_back({matchers_.back().get(), w});
@@ -98,7 +100,7 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
   StageWiring integrateWiring{{}, {&rowsRing_}, &integrateStats_, false};
   for (auto &r : estimateRings_) integrateWiring.inputs.push_back(r.get());
   runners_.push_back({integrate_.get(), integrateWiring});
-  tgv_ = std::make_unique<TgvStage>(runtime_, config_, rowPool_, tilePool_, tilesRing_, tgvStats_);
+  tgv_ = std::make_unique<TgvStage>(runtime_, config_, rowPool_, tilePool_, tilesRing_, tgvFork_, tgvStats_);
   runners_.push_back({tgv_.get(), {{&rowsRing_}, {&tilesRing_}, &tgvStats_, false}});
   SpscRing<Msg> *publishRing = publisher_ ? &publishRing_ : nullptr;
   output_ =

@@ -150,6 +150,7 @@ private:
       outputStats_{"output"}, recordStats_{"recorder"}, publishStats_{"publish"};
   std::vector<std::unique_ptr<StageStats>> matcherStats_;
   std::vector<std::unique_ptr<ForkJoin>> matcherForks_; // matcher k's jobs for a lent matcher (k + S)
+  ForkJoin tgvFork_; // the TGV stage's tiles for a matcher with nothing to match (core/tile_finisher.h)
   std::unique_ptr<PublishTally> publishTally_;
 
   // The stages, each run by one thread.

@@ -280,7 +280,8 @@ void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vecto
       .add("record_dropped", static_cast<int64_t>(scan.recordDropped.load()))
       .add("light_mismatches", static_cast<int64_t>(scan.lightMismatches.load()))
       .add("encoder_fallback_frames", static_cast<int64_t>(scan.encoderFallbackFrames.load()))
-      .add("encoder_origin_mm", scan.encoderOriginMm.load());
+      .add("encoder_origin_mm", scan.encoderOriginMm.load())
+      .add("tgv_tiles_helped", static_cast<int64_t>(scan.tgvTilesHelped.load()));
   json::ObjectBuilder summary;
   for (const auto &[k, v] : result.summary) {
     if (const auto d = summaryNumber(v))

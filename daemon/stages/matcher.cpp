@@ -13,8 +13,9 @@ namespace ici {
 
 MatcherStage::MatcherStage(int worker, const StageRuntime &rt, const DaemonConfig &config, SlotPool<FrameSlot> &frames,
                            SlotPool<EstimateSlot> &pool, SpscRing<Msg> &out,
-                           const std::vector<std::unique_ptr<ForkJoin>> &forks, StageStats &stats)
-    : worker_(worker), rt_(rt), config_(config), frames_(frames), pool_(pool), out_(out), forks_(forks), stats_(stats),
+                           const std::vector<std::unique_ptr<ForkJoin>> &forks, ForkJoin &tgvFork, StageStats &stats)
+    : worker_(worker), rt_(rt), config_(config), frames_(frames), pool_(pool), out_(out), forks_(forks),
+      tgvFork_(tgvFork), stats_(stats),
       policy_(ringPolicy(config.pipeline.estimates)), stacks_(kMaxLights) {
   for (int l = worker; l < kMaxLights; l += config.pipeline.matchers) lightsOf_.push_back(l);
 }
@@ -27,9 +28,14 @@ void MatcherStage::onStart() {
   spdlog::debug("stage matcher{}: {}", worker_, applyThreadPlan(fmt::format("ici-match{}", worker_), plan));
 }
 
-bool MatcherStage::onIdle() { return lentTo_ >= 0 && forks_[static_cast<size_t>(lentTo_)]->serve(); }
+// The matcher this one is lent to first (its pairs hold frames back), then the TGV stage's tiles.
+bool MatcherStage::onIdle() {
+  return (lentTo_ >= 0 && forks_[static_cast<size_t>(lentTo_)]->serve()) || tgvFork_.serve();
+}
 
-bool MatcherStage::idleWorkPending() const { return lentTo_ >= 0 && forks_[static_cast<size_t>(lentTo_)]->posted(); }
+bool MatcherStage::idleWorkPending() const {
+  return (lentTo_ >= 0 && forks_[static_cast<size_t>(lentTo_)]->posted()) || tgvFork_.posted();
+}
 
 void MatcherStage::emit(int light, int64_t hostNs, int64_t exposureNs, FrameEstimate &e) {
   std::optional<PoolHandle> h = pool_.tryAcquire();

@@ -2,7 +2,8 @@
 // A matcher stage (DESIGN §4.2, §5): matcher k takes the lights s ≡ k (mod matchers), matches each frame
 // over its band (core/light_stack.h) and hands the band's estimates on. A scan with fewer lights S than
 // matchers lends the idle matcher k ≥ S to matcher k − S: it serves that matcher's reverse-direction jobs
-// (core/fork_join.h). Thread: ici-match<k>.
+// (core/fork_join.h). A matcher with no frame to match helps the TGV stage with its tiles (tgvFork).
+// Thread: ici-match<k>.
 
 #include <memory>
 #include <vector>
@@ -19,10 +20,11 @@ class MatcherStage final : public StageHandler {
 public:
   static constexpr int kMaxLights = ici::kMaxLights; // light rings (the most lights a scan may have)
 
-  // forks: every matcher's ForkJoin (this one's own jobs, and the one it helps when lent).
+  // forks: every matcher's ForkJoin (this one's own jobs, and the one it helps when lent); tgvFork: the TGV
+  // stage's, served whenever this matcher has nothing else to do.
   MatcherStage(int worker, const StageRuntime &rt, const DaemonConfig &config, SlotPool<FrameSlot> &frames,
                SlotPool<EstimateSlot> &pool, SpscRing<Msg> &out, const std::vector<std::unique_ptr<ForkJoin>> &forks,
-               StageStats &stats);
+               ForkJoin &tgvFork, StageStats &stats);
 
   // The light rings this worker reads, in the order of lightsOf().
   [[nodiscard]] const std::vector<int> &lightsOf() const { return lightsOf_; }
@@ -45,6 +47,7 @@ private:
   SlotPool<EstimateSlot> &pool_;
   SpscRing<Msg> &out_;
   const std::vector<std::unique_ptr<ForkJoin>> &forks_;
+  ForkJoin &tgvFork_;
   StageStats &stats_;
   const RingPolicy policy_;
   std::vector<int> lightsOf_;

@@ -15,8 +15,8 @@ FinisherSetup finisherSetupOf(const ReconSetup &s) {
 } // namespace
 
 TgvStage::TgvStage(const StageRuntime &rt, const DaemonConfig &config, SlotPool<RowSlot> &rows,
-                   SlotPool<TileSlot> &tiles, SpscRing<Msg> &out, StageStats &stats)
-    : rt_(rt), config_(config), rows_(rows), tiles_(tiles), out_(out), stats_(stats) {}
+                   SlotPool<TileSlot> &tiles, SpscRing<Msg> &out, ForkJoin &fork, StageStats &stats)
+    : rt_(rt), config_(config), rows_(rows), tiles_(tiles), out_(out), fork_(fork), stats_(stats) {}
 
 void TgvStage::onStart() { spdlog::debug("stage tgv: {}", applyThreadPlan("ici-tgv", config_.pipeline.tgv)); }
 
@@ -66,6 +66,7 @@ void TgvStage::onBegin(ScanContext &scan) {
   discard_ = false;
   try {
     finisher_ = std::make_unique<TileFinisher>(finisherSetupOf(scan.setup));
+    finisher_->setForkJoin(&fork_);
     rowFirst_.assign(static_cast<size_t>(2 * (finisher_->tileSide() + finisher_->lookaheadRows()) + 8), FrameStamp{});
     lastFrame_ = FrameStamp{};
   } catch (const std::exception &e) {
@@ -86,6 +87,7 @@ void TgvStage::onEnd(ScanContext &scan, bool aborted) {
     scan.rows.store(finisher_->rowsReceived());
     scan.tgvSolves.store(static_cast<uint64_t>(finisher_->tgvSolves()));
     scan.tgvIterations.store(static_cast<uint64_t>(finisher_->tgvIterations()));
+    scan.tgvTilesHelped.store(static_cast<uint64_t>(finisher_->tilesSolvedByHelper()));
     scan.tgvGapMedian.store(finisher_->tgvGapMedian());
   }
   finisher_.reset();

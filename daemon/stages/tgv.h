@@ -6,6 +6,7 @@
 #include <memory>
 #include <vector>
 
+#include "core/fork_join.h"
 #include "core/slot_pool.h"
 #include "core/tile_finisher.h"
 #include "daemon/stage.h"
@@ -16,7 +17,7 @@ namespace ici {
 class TgvStage final : public StageHandler {
 public:
   TgvStage(const StageRuntime &rt, const DaemonConfig &config, SlotPool<RowSlot> &rows, SlotPool<TileSlot> &tiles,
-           SpscRing<Msg> &out, StageStats &stats);
+           SpscRing<Msg> &out, ForkJoin &fork, StageStats &stats);
 
   void onStart() override;
   void onBegin(ScanContext &scan) override;
@@ -31,6 +32,7 @@ private:
   SlotPool<RowSlot> &rows_;
   SlotPool<TileSlot> &tiles_;
   SpscRing<Msg> &out_;
+  ForkJoin &fork_; // tiles for an idle matcher to solve (daemon/stages/matcher.h)
   StageStats &stats_;
   std::unique_ptr<TileFinisher> finisher_;
   ScanContext *scan_ = nullptr;

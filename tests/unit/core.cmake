@@ -12,7 +12,8 @@ ici_add_unit_test(test_verdict SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_verdict.cp
 ici_add_unit_test(test_light_stack SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_light_stack.cpp LIBS ici_core ici_sim
                   LABELS sanitize-tsan)
 ici_add_unit_test(test_integrator SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_integrator.cpp LIBS ici_core)
-ici_add_unit_test(test_tile_finisher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_tile_finisher.cpp LIBS ici_core ici_sim)
+ici_add_unit_test(test_tile_finisher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_tile_finisher.cpp LIBS ici_core ici_sim
+                  LABELS sanitize-tsan)
 ici_add_unit_test(test_motion_check SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_motion_check.cpp LIBS ici_core ici_sim)
 ici_add_unit_test(test_root_search SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_root_search.cpp
                   LIBS ici_core ici_sim ici_optics)

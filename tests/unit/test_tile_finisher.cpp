@@ -5,7 +5,10 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
+#include <cstring>
+#include <thread>
 #include <vector>
 
 #include "core/tile_finisher.h"
@@ -25,8 +28,10 @@ struct Cell {
 // spikeMm > 0: one measured cell (kSpikeJ, kSpikeC) reads that much higher, at confidence kSpikeConf.
 constexpr int kSpikeJ = kRows / 2, kSpikeC = 20;
 constexpr float kSpikeConf = 0.6f;
+// fork: shares the TGV solves through it (a helper thread serves it); *helped: the tiles the helper solved.
 std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRaw = {}, std::vector<double> calP = {},
-                                      bool photometric = false, float spikeMm = 0.0f) {
+                                      bool photometric = false, float spikeMm = 0.0f, ici::ForkJoin *fork = nullptr,
+                                      int64_t *helped = nullptr) {
   ici::FinisherSetup setup;
   setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
   setup.grid.pitchMm = 0.02;
@@ -43,6 +48,7 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRa
   setup.sigmaRefMm = 0.02;
   const int lights = static_cast<int>(setup.info.lights.size());
   ici::TileFinisher finisher(setup);
+  finisher.setForkJoin(fork);
 
   std::vector<std::vector<Cell>> out(kRows, std::vector<Cell>(kWidth, Cell{-1e9f, -1.0f}));
   const auto sink = [&](const ici::Tile &t) {
@@ -73,6 +79,7 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRa
     finisher.addRow(row, sink);
   }
   finisher.finish(sink);
+  if (helped) *helped = finisher.tilesSolvedByHelper();
   return out;
 }
 
@@ -166,4 +173,29 @@ TEST(TileFinisherOutliers, ALoneStrongWrongMatchIsOverruledByItsNeighbours) {
   EXPECT_NEAR(k.height, expect, 0.02f) << "the spike of " << kSpikeMm << " mm at confidence " << kSpikeConf << " stood";
   const Cell &n = out[kSpikeJ][kSpikeC + 3];
   EXPECT_NEAR(n.height, expect + 0.003f, 0.02f) << "a neighbour took the spike";
+}
+
+// The daemon lends its idle matchers to TGV (core/tile_finisher.h): tiles a helper thread solves are the
+// same bits as tiles solved on the finisher's own thread.
+TEST(TileFinisherForkJoin, AHelperSolvesTilesToTheSameBits) {
+  const auto alone = finish(16, {}, {}, true);
+  ici::ForkJoin fork;
+  std::atomic<bool> stop{false};
+  std::thread helper([&] {
+    while (!stop.load(std::memory_order_relaxed))
+      if (!fork.serve()) std::this_thread::yield();
+  });
+  // The helper spins on the fork; on a busy machine it may still miss a tile row, so try a few scans.
+  int64_t helped = 0;
+  std::vector<std::vector<Cell>> shared;
+  for (int attempt = 0; attempt < 5 && helped == 0; ++attempt) shared = finish(16, {}, {}, true, 0.0f, &fork, &helped);
+  stop = true;
+  helper.join();
+  EXPECT_GT(helped, 0) << "the helper never solved a tile";
+  for (int j = 0; j < kRows; ++j)
+    for (int c = 0; c < kWidth; ++c) {
+      const Cell &a = alone[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      const Cell &b = shared[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      ASSERT_EQ(std::memcmp(&a, &b, sizeof a), 0) << "cell (" << j << ", " << c << "): " << a.height << " vs " << b.height;
+    }
 }
