@@ -90,7 +90,8 @@ Pipeline::Pipeline(const DaemonConfig &config, std::unique_ptr<Camera> camera, P
   for (int k = 0; k < workers; ++k) {
     const auto ku = static_cast<size_t>(k);
     matchers_.push_back(std::make_unique<MatcherStage>(k, runtime_, config_, framePool_, *estimatePools_[ku],
-                                                       *estimateRings_[ku], matcherForks_, tgvFork_, *matcherStats_[ku]));
+                                                       *estimateRings_[ku], matcherForks_, tgvFork_,
+                                                       *matcherStats_[ku]));
     StageWiring w{{}, {estimateRings_[ku].get()}, matcherStats_[ku].get(), false};
     for (const int l : matchers_.back()->lightsOf()) w.inputs.push_back(lightRings_[static_cast<size_t>(l)].get());
     runners_.push_back({matchers_.back().get(), w});

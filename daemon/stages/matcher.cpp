@@ -15,8 +15,7 @@ MatcherStage::MatcherStage(int worker, const StageRuntime &rt, const DaemonConfi
                            SlotPool<EstimateSlot> &pool, SpscRing<Msg> &out,
                            const std::vector<std::unique_ptr<ForkJoin>> &forks, ForkJoin &tgvFork, StageStats &stats)
     : worker_(worker), rt_(rt), config_(config), frames_(frames), pool_(pool), out_(out), forks_(forks),
-      tgvFork_(tgvFork), stats_(stats),
-      policy_(ringPolicy(config.pipeline.estimates)), stacks_(kMaxLights) {
+      tgvFork_(tgvFork), stats_(stats), policy_(ringPolicy(config.pipeline.estimates)), stacks_(kMaxLights) {
   for (int l = worker; l < kMaxLights; l += config.pipeline.matchers) lightsOf_.push_back(l);
 }
 

@@ -96,11 +96,12 @@ void expectReplayEqualsOffline(const fs::path &scan, const fs::path &out, size_t
   EXPECT_NE(json.find("\"status\":\"ok\""), std::string::npos) << json;
   EXPECT_NE(json.find("\"part_id\":42"), std::string::npos) << json;
   // What a Python reader gets from the summary: numbers as numbers, lists as lists (issue 23).
-  const std::string py = "/usr/bin/python3 -c \"import json, sys; s = json.load(open(sys.argv[1]))['summary']; "
-                         "print(type(s['coverage']).__name__, type(s['frames']).__name__, type(s['baselines_frames']).__name__, "
-                         "s['baselines_frames'], "
-                         "type(s['search_height_range_mm']).__name__, type(s['recipe']).__name__)\" " +
-                         (dir / "scan.json").string();
+  const std::string py =
+      "/usr/bin/python3 -c \"import json, sys; s = json.load(open(sys.argv[1]))['summary']; "
+      "print(type(s['coverage']).__name__, type(s['frames']).__name__, type(s['baselines_frames']).__name__, "
+      "s['baselines_frames'], "
+      "type(s['search_height_range_mm']).__name__, type(s['recipe']).__name__)\" " +
+      (dir / "scan.json").string();
   FILE *pipe = popen(py.c_str(), "r");
   ASSERT_NE(pipe, nullptr);
   char buf[256] = {};

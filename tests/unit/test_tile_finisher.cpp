@@ -196,6 +196,7 @@ TEST(TileFinisherForkJoin, AHelperSolvesTilesToTheSameBits) {
     for (int c = 0; c < kWidth; ++c) {
       const Cell &a = alone[static_cast<size_t>(j)][static_cast<size_t>(c)];
       const Cell &b = shared[static_cast<size_t>(j)][static_cast<size_t>(c)];
-      ASSERT_EQ(std::memcmp(&a, &b, sizeof a), 0) << "cell (" << j << ", " << c << "): " << a.height << " vs " << b.height;
+      ASSERT_EQ(std::memcmp(&a, &b, sizeof a), 0)
+          << "cell (" << j << ", " << c << "): " << a.height << " vs " << b.height;
     }
 }
