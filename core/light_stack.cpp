@@ -209,6 +209,10 @@ void LightStack::checkMotion(const Slot &older, const Slot &cur, int readLo, int
       measureMotion(older.image, cur.image, readLo, readHi, deltaMm / geometry_.optics.pixelPitchMm);
   ++motionChecks_;
   if (!m.conclusive()) return; // weak or periodic texture: the next pair may tell
+  // One peak may be noise's (a part without texture): only a second pair that repeats it concludes.
+  const bool repeated = firstConclusive_ && firstConclusive_->agreesWith(m);
+  firstConclusive_ = m;
+  if (!repeated) return;
   motionChecks_ = kMotionChecks;
   motion_ = m;
   if (!m.disagrees()) return;

@@ -92,7 +92,8 @@ public:
   // Frames whose band was empty: the transport did not advance since the frame `oversampling` before.
   [[nodiscard]] uint64_t emptyBands() const { return emptyBands_; }
   // The transport check (core/motion_check.h): the first conclusive measurement of this light's image
-  // motion, or nullopt. push() throws ReconError when it disagrees with the transport.
+  // motion that the next conclusive pair repeated (MotionMeasurement::agreesWith), or nullopt. push()
+  // throws ReconError when it disagrees with the transport.
   [[nodiscard]] const std::optional<MotionMeasurement> &motion() const { return motion_; }
 
   // Matches every second pair of a frame (or the reverse direction of each pair) through `fork` (a helper
@@ -174,9 +175,10 @@ private:
   size_t histHead_ = 0, histCount_ = 0;
   uint64_t pairs_ = 0, rowsMatched_ = 0, emptyBands_ = 0;
   // The transport check runs on the first pairs of consecutive frames until one is conclusive.
-  static constexpr int kMotionChecks = 4;
+  static constexpr int kMotionChecks = 6;
   int motionChecks_ = 0;
   std::optional<MotionMeasurement> motion_;
+  std::optional<MotionMeasurement> firstConclusive_; // waiting for a second pair to repeat it
 };
 
 } // namespace ici

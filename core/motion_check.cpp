@@ -16,6 +16,11 @@ constexpr double kRelTol = 0.5;       // a wrong counts_per_mm is off by factors
 constexpr double kMinMotionPx = 0.5;  // the transport's motion below which nothing is concluded
 constexpr int kMaxCols = 768;         // the middle columns suffice, and keep the FFT small
 constexpr double kMinContrast = 0.004; // std of the normalised intensity: about one grey level
+// What does not move with the object is smooth: the frame's mean under the Hanning window (whose spectrum
+// then correlates with itself at 0 px), the lights' shading across the field, vignetting. The part's
+// texture is not. Only what a Gaussian of this σ (px) does not keep is correlated: on a part without
+// texture the static part would otherwise give a repeatable peak at 0 px and refuse a correct transport.
+constexpr double kHighPassSigmaPx = 6.0;
 
 } // namespace
 
@@ -23,6 +28,11 @@ constexpr double kMinContrast = 0.004; // std of the normalised intensity: about
 // more specific reason than this check could give.
 bool MotionMeasurement::conclusive() const {
   return std::isfinite(measuredPx) && response >= kMinResponse && std::abs(expectedPx) >= kMinMotionPx;
+}
+
+bool MotionMeasurement::agreesWith(const MotionMeasurement &other) const {
+  if (!conclusive() || !other.conclusive()) return false;
+  return std::abs(measuredPx / expectedPx - other.measuredPx / other.expectedPx) <= 0.5 * kRelTol;
 }
 
 bool MotionMeasurement::disagrees() const {
@@ -46,6 +56,11 @@ MotionMeasurement measureMotion(const cv::Mat &older, const cv::Mat &newer, int 
   newer(roi).copyTo(b);
   cv::patchNaNs(a, 0.0);
   cv::patchNaNs(b, 0.0);
+  for (cv::Mat *img : {&a, &b}) {
+    cv::Mat smooth;
+    cv::GaussianBlur(*img, smooth, cv::Size(), kHighPassSigmaPx, kHighPassSigmaPx, cv::BORDER_REFLECT);
+    *img -= smooth;
+  }
   // A flat frame has no motion to see; its correlation peak would be noise.
   cv::Scalar meanA, sdA, meanB, sdB;
   cv::meanStdDev(a, meanA, sdA);

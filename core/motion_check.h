@@ -19,6 +19,10 @@ struct MotionMeasurement {
   [[nodiscard]] bool conclusive() const;
   // Disagreement beyond what parallax, jitter and blur can explain: the scan's transport is wrong.
   [[nodiscard]] bool disagrees() const;
+  // Two conclusive measurements of different pairs tell the same story: the image motion is the same
+  // multiple of the transport's in both (within kRelTol/2). A peak that noise made lands anywhere; the
+  // motion of a part's texture repeats. The check concludes only on two that agree.
+  [[nodiscard]] bool agreesWith(const MotionMeasurement &other) const;
 };
 
 // older, newer: CV_32F frames of one light (same size), rows [rowLo, rowHi) finite in both.

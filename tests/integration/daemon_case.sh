@@ -190,7 +190,7 @@ PY
     ctl status | tee s
     id=$(json "d['last_scan']['scan_id']" <s)
     json "d['recipe'], d['verdict']['result'], d['summary']['search_height_range_mm']" <"results/$id/scan.json" | tee v
-    grep -q "({'index': 0, 'name': 'good'}, 'pass', '\[-0.5, 1\]')" v # the recipe's height range was searched
+    grep -q "({'index': 0, 'name': 'good'}, 'pass', \[-0.5, 1\])" v # the recipe's height range was searched (a list)
     grep -q '"verdict": "pass"' "results/$id/result.yaml"
     mb -t 4 -r 0 127.0.0.1 1 0 102 1                      # start part 102, recipe 1 (low)
     # One read is one snapshot: while the scan runs, input 14 is 0, not the previous part's pass.

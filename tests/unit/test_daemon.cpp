@@ -236,6 +236,29 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
   daemon.shutdown();
 }
 
+// A scan long enough for its pairs that measures no height (a plate without texture, a noiseless sensor)
+// fails with a message that points at the scene and the transport, not at the scan's length
+// (docs/daemon.md).
+TEST(Daemon, AScanThatMeasuresNothingSaysWhy) {
+  ici::test::TempDir tmp("icid_daemon");
+  const fs::path scan = tmp.path() / "scan";
+  simulate("ei-flat", {"transport.frames=40", "texture.contrast=0", "sensor.noise=false"}, scan);
+  const ici::DaemonConfig cfg = replayConfig(scan, tmp.path() / "out");
+  ici::Daemon daemon(cfg, ici::makeCamera(cfg.camera));
+  daemon.startPipeline();
+  ASSERT_TRUE(ici::test::waitCameraConnected(daemon)) << daemon.statusJson();
+  ASSERT_TRUE(daemon.start(7).ok);
+  ASSERT_TRUE(daemon.waitIdle(ici::test::kScanHangGuard));
+  const auto failed = daemon.lastScan();
+  ASSERT_TRUE(failed);
+  EXPECT_EQ(failed->status, "failed");
+  const std::string status = daemon.statusJson();
+  EXPECT_NE(status.find("no height was measured in 40 frames: no match passed its checks"), std::string::npos)
+      << status;
+  EXPECT_EQ(status.find("too few"), std::string::npos) << status;
+  daemon.shutdown();
+}
+
 TEST(Daemon, DroppedFramesAreCountedAndTheRecordingReadsBack) {
   ici::test::TempDir tmp("icid_daemon");
   const fs::path scan = tmp.path() / "scan";

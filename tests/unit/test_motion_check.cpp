@@ -20,8 +20,10 @@ namespace {
 // Renders the preset and reconstructs it with every frame's transport multiplied by `transportScale`
 // (a wrong encoder.counts_per_mm; −1: the axis reversed). Returns the error, or "" when the scan ran.
 std::string reconstructWithTransport(const std::string &preset, double transportScale,
-                                     std::optional<ici::MotionMeasurement> *motion = nullptr) {
-  const ici::sim::SimSpec spec = ici::sim::buildSpec(preset, {}, {"transport.frames=24"});
+                                     std::optional<ici::MotionMeasurement> *motion = nullptr,
+                                     std::vector<std::string> overrides = {}) {
+  overrides.emplace_back("transport.frames=24");
+  const ici::sim::SimSpec spec = ici::sim::buildSpec(preset, {}, overrides);
   const ici::sim::Schedule schedule = ici::sim::makeSchedule(spec);
   const ici::sim::Renderer renderer(spec, schedule.transportMinMm, schedule.transportMaxMm);
   const ici::ScanInfo info = spec.scanInfo();
@@ -76,4 +78,14 @@ TEST(TransportCheck, UntexturedFramesConcludeNothing) {
   const ici::MotionMeasurement m = ici::measureMotion(flat, flat, 0, 120, 30.0);
   EXPECT_FALSE(m.conclusive());
   EXPECT_FALSE(m.disagrees());
+}
+
+// A part without texture: the frames hold their mean (and shading), which does not move with the part, and
+// the sensor's noise, which moves anywhere. Neither may read as an image motion that refuses a correct
+// transport: before, the windowed mean gave a peak at 0 px ("moved -0.5 px, the transport says 9.2 px").
+TEST(TransportCheck, AnUntexturedPartConcludesNothing) {
+  std::optional<ici::MotionMeasurement> m;
+  EXPECT_EQ(reconstructWithTransport("ei-flat", 1.0, &m, {"texture.contrast=0"}), "");
+  EXPECT_FALSE(m.has_value()) << "measured " << m->measuredPx << " px against " << m->expectedPx << " px, response "
+                              << m->response;
 }
