@@ -4,7 +4,7 @@
 # reduced preset), the cost per object row at half the transport step, the matcher stage on 1 and 2
 # cores, and peak memory. Writes its section of docs/performance.md (between the bench-oversampling
 # markers; scripts/bench.sh keeps it) and docs/oversampling.png. Not a test: a benchmark, about 15
-# minutes on the 2-core machine.
+# minutes on the 2-core machine (20 with the whole preset's 160 frames rendered the first time).
 #   scripts/bench-oversampling.sh [WORKDIR]            (default out/bench-oversampling)
 #   BENCH_OS_FRAMES=64 BENCH_OS_LIST="1 2 4 8 full 4once 8once" scripts/bench-oversampling.sh
 # A list entry Nonce is oversampling N with each pair matched once (match.match_both_directions false).
@@ -45,6 +45,9 @@ render() { # DIR ARGS...
 }
 render "$work/scan" --frames "$frames"
 render "$work/scan-half" --frames $((2 * frames)) --set transport.speed_mm_s=36.5
+# The preset as it is defined (its own frame count, 160): rows close while frames are still matched, as on
+# a line; a short scan closes nearly every row at its end.
+render "$work/scan-preset"
 
 peer() { "$bin/bench_stereobm_scan" "$1" >"$work/$2.json"; cat "$work/$2.json"; }
 daemon() { # NAME SCAN ARGS... (the command runs under $pin when set, e.g. taskset)
@@ -66,6 +69,10 @@ for o in $list; do
 done
 echo "== OpenCV peer (after)"
 peer "$work/scan" peer2
+echo "== the whole preset: OpenCV peer, icid default, OpenCV peer"
+peer "$work/scan-preset" peer-preset1
+daemon icid-preset "$work/scan-preset"
+peer "$work/scan-preset" peer-preset2
 echo "== icid, default oversampling, half the transport step"
 daemon icid-half "$work/scan-half"
 echo "== icid, default oversampling, 1 core (taskset -c 0, one matcher)"

@@ -51,10 +51,12 @@ peers = [load("peer1.json"), load("peer2.json")]
 peer_fps = sum(p["frames_per_s"] for p in peers) / len(peers)
 for o in olist:
     ROWS_PER_FRAME[f"icid-{o}"] = 16.6
-ROWS_PER_FRAME.update({"icid-half": 8.3, "icid-1core": 16.6})
+ROWS_PER_FRAME.update({"icid-half": 8.3, "icid-1core": 16.6, "icid-preset": 16.6})
 runs = {o: run(f"icid-{o}") for o in olist}
 half = run("icid-half")
 one = run("icid-1core") if os.path.exists(os.path.join(work, "icid-1core.scan.json")) else None
+whole = run("icid-preset") if os.path.exists(os.path.join(work, "icid-preset.scan.json")) else None
+whole_peers = [load(f"peer-preset{k}.json") for k in (1, 2)] if whole else []
 
 
 def acc(o):
@@ -156,6 +158,15 @@ if default is not None:
     out(f"**Target (default oversampling {default}): ≥ 2× the peer's frames/s: {r['fps'] / peer_fps:.3f}× — "
         f"{'met' if r['fps'] >= 2 * peer_fps else 'not met'}.** Object rows/s {r['rows_s']:.1f} against the "
         f"camera's {CAMERA_ROWS_PER_S:.0f}.")
+    out("")
+if whole:
+    wp = sum(p["frames_per_s"] for p in whole_peers) / len(whole_peers)
+    out(f"**The whole preset** (its own {whole['frames']} frames, default config, `scan-preset`): the peer "
+        f"{whole_peers[0]['frames_per_s']:.3f} and {whole_peers[1]['frames_per_s']:.3f} frames/s before and after, "
+        f"icid {whole['status']}, {whole['dropped']} dropped, {whole['s']:.2f} s, {whole['fps']:.3f} frames/s = "
+        f"**{whole['fps'] / wp:.3f}×** the peer ({whole['rows_s']:.1f} object rows/s, peak RSS {whole['rss']:.0f} MiB). "
+        f"Rows close while frames are still matched there; in the {runs[default]['frames'] if default else frames}-"
+        f"frame scan above nearly every row closes at its end, when TGV and the output are left with the cores.")
     out("")
 out("### Accuracy per oversampling (reduced presets, ici-recon, ici-eval)")
 out("")
