@@ -24,7 +24,8 @@ namespace ici {
 
 namespace {
 
-// A summary value (core/result.h keeps them as text) as a JSON number when the whole text is one.
+// A summary value (core/result.h keeps them as text) as a number when the whole text is one ("nan" and
+// "inf" included: the builder writes those as null).
 std::optional<double> summaryNumber(std::string_view v) {
   while (!v.empty() && v.front() == ' ') v.remove_prefix(1);
   while (!v.empty() && v.back() == ' ') v.remove_suffix(1);
@@ -32,7 +33,7 @@ std::optional<double> summaryNumber(std::string_view v) {
   const std::string text(v);
   char *end = nullptr;
   const double d = std::strtod(text.c_str(), &end);
-  if (end != text.c_str() + text.size() || !std::isfinite(d)) return std::nullopt;
+  if (end != text.c_str() + text.size()) return std::nullopt;
   return d;
 }
 
@@ -45,7 +46,7 @@ std::optional<std::string> summaryNumberList(std::string_view v) {
   for (bool first = true; !rest.empty(); first = false) {
     const size_t comma = rest.find(',');
     const auto d = summaryNumber(rest.substr(0, comma));
-    if (!d) return std::nullopt;
+    if (!d || !std::isfinite(*d)) return std::nullopt;
     char buf[32];
     const auto r = std::to_chars(buf, buf + sizeof buf, *d);
     if (!first) out += ',';
