@@ -10,6 +10,13 @@ namespace ici {
 namespace {
 constexpr float kMinNz = 0.5f;
 
+// The height neighbour (rr, cc) predicts for cell (r, c): its own plus the slopes integrated between them
+// (trapezoid along the straight line). fj, xj, yj: the neighbour's row of f, sx, sy; sxi, syi: the cell's slopes.
+inline float slopePrediction(const float *fj, const float *xj, const float *yj, int rr, int cc, int r, int c, float sxi,
+                             float syi) {
+  return fj[cc] + 0.5f * ((c - cc) * (sxi + xj[cc]) + (r - rr) * (syi + yj[cc]));
+}
+
 // Whether at least half (and at least 4) of the 8 neighbours of (r, c) that have a height, a weight and a
 // slope predict f(r, c) within threshold, the slopes integrated as in the full test.
 bool locallyAgreed(const cv::Mat &f, const cv::Mat &w, const cv::Mat &sx, const cv::Mat &sy, int r, int c,
@@ -20,7 +27,7 @@ bool locallyAgreed(const cv::Mat &f, const cv::Mat &w, const cv::Mat &sx, const 
     const float *fj = f.ptr<float>(rr), *wj = w.ptr<float>(rr), *xj = sx.ptr<float>(rr), *yj = sy.ptr<float>(rr);
     for (int cc = std::max(c - 1, 0); cc <= std::min(c + 1, f.cols - 1); ++cc) {
       if ((rr == r && cc == c) || !std::isfinite(fj[cc]) || !(wj[cc] > 0.0f) || !std::isfinite(xj[cc])) continue;
-      const float pred = fj[cc] + 0.5f * ((c - cc) * (sxi + xj[cc]) + (r - rr) * (syi + yj[cc]));
+      const float pred = slopePrediction(fj, xj, yj, rr, cc, r, c, sxi, syi);
       ++n;
       agree += std::abs(fi - pred) <= threshold;
     }
@@ -75,8 +82,7 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
           if (cc < 0 || cc >= cols) continue;
           if ((rr == r && cc == c) || !std::isfinite(fj[cc]) || !(wj[cc] > 0.0f) || !std::isfinite(xj[cc])) continue;
           if (fill && kj[cc]) continue; // a fill is judged by measured cells only
-          const float pred = fj[cc] + 0.5f * ((c - cc) * (sxi + xj[cc]) + (r - rr) * (syi + yj[cc]));
-          scratch.emplace_back(pred, wj[cc]);
+          scratch.emplace_back(slopePrediction(fj, xj, yj, rr, cc, r, c, sxi, syi), wj[cc]);
           total += wj[cc];
         }
       }

@@ -37,21 +37,19 @@ std::optional<double> summaryNumber(std::string_view v) {
   return d;
 }
 
-// "[1, 2, 4, 8]" as the JSON array [1,2,4,8] when every item is a number, so that a reader gets a list
-// (issue 23: lists are lists), as result.yaml writes it; anything else stays a string.
+// "[1, 2, 4, 8]" as the JSON array [1,2,4,8] when every item is a finite number, so that a reader gets a
+// list (issue 23: lists are lists), as result.yaml writes it (core/result.h); anything else stays a string.
 std::optional<std::string> summaryNumberList(std::string_view v) {
-  if (v.size() < 2 || v.front() != '[' || v.back() != ']') return std::nullopt;
-  std::string_view rest = v.substr(1, v.size() - 2);
+  const auto items = summaryListItems(v);
+  if (!items || items->empty()) return std::nullopt;
   std::string out = "[";
-  for (bool first = true; !rest.empty(); first = false) {
-    const size_t comma = rest.find(',');
-    const auto d = summaryNumber(rest.substr(0, comma));
+  for (const std::string_view item : *items) {
+    const auto d = summaryNumber(item);
     if (!d || !std::isfinite(*d)) return std::nullopt;
     char buf[32];
     const auto r = std::to_chars(buf, buf + sizeof buf, *d);
-    if (!first) out += ',';
+    if (out.size() > 1) out += ',';
     out.append(buf, r.ptr);
-    rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
   }
   return out + "]";
 }

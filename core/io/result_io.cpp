@@ -44,24 +44,15 @@ std::optional<std::string> yamlNumberText(std::string_view v) {
 // ("[1, 2, 4, 8]"), else as a quoted string.
 std::string summaryValue(const std::string &v) {
   if (auto n = yamlNumberText(v)) return *n;
-  if (v.size() >= 2 && v.front() == '[' && v.back() == ']') {
-    std::string out = "[";
-    std::string_view rest = std::string_view(v).substr(1, v.size() - 2);
-    bool any = false;
-    while (!rest.empty()) {
-      const size_t comma = rest.find(',');
-      std::string_view item = rest.substr(0, comma);
-      while (!item.empty() && item.front() == ' ') item.remove_prefix(1);
-      while (!item.empty() && item.back() == ' ') item.remove_suffix(1);
-      const auto n = yamlNumberText(item);
-      if (!n) return yamlQuote(v);
-      out += (any ? ", " : "") + *n;
-      any = true;
-      rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
-    }
-    if (any) return out + "]";
+  const auto items = summaryListItems(v);
+  if (!items || items->empty()) return yamlQuote(v);
+  std::string out = "[";
+  for (const std::string_view item : *items) {
+    const auto n = yamlNumberText(item);
+    if (!n) return yamlQuote(v);
+    out += (out.size() > 1 ? ", " : "") + *n;
   }
-  return yamlQuote(v);
+  return out + "]";
 }
 
 std::string formatResultYaml(const Result &r) {
