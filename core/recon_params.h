@@ -16,23 +16,23 @@ struct MatchParams {
   // Baselines as fractions of the field of view along v; converted to same-light frame counts at scan
   // start from the nominal transport step. Ascending: the first searches the full range (cascade root).
   std::vector<double> baselinesFov{0.04, 0.08, 0.16, 0.32};
-  std::vector<int> windows{3, 5, 9};  // square window sides, one feature channel each (odd)
+  std::vector<int> windows{3, 5, 9}; // square window sides, one feature channel each (odd)
   // How many frames of each light are the reference for each object point (Sensors 2022's
   // oversampling): each frame is matched only over a band of rows that carries its share. 0 = full: every
   // frame over all its rows (each point then the reference of every frame of its light that sees it).
   int oversampling = 4;
-  double searchPx = 3.0;              // half disparity range at the smallest baseline when heightRangeMm unset
+  double searchPx = 3.0; // half disparity range at the smallest baseline when heightRangeMm unset
   std::optional<std::pair<double, double>> heightRangeMm; // [min, max] mm; overrides searchPx and depthZc
   // Without heightRangeMm the root searches ±searchPx at the smallest baseline and, besides, every height
   // within ±depthZc · |Zc| of the focal plane (coarse to fine where that is wider; docs/reconstruction.md,
   // "The search range"). 0: ±searchPx alone.
   double depthZc = 0.35;
-  bool shiftableWindows = true;       // integer search takes the best window containing each pixel
-  int cascadeRadiusPx = 2;            // search radius around the cascade prediction for larger baselines
+  bool shiftableWindows = true; // integer search takes the best window containing each pixel
+  int cascadeRadiusPx = 2;      // search radius around the cascade prediction for larger baselines
   // The transport check (core/motion_check.h): "fail" refuses a scan whose transport disagrees with
   // its images, "warn" logs the disagreement and goes on, "off" does not measure.
   std::string transportCheck = "fail";
-  int refineIterations = 3;           // Lucas–Kanade sub-pixel iterations per channel
+  int refineIterations = 3; // Lucas–Kanade sub-pixel iterations per channel
   // Match the newer frame of each pair against the older one as well (twice the matching). false: each
   // pair is matched once, older against newer, and the result mapped onto the newer frame's pixels
   // (DESIGN §4.2: (k, k+b) and (k+b, k) are one pair): half the matching, RMSE up to 2 % higher at depth
@@ -44,8 +44,8 @@ struct MatchParams {
 };
 
 struct FusionParams {
-  double minConfidence = 0.02;  // per-pixel estimates below this are not integrated
-  double sigmaUnits = 0.12;     // σ_ref = sigmaUnits · heightUnit: the spread that halves confidence-ish
+  double minConfidence = 0.02; // per-pixel estimates below this are not integrated
+  double sigmaUnits = 0.12;    // σ_ref = sigmaUnits · heightUnit: the spread that halves confidence-ish
   // Usable evidence per view of a cell (its samples' mean confidence, lowered where a view covers only part
   // of it) at which the coverage factor of its confidence reaches 1 − 1/e.
   double weightSaturation = 0.1;
@@ -55,11 +55,15 @@ struct FusionParams {
   // (0, 0) implied; above the last knot its probability). c = 0 (nothing measured) stays 0. Fitted by
   // scripts/fit-confidence.py on the tuning presets (docs/reconstruction.md, "The calibrated confidence").
   // Both empty: the raw confidence.
-  std::vector<double> calibrationRaw{1.348e-08, 9.154e-08, 9.942e-08, 6.277e-07, 1.815e-06,
-                                     7.711e-05, 0.001846,  0.02493,   0.05857,   0.09596,
-                                     0.1444,    0.2399,    0.3632,    0.6162,    0.9356};
-  std::vector<double> calibrationProbability{0.389, 0.402, 0.802, 0.824, 0.857, 0.865, 0.881, 0.885,
-                                             0.909, 0.927, 0.949, 0.968, 0.989, 0.992, 0.999};
+  std::vector<double> calibrationRaw{1e-12,     8.048e-08, 8.07e-08,  9.678e-08, 9.682e-08, 6.715e-07, 6.753e-07,
+                                     1.548e-05, 1.551e-05, 7.766e-05, 7.819e-05, 0.0001025, 0.002603,  0.009453,
+                                     0.009466,  0.02073,   0.02078,   0.02995,   0.05722,   0.08272,   0.1043,
+                                     0.1091,    0.1375,    0.1508,    0.1732,    0.2181,    0.2747,    0.2877,
+                                     0.5489,    0.6019,    0.8707,    0.9118,    0.985};
+  std::vector<double> calibrationProbability{0.309, 0.309, 0.437, 0.437, 0.818, 0.818, 0.822, 0.822, 0.823,
+                                             0.823, 0.825, 0.825, 0.846, 0.846, 0.847, 0.847, 0.847, 0.847,
+                                             0.881, 0.881, 0.898, 0.898, 0.936, 0.936, 0.957, 0.957, 0.974,
+                                             0.974, 0.992, 0.992, 0.999, 0.999, 0.999};
 };
 
 struct GridParams {
@@ -78,7 +82,7 @@ struct ReconParams {
   bool tgvEnabled = true;
   TgvParams tgv{.alpha0 = 2.0f,
                 .alpha1 = 1.0f,
-                .lambda = 100.0f,
+                .lambda = 40.0f,
                 .iterations = 300,
                 .tileSize = 256,
                 .halo = 32,

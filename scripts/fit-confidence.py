@@ -9,7 +9,7 @@ cells: (raw confidence, |error| <= tolerance) over the cells ici-eval's reliabil
 tuning presets (the EI and sensors presets and photo-* at seed 1; never a preset at a seed >= 100) it fits
 the probability of "within tolerance" as a non-decreasing function of the raw confidence (isotonic
 regression, pool-adjacent-violators, on 500 log-spaced bins of the raw confidence from 1e-10), keeps
-about 20 knots (4 significant digits each), and prints them with the expected calibration error before and after on every preset, held-out ones
+about 20 blocks (a knot at each end of a block, 4 significant digits), and prints them with the expected calibration error before and after on every preset, held-out ones
 included. Cells of raw confidence 0 (nothing measured them) stay 0 and are not fitted.
 """
 import os
@@ -45,28 +45,41 @@ def isotonic(c, w):
     idx = np.clip(np.searchsorted(edges, c, side="right") - 1, 0, len(edges) - 2)
     n = np.bincount(idx, minlength=len(edges) - 1).astype(float)
     ok = np.bincount(idx, weights=w, minlength=len(edges) - 1)
-    sx = np.bincount(idx, weights=c, minlength=len(edges) - 1)
+    lo = np.full(len(edges) - 1, np.inf)
+    hi = np.full(len(edges) - 1, -np.inf)
+    np.minimum.at(lo, idx, c)
+    np.maximum.at(hi, idx, c)
     keep = n > 0
-    blocks = []  # [x sum, within sum, cells]
-    for x, y, m in zip(sx[keep], ok[keep], n[keep]):
-        blocks.append([x, y, m])
-        while len(blocks) > 1 and blocks[-2][1] / blocks[-2][2] >= blocks[-1][1] / blocks[-1][2]:
-            x2, y2, m2 = blocks.pop()
-            blocks[-1] = [blocks[-1][0] + x2, blocks[-1][1] + y2, blocks[-1][2] + m2]
-    kx = np.array([b[0] / b[2] for b in blocks])
-    ky = np.array([b[1] / b[2] for b in blocks])
-    # about 20 knots: a new one every 0.2 decades of raw confidence or 0.02 of probability
+    blocks = []  # [within sum, cells, lowest raw, highest raw]
+    for y, m, x0, x1 in zip(ok[keep], n[keep], lo[keep], hi[keep]):
+        blocks.append([y, m, x0, x1])
+        while len(blocks) > 1 and blocks[-2][0] / blocks[-2][1] >= blocks[-1][0] / blocks[-1][1]:
+            y2, m2, _, x12 = blocks.pop()
+            blocks[-1] = [blocks[-1][0] + y2, blocks[-1][1] + m2, blocks[-1][2], x12]
+    ky = np.array([b[0] / b[1] for b in blocks])
+    # about 20 blocks: a new one every 0.2 decades of raw confidence or 0.02 of probability
     sel = [0]
-    for k in range(1, len(kx)):
-        if np.log10(max(kx[k], 1e-10)) - np.log10(max(kx[sel[-1]], 1e-10)) >= 0.2 or ky[k] - ky[sel[-1]] >= 0.02:
+    for k in range(1, len(blocks)):
+        if np.log10(max(blocks[k][2], 1e-10)) - np.log10(max(blocks[sel[-1]][2], 1e-10)) >= 0.2 or \
+                ky[k] - ky[sel[-1]] >= 0.02:
             sel.append(k)
-    if sel[-1] != len(kx) - 1:
-        sel.append(len(kx) - 1)
-    # Knots keep 4 significant digits: the normals-only band (tgv.normals_only_confidence, 1e-7) lies
-    # decades below the stereo confidences, and rounding to fixed decimals once moved it onto the 0 knot.
-    kx = np.array([float(f"{v:.4g}") for v in np.maximum(kx[sel], 1e-12)])
-    ky = np.minimum(np.round(ky[sel], 3), 0.999)
-    return kx, ky
+    if sel[-1] != len(blocks) - 1:
+        sel.append(len(blocks) - 1)
+    # Each kept block is flat over the raw confidences it holds, from its lowest to its highest, as the
+    # isotonic fit is, and the function is linear between blocks. A knot at the block's mean instead put
+    # a block whose cells all share one raw value at its edge (the normals-only band's 1e-7, where TGV
+    # took a measured cell's stereo confidence) halfway up the ramp to the next block. Knots keep 4
+    # significant digits: the normals-only band (tgv.normals_only_confidence, 1e-7) lies decades below
+    # the stereo confidences, and rounding to fixed decimals once moved it onto the 0 knot.
+    kx, kp = [], []
+    for k in sel:
+        p = min(round(float(ky[k]), 3), 0.999)
+        for x in ([blocks[k][2], blocks[k][3]] if blocks[k][3] > blocks[k][2] * 1.001 else [blocks[k][2]]):
+            x = float(f"{max(x, 1e-12):.4g}")
+            if not kx or x > kx[-1]:
+                kx.append(x)
+                kp.append(max(p, kp[-1]) if kp else p)
+    return np.array(kx), np.array(kp)
 
 
 def apply(c, kx, ky):
