@@ -83,6 +83,10 @@ void declareRecon(Schema &s, ReconParams *p, const std::string &prefix) {
   s.integerOr(k + "tgv.fill_limit_px", &p->fillLimitPx, 1, 512, "all", 0,
               "a cell farther than this many grid cells from every measured cell stays unknown (NaN, confidence "
               "0) instead of taking the regulariser's inpainted height; all = fill every cell");
+  s.integerOr(k + "tgv.anchor_limit_px", &p->anchorLimitPx, 1, 4096, "off", 0,
+              "a cell farther than this many grid cells from every anchored cell (two lights measured it alike, "
+              "raw confidence >= 0.1 each, within one height unit, and so 4 of its 8 neighbours) stays unknown "
+              "(NaN, confidence 0); off = no limit");
   s.boolean(k + "photometric.enabled", &p->photometric.enabled, "compute albedo and normals (needs >= 3 lights)");
   s.number(k + "photometric.shadow_fraction", &p->photometric.shadowFraction, 0, 1,
            "a light is used at a cell when its intensity is at least this fraction of the brightest light there");

@@ -91,6 +91,13 @@ struct ReconParams {
   // Grid cells: a cell farther than this from every measured cell (finite fused height) stays unknown
   // (NaN, confidence 0) instead of taking TGV's inpainted height; 0 = TGV fills every cell.
   int fillLimitPx = 16;
+  // Grid cells: a cell farther than this from every anchored cell stays unknown (NaN, confidence 0),
+  // with or without TGV. Anchored: two lights (one in a one-light scan) measured the cell with raw
+  // confidence >= 0.1 each and agree on its height within one height unit, and so do 4 of its 8
+  // neighbours (core/tile_finisher.cpp). Matches on the sensor's noise alone (a part without texture)
+  // never make such a patch, so a part nothing anchors comes out unknown instead of as confident noise.
+  // 0 = no limit.
+  int anchorLimitPx = 64;
   // Grid cells on each side that the normals' outlier test (core/normal_guide.h) searches for the
   // neighbours a weak match or an occlusion fill must agree with; 0 = no test. Only with the normal term.
   int normalOutlierRadiusPx = 16;

@@ -21,6 +21,8 @@ void addReconSummary(Result &result, const ReconSetup &setup, const ReconStats &
     result.summary["cells_normals_only"] = std::to_string(stats.normalsOnlyCells);
     result.summary["normal_outliers"] = std::to_string(stats.normalOutliers);
   }
+  if (setup.params.anchorLimitPx > 0 && stats.unanchoredCells >= 0)
+    result.summary["cells_unanchored"] = std::to_string(stats.unanchoredCells);
   result.summary["baselines_frames"] = fmt::format("[{}]", fmt::join(setup.geometry.baselines, ", "));
   result.summary["oversampling"] =
       setup.geometry.full() ? std::string("full") : std::to_string(setup.geometry.oversampling);
@@ -93,6 +95,7 @@ Result Reconstructor::finish() {
   stats_.tgvGapMedian = finisher_->tgvGapMedian();
   stats_.normalsOnlyCells = finisher_->normalsOnlyCells();
   stats_.normalOutliers = finisher_->normalOutliers();
+  stats_.unanchoredCells = finisher_->unanchoredCells();
   Result result = assembler_.assemble(setup_.grid.resultGrid(finisher_->rowsReceived()));
   summarize(result, setup_.heightUnitMm);
   addReconSummary(result, setup_, stats_);

@@ -149,9 +149,11 @@ TileFinisher::TileFinisher(const FinisherSetup &setup) : setup_(setup) {
   lights_ = static_cast<int>(setup.info.lights.size());
   width_ = setup.grid.width;
   tileSide_ = setup.params.tgv.tileSize;
-  reach_ = (setup.params.tgvEnabled ? setup.params.tgv.halo : 0) + kFillRadius;
+  regionReach_ = (setup.params.tgvEnabled ? setup.params.tgv.halo : 0) + kFillRadius;
   // A core cell's distance to the nearest measured cell is exact up to the rows gathered around it.
-  if (setup.params.tgvEnabled) reach_ = std::max(reach_, setup.params.fillLimitPx);
+  if (setup.params.tgvEnabled) regionReach_ = std::max(regionReach_, setup.params.fillLimitPx);
+  // The same for the nearest anchored cell, read from the lights' planes over their own rows.
+  reach_ = std::max(regionReach_, setup.params.anchorLimitPx);
   bandRows_ = tileSide_ + 2 * reach_ + 1;
   for (auto *planes : {&lightH_, &lightC_, &lightT_}) {
     planes->resize(static_cast<size_t>(lights_));
@@ -201,6 +203,56 @@ void TileFinisher::finish(const Sink &sink) {
   while (nextTileRow_ * tileSide_ < rows_) solveTileRow(nextTileRow_++, rows_, sink);
 }
 
+// A cell is anchored when two lights (one in a one-light scan) measured it, each with raw confidence at
+// least kAnchorConfidence, and agree on its height within one height unit, and so do at least 4 of its 8
+// neighbours: a measured patch, not a point. The lights see the part through different frames, so two
+// that agree are two measurements. Matches on the sensor's noise alone (a part without texture) reach
+// such confidences in one light at a time; two of them agree by chance at a few scattered cells (about
+// 1 in 2000 on ei-flat without texture), never over a patch.
+void TileFinisher::markUnanchored(int64_t j0, int64_t j1, double unitMm) {
+  constexpr float kAnchorConfidence = 0.1f;
+  constexpr int kPatch = 5; // agreeing cells among the 3 x 3 around an anchored one, itself included
+  const int need = std::min(2, lights_);
+  const auto tol = static_cast<float>(unitMm);
+  const int rows = static_cast<int>(j1 - j0);
+  agree_.create(rows, width_, CV_8U);
+  std::vector<const float *> h(static_cast<size_t>(lights_)), k(static_cast<size_t>(lights_));
+  for (int64_t j = j0; j < j1; ++j) {
+    const int slot = static_cast<int>(j % bandRows_);
+    for (int s = 0; s < lights_; ++s) {
+      h[static_cast<size_t>(s)] = lightH_[static_cast<size_t>(s)].ptr<float>(slot);
+      k[static_cast<size_t>(s)] = lightC_[static_cast<size_t>(s)].ptr<float>(slot);
+    }
+    uchar *m = agree_.ptr<uchar>(static_cast<int>(j - j0));
+    for (int c = 0; c < width_; ++c) {
+      bool agreed = false;
+      for (int s = 0; s < lights_ && !agreed; ++s) {
+        const float hs = h[static_cast<size_t>(s)][c];
+        if (!(k[static_cast<size_t>(s)][c] >= kAnchorConfidence) || !std::isfinite(hs)) continue;
+        agreed = need == 1;
+        for (int t = s + 1; t < lights_ && !agreed; ++t)
+          agreed =
+              k[static_cast<size_t>(t)][c] >= kAnchorConfidence && std::abs(h[static_cast<size_t>(t)][c] - hs) <= tol;
+      }
+      m[c] = agreed ? 1 : 0;
+    }
+  }
+  unanchoredMask_.create(rows, width_, CV_8U);
+  for (int r = 0; r < rows; ++r) {
+    uchar *m = unanchoredMask_.ptr<uchar>(r);
+    const uchar *mid = agree_.ptr<uchar>(r);
+    for (int c = 0; c < width_; ++c) {
+      int n = 0;
+      if (mid[c])
+        for (int rr = std::max(r - 1, 0); rr <= std::min(r + 1, rows - 1); ++rr) {
+          const uchar *a = agree_.ptr<uchar>(rr);
+          for (int cc = std::max(c - 1, 0); cc <= std::min(c + 1, width_ - 1); ++cc) n += a[cc];
+        }
+      m[c] = n >= kPatch ? 0 : 255;
+    }
+  }
+}
+
 void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Sink &sink) {
   const ReconParams &params = setup_.params;
   const StreamGrid &grid = setup_.grid;
@@ -208,8 +260,8 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   const bool flip = grid.direction > 0; // rows leave in decreasing Y: tiles store increasing Y
   const int64_t a = tileRow * tileSide_;
   const int64_t b = std::min<int64_t>(a + tileSide_, rowsAvailable);
-  const int64_t lo = std::max<int64_t>(0, a - reach_);
-  const int64_t hi = std::min<int64_t>(rowsAvailable, b + reach_);
+  const int64_t lo = std::max<int64_t>(0, a - regionReach_);
+  const int64_t hi = std::min<int64_t>(rowsAvailable, b + regionReach_);
   const int coreRows = static_cast<int>(b - a);
   const int coreOff = static_cast<int>(a - lo);
 
@@ -228,6 +280,15 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       for (int c = 0; c < f_.cols; ++c) m[c] = std::isfinite(fr[c]) ? 0 : 255;
     }
     cv::distanceTransform(unmeasured_, distance_, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  }
+  const int anchorLimit = params.anchorLimitPx;
+  int anchorOff = 0; // anchorDistance_ row of core row 0
+  if (anchorLimit > 0) {
+    const int64_t alo = std::max<int64_t>(0, a - anchorLimit);
+    const int64_t ahi = std::min<int64_t>(rowsAvailable, b + anchorLimit);
+    anchorOff = static_cast<int>(a - alo);
+    markUnanchored(alo, ahi, unit);
+    cv::distanceTransform(unanchoredMask_, anchorDistance_, cv::DIST_L2, cv::DIST_MASK_PRECISE);
   }
   if (params.tgvEnabled) {
     const double jump = 4.0 * setup_.sigmaRefMm / unit;
@@ -319,12 +380,15 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       const float *fc = fusedC_.ptr<float>(static_cast<int>(j % bandRows_)) + x;
       float *ho = t.height.ptr<float>(out);
       float *co = t.confidence.ptr<float>(out);
+      const float *ad = anchorLimit > 0 ? anchorDistance_.ptr<float>(anchorOff + i) + x : nullptr;
       if (params.tgvEnabled) {
         const float *u = solved_.ptr<float>(i) + x;
         const float *dist = limitFill ? distance_.ptr<float>(coreOff + i) + x : nullptr;
         const auto limit = static_cast<float>(params.fillLimitPx);
         for (int c = 0; c < cols; ++c) {
-          if (dist && dist[c] > limit) {
+          const bool beyondFill = dist && dist[c] > limit;
+          if (beyondFill || (ad && ad[c] > static_cast<float>(anchorLimit))) {
+            unanchored_ += !beyondFill; // a height the anchor limit alone takes away
             ho[c] = NAN;
             co[c] = 0.0f;
             continue;
@@ -349,6 +413,14 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       } else {
         std::copy(fh, fh + cols, ho);
         std::copy(fc, fc + cols, co);
+      }
+      if (ad && !params.tgvEnabled) {
+        for (int c = 0; c < cols; ++c) {
+          if (!(ad[c] > static_cast<float>(anchorLimit))) continue;
+          unanchored_ += std::isfinite(ho[c]);
+          ho[c] = NAN;
+          co[c] = 0.0f;
+        }
       }
       const auto &raw = params.fusion.calibrationRaw, &prob = params.fusion.calibrationProbability;
       for (int c = 0; c < cols; ++c) co[c] = calibrated(co[c], raw, prob);

@@ -76,6 +76,8 @@ public:
   [[nodiscard]] int64_t normalsOnlyCells() const { return normalsOnly_; }
   // Weak matches and occlusion fills whose data the normals' outlier test removed (core/normal_guide.h).
   [[nodiscard]] int64_t normalOutliers() const { return outliers_; }
+  // Cells left unknown by the anchor limit (ReconParams::anchorLimitPx) that would have had a height.
+  [[nodiscard]] int64_t unanchoredCells() const { return unanchored_; }
   [[nodiscard]] int tileSide() const { return tileSide_; }
   // Rows after a tile row's last row that must be final before it can be solved.
   [[nodiscard]] int lookaheadRows() const { return reach_; }
@@ -89,12 +91,15 @@ public:
 
 private:
   void solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Sink &sink);
+  // unanchoredMask_ over band rows [j0, j1): 0 where the cell is anchored (see the .cpp), 255 elsewhere.
+  void markUnanchored(int64_t j0, int64_t j1, double unitMm);
 
   FinisherSetup setup_;
   int lights_ = 0;
   int width_ = 0;
   int tileSide_ = 0;
-  int reach_ = 0; // halo + fill radius
+  int reach_ = 0;       // rows after (and before) a tile row it reads: the region's, or the anchor limit
+  int regionReach_ = 0; // the TGV region's rows beyond the core: halo + fill radius, or the fill limit
   int bandRows_ = 0;
   // Band of final rows, row j at j mod bandRows_.
   std::vector<cv::Mat> lightH_, lightC_, lightT_;
@@ -119,10 +124,12 @@ private:
   std::vector<std::pair<float, float>> outlierScratch_;
   int64_t outliers_ = 0;    // weak matches and fills the normals' test rejected, in the tiles' core rows
   int64_t normalsOnly_ = 0; // cells with a height that only the normals shaped (no stereo)
+  int64_t unanchored_ = 0;  // core cells left unknown because no anchored cell is within the anchor limit
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_;
   cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)
-  std::vector<cv::Mat> tileTex_;  // one tile's texture per light, and their mean (reused tile to tile)
+  cv::Mat agree_, unanchoredMask_, anchorDistance_; // lights agree (0/1); the same for the nearest anchored cell
+  std::vector<cv::Mat> tileTex_; // one tile's texture per light, and their mean (reused tile to tile)
   cv::Mat tileTexMean_;
   Tile tile_;
 };

@@ -46,6 +46,11 @@ ici_accuracy_case(photo_trenches photo-trenches ""
   "abs(step(ours, 'trench_100um').error_mm) <= 0.0015" "ours.rmse_mm <= sgbm.rmse_mm"
   "ours.completeness_pct >= 65" "${_rel_sum}" "region.hidden_pixels < 0.1 * region.pixels" "${_calibrated}")
 
+# A part without texture (only the sensor's noise): nothing anchors a height (tgv.anchor_limit_px), so
+# the result says unknown instead of 100 % completeness at 350 um RMSE with confidence 0.8.
+ici_accuracy_case(plain_plate ei-flat "--frames 40 --set texture.contrast=0"
+  "ours.completeness_pct < 1" "ours.finite_pixels < 0.01 * region.pixels")
+
 add_test(NAME accuracy.ei_flat_repeat
          COMMAND ${_acc_dir}/repeat_case.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${_acc_work} ei-flat 0.2)
 # Its two scans are reconstructed side by side, yet it asks for one slot: asking for two, ctest started it

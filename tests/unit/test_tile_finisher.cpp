@@ -42,6 +42,7 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRa
   setup.params.tgv.halo = 16;
   setup.params.photometric.enabled = photometric;
   setup.params.fillLimitPx = fillLimitPx;
+  setup.params.anchorLimitPx = 0; // these tests are about the fill limit; the anchor limit has its own below
   setup.params.fusion.calibrationRaw = std::move(calRaw);
   setup.params.fusion.calibrationProbability = std::move(calP);
   setup.heightUnitMm = 0.17;
@@ -199,4 +200,92 @@ TEST(TileFinisherForkJoin, AHelperSolvesTilesToTheSameBits) {
       ASSERT_EQ(std::memcmp(&a, &b, sizeof a), 0)
           << "cell (" << j << ", " << c << "): " << a.height << " vs " << b.height;
     }
+}
+
+// The anchor limit (tgv.anchor_limit_px): a height stands only within the limit of a patch where two
+// lights measured the surface alike. Columns [0, 40) are such a patch; elsewhere every light measured the
+// cell with confidence 0.5 but each at its own height (1 mm apart, as matches on the sensor's noise do),
+// except one lone cell where two lights agree by chance.
+namespace {
+constexpr int kLoneJ = 75, kLoneC = 130;
+
+std::vector<std::vector<Cell>> finishDisagreeing(int anchorLimitPx, int64_t *unanchored) {
+  ici::FinisherSetup setup;
+  setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
+  setup.grid.pitchMm = 0.02;
+  setup.grid.width = kWidth;
+  setup.grid.direction = -1;
+  setup.params.tgv.iterations = 30;
+  setup.params.tgv.tileSize = 64;
+  setup.params.tgv.halo = 16;
+  setup.params.fillLimitPx = 0;
+  setup.params.anchorLimitPx = anchorLimitPx;
+  setup.params.fusion.calibrationRaw = {};
+  setup.params.fusion.calibrationProbability = {};
+  setup.heightUnitMm = 0.17;
+  setup.sigmaRefMm = 0.02;
+  const int lights = static_cast<int>(setup.info.lights.size());
+  ici::TileFinisher finisher(setup);
+  std::vector<std::vector<Cell>> out(kRows, std::vector<Cell>(kWidth, Cell{-1e9f, -1.0f}));
+  const auto sink = [&](const ici::Tile &t) {
+    for (int r = 0; r < t.height.rows; ++r)
+      for (int c = 0; c < t.height.cols; ++c)
+        out[static_cast<size_t>(t.tileRow * finisher.tileSide() + r)][static_cast<size_t>(
+            t.tileCol * finisher.tileSide() + c)] = {t.height.at<float>(r, c), t.confidence.at<float>(r, c)};
+  };
+  ici::GridRow row;
+  row.allocate(lights, kWidth);
+  for (int j = 0; j < kRows; ++j) {
+    row.j = j;
+    for (int c = 0; c < kWidth; ++c) {
+      const bool patch = c < kMeasuredCols;
+      for (int s = 0; s < lights; ++s) {
+        const bool lone = j == kLoneJ && c == kLoneC && s < 2;
+        row.lightHeight[static_cast<size_t>(s)].at<float>(0, c) =
+            patch || lone ? 0.1f : 0.1f + 1.0f * static_cast<float>(s);
+        row.lightConf[static_cast<size_t>(s)].at<float>(0, c) = patch ? 0.8f : 0.5f;
+        row.lightTex[static_cast<size_t>(s)].at<float>(0, c) = 0.5f;
+      }
+      row.height.at<float>(0, c) = patch ? 0.1f : 0.1f + 0.5f * static_cast<float>(lights - 1);
+      row.conf.at<float>(0, c) = patch ? 0.8f : 0.05f;
+    }
+    finisher.addRow(row, sink);
+  }
+  finisher.finish(sink);
+  *unanchored = finisher.unanchoredCells();
+  return out;
+}
+} // namespace
+
+TEST(TileFinisherAnchorLimit, HeightsFarFromWhereTwoLightsAgreeStayUnknown) {
+  constexpr int kLimit = 20;
+  int64_t unanchored = -1;
+  const auto out = finishDisagreeing(kLimit, &unanchored);
+  int64_t expectUnknown = 0;
+  for (int j = 0; j < kRows; ++j) {
+    for (int c = 0; c < kWidth; ++c) {
+      const Cell &k = out[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      ASSERT_GE(k.conf, 0.0f) << "cell (" << j << ", " << c << ") was never written";
+      // Within a cell of the limit the patch's edge decides (its corner cells have fewer neighbours).
+      const int distance = c - (kMeasuredCols - 1);
+      if (distance <= kLimit - 1) {
+        EXPECT_TRUE(std::isfinite(k.height)) << "cell (" << j << ", " << c << ") at " << distance;
+      } else if (distance > kLimit + 1) {
+        ++expectUnknown;
+        EXPECT_TRUE(std::isnan(k.height))
+            << "cell (" << j << ", " << c << ") at " << distance << ": the lone agreement must not anchor it";
+        EXPECT_EQ(k.conf, 0.0f);
+      }
+    }
+  }
+  EXPECT_GE(unanchored, expectUnknown);
+  EXPECT_LE(unanchored, expectUnknown + 3 * kRows);
+}
+
+TEST(TileFinisherAnchorLimit, OffKeepsEveryHeight) {
+  int64_t unanchored = -1;
+  const auto out = finishDisagreeing(0, &unanchored);
+  EXPECT_EQ(unanchored, 0);
+  for (const auto &row : out)
+    for (const Cell &k : row) EXPECT_TRUE(std::isfinite(k.height));
 }

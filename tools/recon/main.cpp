@@ -1,6 +1,7 @@
 // ici-recon SCAN OUT [--config F] [--set key=value]...
 // Offline reconstruction of an ici-scan/1 directory into a result directory (DESIGN §3).
 
+#include <cmath>
 #include <unistd.h>
 
 #include <chrono>
@@ -37,8 +38,8 @@ void progress(size_t done, size_t total, double seconds) {
   const double f = total ? static_cast<double>(done) / static_cast<double>(total) : 1.0;
   const int filled = static_cast<int>(f * kWidth);
   std::fprintf(stderr, "\r[%.*s%*s] %3d%%  %zu/%zu frames  %.1f fps", filled,
-               "========================================", kWidth - filled, "", static_cast<int>(f * 100), done,
-               total, seconds > 0 ? static_cast<double>(done) / seconds : 0.0);
+               "========================================", kWidth - filled, "", static_cast<int>(f * 100), done, total,
+               seconds > 0 ? static_cast<double>(done) / seconds : 0.0);
   std::fflush(stderr);
 }
 
@@ -103,12 +104,16 @@ int main(int argc, char **argv) {
     result.summary["frames_per_second"] = fmt::format("{:.2f}", static_cast<double>(total) / seconds);
     ici::writeResult(outDir, result);
 
+    // A result with no finite height (a part nothing anchors) has no range to print.
+    const std::string &hMin = result.summary["height_min_mm"], &hMax = result.summary["height_max_mm"];
+    const std::string range =
+        std::isfinite(std::stod(hMin)) ? fmt::format("height {} .. {} mm", hMin, hMax) : std::string("no height");
     std::cout << fmt::format(
         "ici-recon: {} frames in {:.2f} s ({:.1f} frames/s), grid {}x{} @ {:.4g} mm, coverage {:.1f}%, mean "
-        "confidence {:.3f}, height {} .. {} mm -> {}\n",
+        "confidence {:.3f}, {} -> {}\n",
         total, seconds, static_cast<double>(total) / seconds, result.grid.width, result.grid.height,
-        result.grid.pitchMm, 100.0 * std::stod(result.summary["coverage"]), std::stod(result.summary["mean_confidence"]),
-        result.summary["height_min_mm"], result.summary["height_max_mm"], outDir.string());
+        result.grid.pitchMm, 100.0 * std::stod(result.summary["coverage"]),
+        std::stod(result.summary["mean_confidence"]), range, outDir.string());
     return 0;
   } catch (const ici::config::ConfigError &e) {
     std::cerr << "ici-recon: config: " << e.what() << "\n";
