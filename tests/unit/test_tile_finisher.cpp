@@ -24,14 +24,8 @@ struct Cell {
   float height, conf;
 };
 
-// Runs the finisher over kRows rows and returns every output cell by (j, column).
-// spikeMm > 0: one measured cell (kSpikeJ, kSpikeC) reads that much higher, at confidence kSpikeConf.
-constexpr int kSpikeJ = kRows / 2, kSpikeC = 20;
-constexpr float kSpikeConf = 0.6f;
-// fork: shares the TGV solves through it (a helper thread serves it); *helped: the tiles the helper solved.
-std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRaw = {}, std::vector<double> calP = {},
-                                      bool photometric = false, float spikeMm = 0.0f, ici::ForkJoin *fork = nullptr,
-                                      int64_t *helped = nullptr) {
+// The finisher on a small grid: kWidth columns at 20 um, tiles of 64 with a 16-cell halo, 30 iterations.
+ici::FinisherSetup smallSetup() {
   ici::FinisherSetup setup;
   setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
   setup.grid.pitchMm = 0.02;
@@ -40,17 +34,20 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRa
   setup.params.tgv.iterations = 30;
   setup.params.tgv.tileSize = 64;
   setup.params.tgv.halo = 16;
-  setup.params.photometric.enabled = photometric;
-  setup.params.fillLimitPx = fillLimitPx;
-  setup.params.anchorLimitPx = 0; // these tests are about the fill limit; the anchor limit has its own below
-  setup.params.fusion.calibrationRaw = std::move(calRaw);
-  setup.params.fusion.calibrationProbability = std::move(calP);
   setup.heightUnitMm = 0.17;
   setup.sigmaRefMm = 0.02;
-  const int lights = static_cast<int>(setup.info.lights.size());
-  ici::TileFinisher finisher(setup);
-  finisher.setForkJoin(fork);
+  return setup;
+}
 
+// One input cell: the fused height and confidence, and light s's (the same for every light unless set).
+struct Input {
+  float height = NAN, conf = 0.0f;
+  std::vector<float> lightHeight, lightConf; // empty: every light as the fused cell
+};
+
+// Feeds kRows rows of cells (input(j, c, lights)) to a finisher made from setup and returns every output
+// cell by (j, column).
+template <typename InputOf> std::vector<std::vector<Cell>> run(ici::TileFinisher &finisher, int lights, InputOf input) {
   std::vector<std::vector<Cell>> out(kRows, std::vector<Cell>(kWidth, Cell{-1e9f, -1.0f}));
   const auto sink = [&](const ici::Tile &t) {
     for (int r = 0; r < t.height.rows; ++r) {
@@ -65,21 +62,48 @@ std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRa
   for (int j = 0; j < kRows; ++j) {
     row.j = j;
     for (int c = 0; c < kWidth; ++c) {
-      const bool measured = c < kMeasuredCols;
-      const bool spike = spikeMm > 0.0f && j == kSpikeJ && c == kSpikeC;
-      const float h = measured ? 0.1f + 0.001f * static_cast<float>(c) + (spike ? spikeMm : 0.0f) : NAN;
-      const float k = spike ? kSpikeConf : measured ? 0.8f : 0.0f;
-      row.height.at<float>(0, c) = h;
-      row.conf.at<float>(0, c) = k;
+      const Input in = input(j, c, lights);
+      row.height.at<float>(0, c) = in.height;
+      row.conf.at<float>(0, c) = in.conf;
       for (int s = 0; s < lights; ++s) {
-        row.lightHeight[static_cast<size_t>(s)].at<float>(0, c) = h;
-        row.lightConf[static_cast<size_t>(s)].at<float>(0, c) = k;
-        row.lightTex[static_cast<size_t>(s)].at<float>(0, c) = 0.5f;
+        const auto si = static_cast<size_t>(s);
+        row.lightHeight[si].at<float>(0, c) = in.lightHeight.empty() ? in.height : in.lightHeight[si];
+        row.lightConf[si].at<float>(0, c) = in.lightConf.empty() ? in.conf : in.lightConf[si];
+        row.lightTex[si].at<float>(0, c) = 0.5f;
       }
     }
     finisher.addRow(row, sink);
   }
   finisher.finish(sink);
+  return out;
+}
+
+// Runs the finisher over kRows rows and returns every output cell by (j, column).
+// spikeMm > 0: one measured cell (kSpikeJ, kSpikeC) reads that much higher, at confidence kSpikeConf.
+constexpr int kSpikeJ = kRows / 2, kSpikeC = 20;
+constexpr float kSpikeConf = 0.6f;
+// fork: shares the TGV solves through it (a helper thread serves it); *helped: the tiles the helper solved.
+std::vector<std::vector<Cell>> finish(int fillLimitPx, std::vector<double> calRaw = {}, std::vector<double> calP = {},
+                                      bool photometric = false, float spikeMm = 0.0f, ici::ForkJoin *fork = nullptr,
+                                      int64_t *helped = nullptr) {
+  ici::FinisherSetup setup = smallSetup();
+  setup.params.photometric.enabled = photometric;
+  setup.params.fillLimitPx = fillLimitPx;
+  setup.params.anchorLimitPx = 0; // these tests are about the fill limit; the anchor limit has its own below
+  setup.params.fusion.calibrationRaw = std::move(calRaw);
+  setup.params.fusion.calibrationProbability = std::move(calP);
+  ici::TileFinisher finisher(setup);
+  finisher.setForkJoin(fork);
+  auto out = run(finisher, static_cast<int>(setup.info.lights.size()), [&](int j, int c, int) {
+    const bool measured = c < kMeasuredCols;
+    const bool spike = spikeMm > 0.0f && j == kSpikeJ && c == kSpikeC;
+    return Input{measured ? 0.1f + 0.001f * static_cast<float>(c) + (spike ? spikeMm : 0.0f) : NAN,
+                 spike      ? kSpikeConf
+                 : measured ? 0.8f
+                            : 0.0f,
+                 {},
+                 {}};
+  });
   if (helped) *helped = finisher.tilesSolvedByHelper();
   return out;
 }
@@ -210,48 +234,22 @@ namespace {
 constexpr int kLoneJ = 75, kLoneC = 130;
 
 std::vector<std::vector<Cell>> finishDisagreeing(int anchorLimitPx, int64_t *unanchored) {
-  ici::FinisherSetup setup;
-  setup.info = ici::sim::buildSpec("ei-flat", {}, {}).scanInfo();
-  setup.grid.pitchMm = 0.02;
-  setup.grid.width = kWidth;
-  setup.grid.direction = -1;
-  setup.params.tgv.iterations = 30;
-  setup.params.tgv.tileSize = 64;
-  setup.params.tgv.halo = 16;
+  ici::FinisherSetup setup = smallSetup();
   setup.params.fillLimitPx = 0;
   setup.params.anchorLimitPx = anchorLimitPx;
   setup.params.fusion.calibrationRaw = {};
   setup.params.fusion.calibrationProbability = {};
-  setup.heightUnitMm = 0.17;
-  setup.sigmaRefMm = 0.02;
-  const int lights = static_cast<int>(setup.info.lights.size());
   ici::TileFinisher finisher(setup);
-  std::vector<std::vector<Cell>> out(kRows, std::vector<Cell>(kWidth, Cell{-1e9f, -1.0f}));
-  const auto sink = [&](const ici::Tile &t) {
-    for (int r = 0; r < t.height.rows; ++r)
-      for (int c = 0; c < t.height.cols; ++c)
-        out[static_cast<size_t>(t.tileRow * finisher.tileSide() + r)][static_cast<size_t>(
-            t.tileCol * finisher.tileSide() + c)] = {t.height.at<float>(r, c), t.confidence.at<float>(r, c)};
-  };
-  ici::GridRow row;
-  row.allocate(lights, kWidth);
-  for (int j = 0; j < kRows; ++j) {
-    row.j = j;
-    for (int c = 0; c < kWidth; ++c) {
-      const bool patch = c < kMeasuredCols;
-      for (int s = 0; s < lights; ++s) {
-        const bool lone = j == kLoneJ && c == kLoneC && s < 2;
-        row.lightHeight[static_cast<size_t>(s)].at<float>(0, c) =
-            patch || lone ? 0.1f : 0.1f + 1.0f * static_cast<float>(s);
-        row.lightConf[static_cast<size_t>(s)].at<float>(0, c) = patch ? 0.8f : 0.5f;
-        row.lightTex[static_cast<size_t>(s)].at<float>(0, c) = 0.5f;
-      }
-      row.height.at<float>(0, c) = patch ? 0.1f : 0.1f + 0.5f * static_cast<float>(lights - 1);
-      row.conf.at<float>(0, c) = patch ? 0.8f : 0.05f;
+  auto out = run(finisher, static_cast<int>(setup.info.lights.size()), [](int j, int c, int lights) {
+    const bool patch = c < kMeasuredCols;
+    Input in{patch ? 0.1f : 0.1f + 0.5f * static_cast<float>(lights - 1), patch ? 0.8f : 0.05f, {}, {}};
+    for (int s = 0; s < lights; ++s) {
+      const bool lone = j == kLoneJ && c == kLoneC && s < 2;
+      in.lightHeight.push_back(patch || lone ? 0.1f : 0.1f + 1.0f * static_cast<float>(s));
+      in.lightConf.push_back(patch ? 0.8f : 0.5f);
     }
-    finisher.addRow(row, sink);
-  }
-  finisher.finish(sink);
+    return in;
+  });
   *unanchored = finisher.unanchoredCells();
   return out;
 }
