@@ -9,8 +9,9 @@ cells: (raw confidence, |error| <= tolerance) over the cells ici-eval's reliabil
 tuning presets (the EI and sensors presets and photo-* at seed 1; never a preset at a seed >= 100) it fits
 the probability of "within tolerance" as a non-decreasing function of the raw confidence (isotonic
 regression, pool-adjacent-violators, on 500 log-spaced bins of the raw confidence from 1e-10), keeps
-about 20 blocks (a knot at each end of a block, 4 significant digits), and prints them with the expected calibration error before and after on every preset, held-out ones
-included. Cells of raw confidence 0 (nothing measured them) stay 0 and are not fitted.
+about 20 blocks (a knot at each end of a block, 4 significant digits), and prints them with the expected
+calibration error before and after on every preset, held-out ones included. Cells of raw confidence 0
+(nothing measured them) stay 0 and are not fitted.
 """
 import os
 import subprocess
