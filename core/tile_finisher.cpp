@@ -207,8 +207,8 @@ void TileFinisher::finish(const Sink &sink) {
 // least kAnchorConfidence, and agree on its height within one height unit, and so do at least 4 of its 8
 // neighbours: a measured patch, not a point. The lights see the part through different frames, so two
 // that agree are two measurements. Matches on the sensor's noise alone (a part without texture) reach
-// such confidences in one light at a time; two of them agree by chance at a few scattered cells (about
-// 1 in 2000 on ei-flat without texture), never over a patch.
+// such confidences in one light at a time; two of them agree by chance only at scattered cells (in
+// pairs at most: neighbouring windows share their noise), never over a patch.
 void TileFinisher::markUnanchored(int64_t j0, int64_t j1, double unitMm) {
   constexpr float kAnchorConfidence = 0.1f;
   constexpr int kPatch = 5; // agreeing cells among the 3 x 3 around an anchored one, itself included

@@ -1,10 +1,10 @@
 // ici-recon SCAN OUT [--config F] [--set key=value]...
 // Offline reconstruction of an ici-scan/1 directory into a result directory (DESIGN §3).
 
-#include <cmath>
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
