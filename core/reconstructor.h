@@ -36,9 +36,9 @@ struct ReconStats {
   uint64_t tiles = 0;
   uint64_t tgvSolves = 0, tgvIterations = 0;                      // TGV tile solves and their iterations in all
   double tgvGapMedian = std::numeric_limits<double>::quiet_NaN(); // with a gap tolerance only
-  // With the normal term (TileFinisher::normalsOnlyCells, normalOutliers); −1: not counted (the daemon).
+  // With the normal term (TileFinisher::normalsOnlyCells, normalOutliers); −1: not counted.
   int64_t normalsOnlyCells = -1, normalOutliers = -1;
-  // Cells the anchor limit left unknown (TileFinisher::unanchoredCells); −1: not counted (the daemon).
+  // Cells the anchor limit left unknown (TileFinisher::unanchoredCells); −1: not counted.
   int64_t unanchoredCells = -1;
   std::vector<int> baselines; // same-light frames
   double hMinMm = 0.0, hMaxMm = 0.0;

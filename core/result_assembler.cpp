@@ -95,8 +95,9 @@ void summarize(Result &result, double heightUnitMm) {
   result.summary["cells_measured"] = std::to_string(measured);
   result.summary["cells_filled"] = std::to_string(finite - measured);
   result.summary["cells_unknown"] = std::to_string(static_cast<size_t>(grid.width) * grid.height - finite);
-  result.summary["height_min_mm"] = num(hMin);
-  result.summary["height_max_mm"] = num(hMax);
+  // Without a finite height there is no extreme: "nan" (null in result.yaml and scan.json), not ±inf.
+  result.summary["height_min_mm"] = finite ? num(hMin) : "nan";
+  result.summary["height_max_mm"] = finite ? num(hMax) : "nan";
   result.summary["height_unit_mm"] = num(heightUnitMm);
 }
 

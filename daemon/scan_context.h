@@ -71,6 +71,9 @@ struct ScanContext {
   std::atomic<uint64_t> tilesWritten{0};
   std::atomic<uint64_t> tgvSolves{0}, tgvIterations{0}; // TGV tile solves and their iterations in all
   std::atomic<uint64_t> tgvTilesHelped{0};              // of those solves, the ones an idle matcher ran
+  // The finisher's cell counts (ReconStats; TileFinisher::normalsOnlyCells, normalOutliers, unanchoredCells);
+  // −1 until the TGV stage has finished the scan.
+  std::atomic<int64_t> normalsOnlyCells{-1}, normalOutliers{-1}, unanchoredCells{-1};
   std::atomic<double> tgvGapMedian{std::numeric_limits<double>::quiet_NaN()}; // with a gap tolerance only
   std::atomic<uint64_t> framesRecorded{0};
   std::atomic<uint64_t> recordDropped{0};

@@ -249,6 +249,9 @@ void ScanOutput::writeFinished(ScanContext &scan, bool aborted, const std::vecto
     stats.tgvSolves = scan.tgvSolves.load();
     stats.tgvIterations = scan.tgvIterations.load();
     stats.tgvGapMedian = scan.tgvGapMedian.load();
+    stats.normalsOnlyCells = scan.normalsOnlyCells.load();
+    stats.normalOutliers = scan.normalOutliers.load();
+    stats.unanchoredCells = scan.unanchoredCells.load();
     addReconSummary(result, scan.setup, stats);
     result.summary.erase("pairs_matched");
     result.summary.erase("rows_matched_per_frame"); // counted per stack, which the daemon does not gather

@@ -39,11 +39,20 @@ std::optional<std::string> yamlNumberText(std::string_view v) {
   return std::nullopt;
 }
 
+// True for the texts a summary number has when it is not finite ("nan", "inf", "-inf", as fmt writes them).
+bool nonFiniteNumberText(std::string_view v) {
+  if (!v.empty() && (v.front() == '-' || v.front() == '+'))
+    v.remove_prefix(1);
+  return v == "nan" || v == "inf";
+}
+
 // A summary value is written as a plain YAML number when it is one (with a '.' where it has an exponent,
-// so that PyYAML reads a float), as a flow sequence of numbers when it is a bracketed list of them
-// ("[1, 2, 4, 8]"), else as a quoted string.
+// so that PyYAML reads a float), as null when it is a number that is not finite (height_min_mm of a result
+// without a height: every reader gets "no such number", as from scan.json), as a flow sequence of numbers
+// when it is a bracketed list of them ("[1, 2, 4, 8]"), else as a quoted string.
 std::string summaryValue(const std::string &v) {
   if (auto n = yamlNumberText(v)) return *n;
+  if (nonFiniteNumberText(v)) return "null";
   const auto items = summaryListItems(v);
   if (!items || items->empty()) return yamlQuote(v);
   std::string out = "[";
@@ -202,6 +211,8 @@ Result parseResultYaml(const std::string &text, const std::string &fileName) {
         for (size_t i = 0; i < kv.second.size(); ++i)
           list += (i ? ", " : "") + f.getString(kv.second[i], "summary." + key + "[" + std::to_string(i) + "]");
         r.summary[key] = list + "]";
+      } else if (kv.second.IsNull()) { // a number that was not finite (see summaryValue)
+        r.summary[key] = "nan";
       } else {
         r.summary[key] = f.getString(kv.second, "summary." + key);
       }

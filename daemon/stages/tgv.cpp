@@ -88,6 +88,9 @@ void TgvStage::onEnd(ScanContext &scan, bool aborted) {
     scan.tgvSolves.store(static_cast<uint64_t>(finisher_->tgvSolves()));
     scan.tgvIterations.store(static_cast<uint64_t>(finisher_->tgvIterations()));
     scan.tgvTilesHelped.store(static_cast<uint64_t>(finisher_->tilesSolvedByHelper()));
+    scan.normalsOnlyCells.store(finisher_->normalsOnlyCells());
+    scan.normalOutliers.store(finisher_->normalOutliers());
+    scan.unanchoredCells.store(finisher_->unanchoredCells());
     scan.tgvGapMedian.store(finisher_->tgvGapMedian());
   }
   finisher_.reset();

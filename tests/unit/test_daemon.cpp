@@ -98,7 +98,7 @@ void expectReplayEqualsOffline(const fs::path &scan, const fs::path &out, size_t
   // What a Python reader gets from the summary: numbers as numbers, lists as lists (issue 23).
   const std::string py =
       "/usr/bin/python3 -c \"import json, sys; s = json.load(open(sys.argv[1]))['summary']; "
-      "print(type(s['coverage']).__name__, type(s['frames']).__name__, type(s['baselines_frames']).__name__, "
+      "print(type(s['height_unit_mm']).__name__, type(s['frames']).__name__, type(s['baselines_frames']).__name__, "
       "s['baselines_frames'], "
       "type(s['search_height_range_mm']).__name__, type(s['recipe']).__name__)\" " +
       (dir / "scan.json").string();
@@ -133,6 +133,15 @@ void expectReplayEqualsOffline(const fs::path &scan, const fs::path &out, size_t
   }
   EXPECT_EQ(nan, 0);
   EXPECT_EQ(cv::norm(streamed.texture, offline.texture, cv::NORM_INF), 0.0);
+  // The summary's cell counts, the finisher's included, are ici-recon's.
+  for (const char *key : {"cells_measured", "cells_filled", "cells_unknown", "cells_unanchored", "cells_normals_only",
+                          "normal_outliers", "height_min_mm", "height_max_mm"}) {
+    ASSERT_EQ(streamed.summary.count(key), offline.summary.count(key)) << key << "\n" << json;
+    if (offline.summary.count(key)) {
+      EXPECT_EQ(streamed.summary.at(key), offline.summary.at(key)) << key;
+    }
+  }
+  EXPECT_TRUE(offline.summary.count("cells_unanchored")) << "the anchor limit is on by default";
   daemon.shutdown();
 }
 
@@ -234,6 +243,28 @@ TEST(Daemon, AScanThatCannotCompleteIsFailedAndTheFaultLatchesUntilReset) {
   EXPECT_EQ(daemon.lastScan()->verdict.result, ici::VerdictResult::None); // no tolerances: not judged
   EXPECT_EQ(daemon.counters().verdict, ici::VerdictResult::None);
   daemon.shutdown();
+}
+
+// A plate without texture, with sensor noise: the noise gives matches, but no two lights agree anywhere, so the
+// anchor limit leaves every cell unknown (docs/reconstruction.md). The scan is ok, has no height, and its
+// summary says how many heights the limit took, as ici-recon's does.
+TEST(Daemon, APlateNothingAnchorsHasNoHeightAndCountsWhatTheLimitTook) {
+  ici::test::TempDir tmp("icid_daemon");
+  const fs::path scan = tmp.path() / "scan";
+  simulate("ei-flat", {"transport.frames=40", "texture.contrast=0"}, scan);
+  expectReplayEqualsOffline(scan, tmp.path() / "out", 40);
+  const auto id = [&] {
+    for (const auto &e : fs::directory_iterator(tmp.path() / "out"))
+      if (fs::exists(e.path() / "scan.json")) return e.path();
+    return fs::path();
+  }();
+  ASSERT_FALSE(id.empty());
+  const ici::Result r = ici::readResult(id);
+  EXPECT_GT(std::stoll(r.summary.at("cells_unanchored")), 0);
+  EXPECT_EQ(r.summary.at("cells_measured"), "0");
+  EXPECT_EQ(r.summary.at("height_min_mm"), "nan"); // null in result.yaml and scan.json
+  const std::string json = slurp(id / "scan.json");
+  EXPECT_NE(json.find("\"height_min_mm\":null"), std::string::npos) << json;
 }
 
 // A scan long enough for its pairs that measures no height (a plate without texture, a noiseless sensor)

@@ -95,7 +95,9 @@ TEST(ResultIo, PyYamlReadsNumbersAsNumbersAndListsAsLists) {
                {"baselines_frames", "[1, 2, 4, 8]"},
                {"search_height_range_mm", "[-0.0512, 1e-05]"},
                {"recipe", "default"},
-               {"not_a_list", "[a, 2]"}};
+               {"not_a_list", "[a, 2]"},
+               {"height_min_mm", "nan"},
+               {"height_max_mm", "-inf"}};
   writeResult(tmp.path() / "r", r);
   const std::string py =
       "import sys, yaml\n"
@@ -103,7 +105,8 @@ TEST(ResultIo, PyYamlReadsNumbersAsNumbersAndListsAsLists) {
       "s = d['summary']\n"
       "print(type(d['grid']['pitch_mm']).__name__, d['grid']['pitch_mm'], type(s['tgv_gap_median']).__name__,\n"
       "      type(s['coverage']).__name__, type(s['frames']).__name__, s['baselines_frames'],\n"
-      "      s['search_height_range_mm'], type(s['recipe']).__name__, type(s['not_a_list']).__name__)\n";
+      "      s['search_height_range_mm'], type(s['recipe']).__name__, type(s['not_a_list']).__name__,\n"
+      "      s['height_min_mm'], s['height_max_mm'])\n";
   const fs::path script = tmp.path() / "read.py";
   std::ofstream(script) << py;
   const std::string cmd = "/usr/bin/python3 " + script.string() + " " + (tmp.path() / "r" / "result.yaml").string();
@@ -112,7 +115,7 @@ TEST(ResultIo, PyYamlReadsNumbersAsNumbersAndListsAsLists) {
   char buf[512] = {};
   const size_t n = fread(buf, 1, sizeof buf - 1, pipe);
   ASSERT_EQ(pclose(pipe), 0) << "python3 with PyYAML (python3-yaml) failed: " << std::string(buf, n);
-  EXPECT_EQ(std::string(buf, n), "float 0.0007 float float int [1, 2, 4, 8] [-0.0512, 1e-05] str str\n");
+  EXPECT_EQ(std::string(buf, n), "float 0.0007 float float int [1, 2, 4, 8] [-0.0512, 1e-05] str str None None\n");
   // And the C++ reader reads back what was written.
   const Result back = readResult(tmp.path() / "r");
   EXPECT_EQ(back.grid.pitchMm, 0.0007);
@@ -120,6 +123,8 @@ TEST(ResultIo, PyYamlReadsNumbersAsNumbersAndListsAsLists) {
   EXPECT_EQ(back.summary.at("search_height_range_mm"), "[-0.0512, 1.0e-05]");
   EXPECT_EQ(back.summary.at("tgv_gap_median"), "7.0e-05");
   EXPECT_EQ(back.summary.at("not_a_list"), "[a, 2]");
+  EXPECT_EQ(back.summary.at("height_min_mm"), "nan"); // null: a number that is not finite
+  EXPECT_EQ(back.summary.at("height_max_mm"), "nan");
 }
 
 TEST(ResultIo, RewriteRemovesStaleFilesAndFailedNeedsNoRasters) {
