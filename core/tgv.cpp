@@ -89,6 +89,8 @@ void validate(const TgvParams &params) {
 }
 
 void validateGuide(const cv::Mat &f, const TgvGuide &guide) {
+  if (!guide.start.empty() && (guide.start.type() != CV_32FC1 || guide.start.size() != f.size()))
+    throw std::invalid_argument("tgv: the start's certainty must be CV_32FC1 of f's size");
   if (guide.empty()) return;
   for (const cv::Mat *m : {&guide.gx, &guide.gy, &guide.weight}) {
     if (m->type() != CV_32FC1) throw std::invalid_argument("tgv: the guide's gx, gy and weight must be CV_32FC1");
@@ -363,6 +365,7 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guid
   for (int i = 0; i < height_; ++i) {
     const float *fr = f.ptr<float>(i);
     const float *cr = c.empty() ? nullptr : c.ptr<float>(i);
+    const float *st = guide.start.empty() ? nullptr : guide.start.ptr<float>(i);
     float *data = u_ + static_cast<std::size_t>(i) * width_;
     float *mask = ub_ + static_cast<std::size_t>(i) * width_;
     float *kr = k_ + static_cast<std::size_t>(i) * width_;
@@ -371,8 +374,10 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guid
       const float fv = fr[j];
       const float weight = dataWeight(fv, cr ? cr[j] : 1.0f);
       const bool known = weight > 0.0f;
-      data[j] = known ? fv : 0.0f;
-      mask[j] = known ? 1.0f : 0.0f;
+      // The start counts a cell by its certainty (normalised convolution): 1 without a start plane.
+      const float cert = known ? (st ? std::clamp(st[j], 0.0f, 1.0f) : 1.0f) : 0.0f;
+      data[j] = known ? cert * fv : 0.0f;
+      mask[j] = cert;
       if (known) {
         lo = std::min(lo, fv);
         hi = std::max(hi, fv);
@@ -686,7 +691,8 @@ TgvStats TgvSolver::solveTile(const cv::Mat &f, const cv::Mat &c, const TgvGuide
   const cv::Rect region = cv::Rect(roi.x - params.halo, roi.y - params.halo, roi.width + 2 * params.halo,
                                    roi.height + 2 * params.halo) &
                           full;
-  const TgvGuide sub = guide.empty() ? TgvGuide{} : TgvGuide{guide.gx(region), guide.gy(region), guide.weight(region)};
+  TgvGuide sub = guide.empty() ? TgvGuide{} : TgvGuide{guide.gx(region), guide.gy(region), guide.weight(region)};
+  if (!guide.start.empty()) sub.start = guide.start(region);
   const TgvStats stats = solve(f(region), c.empty() ? c : c(region), sub, params, tileOut_);
   tileOut_(roi - region.tl()).copyTo(out);
   return stats;

@@ -40,6 +40,11 @@ struct TgvParams {
 // its reliability (0 or non-finite g: no term there). All CV_32FC1 of f's size, or weight empty: none.
 struct TgvGuide {
   cv::Mat gx, gy, weight;
+  // Optional, with or without the gradient guide: how much each cell's data counts in the start (the
+  // affine and push–pull fill that u begins from), in [0, 1]; empty = fully wherever c > 0. It changes
+  // where the iterations start, not the problem: a cell the start ignores still has its data term.
+  cv::Mat start;
+  // Whether the gradient guide (gx, gy, weight) is absent.
   [[nodiscard]] bool empty() const { return weight.empty(); }
 };
 

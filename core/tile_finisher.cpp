@@ -16,6 +16,7 @@ namespace ici {
 namespace {
 
 constexpr int kFillRadius = 12; // cells the occlusion fill searches on each side
+constexpr float kFillAnchorPx = 4.0f; // the farthest a fill's side may be from an anchored cell
 // A normals-only cell's raw confidence halves every this many cells from the nearest stereo-measured one.
 constexpr float kFillHalvingPx = 4.0f;
 // Raw confidence at and above which the outlier test first asks a cell's 8 neighbours (OutlierTest::
@@ -36,10 +37,17 @@ constexpr float kOutlierScreenAbove = 0.3f;
 // with the lower value up to the wall and the upper value after it. Along v and the diagonals (where
 // other frames see the strip) the lower value is used: the occluded surface is the farther one.
 //
+// A side's height is taken only from a cell within kFillAnchorPx of an anchored one (TileFinisher::
+// markUnanchored): on a part without usable texture, lone wrong matches reach the known confidence at
+// random heights, and every run between two of them that differ would become a line of fill at the lower
+// one (photo-relief's weakly textured plate beside the relief: two thirds of its data were such lines).
+// `anchorDistance` (rows offset by `anchorRow0` from f's) gives each cell's distance to the nearest
+// anchored one; empty: every known cell may be a side.
+//
 // Reads at most kFillRadius rows away, so a region with that many rows of context beyond the rows
 // whose result is kept gives the same answer as the whole map. f0, w0, filled: scratch.
 void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, double jump, const Optics &optics,
-                   const StreamGrid &grid, double unitMm) {
+                   const StreamGrid &grid, double unitMm, const cv::Mat &anchorDistance, int anchorRow0) {
   constexpr float kKnown = 0.2f;       // confidence that counts as measured
   constexpr float kFillWeight = 0.02f; // weak: the regulariser may still move it
   const int rows = f.rows;
@@ -49,6 +57,9 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
   filled.create(rows, cols, CV_8U);
   filled = cv::Scalar(0);
   auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
+  auto side = [&](int r, int c) {
+    return anchorDistance.empty() || anchorDistance.ptr<float>(r + anchorRow0)[c] <= kFillAnchorPx;
+  };
   auto put = [&](int r, int c, float v) {
     f.ptr<float>(r)[c] = v;
     w.ptr<float>(r)[c] = kFillWeight;
@@ -68,7 +79,7 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
       while (c < cols && !known(r, c)) ++c;
       const int c1 = c - 1; // unmeasured run [c0, c1]
       const int n = c1 - c0 + 1;
-      if (c0 == 0 || c1 == cols - 1 || n > kFillRadius) continue;
+      if (c0 == 0 || c1 == cols - 1 || n > kFillRadius || !side(r, c0 - 1) || !side(r, c1 + 1)) continue;
       const float left = f0.ptr<float>(r)[c0 - 1];
       const float right = f0.ptr<float>(r)[c1 + 1];
       if (!(std::abs(left - right) > jump)) continue;
@@ -98,7 +109,7 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
       if (rr < 0 || cc < 0 || rr >= rows || cc >= cols) return false;
       if (known(rr, cc)) {
         value = f0.ptr<float>(rr)[cc];
-        return true;
+        return side(rr, cc);
       }
     }
     return false;
@@ -253,6 +264,41 @@ void TileFinisher::markUnanchored(int64_t j0, int64_t j1, double unitMm) {
   }
 }
 
+// How much each region cell's data counts where TGV starts (TgvGuide::start). A match that three lights
+// agree on (all of them in a scan with fewer; within the outlier test's 4 σ_ref), or an occlusion fill,
+// counts fully. Any other counts by its confidence: on a weakly textured plate such matches land at random
+// heights (two lights agree by chance often enough, three seldom),
+// mostly at confidences of 1e-4..1e-2, and a start that took each at its value began TGV from a surface of
+// their bumps, which its iterations do not flatten where no other data is (photo-relief beside the relief:
+// +0.4 mm over the flat plate, under normals that said flat). A pit floor that only weak matches reach,
+// but all lights alike, keeps its start (photo-trenches).
+void TileFinisher::markStartCertainty(int64_t lo, double unitMm) {
+  const int need = std::min(3, lights_);
+  const auto tol = static_cast<float>(4.0 * setup_.sigmaRefMm);
+  start_.create(f_.size(), CV_32F);
+  for (int r = 0; r < f_.rows; ++r) {
+    const int slot = static_cast<int>((lo + r) % bandRows_);
+    const float *f = f_.ptr<float>(r), *w = w_.ptr<float>(r);
+    const uchar *filled = filled_.ptr<uchar>(r);
+    float *out = start_.ptr<float>(r);
+    for (int c = 0; c < width_; ++c) {
+      if (!(w[c] > 0.0f) || !std::isfinite(f[c])) {
+        out[c] = 0.0f;
+        continue;
+      }
+      if (filled[c] || !(w[c] < 1.0f)) {
+        out[c] = 1.0f;
+        continue;
+      }
+      const auto h = static_cast<float>(f[c] * unitMm);
+      int agree = 0;
+      for (int s = 0; s < lights_ && agree < need; ++s)
+        agree += std::abs(lightH_[static_cast<size_t>(s)].ptr<float>(slot)[c] - h) <= tol;
+      out[c] = agree >= need ? 1.0f : w[c];
+    }
+  }
+}
+
 void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Sink &sink) {
   const ReconParams &params = setup_.params;
   const StreamGrid &grid = setup_.grid;
@@ -283,16 +329,19 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   }
   const int anchorLimit = params.anchorLimitPx;
   int anchorOff = 0; // anchorDistance_ row of core row 0
-  if (anchorLimit > 0) {
-    const int64_t alo = std::max<int64_t>(0, a - anchorLimit);
-    const int64_t ahi = std::min<int64_t>(rowsAvailable, b + anchorLimit);
+  if (anchorLimit > 0 || params.tgvEnabled) {
+    // Over the anchor limit's rows and the TGV region's (the occlusion fill's sides), whichever reach farther.
+    const int reach = std::max(anchorLimit, params.tgvEnabled ? regionReach_ : 0);
+    const int64_t alo = std::max<int64_t>(0, a - reach);
+    const int64_t ahi = std::min<int64_t>(rowsAvailable, b + reach);
     anchorOff = static_cast<int>(a - alo);
     markUnanchored(alo, ahi, unit);
     cv::distanceTransform(unanchoredMask_, anchorDistance_, cv::DIST_L2, cv::DIST_MASK_PRECISE);
   }
   if (params.tgvEnabled) {
     const double jump = 4.0 * setup_.sigmaRefMm / unit;
-    occlusionFill(f_, w_, f0_, w0_, filled_, jump, setup_.info.optics, grid, unit);
+    occlusionFill(f_, w_, f0_, w0_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_,
+                  anchorOff - coreOff);
     if (guided) {
       // The normals of the region as slopes in height units per cell. Weak matches and occlusion fills
       // that they and the neighbours contradict lose their data (w_); the guide takes the weights that
@@ -317,6 +366,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       }
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }
+    markStartCertainty(lo, unit);
     solved_.create(coreRows, width_, CV_32F);
     // The tiles of the row are independent solves of the same planes, each into its own columns of
     // solved_: this thread and, through the fork, a helper take the next unsolved tile until none is left.
@@ -324,7 +374,8 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
     // next, so nothing depends on who solved what.
     const int tiles = (width_ + tileSide_ - 1) / tileSide_;
     tileStats_.assign(static_cast<size_t>(tiles), TgvStats{});
-    const TgvGuide &guide = guided ? guide_ : TgvGuide{};
+    TgvGuide guide = guided ? guide_ : TgvGuide{};
+    guide.start = start_;
     std::atomic<int> next{0};
     const auto solveTiles = [&](TgvBackend &solver) {
       int solvedHere = 0;

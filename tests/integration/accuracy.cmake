@@ -46,6 +46,14 @@ ici_accuracy_case(photo_trenches photo-trenches ""
   "abs(step(ours, 'trench_100um').error_mm) <= 0.0015" "ours.rmse_mm <= sgbm.rmse_mm"
   "ours.completeness_pct >= 65" "${_rel_sum}" "region.hidden_pixels < 0.1 * region.pixels" "${_calibrated}")
 
+# A weakly textured plate beside an embossed relief: beyond the region (the field's outer thirds, where the
+# plate has no usable texture) the heights a user gets must not be wrong at a high confidence as before
+# (70 % of the cells at confidence >= 0.5 off by more than the tolerance; 29 % since TGV's start ignores
+# lone weak matches, docs/reconstruction.md "Where TGV starts").
+ici_accuracy_case(photo_relief photo-relief ""
+  "ours.completeness_pct >= 95" "ours.rmse_mm <= sgbm.rmse_mm / 3" "${_honest}" "${_calibrated}"
+  "beyond_region.high_conf_bad_pct <= 40")
+
 # A part without texture (only the sensor's noise): nothing anchors a height (tgv.anchor_limit_px), so
 # the result says unknown instead of 100 % completeness at 350 um RMSE with confidence 0.8.
 ici_accuracy_case(plain_plate ei-flat "--frames 40 --set texture.contrast=0"

@@ -422,5 +422,43 @@ TEST(TgvNormalTerm, RejectsAMismatchedGuide) {
   EXPECT_THROW(tgvSolve(f, c, params), std::invalid_argument);
 }
 
+// The start's certainty (TgvGuide::start) changes where the iterations begin, not the problem: a flat map
+// with scattered weak spikes, started with the spikes ignored, is flat after few iterations where the start
+// from every datum at its value still shows them; both reach the same solution; all ones is the default.
+TEST(TgvStart, IgnoringWeakDataInTheStartReachesTheSameSolutionSooner) {
+  const int w = 96, h = 80;
+  cv::Mat f(h, w, CV_32FC1, cv::Scalar(0.0)), c(h, w, CV_32FC1, cv::Scalar(1.0));
+  TgvGuide ignoreWeak;
+  ignoreWeak.start = cv::Mat(h, w, CV_32FC1, cv::Scalar(1.0));
+  cv::RNG rng(3);
+  for (int i = 0; i < h; ++i)
+    for (int j = 0; j < w; ++j) {
+      if (j < 24) continue; // columns [0, 24): the measured plane at 0
+      if (rng.uniform(0.0, 1.0) < 0.7) {
+        f.at<float>(i, j) = static_cast<float>(rng.uniform(-5.0, 5.0));
+        c.at<float>(i, j) = 0.002f;
+        ignoreWeak.start.at<float>(i, j) = 0.0f;
+      } else {
+        f.at<float>(i, j) = kNaN;
+        c.at<float>(i, j) = 0.0f;
+      }
+    }
+  const cv::Rect plate(30, 10, 40, 60);
+  TgvParams params;
+  params.iterations = 30;
+  const double fromAll = cv::norm(tgvSolve(f, c, params)(plate), cv::NORM_INF);
+  const double fromPlane = cv::norm(tgvSolve(f, c, ignoreWeak, params)(plate), cv::NORM_INF);
+  EXPECT_GT(fromAll, 0.5) << "30 iterations from the spikes' values leave them";
+  EXPECT_LT(fromPlane, 0.25 * fromAll);
+  TgvGuide ones;
+  ones.start = cv::Mat(h, w, CV_32FC1, cv::Scalar(1.0));
+  EXPECT_EQ(maxAbsDiff(tgvSolve(f, c, ones, params), tgvSolve(f, c, params)), 0.0) << "all ones is the default";
+  params.iterations = 20000;
+  EXPECT_LT(maxAbsDiff(tgvSolve(f, c, ignoreWeak, params), tgvSolve(f, c, params)), 0.02) << "the same problem";
+  TgvGuide small;
+  small.start = cv::Mat(h - 1, w, CV_32FC1, cv::Scalar(1.0));
+  EXPECT_THROW(tgvSolve(f, c, small, params), std::invalid_argument);
+}
+
 } // namespace
 } // namespace ici

@@ -1,7 +1,8 @@
 // The tile finisher's fill limit (tgv.fill_limit_px): the regulariser inpaints cells near measured ones,
 // and a cell farther than the limit from every measured cell stays unknown (NaN, confidence 0). Its
 // confidence: the calibration, and the normals-only band falling with the distance to a measured cell. A
-// lone strong wrong match does not survive the outlier test.
+// lone strong wrong match does not survive the outlier test. Lone weak matches on a plate do not shape
+// where TGV starts.
 
 #include <gtest/gtest.h>
 
@@ -286,4 +287,54 @@ TEST(TileFinisherAnchorLimit, OffKeepsEveryHeight) {
   EXPECT_EQ(unanchored, 0);
   for (const auto &row : out)
     for (const Cell &k : row) EXPECT_TRUE(std::isfinite(k.height));
+}
+
+// A flat plate without usable texture beside a well-measured patch (columns [0, 40), every light alike, at
+// 0.1 mm): on the plate each light's matcher lands at a random height, a millimetre either way, mostly
+// with a confidence of a few thousandths and now and then one at 0.3, alone. The normals say flat (every
+// light sees the same brightness). TGV must start from the patch and the normals, not from the lone
+// matches: before, its start took each at its value, and lines of occlusion fill ran between any two
+// lone matches at 0.3 that differed, so the plate came out as their bumps (docs/reconstruction.md,
+// "Where TGV starts").
+namespace {
+float scatter(int j, int c, int s) { // deterministic, uniform in [-1, 1)
+  uint32_t h = static_cast<uint32_t>(j) * 73856093u ^ static_cast<uint32_t>(c) * 19349663u ^
+               static_cast<uint32_t>(s + 1) * 83492791u;
+  h ^= h >> 13;
+  h *= 0x5bd1e995u;
+  h ^= h >> 15;
+  return static_cast<float>(h & 0xffffu) / 32768.0f - 1.0f;
+}
+} // namespace
+
+TEST(TileFinisherStart, APlateOfLoneMatchesBesideAPatchFollowsThePatchAndTheNormals) {
+  ici::FinisherSetup setup = smallSetup();
+  setup.params.photometric.enabled = true;
+  setup.params.fusion.calibrationRaw = {};
+  setup.params.fusion.calibrationProbability = {};
+  ici::TileFinisher finisher(setup);
+  const auto out = run(finisher, static_cast<int>(setup.info.lights.size()), [](int j, int c, int lights) {
+    if (c < kMeasuredCols) return Input{0.1f, 0.8f, {}, {}};
+    Input in{NAN, 0.0f, std::vector<float>(static_cast<size_t>(lights), NAN),
+             std::vector<float>(static_cast<size_t>(lights), 0.0f)};
+    const int s = (j + 3 * c) % lights; // the one light that matched here, if any
+    if (scatter(j, c, 7) > -0.4f) {     // 70 % of the cells
+      const bool strong = scatter(j, c, 8) > 0.96f;
+      in.height = in.lightHeight[static_cast<size_t>(s)] = 0.1f + scatter(j, c, s);
+      in.conf = in.lightConf[static_cast<size_t>(s)] = strong ? 0.3f : 0.005f;
+    }
+    return in;
+  });
+  double sum2 = 0.0;
+  int n = 0;
+  for (int j = 20; j < kRows - 20; ++j)
+    for (int c = kMeasuredCols + 1; c < kMeasuredCols + 40; ++c) {
+      const Cell &k = out[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      ASSERT_TRUE(std::isfinite(k.height)) << "cell (" << j << ", " << c << ")";
+      sum2 += (k.height - 0.1) * (k.height - 0.1);
+      ++n;
+    }
+  const double rmsUm = 1e3 * std::sqrt(sum2 / n);
+  // 41 um; without the start's certainty 126 um, without the fill's anchored sides 316, without both 230.
+  EXPECT_LT(rmsUm, 60.0) << "the plate's 40 columns beside the patch, rms from flat (the lone matches: ~580 um)";
 }

@@ -439,6 +439,34 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
 
 namespace {
 
+BeyondRegion beyondRegion(const Region &region, const Truth &truth, const Result &result, double tolMm) {
+  BeyondRegion b;
+  if (result.height.empty()) return b;
+  const Grid &g = result.grid;
+  const cv::Mat t = resampleBilinear(truth.height, truth.grid, g);
+  int bad = 0;
+  for (int i = 0; i < g.height; ++i) {
+    const double y = g.yOf(i);
+    for (int j = 0; j < g.width; ++j) {
+      const double x = g.xOf(j);
+      if (x >= region.xMinMm - kEps && x <= region.xMaxMm + kEps && y >= region.yMinMm - kEps &&
+          y <= region.yMaxMm + kEps)
+        continue;
+      const float tv = t.at<float>(i, j);
+      if (!std::isfinite(tv)) continue;
+      ++b.truthPixels;
+      const float h = result.height.at<float>(i, j);
+      if (!std::isfinite(h)) continue;
+      ++b.finitePixels;
+      if (!(result.confidence.empty() || result.confidence.at<float>(i, j) >= 0.5f)) continue;
+      ++b.highConfPixels;
+      bad += std::abs(h - tv) > tolMm;
+    }
+  }
+  if (b.highConfPixels > 0) b.highConfBadPct = 100.0 * bad / b.highConfPixels;
+  return b;
+}
+
 cv::Mat resampleNormals(const cv::Mat &n, const Grid &src, const Grid &dst) {
   std::vector<cv::Mat> ch;
   cv::split(n, ch);
@@ -512,6 +540,7 @@ EvalReport evaluate(const std::filesystem::path &scanPath, const std::filesystem
   const cv::Mat oursC = onLattice(result.confidence, result.grid, L, cv::Scalar(0));
   const cv::Mat oursN = onLattice(result.normals, result.grid, L, cv::Scalar::all(NAN));
   rep.ours = computeMetrics(reg, truthL, oursH, oursC, oursN, truthN, rep.tolMm, truth.steps);
+  rep.beyond = beyondRegion(reg, truth, result, rep.tolMm);
 
   if (opts.sgbm) {
     const double hMin = opts.heightRangeMm ? opts.heightRangeMm->first : truth.heightMinMm;

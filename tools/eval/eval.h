@@ -98,6 +98,16 @@ struct SgbmInfo {
   double seconds = 0.0;
 };
 
+// Our heights on the result grid beyond the region: the rest of what a user gets (the field's outer thirds,
+// the scan's ends). No hidden points are left out and there is no SGBM baseline there; it shows heights
+// wrong at a high confidence where the region does not look.
+struct BeyondRegion {
+  int truthPixels = 0;      // result cells outside the region with a finite truth
+  int finitePixels = 0;     // of those, with a finite height
+  int highConfPixels = 0;   // of those, with confidence >= 0.5
+  double highConfBadPct = NAN; // of those, |error| > the tolerance
+};
+
 struct EvalReport {
   std::string scanPath, resultPath;
   Sensor sensor;
@@ -112,6 +122,7 @@ struct EvalReport {
   double heightMinMm = 0.0, heightMaxMm = 0.0;
   Region region;
   MethodMetrics ours;
+  BeyondRegion beyond; // ours
   std::optional<MethodMetrics> sgbm;
   SgbmInfo sgbmInfo;
 };

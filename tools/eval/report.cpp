@@ -208,6 +208,10 @@ std::string formatTable(const EvalReport &r) {
         3);
   if (r.sgbm)
     o << "(ratio = ours / SGBM; SGBM confidence is 1 wherever it has a height)\n";
+  o << "beyond the region (ours; " << r.beyond.truthPixels << " px with truth): "
+    << (r.beyond.truthPixels ? num(100.0 * r.beyond.finitePixels / r.beyond.truthPixels, 2) : std::string("-"))
+    << " % with a height, bad % at conf >= 0.5 " << num(r.beyond.highConfBadPct, 2) << " (" << r.beyond.highConfPixels
+    << " px)\n";
   o << "\nreliability of our confidence (P(|e| <= " << num(r.tolMm * 1e3, 2)
     << " um); cells with a finite height, not hidden)\n";
   o << pad("confidence", 14) << pad("cells", 10) << pad("mean conf", 12) << "within tolerance\n";
@@ -255,6 +259,10 @@ std::string toJson(const EvalReport &r) {
   j.integer("hidden_pixels", r.region.hiddenPixels);
   j.close();
   metricsJson(j, "ours", r.ours);
+  j.open("beyond_region");
+  j.integer("truth_pixels", r.beyond.truthPixels).integer("finite_pixels", r.beyond.finitePixels);
+  j.integer("high_conf_pixels", r.beyond.highConfPixels).number("high_conf_bad_pct", r.beyond.highConfBadPct);
+  j.close();
   if (r.sgbm) {
     metricsJson(j, "sgbm", *r.sgbm);
     j.open("sgbm_info");
