@@ -158,7 +158,8 @@ TEST(RootSearch, DeepOffAxisTrenchIsMeasured) {
   const ici::sim::Renderer renderer(spec, schedule.transportMinMm, schedule.transportMaxMm);
   const ici::ScanInfo info = spec.scanInfo();
   ici::ReconParams params;
-  params.tgv.iterations = 60;
+  // The default 300 iterations: TGV starts the floor's cells from the matches that three lights confirm
+  // (TgvGuide::start), the rest from the plate around, and 60 iterations left the median at -0.1865 mm.
   // The normals' outlier test drops the occlusion fill of the strip beside the outer wall that no view sees
   // (the plate around agrees on another height), so TGV bridges it at plate height; ici-eval leaves hidden
   // cells out, this median does not: without the test the strip keeps the floor's fill.

@@ -49,7 +49,12 @@ void SubSampleHandler::onHealthPayload(const uint8_t *data, size_t size) {
 void SubSampleHandler::complain(const std::string &what) {
   ++rejected_;
   if (o_.observer) o_.observer->onRejected(what);
-  if (complaints_.size() < 64 && complaints_.emplace(what, 0).second) err_ << o_.tool << ": rejected " << what << "\n";
+  // One write per line: Cyclone logs to the same stderr from its own threads, and a line written in pieces
+  // could be split by one of its lines (dds.bad-peers once read "ici-sub: rejected <Cyclone's line>").
+  if (complaints_.size() < 64 && complaints_.emplace(what, 0).second) {
+    err_ << (o_.tool + ": rejected " + what + "\n");
+    err_.flush();
+  }
 }
 
 void SubSampleHandler::report(const std::vector<AssembledScan> &done) {
