@@ -358,7 +358,7 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guid
   }
   float *pyrNext = next;
 
-  // Level 0 of the fill: weighted data in u_, known mask in ub_.
+  // Level 0 of the fill: data × certainty in u_, certainty in ub_ (1 where c > 0 unless guide.start says less).
   float lo = std::numeric_limits<float>::infinity();
   float hi = -lo;
   const float tauLambda = kTauU * params.lambda;
@@ -416,9 +416,9 @@ void TgvSolver::prepare(const cv::Mat &f, const cv::Mat &c, const TgvGuide &guid
 
 // Push–pull fill (Gortler et al. 1996 style), the fallback of affineFill() in large holes: the top level
 // is the normalised average; each finer level keeps its own normalised average where it has data and
-// blends toward the upsampled coarser level where it has little, v = F + (1 − W)·up (F = smoothed c·f, W =
-// smoothed mask ∈ [0, 1]). Known pixels of level 0 keep their value exactly. Only the initial guess: TGV
-// refines it.
+// blends toward the upsampled coarser level where it has little, v = F + (1 − W)·up (F = smoothed s·f, W =
+// smoothed certainty s ∈ [0, 1]). Pixels of level 0 with certainty 1 keep their value exactly, those with
+// less blend toward the coarser level. Only the initial guess: TGV refines it.
 void TgvSolver::initialFill() {
   const std::size_t top = pyrData_.size() - 1;
   {
@@ -464,9 +464,10 @@ void TgvSolver::initialFill() {
 // Affine normalised convolution (Knutsson & Westin 1993): per pixel, the plane a + b·dx + c·dy fitted to
 // the known pixels under a Gaussian window. It reproduces planes exactly, also across holes, and gives
 // w its slope directly, so affine regions start at the TGV optimum and only curved or stepped parts
-// need iterations. Unknown pixels take a (known ones keep f); w takes (b, c). Where the window holds
-// too little data for a plane (holes wider than about 2σ, a line of data) the push–pull value and
-// ∇u stay. Reads the level-0 data (u_ = c>0 ? f : 0, ub_ = mask) before the push–pull overwrites u_.
+// need iterations. The fit weighs each pixel by its certainty. Pixels of certainty 0 take a (the others
+// keep the push–pull value); w takes (b, c). Where the window holds too little data for a plane (holes
+// wider than about 2σ, a line of data) the push–pull value and ∇u stay. Reads the level-0 data (u_ =
+// certainty × f, ub_ = certainty) before the push–pull overwrites u_.
 void TgvSolver::affineFill() {
   const int radius = static_cast<int>(std::ceil(3.0 * kFillSigmaPx));
   cv::Mat g(2 * radius + 1, 1, CV_32FC1), tg(g.size(), CV_32FC1), ttg(g.size(), CV_32FC1);
