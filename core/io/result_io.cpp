@@ -41,8 +41,7 @@ std::optional<std::string> yamlNumberText(std::string_view v) {
 
 // True for the texts a summary number has when it is not finite ("nan", "inf", "-inf", as fmt writes them).
 bool nonFiniteNumberText(std::string_view v) {
-  if (!v.empty() && (v.front() == '-' || v.front() == '+'))
-    v.remove_prefix(1);
+  if (!v.empty() && (v.front() == '-' || v.front() == '+')) v.remove_prefix(1);
   return v == "nan" || v == "inf";
 }
 

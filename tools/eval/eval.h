@@ -102,9 +102,9 @@ struct SgbmInfo {
 // the scan's ends). No hidden points are left out and there is no SGBM baseline there; it shows heights
 // wrong at a high confidence where the region does not look.
 struct BeyondRegion {
-  int truthPixels = 0;      // result cells outside the region with a finite truth
-  int finitePixels = 0;     // of those, with a finite height
-  int highConfPixels = 0;   // of those, with confidence >= 0.5
+  int truthPixels = 0;         // result cells outside the region with a finite truth
+  int finitePixels = 0;        // of those, with a finite height
+  int highConfPixels = 0;      // of those, with confidence >= 0.5
   double highConfBadPct = NAN; // of those, |error| > the tolerance
 };
 
