@@ -79,7 +79,7 @@ def targets(a):
         ours, sgbm = j["ours"], j["sgbm"]
         hb, mb = ours.get("high_conf_bad_pct") or 0, ours.get("mid_conf_bad_pct") or 0
         # Vacuous under 100 doubtful cells (one cell is 1 % or more) or under 1 bad in 10 000 confident
-        # ones, as in tests/integration/accuracy.cmake.
+        # ones, as in tests/integration/accuracy.cmake and scripts/accuracy_table.py.
         honest = hb <= 0.5 * mb or hb < 0.01 or (ours.get("mid_conf_pixels") or 0) < 100
         ratio = ours["rmse_mm"] / sgbm["rmse_mm"]
         comp = ours["completeness_pct"]
