@@ -40,7 +40,7 @@ constexpr float kOutlierScreenAbove = 0.3f;
 // A side's height is taken only from a cell within kFillAnchorPx of an anchored one (TileFinisher::
 // markUnanchored): on a part without usable texture, lone wrong matches reach the known confidence at
 // random heights, and every run between two of them that differ would become a line of fill at the lower
-// one (photo-relief's weakly textured plate beside the relief: two thirds of its data were such lines).
+// one (photo-relief's weakly textured plate beside the relief: half of the cells with data were such lines).
 // `anchorDistance` (rows offset by `anchorRow0` from f's) gives each cell's distance to the nearest
 // anchored one; empty: every known cell may be a side.
 //
