@@ -264,48 +264,39 @@ void TileFinisher::markUnanchored(int64_t j0, int64_t j1, double unitMm) {
   }
 }
 
-// A region cell is confirmed when three lights (all of them in a scan with fewer) agree with its fused
-// height within the outlier test's 4 σ_ref: the lights see it through different frames, so that many
-// agreeing are independent measurements, even weak ones (a dark pit floor). On a weakly textured plate
-// two lights' wrong matches agree by chance often enough, three seldom (photo-relief's plate beyond the
-// region, with the start below: about two thirds wrong at confidence >= 0.5 with two, 29 % with three).
-void TileFinisher::markConfirmed(int64_t lo, double unitMm) {
+// How much each region cell's data counts where TGV starts (TgvGuide::start): fully where it is an
+// occlusion fill or confirmed, else by its confidence. Confirmed: three lights (all of them in a scan with
+// fewer) agree with its fused height within the outlier test's 4 σ_ref. The lights see it through
+// different frames, so that many agreeing are independent measurements, even weak ones (a dark pit floor);
+// on a weakly textured plate two lights' wrong matches agree by chance often enough, three seldom
+// (photo-relief's plate beyond the region: 64.9 % wrong at confidence >= 0.5 with two, 28.8 % with three).
+// Lone matches there land at random heights, mostly at confidences of 1e-4..1e-2; a start that took each
+// at its value began TGV from a surface of their bumps, which its iterations do not flatten where no other
+// datum is (up to +0.4 mm over the flat plate, under normals that said flat). Read after the occlusion
+// fill and the outlier test (filled_, w_); the fill leaves the fused heights of the cells it does not fill.
+void TileFinisher::markStartCertainty(int64_t lo, double unitMm) {
   const int need = std::min(3, lights_);
   const auto tol = static_cast<float>(4.0 * setup_.sigmaRefMm);
-  confirmed_.create(f_.size(), CV_8U);
+  start_.create(f_.size(), CV_32F);
   for (int r = 0; r < f_.rows; ++r) {
     const int slot = static_cast<int>((lo + r) % bandRows_);
     const float *f = f_.ptr<float>(r), *w = w_.ptr<float>(r);
-    uchar *out = confirmed_.ptr<uchar>(r);
+    const uchar *filled = filled_.ptr<uchar>(r);
+    float *out = start_.ptr<float>(r);
     for (int c = 0; c < width_; ++c) {
-      out[c] = 0;
-      if (!(w[c] > 0.0f) || !std::isfinite(f[c])) continue;
+      if (!(w[c] > 0.0f) || !std::isfinite(f[c])) {
+        out[c] = 0.0f;
+        continue;
+      }
+      if (filled[c] || !(w[c] < 1.0f)) {
+        out[c] = 1.0f;
+        continue;
+      }
       const auto h = static_cast<float>(f[c] * unitMm);
       int agree = 0;
       for (int s = 0; s < lights_ && agree < need; ++s)
         agree += std::abs(lightH_[static_cast<size_t>(s)].ptr<float>(slot)[c] - h) <= tol;
-      out[c] = agree >= need ? 1 : 0;
-    }
-  }
-}
-
-// How much each region cell's data counts where TGV starts (TgvGuide::start): fully where confirmed or an
-// occlusion fill, else by its confidence. Lone matches on a weakly textured plate land at random heights,
-// mostly at confidences of 1e-4..1e-2; a start that took each at its value began TGV from a surface of
-// their bumps, which its iterations do not flatten where no other datum is (photo-relief beside the
-// relief: up to +0.4 mm over the flat plate, under normals that said flat). Read after the occlusion
-// fill and the outlier test (filled_, w_).
-void TileFinisher::markStartCertainty() {
-  start_.create(f_.size(), CV_32F);
-  for (int r = 0; r < f_.rows; ++r) {
-    const float *f = f_.ptr<float>(r), *w = w_.ptr<float>(r);
-    const uchar *filled = filled_.ptr<uchar>(r), *confirmed = confirmed_.ptr<uchar>(r);
-    float *out = start_.ptr<float>(r);
-    for (int c = 0; c < width_; ++c) {
-      if (!(w[c] > 0.0f) || !std::isfinite(f[c]))
-        out[c] = 0.0f;
-      else
-        out[c] = filled[c] || confirmed[c] ? 1.0f : std::min(w[c], 1.0f);
+      out[c] = agree >= need ? 1.0f : w[c];
     }
   }
 }
@@ -351,7 +342,6 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   }
   if (params.tgvEnabled) {
     const double jump = 4.0 * setup_.sigmaRefMm / unit;
-    markConfirmed(lo, unit);
     occlusionFill(f_, w_, f0_, w0_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_,
                   anchorOff - coreOff);
     if (guided) {
@@ -378,7 +368,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       }
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }
-    markStartCertainty();
+    markStartCertainty(lo, unit);
     solved_.create(coreRows, width_, CV_32F);
     // The tiles of the row are independent solves of the same planes, each into its own columns of
     // solved_: this thread and, through the fork, a helper take the next unsolved tile until none is left.

@@ -27,6 +27,11 @@ double median(std::vector<double> v) {
   return m;
 }
 
+// Inside the evaluation region's bounds (with kEps of slack, so a cell centre on the border counts).
+bool inRegion(const Region &r, double x, double y) {
+  return x >= r.xMinMm - kEps && x <= r.xMaxMm + kEps && y >= r.yMinMm - kEps && y <= r.yMaxMm + kEps;
+}
+
 bool inRect(const RectMm &r, double x, double y) {
   return x >= std::min(r[0], r[2]) && x <= std::max(r[0], r[2]) && y >= std::min(r[1], r[3]) &&
          y <= std::max(r[1], r[3]);
@@ -119,7 +124,7 @@ Region evalRegion(const ScanInfo &info, const std::vector<FrameRecord> &frames, 
     const double y = r.lattice.yOf(i);
     for (int j = 0; j < r.lattice.width; ++j) {
       const double x = r.lattice.xOf(j);
-      if (x >= r.xMinMm - kEps && x <= r.xMaxMm + kEps && y >= r.yMinMm - kEps && y <= r.yMaxMm + kEps)
+      if (inRegion(r, x, y))
         r.mask.at<uchar>(i, j) = 255;
     }
   }
@@ -449,9 +454,7 @@ BeyondRegion beyondRegion(const Region &region, const Truth &truth, const Result
     const double y = g.yOf(i);
     for (int j = 0; j < g.width; ++j) {
       const double x = g.xOf(j);
-      if (x >= region.xMinMm - kEps && x <= region.xMaxMm + kEps && y >= region.yMinMm - kEps &&
-          y <= region.yMaxMm + kEps)
-        continue;
+      if (inRegion(region, x, y)) continue;
       const float tv = t.at<float>(i, j);
       if (!std::isfinite(tv)) continue;
       ++b.truthPixels;
