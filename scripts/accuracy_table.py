@@ -65,11 +65,19 @@ print("\nTolerances per scene (bad pixels): " + ", ".join(
     f"{p} {json.load(open(f'{work}/{p}.json'))['tol_mm'] * 1000:.2f} µm" for p in presets) + ".\n")
 if steps:
     print("## Step depths\n")
-    print("| scene | step | true µm | ours µm (error) | SGBM µm (error) |")
-    print("| --- | --- | --- | --- | --- |")
+    print("The last column is each light's own error (its `lights/` heights: its frames matched and integrated, "
+          "before the lights are fused and TGV runs; ici-eval's per-light line), smallest to largest: where every "
+          "light already misses, the matching does.\n")
+    print("| scene | step | true µm | ours µm (error) | SGBM µm (error) | error per light µm (min … max) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+
+    def per_light(so):
+        v = sorted((m - so['depth_mm']) * 1000 for m in so.get('light_measured_mm') or [] if m is not None)
+        return f"{v[0]:+.2f} … {v[-1]:+.2f}" if v else "–"
     for p, so, ss in steps:
         print(f"| {p} | {so['name']} | {so['depth_mm'] * 1000:.1f} | {so['measured_mm'] * 1000:.2f} "
-              f"({so['error_mm'] * 1000:+.2f}) | {ss['measured_mm'] * 1000:.2f} ({ss['error_mm'] * 1000:+.2f}) |")
+              f"({so['error_mm'] * 1000:+.2f}) | {ss['measured_mm'] * 1000:.2f} ({ss['error_mm'] * 1000:+.2f}) "
+              f"| {per_light(so)} |")
 print("\n## Heights far from a measured cell\n")
 print("Largest distance (result cells) of a reported height to the nearest measured cell (finite height, "
       "confidence ≥ 0.1), and the region cells more than 64 cells away (docs/eval.md).\n")

@@ -240,6 +240,30 @@ TEST(Eval, MetricsOfFabricatedResults) {
   EXPECT_NEAR(a.ours.steps[0].measuredMm, kDepthMm, 1e-5);
   EXPECT_NEAR(a.ours.steps[0].errorMm, 0.0, 1e-5);
   EXPECT_FALSE(a.sgbm.has_value());
+  EXPECT_TRUE(a.lightNames.empty());
+  EXPECT_TRUE(a.ours.steps[0].lightMeasuredMm.empty());
+
+  // Each light's own heights give their own depth: one light's floor 3 µm shallow, one with no floor at all.
+  Result lit = plateResult(plate, 0.0);
+  LightPlanes shallow{"C1", lit.height.clone(), lit.confidence.clone()};
+  LightPlanes blind{"C2", lit.height.clone(), lit.confidence.clone()};
+  for (int i = 0; i < lit.grid.height; ++i)
+    for (int j = 0; j < lit.grid.width; ++j) {
+      const double x = lit.grid.xOf(j), y = lit.grid.yOf(i);
+      if (x >= kFloor[0] && x <= kFloor[2] && y >= kFloor[1] && y <= kFloor[3]) {
+        shallow.height.at<float>(i, j) += 0.003f;
+        blind.height.at<float>(i, j) = NAN;
+      }
+    }
+  lit.lights = {shallow, blind};
+  writeResult(tmp.path() / "lit", lit);
+  const eval::EvalReport l = eval::evaluate(tmp.path() / "scan", tmp.path() / "lit", noSgbm);
+  EXPECT_EQ(l.lightNames, (std::vector<std::string>{"C1", "C2"}));
+  ASSERT_EQ(l.ours.steps.size(), 1u);
+  EXPECT_NEAR(l.ours.steps[0].errorMm, 0.0, 1e-5); // the fused heights are right
+  ASSERT_EQ(l.ours.steps[0].lightMeasuredMm.size(), 2u);
+  EXPECT_NEAR(l.ours.steps[0].lightMeasuredMm[0], kDepthMm - 0.003, 1e-5);
+  EXPECT_TRUE(std::isnan(l.ours.steps[0].lightMeasuredMm[1]));
 
   eval::EvalOptions tight = noSgbm;
   tight.tolMm = 0.005;

@@ -415,31 +415,34 @@ MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const
   }
 
   for (const auto &st : steps) {
-    std::vector<double> floorV, refV;
-    for (int i = 0; i < L.height; ++i) {
-      for (int j = 0; j < L.width; ++j) {
-        const float h = heightMm.at<float>(i, j);
-        if (!std::isfinite(h))
-          continue;
-        const double x = L.xOf(j), y = L.yOf(i);
-        if (inRect(st.floorMm, x, y))
-          floorV.push_back(h);
-        for (const auto &rr : st.referenceMm) {
-          if (inRect(rr, x, y)) {
-            refV.push_back(h);
-            break;
-          }
-        }
-      }
-    }
     StepMetrics sm;
     sm.name = st.name;
     sm.depthMm = st.depthMm;
-    sm.measuredMm = median(refV) - median(floorV);
+    sm.measuredMm = stepDepthMm(L, heightMm, st);
     sm.errorMm = sm.measuredMm - st.depthMm;
     m.steps.push_back(sm);
   }
   return m;
+}
+
+double stepDepthMm(const Grid &L, const cv::Mat &heightMm, const TruthStep &st) {
+  std::vector<double> floorV, refV;
+  for (int i = 0; i < L.height; ++i) {
+    for (int j = 0; j < L.width; ++j) {
+      const float h = heightMm.at<float>(i, j);
+      if (!std::isfinite(h)) continue;
+      const double x = L.xOf(j), y = L.yOf(i);
+      if (inRect(st.floorMm, x, y)) floorV.push_back(h);
+      for (const auto &rr : st.referenceMm) {
+        if (inRect(rr, x, y)) {
+          refV.push_back(h);
+          break;
+        }
+      }
+    }
+  }
+  if (floorV.empty() || refV.empty()) return NAN;
+  return median(refV) - median(floorV);
 }
 
 namespace {
@@ -543,6 +546,12 @@ EvalReport evaluate(const std::filesystem::path &scanPath, const std::filesystem
   const cv::Mat oursC = onLattice(result.confidence, result.grid, L, cv::Scalar(0));
   const cv::Mat oursN = onLattice(result.normals, result.grid, L, cv::Scalar::all(NAN));
   rep.ours = computeMetrics(reg, truthL, oursH, oursC, oursN, truthN, rep.tolMm, truth.steps);
+  for (const LightPlanes &light : result.lights) {
+    rep.lightNames.push_back(light.name);
+    const cv::Mat h = onLattice(light.height, result.grid, L, cv::Scalar(NAN));
+    for (size_t k = 0; k < truth.steps.size(); ++k)
+      rep.ours.steps[k].lightMeasuredMm.push_back(stepDepthMm(L, h, truth.steps[k]));
+  }
   rep.beyond = beyondRegion(reg, truth, result, rep.tolMm);
 
   if (opts.sgbm) {

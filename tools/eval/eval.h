@@ -46,6 +46,10 @@ struct StepMetrics {
   double depthMm = 0.0;    // truth
   double measuredMm = NAN; // median(reference) − median(floor)
   double errorMm = NAN;    // measured − depth
+  // The same depth from each light's own heights (the result's lights/ planes, before the lights are
+  // fused and TGV runs), in the result's light order; NaN where a light has no height on floor or
+  // reference. Shows whether a depth error is in the matching or after it. Filled for ours only.
+  std::vector<double> lightMeasuredMm;
 };
 
 // One confidence decile of the reliability table: cells with confidence in [lo, lo + 0.1) (the last
@@ -122,6 +126,7 @@ struct EvalReport {
   double heightMinMm = 0.0, heightMaxMm = 0.0;
   Region region;
   MethodMetrics ours;
+  std::vector<std::string> lightNames; // the result's lights, the order of StepMetrics::lightMeasuredMm
   BeyondRegion beyond; // ours
   std::optional<MethodMetrics> sgbm;
   SgbmInfo sgbmInfo;
@@ -165,6 +170,10 @@ cv::Mat normalsFromHeight(const cv::Mat &heightMm, double pitchMm);
 MethodMetrics computeMetrics(const Region &region, const cv::Mat &truthMm, const cv::Mat &heightMm,
                              const cv::Mat &confidence, const cv::Mat &normals, const cv::Mat &truthNormals,
                              double tolMm, const std::vector<TruthStep> &steps);
+
+// A step's measured depth on `lattice`: median(height over its references) − median(height over its floor),
+// finite heights only; NaN where either has none.
+double stepDepthMm(const Grid &lattice, const cv::Mat &heightMm, const TruthStep &step);
 
 // Two-view StereoSGBM baseline on `lattice` (docs/eval.md). Returns CV_32FC1 heights, NaN where no
 // estimate landed.

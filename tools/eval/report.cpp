@@ -118,6 +118,11 @@ void metricsJson(Json &j, const char *key, const MethodMetrics &m) {
     j.open();
     j.string("name", s.name).number("depth_mm", s.depthMm).number("measured_mm", s.measuredMm);
     j.number("error_mm", s.errorMm);
+    if (!s.lightMeasuredMm.empty()) {
+      j.openArray("light_measured_mm");
+      for (double v : s.lightMeasuredMm) j.number(nullptr, v);
+      j.closeArray();
+    }
     j.close();
   }
   j.closeArray();
@@ -212,6 +217,14 @@ std::string formatTable(const EvalReport &r) {
     << (r.beyond.truthPixels ? num(100.0 * r.beyond.finitePixels / r.beyond.truthPixels, 2) : std::string("-"))
     << " % with a height, bad % at conf >= 0.5 " << num(r.beyond.highConfBadPct, 2) << " (" << r.beyond.highConfPixels
     << " px)\n";
+  for (const auto &s : a.steps) {
+    if (s.lightMeasuredMm.empty()) continue;
+    o << "step " << s.name << " error um per light (its own heights, before fusion and TGV):";
+    for (size_t k = 0; k < s.lightMeasuredMm.size(); ++k)
+      o << (k ? ", " : " ") << (k < r.lightNames.size() ? r.lightNames[k] : "?") << " "
+        << num((s.lightMeasuredMm[k] - s.depthMm) * 1e3, 2);
+    o << "\n";
+  }
   o << "\nreliability of our confidence (P(|e| <= " << num(r.tolMm * 1e3, 2)
     << " um); cells with a finite height, not hidden)\n";
   o << pad("confidence", 14) << pad("cells", 10) << pad("mean conf", 12) << "within tolerance\n";
@@ -259,6 +272,9 @@ std::string toJson(const EvalReport &r) {
   j.integer("hidden_pixels", r.region.hiddenPixels);
   j.close();
   metricsJson(j, "ours", r.ours);
+  j.openArray("light_names");
+  for (const std::string &name : r.lightNames) j.string(nullptr, name);
+  j.closeArray();
   j.open("beyond_region");
   j.integer("truth_pixels", r.beyond.truthPixels).integer("finite_pixels", r.beyond.finitePixels);
   j.integer("high_conf_pixels", r.beyond.highConfPixels).number("high_conf_bad_pct", r.beyond.highConfBadPct);
