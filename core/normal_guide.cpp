@@ -92,9 +92,15 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
         // Support: the weight of the neighbours whose prediction agrees with the cell. Beside a true step
         // (a wall, a trench) the cells on its own side support it; a wrong match has next to none.
         double support = 0;
+        size_t count = 0;
         for (const auto &[pred, weight] : scratch)
-          if (std::abs(fr[c] - pred) <= test.threshold) support += weight;
-        if (support < test.minSupport * total) rejected.emplace_back(c, r);
+          if (std::abs(fr[c] - pred) <= test.threshold) {
+            support += weight;
+            ++count;
+          }
+        if (support < test.minSupport * total &&
+            static_cast<float>(count) < test.minCountSupport * static_cast<float>(scratch.size()))
+          rejected.emplace_back(c, r);
         continue;
       }
       // An occlusion fill (one side's height across a hole between sides that differ) is wrong where

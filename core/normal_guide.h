@@ -30,14 +30,19 @@ struct OutlierTest {
   // spike is tested, the interior of a well-measured surface costs 8 reads a cell, not the whole lattice.
   float screenAbove = std::numeric_limits<float>::infinity();
   float minSupport = 0.15f; // weighted fraction of neighbours agreeing within threshold below which a cell is rejected
+  // ... unless at least this fraction of the neighbours, counted alike whatever their weight, agree: a
+  // surface that only weak matches reach (a deep pit's floor beside a strongly measured rim) supports itself
+  // by number where the rim outweighs it; garbage on weak texture rarely agrees with a third of its neighbours.
+  float minCountSupport = 0.3f;
   float consensus = 0.75f;  // a fill is rejected when this fraction of its measured neighbours agree on another height
 };
 
 // Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight (and, at or above
 // test.screenAbove, neighbours that disagree with it), each finite
 // neighbour j within the radius that has a slope predicts f_j + the slopes integrated from j to the
-// cell (trapezoid along the straight line); the w-weighted median of those predictions is the height the
-// normals' shape and the neighbours agree on. A cell farther than test.threshold from it gets w = 0.
+// cell (trapezoid along the straight line). A measured cell gets w = 0 when the neighbours whose
+// prediction is within test.threshold of it hold under test.minSupport of the neighbours' weight and are
+// under test.minCountSupport of their number.
 // Cells where fill (CV_8U, or empty) is non-zero hold the occlusion fill's data: one is rejected only
 // where the measured neighbours agree (test.consensus of their weight within test.threshold of their
 // median) on a height it is farther than test.threshold from: the normals bridge that hole smoothly.

@@ -54,9 +54,10 @@ Scene tiltedPlane(int stepCol = 1000, float step = 0.0f) {
   return s;
 }
 
-int rejectAll(Scene &s, int radius = 16) {
+int rejectAll(Scene &s, int radius = 16, float minCountSupport = OutlierTest{}.minCountSupport) {
   OutlierTest test;
   test.radius = radius;
+  test.minCountSupport = minCountSupport;
   test.threshold = 0.5f;
   std::vector<std::pair<float, float>> scratch;
   return rejectOutliers(s.f, s.w, s.fill, s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch);
@@ -90,6 +91,23 @@ TEST(NormalOutliers, WeakCellsBesideATrueStepStand) {
   Scene s = tiltedPlane(30, 2.0f);
   for (int r = 0; r < s.f.rows; ++r) s.w.at<float>(r, 30) = s.w.at<float>(r, 31) = 0.02f;
   EXPECT_EQ(rejectAll(s), 0);
+}
+
+TEST(NormalOutliers, AWeaklyMeasuredFloorBesideAStrongRimStandsByNumber) {
+  // A pit's floor that only weak matches reach, 3 units below a strongly measured rim on both sides, with
+  // walls the normals do not see: beside each wall the rim outweighs the floor by far, but a floor cell
+  // agrees with most floor cells around it, which are a third or more of its neighbours.
+  Scene s = tiltedPlane();
+  for (int r = 0; r < s.f.rows; ++r)
+    for (int c = 20; c < 46; ++c) {
+      s.f.at<float>(r, c) -= 3.0f;
+      s.w.at<float>(r, c) = 0.005f;
+    }
+  Scene byWeight = s;
+  byWeight.w = s.w.clone();
+  EXPECT_EQ(rejectAll(s), 0);
+  // Counted by weight alone, the floor beside the walls loses its data (what the pit of photo-trenches showed).
+  EXPECT_GT(rejectAll(byWeight, 16, 2.0f), 100);
 }
 
 TEST(NormalOutliers, AFillIsRejectedWhereTheNormalsBridgeTheHoleButKeptAtAStep) {
