@@ -129,6 +129,74 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
   }
 }
 
+// A pit's floor that only weak matches reach (below the fill's 0.2, so the fill above does not take it as
+// a side) hides, beside the wall its rays lean toward, a strip that no view sees: along u the transport
+// never changes the view (the fill's model above). There the matcher finds nothing, and TGV would bowl
+// the floor up to the rim. So, along u, a cell without data (none, or the outlier test took it) between
+// two sides each of whose kSideCells nearest data within kStripReach agree (within `jump` of their median,
+// all but one), the sides more than `jump` apart, gets the lower side's height as a fill when it lies
+// within |ΔX| = |X·(hf − hu)/(Zc − hf)| of the upper side's nearest datum and the floor's rays lean toward
+// that side. Returns the number of cells filled. Reads one row at a time.
+int fillHiddenStrips(cv::Mat &f, cv::Mat &w, cv::Mat &filled, double jump, const Optics &optics, const StreamGrid &grid,
+                     double unitMm, const cv::Mat &anchorDistance, int anchorRow0) {
+  constexpr float kFillWeight = 0.02f; // as in occlusionFill
+  constexpr int kSideCells = 6, kStripReach = 32;
+  const double zc = optics.zc();
+  const int cols = f.cols;
+  int count = 0;
+  std::vector<uchar> datum(static_cast<size_t>(cols));
+  std::vector<float> vals;
+  for (int r = 0; r < f.rows; ++r) {
+    float *fr = f.ptr<float>(r), *wr = w.ptr<float>(r);
+    uchar *filledRow = filled.ptr<uchar>(r);
+    const float *dist = anchorDistance.empty() ? nullptr : anchorDistance.ptr<float>(r + anchorRow0);
+    for (int c = 0; c < cols; ++c)
+      datum[static_cast<size_t>(c)] = !filledRow[c] && std::isfinite(fr[c]) && wr[c] > 0.0f;
+    // The side of (r, c) in direction dir: the median of its kSideCells nearest data and the nearest one's
+    // column, when they agree; false otherwise.
+    auto sideOf = [&](int c, int dir, float &h, int &nearest) {
+      vals.clear();
+      nearest = -1;
+      for (int k = 1; k <= kStripReach && static_cast<int>(vals.size()) < kSideCells; ++k) {
+        const int cc = c + dir * k;
+        if (cc < 0 || cc >= cols) break;
+        if (!datum[static_cast<size_t>(cc)]) continue;
+        if (nearest < 0) nearest = cc;
+        vals.push_back(fr[cc]);
+      }
+      if (static_cast<int>(vals.size()) < kSideCells) return false;
+      std::vector<float> sorted = vals;
+      std::sort(sorted.begin(), sorted.end());
+      h = 0.5f * (sorted[kSideCells / 2 - 1] + sorted[kSideCells / 2]);
+      const auto agree = std::count_if(vals.begin(), vals.end(), [&](float v) { return std::abs(v - h) <= jump; });
+      return agree >= kSideCells - 1;
+    };
+    std::vector<std::pair<int, float>> fills;
+    for (int c = 0; c < cols; ++c) {
+      if (datum[static_cast<size_t>(c)] || filledRow[c]) continue;
+      float hl = 0, hr = 0;
+      int nl = -1, nr = -1;
+      if (!sideOf(c, -1, hl, nl) || !sideOf(c, +1, hr, nr) || !(std::abs(hl - hr) > jump)) continue;
+      const bool upperRight = hr > hl;
+      const double hf = std::min(hl, hr) * unitMm, hu = std::max(hl, hr) * unitMm;
+      const int cu = upperRight ? nr : nl;
+      if (dist && !(dist[cu] <= kFillAnchorPx)) continue; // the wall's top is anchored, as the fill's sides
+      const double xWall = grid.xOf(upperRight ? cu - 0.5 : cu + 0.5);
+      const double dx = xWall * (hf - hu) / (zc - hf); // the floor ray's motion toward the upper side, mm along X
+      if (upperRight ? !(dx > 0) : !(dx < 0)) continue;
+      if (std::abs(cu - c) > std::abs(dx) / grid.pitchMm) continue;
+      fills.emplace_back(c, std::min(hl, hr));
+    }
+    for (const auto &[c, h] : fills) {
+      fr[c] = h;
+      wr[c] = kFillWeight;
+      filledRow[c] = 1;
+      ++count;
+    }
+  }
+  return count;
+}
+
 // The calibrated confidence (FusionParams::calibrationRaw): linear through (0, 0) and the knots, the last
 // knot's probability above it; 0 stays 0.
 float calibrated(float c, const std::vector<double> &raw, const std::vector<double> &prob) {
@@ -368,6 +436,8 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       }
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }
+    // After the outlier test, so that a floor's weak data the test kept are a side and wrong ones are not.
+    fillHiddenStrips(f_, w_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_, anchorOff - coreOff);
     markStartCertainty(lo, unit);
     solved_.create(coreRows, width_, CV_32F);
     // The tiles of the row are independent solves of the same planes, each into its own columns of

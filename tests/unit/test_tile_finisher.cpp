@@ -338,3 +338,31 @@ TEST(TileFinisherStart, APlateOfLoneMatchesBesideAPatchFollowsThePatchAndTheNorm
   // 41 um; without the start's certainty 126 um, without the fill's anchored sides 316, without both 230.
   EXPECT_LT(rmsUm, 60.0) << "the plate's 40 columns beside the patch, rms from flat (the lone matches: ~580 um)";
 }
+
+// A pit whose floor only weak matches reach, in hypercentric optics off the axis: beside the wall its rays
+// lean toward, a strip of the floor is hidden from every view (no datum at all). The strip takes the
+// floor's height instead of TGV's bowl up to the rim.
+TEST(TileFinisherHiddenStrip, APitFloorThatOnlyWeakMatchesReachFillsTheStripItsWallHides) {
+  constexpr int kFloor0 = 60, kFloor1 = 100, kVisible1 = 76; // floor [60, 100); seen up to 76
+  constexpr float kRimMm = 0.1f, kFloorMm = -0.5f;
+  ici::FinisherSetup setup = smallSetup();
+  setup.info.optics.projectionCenterMm = -3.0; // hypercentric; the right wall at X = 2 mm hides
+  // |X·(hf − hu)/(Zc − hf)| = 2 × 0.6 / 2.5 = 0.48 mm = 24 cells of floor, [76, 100)
+  setup.params.fusion.calibrationRaw = {};
+  setup.params.fusion.calibrationProbability = {};
+  ici::TileFinisher finisher(setup);
+  const auto out = run(finisher, static_cast<int>(setup.info.lights.size()), [&](int j, int c, int) {
+    if (c < kFloor0 || c >= kFloor1) return Input{kRimMm, 0.8f, {}, {}};
+    if (c >= kVisible1) return Input{};
+    return Input{kFloorMm + 0.004f * scatter(j, c, 0), 0.005f, {}, {}};
+  });
+  double worst = 0.0;
+  for (int j = 20; j < kRows - 20; ++j)
+    for (int c = kVisible1; c < kFloor1 - 2; ++c) {
+      const Cell &k = out[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      ASSERT_TRUE(std::isfinite(k.height)) << "cell (" << j << ", " << c << ")";
+      worst = std::max(worst, std::abs(static_cast<double>(k.height) - kFloorMm));
+    }
+  // Without the strip's fill TGV bridges it from the rim: up to 0.6 mm off.
+  EXPECT_LT(worst, 0.05) << "mm, the hidden strip's largest distance from the floor";
+}
