@@ -1,6 +1,7 @@
 #include "core/tile_finisher.h"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <limits>
@@ -145,7 +146,8 @@ int fillHiddenStrips(cv::Mat &f, cv::Mat &w, cv::Mat &filled, double jump, const
   const int cols = f.cols;
   int count = 0;
   std::vector<uchar> datum(static_cast<size_t>(cols));
-  std::vector<float> vals;
+  std::array<float, kSideCells> vals{}, sorted{};
+  std::vector<std::pair<int, float>> fills;
   for (int r = 0; r < f.rows; ++r) {
     float *fr = f.ptr<float>(r), *wr = w.ptr<float>(r);
     uchar *filledRow = filled.ptr<uchar>(r);
@@ -155,23 +157,23 @@ int fillHiddenStrips(cv::Mat &f, cv::Mat &w, cv::Mat &filled, double jump, const
     // The side of (r, c) in direction dir: the median of its kSideCells nearest data and the nearest one's
     // column, when they agree; false otherwise.
     auto sideOf = [&](int c, int dir, float &h, int &nearest) {
-      vals.clear();
+      size_t n = 0;
       nearest = -1;
-      for (int k = 1; k <= kStripReach && static_cast<int>(vals.size()) < kSideCells; ++k) {
+      for (int k = 1; k <= kStripReach && n < vals.size(); ++k) {
         const int cc = c + dir * k;
         if (cc < 0 || cc >= cols) break;
         if (!datum[static_cast<size_t>(cc)]) continue;
         if (nearest < 0) nearest = cc;
-        vals.push_back(fr[cc]);
+        vals[n++] = fr[cc];
       }
-      if (static_cast<int>(vals.size()) < kSideCells) return false;
-      std::vector<float> sorted = vals;
+      if (n < vals.size()) return false;
+      sorted = vals;
       std::sort(sorted.begin(), sorted.end());
       h = 0.5f * (sorted[kSideCells / 2 - 1] + sorted[kSideCells / 2]);
       const auto agree = std::count_if(vals.begin(), vals.end(), [&](float v) { return std::abs(v - h) <= jump; });
       return agree >= kSideCells - 1;
     };
-    std::vector<std::pair<int, float>> fills;
+    fills.clear();
     for (int c = 0; c < cols; ++c) {
       if (datum[static_cast<size_t>(c)] || filledRow[c]) continue;
       float hl = 0, hr = 0;
