@@ -55,8 +55,9 @@ void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scal
   }
 }
 
-int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::Mat &sx, const cv::Mat &sy,
-                   const OutlierTest &test, cv::Range counted, std::vector<std::pair<float, float>> &scratch) {
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::Mat &confirmed, const cv::Mat &sx,
+                   const cv::Mat &sy, const OutlierTest &test, cv::Range counted,
+                   std::vector<std::pair<float, float>> &scratch) {
   const int rows = f.rows, cols = f.cols, rad = test.radius;
   // Neighbours on a lattice of about 11 × 11 whatever the radius: the vote is a statistic of the
   // neighbourhood, and every cell of a 33 × 33 window made the test a third of ici-recon's time.
@@ -78,12 +79,14 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
         if (rr < 0 || rr >= rows) continue;
         const float *fj = f.ptr<float>(rr), *wj = w.ptr<float>(rr), *xj = sx.ptr<float>(rr), *yj = sy.ptr<float>(rr);
         const uchar *kj = kr ? keep.ptr<uchar>(rr) : nullptr;
+        const uchar *cj = fill && !confirmed.empty() ? confirmed.ptr<uchar>(rr) : nullptr;
         for (int cc = c - rad; cc <= c + rad; cc += step) {
           if (cc < 0 || cc >= cols) continue;
           if ((rr == r && cc == c) || !std::isfinite(fj[cc]) || !(wj[cc] > 0.0f) || !std::isfinite(xj[cc])) continue;
           if (fill && kj[cc]) continue; // a fill is judged by measured cells only
-          scratch.emplace_back(slopePrediction(fj, xj, yj, rr, cc, r, c, sxi, syi), wj[cc]);
-          total += wj[cc];
+          const float wt = cj && cj[cc] ? std::max(wj[cc], test.confirmedWeight) : wj[cc];
+          scratch.emplace_back(slopePrediction(fj, xj, yj, rr, cc, r, c, sxi, syi), wt);
+          total += wt;
         }
       }
       // A lone cell, or neighbours no stronger than itself, cannot outvote it.

@@ -35,6 +35,10 @@ struct OutlierTest {
   // by number where the rim outweighs it; garbage on weak texture rarely agrees with a third of its neighbours.
   float minCountSupport = 0.3f;
   float consensus = 0.75f;  // a fill is rejected when this fraction of its measured neighbours agree on another height
+  // In that consensus a confirmed neighbour (rejectOutliers' `confirmed`: several lights measured its
+  // height) weighs at least this much, however weak its match: a pit's floor that only dark, weak matches
+  // reach is a measured surface, and its rim's strong matches must not hold a consensus over it.
+  float confirmedWeight = 1.0f;
 };
 
 // Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight (and, at or above
@@ -46,11 +50,13 @@ struct OutlierTest {
 // Cells where fill (CV_8U, or empty) is non-zero hold the occlusion fill's data: one is rejected only
 // where the measured neighbours agree (test.consensus of their weight within test.threshold of their
 // median) on a height it is farther than test.threshold from: the normals bridge that hole smoothly.
+// There a neighbour where `confirmed` (CV_8U, or empty) is non-zero weighs at least test.confirmedWeight.
 // Returns the number of cells rejected in rows `counted`. f, w: CV_32F of one size (w modified); sx, sy
 // from normalSlopes.
 // scratch: reused between calls.
-int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &fill, const cv::Mat &sx, const cv::Mat &sy,
-                   const OutlierTest &test, cv::Range counted, std::vector<std::pair<float, float>> &scratch);
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &fill, const cv::Mat &confirmed, const cv::Mat &sx,
+                   const cv::Mat &sy, const OutlierTest &test, cv::Range counted,
+                   std::vector<std::pair<float, float>> &scratch);
 
 // The guide of TGV's normal term: w1 at (r, c) stands for u(r, c+1) − u(r, c) and w2 for u(r+1, c) − u(r, c),
 // so gx, gy are the means of the two cells' slopes; the weight is the lower of the cells' normal

@@ -334,39 +334,49 @@ void TileFinisher::markUnanchored(int64_t j0, int64_t j1, double unitMm) {
   }
 }
 
-// How much each region cell's data counts where TGV starts (TgvGuide::start): fully where it is an
-// occlusion fill or confirmed, else by its confidence. Confirmed: three lights (all of them in a scan with
-// fewer) agree with its fused height within the outlier test's 4 σ_ref. The lights see it through
-// different frames, so that many agreeing are independent measurements, even weak ones (a dark pit floor);
-// on a weakly textured plate two lights' wrong matches agree by chance often enough, three seldom
-// (photo-relief's plate beyond the region: 64.9 % wrong at confidence >= 0.5 with two, 28.8 % with three).
-// Lone matches there land at random heights, mostly at confidences of 1e-4..1e-2; a start that took each
-// at its value began TGV from a surface of their bumps, which its iterations do not flatten where no other
-// datum is (up to +0.4 mm over the flat plate, under normals that said flat). Read after the occlusion
-// fill and the outlier test (filled_, w_); the fill leaves the fused heights of the cells it does not fill.
-void TileFinisher::markStartCertainty(int64_t lo, double unitMm) {
+// Confirmed: three lights (all of them in a scan with fewer) agree with a measured cell's fused height
+// within the outlier test's 4 σ_ref. The lights see it through different frames, so that many agreeing
+// are independent measurements, even weak ones (a dark pit floor); on a weakly textured plate two lights'
+// wrong matches agree by chance often enough, three seldom (photo-relief's plate beyond the region: 64.9 %
+// wrong at confidence >= 0.5 with two, 28.8 % with three). Read before the occlusion fill (f_, w_: the
+// fused data), so that the outlier test can weigh a fill's confirmed neighbours as measured ones.
+void TileFinisher::markConfirmed(int64_t lo, double unitMm) {
   const int need = std::min(3, lights_);
   const auto tol = static_cast<float>(4.0 * setup_.sigmaRefMm);
-  start_.create(f_.size(), CV_32F);
+  confirmed_.create(f_.size(), CV_8U);
   for (int r = 0; r < f_.rows; ++r) {
     const int slot = static_cast<int>((lo + r) % bandRows_);
     const float *f = f_.ptr<float>(r), *w = w_.ptr<float>(r);
-    const uchar *filled = filled_.ptr<uchar>(r);
-    float *out = start_.ptr<float>(r);
+    uchar *out = confirmed_.ptr<uchar>(r);
     for (int c = 0; c < width_; ++c) {
-      if (!(w[c] > 0.0f) || !std::isfinite(f[c])) {
-        out[c] = 0.0f;
-        continue;
-      }
-      if (filled[c] || !(w[c] < 1.0f)) {
-        out[c] = 1.0f;
-        continue;
-      }
+      out[c] = 0;
+      if (!(w[c] > 0.0f) || !std::isfinite(f[c])) continue;
       const auto h = static_cast<float>(f[c] * unitMm);
       int agree = 0;
       for (int s = 0; s < lights_ && agree < need; ++s)
         agree += std::abs(lightH_[static_cast<size_t>(s)].ptr<float>(slot)[c] - h) <= tol;
-      out[c] = agree >= need ? 1.0f : w[c];
+      out[c] = agree >= need ? 1 : 0;
+    }
+  }
+}
+
+// How much each region cell's data counts where TGV starts (TgvGuide::start): fully where it is a fill or
+// confirmed, else by its confidence. Lone matches on a weakly textured plate land at random heights, mostly
+// at confidences of 1e-4..1e-2; a start that took each at its value began TGV from a surface of their
+// bumps, which its iterations do not flatten where no other datum is (up to +0.4 mm over the flat plate,
+// under normals that said flat). Read after the fills and the outlier test (filled_, w_); a fill leaves
+// the fused heights of the cells it does not fill, so confirmed_ still holds for those.
+void TileFinisher::markStartCertainty() {
+  start_.create(f_.size(), CV_32F);
+  for (int r = 0; r < f_.rows; ++r) {
+    const float *f = f_.ptr<float>(r), *w = w_.ptr<float>(r);
+    const uchar *filled = filled_.ptr<uchar>(r), *confirmed = confirmed_.ptr<uchar>(r);
+    float *out = start_.ptr<float>(r);
+    for (int c = 0; c < width_; ++c) {
+      if (!(w[c] > 0.0f) || !std::isfinite(f[c]))
+        out[c] = 0.0f;
+      else
+        out[c] = filled[c] || !(w[c] < 1.0f) || confirmed[c] ? 1.0f : w[c];
     }
   }
 }
@@ -412,6 +422,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   }
   if (params.tgvEnabled) {
     const double jump = 4.0 * setup_.sigmaRefMm / unit;
+    markConfirmed(lo, unit);
     occlusionFill(f_, w_, f0_, w0_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_,
                   anchorOff - coreOff);
     if (guided) {
@@ -433,14 +444,14 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
         // bound, only cells their 8 neighbours disagree with are tested in full (the rest stand anyway).
         test.maxWeight = std::numeric_limits<float>::infinity();
         test.screenAbove = kOutlierScreenAbove;
-        outliers_ += rejectOutliers(f_, w_, filled_, slopeX_, slopeY_, test, cv::Range(coreOff, coreOff + coreRows),
-                                    outlierScratch_);
+        outliers_ += rejectOutliers(f_, w_, filled_, confirmed_, slopeX_, slopeY_, test,
+                                    cv::Range(coreOff, coreOff + coreRows), outlierScratch_);
       }
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }
     // After the outlier test, so that a floor's weak data the test kept are a side and wrong ones are not.
     fillHiddenStrips(f_, w_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_, anchorOff - coreOff);
-    markStartCertainty(lo, unit);
+    markStartCertainty();
     solved_.create(coreRows, width_, CV_32F);
     // The tiles of the row are independent solves of the same planes, each into its own columns of
     // solved_: this thread and, through the fork, a helper take the next unsolved tile until none is left.

@@ -93,8 +93,11 @@ private:
   void solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Sink &sink);
   // unanchoredMask_ over band rows [j0, j1): 0 where the cell is anchored (see the .cpp), 255 elsewhere.
   void markUnanchored(int64_t j0, int64_t j1, double unitMm);
-  // start_ over the TGV region (f_'s rows, band row lo first): how much each cell counts in TGV's start.
-  void markStartCertainty(int64_t lo, double unitMm);
+  // confirmed_ over the TGV region (f_'s rows, band row lo first): 1 where a measured cell's fused height
+  // is what three lights (all in a scan with fewer) measured.
+  void markConfirmed(int64_t lo, double unitMm);
+  // start_ over the TGV region: how much each cell counts in TGV's start (after markConfirmed).
+  void markStartCertainty();
 
   FinisherSetup setup_;
   int lights_ = 0;
@@ -128,7 +131,7 @@ private:
   int64_t normalsOnly_ = 0; // cells with a height that only the normals shaped (no stereo)
   int64_t unanchored_ = 0;  // core cells left unknown because no anchored cell is within the anchor limit
   // Work planes of one tile row (region = core rows ± reach), reused.
-  cv::Mat f_, w_, f0_, w0_, filled_, solved_, start_;
+  cv::Mat f_, w_, f0_, w0_, filled_, solved_, start_, confirmed_;
   cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)
   cv::Mat agree_, unanchoredMask_, anchorDistance_; // lights agree (0/1); the same for the nearest anchored cell
   std::vector<cv::Mat> tileTex_; // one tile's texture per light, and their mean (reused tile to tile)

@@ -54,13 +54,14 @@ Scene tiltedPlane(int stepCol = 1000, float step = 0.0f) {
   return s;
 }
 
-int rejectAll(Scene &s, int radius = 16, float minCountSupport = OutlierTest{}.minCountSupport) {
+int rejectAll(Scene &s, int radius = 16, float minCountSupport = OutlierTest{}.minCountSupport,
+              const cv::Mat &confirmed = cv::Mat()) {
   OutlierTest test;
   test.radius = radius;
   test.minCountSupport = minCountSupport;
   test.threshold = 0.5f;
   std::vector<std::pair<float, float>> scratch;
-  return rejectOutliers(s.f, s.w, s.fill, s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch);
+  return rejectOutliers(s.f, s.w, s.fill, confirmed, s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch);
 }
 
 TEST(NormalOutliers, AWeakWrongMatchLosesItsDataAWeakRightOneKeepsIt) {
@@ -127,6 +128,39 @@ TEST(NormalOutliers, AFillIsRejectedWhereTheNormalsBridgeTheHoleButKeptAtAStep) 
     step.fill.at<uchar>(20, c) = 1;
   }
   EXPECT_EQ(rejectAll(step), 0);
+}
+
+TEST(NormalOutliers, AFillBesideAStrongRimStandsWhereTheLightsConfirmedTheWeakFloor) {
+  // A pit's floor 3 units below a strongly measured rim (weight 0.9), reached only by weak matches
+  // (0.005) that several lights agree on, with walls the normals do not see; beside the wall on the floor
+  // side, occlusion fills at the floor's height. By weight the rim holds the consensus (99 % of it) and
+  // the fills go; the confirmed floor counts as measured, so there is no consensus and they stand.
+  Scene s = tiltedPlane();
+  cv::Mat confirmed = cv::Mat::zeros(s.f.size(), CV_8U);
+  for (int r = 0; r < s.f.rows; ++r)
+    for (int c = 20; c < 46; ++c) {
+      s.f.at<float>(r, c) -= 3.0f;
+      s.w.at<float>(r, c) = 0.005f;
+      confirmed.at<uchar>(r, c) = 1;
+    }
+  for (int r = 10; r < 30; ++r)
+    for (int c = 20; c < 22; ++c) {
+      s.w.at<float>(r, c) = 0.02f;
+      s.fill.at<uchar>(r, c) = 1;
+      confirmed.at<uchar>(r, c) = 0; // a fill is never confirmed (TileFinisher::markConfirmed)
+    }
+  Scene unconfirmed = s;
+  unconfirmed.w = s.w.clone();
+  EXPECT_EQ(rejectAll(s, 16, OutlierTest{}.minCountSupport, confirmed), 0);
+  EXPECT_EQ(rejectAll(unconfirmed), 40);
+  // Confirmed neighbours that all agree on one height still overrule a fill off it (the smooth plane).
+  Scene smooth = tiltedPlane();
+  for (int c = 28; c < 34; ++c) {
+    smooth.f.at<float>(20, c) = smooth.f.at<float>(20, 27) - 2.0f;
+    smooth.w.at<float>(20, c) = 0.02f;
+    smooth.fill.at<uchar>(20, c) = 1;
+  }
+  EXPECT_EQ(rejectAll(smooth, 16, OutlierTest{}.minCountSupport, 1 - smooth.fill), 6);
 }
 
 TEST(NormalGuide, AveragesTheTwoCellsOfEachDifferenceAndWeighsWhatStereoLeft) {
