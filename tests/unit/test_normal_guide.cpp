@@ -143,11 +143,12 @@ TEST(NormalOutliers, AFillBesideAStrongRimStandsWhereTheLightsConfirmedTheWeakFl
       s.w.at<float>(r, c) = 0.005f;
       confirmed.at<uchar>(r, c) = 1;
     }
+  // The fills keep their cells' mark (TileFinisher::markConfirmed runs before the fill): a fill is judged
+  // by measured neighbours only, so the mark of another fill does not count.
   for (int r = 10; r < 30; ++r)
     for (int c = 20; c < 22; ++c) {
       s.w.at<float>(r, c) = 0.02f;
       s.fill.at<uchar>(r, c) = 1;
-      confirmed.at<uchar>(r, c) = 0; // a fill is never confirmed (TileFinisher::markConfirmed)
     }
   Scene unconfirmed = s;
   unconfirmed.w = s.w.clone();
