@@ -18,6 +18,7 @@ namespace {
 
 constexpr int kFillRadius = 12; // cells the occlusion fill searches on each side
 constexpr float kFillAnchorPx = 4.0f; // the farthest a fill's side may be from an anchored cell
+constexpr float kFillWeight = 0.02f;  // a fill's data weight: weak, the regulariser may still move it
 // A normals-only cell's raw confidence halves every this many cells from the nearest stereo-measured one.
 constexpr float kFillHalvingPx = 4.0f;
 // Raw confidence at and above which the outlier test first asks a cell's 8 neighbours (OutlierTest::
@@ -49,8 +50,7 @@ constexpr float kOutlierScreenAbove = 0.3f;
 // whose result is kept gives the same answer as the whole map. f0, w0, filled: scratch.
 void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, double jump, const Optics &optics,
                    const StreamGrid &grid, double unitMm, const cv::Mat &anchorDistance, int anchorRow0) {
-  constexpr float kKnown = 0.2f;       // confidence that counts as measured
-  constexpr float kFillWeight = 0.02f; // weak: the regulariser may still move it
+  constexpr float kKnown = 0.2f; // confidence that counts as measured
   const int rows = f.rows;
   const int cols = f.cols;
   f.copyTo(f0);
@@ -137,17 +137,16 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
 // two sides each of whose kSideCells nearest data within kStripReach agree (within `jump` of their median,
 // all but one), the sides more than `jump` apart, gets the lower side's height as a fill when it lies
 // within |ΔX| = |X·(hf − hu)/(Zc − hf)| of the upper side's nearest datum and the floor's rays lean toward
-// that side. Returns the number of cells filled. Reads one row at a time.
+// that side. Returns the number of cells filled. Reads one row at a time. datum, fills: scratch.
 int fillHiddenStrips(cv::Mat &f, cv::Mat &w, cv::Mat &filled, double jump, const Optics &optics, const StreamGrid &grid,
-                     double unitMm, const cv::Mat &anchorDistance, int anchorRow0) {
-  constexpr float kFillWeight = 0.02f; // as in occlusionFill
+                     double unitMm, const cv::Mat &anchorDistance, int anchorRow0, std::vector<uchar> &datum,
+                     std::vector<std::pair<int, float>> &fills) {
   constexpr int kSideCells = 6, kStripReach = 32;
   const double zc = optics.zc();
   const int cols = f.cols;
   int count = 0;
-  std::vector<uchar> datum(static_cast<size_t>(cols));
+  datum.resize(static_cast<size_t>(cols));
   std::array<float, kSideCells> vals{}, sorted{};
-  std::vector<std::pair<int, float>> fills;
   for (int r = 0; r < f.rows; ++r) {
     float *fr = f.ptr<float>(r), *wr = w.ptr<float>(r);
     uchar *filledRow = filled.ptr<uchar>(r);
@@ -450,7 +449,8 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }
     // After the outlier test, so that a floor's weak data the test kept are a side and wrong ones are not.
-    fillHiddenStrips(f_, w_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_, anchorOff - coreOff);
+    fillHiddenStrips(f_, w_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_, anchorOff - coreOff,
+                     stripDatum_, stripFills_);
     markStartCertainty();
     solved_.create(coreRows, width_, CV_32F);
     // The tiles of the row are independent solves of the same planes, each into its own columns of

@@ -127,6 +127,8 @@ private:
   TgvGuide guide_;                      // the region's gradient guide (height units per cell)
   cv::Mat nRegion_, relRegion_, slopeX_, slopeY_;
   std::vector<std::pair<float, float>> outlierScratch_;
+  std::vector<uchar> stripDatum_;                 // fillHiddenStrips' scratch: one row's data mask
+  std::vector<std::pair<int, float>> stripFills_; // and its fills
   int64_t outliers_ = 0;    // weak matches and fills the normals' test rejected, in the tiles' core rows
   int64_t normalsOnly_ = 0; // cells with a height that only the normals shaped (no stereo)
   int64_t unanchored_ = 0;  // core cells left unknown because no anchored cell is within the anchor limit
