@@ -137,6 +137,7 @@ struct AravisCamera::Impl {
   }
 
   void connect();
+  void stopLeftoverAcquisition();
   void configureTransport();
   void configureImage();
   void configureAcquisition();
@@ -163,6 +164,16 @@ void AravisCamera::Impl::connect() {
   const char *modelName = arv_camera_get_model_name(camera, nullptr);
   model = std::string(vendor ? vendor : "") + (vendor && modelName ? " " : "") + (modelName ? modelName : "");
   if (model.empty()) model = "the camera";
+}
+
+void AravisCamera::Impl::stopLeftoverAcquisition() {
+  // A controller that went away mid-acquisition (this daemon before a reconnect, one that crashed)
+  // can leave the camera streaming to its old stream channel: many cameras then refuse the settings
+  // below (TLParamsLocked) or, once restarted, keep sending to the old port. Stop it before anything
+  // else; a camera that was not acquiring ignores the command.
+  GErrorSlot err;
+  arv_camera_stop_acquisition(camera, err.out());
+  if (err) spdlog::debug("camera {}: stopping a leftover acquisition: {}", name, err.message());
 }
 
 void AravisCamera::Impl::configureTransport() {
@@ -301,6 +312,7 @@ void AravisCamera::open() {
   d.controlLost = false;
   try {
     d.connect();
+    d.stopLeftoverAcquisition();
     d.configureTransport();
     d.configureImage();
     d.configureAcquisition();
