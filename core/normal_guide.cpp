@@ -55,9 +55,9 @@ void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scal
   }
 }
 
-int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::Mat &confirmed, const cv::Mat &sx,
-                   const cv::Mat &sy, const OutlierTest &test, cv::Range counted,
-                   std::vector<std::pair<float, float>> &scratch) {
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::Mat &confirmed,
+                   const cv::Mat &fillUpper, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
+                   cv::Range counted, std::vector<std::pair<float, float>> &scratch) {
   const int rows = f.rows, cols = f.cols, rad = test.radius;
   // Neighbours on a lattice of about 11 × 11 whatever the radius: the vote is a statistic of the
   // neighbourhood, and every cell of a 33 × 33 window made the test a third of ici-recon's time.
@@ -120,6 +120,13 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
       double agree = 0;
       for (const auto &[pred, weight] : scratch)
         if (std::abs(pred - median) <= test.threshold) agree += weight;
+      // ... unless the consensus is the upper side's own height far above the fill: a deep wall's rim.
+      if (!fillUpper.empty()) {
+        const float up = fillUpper.ptr<float>(r)[c];
+        if (std::isfinite(up) && std::abs(up - median) <= test.threshold &&
+            up - fr[c] > test.wallJumps * test.threshold)
+          continue;
+      }
       if (agree >= test.consensus * total && std::abs(fr[c] - median) > test.threshold) rejected.emplace_back(c, r);
     }
   }

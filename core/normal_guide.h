@@ -39,6 +39,11 @@ struct OutlierTest {
   // height) weighs at least this much, however weak its match: a pit's floor that only dark, weak matches
   // reach is a measured surface, and its rim's strong matches must not hold a consensus over it.
   float confirmedWeight = 1.0f;
+  // A fill stands, whatever the consensus, where that consensus is the upper side's own height (rejectOutliers'
+  // `fillUpper`, within threshold) and the fill lies more than this many thresholds below it. The normals do
+  // not see a vertical wall, so across one the rim's neighbours always predict the rim's height: beside a
+  // deep wall that is what a consensus of them means, not a bridge (a bridge's height lies between the sides).
+  float wallJumps = 20.0f;
 };
 
 // Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight (and, at or above
@@ -50,13 +55,14 @@ struct OutlierTest {
 // Cells where fill (CV_8U, or empty) is non-zero hold the occlusion fill's data: one is rejected only
 // where the measured neighbours agree (test.consensus of their weight within test.threshold of their
 // median) on a height it is farther than test.threshold from: the normals bridge that hole smoothly.
-// There a neighbour where `confirmed` (CV_8U, or empty) is non-zero weighs at least test.confirmedWeight.
+// There a neighbour where `confirmed` (CV_8U, or empty) is non-zero weighs at least test.confirmedWeight;
+// `fillUpper` (CV_32F, or empty) holds each fill's upper side, NaN elsewhere (test.wallJumps).
 // Returns the number of cells rejected in rows `counted`. f, w: CV_32F of one size (w modified); sx, sy
 // from normalSlopes.
 // scratch: reused between calls.
-int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &fill, const cv::Mat &confirmed, const cv::Mat &sx,
-                   const cv::Mat &sy, const OutlierTest &test, cv::Range counted,
-                   std::vector<std::pair<float, float>> &scratch);
+int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &fill, const cv::Mat &confirmed,
+                   const cv::Mat &fillUpper, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
+                   cv::Range counted, std::vector<std::pair<float, float>> &scratch);
 
 // The guide of TGV's normal term: w1 at (r, c) stands for u(r, c+1) − u(r, c) and w2 for u(r+1, c) − u(r, c),
 // so gx, gy are the means of the two cells' slopes; the weight is the lower of the cells' normal

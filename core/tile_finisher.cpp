@@ -47,9 +47,12 @@ constexpr float kOutlierScreenAbove = 0.3f;
 // anchored one; empty: every known cell may be a side.
 //
 // Reads at most kFillRadius rows away, so a region with that many rows of context beyond the rows
-// whose result is kept gives the same answer as the whole map. f0, w0, filled: scratch.
-void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, double jump, const Optics &optics,
-                   const StreamGrid &grid, double unitMm, const cv::Mat &anchorDistance, int anchorRow0) {
+// whose result is kept gives the same answer as the whole map. f0, w0, filled: scratch; upper gets each
+// fill's upper side (the higher of the two sides it was made between; NaN where nothing was filled), for
+// the outlier test (OutlierTest::wallJumps).
+void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, cv::Mat &upper, double jump,
+                   const Optics &optics, const StreamGrid &grid, double unitMm, const cv::Mat &anchorDistance,
+                   int anchorRow0) {
   constexpr float kKnown = 0.2f; // confidence that counts as measured
   const int rows = f.rows;
   const int cols = f.cols;
@@ -57,6 +60,8 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
   w.copyTo(w0);
   filled.create(rows, cols, CV_8U);
   filled = cv::Scalar(0);
+  upper.create(rows, cols, CV_32F);
+  upper = cv::Scalar(NAN);
   auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
   auto side = [&](int r, int c) {
     return anchorDistance.empty() || anchorDistance.ptr<float>(r + anchorRow0)[c] <= kFillAnchorPx;
@@ -98,6 +103,7 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
         const bool lower = k < lowerCells;
         const int cc = lowerLeft ? c0 + k : c1 - k;
         put(r, cc, lower ? std::min(left, right) : std::max(left, right));
+        upper.ptr<float>(r)[cc] = std::max(left, right);
       }
     }
   }
@@ -119,13 +125,19 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
   for (int r = 0; r < rows; ++r) {
     for (int c = 0; c < cols; ++c) {
       if (known(r, c) || filled.ptr<uchar>(r)[c]) continue;
-      float fill = INFINITY;
+      float fill = INFINITY, up = INFINITY;
       for (const auto &a : kAxes) {
         float lo, hi;
-        if (nearest(r, c, a[0], a[1], lo) && nearest(r, c, -a[0], -a[1], hi) && std::abs(lo - hi) > jump)
-          fill = std::min({fill, lo, hi});
+        if (nearest(r, c, a[0], a[1], lo) && nearest(r, c, -a[0], -a[1], hi) && std::abs(lo - hi) > jump &&
+            std::min(lo, hi) < fill) {
+          fill = std::min(lo, hi);
+          up = std::max(lo, hi);
+        }
       }
-      if (std::isfinite(fill)) put(r, c, fill);
+      if (std::isfinite(fill)) {
+        put(r, c, fill);
+        upper.ptr<float>(r)[c] = up;
+      }
     }
   }
 }
@@ -422,7 +434,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
   if (params.tgvEnabled) {
     const double jump = 4.0 * setup_.sigmaRefMm / unit;
     markConfirmed(lo, unit);
-    occlusionFill(f_, w_, f0_, w0_, filled_, jump, setup_.info.optics, grid, unit, anchorDistance_,
+    occlusionFill(f_, w_, f0_, w0_, filled_, fillUpper_, jump, setup_.info.optics, grid, unit, anchorDistance_,
                   anchorOff - coreOff);
     if (guided) {
       // The normals of the region as slopes in height units per cell. Weak matches and occlusion fills
@@ -443,7 +455,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
         // bound, only cells their 8 neighbours disagree with are tested in full (the rest stand anyway).
         test.maxWeight = std::numeric_limits<float>::infinity();
         test.screenAbove = kOutlierScreenAbove;
-        outliers_ += rejectOutliers(f_, w_, filled_, confirmed_, slopeX_, slopeY_, test,
+        outliers_ += rejectOutliers(f_, w_, filled_, confirmed_, fillUpper_, slopeX_, slopeY_, test,
                                     cv::Range(coreOff, coreOff + coreRows), outlierScratch_);
       }
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);

@@ -134,6 +134,7 @@ private:
   int64_t unanchored_ = 0;  // core cells left unknown because no anchored cell is within the anchor limit
   // Work planes of one tile row (region = core rows ± reach), reused.
   cv::Mat f_, w_, f0_, w0_, filled_, solved_, start_, confirmed_;
+  cv::Mat fillUpper_; // occlusionFill's upper side of each fill (NaN elsewhere): the outlier test's wallJumps
   cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)
   cv::Mat agree_, unanchoredMask_, anchorDistance_; // lights agree (0/1); the same for the nearest anchored cell
   std::vector<cv::Mat> tileTex_; // one tile's texture per light, and their mean (reused tile to tile)

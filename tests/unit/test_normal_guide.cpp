@@ -55,13 +55,13 @@ Scene tiltedPlane(int stepCol = 1000, float step = 0.0f) {
 }
 
 int rejectAll(Scene &s, int radius = 16, float minCountSupport = OutlierTest{}.minCountSupport,
-              const cv::Mat &confirmed = cv::Mat()) {
+              const cv::Mat &confirmed = cv::Mat(), const cv::Mat &fillUpper = cv::Mat()) {
   OutlierTest test;
   test.radius = radius;
   test.minCountSupport = minCountSupport;
   test.threshold = 0.5f;
   std::vector<std::pair<float, float>> scratch;
-  return rejectOutliers(s.f, s.w, s.fill, confirmed, s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch);
+  return rejectOutliers(s.f, s.w, s.fill, confirmed, fillUpper, s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch);
 }
 
 TEST(NormalOutliers, AWeakWrongMatchLosesItsDataAWeakRightOneKeepsIt) {
@@ -162,6 +162,47 @@ TEST(NormalOutliers, AFillBesideAStrongRimStandsWhereTheLightsConfirmedTheWeakFl
     smooth.fill.at<uchar>(20, c) = 1;
   }
   EXPECT_EQ(rejectAll(smooth, 16, OutlierTest{}.minCountSupport, 1 - smooth.fill), 6);
+}
+
+// A pit's floor `depth` units below a strongly measured rim (weight 0.9), reached only by weak matches
+// (0.005) that no two lights agree on, walls the normals do not see; fills at the floor's height beside
+// the wall at column 20, made between the floor and the rim (the fill's upper side: the rim's height at
+// column 19). Returns the fills rejected.
+int fillsRejectedBesideAWall(float depth, bool withUpper) {
+  Scene s = tiltedPlane();
+  for (int r = 0; r < s.f.rows; ++r)
+    for (int c = 20; c < 46; ++c) {
+      s.f.at<float>(r, c) -= depth;
+      s.w.at<float>(r, c) = 0.005f;
+    }
+  cv::Mat upper(s.f.size(), CV_32FC1, cv::Scalar(kNaN));
+  for (int r = 10; r < 30; ++r)
+    for (int c = 20; c < 22; ++c) {
+      s.w.at<float>(r, c) = 0.02f;
+      s.fill.at<uchar>(r, c) = 1;
+      upper.at<float>(r, c) = s.f.at<float>(r, 19);
+    }
+  return rejectAll(s, 16, OutlierTest{}.minCountSupport, cv::Mat(), withUpper ? upper : cv::Mat());
+}
+
+TEST(NormalOutliers, AFillFarBelowARimWhoseHeightIsTheConsensusStands) {
+  // By weight the rim holds the consensus (99 % of it), and that consensus is the rim's own height: what
+  // the flat normals of a deep wall's top predict across it. 15 units is 30 thresholds (wallJumps 20).
+  EXPECT_EQ(fillsRejectedBesideAWall(15.0f, true), 0);
+  EXPECT_EQ(fillsRejectedBesideAWall(15.0f, false), 40); // without the upper sides: rejected, as before
+  // A shallow step (3 units, 6 thresholds) is no deep wall: the consensus overrules the fills.
+  EXPECT_EQ(fillsRejectedBesideAWall(3.0f, true), 40);
+  // The smooth plane's fills (a bridge: the consensus is the plane's height at the hole, between the
+  // sides) are rejected with their upper sides known too.
+  Scene smooth = tiltedPlane();
+  cv::Mat upper(smooth.f.size(), CV_32FC1, cv::Scalar(kNaN));
+  for (int c = 28; c < 34; ++c) {
+    smooth.f.at<float>(20, c) = smooth.f.at<float>(20, 27) - 2.0f;
+    smooth.w.at<float>(20, c) = 0.02f;
+    smooth.fill.at<uchar>(20, c) = 1;
+    upper.at<float>(20, c) = smooth.f.at<float>(20, 34);
+  }
+  EXPECT_EQ(rejectAll(smooth, 16, OutlierTest{}.minCountSupport, cv::Mat(), upper), 6);
 }
 
 TEST(NormalGuide, AveragesTheTwoCellsOfEachDifferenceAndWeighsWhatStereoLeft) {
