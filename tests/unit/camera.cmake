@@ -8,7 +8,7 @@ ici_add_unit_test(test_camera_config SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_came
 # GigE Vision on 127.0.0.1:3956 (in-process fake, and the arv-fake-gv-camera-0.8 process): one at a
 # time, inside the network namespace that scripts/test.sh runs ctest in.
 ici_add_unit_test(test_camera_aravis SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_camera_aravis.cpp
-                  LIBS ici_camera ici_test_gv_fake LABELS camera aravis sanitize-tsan
+                  LIBS ici_camera ici_test_gv_fake PkgConfig::ARAVIS LABELS camera aravis sanitize-tsan
                   PROPERTIES RESOURCE_LOCK gvcamera)
 ici_add_unit_test(test_camera_aravis_process SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_camera_aravis_process.cpp
                   LIBS ici_camera ici_test_process LABELS camera aravis PROPERTIES RESOURCE_LOCK gvcamera)

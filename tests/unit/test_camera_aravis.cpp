@@ -4,6 +4,10 @@
 
 #include <gtest/gtest.h>
 
+#include <arv.h>
+
+#include <thread>
+
 #include "drivers/camera/aravis_camera.h"
 #include "tests/support/gv_fake_camera.h"
 
@@ -130,6 +134,32 @@ TEST(AravisCamera, VanishedCameraIsAnErrorAndReopenReconnects) {
   EXPECT_EQ(cam.health().reconnects, 1u);
   EXPECT_TRUE(cam.health().connected);
   cam.close(); // while the camera is there: closing a vanished one waits out Aravis' GVCP retries
+}
+
+TEST(AravisCamera, OpensACameraThatAControllerWhichWentAwayLeftStreaming) {
+  // Another controller (a daemon that crashed, or this one before a reconnect) started the acquisition
+  // and went without stopping it. Aravis' fake then keeps sending to that controller's stream port, the
+  // one it latched, until it sees the acquisition stopped: open() stops it first, so the frames come here.
+  const auto frames = randomFrames(3, 64, 48, CV_8UC1);
+  ici::test::GvFakeCamera fake(frames, {.frameRateHz = 200.0});
+  {
+    GError *err = nullptr;
+    ArvCamera *other = arv_camera_new("127.0.0.1", &err);
+    ASSERT_NE(other, nullptr) << (err ? err->message : "");
+    arv_camera_gv_set_stream_options(other, ARV_GV_STREAM_OPTION_PACKET_SOCKET_DISABLED);
+    ArvStream *stream = arv_camera_create_stream(other, nullptr, nullptr, &err);
+    ASSERT_NE(stream, nullptr) << (err ? err->message : "");
+    arv_camera_start_acquisition(other, &err);
+    ASSERT_EQ(err, nullptr) << err->message;
+    std::this_thread::sleep_for(100ms); // it streams
+    g_object_unref(stream);
+    g_object_unref(other); // gives up control; the acquisition runs on
+  }
+  ici::AravisCamera cam(localConfig("Mono8"));
+  cam.open();
+  cam.start();
+  expectServedFrames(cam, fake, 5, cv::Rect(0, 0, 64, 48));
+  cam.close();
 }
 
 TEST(AravisCamera, ConfigurationErrorsNameTheCameraAndTheCause) {
