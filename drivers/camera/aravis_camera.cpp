@@ -168,9 +168,9 @@ void AravisCamera::Impl::connect() {
 
 void AravisCamera::Impl::stopLeftoverAcquisition() {
   // A controller that went away mid-acquisition (this daemon before a reconnect, one that crashed)
-  // can leave the camera streaming to its old stream channel: many cameras then refuse the settings
-  // below (TLParamsLocked) or, once restarted, keep sending to the old port. Stop it before anything
-  // else; a camera that was not acquiring ignores the command.
+  // can leave the camera acquiring: many cameras then refuse the settings below (TLParamsLocked), and
+  // Aravis' fake keeps sending to the old controller's stream port. Stop it before anything else; a
+  // camera that was not acquiring ignores the command.
   GErrorSlot err;
   arv_camera_stop_acquisition(camera, err.out());
   if (err) spdlog::debug("camera {}: stopping a leftover acquisition: {}", name, err.message());
