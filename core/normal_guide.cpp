@@ -57,7 +57,7 @@ void normalSlopes(const cv::Mat &normals, const cv::Mat &reliability, float scal
 
 int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::Mat &confirmed,
                    const cv::Mat &fillUpper, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
-                   cv::Range counted, std::vector<std::pair<float, float>> &scratch) {
+                   cv::Range counted, std::vector<std::pair<float, float>> &scratch, const cv::Mat &single) {
   const int rows = f.rows, cols = f.cols, rad = test.radius;
   // Neighbours on a lattice of about 11 × 11 whatever the radius: the vote is a statistic of the
   // neighbourhood, and every cell of a 33 × 33 window made the test a third of ici-recon's time.
@@ -89,8 +89,18 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
           total += wt;
         }
       }
-      // A lone cell, or neighbours no stronger than itself, cannot outvote it.
-      if (scratch.size() < 4 || !(total > 2.0 * wr[c])) continue;
+      // A lone cell, or neighbours no stronger than itself, cannot outvote it; except a match of one
+      // light alone that no neighbour supports (below).
+      const bool oneLight = !fill && !single.empty() && single.ptr<uchar>(r)[c] != 0;
+      if (scratch.size() < 4) continue;
+      if (!(total > 2.0 * wr[c])) {
+        if (!oneLight || static_cast<int>(scratch.size()) < test.minSingleVoters) continue;
+        size_t count = 0;
+        for (const auto &[pred, weight] : scratch) count += std::abs(fr[c] - pred) <= test.threshold;
+        if (static_cast<float>(count) < test.maxSingleSupport * static_cast<float>(scratch.size()))
+          rejected.emplace_back(c, r);
+        continue;
+      }
       if (!fill) {
         // Support: the weight of the neighbours whose prediction agrees with the cell. Beside a true step
         // (a wall, a trench) the cells on its own side support it; a wrong match has next to none.

@@ -44,6 +44,14 @@ struct OutlierTest {
   // not see a vertical wall, so across one the rim's neighbours always predict the rim's height: beside a
   // deep wall that is what a consensus of them means, not a bridge (a bridge's height lies between the sides).
   float wallJumps = 20.0f;
+  // A measured cell where `single` (rejectOutliers) is set, one light's match that no second light
+  // measured alike, is tested even when it outweighs its neighbours: with at least minSingleVoters of
+  // them, it is rejected when fewer than maxSingleSupport of them (counted alike whatever their weight)
+  // predict it. The lights see the part through different frames, so texture that one light matches
+  // well the others match too; a lone strong match of one light amid weak ones is a wrong match that
+  // happened to look distinctive (a 1.4 mm spike at calibrated confidence 0.99 on a smooth plate).
+  int minSingleVoters = 8;
+  float maxSingleSupport = 0.15f;
 };
 
 // Wrong matches on weak texture: for every cell with finite f and 0 < w < test.maxWeight (and, at or above
@@ -57,12 +65,16 @@ struct OutlierTest {
 // median) on a height it is farther than test.threshold from: the normals bridge that hole smoothly.
 // There a neighbour where `confirmed` (CV_8U, or empty) is non-zero weighs at least test.confirmedWeight;
 // `fillUpper` (CV_32F, or empty) holds each fill's upper side, NaN elsewhere (test.wallJumps).
+// `single` (CV_8U, or empty): non-zero where a measured cell's height is one light's alone (no second
+// light measured it within the finisher's tolerance); such a cell is also judged when it outweighs its
+// neighbours (test.minSingleVoters, test.maxSingleSupport).
 // Returns the number of cells rejected in rows `counted`. f, w: CV_32F of one size (w modified); sx, sy
 // from normalSlopes.
 // scratch: reused between calls.
 int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &fill, const cv::Mat &confirmed,
                    const cv::Mat &fillUpper, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
-                   cv::Range counted, std::vector<std::pair<float, float>> &scratch);
+                   cv::Range counted, std::vector<std::pair<float, float>> &scratch,
+                   const cv::Mat &single = cv::Mat());
 
 // The guide of TGV's normal term: w1 at (r, c) stands for u(r, c+1) − u(r, c) and w2 for u(r+1, c) − u(r, c),
 // so gx, gy are the means of the two cells' slopes; the weight is the lower of the cells' normal

@@ -355,18 +355,22 @@ void TileFinisher::markConfirmed(int64_t lo, double unitMm) {
   const int need = std::min(3, lights_);
   const auto tol = static_cast<float>(4.0 * setup_.sigmaRefMm);
   confirmed_.create(f_.size(), CV_8U);
+  single_.create(f_.size(), CV_8U);
   for (int r = 0; r < f_.rows; ++r) {
     const int slot = static_cast<int>((lo + r) % bandRows_);
     const float *f = f_.ptr<float>(r), *w = w_.ptr<float>(r);
     uchar *out = confirmed_.ptr<uchar>(r);
+    uchar *single = single_.ptr<uchar>(r);
     for (int c = 0; c < width_; ++c) {
       out[c] = 0;
+      single[c] = 0;
       if (!(w[c] > 0.0f) || !std::isfinite(f[c])) continue;
       const auto h = static_cast<float>(f[c] * unitMm);
       int agree = 0;
       for (int s = 0; s < lights_ && agree < need; ++s)
         agree += std::abs(lightH_[static_cast<size_t>(s)].ptr<float>(slot)[c] - h) <= tol;
       out[c] = agree >= need ? 1 : 0;
+      single[c] = lights_ >= 2 && agree < 2 ? 1 : 0;
     }
   }
 }
@@ -456,7 +460,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
         test.maxWeight = std::numeric_limits<float>::infinity();
         test.screenAbove = kOutlierScreenAbove;
         outliers_ += rejectOutliers(f_, w_, filled_, confirmed_, fillUpper_, slopeX_, slopeY_, test,
-                                    cv::Range(coreOff, coreOff + coreRows), outlierScratch_);
+                                    cv::Range(coreOff, coreOff + coreRows), outlierScratch_, single_);
       }
       buildNormalGuide(slopeX_, slopeY_, relRegion_, f0_, w_, guide_);
     }

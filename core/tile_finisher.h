@@ -94,7 +94,8 @@ private:
   // unanchoredMask_ over band rows [j0, j1): 0 where the cell is anchored (see the .cpp), 255 elsewhere.
   void markUnanchored(int64_t j0, int64_t j1, double unitMm);
   // confirmed_ over the TGV region (f_'s rows, band row lo first): 1 where a measured cell's fused height
-  // is what three lights (all in a scan with fewer) measured.
+  // is what three lights (all in a scan with fewer) measured; single_: 1 where no second light measured
+  // it (a scan with two lights or more), for the outlier test.
   void markConfirmed(int64_t lo, double unitMm);
   // start_ over the TGV region: how much each cell counts in TGV's start (after markConfirmed).
   void markStartCertainty();
@@ -133,7 +134,7 @@ private:
   int64_t normalsOnly_ = 0; // cells with a height that only the normals shaped (no stereo)
   int64_t unanchored_ = 0;  // core cells left unknown because no anchored cell is within the anchor limit
   // Work planes of one tile row (region = core rows ± reach), reused.
-  cv::Mat f_, w_, f0_, w0_, filled_, solved_, start_, confirmed_;
+  cv::Mat f_, w_, f0_, w0_, filled_, solved_, start_, confirmed_, single_;
   cv::Mat fillUpper_; // occlusionFill's upper side of each fill (NaN elsewhere): the outlier test's wallJumps
   cv::Mat unmeasured_, distance_; // CV_8U mask, CV_32F distance to the nearest measured cell (fill limit)
   cv::Mat agree_, unanchoredMask_, anchorDistance_; // lights agree (0/1); the same for the nearest anchored cell

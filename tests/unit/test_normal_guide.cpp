@@ -77,6 +77,38 @@ TEST(NormalOutliers, AWeakWrongMatchLosesItsDataAWeakRightOneKeepsIt) {
   EXPECT_EQ(s.w.at<float>(30, 40), 0.9f);
 }
 
+TEST(NormalOutliers, ALoneStrongMatchOfOneLightAmidWeakDataLosesItsData) {
+  // A plate that only weak matches reach (0.001), right and with its slopes known, and strong cells
+  // (0.6) that outweigh every neighbour together: a spike 30 units off that one light alone measured,
+  // the same spike where a second light agreed, and a right strong cell of one light alone.
+  Scene s = tiltedPlane();
+  s.w.setTo(0.001);
+  cv::Mat single = cv::Mat::zeros(s.f.size(), CV_8U);
+  s.f.at<float>(20, 30) -= 30.0f;
+  s.w.at<float>(20, 30) = 0.6f;
+  single.at<uchar>(20, 30) = 1;
+  s.f.at<float>(10, 15) += 30.0f; // two lights
+  s.w.at<float>(10, 15) = 0.6f;
+  s.w.at<float>(30, 45) = 0.6f; // right, one light
+  single.at<uchar>(30, 45) = 1;
+  OutlierTest test;
+  test.threshold = 0.5f;
+  test.maxWeight = std::numeric_limits<float>::infinity();
+  std::vector<std::pair<float, float>> scratch;
+  Scene without = s;
+  without.w = s.w.clone();
+  EXPECT_EQ(rejectOutliers(s.f, s.w, s.fill, cv::Mat(), cv::Mat(), s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch,
+                           single),
+            1);
+  EXPECT_EQ(s.w.at<float>(20, 30), 0.0f);
+  EXPECT_EQ(s.w.at<float>(10, 15), 0.6f);
+  EXPECT_EQ(s.w.at<float>(30, 45), 0.6f);
+  // Without the lights' word the spike outweighs its neighbours and stands.
+  EXPECT_EQ(rejectOutliers(without.f, without.w, without.fill, cv::Mat(), cv::Mat(), without.sx, without.sy, test,
+                           cv::Range(0, s.f.rows), scratch),
+            0);
+}
+
 TEST(NormalOutliers, AWeakClusterOfWrongMatchesBesideStrongDataIsRejected) {
   Scene s = tiltedPlane();
   for (int r = 15; r < 22; ++r)
