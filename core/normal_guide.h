@@ -73,8 +73,7 @@ struct OutlierTest {
 // scratch: reused between calls.
 int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &fill, const cv::Mat &confirmed,
                    const cv::Mat &fillUpper, const cv::Mat &sx, const cv::Mat &sy, const OutlierTest &test,
-                   cv::Range counted, std::vector<std::pair<float, float>> &scratch,
-                   const cv::Mat &single = cv::Mat());
+                   cv::Range counted, std::vector<std::pair<float, float>> &scratch, const cv::Mat &single = cv::Mat());
 
 // The guide of TGV's normal term: w1 at (r, c) stands for u(r, c+1) − u(r, c) and w2 for u(r+1, c) − u(r, c),
 // so gx, gy are the means of the two cells' slopes; the weight is the lower of the cells' normal

@@ -97,9 +97,9 @@ TEST(NormalOutliers, ALoneStrongMatchOfOneLightAmidWeakDataLosesItsData) {
   std::vector<std::pair<float, float>> scratch;
   Scene without = s;
   without.w = s.w.clone();
-  EXPECT_EQ(rejectOutliers(s.f, s.w, s.fill, cv::Mat(), cv::Mat(), s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch,
-                           single),
-            1);
+  EXPECT_EQ(
+      rejectOutliers(s.f, s.w, s.fill, cv::Mat(), cv::Mat(), s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch, single),
+      1);
   EXPECT_EQ(s.w.at<float>(20, 30), 0.0f);
   EXPECT_EQ(s.w.at<float>(10, 15), 0.6f);
   EXPECT_EQ(s.w.at<float>(30, 45), 0.6f);
