@@ -89,18 +89,21 @@ int rejectOutliers(const cv::Mat &f, cv::Mat &w, const cv::Mat &keep, const cv::
           total += wt;
         }
       }
-      // A lone cell, or neighbours no stronger than itself, cannot outvote it; except a match of one
-      // light alone that no neighbour supports (below).
-      const bool oneLight = !fill && !single.empty() && single.ptr<uchar>(r)[c] != 0;
       if (scratch.size() < 4) continue;
-      if (!(total > 2.0 * wr[c])) {
-        if (!oneLight || static_cast<int>(scratch.size()) < test.minSingleVoters) continue;
+      // A match of one light alone is judged by the number of neighbours that predict it, whatever
+      // their weight and its own: a wrong match that looked distinctive outweighs the weak matches
+      // around it, or a few other wrong ones near its height carry a weighted share of the vote.
+      if (!fill && !single.empty() && single.ptr<uchar>(r)[c] != 0 &&
+          static_cast<int>(scratch.size()) >= test.minSingleVoters) {
         size_t count = 0;
         for (const auto &[pred, weight] : scratch) count += std::abs(fr[c] - pred) <= test.threshold;
-        if (static_cast<float>(count) < test.maxSingleSupport * static_cast<float>(scratch.size()))
+        if (static_cast<float>(count) < test.maxSingleSupport * static_cast<float>(scratch.size())) {
           rejected.emplace_back(c, r);
-        continue;
+          continue;
+        }
       }
+      // A lone cell, or neighbours no stronger than itself, cannot outvote it.
+      if (!(total > 2.0 * wr[c])) continue;
       if (!fill) {
         // Support: the weight of the neighbours whose prediction agrees with the cell. Beside a true step
         // (a wall, a trench) the cells on its own side support it; a wrong match has next to none.

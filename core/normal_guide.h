@@ -45,11 +45,12 @@ struct OutlierTest {
   // deep wall that is what a consensus of them means, not a bridge (a bridge's height lies between the sides).
   float wallJumps = 20.0f;
   // A measured cell where `single` (rejectOutliers) is set, one light's match that no second light
-  // measured alike, is tested even when it outweighs its neighbours: with at least minSingleVoters of
-  // them, it is rejected when fewer than maxSingleSupport of them (counted alike whatever their weight)
+  // measured alike, is judged by number, whatever its weight and its neighbours': with at least
+  // minSingleVoters of them, it is rejected when fewer than maxSingleSupport of them (counted alike)
   // predict it. The lights see the part through different frames, so texture that one light matches
   // well the others match too; a lone strong match of one light amid weak ones is a wrong match that
-  // happened to look distinctive (a 1.4 mm spike at calibrated confidence 0.99 on a smooth plate).
+  // happened to look distinctive (a 1.4 mm spike at calibrated confidence 0.99 on a smooth plate), and
+  // a few other wrong matches near its height must not carry it by their weight.
   int minSingleVoters = 8;
   float maxSingleSupport = 0.15f;
 };
@@ -66,8 +67,9 @@ struct OutlierTest {
 // There a neighbour where `confirmed` (CV_8U, or empty) is non-zero weighs at least test.confirmedWeight;
 // `fillUpper` (CV_32F, or empty) holds each fill's upper side, NaN elsewhere (test.wallJumps).
 // `single` (CV_8U, or empty): non-zero where a measured cell's height is one light's alone (no second
-// light measured it within the finisher's tolerance); such a cell is also judged when it outweighs its
-// neighbours (test.minSingleVoters, test.maxSingleSupport).
+// light measured it within the finisher's tolerance); such a cell is judged by the number of its
+// neighbours that predict it, whatever the weights (test.minSingleVoters, test.maxSingleSupport), and
+// by the rules above when that number is enough.
 // Returns the number of cells rejected in rows `counted`. f, w: CV_32F of one size (w modified); sx, sy
 // from normalSlopes.
 // scratch: reused between calls.

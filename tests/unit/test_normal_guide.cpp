@@ -109,6 +109,42 @@ TEST(NormalOutliers, ALoneStrongMatchOfOneLightAmidWeakDataLosesItsData) {
             0);
 }
 
+TEST(NormalOutliers, AMatchOfOneLightThatOnlyAFewStrongWrongCellsSupportLosesItsData) {
+  // A weak spike of one light alone on a plate of weak matches, with three strong wrong cells at its
+  // height among its voters (the lattice of radius 16 reads offsets −16, −13, …, −1, 2, …, 14): they hold
+  // over a third of the voters' weight, so the spike passes the weighted vote, but they are 3 of 120. A
+  // right cell of one light alone, as weak, stands.
+  Scene s = tiltedPlane();
+  s.w.setTo(0.01);
+  cv::Mat single = cv::Mat::zeros(s.f.size(), CV_8U);
+  s.f.at<float>(20, 30) -= 30.0f;
+  s.w.at<float>(20, 30) = 0.02f;
+  single.at<uchar>(20, 30) = 1;
+  for (const cv::Point p : {cv::Point(32, 22), cv::Point(32, 19), cv::Point(29, 22)}) {
+    s.f.at<float>(p) -= 30.0f;
+    s.w.at<float>(p) = 0.3f;
+  }
+  s.w.at<float>(30, 45) = 0.02f; // right, one light
+  single.at<uchar>(30, 45) = 1;
+  OutlierTest test;
+  test.threshold = 0.5f;
+  test.maxWeight = std::numeric_limits<float>::infinity();
+  std::vector<std::pair<float, float>> scratch;
+  Scene without = s;
+  without.w = s.w.clone();
+  // The three strong cells go either way (no voter of theirs agrees with them).
+  EXPECT_EQ(
+      rejectOutliers(s.f, s.w, s.fill, cv::Mat(), cv::Mat(), s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch, single),
+      4);
+  EXPECT_EQ(s.w.at<float>(20, 30), 0.0f);
+  EXPECT_EQ(s.w.at<float>(30, 45), 0.02f);
+  // Without the lights' word the weighted vote keeps the spike.
+  EXPECT_EQ(rejectOutliers(without.f, without.w, without.fill, cv::Mat(), cv::Mat(), without.sx, without.sy, test,
+                           cv::Range(0, s.f.rows), scratch),
+            3);
+  EXPECT_EQ(without.w.at<float>(20, 30), 0.02f);
+}
+
 TEST(NormalOutliers, AWeakClusterOfWrongMatchesBesideStrongDataIsRejected) {
   Scene s = tiltedPlane();
   for (int r = 15; r < 22; ++r)
