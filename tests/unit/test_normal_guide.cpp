@@ -64,6 +64,37 @@ int rejectAll(Scene &s, int radius = 16, float minCountSupport = OutlierTest{}.m
   return rejectOutliers(s.f, s.w, s.fill, confirmed, fillUpper, s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch);
 }
 
+// Every cell tested whatever its weight (as the finisher does), with `single` marking the cells that one
+// light alone measured (empty: no light's word).
+int rejectEvery(Scene &s, const cv::Mat &single = cv::Mat()) {
+  OutlierTest test;
+  test.threshold = 0.5f;
+  test.maxWeight = std::numeric_limits<float>::infinity();
+  std::vector<std::pair<float, float>> scratch;
+  return rejectOutliers(s.f, s.w, s.fill, cv::Mat(), cv::Mat(), s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch,
+                        single);
+}
+
+// A plate of weak matches (weight `plate`), right and with its slopes known; at (20, 30) a spike 30 units
+// below it and at (30, 45) a right cell, both of weight `cell` and marked in `single` as one light's alone.
+Scene plateWithOneLightCells(float plate, float cell, cv::Mat &single) {
+  Scene s = tiltedPlane();
+  s.w.setTo(plate);
+  single = cv::Mat::zeros(s.f.size(), CV_8U);
+  s.f.at<float>(20, 30) -= 30.0f;
+  for (const cv::Point p : {cv::Point(30, 20), cv::Point(45, 30)}) {
+    s.w.at<float>(p) = cell;
+    single.at<uchar>(p) = 1;
+  }
+  return s;
+}
+
+Scene copyOf(const Scene &s) {
+  Scene c = s;
+  c.w = s.w.clone();
+  return c;
+}
+
 TEST(NormalOutliers, AWeakWrongMatchLosesItsDataAWeakRightOneKeepsIt) {
   Scene s = tiltedPlane();
   s.f.at<float>(20, 30) += 3.0f; // wrong by 3 units, weak
@@ -81,32 +112,17 @@ TEST(NormalOutliers, ALoneStrongMatchOfOneLightAmidWeakDataLosesItsData) {
   // A plate that only weak matches reach (0.001), right and with its slopes known, and strong cells
   // (0.6) that outweigh every neighbour together: a spike 30 units off that one light alone measured,
   // the same spike where a second light agreed, and a right strong cell of one light alone.
-  Scene s = tiltedPlane();
-  s.w.setTo(0.001);
-  cv::Mat single = cv::Mat::zeros(s.f.size(), CV_8U);
-  s.f.at<float>(20, 30) -= 30.0f;
-  s.w.at<float>(20, 30) = 0.6f;
-  single.at<uchar>(20, 30) = 1;
+  cv::Mat single;
+  Scene s = plateWithOneLightCells(0.001f, 0.6f, single);
   s.f.at<float>(10, 15) += 30.0f; // two lights
   s.w.at<float>(10, 15) = 0.6f;
-  s.w.at<float>(30, 45) = 0.6f; // right, one light
-  single.at<uchar>(30, 45) = 1;
-  OutlierTest test;
-  test.threshold = 0.5f;
-  test.maxWeight = std::numeric_limits<float>::infinity();
-  std::vector<std::pair<float, float>> scratch;
-  Scene without = s;
-  without.w = s.w.clone();
-  EXPECT_EQ(
-      rejectOutliers(s.f, s.w, s.fill, cv::Mat(), cv::Mat(), s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch, single),
-      1);
+  Scene without = copyOf(s);
+  EXPECT_EQ(rejectEvery(s, single), 1);
   EXPECT_EQ(s.w.at<float>(20, 30), 0.0f);
   EXPECT_EQ(s.w.at<float>(10, 15), 0.6f);
   EXPECT_EQ(s.w.at<float>(30, 45), 0.6f);
   // Without the lights' word the spike outweighs its neighbours and stands.
-  EXPECT_EQ(rejectOutliers(without.f, without.w, without.fill, cv::Mat(), cv::Mat(), without.sx, without.sy, test,
-                           cv::Range(0, s.f.rows), scratch),
-            0);
+  EXPECT_EQ(rejectEvery(without), 0);
 }
 
 TEST(NormalOutliers, AMatchOfOneLightThatOnlyAFewStrongWrongCellsSupportLosesItsData) {
@@ -114,34 +130,19 @@ TEST(NormalOutliers, AMatchOfOneLightThatOnlyAFewStrongWrongCellsSupportLosesIts
   // height among its voters (the lattice of radius 16 reads offsets −16, −13, …, −1, 2, …, 14): they hold
   // over a third of the voters' weight, so the spike passes the weighted vote, but they are 3 of 120. A
   // right cell of one light alone, as weak, stands.
-  Scene s = tiltedPlane();
-  s.w.setTo(0.01);
-  cv::Mat single = cv::Mat::zeros(s.f.size(), CV_8U);
-  s.f.at<float>(20, 30) -= 30.0f;
-  s.w.at<float>(20, 30) = 0.02f;
-  single.at<uchar>(20, 30) = 1;
+  cv::Mat single;
+  Scene s = plateWithOneLightCells(0.01f, 0.02f, single);
   for (const cv::Point p : {cv::Point(32, 22), cv::Point(32, 19), cv::Point(29, 22)}) {
     s.f.at<float>(p) -= 30.0f;
     s.w.at<float>(p) = 0.3f;
   }
-  s.w.at<float>(30, 45) = 0.02f; // right, one light
-  single.at<uchar>(30, 45) = 1;
-  OutlierTest test;
-  test.threshold = 0.5f;
-  test.maxWeight = std::numeric_limits<float>::infinity();
-  std::vector<std::pair<float, float>> scratch;
-  Scene without = s;
-  without.w = s.w.clone();
+  Scene without = copyOf(s);
   // The three strong cells go either way (no voter of theirs agrees with them).
-  EXPECT_EQ(
-      rejectOutliers(s.f, s.w, s.fill, cv::Mat(), cv::Mat(), s.sx, s.sy, test, cv::Range(0, s.f.rows), scratch, single),
-      4);
+  EXPECT_EQ(rejectEvery(s, single), 4);
   EXPECT_EQ(s.w.at<float>(20, 30), 0.0f);
   EXPECT_EQ(s.w.at<float>(30, 45), 0.02f);
   // Without the lights' word the weighted vote keeps the spike.
-  EXPECT_EQ(rejectOutliers(without.f, without.w, without.fill, cv::Mat(), cv::Mat(), without.sx, without.sy, test,
-                           cv::Range(0, s.f.rows), scratch),
-            3);
+  EXPECT_EQ(rejectEvery(without), 3);
   EXPECT_EQ(without.w.at<float>(20, 30), 0.02f);
 }
 
