@@ -21,7 +21,8 @@ import numpy as np
 
 TUNING = ["ei-pyramid", "ei-relief", "ei-sphere-jitter", "ei-steps", "sensors-trenches", "photo-pyramid",
           "photo-relief", "photo-sphere-jitter", "photo-trenches"]
-HELD_OUT = [f"{p}@{s}" for s in (101, 102, 103, 104, 105) for p in ("photo-pyramid", "photo-relief", "photo-sphere-jitter", "photo-trenches")]
+HELD_OUT = [f"{p}@{s}" for s in (101, 102, 103, 104, 105)
+            for p in ("photo-pyramid", "photo-relief", "photo-sphere-jitter", "photo-trenches")]
 RAW = ["--set", "fusion.calibration_raw=[]", "--set", "fusion.calibration_probability=[]"]
 
 
