@@ -32,7 +32,9 @@ struct MatchParams {
   // The transport check (core/motion_check.h): "fail" refuses a scan whose transport disagrees with
   // its images, "warn" logs the disagreement and goes on, "off" does not measure.
   std::string transportCheck = "fail";
-  int refineIterations = 3; // Lucas–Kanade sub-pixel iterations per channel
+  // Lucas–Kanade sub-pixel iterations per channel. 2: a third iteration cost a third more refinement and
+  // measured no better on the photographic presets (docs/reconstruction.md, "Matching one pair").
+  int refineIterations = 2;
   // Match the newer frame of each pair against the older one as well (twice the matching). false: each
   // pair is matched once, older against newer, and the result mapped onto the newer frame's pixels
   // (DESIGN §4.2: (k, k+b) and (k+b, k) are one pair): half the matching, RMSE up to 2 % higher at depth

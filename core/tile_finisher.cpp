@@ -44,7 +44,11 @@ constexpr float kOutlierScreenAbove = 0.3f;
 // random heights, and every run between two of them that differ would become a line of fill at the lower
 // one (photo-relief's weakly textured plate beside the relief: half of the cells with data were such lines).
 // `anchorDistance` (rows offset by `anchorRow0` from f's) gives each cell's distance to the nearest
-// anchored one; empty: every known cell may be a side.
+// anchored one; empty: every known cell may be a side. Nor is a cell that `single` marks (one light's match
+// that no second light measured; TileFinisher::markConfirmed) a side, even beside an anchored patch: a
+// strong wrong match of one light at the edge of a textureless area would otherwise start TGV millimetres
+// off over the whole run, and its iterations do not climb out (docs/reconstruction.md, "Occlusion fill
+// and TGV"). The match keeps its own data, and the run it bounds stays unfilled. Empty: no cell is marked.
 //
 // Reads at most kFillRadius rows away, so a region with that many rows of context beyond the rows
 // whose result is kept gives the same answer as the whole map. f0, w0, filled: scratch; upper gets each
@@ -52,7 +56,7 @@ constexpr float kOutlierScreenAbove = 0.3f;
 // the outlier test (OutlierTest::wallJumps).
 void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &filled, cv::Mat &upper, double jump,
                    const Optics &optics, const StreamGrid &grid, double unitMm, const cv::Mat &anchorDistance,
-                   int anchorRow0) {
+                   int anchorRow0, const cv::Mat &single) {
   constexpr float kKnown = 0.2f; // confidence that counts as measured
   const int rows = f.rows;
   const int cols = f.cols;
@@ -63,8 +67,10 @@ void occlusionFill(cv::Mat &f, cv::Mat &w, cv::Mat &f0, cv::Mat &w0, cv::Mat &fi
   upper.create(rows, cols, CV_32F);
   upper = cv::Scalar(NAN);
   auto known = [&](int r, int c) { return w0.ptr<float>(r)[c] >= kKnown && std::isfinite(f0.ptr<float>(r)[c]); };
+  // Whether a known cell may be a side: near an anchored cell, and not one light's lone match.
   auto side = [&](int r, int c) {
-    return anchorDistance.empty() || anchorDistance.ptr<float>(r + anchorRow0)[c] <= kFillAnchorPx;
+    return (single.empty() || single.ptr<uchar>(r)[c] == 0) &&
+           (anchorDistance.empty() || anchorDistance.ptr<float>(r + anchorRow0)[c] <= kFillAnchorPx);
   };
   auto put = [&](int r, int c, float v) {
     f.ptr<float>(r)[c] = v;
@@ -439,7 +445,7 @@ void TileFinisher::solveTileRow(int64_t tileRow, int64_t rowsAvailable, const Si
     const double jump = 4.0 * setup_.sigmaRefMm / unit;
     markConfirmed(lo, unit);
     occlusionFill(f_, w_, f0_, w0_, filled_, fillUpper_, jump, setup_.info.optics, grid, unit, anchorDistance_,
-                  anchorOff - coreOff);
+                  anchorOff - coreOff, single_);
     if (guided) {
       // The normals of the region as slopes in height units per cell. Weak matches and occlusion fills
       // that they and the neighbours contradict lose their data (w_); the guide takes the weights that

@@ -95,7 +95,7 @@ private:
   void markUnanchored(int64_t j0, int64_t j1, double unitMm);
   // confirmed_ over the TGV region (f_'s rows, band row lo first): 1 where a measured cell's fused height
   // is what three lights (all in a scan with fewer) measured; single_: 1 where no second light measured
-  // it (a scan with two lights or more), for the outlier test.
+  // it (a scan with two lights or more), for the outlier test and the occlusion fill's sides.
   void markConfirmed(int64_t lo, double unitMm);
   // start_ over the TGV region: how much each cell counts in TGV's start (after markConfirmed).
   void markStartCertainty();

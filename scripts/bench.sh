@@ -305,6 +305,9 @@ growth = json.load(open(f"{work}/growth.json"))
 # Issue 6's numbers to reach, each from a ratio measured above, in one table at the top.
 def bench(name, prefix):
     return next((b for b in benchRuns(name) if b["name"].startswith(prefix)), None)
+# The default match.refine_iterations: bench_matcher runs the default windows only at it.
+defRefine = next((b["name"].split("/refine:")[1].split("/")[0] for b in benchRuns("bench_matcher")
+                  if b["name"].startswith("matcherVsStereoBm/windows:3/")), "2")
 t = []
 t.append("## Targets (issue 6)")
 t.append("")
@@ -320,18 +323,18 @@ for threads in (1, 2):
                  f"{bench('bench_matcher', f'searchVsStereoBm/windows:3/threads:{threads}')['ratio']:.3f}×) | "
                  f"{'yes' if b['ratio'] >= 2 else 'no'} |")
 for threads in (1, 2):
-    b = bench("bench_matcher", f"matcherVsStereoBm/windows:1/threads:{threads}/refine:3")
+    b = bench("bench_matcher", f"matcherVsStereoBm/windows:1/threads:{threads}/refine:{defRefine}")
     if b:
         t.append(f"| whole matcher (search, refinement, confidence) ≥ 2× StereoBM pixel·disparities/s, 9×9, "
                  f"16 disparities, {threads} thread(s) | "
                  f"{b['ratio']:.3f}× (default 3 windows: "
-                 f"{bench('bench_matcher', f'matcherVsStereoBm/windows:3/threads:{threads}/refine:3')['ratio']:.3f}×) | "
+                 f"{bench('bench_matcher', f'matcherVsStereoBm/windows:3/threads:{threads}/refine:{defRefine}')['ratio']:.3f}×) | "
                  f"{'yes' if b['ratio'] >= 2 else 'no'} |")
 b = bench("bench_tgv", "tgvVsTvl1")
 if b:
     t.append(f"| TGV² time per iteration and Mpx ≤ ½ of cv::denoise_TVL1's | {b['cpu_ratio']:.3f}× with set-up, "
              f"{b['cpu_ratio_marginal']:.3f}× per iteration alone | {'yes' if b['cpu_ratio'] <= 0.5 else 'no'} |")
-bm = bench("bench_matcher", "matcherVsStereoBm/windows:1/threads:2/refine:3")
+bm = bench("bench_matcher", f"matcherVsStereoBm/windows:1/threads:2/refine:{defRefine}")
 if bm:
     # Two StereoBM calls per frame of the full-resolution preset, scaled from the 640x480 pair's throughput
     # (StereoBM's cost is linear in pixels): the OpenCV equivalent of the pipeline's matching alone.

@@ -2,7 +2,7 @@
 // and a cell farther than the limit from every measured cell stays unknown (NaN, confidence 0). Its
 // confidence: the calibration, and the normals-only band falling with the distance to a measured cell. A
 // lone strong wrong match does not survive the outlier test. Lone weak matches on a plate do not shape
-// where TGV starts.
+// where TGV starts, and one light's lone strong match is no side of the occlusion fill.
 
 #include <gtest/gtest.h>
 
@@ -365,4 +365,39 @@ TEST(TileFinisherHiddenStrip, APitFloorThatOnlyWeakMatchesReachFillsTheStripItsW
     }
   // Without the strip's fill TGV bridges it from the rim: up to 0.6 mm off.
   EXPECT_LT(worst, 0.05) << "mm, the hidden strip's largest distance from the floor";
+}
+
+// The patch of TileFinisherStart (columns [0, 40), every light at 0.1 mm), and beyond it a plate without
+// texture that nothing measured, but for one light's strong wrong match, 4 mm too low, on a few rows of
+// column 43. A run of unmeasured cells between it and the patch looks like a hole beside a step: were the
+// lone match a side of the occlusion fill, the run would start TGV 4 mm down, as a pit's floor, and the
+// iterations would leave a pit there (photo-relief at two refinement iterations: a blob of −4 mm at
+// confidence 0.82). A height that no second light measured is no side; the plate follows the patch.
+TEST(TileFinisherOcclusionFill, OneLightsLoneMatchIsNoSide) {
+  constexpr int kLoneC = kMeasuredCols + 3, kLoneJ0 = 70, kLoneJ1 = 76;
+  constexpr float kPlateMm = 0.1f, kLoneMm = -4.0f;
+  ici::FinisherSetup setup = smallSetup();
+  setup.params.photometric.enabled = true;
+  setup.params.fusion.calibrationRaw = {};
+  setup.params.fusion.calibrationProbability = {};
+  ici::TileFinisher finisher(setup);
+  const auto out = run(finisher, static_cast<int>(setup.info.lights.size()), [&](int j, int c, int lights) {
+    if (c < kMeasuredCols) return Input{kPlateMm, 0.8f, {}, {}};
+    Input in{NAN, 0.0f, std::vector<float>(static_cast<size_t>(lights), NAN),
+             std::vector<float>(static_cast<size_t>(lights), 0.0f)};
+    if (c == kLoneC && j >= kLoneJ0 && j < kLoneJ1) {
+      in.height = in.lightHeight[0] = kLoneMm;
+      in.conf = in.lightConf[0] = 0.3f;
+    }
+    return in;
+  });
+  double worst = 0.0;
+  for (int j = kLoneJ0 - 4; j < kLoneJ1 + 4; ++j)
+    for (int c = kMeasuredCols; c < kLoneC; ++c) {
+      const Cell &k = out[static_cast<size_t>(j)][static_cast<size_t>(c)];
+      ASSERT_TRUE(std::isfinite(k.height)) << "cell (" << j << ", " << c << ")";
+      worst = std::max(worst, std::abs(static_cast<double>(k.height) - kPlateMm));
+    }
+  EXPECT_LT(worst, 0.1) << "mm, the cells between the patch and the lone match: their largest distance from "
+                           "the plate";
 }
