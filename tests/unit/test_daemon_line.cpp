@@ -192,7 +192,10 @@ namespace {
 
 // A paced 48-frame sim scan (the part moves at 1.014 mm/s, 20 frames/s) placed by a SimEncoder that
 // follows the part until the scan has 10 frames, then stands still (frozen counter) or runs back.
-// void, with the results in the out-parameters, so that its ASSERTs stop it.
+// void, with the results in the out-parameters, so that its ASSERTs stop it. The encoder keeps sending
+// samples in both faults, so staleness is not what these tests are about: stale_ms is 500, not the 50 of
+// the other tests here, because under ThreadSanitizer on a loaded machine the sim encoder's thread
+// sometimes went 50 ms without a sample, and the scan failed as "encoder lost" before the fault began.
 void runWithMotionFault(const fs::path &tmp, bool backwards, ici::ScanReport *report, ici::FaultCode *fault,
                         std::string *status) {
   std::vector<std::string> sets{"camera.sim.scene=ei-flat",
@@ -200,7 +203,7 @@ void runWithMotionFault(const fs::path &tmp, bool backwards, ici::ScanReport *re
                                 "camera.sim.frame_rate_hz=20",
                                 "transport.source=encoder",
                                 "transport.speed_mm_s=1.014",
-                                "transport.encoder.stale_ms=50",
+                                "transport.encoder.stale_ms=500",
                                 "recon.match.transport_check=warn", // as in runWithEncoder
                                 "output.dir=" + (tmp / "out").string(),
                                 "recon.tgv.iterations=20"};
