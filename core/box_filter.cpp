@@ -34,6 +34,30 @@ ICI_SIMD_CLONES void WindowFilter::rowSums(const float *src, float *dst, int col
     rowReflectR_ = r;
   }
   const int *table = rowReflect_.data() + r + 1;
+  if (r >= 1 && r <= 7 && cols >= 2 * r) {
+    // The interior windows straight from the row; each border's from a short copy with its reflection.
+    // The same taps in the same order as over the whole padded row.
+    float edge[3 * 7];
+    const auto taps = [&](const float *s, float *d, int n) {
+      switch (r) {
+      case 1: tapSums<1>(s, d, n); break;
+      case 2: tapSums<2>(s, d, n); break;
+      case 3: tapSums<3>(s, d, n); break;
+      case 4: tapSums<4>(s, d, n); break;
+      case 5: tapSums<5>(s, d, n); break;
+      case 6: tapSums<6>(s, d, n); break;
+      default: tapSums<7>(s, d, n); break;
+      }
+    };
+    taps(src + r, dst + r, cols - 2 * r);
+    // Columns −r .. 2r − 1 for the first r windows.
+    for (int i = -r; i < 2 * r; ++i) edge[i + r] = src[table[i]];
+    taps(edge + r, dst, r);
+    // Columns cols − 2r .. cols + r − 1 for the last r windows.
+    for (int i = 0; i < 3 * r; ++i) edge[i] = src[table[cols - 2 * r + i]];
+    taps(edge + r, dst + cols - r, r);
+    return;
+  }
   padded_.resize(static_cast<size_t>(cols + 2 * r));
   float *pad = padded_.data() + r;
   // The row with its reflected borders, then every window's sum.

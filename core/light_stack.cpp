@@ -45,6 +45,17 @@ ICI_SIMD_CLONES void accumulateRow(const float *__restrict d, const float *__res
     swc[u] += ok ? w * c[u] : 0.0f;
   }
 }
+
+// One row of LightStack::prediction: the running estimate's height (fill where it has none) as disparity,
+// Optics::disparityFromHeight written out for projective optics, so that the loop vectorises. The same
+// float and double operations as one pixel at a time.
+ICI_SIMD_CLONES void predictionRow(const float *__restrict w, const float *__restrict wh, int cols, float fill,
+                                   double shiftPx, double zc, float *__restrict p) {
+  for (int u = 0; u < cols; ++u) {
+    const double h = w[u] > 0 ? wh[u] / w[u] : fill;
+    p[u] = static_cast<float>(shiftPx * h / (zc - h));
+  }
+}
 } // namespace
 
 LightStack::LightStack(const StackGeometry &geometry, const ReconParams &params)
@@ -353,20 +364,18 @@ void LightStack::prediction(const Slot &slot, double shiftPx, std::vector<float>
     std::nth_element(sample.begin(), mid, sample.end());
     fill = *mid;
   }
-  const auto fillPx = static_cast<float>(geometry_.optics.disparityFromHeight(fill, shiftPx));
+  const Optics &optics = geometry_.optics;
+  const auto fillPx = static_cast<float>(optics.disparityFromHeight(fill, shiftPx));
+  const bool telecentric = optics.telecentric();
+  const double z = optics.zc();
   for (int r = 0; r < slot.chunkRows; ++r) {
     float *p = pred.ptr<float>(r);
     const int b = slot.chunkLo + r - slot.bandLo; // accumulator row
-    if (b < 0 || b >= slot.sw.rows) {
+    if (b < 0 || b >= slot.sw.rows || telecentric) {
       std::fill(p, p + cols, fillPx);
       continue;
     }
-    const float *w = slot.sw.ptr<float>(b);
-    const float *wh = slot.swh.ptr<float>(b);
-    for (int u = 0; u < cols; ++u) {
-      const double h = w[u] > 0 ? wh[u] / w[u] : fill;
-      p[u] = static_cast<float>(geometry_.optics.disparityFromHeight(h, shiftPx));
-    }
+    predictionRow(slot.sw.ptr<float>(b), slot.swh.ptr<float>(b), cols, fill, shiftPx, z, p);
   }
 }
 

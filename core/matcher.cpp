@@ -22,17 +22,34 @@ namespace {
 // interpolation error, and a smaller sigma would call every sub-pixel residual implausible.
 constexpr double kMinNoiseSigma = 0.5 / 255.0;
 
+// The k-th smallest of v (non-negative, finite; k < v.size()): the value std::nth_element puts at k. Such
+// floats order as their bits do as unsigned integers, so a histogram of the top 12 bits finds the bucket
+// (an eighth of an octave) that holds it, and nth_element runs on that bucket alone. Scratch reused.
+float kthSmallest(const std::vector<float> &v, size_t k, std::vector<uint32_t> &hist, std::vector<float> &bucket) {
+  constexpr int kShift = 19; // 31 value bits; the top 12 index 4096 buckets
+  hist.assign(size_t{1} << (31 - kShift), 0);
+  for (const float x : v) ++hist[std::bit_cast<uint32_t>(x) >> kShift];
+  uint32_t b = 0;
+  size_t below = 0;
+  while (below + hist[b] <= k) below += hist[b++];
+  bucket.clear();
+  for (const float x : v)
+    if (std::bit_cast<uint32_t>(x) >> kShift == b) bucket.push_back(x);
+  const auto at = bucket.begin() + static_cast<std::ptrdiff_t>(k - below);
+  std::nth_element(bucket.begin(), at, bucket.end());
+  return *at;
+}
+
 // Robust standard deviation of a residual image (MAD · 1.4826), from a strided sample (scratch reused).
-double robustSigma(const cv::Mat &err, std::vector<float> &sample) {
+double robustSigma(const cv::Mat &err, std::vector<float> &sample, std::vector<uint32_t> &hist,
+                   std::vector<float> &bucket) {
   sample.clear();
   const float *p = err.ptr<float>();
   for (size_t i = 0; i < err.total(); i += 7) {
     if (std::isfinite(p[i])) sample.push_back(std::abs(p[i]));
   }
   if (sample.empty()) return kMinNoiseSigma;
-  auto mid = sample.begin() + static_cast<std::ptrdiff_t>(sample.size() / 2);
-  std::nth_element(sample.begin(), mid, sample.end());
-  return 1.4826 * static_cast<double>(*mid);
+  return 1.4826 * static_cast<double>(kthSmallest(sample, sample.size() / 2, hist, bucket));
 }
 
 // The integer search in fixed point (DESIGN §4.2's window cost, issue 6's kernel). Normalised
@@ -127,6 +144,8 @@ struct PairMatcher::State {
   cv::Mat err_, prod_, g2_, e2_, fused_;
   std::vector<cv::Mat> hess_, resid_; // per channel, the last iteration's Σg² and Σe² means
   std::vector<float> sample_;
+  std::vector<uint32_t> sampleHist_; // robustSigma's scratch
+  std::vector<float> sampleBucket_;
   // One channel of the refinement, streamed row by row (startChannel, then channelRow for each row).
   struct Channel {
     int side = 0, reach = 0; // window; the shiftable-window choice's reach (0: none)
@@ -788,7 +807,8 @@ ICI_SIMD_CLONES void PairMatcher::State::match(const cv::Mat &ref, const cv::Mat
         fuseChannelsOf(rowDisp_.data(), rowConf_.data(), nCh, static_cast<size_t>(cols), fused_.ptr<float>(v));
       }
     }
-    if (last) noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_, sample_) / std::sqrt(2.0));
+    if (last)
+      noiseSigma_ = std::max(kMinNoiseSigma, robustSigma(err_, sample_, sampleHist_, sampleBucket_) / std::sqrt(2.0));
   }
 
   // 3. Per-channel confidence from the noise model, then fusion over channels (DESIGN §4.3).

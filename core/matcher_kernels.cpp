@@ -204,12 +204,21 @@ ICI_SIMD_CLONES void diffRowFull(const uint16_t *__restrict a, const uint16_t *_
   }
 }
 
+// The partner row of a pixel follows its prediction, which is the same over most runs of 16 columns: such a
+// run reads one target row and is done in vector registers (as diffRowFull, with the masks); a run whose
+// predictions differ, or whose row lies outside the target, is gathered pixel by pixel. Same results.
 ICI_SIMD_CLONES RowMissing diffRowGather(const uint16_t *__restrict a, const uint8_t *__restrict aok,
                                          const uint16_t *__restrict tq, const uint8_t *__restrict tok, size_t stride,
                                          const int32_t *__restrict pq, int base, int last, uint16_t *__restrict d,
                                          uint8_t *__restrict ok, int cols, int cap) {
+  using U = uint16_t __attribute__((vector_size(32)));
+  using M = uint8_t __attribute__((vector_size(16)));
+  using P = int32_t __attribute__((vector_size(64)));
+  constexpr int kN = 16;
+  const auto c = static_cast<uint16_t>(cap);
+  const U cv = U{} + c;
   int found = 0;
-  for (int u = 0; u < cols; ++u) {
+  auto gathered = [&](int u) {
     const int j = base + pq[u];
     const int in = static_cast<int>(j >= 0) & static_cast<int>(j <= last);
     const size_t at = static_cast<size_t>(in ? j : 0) * stride + static_cast<size_t>(u);
@@ -218,7 +227,40 @@ ICI_SIMD_CLONES RowMissing diffRowGather(const uint16_t *__restrict a, const uin
     d[u] = static_cast<uint16_t>(valid ? x : 0);
     ok[u] = static_cast<uint8_t>(valid);
     found += valid;
+  };
+  int u = 0;
+  for (; u + kN <= cols; u += kN) {
+    P pv;
+    std::memcpy(&pv, pq + u, sizeof pv);
+    const int32_t p0 = pq[u];
+    const P differ = pv ^ p0;
+    uint64_t dw[sizeof(P) / 8];
+    std::memcpy(dw, &differ, sizeof differ);
+    uint64_t any = 0;
+    for (const uint64_t w : dw) any |= w;
+    const int j = base + p0;
+    if (any != 0 || j < 0 || j > last) {
+      for (int l = 0; l < kN; ++l) gathered(u + l);
+      continue;
+    }
+    const size_t at = static_cast<size_t>(j) * stride + static_cast<size_t>(u);
+    U x, y;
+    M ma, mb;
+    std::memcpy(&x, a + u, sizeof x);
+    std::memcpy(&y, tq + at, sizeof y);
+    std::memcpy(&ma, aok + u, sizeof ma);
+    std::memcpy(&mb, tok + at, sizeof mb);
+    const M valid = ma & mb;
+    U e = (x > y ? x : y) - (x < y ? x : y);
+    e = e < cv ? e : cv;
+    e = __builtin_convertvector(valid, U) != 0 ? e : U{};
+    std::memcpy(d + u, &e, sizeof e);
+    std::memcpy(ok + u, &valid, sizeof valid);
+    uint64_t vw[2]; // each byte 0 or 1: its population count is the number of valid pixels
+    std::memcpy(vw, &valid, sizeof valid);
+    found += std::popcount(vw[0]) + std::popcount(vw[1]);
   }
+  for (; u < cols; ++u) gathered(u);
   return found == cols ? kNoneMissing : found == 0 ? kAllMissing : kSomeMissing;
 }
 

@@ -9,12 +9,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work="${1:-out/accuracy}"
-presets="${PRESETS:-ei-pyramid ei-relief ei-sphere-jitter ei-steps sensors-trenches photo-pyramid photo-relief
-  photo-sphere-jitter photo-trenches photo-pyramid@101 photo-relief@101 photo-sphere-jitter@101 photo-trenches@101
-  photo-pyramid@102 photo-relief@102 photo-sphere-jitter@102 photo-trenches@102 photo-pyramid@103 photo-relief@103
-  photo-sphere-jitter@103 photo-trenches@103 photo-pyramid@104 photo-relief@104 photo-sphere-jitter@104
-  photo-trenches@104 photo-pyramid@105 photo-relief@105 photo-sphere-jitter@105 photo-trenches@105}"
-repeats="${REPEATS-ei-flat photo-flat photo-flat@101 photo-flat@102}"
+# shellcheck source=scripts/accuracy-presets.sh
+source scripts/accuracy-presets.sh
+presets="${PRESETS:-$ACCURACY_PRESETS}"
+repeats="${REPEATS-$ACCURACY_REPEATS}"
 mkdir -p "$work"
 [[ -x build/bin/ici-recon ]] || scripts/build.sh
 seed_args() { [[ $1 == *@* ]] && echo "--seed ${1#*@}" || true; }

@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Issue 8's numbers: the daemon against its OpenCV peer on the full-resolution EI preset, and the matching
 # band's oversampling swept from 1 to full (speed on the full sensor, every accuracy metric on every
-# reduced preset), the cost per object row at half the transport step, the matcher stage on 1 and 2
-# cores, and peak memory. Writes its section of docs/performance.md (between the bench-oversampling
-# markers; scripts/bench.sh keeps it) and docs/oversampling.png. Not a test: a benchmark, about 15
-# minutes on the 2-core machine (20 with the whole preset's 160 frames rendered the first time).
+# preset of docs/accuracy.md, reduced resolution), the cost per object row at half the transport step, the
+# matcher stage on 1 and 2 cores, and peak memory. Writes its section of docs/performance.md (between the
+# bench-oversampling markers; scripts/bench.sh keeps it) and docs/oversampling.png. Not a test: a
+# benchmark, about 35 minutes on the 2-core machine (45 with every scan rendered the first time).
 #   scripts/bench-oversampling.sh [WORKDIR]            (default out/bench-oversampling)
 #   BENCH_OS_FRAMES=64 BENCH_OS_LIST="1 2 4 8 full 4once 8once" scripts/bench-oversampling.sh
+#   BENCH_OS_PRESETS="..." BENCH_OS_REPEATS="..." (default: scripts/accuracy-presets.sh)
 # A list entry Nonce is oversampling N with each pair matched once (match.match_both_directions false).
 # Presets written NAME@SEED are rendered with --seed SEED (the photo-* ones at seeds >= 100 are held out).
 set -euo pipefail
@@ -14,9 +15,13 @@ cd "$(dirname "$0")/.."
 work="${1:-out/bench-oversampling}"
 frames="${BENCH_OS_FRAMES:-64}"
 list="${BENCH_OS_LIST:-1 2 4 8 full 4once 8once}"
-presets="${BENCH_OS_PRESETS:-ei-pyramid ei-relief ei-sphere-jitter ei-steps sensors-trenches photo-pyramid photo-relief
-  photo-sphere-jitter photo-trenches photo-pyramid@101 photo-relief@101 photo-sphere-jitter@101 photo-trenches@101}"
+# Every scene of docs/accuracy.md (scripts/accuracy-presets.sh), so that the choice below sees every target.
+# shellcheck source=scripts/accuracy-presets.sh
+source scripts/accuracy-presets.sh
+presets="${BENCH_OS_PRESETS:-$ACCURACY_PRESETS}"
+repeats="${BENCH_OS_REPEATS-$ACCURACY_REPEATS}"
 presets="$(echo $presets)"
+repeats="$(echo $repeats)"
 # The --set arguments of a list entry: N, full or Nonce.
 osargs() { # PREFIX ENTRY
   case $2 in
@@ -80,28 +85,35 @@ if taskset -c 0 true 2>/dev/null; then
   pin="taskset -c 0" daemon icid-1core "$work/scan" --set pipeline.matchers=1
 fi
 
-# Accuracy: every reduced preset and the temporal noise, per oversampling.
-for p in $presets ei-flat.a ei-flat.b; do
-  case $p in
-    ei-flat.a) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" ei-flat "$work/$p.scan" --quiet --set noise_seed=1 ;;
-    ei-flat.b) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" ei-flat "$work/$p.scan" --quiet --set noise_seed=2 ;;
-    # shellcheck disable=SC2046
-    *) [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" "${p%@*}" "$work/$p.scan" --quiet $(seed_args "$p") ;;
-  esac
+# Accuracy: every preset of docs/accuracy.md and the temporal noise of every repeat, per oversampling.
+for p in $presets; do
+  # shellcheck disable=SC2046
+  [[ -f $work/$p.scan/frames.csv ]] || "$bin/ici-sim" "${p%@*}" "$work/$p.scan" --quiet $(seed_args "$p")
 done
+for p in $repeats; do
+  for run in a b; do
+    seed=1; [[ $run == b ]] && seed=2
+    # shellcheck disable=SC2046
+    [[ -f $work/$p.$run.scan/frames.csv ]] ||
+      "$bin/ici-sim" "${p%@*}" "$work/$p.$run.scan" --quiet --set noise_seed=$seed $(seed_args "$p")
+  done
+done
+scans() { for p in $presets; do echo "$p"; done; for p in $repeats; do echo "$p.a"; echo "$p.b"; done; }
 for o in $list; do
   echo "== accuracy, oversampling $o"
-  for p in $presets ei-flat.a ei-flat.b; do
+  for p in $(scans); do
     rm -rf "$work/$p.$o"
     # shellcheck disable=SC2046
     /usr/bin/time -f "%e" -o "$work/$p.$o.seconds" "$bin/ici-recon" "$work/$p.scan" "$work/$p.$o" --quiet \
       $(osargs "" "$o") >/dev/null
   done
   for p in $presets; do "$bin/ici-eval" "$work/$p.scan" "$work/$p.$o" --json "$work/$p.$o.json" >/dev/null; done
-  "$bin/ici-eval" --repeat "$work/ei-flat.a.scan" "$work/ei-flat.a.$o" "$work/ei-flat.b.scan" "$work/ei-flat.b.$o" \
-    --json "$work/ei-flat.$o.repeat.json" >/dev/null
+  for p in $repeats; do
+    "$bin/ici-eval" --repeat "$work/$p.a.scan" "$work/$p.a.$o" "$work/$p.b.scan" "$work/$p.b.$o" \
+      --json "$work/$p.$o.repeat.json" >/dev/null
+  done
 done
 
-/usr/bin/python3 scripts/oversampling_table.py "$work" "$list" "$presets" "$started" "$commit" "$frames" \
+REPEATS="$repeats" /usr/bin/python3 scripts/oversampling_table.py "$work" "$list" "$presets" "$started" "$commit" "$frames" \
   docs/performance.md docs/oversampling.png
 echo "wrote docs/performance.md (oversampling section) and docs/oversampling.png"

@@ -10,6 +10,8 @@ import sys
 work, olist, presets, started, commit, frames, doc, png = sys.argv[1:]
 olist = olist.split()
 presets = presets.split()
+# The scenes scanned twice (temporal noise); scripts/bench-oversampling.sh passes them.
+repeats = os.environ.get("REPEATS", "ei-flat").split()
 CAMERA_ROWS_PER_S = 3318  # the EI paper's line: 200 frames/s, 16.6 grid rows per frame
 ROWS_PER_FRAME = {}  # grid rows of object transport per frame, by run name (set below)
 BEGIN, END = "<!-- bench-oversampling:begin", "<!-- bench-oversampling:end -->"
@@ -64,11 +66,17 @@ def acc(o):
     for p in presets:
         j = load(f"{p}.{o}.json")
         out[p] = j
-    out["noise"] = load(f"ei-flat.{o}.repeat.json")
+    out["noise"] = {r: load(f"{r}.{o}.repeat.json") for r in repeats}
     return out
 
 
 accs = {o: acc(o) for o in olist}
+
+
+def label(p):
+    """A preset's name, marked where it is held out of any tuning (photo-* at seeds >= 100)."""
+    name, _, seed = p.partition("@")
+    return f"{p} (held out)" if name.startswith("photo-") and seed and int(seed) >= 100 else p
 
 
 def targets(a):
@@ -99,8 +107,8 @@ def targets(a):
         res.append((p, "honest confidence", honest))
         if "ece" in ours:
             res.append((p, "ECE ≤ 0.15", ours["ece"] <= 0.15))
-    n = a["noise"]
-    res.append(("ei-flat twice", "temporal noise ≤ ⅕ SGBM", n["ours_noise_mm"] <= 0.2 * n["sgbm_noise_mm"]))
+    for r, n in a["noise"].items():
+        res.append((f"{r} twice", "temporal noise ≤ ⅕ SGBM", n["ours_noise_mm"] <= 0.2 * n["sgbm_noise_mm"]))
     return res
 
 
@@ -169,7 +177,7 @@ if whole:
         f"Rows close while frames are still matched there; in the {runs[default]['frames'] if default else frames}-"
         f"frame scan above nearly every row closes at its end, when TGV and the output are left with the cores.")
     out("")
-out("### Accuracy per oversampling (reduced presets, ici-recon, ici-eval)")
+out("### Accuracy per oversampling (every preset of docs/accuracy.md, ici-recon, ici-eval)")
 out("")
 out("Every metric of docs/accuracy.md per preset: completeness %, RMSE µm (ratio to SGBM), MAE µm, bad %, "
     "bad % at confidence ≥ 0.5 / 0.1–0.5, normals median °, and the step errors µm; `s`: ici-recon's wall time.")
@@ -184,14 +192,15 @@ for pr in presets:
         with open(os.path.join(work, f"{pr}.{o}.seconds")) as f:
             secs = float(f.read().split()[-1])
         steps = ", ".join(f"{s['name']} {s['error_mm'] * 1e3:+.2f}" for s in ours.get("steps", [])) or "—"
-        out(f"| {pr} | {o} | {secs:.1f} | {ours['completeness_pct']:.2f} | {ours['rmse_mm'] * 1e3:.2f} "
+        out(f"| {label(pr)} | {o} | {secs:.1f} | {ours['completeness_pct']:.2f} | {ours['rmse_mm'] * 1e3:.2f} "
             f"({ours['rmse_mm'] / sgbm['rmse_mm']:.3f}) | {ours['mae_mm'] * 1e3:.2f} | {ours['bad_pct']:.2f} | "
             f"{ours.get('high_conf_bad_pct') or 0:.2f} / {ours.get('mid_conf_bad_pct') or 0:.2f} | "
             f"{ours.get('normal_median_deg', float('nan')):.2f} | {steps} |")
-for o in olist:
-    n = accs[o]["noise"]
-    out(f"| ei-flat twice (temporal noise) | {o} | | | {n['ours_noise_mm'] * 1e3:.3f} "
-        f"({n['ours_noise_mm'] / n['sgbm_noise_mm']:.3f}) | | | | | |")
+for r in repeats:
+    for o in olist:
+        n = accs[o]["noise"][r]
+        out(f"| {r} twice (temporal noise) | {o} | | | {n['ours_noise_mm'] * 1e3:.3f} "
+            f"({n['ours_noise_mm'] / n['sgbm_noise_mm']:.3f}) | | | | | |")
 out("")
 out("### Which targets each oversampling keeps")
 out("")
@@ -271,8 +280,9 @@ a1.set_ylabel("frames/s (2320×1728, 2 cores)")
 a1.legend()
 for pr in presets:
     a2.plot(x, [accs[o][pr]["ours"]["rmse_mm"] / accs[o][pr]["sgbm"]["rmse_mm"] for o in olist], marker="o", label=pr)
-a2.plot(x, [accs[o]["noise"]["ours_noise_mm"] / accs[o]["noise"]["sgbm_noise_mm"] for o in olist], marker="s",
-        linestyle=":", label="ei-flat temporal noise")
+for r in repeats:
+    a2.plot(x, [accs[o]["noise"][r]["ours_noise_mm"] / accs[o]["noise"][r]["sgbm_noise_mm"] for o in olist],
+            marker="s", linestyle=":", label=f"{r} temporal noise")
 a2.axhline(0.5, color="grey", linestyle="--", linewidth=0.8)
 a2.axhline(1 / 3, color="grey", linestyle=":", linewidth=0.8)
 a2.axhline(0.2, color="grey", linestyle="-.", linewidth=0.8)
@@ -280,6 +290,6 @@ a2.set_ylim(0, 1.2)  # photo-relief and the like go above: the table has them
 a2.set_xticks(x, olist)
 a2.set_xlabel("match.oversampling")
 a2.set_ylabel("ours ÷ SGBM (RMSE; noise)")
-a2.legend(fontsize=7)
+a2.legend(fontsize=5, ncol=2)
 fig.tight_layout()
 fig.savefig(png, dpi=110)

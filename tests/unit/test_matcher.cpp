@@ -9,6 +9,7 @@
 #include <utility>
 
 #include "core/matcher.h"
+#include "core/matcher_kernels.h"
 #include "tests/support/wave_texture.h"
 
 namespace {
@@ -203,5 +204,47 @@ TEST(Matcher, TheStreamedSearchEqualsTheCostVolume) {
         EXPECT_EQ(std::memcmp(x->data, y->data, x->total() * x->elemSize()), 0) << "case " << n << " with prediction 0";
       }
     }
+  }
+}
+
+// The gathered difference row (the cascade's integer search reads each pixel's partner row from its
+// prediction) takes runs of one to three predictions as vectors and gathers the rest: every kind of run,
+// rows outside the target and missing pixels give what one pixel at a time gives.
+TEST(MatcherKernels, GatheredDifferencesEqualOnePixelAtATime) {
+  namespace k = ici::matcher_kernels;
+  const int rows = 12, cols = 16 * 9 + 5, cap = 3000;
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> grey(0, 4095), coin(0, 15);
+  std::vector<uint16_t> a(cols), tq(static_cast<size_t>(rows * cols));
+  std::vector<uint8_t> aok(cols), tok(tq.size());
+  for (auto &x : a) x = static_cast<uint16_t>(grey(rng));
+  for (auto &x : tq) x = static_cast<uint16_t>(grey(rng));
+  for (auto &x : aok) x = coin(rng) != 0;
+  for (auto &x : tok) x = coin(rng) != 0;
+  // Runs of 16: one prediction, two, three, four, a row above the target, one below, a spread, noise.
+  std::vector<int32_t> pq(cols);
+  const int spreads[] = {0, 1, 2, 3, 0, 0, 7, 1, 2};
+  const int starts[] = {2, 4, 1, 3, -9, 9, 0, 5, 6};
+  for (int u = 0; u < cols; ++u) {
+    const int run = std::min(u / 16, 8);
+    pq[static_cast<size_t>(u)] = starts[run] + (spreads[run] == 0 ? 0 : static_cast<int>(rng() % (spreads[run] + 1)));
+  }
+  for (const int base : {0, 2, -3}) {
+    std::vector<uint16_t> d(cols, 7);
+    std::vector<uint8_t> ok(cols, 7);
+    const auto missing = k::diffRowGather(a.data(), aok.data(), tq.data(), tok.data(), cols, pq.data(), base, rows - 1,
+                                          d.data(), ok.data(), cols, cap);
+    int found = 0;
+    for (int u = 0; u < cols; ++u) {
+      const int j = base + pq[static_cast<size_t>(u)];
+      const bool in = j >= 0 && j < rows;
+      const size_t at = static_cast<size_t>(in ? j : 0) * cols + static_cast<size_t>(u);
+      const bool valid = in && aok[static_cast<size_t>(u)] && tok[at];
+      const int want = valid ? std::min(std::abs(a[static_cast<size_t>(u)] - tq[at]), cap) : 0;
+      EXPECT_EQ(d[static_cast<size_t>(u)], want) << "base " << base << ", column " << u;
+      EXPECT_EQ(ok[static_cast<size_t>(u)], valid ? 1 : 0) << "base " << base << ", column " << u;
+      found += valid;
+    }
+    EXPECT_EQ(missing, found == cols ? k::kNoneMissing : found == 0 ? k::kAllMissing : k::kSomeMissing);
   }
 }
