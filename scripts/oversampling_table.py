@@ -113,12 +113,20 @@ def targets(a):
 
 
 met = {o: targets(accs[o]) for o in olist}
-# What the method can do: the targets that matching every row (full) keeps. The choice is the cheapest
-# setting that keeps all of those; the targets no setting keeps are the method's, not the schedule's.
-ref_setting = "full" if "full" in olist else olist[-1]
-reachable = [ok for _, _, ok in met[ref_setting]]
-cost_order = sorted((o for o in olist if o != "full"), key=lambda o: runs[o]["s"])
-cheapest = next((o for o in cost_order if all(ok or not r for (_, _, ok), r in zip(met[o], reachable))), None)
+# What the schedule can do: the targets some setting keeps (those no setting keeps are the method's, not
+# the schedule's). No setting need keep all of them (matching every row, `full`, keeps some that the band
+# loses and loses others: its wrong matches have more partners to agree with). The choice is the setting
+# that misses the fewest of them, the cheaper (by the daemon's time above) among equals.
+reachable = [any(met[o][k][2] for o in olist) for k in range(len(met[olist[0]]))]
+cost_order = sorted(olist, key=lambda o: runs[o]["s"])
+
+
+def missed(o):
+    return [f"{pr} {name}" for (pr, name, ok), r in zip(met[o], reachable) if r and not ok]
+
+
+best = min(len(missed(o)) for o in olist)
+cheapest = next(o for o in cost_order if len(missed(o)) == best)
 # The configured default, from the schema's reference (ici-recon prints it).
 ref = subprocess.run([os.path.join(os.path.dirname(__file__), "..", "build", "bin", "ici-recon"),
                       "--print-config-reference"], capture_output=True, text=True).stdout
@@ -213,13 +221,18 @@ never = [f"{pr} {name}" for k, (pr, name, _) in enumerate(met[olist[0]]) if not 
 if never:
     out("Kept by no setting (the method's targets, not the schedule's): " + "; ".join(never) + ".")
     out("")
-if cheapest is not None:
-    cheaper = [o for o in cost_order if runs[o]["s"] < runs[cheapest]["s"]]
-    out(f"The cheapest setting (by the daemon's time above) that keeps every target `{ref_setting}` keeps: "
-        f"**{cheapest}** (the configured default of `match.oversampling`: {configured}). What binds below it: " +
-        ("; ".join(f"{o}: " + ", ".join(f"{pr} {name}" for (pr, name, ok), r in zip(met[o], reachable) if r and not ok)
-                   for o in cheaper) or "nothing cheaper in the sweep") + ".")
-    out("")
+cheaper = [o for o in cost_order if runs[o]["s"] < runs[cheapest]["s"]]
+dearer = [o for o in cost_order if runs[o]["s"] > runs[cheapest]["s"]]
+out(f"The setting that misses the fewest targets that some setting keeps, the cheapest among equals (by the "
+    f"daemon's time above): **{cheapest}** (the configured default of `match.oversampling`: {configured}); it "
+    f"misses {'; '.join(missed(cheapest)) or 'none'}. What binds below it (targets it keeps that a cheaper "
+    "setting misses): " +
+    ("; ".join(f"{o}: " + (", ".join(t for t in missed(o) if t not in missed(cheapest)) or "nothing more")
+               for o in cheaper) or "nothing cheaper in the sweep") + ". Above it: " +
+    ("; ".join(f"{o} keeps " + (", ".join(t for t in missed(cheapest) if t not in missed(o)) or "nothing more") +
+               " and misses " + (", ".join(t for t in missed(o) if t not in missed(cheapest)) or "nothing more")
+               for o in dearer) or "nothing dearer in the sweep") + ".")
+out("")
 out("### Cost per object row against the transport step")
 out("")
 d = runs.get(default) if default else None
