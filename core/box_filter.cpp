@@ -23,6 +23,25 @@ inline __attribute__((always_inline)) void tapSums(const float *__restrict s, fl
     dst[u] = acc;
   }
 }
+
+// The same for any radius r over n windows (s valid on [−r, n + r)): unrolled up to 7, the taps in the
+// same order beyond.
+inline __attribute__((always_inline)) void windowSums(const float *__restrict s, float *__restrict dst, int n, int r) {
+  switch (r) {
+  case 0: std::copy_n(s, n, dst); break;
+  case 1: tapSums<1>(s, dst, n); break;
+  case 2: tapSums<2>(s, dst, n); break;
+  case 3: tapSums<3>(s, dst, n); break;
+  case 4: tapSums<4>(s, dst, n); break;
+  case 5: tapSums<5>(s, dst, n); break;
+  case 6: tapSums<6>(s, dst, n); break;
+  case 7: tapSums<7>(s, dst, n); break;
+  default:
+    std::copy_n(s - r, n, dst);
+    for (int i = -r + 1; i <= r; ++i)
+      for (int u = 0; u < n; ++u) dst[u] += s[u + i];
+  }
+}
 } // namespace
 
 ICI_SIMD_CLONES void WindowFilter::rowSums(const float *src, float *dst, int cols, int r) {
@@ -34,28 +53,18 @@ ICI_SIMD_CLONES void WindowFilter::rowSums(const float *src, float *dst, int col
     rowReflectR_ = r;
   }
   const int *table = rowReflect_.data() + r + 1;
-  if (r >= 1 && r <= 7 && cols >= 2 * r) {
+  constexpr int kEdgeR = 7; // radii whose border windows fit a short buffer
+  if (r <= kEdgeR && cols >= 2 * r) {
     // The interior windows straight from the row; each border's from a short copy with its reflection.
     // The same taps in the same order as over the whole padded row.
-    float edge[3 * 7];
-    const auto taps = [&](const float *s, float *d, int n) {
-      switch (r) {
-      case 1: tapSums<1>(s, d, n); break;
-      case 2: tapSums<2>(s, d, n); break;
-      case 3: tapSums<3>(s, d, n); break;
-      case 4: tapSums<4>(s, d, n); break;
-      case 5: tapSums<5>(s, d, n); break;
-      case 6: tapSums<6>(s, d, n); break;
-      default: tapSums<7>(s, d, n); break;
-      }
-    };
-    taps(src + r, dst + r, cols - 2 * r);
+    float edge[3 * kEdgeR];
+    windowSums(src + r, dst + r, cols - 2 * r, r);
     // Columns −r .. 2r − 1 for the first r windows.
     for (int i = -r; i < 2 * r; ++i) edge[i + r] = src[table[i]];
-    taps(edge + r, dst, r);
+    windowSums(edge + r, dst, r, r);
     // Columns cols − 2r .. cols + r − 1 for the last r windows.
     for (int i = 0; i < 3 * r; ++i) edge[i] = src[table[cols - 2 * r + i]];
-    taps(edge + r, dst + cols - r, r);
+    windowSums(edge + r, dst + cols - r, r, r);
     return;
   }
   padded_.resize(static_cast<size_t>(cols + 2 * r));
@@ -66,20 +75,7 @@ ICI_SIMD_CLONES void WindowFilter::rowSums(const float *src, float *dst, int col
     pad[-i] = src[table[-i]];
     pad[cols - 1 + i] = src[table[cols - 1 + i]];
   }
-  switch (r) {
-  case 0: std::copy_n(pad, cols, dst); break;
-  case 1: tapSums<1>(pad, dst, cols); break;
-  case 2: tapSums<2>(pad, dst, cols); break;
-  case 3: tapSums<3>(pad, dst, cols); break;
-  case 4: tapSums<4>(pad, dst, cols); break;
-  case 5: tapSums<5>(pad, dst, cols); break;
-  case 6: tapSums<6>(pad, dst, cols); break;
-  case 7: tapSums<7>(pad, dst, cols); break;
-  default:
-    std::copy_n(pad - r, cols, dst);
-    for (int i = -r + 1; i <= r; ++i)
-      for (int u = 0; u < cols; ++u) dst[u] += pad[u + i];
-  }
+  windowSums(pad, dst, cols, r);
 }
 
 ICI_SIMD_CLONES void WindowFilter::columnMean(double *__restrict colSum, const float *__restrict add,
