@@ -283,7 +283,7 @@ except ImportError:
     print("oversampling_table.py: python3-matplotlib is missing: no plot written", file=sys.stderr)
     sys.exit(0)
 x = list(range(len(olist)))
-fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+fig, (a1, a2) = plt.subplots(1, 2, figsize=(15, 4.5), gridspec_kw={"width_ratios": [1, 1.2]})
 a1.bar(x, [runs[o]["fps"] for o in olist], color="#4477aa", label="icid")
 a1.axhline(peer_fps, color="#cc6677", label=f"OpenCV peer {peer_fps:.2f}")
 a1.axhline(2 * peer_fps, color="#cc6677", linestyle="--", label="target 2× peer")
@@ -303,6 +303,6 @@ a2.set_ylim(0, 1.2)  # photo-relief and the like go above: the table has them
 a2.set_xticks(x, olist)
 a2.set_xlabel("match.oversampling")
 a2.set_ylabel("ours ÷ SGBM (RMSE; noise)")
-a2.legend(fontsize=5, ncol=2)
+a2.legend(fontsize=6, ncol=2, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: 33 lines
 fig.tight_layout()
 fig.savefig(png, dpi=110)
