@@ -4,7 +4,7 @@
 # preset of docs/accuracy.md, reduced resolution), the cost per object row at half the transport step, the
 # matcher stage on 1 and 2 cores, and peak memory. Writes its section of docs/performance.md (between the
 # bench-oversampling markers; scripts/bench.sh keeps it) and docs/oversampling.png. Not a test: a
-# benchmark, about 35 minutes on the 2-core machine (45 with every scan rendered the first time).
+# benchmark, about 20 minutes on the 2-core machine once its scans exist (30 the first time, rendering them).
 #   scripts/bench-oversampling.sh [WORKDIR]            (default out/bench-oversampling)
 #   BENCH_OS_FRAMES=64 BENCH_OS_LIST="1 2 4 8 full 4once 8once" scripts/bench-oversampling.sh
 #   BENCH_OS_PRESETS="..." BENCH_OS_REPEATS="..." (default: scripts/accuracy-presets.sh)
