@@ -22,24 +22,6 @@ namespace {
 // interpolation error, and a smaller sigma would call every sub-pixel residual implausible.
 constexpr double kMinNoiseSigma = 0.5 / 255.0;
 
-// The k-th smallest of v (non-negative, finite; k < v.size()): the value std::nth_element puts at k. Such
-// floats order as their bits do as unsigned integers, so a histogram of the top 12 bits finds the bucket
-// (an eighth of an octave) that holds it, and nth_element runs on that bucket alone. Scratch reused.
-float kthSmallest(const std::vector<float> &v, size_t k, std::vector<uint32_t> &hist, std::vector<float> &bucket) {
-  constexpr int kShift = 19; // 31 value bits; the top 12 index 4096 buckets
-  hist.assign(size_t{1} << (31 - kShift), 0);
-  for (const float x : v) ++hist[std::bit_cast<uint32_t>(x) >> kShift];
-  uint32_t b = 0;
-  size_t below = 0;
-  while (below + hist[b] <= k) below += hist[b++];
-  bucket.clear();
-  for (const float x : v)
-    if (std::bit_cast<uint32_t>(x) >> kShift == b) bucket.push_back(x);
-  const auto at = bucket.begin() + static_cast<std::ptrdiff_t>(k - below);
-  std::nth_element(bucket.begin(), at, bucket.end());
-  return *at;
-}
-
 // Robust standard deviation of a residual image (MAD · 1.4826), from a strided sample (scratch reused).
 double robustSigma(const cv::Mat &err, std::vector<float> &sample, std::vector<uint32_t> &hist,
                    std::vector<float> &bucket) {

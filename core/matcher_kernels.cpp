@@ -670,4 +670,19 @@ ICI_SIMD_CLONES void fuseEstimate(const FusionInputs &in, size_t n, float *__res
   }
 }
 
+float kthSmallest(const std::vector<float> &v, size_t k, std::vector<uint32_t> &hist, std::vector<float> &bucket) {
+  constexpr int kShift = 19; // 31 value bits; the top 12 index 4096 buckets
+  hist.assign(size_t{1} << (31 - kShift), 0);
+  for (const float x : v) ++hist[std::bit_cast<uint32_t>(x) >> kShift];
+  uint32_t b = 0;
+  size_t below = 0;
+  while (below + hist[b] <= k) below += hist[b++];
+  bucket.clear();
+  for (const float x : v)
+    if (std::bit_cast<uint32_t>(x) >> kShift == b) bucket.push_back(x);
+  const auto at = bucket.begin() + static_cast<std::ptrdiff_t>(k - below);
+  std::nth_element(bucket.begin(), at, bucket.end());
+  return *at;
+}
+
 } // namespace ici::matcher_kernels

@@ -179,4 +179,10 @@ struct FusionInputs {
 };
 void fuseEstimate(const FusionInputs &in, size_t n, float *__restrict od, float *__restrict oc, float *__restrict os);
 
+// The k-th smallest of v (non-negative and finite; k < v.size()): the value std::nth_element puts at k.
+// Such floats order as their bits do as unsigned integers, so a histogram of the top 12 bits finds the
+// bucket (an eighth of an octave) that holds it, and nth_element runs on that bucket alone. hist and
+// bucket are scratch, reused between calls.
+float kthSmallest(const std::vector<float> &v, size_t k, std::vector<uint32_t> &hist, std::vector<float> &bucket);
+
 } // namespace ici::matcher_kernels

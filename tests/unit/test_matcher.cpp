@@ -2,9 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
-#include <random>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
+#include <random>
 #include <tuple>
 #include <utility>
 
@@ -247,4 +248,31 @@ TEST(MatcherKernels, GatheredDifferencesEqualOnePixelAtATime) {
     }
     EXPECT_EQ(missing, found == cols ? k::kNoneMissing : found == 0 ? k::kAllMissing : k::kSomeMissing);
   }
+}
+
+// The noise estimate's median selection gives exactly what std::nth_element gives: on spreads of a few
+// octaves, on many equal values (all in one bucket), with zeros, subnormals and the largest floats, and
+// for every rank of a short sample.
+TEST(MatcherKernels, KthSmallestEqualsNthElement) {
+  namespace k = ici::matcher_kernels;
+  std::mt19937 rng(11);
+  std::vector<uint32_t> hist;
+  std::vector<float> bucket;
+  auto expectSame = [&](std::vector<float> v, size_t rank, const char *what) {
+    std::vector<float> sorted = v;
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(rank), sorted.end());
+    EXPECT_EQ(k::kthSmallest(v, rank, hist, bucket), sorted[rank]) << what << ", rank " << rank;
+  };
+  std::lognormal_distribution<float> spread(-4.0f, 1.5f);
+  std::vector<float> v(20001);
+  for (auto &x : v) x = spread(rng);
+  for (const size_t rank : {size_t{0}, size_t{1}, size_t{10000}, size_t{19999}, size_t{20000}})
+    expectSame(v, rank, "log-normal");
+  std::vector<float> ties(5000, 0.25f);
+  for (size_t i = 0; i < ties.size(); i += 3) ties[i] = std::nextafter(0.25f, 1.0f);
+  expectSame(ties, 2500, "ties in one bucket");
+  std::vector<float> odd = {
+      0.0f, std::numeric_limits<float>::denorm_min(), 1e-40f, 0.0f, std::numeric_limits<float>::max(), 3.0f, 1e30f};
+  for (size_t rank = 0; rank < odd.size(); ++rank) expectSame(odd, rank, "zeros, subnormals, extremes");
+  expectSame({0.5f}, 0, "one value");
 }
