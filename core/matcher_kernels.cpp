@@ -426,6 +426,29 @@ const LanczosTable &lanczos() {
   return table;
 }
 
+// m[l][k] → m[k][l] (m[l] holds lane l's 8 taps; afterwards m[k] holds tap k of the 8 lanes).
+inline void transpose8(F8 (&m)[kLanes]) {
+  static_assert(kTaps == kLanes);
+  const I8 lo2{0, 8, 1, 9, 4, 12, 5, 13}, hi2{2, 10, 3, 11, 6, 14, 7, 15};
+  const I8 lo4{0, 1, 8, 9, 4, 5, 12, 13}, hi4{2, 3, 10, 11, 6, 7, 14, 15};
+  const I8 lo8{0, 1, 2, 3, 8, 9, 10, 11}, hi8{4, 5, 6, 7, 12, 13, 14, 15};
+  F8 t[kLanes], s[kLanes];
+  for (int i = 0; i < kLanes; i += 2) {
+    t[i] = __builtin_shuffle(m[i], m[i + 1], lo2);
+    t[i + 1] = __builtin_shuffle(m[i], m[i + 1], hi2);
+  }
+  for (int i = 0; i < kLanes; i += 4) {
+    s[i] = __builtin_shuffle(t[i], t[i + 2], lo4);
+    s[i + 1] = __builtin_shuffle(t[i], t[i + 2], hi4);
+    s[i + 2] = __builtin_shuffle(t[i + 1], t[i + 3], lo4);
+    s[i + 3] = __builtin_shuffle(t[i + 1], t[i + 3], hi4);
+  }
+  for (int k = 0; k < 4; ++k) {
+    m[k] = __builtin_shuffle(s[k], s[k + 4], lo8);
+    m[k + 4] = __builtin_shuffle(s[k], s[k + 4], hi8);
+  }
+}
+
 // n ≤ 8 lanes from p, the rest `fill` (a row's last columns go through the same vector code).
 inline void loadN(F8 &x, const float *p, int n, float fill = 0.0f) {
   if (n == kLanes) {
@@ -501,11 +524,19 @@ ICI_SIMD_CLONES void warpRow(const float *__restrict col, size_t stride, int row
       continue;
     }
     const float *r0 = col + static_cast<std::ptrdiff_t>(lo - 3) * step + u;
-    for (int l = 0; l < kBlock; ++l) {
-      float acc = 0.0f;
+    for (int h = 0; h < kBlock; h += kLanes) {
+      // Each lane's 8 weights are one row of the table: 8 loads and a transpose instead of 8 gathers.
+      F8 tap[kTaps];
+      for (int l = 0; l < kLanes; ++l) std::memcpy(&tap[l], w + wAt[h + l], sizeof(F8));
+      transpose8(tap);
+      F8 acc = F8{} + 0.0f;
 #pragma GCC unroll 8
-      for (int k = 0; k < kTaps; ++k) acc += w[wAt[l] + k] * r0[static_cast<std::ptrdiff_t>(k) * step + l];
-      out[u + l] = acc;
+      for (int k = 0; k < kTaps; ++k) {
+        F8 x;
+        std::memcpy(&x, r0 + static_cast<std::ptrdiff_t>(k) * step + h, sizeof x);
+        acc += tap[k] * x;
+      }
+      std::memcpy(out + u + h, &acc, sizeof acc);
     }
   }
   for (; u < cols; ++u) gathered(u);

@@ -32,6 +32,10 @@
 
 namespace {
 
+// glibc's allocation policy (main() says why).
+constexpr int kMmapThresholdBytes = 4 << 20;
+constexpr int kTrimThresholdBytes = 64 << 20;
+
 constexpr const char *kUsage = R"(usage: icid [--config FILE] [--set key=value]... [--check] [--once [--part N] [--recipe R]]
 
   --config FILE              the daemon config (YAML); default: the embedded config/icid.yaml
@@ -160,10 +164,15 @@ int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uin
 } // namespace
 
 int main(int argc, char **argv) {
-  // Large buffers (per scan and per tile) always mapped, and unmapped when freed: fixing the threshold
-  // turns off glibc's dynamic one, which rose with every large buffer freed and let the peak RSS creep
-  // up over the first scans (docs/daemon.md). The per-frame path allocates nothing either way.
-  mallopt(M_MMAP_THRESHOLD, 128 * 1024);
+  // A fixed mmap threshold turns off glibc's dynamic one, which rose with every large buffer freed and let
+  // the peak RSS creep up over the first scans (docs/daemon.md). At 4 MiB the per-tile buffers (a tile's
+  // planes, its files' encodings, a published sample: 0.25–2 MiB) come from the heap and are reused tile
+  // after tile; mapped afresh, each one's pages were faulted and zeroed again (the kernel's share of a
+  // scan halved when this was 128 KiB). The per-scan buffers above it stay mapped and go back when freed.
+  // The trim threshold keeps that much free memory at a heap's top instead of returning it at every free.
+  // The per-frame path allocates nothing either way.
+  mallopt(M_MMAP_THRESHOLD, kMmapThresholdBytes);
+  mallopt(M_TRIM_THRESHOLD, kTrimThresholdBytes);
   ici::useHugePagesForLargeMats(); // the planes on 2 MiB pages: fewer page faults (core/huge_pages.h)
   std::optional<std::string> configPath;
   std::vector<std::string> sets;

@@ -250,6 +250,46 @@ TEST(MatcherKernels, GatheredDifferencesEqualOnePixelAtATime) {
   }
 }
 
+// The refinement's warp reads a block of 16 columns whose taps start on one row as 8 row vectors, with
+// each lane's weights transposed into place; any other block gathers every tap. Both give the same bits:
+// the same 16 columns warped once as a block on one row, and once with a 17th disparity in the block that
+// sends it down the gathered path (its other 15 columns unchanged), at many fractions.
+TEST(MatcherKernels, WarpedBlocksEqualGatheredColumns) {
+  namespace k = ici::matcher_kernels;
+  const int rows = 40, cols = 16 * 6;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> grey(0.0f, 1.0f), frac(0.0f, 0.999f);
+  std::vector<float> src(static_cast<size_t>(rows * cols));
+  for (auto &x : src) x = grey(rng);
+  for (const float vShift : {12.0f, 17.25f, 20.5f}) {
+    std::vector<float> d(cols), moved(cols);
+    for (int u = 0; u < cols; ++u) d[static_cast<size_t>(u)] = frac(rng); // one integer row per block
+    moved = d;
+    for (int b = 0; b < cols / 16; ++b) moved[static_cast<size_t>(b * 16 + b % 16)] += 3.0f;
+    std::vector<float> block(cols), gathered(cols);
+    k::warpRow(src.data(), cols, rows, cols, vShift, d.data(), block.data());
+    k::warpRow(src.data(), cols, rows, cols, vShift, moved.data(), gathered.data());
+    int compared = 0;
+    for (int u = 0; u < cols; ++u) {
+      if (moved[static_cast<size_t>(u)] != d[static_cast<size_t>(u)]) continue;
+      uint32_t x, y;
+      std::memcpy(&x, &block[static_cast<size_t>(u)], sizeof x);
+      std::memcpy(&y, &gathered[static_cast<size_t>(u)], sizeof y);
+      EXPECT_EQ(x, y) << "shift " << vShift << ", column " << u;
+      ++compared;
+    }
+    EXPECT_EQ(compared, cols - cols / 16);
+    // And the value itself: on a ramp, within Lanczos-4's own error (about 0.015 row; a tap on the wrong row is
+    // a whole row off).
+    std::vector<float> ramp(static_cast<size_t>(rows * cols));
+    for (int v = 0; v < rows; ++v)
+      for (int u = 0; u < cols; ++u) ramp[static_cast<size_t>(v * cols + u)] = static_cast<float>(v);
+    k::warpRow(ramp.data(), cols, rows, cols, vShift, d.data(), block.data());
+    for (int u = 0; u < cols; ++u)
+      EXPECT_NEAR(block[static_cast<size_t>(u)], vShift + d[static_cast<size_t>(u)], 0.02) << "column " << u;
+  }
+}
+
 // The noise estimate's median selection gives exactly what std::nth_element gives: on spreads of a few
 // octaves, on many equal values (all in one bucket), with zeros, subnormals and the largest floats, and
 // for every rank of a short sample.
