@@ -1,9 +1,12 @@
 #include "core/io/result_io.h"
 
 #include <fstream>
+#include <future>
 #include <optional>
 #include <set>
 #include <sstream>
+#include <utility>
+#include <vector>
 
 #include "core/io/file_batch.h"
 #include "core/io/io_util.h"
@@ -95,6 +98,35 @@ cv::Mat readRaster(const std::filesystem::path &path, int type, const Grid &g) {
   return m;
 }
 
+// Encodes and writes the rasters into two batches, each made durable together (one round of fsyncs), and
+// commits both. A whole scan's result (hundreds of MB, at the end of a scan, when the pipeline's other
+// stages are idle) is split between this thread and a helper, alternating by size; a tile's (a few MB,
+// while the scan still runs) stays on this thread.
+void writeRasters(const std::vector<std::pair<std::filesystem::path, const cv::Mat *>> &rasters) {
+  constexpr size_t kParallelBytes = size_t{32} << 20;
+  size_t bytes = 0;
+  for (const auto &r : rasters) bytes += r.second->total() * r.second->elemSize();
+  FileBatch mine, helper;
+  if (bytes < kParallelBytes || rasters.size() < 2) {
+    for (const auto &[path, m] : rasters) mine.addImage(path, *m);
+    mine.commit();
+    return;
+  }
+  auto share = [&](FileBatch &batch, size_t first) {
+    for (size_t i = first; i < rasters.size(); i += 2) batch.addImage(rasters[i].first, *rasters[i].second);
+  };
+  auto other = std::async(std::launch::async, [&] { share(helper, 1); });
+  try {
+    share(mine, 0);
+  } catch (...) {
+    other.wait(); // it uses this frame's batches; its own error, if any, goes with it
+    throw;
+  }
+  other.get();
+  mine.commit();
+  helper.commit();
+}
+
 } // namespace
 
 void writeResult(const std::filesystem::path &out, const Result &result) { writeResult(out, result, PreviewOptions{}); }
@@ -128,18 +160,18 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
   // result.yaml marks a complete directory: take it away first so a reader never pairs it with
   // half-rewritten rasters, and remove what an earlier result left that this one does not have.
   std::filesystem::remove(out / "result.yaml");
-  // The rasters are made durable together (one round of fsyncs), each before it gets its final name.
-  FileBatch rasters;
+  // The rasters, largest first; made durable before any gets its final name.
+  std::vector<std::pair<std::filesystem::path, const cv::Mat *>> rasters;
   auto writeOrRemove = [&](const std::filesystem::path &p, const cv::Mat &m) {
     if (m.empty())
       std::filesystem::remove(p);
     else
-      rasters.addImage(p, m);
+      rasters.emplace_back(p, &m);
   };
+  writeOrRemove(out / "normals.tiff", result.normals);
   writeOrRemove(out / "height.tiff", result.height);
   writeOrRemove(out / "confidence.tiff", result.confidence);
   writeOrRemove(out / "texture.png", result.texture);
-  writeOrRemove(out / "normals.tiff", result.normals);
   const auto lightsDir = out / "lights";
   if (std::filesystem::is_directory(lightsDir)) {
     for (const auto &e : std::filesystem::directory_iterator(lightsDir)) {
@@ -156,10 +188,10 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
   if (!result.lights.empty())
     std::filesystem::create_directories(lightsDir);
   for (const auto &l : result.lights) {
-    rasters.addImage(lightsDir / ("height_" + l.name + ".tiff"), l.height);
-    rasters.addImage(lightsDir / ("confidence_" + l.name + ".tiff"), l.confidence);
+    rasters.emplace_back(lightsDir / ("height_" + l.name + ".tiff"), &l.height);
+    rasters.emplace_back(lightsDir / ("confidence_" + l.name + ".tiff"), &l.confidence);
   }
-  rasters.commit();
+  writeRasters(rasters);
   // The preview is drawn from what was just written; a result without a height (a failed scan) has none.
   if (result.height.empty() || g.width == 0 || g.height == 0)
     std::filesystem::remove(out / "preview.png");

@@ -83,6 +83,54 @@ TEST(ResultIo, RoundTripKeepsEverythingBitExact) {
   EXPECT_TRUE(fs::exists(tmp.path() / "lights/confidence_C2.tiff"));
 }
 
+// A whole scan's result (here 4 lights on a 1200 × 1000 grid: 62 MB of rasters) is encoded and written on
+// two threads: it reads back the same, and a raster that cannot take its name fails the write, names the
+// file, leaves no temporary file and no result.yaml (the directory is not complete).
+TEST(ResultIo, ALargeResultWrittenOnTwoThreadsRoundTripsAndAFailedRasterFailsIt) {
+  TempDir tmp;
+  Result r;
+  r.grid = {0.0, 0.0, 0.02, 1200, 1000};
+  r.height = cv::Mat(1000, 1200, CV_32FC1);
+  cv::randu(r.height, -0.5, 0.5);
+  r.confidence = cv::Mat(1000, 1200, CV_32FC1);
+  cv::randu(r.confidence, 0.0, 1.0);
+  r.texture = cv::Mat(1000, 1200, CV_8UC1);
+  cv::randu(r.texture, 0, 256);
+  r.normals = cv::Mat(1000, 1200, CV_32FC3, cv::Scalar(0.1f, 0.2f, 0.97f));
+  for (const char *name : {"C1", "C2", "C3", "C4"}) {
+    LightPlanes lp{name, r.height + cv::Scalar(0.001 * (name[1] - '0')), r.confidence.clone()};
+    r.lights.push_back(lp);
+  }
+  writeResult(tmp.path() / "a", r);
+  const Result b = readResult(tmp.path() / "a");
+  EXPECT_TRUE(sameFloats(b.height, r.height));
+  EXPECT_TRUE(sameFloats(b.confidence, r.confidence));
+  EXPECT_TRUE(sameFloats(b.normals, r.normals));
+  EXPECT_EQ(cv::norm(b.texture, r.texture, cv::NORM_INF), 0.0);
+  ASSERT_EQ(b.lights.size(), 4u);
+  for (size_t i = 0; i < 4; ++i) {
+    EXPECT_EQ(b.lights[i].name, r.lights[i].name);
+    EXPECT_TRUE(sameFloats(b.lights[i].height, r.lights[i].height)) << r.lights[i].name;
+    EXPECT_TRUE(sameFloats(b.lights[i].confidence, r.lights[i].confidence)) << r.lights[i].name;
+  }
+
+  // A directory where one light's raster must go: its rename fails at commit (on the helper's share or on
+  // this thread's, whichever holds it).
+  for (const char *blocked : {"height.tiff", "lights/confidence_C3.tiff"}) {
+    const fs::path out = tmp.path() / ("b_" + std::string(blocked).substr(0, 6));
+    fs::create_directories(out / blocked / "x");
+    try {
+      writeResult(out, r);
+      ADD_FAILURE() << "writing over the directory " << blocked << " succeeded";
+    } catch (const std::runtime_error &e) {
+      EXPECT_NE(std::string(e.what()).find(blocked), std::string::npos) << e.what();
+    }
+    EXPECT_FALSE(fs::exists(out / "result.yaml")) << blocked;
+    for (const auto &f : fs::recursive_directory_iterator(out))
+      EXPECT_EQ(f.path().filename().string().find(".tmp."), std::string::npos) << f.path();
+  }
+}
+
 // What a Python user reads result.yaml with (PyYAML, YAML 1.1) must see numbers as numbers: a float
 // without a '.' (7e-04) is a string to it, and a list written as a quoted string stays a string.
 TEST(ResultIo, PyYamlReadsNumbersAsNumbersAndListsAsLists) {
