@@ -20,6 +20,21 @@ inline constexpr size_t kHugePageMinBytes = size_t{2} << 20;
 // ICI_HUGE_PAGES is "0" (to compare) or when the kernel has transparent huge pages disabled ("never").
 bool useHugePagesForLargeMats();
 
+// From now on, keeps every huge-aligned buffer of 4 MiB or more that is freed (above) for the next request it
+// fits, instead of giving it back: a daemon's scans allocate the same planes scan after scan, and on a virtual machine
+// the first touch of fresh memory costs 1–2 s per GiB. Bounded: fresh memory is taken only after the kept
+// buffers that would push the total past the most ever held are given back, so the peak RSS does not grow.
+// The kept buffers stay resident between scans. Returns false and changes nothing when huge pages are off
+// (above) or ICI_KEEP_BUFFERS is "0". Idempotent. icid calls it; ici-recon (one scan) does not.
+bool keepLargeBuffers();
+
+// What keepLargeBuffers() holds, in bytes of capacity: in use, kept for reuse, and the most ever held
+// (in use + kept). All zero before it is on.
+struct KeptBufferBytes {
+  size_t inUse = 0, kept = 0, peak = 0;
+};
+KeptBufferBytes keptBufferBytes();
+
 // Memory for std::vector buffers of the planes' scale (the integrator's band of cells): from kHugePageMinBytes
 // on 2 MiB-aligned and advised as huge pages, smaller from malloc; throws std::bad_alloc. Released by
 // releaseHugeOrSmall. ICI_HUGE_PAGES=0 and THP "never" turn the huge pages off here too.

@@ -174,6 +174,7 @@ int main(int argc, char **argv) {
   mallopt(M_MMAP_THRESHOLD, kMmapThresholdBytes);
   mallopt(M_TRIM_THRESHOLD, kTrimThresholdBytes);
   ici::useHugePagesForLargeMats(); // the planes on 2 MiB pages: fewer page faults (core/huge_pages.h)
+  ici::keepLargeBuffers();         // and kept for the next scan instead of faulted afresh (core/huge_pages.h)
   std::optional<std::string> configPath;
   std::vector<std::string> sets;
   bool check = false, once = false;

@@ -17,3 +17,4 @@ ici_add_unit_test(test_tile_finisher SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_tile
 ici_add_unit_test(test_motion_check SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_motion_check.cpp LIBS ici_core ici_sim)
 ici_add_unit_test(test_root_search SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_root_search.cpp
                   LIBS ici_core ici_sim ici_optics)
+ici_add_unit_test(test_huge_pages SOURCES ${CMAKE_CURRENT_LIST_DIR}/test_huge_pages.cpp LIBS ici_core)
