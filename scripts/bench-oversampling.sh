@@ -78,6 +78,10 @@ echo "== the whole preset: OpenCV peer, icid default, OpenCV peer"
 peer "$work/scan-preset" peer-preset1
 daemon icid-preset "$work/scan-preset"
 peer "$work/scan-preset" peer-preset2
+echo "== the whole preset, two scans back to back in one daemon (the second finds the large planes kept)"
+/usr/bin/python3 scripts/scans-back-to-back.py "$bin" "$work/scan-preset" --scans 2 --work "$work/b2b" \
+  | tee "$work/icid-preset-b2b.txt"
+rm -rf "$work/b2b"
 echo "== icid, default oversampling, half the transport step"
 daemon icid-half "$work/scan-half"
 echo "== icid, default oversampling, 1 core (taskset -c 0, one matcher)"

@@ -185,6 +185,21 @@ if whole:
         f"Rows close while frames are still matched there; in the {runs[default]['frames'] if default else frames}-"
         f"frame scan above nearly every row closes at its end, when TGV and the output are left with the cores.")
     out("")
+    b2b = os.path.join(work, "icid-preset-b2b.txt")
+    scans = []
+    if os.path.exists(b2b):  # scripts/scans-back-to-back.py's table: | scan | status | s | VmHWM | VmRSS |
+        for line in open(b2b):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cells) == 5 and cells[0].isdigit():
+                scans.append((cells[1], float(cells[2]), int(cells[3])))
+    if len(scans) >= 2:
+        status, s2, hwm = scans[1]
+        fps2 = whole["frames"] / s2
+        out(f"**Scans after the first** (`scripts/scans-back-to-back.py` on `scan-preset`, two scans in one daemon, "
+            f"which keeps a scan's large planes for the next, docs/daemon.md): the first {scans[0][1]:.2f} s, the "
+            f"second {status}, {s2:.2f} s, {fps2:.3f} frames/s = **{fps2 / wp:.3f}×** the peer (VmHWM after both "
+            f"{hwm} MiB). A line scans back to back, so this is its steady state.")
+        out("")
 out("### Accuracy per oversampling (every preset of docs/accuracy.md, ici-recon, ici-eval)")
 out("")
 out("Every metric of docs/accuracy.md per preset: completeness %, RMSE µm (ratio to SGBM), MAE µm, bad %, "
