@@ -1,10 +1,12 @@
 #include "core/io/result_io.h"
 
+#include <algorithm>
 #include <fstream>
 #include <future>
 #include <optional>
 #include <set>
 #include <sstream>
+#include <system_error>
 #include <utility>
 #include <vector>
 
@@ -100,29 +102,45 @@ cv::Mat readRaster(const std::filesystem::path &path, int type, const Grid &g) {
 
 // Encodes and writes the rasters into two batches, each made durable together (one round of fsyncs), and
 // commits both. A whole scan's result (hundreds of MB, at the end of a scan, when the pipeline's other
-// stages are idle) is split between this thread and a helper, alternating by size; a tile's (a few MB,
-// while the scan still runs) stays on this thread.
+// stages are idle) is shared between this thread and a helper, each raster (largest first) to the one with
+// fewer bytes so far; a tile's (a few MB, while the scan still runs) stays on this thread, as does
+// everything when no thread can be started.
 void writeRasters(const std::vector<std::pair<std::filesystem::path, const cv::Mat *>> &rasters) {
   constexpr size_t kParallelBytes = size_t{32} << 20;
-  size_t bytes = 0;
-  for (const auto &r : rasters) bytes += r.second->total() * r.second->elemSize();
-  FileBatch mine, helper;
-  if (bytes < kParallelBytes || rasters.size() < 2) {
-    for (const auto &[path, m] : rasters) mine.addImage(path, *m);
-    mine.commit();
-    return;
+  auto bytesOf = [&](size_t i) { return rasters[i].second->total() * rasters[i].second->elemSize(); };
+  std::vector<size_t> order(rasters.size()), helperShare, mineShare;
+  size_t total = 0;
+  for (size_t i = 0; i < rasters.size(); ++i) {
+    order[i] = i;
+    total += bytesOf(i);
   }
-  auto share = [&](FileBatch &batch, size_t first) {
-    for (size_t i = first; i < rasters.size(); i += 2) batch.addImage(rasters[i].first, *rasters[i].second);
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return bytesOf(a) > bytesOf(b); });
+  size_t mineBytes = 0, helperBytes = 0;
+  for (const size_t i : order) {
+    const bool toMine = total < kParallelBytes || mineBytes <= helperBytes;
+    (toMine ? mineShare : helperShare).push_back(i);
+    (toMine ? mineBytes : helperBytes) += bytesOf(i);
+  }
+  FileBatch mine, helper;
+  auto write = [&](FileBatch &batch, const std::vector<size_t> &share) {
+    for (const size_t i : share) batch.addImage(rasters[i].first, *rasters[i].second);
   };
-  auto other = std::async(std::launch::async, [&] { share(helper, 1); });
+  std::future<void> other;
+  if (!helperShare.empty()) {
+    try {
+      other = std::async(std::launch::async, [&] { write(helper, helperShare); });
+    } catch (const std::system_error &) { // no thread: all of it here
+      mineShare.insert(mineShare.end(), helperShare.begin(), helperShare.end());
+      helperShare.clear();
+    }
+  }
   try {
-    share(mine, 0);
+    write(mine, mineShare);
   } catch (...) {
-    other.wait(); // it uses this frame's batches; its own error, if any, goes with it
+    if (other.valid()) other.wait(); // it uses this frame's batches; its own error, if any, goes with it
     throw;
   }
-  other.get();
+  if (other.valid()) other.get();
   mine.commit();
   helper.commit();
 }
@@ -160,7 +178,7 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
   // result.yaml marks a complete directory: take it away first so a reader never pairs it with
   // half-rewritten rasters, and remove what an earlier result left that this one does not have.
   std::filesystem::remove(out / "result.yaml");
-  // The rasters, largest first; made durable before any gets its final name.
+  // The rasters, each made durable before it gets its final name (writeRasters).
   std::vector<std::pair<std::filesystem::path, const cv::Mat *>> rasters;
   auto writeOrRemove = [&](const std::filesystem::path &p, const cv::Mat &m) {
     if (m.empty())
@@ -168,10 +186,10 @@ void writeResult(const std::filesystem::path &out, const Result &result, const P
     else
       rasters.emplace_back(p, &m);
   };
-  writeOrRemove(out / "normals.tiff", result.normals);
   writeOrRemove(out / "height.tiff", result.height);
   writeOrRemove(out / "confidence.tiff", result.confidence);
   writeOrRemove(out / "texture.png", result.texture);
+  writeOrRemove(out / "normals.tiff", result.normals);
   const auto lightsDir = out / "lights";
   if (std::filesystem::is_directory(lightsDir)) {
     for (const auto &e : std::filesystem::directory_iterator(lightsDir)) {
