@@ -91,9 +91,8 @@ private:
 
 std::atomic<KeptBuffers *> kept{nullptr};
 
-// Kept from this size on: smaller buffers stay with malloc, whose heap already reuses them (icid maps only
-// what is larger than its 4 MiB mmap threshold, daemon/main.cpp), and kept apart from that heap they would
-// only add to the peak.
+// Kept from this size on: keeping the 2–4 MiB ones too lifted a single scan's peak RSS by 6 % (measured
+// while icid's mmap threshold was 4 MiB, so that malloc's heap would have reused them; docs/daemon.md).
 constexpr size_t kKeptMinBytes = size_t{4} << 20;
 
 void *hugeAligned(size_t bytes) {

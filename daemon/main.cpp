@@ -32,10 +32,6 @@
 
 namespace {
 
-// glibc's allocation policy (main() says why).
-constexpr int kMmapThresholdBytes = 4 << 20;
-constexpr int kTrimThresholdBytes = 64 << 20;
-
 constexpr const char *kUsage = R"(usage: icid [--config FILE] [--set key=value]... [--check] [--once [--part N] [--recipe R]]
 
   --config FILE              the daemon config (YAML); default: the embedded config/icid.yaml
@@ -164,15 +160,13 @@ int runOnce(ici::Daemon &daemon, const ici::DaemonConfig &cfg, std::optional<uin
 } // namespace
 
 int main(int argc, char **argv) {
-  // A fixed mmap threshold turns off glibc's dynamic one, which rose with every large buffer freed and let
-  // the peak RSS creep up over the first scans (docs/daemon.md). At 4 MiB the per-tile buffers (a tile's
-  // planes, its files' encodings, a published sample: 0.25–2 MiB) come from the heap and are reused tile
-  // after tile; mapped afresh, each one's pages were faulted and zeroed again (the kernel's share of a
-  // scan halved when this was 128 KiB). The per-scan buffers above it stay mapped and go back when freed.
-  // The trim threshold keeps that much free memory at a heap's top instead of returning it at every free.
-  // The per-frame path allocates nothing either way.
-  mallopt(M_MMAP_THRESHOLD, kMmapThresholdBytes);
-  mallopt(M_TRIM_THRESHOLD, kTrimThresholdBytes);
+  // Large buffers (per scan and per tile) always mapped, and unmapped when freed: fixing the threshold
+  // turns off glibc's dynamic one, which rose with every large buffer freed and let the peak RSS creep
+  // up over the first scans (docs/daemon.md). A threshold of 4 MiB (per-tile buffers from the heap) with a
+  // 64 MiB trim threshold took a sixth of the page faults off a scan but let the peak creep again, 17 MiB
+  // over 20 small scans; without the trim threshold it gained nothing. The per-frame path allocates
+  // nothing either way.
+  mallopt(M_MMAP_THRESHOLD, 128 * 1024);
   ici::useHugePagesForLargeMats(); // the planes on 2 MiB pages: fewer page faults (core/huge_pages.h)
   ici::keepLargeBuffers();         // and kept for the next scan instead of faulted afresh (core/huge_pages.h)
   std::optional<std::string> configPath;
