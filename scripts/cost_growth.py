@@ -129,6 +129,38 @@ def proc_kb(pid, key):
     return int(m.group(1)) if m else None
 
 
+def wait_ready(sock, binary, proc, who, log):
+    """Until the daemon is idle with its camera open (the sim camera renders its scene's rasters first)."""
+    deadline = time.time() + 120
+    while True:
+        st = status(sock, binary)
+        if st and st.get("state") == "idle" and st.get("camera_connected"):
+            return
+        if proc.poll() is not None or time.time() > deadline:
+            sys.exit(f"{who}: icid is not ready to scan (status {st}; see {log})")
+        time.sleep(0.2)
+
+
+def wait_scan(results, n, sock, binary, proc, who, log):
+    """Until the n-th scan's scan.json exists under results and the daemon is idle again; its scan.json."""
+    while True:
+        done = [d for d in os.listdir(results) if os.path.exists(os.path.join(results, d, "scan.json"))]
+        st = status(sock, binary)
+        if len(done) >= n and st and st.get("state") == "idle":
+            return json.load(open(os.path.join(results, max(done), "scan.json")))
+        if proc.poll() is not None:
+            sys.exit(f"{who}: icid exited during scan {n} (see {log})")
+        time.sleep(0.2)
+
+
+def stop(proc):
+    proc.terminate()
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 def rss_run(binary, work, total, per_scan, width, height):
     """Back-to-back scans of `per_scan` frames until `total` frames; VmHWM/VmRSS after each scan."""
     out = os.path.join(work, "rss")
@@ -139,51 +171,27 @@ def rss_run(binary, work, total, per_scan, width, height):
            "log.level=warn", "--set", "output.keep_tiles=false", "--set",
            f"camera.sim.overrides=[sensor.width={width},sensor.height={height},transport.frames={per_scan}]"]
     print(f"== cost growth: icid RSS over {total} frames ({per_scan} per scan, {width}x{height})", flush=True)
-    log = open(os.path.join(out, "icid.log"), "w")
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    log = os.path.join(out, "icid.log")
+    proc = subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT)
     samples = []
     try:
-        def ready():  # idle with the camera open (the sim camera renders its scene's rasters first)
-            deadline = time.time() + 120
-            while True:
-                st = status(sock, binary)
-                if st and st.get("state") == "idle" and st.get("camera_connected"):
-                    return
-                if proc.poll() is not None or time.time() > deadline:
-                    sys.exit(f"cost_growth.py: icid is not ready to scan (status {st}; see {out}/icid.log)")
-                time.sleep(0.2)
-        ready()
+        wait_ready(sock, binary, proc, "cost_growth.py", log)
         samples.append({"scans": 0, "frames": 0, "hwm_kb": proc_kb(proc.pid, "VmHWM"),
                         "rss_kb": proc_kb(proc.pid, "VmRSS")})
         frames = scans = 0
         t0 = time.time()
         while frames < total:
-            ready()
+            wait_ready(sock, binary, proc, "cost_growth.py", log)
             run([f"{binary}/ici-ctl", "--socket", sock, "start"])
             scans += 1
-            # Done when this scan's scan.json exists and the daemon is idle again.
-            while True:
-                done = [d for d in os.listdir(f"{out}/results")
-                        if os.path.exists(f"{out}/results/{d}/scan.json")]
-                st = status(sock, binary)
-                if len(done) >= scans and st and st.get("state") == "idle":
-                    break
-                if proc.poll() is not None:
-                    sys.exit(f"cost_growth.py: icid exited during scan {scans} (see {out}/icid.log)")
-                time.sleep(0.2)
-            newest = max(done)
-            sj = json.load(open(f"{out}/results/{newest}/scan.json"))
+            sj = wait_scan(f"{out}/results", scans, sock, binary, proc, "cost_growth.py", log)
             if sj["status"] != "ok":
-                sys.exit(f"cost_growth.py: scan {newest} is {sj['status']}: {sj['fault']}")
+                sys.exit(f"cost_growth.py: scan {sj['scan_id']} is {sj['status']}: {sj['fault']}")
             frames += sj["counters"]["frames_acquired"]
             samples.append({"scans": scans, "frames": frames, "hwm_kb": proc_kb(proc.pid, "VmHWM"),
                             "rss_kb": proc_kb(proc.pid, "VmRSS"), "seconds": time.time() - t0})
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc)
     return samples
 
 
