@@ -163,7 +163,7 @@ int main(int argc, char **argv) {
   // Large buffers (per scan and per tile) always mapped, and unmapped when freed: fixing the threshold
   // turns off glibc's dynamic one, which rose with every large buffer freed and let the peak RSS creep
   // up over the first scans (docs/daemon.md). A threshold of 4 MiB (per-tile buffers from the heap) with a
-  // 64 MiB trim threshold took a sixth of the page faults off a scan but let the peak creep again, 17 MiB
+  // 64 MiB trim threshold took more than half of the page faults off a scan but let the peak creep again, 17 MiB
   // over 20 small scans; without the trim threshold it gained nothing. The per-frame path allocates
   // nothing either way.
   mallopt(M_MMAP_THRESHOLD, 128 * 1024);
