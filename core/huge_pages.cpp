@@ -192,8 +192,9 @@ bool keepLargeBuffers() {
   static const bool on = [] {
     const char *env = std::getenv("ICI_KEEP_BUFFERS");
     if (!hugePagesWanted() || (env && std::strcmp(env, "0") == 0)) return false;
-    static KeptBuffers buffers; // outlives every buffer: never destroyed before exit's static teardown
-    kept.store(&buffers, std::memory_order_release);
+    // Never destroyed: buffers are freed after main returns too, and what it keeps stays reachable from
+    // `kept` until the process ends (so LeakSanitizer does not count it as leaked).
+    kept.store(new KeptBuffers, std::memory_order_release);
     return true;
   }();
   return on;
