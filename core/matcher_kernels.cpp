@@ -429,23 +429,20 @@ const LanczosTable &lanczos() {
 // m[l][k] → m[k][l] (m[l] holds lane l's 8 taps; afterwards m[k] holds tap k of the 8 lanes).
 inline void transpose8(F8 (&m)[kLanes]) {
   static_assert(kTaps == kLanes);
-  const I8 lo2{0, 8, 1, 9, 4, 12, 5, 13}, hi2{2, 10, 3, 11, 6, 14, 7, 15};
-  const I8 lo4{0, 1, 8, 9, 4, 5, 12, 13}, hi4{2, 3, 10, 11, 6, 7, 14, 15};
-  const I8 lo8{0, 1, 2, 3, 8, 9, 10, 11}, hi8{4, 5, 6, 7, 12, 13, 14, 15};
   F8 t[kLanes], s[kLanes];
   for (int i = 0; i < kLanes; i += 2) {
-    t[i] = __builtin_shuffle(m[i], m[i + 1], lo2);
-    t[i + 1] = __builtin_shuffle(m[i], m[i + 1], hi2);
+    t[i] = __builtin_shufflevector(m[i], m[i + 1], 0, 8, 1, 9, 4, 12, 5, 13);
+    t[i + 1] = __builtin_shufflevector(m[i], m[i + 1], 2, 10, 3, 11, 6, 14, 7, 15);
   }
   for (int i = 0; i < kLanes; i += 4) {
-    s[i] = __builtin_shuffle(t[i], t[i + 2], lo4);
-    s[i + 1] = __builtin_shuffle(t[i], t[i + 2], hi4);
-    s[i + 2] = __builtin_shuffle(t[i + 1], t[i + 3], lo4);
-    s[i + 3] = __builtin_shuffle(t[i + 1], t[i + 3], hi4);
+    s[i] = __builtin_shufflevector(t[i], t[i + 2], 0, 1, 8, 9, 4, 5, 12, 13);
+    s[i + 1] = __builtin_shufflevector(t[i], t[i + 2], 2, 3, 10, 11, 6, 7, 14, 15);
+    s[i + 2] = __builtin_shufflevector(t[i + 1], t[i + 3], 0, 1, 8, 9, 4, 5, 12, 13);
+    s[i + 3] = __builtin_shufflevector(t[i + 1], t[i + 3], 2, 3, 10, 11, 6, 7, 14, 15);
   }
   for (int k = 0; k < 4; ++k) {
-    m[k] = __builtin_shuffle(s[k], s[k + 4], lo8);
-    m[k + 4] = __builtin_shuffle(s[k], s[k + 4], hi8);
+    m[k] = __builtin_shufflevector(s[k], s[k + 4], 0, 1, 2, 3, 8, 9, 10, 11);
+    m[k + 4] = __builtin_shufflevector(s[k], s[k + 4], 4, 5, 6, 7, 12, 13, 14, 15);
   }
 }
 
